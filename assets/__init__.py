@@ -1,0 +1,1 @@
+"""Package data: URDFs, meshes and the default platform configuration."""

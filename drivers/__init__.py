@@ -1,0 +1,1 @@
+"""Real-hardware backends and device emulators (installed as i2snake.drivers)."""

@@ -1,0 +1,266 @@
+"""Typed, validated configuration: YAML mappings → frozen dataclasses.
+
+A configuration class is a frozen dataclass whose fields carry a type annotation and, where a
+number has a physical meaning, a :func:`param` with its unit and its allowed range.  The loader
+rejects unknown keys, wrong types, out-of-range numbers and failed cross-field checks, each with
+a one-line :class:`~i2snake.errors.ConfigError` naming the file, the dotted key and what was
+expected.  Nothing starts half-configured.
+
+Supported field types: ``float``, ``int``, ``bool``, ``str``, ``Literal[...]``, fixed and
+variable tuples (``tuple[float, float]``, ``tuple[float, ...]``), ``list[X]``, ``dict[str, X]``,
+``X | None`` and nested configuration dataclasses.
+
+Cross-field checks: a dataclass may define ``_problems(self) -> list[tuple[str, str]]``
+returning ``(key, expected)`` pairs; the first one becomes the error.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from pathlib import Path
+from typing import Any, Literal, TypeVar, get_args, get_origin
+
+import yaml
+
+from i2snake.errors import ConfigError
+
+T = TypeVar("T")
+
+
+def param(
+    default: Any = dataclasses.MISSING,
+    *,
+    unit: str = "",
+    gt: float | None = None,
+    ge: float | None = None,
+    lt: float | None = None,
+    le: float | None = None,
+    doc: str = "",
+    default_factory: Any = dataclasses.MISSING,
+) -> Any:
+    """A dataclass field with a unit, a range and a description.
+
+    Args:
+        default: Default value (SI units).
+        unit: Unit of the value, e.g. ``"m"`` or ``"rad"``; shown in errors.
+        gt, ge, lt, le: Bounds (strict and inclusive) that every number in the value obeys.
+        doc: One-line description.
+        default_factory: As in :func:`dataclasses.field`.
+    """
+    meta = {"unit": unit, "gt": gt, "ge": ge, "lt": lt, "le": le, "doc": doc}
+    if default_factory is not dataclasses.MISSING:
+        return dataclasses.field(default_factory=default_factory, metadata=meta)
+    return dataclasses.field(default=default, metadata=meta)
+
+
+def load_yaml(path: str | Path) -> Any:
+    """Read a YAML file, turning every failure into a one-line :class:`ConfigError`."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(str(path), "", "file not found") from None
+    except OSError as exc:
+        raise ConfigError(str(path), "", f"cannot be read ({exc.strerror})") from None
+    try:
+        return yaml.safe_load(text)
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark
+        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "?"
+        raise ConfigError(str(path), "", f"invalid YAML at {where}: {exc.problem}") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(str(path), "", f"invalid YAML: {exc}") from None
+
+
+def load_file(cls: type[T], path: str | Path, root_key: str | None = None) -> T:
+    """Load a YAML file into the configuration dataclass ``cls``.
+
+    Args:
+        cls: The configuration dataclass.
+        path: The YAML file.
+        root_key: If given, the file's top-level mapping must hold this one key.
+    """
+    data = load_yaml(path)
+    if root_key is not None:
+        if not isinstance(data, dict) or root_key not in data:
+            raise ConfigError(str(path), root_key, "missing top-level key")
+        data = data[root_key]
+    return from_dict(cls, data, source=str(path), key=root_key or "")
+
+
+def from_dict(cls: type[T], data: Any, source: str, key: str = "") -> T:
+    """Build ``cls`` from a plain mapping, validating as described in the module docstring."""
+    return _convert(cls, data, source, key, None)
+
+
+def to_dict(obj: Any) -> Any:
+    """The plain (YAML/JSON-ready) form of a configuration object."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, tuple | list):
+        return [to_dict(v) for v in obj]
+    if isinstance(obj, dict):
+        return {k: to_dict(v) for k, v in obj.items()}
+    return obj
+
+
+def _join(key: str, sub: str | int) -> str:
+    if isinstance(sub, int):
+        return f"{key}[{sub}]"
+    return f"{key}.{sub}" if key else sub
+
+
+def _type_name(tp: Any) -> str:
+    if tp is float:
+        return "a number"
+    if tp is int:
+        return "an integer"
+    if tp is bool:
+        return "true or false"
+    if tp is str:
+        return "a string"
+    if dataclasses.is_dataclass(tp):
+        return "a mapping"
+    origin = get_origin(tp)
+    if origin is Literal:
+        return "one of " + ", ".join(repr(a) for a in get_args(tp))
+    if origin in (list, tuple):
+        args = get_args(tp)
+        if origin is tuple and args and args[-1] is not Ellipsis:
+            return f"a list of {len(args)} values"
+        return "a list"
+    if origin is dict:
+        return "a mapping"
+    return str(tp)
+
+
+def _describe(value: Any) -> str:
+    if value is None:
+        return "nothing (null)"
+    if isinstance(value, bool):
+        return f"{str(value).lower()}"
+    if isinstance(value, dict):
+        return "a mapping"
+    if isinstance(value, list):
+        return "a list"
+    if isinstance(value, str):
+        return f"the string {value!r}"
+    return repr(value)
+
+
+def _check_range(value: float, meta: dict[str, Any], source: str, key: str) -> None:
+    unit = f" {meta['unit']}" if meta.get("unit") else ""
+    if not math.isfinite(value):
+        raise ConfigError(source, key, f"expected a finite number{unit}, got {value!r}")
+    for bound, ok, word in (
+        ("gt", lambda v, b: v > b, ">"),
+        ("ge", lambda v, b: v >= b, ">="),
+        ("lt", lambda v, b: v < b, "<"),
+        ("le", lambda v, b: v <= b, "<="),
+    ):
+        b = meta.get(bound)
+        if b is not None and not ok(value, b):
+            raise ConfigError(source, key, f"expected a number {word} {b:g}{unit}, got {value:g}")
+
+
+def _convert(tp: Any, value: Any, source: str, key: str, meta: dict[str, Any] | None) -> Any:
+    meta = meta or {}
+    origin = get_origin(tp)
+    args = get_args(tp)
+
+    # X | None
+    if origin in (typing.Union, types.UnionType):
+        non_none = [a for a in args if a is not type(None)]
+        if value is None and len(non_none) < len(args):
+            return None
+        if len(non_none) == 1:
+            return _convert(non_none[0], value, source, key, meta)
+        raise TypeError(f"unsupported union {tp}")
+
+    if dataclasses.is_dataclass(tp):
+        return _convert_dataclass(tp, value, source, key)
+
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(source, key, f"expected a number, got {_describe(value)}")
+        value = float(value)
+        _check_range(value, meta, source, key)
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(source, key, f"expected an integer, got {_describe(value)}")
+        _check_range(float(value), meta, source, key)
+        return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(source, key, f"expected true or false, got {_describe(value)}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(source, key, f"expected a string, got {_describe(value)}")
+        return value
+    if origin is Literal:
+        if value not in args:
+            raise ConfigError(source, key, f"expected {_type_name(tp)}, got {_describe(value)}")
+        return value
+    if origin in (list, tuple):
+        if not isinstance(value, list | tuple):
+            raise ConfigError(source, key, f"expected {_type_name(tp)}, got {_describe(value)}")
+        if origin is tuple and args and args[-1] is not Ellipsis:
+            if len(value) != len(args):
+                raise ConfigError(
+                    source, key, f"expected a list of {len(args)} values, got {len(value)}"
+                )
+            items = [
+                _convert(a, v, source, _join(key, i), meta)
+                for i, (a, v) in enumerate(zip(args, value, strict=True))
+            ]
+        else:
+            item_tp = args[0] if args else Any
+            items = [_convert(item_tp, v, source, _join(key, i), meta) for i, v in enumerate(value)]
+        return tuple(items) if origin is tuple else items
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(source, key, f"expected a mapping, got {_describe(value)}")
+        val_tp = args[1] if len(args) == 2 else Any
+        out = {}
+        for k, v in value.items():
+            if not isinstance(k, str):
+                raise ConfigError(source, key, f"expected string keys, got {k!r}")
+            out[k] = _convert(val_tp, v, source, _join(key, k), meta)
+        return out
+    if tp is Any:
+        return value
+    raise TypeError(f"unsupported configuration type {tp!r} at {key}")
+
+
+def _convert_dataclass(cls: Any, value: Any, source: str, key: str) -> Any:
+    if value is None:
+        value = {}
+    if not isinstance(value, dict):
+        raise ConfigError(source, key, f"expected a mapping, got {_describe(value)}")
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    unknown = [k for k in value if k not in fields]
+    if unknown:
+        raise ConfigError(
+            source,
+            _join(key, str(unknown[0])),
+            f"unknown key; valid keys here: {', '.join(sorted(fields))}",
+        )
+    hints = typing.get_type_hints(cls)
+    kwargs = {}
+    for name, f in fields.items():
+        sub = _join(key, name)
+        if name in value:
+            kwargs[name] = _convert(hints[name], value[name], source, sub, dict(f.metadata))
+        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            raise ConfigError(source, sub, f"missing required key ({_type_name(hints[name])})")
+    obj = cls(**kwargs)
+    problems = getattr(obj, "_problems", None)
+    if problems is not None:
+        for sub, expected in problems():
+            raise ConfigError(source, _join(key, sub) if sub else key, expected)
+    return obj

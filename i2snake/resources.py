@@ -1,0 +1,35 @@
+"""Where the installed data lives: ``assets/`` and ``scenes/`` are found here and nowhere else.
+
+They install as the package-data packages ``i2snake.assets`` and ``i2snake.scenes`` (see
+``pyproject.toml``), so the same paths work from a checkout, an editable install and a plain
+``pip install .``, from any working directory.  ``I2SNAKE_ASSETS`` and ``I2SNAKE_SCENES``
+override them.
+"""
+
+from __future__ import annotations
+
+import os
+from importlib.resources import files
+from pathlib import Path
+
+
+def assets_dir() -> Path:
+    """The directory holding URDFs, meshes and the default platform configuration."""
+    override = os.environ.get("I2SNAKE_ASSETS")
+    return Path(override) if override else Path(str(files("i2snake.assets")))
+
+
+def scenes_dir() -> Path:
+    """The directory holding the shipped scene YAML files."""
+    override = os.environ.get("I2SNAKE_SCENES")
+    return Path(override) if override else Path(str(files("i2snake.scenes")))
+
+
+def default_platform_config() -> Path:
+    """The platform configuration used when none is given: ``assets/config/platform.yaml``."""
+    return assets_dir() / "config" / "platform.yaml"
+
+
+def iiwa_urdf() -> Path:
+    """The vendored LBR iiwa 14 R820 description (see ``assets/iiwa14/SOURCE.md``)."""
+    return assets_dir() / "iiwa14" / "model.urdf"

@@ -1,0 +1,1 @@
+"""Package data: the shipped scene YAML files."""
