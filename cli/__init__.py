@@ -1,1 +1,39 @@
-"""Command-line interface (installed as i2snake.cli)."""
+"""The ``i2snake`` command line (installed as ``i2snake.cli``).
+
+A thin click tree over the library: commands parse options, call the library and turn an
+:class:`~i2snake.errors.I2SnakeError` into a one-line message and exit code 1.  Each command
+group lives in its own module and is registered at the bottom of this file with one line.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+
+import click
+
+from i2snake import __version__
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"], "auto_envvar_prefix": "I2SNAKE"})
+@click.version_option(__version__, prog_name="i2snake")
+@click.option("-v", "--verbose", count=True, help="More log output on stderr (-v info, -vv debug).")
+def main(verbose: int) -> None:
+    """Simulator and control stack of the i²Snake robotic platform for endoscopic ENT surgery.
+
+    A 7-DOF tendon-driven snake endoscope with a camera and two 5-DOF instruments, carried by a
+    KUKA LBR iiwa 14 and teleoperated from an EM-tracked master and three foot pedals.
+    Every command prints a table for people; --json prints JSON alone on stdout for programs.
+    """
+    level = logging.WARNING - 10 * min(verbose, 2)
+    logging.basicConfig(level=level, stream=sys.stderr, format="%(levelname)s %(name)s: %(message)s")
+
+
+def _register() -> None:
+    from i2snake.cli import model_cmds
+
+    main.add_command(model_cmds.info)
+    main.add_command(model_cmds.fk)
+
+
+_register()

@@ -1,0 +1,62 @@
+"""Helpers shared by the CLI modules: error mapping, JSON output, tables."""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+import click
+import numpy as np
+
+from i2snake.errors import I2SnakeError
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def run_guarded(fn: F) -> F:
+    """Decorator: an :class:`I2SnakeError` becomes a one-line ``click.ClickException``."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except I2SnakeError as exc:
+            raise click.ClickException(str(exc)) from None
+
+    return wrapper  # type: ignore[return-value]
+
+
+def _plain(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _plain(obj.tolist())
+    if isinstance(obj, np.floating | float):
+        f = float(obj)
+        return f if math.isfinite(f) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    return obj
+
+
+def echo_json(obj: Any) -> None:
+    """Print ``obj`` as JSON alone on stdout (numpy arrays and floats made plain)."""
+    click.echo(json.dumps(_plain(obj), indent=2))
+
+
+def parse_floats(text: str, n: int | None, what: str) -> list[float]:
+    """Parse ``"1,2,3"``; raise a ``click.BadParameter`` naming ``what`` on failure."""
+    try:
+        vals = [float(v) for v in text.split(",") if v.strip() != ""]
+    except ValueError:
+        raise click.BadParameter(f"expected comma-separated numbers, got {text!r}", param_hint=what) from None
+    if n is not None and len(vals) != n:
+        raise click.BadParameter(f"expected {n} values, got {len(vals)}", param_hint=what)
+    if not all(math.isfinite(v) for v in vals):
+        raise click.BadParameter("values must be finite", param_hint=what)
+    return vals
