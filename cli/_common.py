@@ -54,7 +54,9 @@ def parse_floats(text: str, n: int | None, what: str) -> list[float]:
     try:
         vals = [float(v) for v in text.split(",") if v.strip() != ""]
     except ValueError:
-        raise click.BadParameter(f"expected comma-separated numbers, got {text!r}", param_hint=what) from None
+        raise click.BadParameter(
+            f"expected comma-separated numbers, got {text!r}", param_hint=what
+        ) from None
     if n is not None and len(vals) != n:
         raise click.BadParameter(f"expected {n} values, got {len(vals)}", param_hint=what)
     if not all(math.isfinite(v) for v in vals):

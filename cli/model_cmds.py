@@ -7,7 +7,6 @@ from pathlib import Path
 
 import click
 import numpy as np
-
 from i2snake.cli._common import echo_json, parse_floats, run_guarded
 
 CONFIG_OPTION = click.option(
@@ -48,7 +47,9 @@ def platform_info(platform) -> dict:
             "tendons_per_section": 8,
             "motors": 7,
             "camera_resolution": [s.camera.width, s.camera.height],
-            "joint_limits_rad": [[float(lo), float(hi)] for lo, hi in zip(snake.lower, snake.upper, strict=True)],
+            "joint_limits_rad": [
+                [float(lo), float(hi)] for lo, hi in zip(snake.lower, snake.upper, strict=True)
+            ],
             "max_bend_one_plane_rad": 3 * s.section_limits[1],
         },
         "instrument": {
@@ -90,16 +91,33 @@ def info(config_path: Path | None, as_json: bool) -> None:
     t = Table(title="i²Snake platform", show_header=True)
     t.add_column("part")
     t.add_column("value")
-    t.add_row("snake", f"{s['dof']} DOF, {s['vertebrae']} vertebrae, {s['rolling_joints']} rolling joints, {s['sections']} sections")
+    t.add_row(
+        "snake",
+        f"{s['dof']} DOF, {s['vertebrae']} vertebrae, {s['rolling_joints']} rolling joints, {s['sections']} sections",
+    )
     t.add_row("", f"length {s['length_m'] * 1e3:.1f} mm, Ø {s['outer_diameter_m'] * 1e3:.1f} mm")
-    t.add_row("", f"{s['channels']} channels of Ø {s['channel_diameter_m'] * 1e3:.1f} mm: {', '.join(s['channel_names'])}")
-    t.add_row("", f"{s['tendons']} tendons, {s['motors']} motors; camera {s['camera_resolution'][0]}×{s['camera_resolution'][1]}")
-    t.add_row("", f"bend per plane up to {math.degrees(s['max_bend_one_plane_rad']):.0f}° (retroflexion ≥ 180°)")
+    t.add_row(
+        "",
+        f"{s['channels']} channels of Ø {s['channel_diameter_m'] * 1e3:.1f} mm: {', '.join(s['channel_names'])}",
+    )
+    t.add_row(
+        "",
+        f"{s['tendons']} tendons, {s['motors']} motors; camera {s['camera_resolution'][0]}×{s['camera_resolution'][1]}",
+    )
+    t.add_row(
+        "",
+        f"bend per plane up to {math.degrees(s['max_bend_one_plane_rad']):.0f}° (retroflexion ≥ 180°)",
+    )
     for name, (lo, hi) in zip(s["actuated"], s["joint_limits_rad"], strict=True):
         t.add_row("", f"  {name:<11} [{math.degrees(lo):7.1f}°, {math.degrees(hi):6.1f}°]")
-    t.add_row("instruments", f"{ins['count']} × {ins['dof']} DOF + grasper, Ø {ins['diameter_m'] * 1e3:.1f} mm")
+    t.add_row(
+        "instruments",
+        f"{ins['count']} × {ins['dof']} DOF + grasper, Ø {ins['diameter_m'] * 1e3:.1f} mm",
+    )
     t.add_row("arm", f"{arm['model']}, {arm['dof']} DOF")
-    for i, ((lo, hi), v) in enumerate(zip(arm["joint_limits_rad"], arm["velocity_limits_rad_s"], strict=True), 1):
+    for i, ((_lo, hi), v) in enumerate(
+        zip(arm["joint_limits_rad"], arm["velocity_limits_rad_s"], strict=True), 1
+    ):
         t.add_row("", f"  A{i} ±{math.degrees(hi):.0f}°, {math.degrees(v):.0f}°/s")
     t.add_row("config", doc["config"])
     Console().print(t)
@@ -110,8 +128,13 @@ def _pose(T: np.ndarray) -> dict:
 
 
 @click.command()
-@click.option("--q", "q_text", required=True, metavar="Q1,…,Q7",
-              help="Snake coordinates [rad]: roll, proximal_A, proximal_B, middle_A, middle_B, distal_A, distal_B.")
+@click.option(
+    "--q",
+    "q_text",
+    required=True,
+    metavar="Q1,…,Q7",
+    help="Snake coordinates [rad]: roll, proximal_A, proximal_B, middle_A, middle_B, distal_A, distal_B.",
+)
 @click.option("--deg", is_flag=True, help="Read --q in degrees instead of radians.")
 @CONFIG_OPTION
 @click.option("--json", "as_json", is_flag=True, help="Print JSON alone on stdout.")
@@ -152,3 +175,82 @@ def fk(q_text: str, deg: bool, config_path: Path | None, as_json: bool) -> None:
     click.echo(f"bend from base {math.degrees(doc['bend_angle_rad']):.2f}°")
     pc = frames["camera"][:3, 3] * 1e3
     click.echo(f"camera         [{pc[0]:9.3f} {pc[1]:9.3f} {pc[2]:9.3f}] mm")
+
+
+@click.command("export-urdf")
+@click.option(
+    "--out",
+    "out_dir",
+    required=True,
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Directory to write the URDFs (and the iiwa meshes) into; created if missing.",
+)
+@CONFIG_OPTION
+@click.option("--json", "as_json", is_flag=True, help="Print the written paths as JSON.")
+@run_guarded
+def export_urdf(out_dir: Path, config_path: Path | None, as_json: bool) -> None:
+    """Write the URDFs the simulator loads, generated from the platform configuration.
+
+    \b
+    Files: snake.urdf (the 7-DOF snake: base roll + 24 rolling half joints),
+           instrument.urdf (one 5-hinge instrument with its grasper),
+           i2snake_on_iiwa.urdf (iiwa 14 + F/T sensor + handle + snake + 2 instruments),
+           meshes/ (the iiwa's meshes, referenced relatively).
+    """
+    from i2snake.model.urdf import export_urdfs
+
+    try:
+        files = export_urdfs(_platform(config_path), out_dir)
+    except OSError as exc:
+        raise click.ClickException(f"{out_dir}: cannot write ({exc.strerror})") from None
+    if as_json:
+        echo_json({k: str(v) for k, v in files.items()})
+    else:
+        for role, path in files.items():
+            click.echo(f"{role:<11} {path}")
+
+
+@click.command()
+@click.option(
+    "--samples",
+    default=2000,
+    show_default=True,
+    type=click.IntRange(1, 1_000_000),
+    help="Random configurations within the limits.",
+)
+@click.option("--seed", default=0, show_default=True, type=int)
+@CONFIG_OPTION
+@click.option("--json", "as_json", is_flag=True, help="Print JSON alone on stdout.")
+@run_guarded
+def tendons(samples: int, seed: int, config_path: Path | None, as_json: bool) -> None:
+    """Slack and over-tension of each antagonistic tendon pair across the workspace.
+
+    With the tendon holes on the rolling-centre line (tendons.hole_depth = rolling_radius) a
+    capstan keeps every pair exactly taut; any other hole depth shows here how much cable
+    each pair lacks (over-tension) or has spare (slack).
+    """
+    from i2snake.model.tendons import TendonModel
+
+    model = TendonModel(_platform(config_path).snake)
+    rep = model.workspace_report(samples, seed)
+    rep["tendons"] = model.count
+    if as_json:
+        echo_json(rep)
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    t = Table(
+        title=f"{model.count} tendons, {samples} configurations "
+        f"(hole depth {rep['hole_depth_m'] * 1e3:.2f} mm, rolling radius {rep['rolling_radius_m'] * 1e3:.2f} mm)"
+    )
+    for col in ("motor", "max over-tension [µm]", "max slack [µm]", "capstan range [°]"):
+        t.add_column(col)
+    for pair, (lo, hi) in zip(rep["pairs"], rep["motor_range_rad"][1:], strict=True):
+        t.add_row(
+            pair["motor"],
+            f"{pair['max_over_tension_m'] * 1e6:.2f}",
+            f"{pair['max_slack_m'] * 1e6:.2f}",
+            f"{math.degrees(lo):.0f} … {math.degrees(hi):.0f}",
+        )
+    Console().print(t)

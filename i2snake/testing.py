@@ -54,11 +54,17 @@ def _require(cond: bool, backend: Backend, what: str) -> None:
 
 
 def _check_time(b: Backend, t: float) -> None:
-    _require(isinstance(t, float) and math.isfinite(t), b, f"measurement time must be a finite float, got {t!r}")
+    _require(
+        isinstance(t, float) and math.isfinite(t),
+        b,
+        f"measurement time must be a finite float, got {t!r}",
+    )
     _require(t <= b.now() + 1e-9, b, f"measurement time {t} is in the future (now {b.now()})")
 
 
-def check_backend(backend: Backend, advance: Callable[[], None] | None = None, *, close: bool = True) -> None:
+def check_backend(
+    backend: Backend, advance: Callable[[], None] | None = None, *, close: bool = True
+) -> None:
     """Check ``backend`` against the contract of its role; raise :class:`ContractViolation`.
 
     Args:
@@ -68,7 +74,9 @@ def check_backend(backend: Backend, advance: Callable[[], None] | None = None, *
             The backend is closed afterwards.
     """
     advance = advance or (lambda: None)
-    _require(isinstance(backend.name, str) and backend.name != "", backend, "needs a non-empty name")
+    _require(
+        isinstance(backend.name, str) and backend.name != "", backend, "needs a non-empty name"
+    )
     t0 = backend.now()
     advance()
     _require(backend.now() >= t0, backend, "clock went backwards")
@@ -79,7 +87,11 @@ def check_backend(backend: Backend, advance: Callable[[], None] | None = None, *
         w = backend.read()
         _require(isinstance(w, Wrench), backend, "read() must return a Wrench")
         _check_time(backend, w.t)
-        _require(w.force.shape == (3,) and w.torque.shape == (3,), backend, "force and torque must have 3 values each")
+        _require(
+            w.force.shape == (3,) and w.torque.shape == (3,),
+            backend,
+            "force and torque must have 3 values each",
+        )
         _require(np.all(np.isfinite(w.vector)), backend, "wrench must be finite")
         bias = w.vector.copy()
         backend.set_bias(bias + backend.bias)
@@ -96,16 +108,24 @@ def check_backend(backend: Backend, advance: Callable[[], None] | None = None, *
         _require(isinstance(s, MasterSample), backend, "read() must return a MasterSample")
         _check_time(backend, s.t)
         T = s.T_tracker_master
-        _require(T.shape == (4, 4) and np.allclose(T[3], [0, 0, 0, 1]), backend, "pose must be a 4×4 transform")
+        _require(
+            T.shape == (4, 4) and np.allclose(T[3], [0, 0, 0, 1]),
+            backend,
+            "pose must be a 4×4 transform",
+        )
     elif isinstance(backend, Pedals):
         s = backend.read()
         _require(isinstance(s, PedalState), backend, "read() must return a PedalState")
         _check_time(backend, s.t)
-        _require(all(isinstance(p, Pedal) for p in s.held), backend, "held pedals must be Pedal members")
+        _require(
+            all(isinstance(p, Pedal) for p in s.held), backend, "held pedals must be Pedal members"
+        )
     elif isinstance(backend, Camera):
         f = backend.read()
         _require(isinstance(f, CameraFrame), backend, "read() must return a CameraFrame")
-        _require(f.rgb.shape == (backend.height, backend.width, 3), backend, f"frame shape {f.rgb.shape}")
+        _require(
+            f.rgb.shape == (backend.height, backend.width, 3), backend, f"frame shape {f.rgb.shape}"
+        )
     else:
         raise ContractViolation(f"{type(backend).__name__}: unknown backend role")
 
@@ -119,7 +139,9 @@ def check_backend(backend: Backend, advance: Callable[[], None] | None = None, *
         except BackendClosed:
             pass
         else:
-            raise ContractViolation(f"{backend.name}: read() after close() did not raise BackendClosed")
+            raise ContractViolation(
+                f"{backend.name}: read() after close() did not raise BackendClosed"
+            )
 
 
 def _check_actuators(b: JointActuators, advance: Callable[[], None]) -> None:
@@ -131,7 +153,11 @@ def _check_actuators(b: JointActuators, advance: Callable[[], None]) -> None:
     _check_time(b, s.t)
     for field in ("position", "velocity", "effort"):
         arr = getattr(s, field)
-        _require(isinstance(arr, np.ndarray) and arr.shape == (b.dof,), b, f"{field} must have shape ({b.dof},)")
+        _require(
+            isinstance(arr, np.ndarray) and arr.shape == (b.dof,),
+            b,
+            f"{field} must have shape ({b.dof},)",
+        )
     _require(np.all(np.isfinite(s.position)), b, "measured positions must be finite")
     if isinstance(b, Arm):
         _require(isinstance(s, ArmState), b, "an Arm must return ArmState")
@@ -168,4 +194,6 @@ def _check_actuators(b: JointActuators, advance: Callable[[], None]) -> None:
             except NotWithinLimits:
                 pass
             else:
-                raise ContractViolation(f"{b.name}: a step of {step:g} rad in one period was accepted")
+                raise ContractViolation(
+                    f"{b.name}: a step of {step:g} rad in one period was accepted"
+                )

@@ -53,7 +53,9 @@ class StaleData(BackendError):
 
     def __init__(self, device: str, age: float, max_age: float) -> None:
         self.device, self.age, self.max_age = device, age, max_age
-        super().__init__(f"{device}: newest data is {age * 1e3:.1f} ms old (limit {max_age * 1e3:.1f} ms)")
+        super().__init__(
+            f"{device}: newest data is {age * 1e3:.1f} ms old (limit {max_age * 1e3:.1f} ms)"
+        )
 
 
 class DeviceFault(BackendError):
@@ -268,7 +270,9 @@ class JointActuators(Backend):
         """Validate a position command (shape, finite, limits, speed) and return it as floats."""
         q = np.asarray(position, dtype=float)
         if q.shape != (self.dof,):
-            raise InvalidInput(f"{self.name}: expected {self.dof} positions {self.joint_names}, got shape {q.shape}")
+            raise InvalidInput(
+                f"{self.name}: expected {self.dof} positions {self.joint_names}, got shape {q.shape}"
+            )
         if not np.all(np.isfinite(q)):
             raise InvalidInput(f"{self.name}: command must be finite, got {q.tolist()}")
         tol = 1e-9
@@ -283,8 +287,10 @@ class JointActuators(Backend):
             if over.size:
                 i = int(over[0])
                 raise NotWithinLimits(
-                    f"{self.joint_names[i]} velocity", float(speed[i]),
-                    -float(self.velocity_limit[i]), float(self.velocity_limit[i]),
+                    f"{self.joint_names[i]} velocity",
+                    float(speed[i]),
+                    -float(self.velocity_limit[i]),
+                    float(self.velocity_limit[i]),
                 )
         return q
 
@@ -352,7 +358,9 @@ class ForceSensor(Backend):
 
     role = "force_sensor"
 
-    def __init__(self, name: str, *, max_age: float = math.inf, bias: np.ndarray | None = None) -> None:
+    def __init__(
+        self, name: str, *, max_age: float = math.inf, bias: np.ndarray | None = None
+    ) -> None:
         super().__init__(name, max_age=max_age)
         self.bias = np.zeros(6) if bias is None else np.asarray(bias, dtype=float).reshape(6)
 

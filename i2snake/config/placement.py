@@ -34,7 +34,9 @@ class Rcm:
         if np.linalg.norm(n) < 1e-9:
             return [("normal", "expected a non-zero direction")]
         u = np.asarray(self.up, dtype=float)
-        if np.linalg.norm(np.cross(n, u)) < 1e-6 * np.linalg.norm(n) * max(np.linalg.norm(u), 1e-12):
+        if np.linalg.norm(np.cross(n, u)) < 1e-6 * np.linalg.norm(n) * max(
+            np.linalg.norm(u), 1e-12
+        ):
             return [("up", "expected a direction not parallel to normal")]
         return []
 
@@ -91,5 +93,3 @@ def load_placement(scene: str | Path = "ent") -> Placement:
     if not isinstance(data, dict) or "placement" not in data:
         raise ConfigError(str(path), "placement", "missing section")
     return from_dict(Placement, data["placement"], source=str(path), key="placement")
-
-

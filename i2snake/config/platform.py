@@ -119,7 +119,10 @@ class Snake:
         n = self.rolling_joints
         if n != 4 * len(SECTION_NAMES):
             out.append(
-                ("vertebrae", f"expected 13 vertebrae (12 rolling joints, 4 per section), got {self.vertebrae}")
+                (
+                    "vertebrae",
+                    f"expected 13 vertebrae (12 rolling joints, 4 per section), got {self.vertebrae}",
+                )
             )
         if self.vertebra_pitch <= 2 * self.rolling_radius:
             out.append(
@@ -144,8 +147,27 @@ class Snake:
         r_out = self.outer_diameter / 2
         for i, c in enumerate(self.channels):
             if c.radius + c.diameter / 2 > r_out:
-                out.append((f"channels[{i}].radius", f"expected the channel inside the {self.outer_diameter:g} m body"))
+                out.append(
+                    (
+                        f"channels[{i}].radius",
+                        f"expected the channel inside the {self.outer_diameter:g} m body",
+                    )
+                )
         t = self.tendons
+        # the holes of a tendon at lever arm ρ meet (the vertebra faces collide there) when
+        # the chord 2[r − (r−e)cos(θ/2) − ρ sin(θ/2)] reaches 0: keep it open at the limit
+        half = max(abs(lo), abs(hi)) / 4.0  # θ/2 of a rolling joint at the section limit
+        rho = max(t.actuation_radius, t.coupling_radius)
+        r = self.rolling_radius
+        chord = 2 * (r - (r - t.hole_depth) * math.cos(half) - rho * math.sin(half))
+        if chord <= 0:
+            out.append(
+                (
+                    "tendons.hole_depth",
+                    f"expected a hole depth that keeps the vertebra faces apart up to the section "
+                    f"limit (the chord at the limit is {chord * 1e3:.3f} mm)",
+                )
+            )
         for k in ("actuation_radius", "coupling_radius"):
             if getattr(t, k) >= r_out:
                 out.append((f"tendons.{k}", f"expected a radius < outer radius {r_out:g} m"))
@@ -174,7 +196,12 @@ class Instrument:
             if lo >= hi:
                 out.append((name, f"expected lower < upper, got lower={lo:g} upper={hi:g} rad"))
         if self.deployed_length > self.max_deployed_length:
-            out.append(("deployed_length", f"expected <= max_deployed_length ({self.max_deployed_length:g} m)"))
+            out.append(
+                (
+                    "deployed_length",
+                    f"expected <= max_deployed_length ({self.max_deployed_length:g} m)",
+                )
+            )
         return out
 
 
@@ -198,10 +225,17 @@ class Arm:
         out = []
         for name in ("joint_limits", "velocity_limits", "torque_limits"):
             if len(getattr(self, name)) != 7:
-                out.append((name, f"expected 7 values (one per joint), got {len(getattr(self, name))}"))
+                out.append(
+                    (name, f"expected 7 values (one per joint), got {len(getattr(self, name))}")
+                )
         for i, (lo, hi) in enumerate(self.joint_limits):
             if lo >= hi:
-                out.append((f"joint_limits[{i}]", f"expected lower < upper, got lower={lo:g} upper={hi:g} rad"))
+                out.append(
+                    (
+                        f"joint_limits[{i}]",
+                        f"expected lower < upper, got lower={lo:g} upper={hi:g} rad",
+                    )
+                )
         if self.urdf and not Path(self.urdf).is_file():
             out.append(("urdf", f"file not found: {self.urdf}"))
         return out
@@ -212,9 +246,13 @@ class Mount:
     """The chain flange → force/torque sensor → handle → snake base."""
 
     ft_sensor: Pose = field(default_factory=Pose)
-    ft_sensor_size: tuple[float, float] = param((0.040, 0.0122), unit="m", gt=0.0, doc="diameter, thickness")
+    ft_sensor_size: tuple[float, float] = param(
+        (0.040, 0.0122), unit="m", gt=0.0, doc="diameter, thickness"
+    )
     handle: Pose = field(default_factory=Pose)
-    handle_size: tuple[float, float] = param((0.035, 0.12), unit="m", gt=0.0, doc="diameter, length")
+    handle_size: tuple[float, float] = param(
+        (0.035, 0.12), unit="m", gt=0.0, doc="diameter, length"
+    )
     snake_base: Pose = field(default_factory=Pose)
 
 
@@ -237,13 +275,17 @@ def load_platform(path: str | Path | None = None) -> Platform:
     """
     path = Path(path) if path is not None else default_platform_config()
     cfg = load_file(_PlatformFile, path)
-    return Platform(snake=cfg.snake, instrument=cfg.instrument, arm=cfg.arm, mount=cfg.mount, source=str(path))
+    return Platform(
+        snake=cfg.snake, instrument=cfg.instrument, arm=cfg.arm, mount=cfg.mount, source=str(path)
+    )
 
 
 def platform_from_dict(data: dict, source: str = "<dict>") -> Platform:
     """Build a platform from a mapping shaped like the YAML file."""
     cfg = from_dict(_PlatformFile, data, source=source)
-    return Platform(snake=cfg.snake, instrument=cfg.instrument, arm=cfg.arm, mount=cfg.mount, source=source)
+    return Platform(
+        snake=cfg.snake, instrument=cfg.instrument, arm=cfg.arm, mount=cfg.mount, source=source
+    )
 
 
 @dataclass(frozen=True, kw_only=True)

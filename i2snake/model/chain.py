@@ -71,14 +71,15 @@ class Link:
     def xml(self) -> str:
         """The ``<link>`` element."""
         out = [f'  <link name="{self.name}">']
-        if self.mass > 0:
-            ixx, iyy, izz = self.inertia
-            out.append(
-                f'    <inertial><origin xyz="{_v(self.com)}" rpy="0 0 0"/>'
-                f'<mass value="{_f(self.mass)}"/>'
-                f'<inertia ixx="{_f(ixx)}" ixy="0" ixz="0" iyy="{_f(iyy)}" iyz="0" izz="{_f(izz)}"/>'
-                "</inertial>"
-            )
+        # a link without <inertial> weighs 1 kg in PyBullet: frame-only links get 1 mg
+        mass = self.mass if self.mass > 0 else 1e-6
+        ixx, iyy, izz = self.inertia if self.mass > 0 else (1e-12, 1e-12, 1e-12)
+        out.append(
+            f'    <inertial><origin xyz="{_v(self.com)}" rpy="0 0 0"/>'
+            f'<mass value="{_f(mass)}"/>'
+            f'<inertia ixx="{_f(ixx)}" ixy="0" ixz="0" iyy="{_f(iyy)}" iyz="0" izz="{_f(izz)}"/>'
+            "</inertial>"
+        )
         for i, s in enumerate(self.visuals):
             r, g, b, a = s.rgba
             out.append(

@@ -43,22 +43,54 @@ def mount_chain(arm: Arm, mount: Mount) -> tuple[list[Link], list[Joint]]:
     links = [
         Link("flange"),
         Link(
-            "ft_sensor", mass=m_ft, com=(0, 0, -t_ft / 2), inertia=cylinder_inertia(m_ft, d_ft / 2, t_ft),
-            visuals=(Shape("cylinder", (d_ft / 2, t_ft), xyz=(0, 0, -t_ft / 2), rgba=(0.75, 0.75, 0.78, 1)),),
+            "ft_sensor",
+            mass=m_ft,
+            com=(0, 0, -t_ft / 2),
+            inertia=cylinder_inertia(m_ft, d_ft / 2, t_ft),
+            visuals=(
+                Shape(
+                    "cylinder", (d_ft / 2, t_ft), xyz=(0, 0, -t_ft / 2), rgba=(0.75, 0.75, 0.78, 1)
+                ),
+            ),
             collisions=(Shape("cylinder", (d_ft / 2, t_ft), xyz=(0, 0, -t_ft / 2)),),
         ),
         Link(
-            "handle", mass=m_h, inertia=cylinder_inertia(m_h, d_h / 2, l_h),
+            "handle",
+            mass=m_h,
+            inertia=cylinder_inertia(m_h, d_h / 2, l_h),
             visuals=(Shape("cylinder", (d_h / 2, l_h), rgba=(0.15, 0.35, 0.75, 1)),),
             collisions=(Shape("cylinder", (d_h / 2, l_h)),),
         ),
         Link("snake_mount"),
     ]
     joints = [
-        Joint("flange_joint", "fixed", ARM_TIP_LINK, "flange", xyz=arm.flange.xyz, rpy=arm.flange.rpy),
-        Joint("ft_sensor_joint", "fixed", "flange", "ft_sensor", xyz=mount.ft_sensor.xyz, rpy=mount.ft_sensor.rpy),
-        Joint("handle_joint", "fixed", "ft_sensor", "handle", xyz=mount.handle.xyz, rpy=mount.handle.rpy),
-        Joint("snake_mount_joint", "fixed", "handle", "snake_mount", xyz=mount.snake_base.xyz, rpy=mount.snake_base.rpy),
+        Joint(
+            "flange_joint", "fixed", ARM_TIP_LINK, "flange", xyz=arm.flange.xyz, rpy=arm.flange.rpy
+        ),
+        Joint(
+            "ft_sensor_joint",
+            "fixed",
+            "flange",
+            "ft_sensor",
+            xyz=mount.ft_sensor.xyz,
+            rpy=mount.ft_sensor.rpy,
+        ),
+        Joint(
+            "handle_joint",
+            "fixed",
+            "ft_sensor",
+            "handle",
+            xyz=mount.handle.xyz,
+            rpy=mount.handle.rpy,
+        ),
+        Joint(
+            "snake_mount_joint",
+            "fixed",
+            "handle",
+            "snake_mount",
+            xyz=mount.snake_base.xyz,
+            rpy=mount.snake_base.rpy,
+        ),
     ]
     return links, joints
 
@@ -69,7 +101,7 @@ def arm_urdf_body(arm: Arm) -> str:
     text = arm.urdf_path.read_text(encoding="utf-8")
     for i, name in enumerate(ARM_JOINTS):
         lo, hi = arm.joint_limits[i]
-        pat = re.compile(r'(<joint name="%s".*?<limit )[^/]*(/>)' % re.escape(name), re.S)
+        pat = re.compile(r'(<joint name="' + re.escape(name) + r'".*?<limit )[^/]*(/>)', re.S)
         text, n = pat.subn(
             lambda m, i=i, lo=lo, hi=hi: (
                 f'{m.group(1)}effort="{arm.torque_limits[i]!r}" lower="{lo!r}" upper="{hi!r}" '
@@ -114,7 +146,9 @@ class ArmModel:
         self._fid = {f.name: i for i, f in enumerate(self.model.frames)}
         alias = {"snake_base": "snake_mount"}
         self.frame_ids = {n: self._fid[alias.get(n, n)] for n in MOUNT_FRAMES}
-        self.frame_ids.update({f"lbr_iiwa_link_{i}": self._fid[f"lbr_iiwa_link_{i}"] for i in range(8)})
+        self.frame_ids.update(
+            {f"lbr_iiwa_link_{i}": self._fid[f"lbr_iiwa_link_{i}"] for i in range(8)}
+        )
 
     @property
     def joint_names(self) -> tuple[str, ...]:
@@ -145,12 +179,16 @@ class ArmModel:
         pin.framesForwardKinematics(self.model, self.data, self.check_q(q))
         return self.data.oMf[fid].homogeneous.copy()
 
-    def jacobian(self, q: np.ndarray, frame: str = "snake_base", reference: str = "world") -> np.ndarray:
+    def jacobian(
+        self, q: np.ndarray, frame: str = "snake_base", reference: str = "world"
+    ) -> np.ndarray:
         """Geometric Jacobian 6×7 of ``frame``; ``reference`` is ``"world"`` or ``"local"``."""
         ref = {"world": pin.LOCAL_WORLD_ALIGNED, "local": pin.LOCAL}.get(reference)
         if ref is None:
             raise NameNotFound("reference", reference, ("world", "local"))
-        return pin.computeFrameJacobian(self.model, self.data, self.check_q(q), self.frame_id(frame), ref)
+        return pin.computeFrameJacobian(
+            self.model, self.data, self.check_q(q), self.frame_id(frame), ref
+        )
 
     def elbow_position(self, q: np.ndarray) -> np.ndarray:
         """Position of the 'elbow' (the base of joint 5, as in Fig. 8d of the paper) [m]."""
@@ -199,7 +237,9 @@ class PlatformModel:
         pin.framesForwardKinematics(self.model, self.data, self.C @ q)
         return self.data.oMf[self.frame_id(frame)].homogeneous.copy()
 
-    def jacobian(self, q: np.ndarray, frame: str = "snake_tip", reference: str = "world") -> np.ndarray:
+    def jacobian(
+        self, q: np.ndarray, frame: str = "snake_tip", reference: str = "world"
+    ) -> np.ndarray:
         """Geometric Jacobian 6×14 of ``frame`` w.r.t. the 14 actuated coordinates."""
         ref = {"world": pin.LOCAL_WORLD_ALIGNED, "local": pin.LOCAL}[reference]
         q = np.asarray(q, dtype=float)

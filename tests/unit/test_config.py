@@ -1,0 +1,105 @@
+"""The platform YAML: the paper's numbers by default, and one-line errors for bad files."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+import yaml
+
+from i2snake.config.platform import load_platform
+from i2snake.errors import ConfigError
+from i2snake.resources import default_platform_config
+
+
+def test_defaults_hold_the_papers_numbers(platform):
+    s = platform.snake
+    assert s.vertebrae == 13 and s.rolling_joints == 12
+    assert s.outer_diameter == pytest.approx(0.016)
+    assert s.straight_length == pytest.approx(0.366, abs=1e-3)
+    assert len(s.channels) == 4 and all(c.diameter == pytest.approx(0.004) for c in s.channels)
+    assert (s.camera.width, s.camera.height) == (640, 480)
+    assert platform.instrument.count == 2 and platform.instrument.hinges == 5
+    assert platform.instrument.diameter == pytest.approx(0.0038)
+    deg = [math.degrees(hi) for _, hi in platform.arm.joint_limits]
+    assert deg == pytest.approx([170, 120, 170, 120, 170, 120, 175])
+    vel = [math.degrees(v) for v in platform.arm.velocity_limits]
+    assert vel == pytest.approx([85, 85, 100, 75, 130, 135, 135])
+    # the sections together must be able to bend >= 180 degrees in one plane
+    assert 3 * s.section_limits[1] >= math.pi
+
+
+def _write(tmp_path: Path, mutate) -> Path:
+    data = yaml.safe_load(default_platform_config().read_text())
+    mutate(data)
+    p = tmp_path / "platform.yaml"
+    p.write_text(yaml.safe_dump(data))
+    return p
+
+
+@pytest.mark.parametrize(
+    ("mutate", "key", "words"),
+    [
+        (lambda d: d["snake"].update(colour="red"), "snake.colour", "unknown key"),
+        (
+            lambda d: d["snake"].update(rolling_radius="five"),
+            "snake.rolling_radius",
+            "expected a number",
+        ),
+        (lambda d: d["snake"].update(vertebra_pitch=-0.028), "snake.vertebra_pitch", "> 0"),
+        (
+            lambda d: d["snake"].update(section_limits=[1.2, 0.5]),
+            "snake.section_limits",
+            "lower < upper",
+        ),
+        (
+            lambda d: d["arm"]["joint_limits"].__setitem__(2, [1.0, -1.0]),
+            "arm.joint_limits[2]",
+            "lower < upper",
+        ),
+        (
+            lambda d: d["snake"]["tendons"].update(capstan_radius=0),
+            "snake.tendons.capstan_radius",
+            "> 0",
+        ),
+        (
+            lambda d: d["instrument"].pop("hinge_spacing"),
+            "instrument.hinge_spacing",
+            "missing required key",
+        ),
+        (
+            lambda d: d["snake"]["channels"][1].update(use="laser"),
+            "snake.channels[1].use",
+            "one of",
+        ),
+        (lambda d: d["snake"].update(vertebrae=True), "snake.vertebrae", "expected an integer"),
+        (lambda d: d["arm"].update(velocity_limits=[1.0] * 6), "arm.velocity_limits", "7 values"),
+    ],
+)
+def test_bad_values_give_one_line_errors_naming_file_and_key(tmp_path, mutate, key, words):
+    path = _write(tmp_path, mutate)
+    with pytest.raises(ConfigError) as err:
+        load_platform(path)
+    msg = str(err.value)
+    assert "\n" not in msg
+    assert msg.startswith(f"{path}: {key}: "), msg
+    assert words in msg
+
+
+def test_malformed_yaml_names_the_line(tmp_path):
+    p = tmp_path / "bad.yaml"
+    p.write_text("snake:\n  vertebrae: [13\n")
+    with pytest.raises(ConfigError) as err:
+        load_platform(p)
+    assert str(err.value).startswith(f"{p}: invalid YAML at line")
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(ConfigError, match="file not found"):
+        load_platform(tmp_path / "nope.yaml")
+
+
+def test_a_valid_edit_is_taken(tmp_path):
+    path = _write(tmp_path, lambda d: d["snake"].update(tip_length=0.030))
+    assert load_platform(path).snake.straight_length == pytest.approx(0.374)
