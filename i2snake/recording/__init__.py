@@ -1,0 +1,1 @@
+"""Recordings of runs: MCAP files with JSON-schema channels, readable in Foxglove."""

@@ -1,0 +1,206 @@
+"""MCAP recording and reading.
+
+Every channel carries JSON messages with a JSON Schema, so Foxglove opens the files as they
+are.  The writer finishes its chunk and flushes the file at least once per second of log time
+(``flush_period``), so a process that is killed loses at most the last second.  The reader
+reads a file that was cut off (no summary, a torn last record) and says how far it got.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, BinaryIO
+
+import numpy as np
+
+from i2snake.errors import I2SnakeError
+
+log = logging.getLogger(__name__)
+
+
+class RecordingError(I2SnakeError):
+    """A recording cannot be written or read."""
+
+
+def _plain(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _plain(obj.tolist())
+    if isinstance(obj, np.bool_ | bool):
+        return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.floating | float):
+        f = float(obj)
+        return f if math.isfinite(f) else None
+    return obj
+
+
+def _schema_of(sample: Any) -> dict:
+    """A JSON Schema describing ``sample``'s shape (objects, arrays, numbers, strings)."""
+    if isinstance(sample, dict):
+        return {"type": "object", "properties": {k: _schema_of(v) for k, v in sample.items()}}
+    if isinstance(sample, list):
+        return {"type": "array", "items": _schema_of(sample[0]) if sample else {}}
+    if isinstance(sample, bool):
+        return {"type": "boolean"}
+    if isinstance(sample, int | float) or sample is None:
+        return {"type": ["number", "null"]}
+    return {"type": "string"}
+
+
+class Recorder:
+    """Write topics to an MCAP file.
+
+    Args:
+        path: Output file.
+        flush_period: Longest stretch of log time between two flushes to disk [s].
+        metadata: Written once as MCAP metadata (``config``) — the resolved configuration.
+    """
+
+    def __init__(
+        self, path: str | Path, flush_period: float = 1.0, metadata: dict | None = None
+    ) -> None:
+        from mcap.writer import CompressionType, Writer
+
+        self.path = Path(path)
+        try:
+            self._file: BinaryIO = self.path.open("wb")
+        except OSError as exc:
+            raise RecordingError(f"{path}: cannot write ({exc.strerror})") from None
+        self._writer = Writer(self._file, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library="i2snake")
+        self._channels: dict[str, int] = {}
+        self._flush_period = flush_period
+        self._last_flush = -math.inf
+        self.messages = 0
+        self._closed = False
+        if metadata:
+            self._writer.add_metadata(
+                "config", {k: json.dumps(_plain(v)) for k, v in metadata.items()}
+            )
+
+    def write(self, topic: str, t: float, message: dict) -> None:
+        """Write one message on ``topic`` at log time ``t`` [s]."""
+        if self._closed:
+            raise RecordingError(f"{self.path}: recorder is closed")
+        msg = _plain(message)
+        cid = self._channels.get(topic)
+        if cid is None:
+            sid = self._writer.register_schema(
+                name=topic.strip("/").replace("/", "_") or "root",
+                encoding="jsonschema",
+                data=json.dumps(_schema_of(msg)).encode(),
+            )
+            cid = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+            self._channels[topic] = cid
+        ns = round(t * 1e9)
+        self._writer.add_message(
+            channel_id=cid, log_time=ns, publish_time=ns, data=json.dumps(msg).encode()
+        )
+        self.messages += 1
+        if t - self._last_flush >= self._flush_period:
+            self._writer.flush()
+            self._last_flush = t
+
+    def close(self) -> None:
+        """Finish the file (summary and footer). Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._writer.finish()
+        finally:
+            self._file.close()
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+@dataclass(frozen=True)
+class Message:
+    """One message read back: topic, log time [s] and the decoded JSON."""
+
+    topic: str
+    t: float
+    data: dict
+
+
+@dataclass
+class Recording:
+    """All messages of a file, with what the reader could tell about its integrity."""
+
+    messages: list[Message]
+    metadata: dict[str, Any]
+    truncated: bool
+    path: str
+
+    def topic(self, name: str) -> list[Message]:
+        """The messages of one topic, in time order."""
+        return [m for m in self.messages if m.topic == name]
+
+    @property
+    def topics(self) -> list[str]:
+        """The topics present."""
+        return sorted({m.topic for m in self.messages})
+
+
+def read_recording(path: str | Path) -> Recording:
+    """Read every message of an MCAP file, tolerating a cut-off end.
+
+    Raises:
+        RecordingError: if the file is missing or is not MCAP at all.
+    """
+    from mcap.records import Channel, Metadata
+    from mcap.records import Message as McapMessage
+    from mcap.stream_reader import StreamReader
+
+    path = Path(path)
+    try:
+        f = path.open("rb")
+    except FileNotFoundError:
+        raise RecordingError(f"{path}: file not found") from None
+    channels: dict[int, str] = {}
+    out: list[Message] = []
+    meta: dict[str, Any] = {}
+    truncated = False
+    with f:
+        head = f.read(8)
+        if head != b"\x89MCAP0\r\n":
+            raise RecordingError(f"{path}: not an MCAP file")
+        f.seek(0)
+        try:
+            for rec in _records(StreamReader(f)):
+                if isinstance(rec, Channel):
+                    channels[rec.id] = rec.topic
+                elif isinstance(rec, McapMessage):
+                    out.append(
+                        Message(
+                            channels.get(rec.channel_id, "?"),
+                            rec.log_time * 1e-9,
+                            json.loads(rec.data),
+                        )
+                    )
+                elif isinstance(rec, Metadata) and rec.name == "config":
+                    meta = {k: json.loads(v) for k, v in rec.metadata.items()}
+        except Exception as exc:  # a torn or corrupt file must never crash the reader
+            truncated = True
+            log.warning("%s: recording ends early (%s); read %d messages", path, exc, len(out))
+    if not out and truncated:
+        raise RecordingError(f"{path}: truncated before its first message")
+    return Recording(out, meta, truncated, str(path))
+
+
+def _records(reader: Any) -> Iterator[Any]:
+    yield from reader.records

@@ -1,0 +1,1 @@
+"""The multi-rate runtime that wires backends to the pure core."""

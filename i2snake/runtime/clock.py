@@ -1,0 +1,106 @@
+"""Clocks for the runtime: simulated time that steps deterministically, and wall time that
+keeps deadlines and counts the misses.
+
+The loop is always *read → update → send → wait for the next tick*; only ``wait_next`` knows
+whether time is simulated or real, so the control code cannot tell them apart.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from i2snake.errors import InvalidInput
+
+
+@dataclass
+class Rate:
+    """A task that runs every ``period`` [s] of the base tick (e.g. the master at 100 Hz).
+
+    Attributes:
+        name: Task name, for reports.
+        period: Its period [s]; a whole multiple of the clock's tick.
+        runs: How many times it has run.
+    """
+
+    name: str
+    period: float
+    runs: int = 0
+
+    def hz(self) -> float:
+        """Nominal rate [Hz]."""
+        return 1.0 / self.period
+
+
+class SimClock:
+    """Simulated time: ``wait_next`` advances by one tick and calls ``step`` (the simulator).
+
+    Args:
+        tick: Base period [s] (the physics step, 1 ms).
+        step: Called once per tick to advance the world (e.g. ``World.step``).
+    """
+
+    realtime = False
+
+    def __init__(self, tick: float, step: Callable[[], None] | None = None) -> None:
+        if not tick > 0:
+            raise InvalidInput(f"tick must be > 0, got {tick}")
+        self.tick = float(tick)
+        self.ticks = 0
+        self._step = step or (lambda: None)
+        self.deadline_misses = 0
+
+    def now(self) -> float:
+        """Simulated time [s] (an integer number of ticks: exact, no drift)."""
+        return self.ticks * self.tick
+
+    def wait_next(self) -> None:
+        """Advance the world by one tick."""
+        self._step()
+        self.ticks += 1
+
+
+@dataclass
+class WallClock:
+    """Wall time on ``time.monotonic``: ``wait_next`` sleeps until the next deadline.
+
+    A tick whose work ran past its deadline counts as a miss; the clock then re-synchronises
+    (it does not try to catch up with a burst of short ticks).
+    """
+
+    tick: float
+    realtime: bool = True
+    ticks: int = 0
+    deadline_misses: int = 0
+    worst_overrun: float = 0.0
+    _t0: float = field(default_factory=time.monotonic)
+    _next: float = math.nan
+
+    def __post_init__(self) -> None:
+        if not self.tick > 0:
+            raise InvalidInput(f"tick must be > 0, got {self.tick}")
+        self._next = self._t0 + self.tick
+
+    def now(self) -> float:
+        """Seconds since the clock started."""
+        return time.monotonic() - self._t0
+
+    def wait_next(self) -> None:
+        """Sleep until the next tick's deadline (or count a miss)."""
+        now = time.monotonic()
+        if now > self._next:
+            self.deadline_misses += 1
+            self.worst_overrun = max(self.worst_overrun, now - self._next)
+            self._next = now + self.tick
+        else:
+            time.sleep(self._next - now)
+            self._next += self.tick
+        self.ticks += 1
+
+
+def divides(period: float, tick: float) -> bool:
+    """True if ``period`` is a whole number of ``tick`` (within 1e-9 relative)."""
+    n = round(period / tick)
+    return n >= 1 and abs(n * tick - period) <= 1e-9 * period

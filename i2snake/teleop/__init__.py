@@ -1,0 +1,1 @@
+"""Teleoperation: the pedal modes, the master mapping and the scripted inputs (pure)."""

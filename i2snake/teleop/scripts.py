@@ -1,0 +1,187 @@
+"""Scripted inputs for headless runs: master replay CSV and handle-wrench CSV.
+
+Master CSV, header ``t,x,y,z,qx,qy,qz,qw,grip,pedal``:
+
+* ``t`` [s], increasing; ``x,y,z`` master position in the tracker frame [m];
+* ``qx,qy,qz,qw`` orientation (unit quaternion; normalised if within 1e-3 of unit length);
+* ``grip`` [rad]; ``pedal`` one of ``none``, ``global``, ``teleop``, ``nullspace``.
+
+Wrench CSV, header ``t,fx,fy,fz,tx,ty,tz``: the wrench applied at the handle, in the F/T
+sensor frame [N], [N·m].
+
+Between rows, positions, grip and wrenches are interpolated linearly and orientations by
+slerp; the pedal holds its last value.  Before the first row the first row holds, after the
+last row the last.  A malformed file gets one line naming the file, the line and the column.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from i2snake.backends.base import Pedal
+from i2snake.errors import I2SnakeError
+
+MASTER_COLUMNS = ("t", "x", "y", "z", "qx", "qy", "qz", "qw", "grip", "pedal")
+WRENCH_COLUMNS = ("t", "fx", "fy", "fz", "tx", "ty", "tz")
+PEDAL_NAMES = ("none", "global", "teleop", "nullspace")
+
+
+class ScriptError(I2SnakeError):
+    """A script file is malformed (the message names the file, line and column)."""
+
+
+def _read_rows(path: Path, columns: tuple[str, ...]) -> list[tuple[int, dict[str, str]]]:
+    try:
+        f = path.open(newline="", encoding="utf-8")
+    except FileNotFoundError:
+        raise ScriptError(f"{path}: file not found") from None
+    except OSError as exc:
+        raise ScriptError(f"{path}: cannot be read ({exc.strerror})") from None
+    with f:
+        reader = csv.reader(f)
+        try:
+            header = next(reader)
+        except StopIteration:
+            raise ScriptError(f"{path}: empty file (expected header {','.join(columns)})") from None
+        header = [h.strip() for h in header]
+        if tuple(header) != columns:
+            raise ScriptError(
+                f"{path}: line 1: expected header {','.join(columns)}, got {','.join(header)}"
+            )
+        rows = []
+        for i, raw in enumerate(reader, start=2):
+            if not raw or all(not c.strip() for c in raw):
+                continue
+            if len(raw) != len(columns):
+                raise ScriptError(
+                    f"{path}: line {i}: expected {len(columns)} values, got {len(raw)}"
+                )
+            rows.append((i, dict(zip(columns, (c.strip() for c in raw), strict=True))))
+    if not rows:
+        raise ScriptError(f"{path}: no data rows")
+    return rows
+
+
+def _number(path: Path, line: int, col: str, text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise ScriptError(
+            f"{path}: line {line}: column {col!r}: expected a number, got {text!r}"
+        ) from None
+    if not math.isfinite(v):
+        raise ScriptError(
+            f"{path}: line {line}: column {col!r}: expected a finite number, got {text!r}"
+        )
+    return v
+
+
+def _times(path: Path, rows, t: np.ndarray) -> None:
+    bad = np.flatnonzero(np.diff(t) <= 0)
+    if bad.size:
+        line = rows[bad[0] + 1][0]
+        raise ScriptError(f"{path}: line {line}: column 't': times must increase")
+
+
+@dataclass(frozen=True)
+class MasterScript:
+    """A recorded or scripted master trajectory (see the module docstring)."""
+
+    t: np.ndarray
+    position: np.ndarray  # (n, 3) [m]
+    quat_xyzw: np.ndarray  # (n, 4)
+    grip: np.ndarray  # (n,) [rad]
+    pedal: tuple[str, ...]
+    source: str = ""
+
+    @classmethod
+    def load(cls, path: str | Path) -> MasterScript:
+        """Read and validate a master CSV."""
+        path = Path(path)
+        rows = _read_rows(path, MASTER_COLUMNS)
+        num = np.array(
+            [[_number(path, ln, c, r[c]) for c in MASTER_COLUMNS[:-1]] for ln, r in rows]
+        )
+        pedals = []
+        for ln, r in rows:
+            if r["pedal"] not in PEDAL_NAMES:
+                raise ScriptError(
+                    f"{path}: line {ln}: column 'pedal': expected one of {', '.join(PEDAL_NAMES)}, got {r['pedal']!r}"
+                )
+            pedals.append(r["pedal"])
+        q = num[:, 4:8]
+        norms = np.linalg.norm(q, axis=1)
+        bad = np.flatnonzero(np.abs(norms - 1) > 1e-3)
+        if bad.size:
+            raise ScriptError(
+                f"{path}: line {rows[bad[0]][0]}: columns qx..qw: expected a unit quaternion, "
+                f"got norm {norms[bad[0]]:.4g}"
+            )
+        _times(path, rows, num[:, 0])
+        return cls(num[:, 0], num[:, 1:4], q / norms[:, None], num[:, 8], tuple(pedals), str(path))
+
+    @property
+    def duration(self) -> float:
+        """Time of the last row [s]."""
+        return float(self.t[-1])
+
+    def _bracket(self, t: float) -> tuple[int, int, float]:
+        if t <= self.t[0]:
+            return 0, 0, 0.0
+        if t >= self.t[-1]:
+            n = len(self.t) - 1
+            return n, n, 0.0
+        j = int(np.searchsorted(self.t, t, side="right"))
+        i = j - 1
+        return i, j, (t - self.t[i]) / (self.t[j] - self.t[i])
+
+    def pose(self, t: float) -> np.ndarray:
+        """``T_tracker_master`` at time ``t`` [s] (4×4)."""
+        i, j, a = self._bracket(t)
+        T = np.eye(4)
+        T[:3, 3] = (1 - a) * self.position[i] + a * self.position[j]
+        qi = pin.Quaternion(self.quat_xyzw[i][3], *self.quat_xyzw[i][:3])
+        qj = pin.Quaternion(self.quat_xyzw[j][3], *self.quat_xyzw[j][:3])
+        T[:3, :3] = qi.slerp(a, qj).toRotationMatrix()
+        return T
+
+    def grip_at(self, t: float) -> float:
+        """Grip [rad] at time ``t``."""
+        i, j, a = self._bracket(t)
+        return float((1 - a) * self.grip[i] + a * self.grip[j])
+
+    def pedals_at(self, t: float) -> frozenset[Pedal]:
+        """The held pedals at time ``t`` (the last row at or before ``t``)."""
+        if t < self.t[0]:
+            name = self.pedal[0]
+        else:
+            name = self.pedal[int(np.searchsorted(self.t, t, side="right")) - 1]
+        return frozenset() if name == "none" else frozenset({Pedal(name)})
+
+
+@dataclass(frozen=True)
+class WrenchScript:
+    """A scripted handle wrench (see the module docstring)."""
+
+    t: np.ndarray
+    wrench: np.ndarray  # (n, 6): fx fy fz [N], tx ty tz [N·m]
+    source: str = ""
+
+    @classmethod
+    def load(cls, path: str | Path) -> WrenchScript:
+        """Read and validate a wrench CSV."""
+        path = Path(path)
+        rows = _read_rows(path, WRENCH_COLUMNS)
+        num = np.array([[_number(path, ln, c, r[c]) for c in WRENCH_COLUMNS] for ln, r in rows])
+        _times(path, rows, num[:, 0])
+        return cls(num[:, 0], num[:, 1:], str(path))
+
+    def at(self, t: float) -> np.ndarray:
+        """The wrench at time ``t`` [s] (linear interpolation)."""
+        return np.array([np.interp(t, self.t, self.wrench[:, k]) for k in range(6)])

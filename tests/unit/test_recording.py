@@ -1,0 +1,80 @@
+"""MCAP recordings: round trip, a torn file, and a writer killed mid-run."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from i2snake.recording.mcap_log import Recorder, RecordingError, read_recording
+
+
+def test_round_trip_with_metadata(tmp_path):
+    path = tmp_path / "run.mcap"
+    with Recorder(path, metadata={"platform": {"dof": 7}, "version": "0.1.0"}) as rec:
+        for i in range(500):
+            rec.write("/tip", i * 0.001, {"position_m": np.array([i, 0.5, np.nan]), "ok": True})
+        rec.write("/events", 0.25, {"text": "teleop engaged"})
+    r = read_recording(path)
+    assert not r.truncated
+    assert r.metadata == {"platform": {"dof": 7}, "version": "0.1.0"}
+    tip = r.topic("/tip")
+    assert len(tip) == 500 and tip[10].data["position_m"] == [10, 0.5, None]
+    assert tip[10].t == pytest.approx(0.010)
+    assert r.topic("/events")[0].data["text"] == "teleop engaged"
+
+
+def test_a_torn_file_keeps_what_was_flushed(tmp_path):
+    path = tmp_path / "run.mcap"
+    with Recorder(path, flush_period=1.0) as rec:
+        for i in range(3000):  # 3 s of log time at 1 kHz
+            rec.write("/tip", i * 0.001, {"i": i})
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.8)])
+    r = read_recording(cut)
+    assert r.truncated
+    got = [m.data["i"] for m in r.topic("/tip")]
+    assert got == list(range(len(got)))  # what is there is intact and in order
+    assert len(got) >= 2000  # at most the last second of log time is lost
+
+
+def test_writer_killed_mid_run_loses_at_most_a_second(tmp_path):
+    path = tmp_path / "killed.mcap"
+    code = (
+        "import sys, time\n"
+        "from i2snake.recording.mcap_log import Recorder\n"
+        f"rec = Recorder({str(path)!r}, flush_period=1.0)\n"
+        "i = 0\n"
+        "while True:\n"
+        "    rec.write('/tick', i * 0.001, {'i': i})\n"
+        "    i += 1\n"
+        "    if i == 2500:\n"
+        "        print('ready', flush=True)\n"
+        "    if i >= 2500:\n"
+        "        time.sleep(0.0005)\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "ready"
+    time.sleep(0.3)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    proc.stdout.close()
+    r = read_recording(path)
+    got = [m.data["i"] for m in r.topic("/tick")]
+    assert r.truncated and got == list(range(len(got)))
+    assert len(got) >= 2000  # everything up to the last whole second of log time survives
+
+
+def test_not_an_mcap_file(tmp_path):
+    p = tmp_path / "x.mcap"
+    p.write_bytes(b"hello world, not mcap")
+    with pytest.raises(RecordingError, match="not an MCAP file"):
+        read_recording(p)
+    with pytest.raises(RecordingError, match="file not found"):
+        read_recording(tmp_path / "none.mcap")

@@ -1,0 +1,176 @@
+"""Mode machine, clutched master mapping and the script formats (pure; properties with
+hypothesis)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from i2snake.backends.base import Pedal
+from i2snake.errors import InvalidInput
+from i2snake.teleop.mapping import ClutchedMapping
+from i2snake.teleop.modes import Mode, ModeMachine, mode_for
+from i2snake.teleop.scripts import MasterScript, ScriptError, WrenchScript
+
+# -- modes ----------------------------------------------------------------------------------
+
+
+def test_a_mode_is_active_only_while_its_pedal_is_held():
+    mm = ModeMachine()
+    assert mm.update(0.0, []) is None and mm.mode is Mode.NONE
+    ch = mm.update(0.1, [Pedal.TELEOP])
+    assert ch is not None and (ch.previous, ch.current) == (Mode.NONE, Mode.TELEOP)
+    assert mm.update(0.2, [Pedal.TELEOP]) is None
+    ch = mm.update(0.3, [])
+    assert ch.current is Mode.NONE
+    assert mm.seconds[Mode.TELEOP] == pytest.approx(0.2)
+
+
+@given(st.sets(st.sampled_from(list(Pedal))))
+def test_two_pedals_select_nothing(held):
+    expect = {Pedal.GLOBAL: Mode.GLOBAL, Pedal.TELEOP: Mode.TELEOP, Pedal.NULLSPACE: Mode.NULLSPACE}
+    assert mode_for(held) is (expect[next(iter(held))] if len(held) == 1 else Mode.NONE)
+
+
+def test_switching_pedals_passes_through_a_change_every_time():
+    mm = ModeMachine()
+    seq = [[Pedal.GLOBAL], [Pedal.GLOBAL, Pedal.TELEOP], [Pedal.TELEOP], [Pedal.NULLSPACE]]
+    changes = [mm.update(0.1 * i, held) for i, held in enumerate(seq)]
+    assert [c.current for c in changes] == [Mode.GLOBAL, Mode.NONE, Mode.TELEOP, Mode.NULLSPACE]
+
+
+# -- mapping --------------------------------------------------------------------------------
+
+unit = st.floats(-1, 1, allow_nan=False)
+vec3 = st.tuples(unit, unit, unit).map(np.array)
+
+
+def _pose(p, rotvec):
+    T = np.eye(4)
+    T[:3, :3] = pin.exp3(np.asarray(rotvec, dtype=float))
+    T[:3, 3] = p
+    return T
+
+
+CAM = _pose([0.1, -0.2, 0.9], [0.3, -1.2, 0.5])
+TARGET = _pose([0.05, 0.0, 0.8], [2.0, 0.1, -0.4])
+R_MT = pin.exp3(np.array([0.0, 0.0, 1.1]))
+
+
+@settings(max_examples=60, deadline=None)
+@given(dp=vec3, rot0=vec3, scale=st.floats(0.05, 2.0))
+def test_translation_is_scaled_in_the_camera_frame_and_never_turns_the_target(dp, rot0, scale):
+    m = ClutchedMapping(scale=scale, R_monitor_tracker=R_MT)
+    M0 = _pose([0.3, 0.1, 0.2], rot0)
+    m.engage(M0, CAM, TARGET)
+    M1 = M0.copy()
+    M1[:3, 3] += 0.1 * dp
+    X = m.target(M1)
+    assert np.allclose(X[:3, :3], TARGET[:3, :3], atol=1e-12)  # decoupled
+    d_cam = CAM[:3, :3].T @ (X[:3, 3] - TARGET[:3, 3])
+    assert np.allclose(d_cam, scale * R_MT @ (0.1 * dp), atol=1e-12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(w=vec3, rot0=vec3)
+def test_rotation_turns_about_the_same_camera_axes_and_never_moves_the_target(w, rot0):
+    m = ClutchedMapping(scale=0.4, R_monitor_tracker=R_MT)
+    M0 = _pose([0.3, 0.1, 0.2], rot0)
+    m.engage(M0, CAM, TARGET)
+    M1 = M0.copy()
+    M1[:3, :3] = pin.exp3(0.5 * w) @ M0[:3, :3]  # the hand turns by 0.5·w in tracker axes
+    X = m.target(M1)
+    assert np.allclose(X[:3, 3], TARGET[:3, 3], atol=1e-12)
+    dR_world = X[:3, :3] @ TARGET[:3, :3].T
+    axis_cam = CAM[:3, :3].T @ pin.log3(dR_world)
+    assert np.allclose(axis_cam, R_MT @ (0.5 * w), atol=1e-9)
+
+
+def test_engaging_never_jumps_and_rescaling_reanchors():
+    m = ClutchedMapping(scale=0.3)
+    M0 = _pose([0.2, 0.2, 0.2], [0.1, 0.2, 0.3])
+    m.engage(M0, CAM, TARGET)
+    assert np.allclose(m.target(M0), TARGET, atol=1e-15)  # no jump at the press
+    M1 = _pose([0.25, 0.2, 0.2], [0.1, 0.2, 0.3])
+    X1 = m.target(M1)
+    m.set_scale(0.6, M1, X1)
+    assert np.allclose(m.target(M1), X1, atol=1e-15)  # no jump when the scale changes
+    M2 = _pose([0.30, 0.2, 0.2], [0.1, 0.2, 0.3])
+    assert np.linalg.norm(m.target(M2)[:3, 3] - X1[:3, 3]) == pytest.approx(0.6 * 0.05)
+
+
+def test_hand_right_moves_target_right_in_the_image():
+    """Monitor axes = camera axes: +x of the monitor is the image's right."""
+    m = ClutchedMapping(scale=1.0)
+    M0 = np.eye(4)
+    m.engage(M0, CAM, TARGET)
+    M1 = M0.copy()
+    M1[0, 3] = 0.01
+    d_cam = CAM[:3, :3].T @ (m.target(M1)[:3, 3] - TARGET[:3, 3])
+    assert d_cam == pytest.approx([0.01, 0, 0], abs=1e-12)
+
+
+def test_mapping_refuses_bad_input():
+    with pytest.raises(InvalidInput):
+        ClutchedMapping(scale=0)
+    with pytest.raises(InvalidInput):
+        ClutchedMapping(R_monitor_tracker=2 * np.eye(3))
+    m = ClutchedMapping()
+    with pytest.raises(InvalidInput, match="not engaged"):
+        m.target(np.eye(4))
+
+
+# -- scripts --------------------------------------------------------------------------------
+
+MASTER = "t,x,y,z,qx,qy,qz,qw,grip,pedal\n0,0,0,0,0,0,0,1,0,none\n1,0.1,0,0,0,0,0.7071068,0.7071068,0.5,teleop\n"
+
+
+def test_master_script_interpolates_and_holds_pedals(tmp_path):
+    p = tmp_path / "m.csv"
+    p.write_text(MASTER)
+    s = MasterScript.load(p)
+    T = s.pose(0.5)
+    assert T[:3, 3] == pytest.approx([0.05, 0, 0])
+    assert np.linalg.norm(pin.log3(T[:3, :3])) == pytest.approx(
+        np.pi / 4, abs=1e-6
+    )  # slerp halfway
+    assert s.grip_at(0.5) == pytest.approx(0.25)
+    assert s.pedals_at(0.99) == frozenset() and s.pedals_at(1.0) == {Pedal.TELEOP}
+    assert s.pedals_at(7.0) == {Pedal.TELEOP}  # holds after the end
+
+
+@pytest.mark.parametrize(
+    ("text", "words"),
+    [
+        ("t,x,y\n0,0,0\n", "line 1: expected header"),
+        (
+            MASTER + "2,0,0,0,0,0,0,1,0,clutch\n",
+            "line 4: column 'pedal': expected one of none, global, teleop, nullspace",
+        ),
+        (MASTER + "2,0,zero,0,0,0,0,1,0,none\n", "line 4: column 'y': expected a number"),
+        (MASTER + "0.5,0,0,0,0,0,0,1,0,none\n", "line 4: column 't': times must increase"),
+        (MASTER + "2,0,0,0,0,0,0,2,0,none\n", "line 4: columns qx..qw: expected a unit quaternion"),
+        (MASTER + "2,0,0,0\n", "line 4: expected 10 values"),
+        ("", "empty file"),
+    ],
+)
+def test_malformed_master_csv_is_one_line(tmp_path, text, words):
+    p = tmp_path / "m.csv"
+    p.write_text(text)
+    with pytest.raises(ScriptError) as err:
+        MasterScript.load(p)
+    assert words in str(err.value) and "\n" not in str(err.value)
+    assert str(err.value).startswith(str(p))
+
+
+def test_wrench_script(tmp_path):
+    p = tmp_path / "w.csv"
+    p.write_text("t,fx,fy,fz,tx,ty,tz\n0,0,0,0,0,0,0\n2,2,0,0,0,0,0.2\n")
+    w = WrenchScript.load(p)
+    assert w.at(1.0) == pytest.approx([1, 0, 0, 0, 0, 0.1])
+    p.write_text("t,fx,fy,fz,tx,ty,tz\n0,0,0,0,nan,0,0\n")
+    with pytest.raises(ScriptError, match="line 2: column 'tx': expected a finite number"):
+        WrenchScript.load(p)
