@@ -1,0 +1,1 @@
+"""Control algorithms of the i²Snake platform (pure core: numpy, pinocchio, numba)."""

@@ -1,0 +1,125 @@
+"""Hands-on admittance control (Eqs. 10–12) for translation and rotation.
+
+Translation: ``m ẍ + f ẋ = F_eff`` (Eq. 10), i.e. ``X/F_eff = 1/(m s² + f s)`` (Eq. 11),
+discretised with the bilinear (Tustin) transform at ``dt`` (50 µs in the paper).  Splitting
+Eq. 11 into ``V/F_eff = 1/(m s + f)`` and ``X/V = 1/s`` and applying
+``s → (2/dt)(z − 1)/(z + 1)`` to both gives, exactly::
+
+    v_k = a v_{k−1} + b (F_eff,k + F_eff,k−1),   a = (2m − f dt)/(2m + f dt),  b = dt/(2m + f dt)
+    x_k = x_{k−1} + dt/2 (v_k + v_{k−1})
+
+(|a| < 1 for all m, f, dt > 0; DC gain 1/f exactly, so the steady speed is (|F| − f_c)/f.)
+
+Coulomb friction, Eq. 12 (vector form, ``F_eff = F_ext − F_C``), the case chosen from the
+previous velocity:
+
+* ``|v| < ε_v`` and ``|F| < f_c``: ``F_C = F``  → no motion (stick);
+* ``|v| < ε_v`` and ``|F| ≥ f_c``: ``F_C = f_c F/|F|`` (break-away);
+* otherwise ``F_C = f_c v/|v|`` (sliding).
+
+Stick rule: with ``ε_v = 1e-9`` the literal law chatters after a release — friction overshoots
+zero within one sample and ``|v|`` never falls below ε_v (research notes §5).  So while sliding
+with ``|F| ≤ f_c``, a velocity that would reverse (``v_k · v_{k−1} < 0``) is set to zero, with
+``F_eff = 0`` stored for the next step: the motion stops exactly and stays stopped.
+
+Rotation is the same law with inertia ``I``, rotational damping ``f_r`` and Coulomb torque
+``τ_c`` on the angular velocity ω (world frame); the orientation is advanced through the
+exponential map, ``R_k = Exp(dt/2 (ω_k + ω_{k−1})) R_{k−1}`` (the trapezoid on SO(3)).
+The paper gives no rotational values; the defaults below are chosen to give the same 62.5 ms
+time constant as the translation and 1.25 rad/s per N·m.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from i2snake.config.schema import param
+from i2snake.control import _kernels as K
+from i2snake.errors import InvalidInput
+
+
+@dataclass(frozen=True, kw_only=True)
+class AdmittanceParams:
+    """Admittance parameters (defaults: the paper's translational values, Fig. 8a)."""
+
+    mass: float = param(0.5, gt=0.0, unit="kg", doc="m [paper]")
+    damping: float = param(8.0, gt=0.0, unit="kg/s", doc="f [paper]")
+    coulomb: float = param(0.1, ge=0.0, unit="N", doc="f_c [paper]")
+    eps_v: float = param(1e-9, gt=0.0, unit="m/s", doc="ε_v [paper]")
+    inertia: float = param(0.05, gt=0.0, unit="kg·m²", doc="I [chosen]")
+    rot_damping: float = param(0.8, gt=0.0, unit="N·m·s/rad", doc="f_r [chosen]")
+    coulomb_torque: float = param(0.01, ge=0.0, unit="N·m", doc="τ_c [chosen]")
+    eps_w: float = param(1e-9, gt=0.0, unit="rad/s", doc="ε_ω [chosen]")
+    dt: float = param(50e-6, gt=0.0, unit="s", doc="discretisation step [paper: 50 µs]")
+
+    def tustin(self) -> tuple[float, float, float, float]:
+        """``(a_t, b_t, a_r, b_r)`` of the discrete velocity recursions."""
+        m, f, i, fr, T = self.mass, self.damping, self.inertia, self.rot_damping, self.dt
+        return (2 * m - f * T) / (2 * m + f * T), T / (2 * m + f * T), (2 * i - fr * T) / (2 * i + fr * T), T / (2 * i + fr * T)
+
+    def coefficients(self) -> np.ndarray:
+        """The kernel's coefficient vector."""
+        a_t, b_t, a_r, b_r = self.tustin()
+        return np.array([a_t, b_t, self.coulomb, self.eps_v, a_r, b_r, self.coulomb_torque, self.eps_w, self.dt])
+
+
+class Admittance:
+    """6-DOF admittance: wrench in, pose and twist out, one :meth:`step` per ``dt``.
+
+    Args:
+        params: Parameters.
+        T_start: Initial pose (4×4) of the controlled frame, in the frame the wrench is
+            expressed in (world axes; the caller rotates the sensor wrench there).
+    """
+
+    def __init__(self, params: AdmittanceParams | None = None, T_start: np.ndarray | None = None) -> None:
+        self.params = params or AdmittanceParams()
+        self._coef = self.params.coefficients()
+        self._state = np.zeros(24)
+        self.reset(np.eye(4) if T_start is None else T_start)
+
+    def reset(self, T_start: np.ndarray) -> None:
+        """Start at rest at ``T_start`` (friction state cleared)."""
+        T = np.asarray(T_start, dtype=float)
+        if T.shape != (4, 4) or not np.isfinite(T).all():
+            raise InvalidInput(f"expected a finite 4×4 pose, got shape {T.shape}")
+        self._state[:] = 0.0
+        self._state[0:3] = T[:3, 3]
+        self._state[3:12] = T[:3, :3].reshape(9)
+
+    def step(self, wrench: np.ndarray) -> int:
+        """Advance one ``dt`` with the wrench ``(Fx, Fy, Fz, τx, τy, τz)`` [N, N·m].
+
+        Returns the friction cases ``case_t + 4·case_r`` (0 stick, 1 break-away, 2 sliding,
+        3 stopped by the stick rule).  A non-finite wrench raises :class:`InvalidInput` and
+        leaves the state unchanged (the pose holds).
+        """
+        c = K.admittance_step(wrench, self._state, self._coef, self._coef[8])
+        if c < 0:
+            raise InvalidInput(f"admittance: non-finite wrench {np.asarray(wrench).tolist()}")
+        return c
+
+    @property
+    def pose(self) -> np.ndarray:
+        """Current pose (4×4)."""
+        T = np.eye(4)
+        T[:3, 3] = self._state[0:3]
+        T[:3, :3] = self._state[3:12].reshape(3, 3)
+        return T
+
+    @property
+    def position(self) -> np.ndarray:
+        """Current position [m] (3, a copy)."""
+        return self._state[0:3].copy()
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """Current linear velocity [m/s] (3, a copy)."""
+        return self._state[12:15].copy()
+
+    @property
+    def angular_velocity(self) -> np.ndarray:
+        """Current angular velocity, world axes [rad/s] (3, a copy)."""
+        return self._state[15:18].copy()
