@@ -23,7 +23,8 @@ P_MU0 = 0  # manipulability √det(J Jᵀ) below which damping starts
 P_LAMBDA_MAX = 1  # damping at μ = 0 [task units]
 P_SIGMA_TOL = 2  # singular values below this are treated as 0 in the exact pseudo-inverse
 P_GAIN = 3  # fraction of the pose error corrected per iteration (pose kernels)
-N_PARAMS = 4
+P_ERROR = 4  # 0: Δx = [Δp; log3] (decoupled), 1: the constant-twist Δx from log6
+N_PARAMS = 5
 
 
 @njit(cache=True)
@@ -345,6 +346,65 @@ def pose_error(T_cur, T_des, out):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
+def twist_error(T_cur, T_des, out):  # pragma: no cover - compiled
+    """The constant-twist Δx: the world-aligned velocity ``[R v_b; R ω_b]`` of the frame moving
+    from ``T_cur`` to ``T_des`` in unit time with the constant body twist
+    ``(v_b, ω_b) = log6(T_cur⁻¹ T_des)``."""
+    Rr = np.empty((3, 3))  # R_curᵀ R_des
+    pr = np.empty(3)  # R_curᵀ (p_des − p_cur)
+    for i in range(3):
+        s = 0.0
+        for k in range(3):
+            s += T_cur[k, i] * (T_des[k, 3] - T_cur[k, 3])
+        pr[i] = s
+        for j in range(3):
+            s = 0.0
+            for k in range(3):
+                s += T_cur[k, i] * T_des[k, j]
+            Rr[i, j] = s
+    w = np.empty(3)
+    log3(Rr, w)
+    th2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
+    th = math.sqrt(th2)
+    if th < 1e-5:
+        c2 = 1.0 / 12.0 + th2 / 720.0
+    else:
+        c2 = (1.0 - th * math.sin(th) / (2.0 * (1.0 - math.cos(th)))) / th2
+    # v_b = V⁻¹ pr,  V⁻¹ = I − ½[w]× + c2 [w]×²
+    wxp = np.empty(3)
+    wxp[0] = w[1] * pr[2] - w[2] * pr[1]
+    wxp[1] = w[2] * pr[0] - w[0] * pr[2]
+    wxp[2] = w[0] * pr[1] - w[1] * pr[0]
+    wxwxp = np.empty(3)
+    wxwxp[0] = w[1] * wxp[2] - w[2] * wxp[1]
+    wxwxp[1] = w[2] * wxp[0] - w[0] * wxp[2]
+    wxwxp[2] = w[0] * wxp[1] - w[1] * wxp[0]
+    vb = np.empty(3)
+    for i in range(3):
+        vb[i] = pr[i] - 0.5 * wxp[i] + c2 * wxwxp[i]
+    for i in range(3):
+        a = 0.0
+        b = 0.0
+        for k in range(3):
+            a += T_cur[i, k] * vb[k]
+            b += T_cur[i, k] * w[k]
+        out[i] = a
+        out[3 + i] = b
+
+
+@njit(cache=True)
+def task_error(T_cur, T_des, params, out):  # pragma: no cover - compiled
+    """Δx of the kind ``params[P_ERROR]`` selects, times ``params[P_GAIN]``."""
+    if params[P_ERROR] == 1.0:
+        twist_error(T_cur, T_des, out)
+    else:
+        pose_error(T_cur, T_des, out)
+    g = params[P_GAIN]
+    for i in range(6):
+        out[i] *= g
+
+
+@njit(cache=True)
 def jlm_weights(q, dq_star, lower, upper, power, h_min, mask, h):  # pragma: no cover
     """Joint-limit Jacobian modification gains (see :mod:`i2snake.control.jlm`)."""
     for j in range(q.shape[0]):
@@ -497,12 +557,18 @@ def arm_pose_step(J, T_cur, T_des, q, dq0, cfg, params, q_out):  # pragma: no co
             q_out[j] = q[j]
         return np.nan
     e = np.empty(6)
-    pose_error(T_cur, T_des, e)
-    g = params[P_GAIN]
-    for i in range(6):
-        e[i] *= g
+    task_error(T_cur, T_des, params, e)
     return limited_step(
-        J, e, q, dq0, cfg[CFG_WEIGHT], cfg[CFG_LOWER], cfg[CFG_UPPER], cfg[CFG_DQ_MAX], params, q_out
+        J,
+        e,
+        q,
+        dq0,
+        cfg[CFG_WEIGHT],
+        cfg[CFG_LOWER],
+        cfg[CFG_UPPER],
+        cfg[CFG_DQ_MAX],
+        params,
+        q_out,
     )
 
 
@@ -529,10 +595,7 @@ def jlm_pose_step(J, T_cur, T_des, q, cfg, mask, jlm, params, q_out):  # pragma:
             q_out[j] = q[j]
         return np.nan
     e = np.empty(6)
-    pose_error(T_cur, T_des, e)
-    g = params[P_GAIN]
-    for i in range(6):
-        e[i] *= g
+    task_error(T_cur, T_des, params, e)
     dq0 = np.zeros(n)
     lower, upper, dq_max = cfg[CFG_LOWER], cfg[CFG_UPPER], cfg[CFG_DQ_MAX]
     ones = np.ones(n)

@@ -57,12 +57,19 @@ class AdmittanceParams:
     def tustin(self) -> tuple[float, float, float, float]:
         """``(a_t, b_t, a_r, b_r)`` of the discrete velocity recursions."""
         m, f, i, fr, T = self.mass, self.damping, self.inertia, self.rot_damping, self.dt
-        return (2 * m - f * T) / (2 * m + f * T), T / (2 * m + f * T), (2 * i - fr * T) / (2 * i + fr * T), T / (2 * i + fr * T)
+        return (
+            (2 * m - f * T) / (2 * m + f * T),
+            T / (2 * m + f * T),
+            (2 * i - fr * T) / (2 * i + fr * T),
+            T / (2 * i + fr * T),
+        )
 
     def coefficients(self) -> np.ndarray:
         """The kernel's coefficient vector."""
         a_t, b_t, a_r, b_r = self.tustin()
-        return np.array([a_t, b_t, self.coulomb, self.eps_v, a_r, b_r, self.coulomb_torque, self.eps_w, self.dt])
+        return np.array(
+            [a_t, b_t, self.coulomb, self.eps_v, a_r, b_r, self.coulomb_torque, self.eps_w, self.dt]
+        )
 
 
 class Admittance:
@@ -74,7 +81,9 @@ class Admittance:
             expressed in (world axes; the caller rotates the sensor wrench there).
     """
 
-    def __init__(self, params: AdmittanceParams | None = None, T_start: np.ndarray | None = None) -> None:
+    def __init__(
+        self, params: AdmittanceParams | None = None, T_start: np.ndarray | None = None
+    ) -> None:
         self.params = params or AdmittanceParams()
         self._coef = self.params.coefficients()
         self._state = np.zeros(24)

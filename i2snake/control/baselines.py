@@ -1,6 +1,7 @@
 """The two whole-chain RCM baselines of Fig. 6, on the iiwa + snake (14 DOF).
 
-Both treat the RCM as a task of the single 14-DOF chain (:class:`~i2snake.model.iiwa.PlatformModel`).
+Both treat the RCM as a task of the single 14-DOF chain
+(:class:`~i2snake.model.iiwa.PlatformModel`).
 The "shaft" is the line through the snake base along its z axis (the snake base passes the
 mouth along the insertion direction); its RCM task is the 2-D offset, in the incision plane
 (through the RCM, normal = the insertion direction), of the point where that line crosses the
@@ -47,7 +48,9 @@ class BaselineParams:
     """Parameters of the whole-chain baselines."""
 
     dls: DlsParams = field(default_factory=lambda: DlsParams(mu0=1e-5))
-    rcm_gain: float = param(1.0, gt=0.0, le=1.0, doc="fraction of the RCM error corrected per iteration")
+    rcm_gain: float = param(
+        1.0, gt=0.0, le=1.0, doc="fraction of the RCM error corrected per iteration"
+    )
     dt: float | None = param(None, gt=0.0, unit="s")
 
 
@@ -63,8 +66,12 @@ class WholeChainRcmIK:
     """
 
     def __init__(
-        self, platform_model: PlatformModel, T_world_arm_base: np.ndarray, T_world_rcm: np.ndarray,
-        method: Method = "rcm_2d_orth_cart", params: BaselineParams | None = None,
+        self,
+        platform_model: PlatformModel,
+        T_world_arm_base: np.ndarray,
+        T_world_rcm: np.ndarray,
+        method: Method = "rcm_2d_orth_cart",
+        params: BaselineParams | None = None,
     ) -> None:
         if method not in METHODS:
             raise NameNotFound("baseline method", method, METHODS)
@@ -109,15 +116,24 @@ class WholeChainRcmIK:
             raise InvalidInput("non-finite desired tip pose")
         T_tip, J_tip, T_sb, J_sb = self._kinematics(q)
         e_tip = np.empty(6)
-        K.pose_error(T_tip, T_des, e_tip)
-        e_tip *= self.params.dls.gain
+        K.task_error(T_tip, T_des, self._p, e_tip)  # Δx (gain included), as for the dual step
         e_rcm, J_rcm = rcm_plane_task(T_sb, J_sb, self.p_rcm, self.U, self.n)
         r = -self.params.rcm_gain * e_rcm
         out = np.empty(14)
         if self.method == "rcm_2d_orth_cart":
             J = np.ascontiguousarray(np.vstack([J_tip, J_rcm]))
-            K.limited_step(J, np.concatenate([e_tip, r]), q, self._zero, self._ones, self.lower,
-                           self.upper, self.dq_max, self._p, out)
+            K.limited_step(
+                J,
+                np.concatenate([e_tip, r]),
+                q,
+                self._zero,
+                self._ones,
+                self.lower,
+                self.upper,
+                self.dq_max,
+                self._p,
+                out,
+            )
             return out
         # Azimian: RCM primary (exact pseudo-inverse), Cartesian secondary (damped)
         J_rcm = np.ascontiguousarray(J_rcm)

@@ -25,6 +25,7 @@ Task vectors are ``(vx, vy, vz, ωx, ωy, ωz)`` in world-aligned axes (pinocchi
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -40,7 +41,10 @@ class DlsParams:
     mu0: float = param(1e-3, gt=0.0, doc="manipulability √det(J Jᵀ) below which damping starts")
     lambda_max: float = param(0.05, ge=0.0, doc="damping λ at μ = 0")
     sigma_tol: float = param(1e-9, gt=0.0, doc="σ below this counts as 0 in the exact J⁺")
-    gain: float = param(1.0, gt=0.0, le=1.0, doc="fraction of the pose error corrected per iteration")
+    error: Literal["pose", "twist"] = "twist"
+    gain: float = param(
+        1.0, gt=0.0, le=1.0, doc="fraction of the pose error corrected per iteration"
+    )
 
     def vector(self) -> np.ndarray:
         """The kernels' parameter vector."""
@@ -49,6 +53,7 @@ class DlsParams:
         v[K.P_LAMBDA_MAX] = self.lambda_max
         v[K.P_SIGMA_TOL] = self.sigma_tol
         v[K.P_GAIN] = self.gain
+        v[K.P_ERROR] = 1.0 if self.error == "twist" else 0.0
         return v
 
 
@@ -117,7 +122,9 @@ def limited_increment(
     """
     J = _mat(J, "J", 2)
     m, n = J.shape
-    arrays = [_mat(a, name, 1) for a, name in ((e, "e"), (q, "q"), (lower, "lower"), (upper, "upper"))]
+    arrays = [
+        _mat(a, name, 1) for a, name in ((e, "e"), (q, "q"), (lower, "lower"), (upper, "upper"))
+    ]
     e, q, lower, upper = arrays
     dq_max = np.ascontiguousarray(dq_max, dtype=float)
     dq0 = np.zeros(n) if dq0 is None else _mat(dq0, "dq0", 1)
@@ -125,7 +132,9 @@ def limited_increment(
     if e.shape != (m,) or any(a.shape != (n,) for a in (q, lower, upper, dq_max, dq0, w)):
         raise InvalidInput(f"limited_increment: expected e of {m} and joint vectors of {n} values")
     q_out = np.empty(n)
-    s = K.limited_step(J, e, q, dq0, w, lower, upper, dq_max, (params or DlsParams()).vector(), q_out)
+    s = K.limited_step(
+        J, e, q, dq0, w, lower, upper, dq_max, (params or DlsParams()).vector(), q_out
+    )
     return q_out, float(s)
 
 

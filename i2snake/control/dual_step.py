@@ -51,13 +51,19 @@ class DualStepParams:
     arm: DlsParams = field(default_factory=DlsParams)
     jlm: JlmParams = field(default_factory=JlmParams)
     arm_iterations: int = param(4, ge=1, doc="iiwa iterations per call (step ii solves to T_vir,p)")
-    arm_tolerance: float = param(1e-13, ge=0.0, unit="rad", doc="stop step ii when |Δq_arm| is below")
-    dt: float | None = param(None, gt=0.0, unit="s", doc="control period for velocity limits (None: none)")
+    arm_tolerance: float = param(
+        1e-13, ge=0.0, unit="rad", doc="stop step ii when |Δq_arm| is below"
+    )
+    dt: float | None = param(
+        None, gt=0.0, unit="s", doc="control period for velocity limits (None: none)"
+    )
 
     def _problems(self) -> list[tuple[str, str]]:
         bad = [j for j in self.virtual_joints if j not in BASE_JOINTS]
         if bad:
-            return [("virtual_joints", f"unknown joint {bad[0]!r}; valid: {', '.join(BASE_JOINTS)}")]
+            return [
+                ("virtual_joints", f"unknown joint {bad[0]!r}; valid: {', '.join(BASE_JOINTS)}")
+            ]
         return []
 
 
@@ -87,8 +93,12 @@ class DualStepIK:
     """
 
     def __init__(
-        self, platform: Platform, T_world_arm_base: np.ndarray, T_world_rcm: np.ndarray,
-        params: DualStepParams | None = None, arm: ArmModel | None = None,
+        self,
+        platform: Platform,
+        T_world_arm_base: np.ndarray,
+        T_world_rcm: np.ndarray,
+        params: DualStepParams | None = None,
+        arm: ArmModel | None = None,
         snake: SnakeModel | None = None,
     ) -> None:
         self.params = p = params or DualStepParams()
@@ -126,7 +136,10 @@ class DualStepIK:
 
     # -- one iteration -----------------------------------------------------------------------
     def step(
-        self, state: DualStepState, T_world_tip_desired: np.ndarray, dq0_arm: np.ndarray | None = None
+        self,
+        state: DualStepState,
+        T_world_tip_desired: np.ndarray,
+        dq0_arm: np.ndarray | None = None,
     ) -> DualStepState:
         """One iteration of both steps (Eqs. 3–9) towards the desired tip pose (world, 4×4).
 
@@ -138,12 +151,22 @@ class DualStepIK:
         T_des = self.T_base_world @ T_des
         qv = np.concatenate([state.q_base, state.q_snake])
         vc = self.vchain
-        J = pin.computeFrameJacobian(vc.model, vc.data, vc.C @ qv, vc.fid_tip, pin.LOCAL_WORLD_ALIGNED)
+        J = pin.computeFrameJacobian(
+            vc.model, vc.data, vc.C @ qv, vc.fid_tip, pin.LOCAL_WORLD_ALIGNED
+        )
         J = J @ self._Csel
         x = qv[self.cols]
         out = np.empty(len(self.cols))
         mu = K.jlm_pose_step(
-            J, vc.data.oMf[vc.fid_tip].homogeneous, T_des, x, self._cfg, self._mask, self._jlm, self._pv, out
+            J,
+            vc.data.oMf[vc.fid_tip].homogeneous,
+            T_des,
+            x,
+            self._cfg,
+            self._mask,
+            self._jlm,
+            self._pv,
+            out,
         )
         if mu != mu:
             raise InvalidInput("DualStepIK.step: non-finite state or desired pose")
@@ -160,7 +183,10 @@ class DualStepIK:
         return DualStepState(q_arm, qv[:4], qv[4:])
 
     def solve(
-        self, state: DualStepState, T_world_tip_desired: np.ndarray, tol: float = 1e-9,
+        self,
+        state: DualStepState,
+        T_world_tip_desired: np.ndarray,
+        tol: float = 1e-9,
         max_iterations: int = 200,
     ) -> tuple[DualStepState, bool, int]:
         """Iterate :meth:`step` until the real tip is within ``tol`` [m, rad] of the target and

@@ -51,8 +51,12 @@ class JlmParams:
 
 
 def jlm_gains(
-    q: np.ndarray, dq_star: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-    params: JlmParams | None = None, mask: np.ndarray | None = None,
+    q: np.ndarray,
+    dq_star: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    params: JlmParams | None = None,
+    mask: np.ndarray | None = None,
 ) -> np.ndarray:
     """The column gains ``h`` (see the module docstring) for joints where ``mask`` is true."""
     p = params or JlmParams()
@@ -61,8 +65,14 @@ def jlm_gains(
     m = np.ones(n) if mask is None else np.asarray(mask, dtype=float)
     h = np.empty(n)
     K.jlm_weights(
-        q, np.ascontiguousarray(dq_star, dtype=float), np.ascontiguousarray(lower, dtype=float),
-        np.ascontiguousarray(upper, dtype=float), p.power, p.h_min, np.ascontiguousarray(m), h,
+        q,
+        np.ascontiguousarray(dq_star, dtype=float),
+        np.ascontiguousarray(lower, dtype=float),
+        np.ascontiguousarray(upper, dtype=float),
+        p.power,
+        p.h_min,
+        np.ascontiguousarray(m),
+        h,
     )
     return h
 

@@ -57,7 +57,10 @@ class ArmIK:
     """
 
     def __init__(
-        self, arm: ArmModel, frame: str = "snake_base", params: DlsParams | None = None,
+        self,
+        arm: ArmModel,
+        frame: str = "snake_base",
+        params: DlsParams | None = None,
         dt: float | None = None,
     ) -> None:
         self.arm = arm
@@ -82,7 +85,9 @@ class ArmIK:
             raise InvalidInput(f"expected 7 arm joint values [rad], got shape {q.shape}")
         return q
 
-    def step(self, q: np.ndarray, T_target: np.ndarray, dq0: np.ndarray | None = None) -> np.ndarray:
+    def step(
+        self, q: np.ndarray, T_target: np.ndarray, dq0: np.ndarray | None = None
+    ) -> np.ndarray:
         """One iteration: the new joint positions [rad] (7).
 
         Args:
@@ -104,9 +109,13 @@ class ArmIK:
                 raise InvalidInput(f"expected 7 null-space increments, got shape {dq0.shape}")
         J = pin.computeFrameJacobian(self.model, self.data, q, self.fid, _LWA)
         out = np.empty(7)
-        mu = K.arm_pose_step(J, self.data.oMf[self.fid].homogeneous, T_target, q, dq0, self._cfg, self._p, out)
+        mu = K.arm_pose_step(
+            J, self.data.oMf[self.fid].homogeneous, T_target, q, dq0, self._cfg, self._p, out
+        )
         if mu != mu:
-            raise InvalidInput("ArmIK.step: non-finite joint values, target pose or null-space increment")
+            raise InvalidInput(
+                "ArmIK.step: non-finite joint values, target pose or null-space increment"
+            )
         self.last_manipulability = mu
         return out
 
@@ -147,7 +156,9 @@ def immobile_joints(N: np.ndarray, tol: float = 1e-6) -> list[int]:
     """Indices of the joints whose row and column of the projector ``N`` are all below ``tol``:
     no ``q̇0`` can move them without moving the task (Fig. 8b, joint 4)."""
     N = np.asarray(N, dtype=float)
-    return [i for i in range(N.shape[0]) if np.abs(N[i]).max() < tol and np.abs(N[:, i]).max() < tol]
+    return [
+        i for i in range(N.shape[0]) if np.abs(N[i]).max() < tol and np.abs(N[:, i]).max() < tol
+    ]
 
 
 def force_to_joint_velocity(F_ext: np.ndarray, T_fm: np.ndarray, k: float) -> np.ndarray:
@@ -195,7 +206,11 @@ class CollisionPrevention:
     """
 
     def __init__(
-        self, ik: ArmIK, T_fm: np.ndarray, k: float, joint: str = "lbr_iiwa_joint_3",
+        self,
+        ik: ArmIK,
+        T_fm: np.ndarray,
+        k: float,
+        joint: str = "lbr_iiwa_joint_3",
         corrections: int = 1,
     ) -> None:
         self.ik = ik

@@ -41,7 +41,9 @@ def rcm_distance(T_snake_base: np.ndarray, p_rcm: np.ndarray) -> float:
     return float(np.linalg.norm(r - z * (z @ r)))
 
 
-def shaft_plane_intersection(T_snake_base: np.ndarray, p_rcm: np.ndarray, n: np.ndarray) -> tuple[np.ndarray, float]:
+def shaft_plane_intersection(
+    T_snake_base: np.ndarray, p_rcm: np.ndarray, n: np.ndarray
+) -> tuple[np.ndarray, float]:
     """Where the shaft line (snake base z axis) meets the incision plane (through ``p_rcm``,
     normal ``n``): ``(p_int, s)`` with ``p_int = p_f + s·d``."""
     p_f, d = T_snake_base[:3, 3], T_snake_base[:3, 2]
@@ -53,7 +55,11 @@ def shaft_plane_intersection(T_snake_base: np.ndarray, p_rcm: np.ndarray, n: np.
 
 
 def rcm_plane_task(
-    T_snake_base: np.ndarray, J_snake_base: np.ndarray, p_rcm: np.ndarray, U: np.ndarray, n: np.ndarray
+    T_snake_base: np.ndarray,
+    J_snake_base: np.ndarray,
+    p_rcm: np.ndarray,
+    U: np.ndarray,
+    n: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The 2-D RCM task of Locke & Patel / Azimian et al.: ``(e_rcm, J_rcm)``.
 
@@ -99,7 +105,10 @@ class VirtualRcmChain:
     """
 
     def __init__(
-        self, snake: SnakeModel, T_root_rcm: np.ndarray, T_vir_init: np.ndarray | None = None,
+        self,
+        snake: SnakeModel,
+        T_root_rcm: np.ndarray,
+        T_vir_init: np.ndarray | None = None,
         base_lower: tuple[float, ...] = (-1.2, -1.2, -math.pi, -0.2),
         base_upper: tuple[float, ...] = (1.2, 1.2, math.pi, 0.4),
     ) -> None:
@@ -114,7 +123,9 @@ class VirtualRcmChain:
         for i, (name, kind) in enumerate(zip(BASE_JOINTS, kinds, strict=True)):
             placement = pin.SE3(self.T_root_virb) if i == 0 else pin.SE3.Identity()
             parent = base.addJoint(parent, kind, placement, f"virtual_{name}")
-        self._fid_p = base.addFrame(pin.Frame("virtual_p", parent, pin.SE3.Identity(), pin.FrameType.OP_FRAME))
+        self._fid_p = base.addFrame(
+            pin.Frame("virtual_p", parent, pin.SE3.Identity(), pin.FrameType.OP_FRAME)
+        )
         self.model = pin.appendModel(base, snake.model, self._fid_p, pin.SE3.Identity())
         self.data = self.model.createData()
         self.fid_p = self.model.getFrameId("virtual_p")
@@ -159,8 +170,14 @@ class VirtualRcmChain:
     def jacobian(self, q_vir: np.ndarray, columns: np.ndarray | None = None) -> np.ndarray:
         """``J_vir`` (6×k, world-aligned) of the tip w.r.t. the selected coordinates (all 11
         by default)."""
-        J = pin.computeFrameJacobian(
-            self.model, self.data, self.C @ np.asarray(q_vir, dtype=float), self.fid_tip,
-            pin.LOCAL_WORLD_ALIGNED,
-        ) @ self.C
+        J = (
+            pin.computeFrameJacobian(
+                self.model,
+                self.data,
+                self.C @ np.asarray(q_vir, dtype=float),
+                self.fid_tip,
+                pin.LOCAL_WORLD_ALIGNED,
+            )
+            @ self.C
+        )
         return J if columns is None else J[:, columns]

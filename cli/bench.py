@@ -1,0 +1,497 @@
+"""``i2snake bench ik | nullspace | admittance | rates``: the control benchmarks (Figs. 6, 8).
+
+Thin: options are parsed here, the work is :mod:`i2snake.control.benchmarks`; tables go to
+stdout, progress to stderr, ``--json`` prints JSON alone, ``--plot DIR`` writes PNG figures.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+import click
+import numpy as np
+from i2snake.cli._common import echo_json, parse_floats, run_guarded
+
+CONFIG = click.option(
+    "--config",
+    "config_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Benchmark YAML (default: the shipped scenes/bench_ik.yaml).",
+)
+PLATFORM = click.option(
+    "--platform",
+    "platform_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Platform YAML (default: the shipped assets/config/platform.yaml).",
+)
+JSON = click.option("--json", "as_json", is_flag=True, help="Print JSON alone on stdout.")
+PLOT = click.option(
+    "--plot",
+    "plot_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Write PNG figures into this directory.",
+)
+
+
+def _err(msg: str) -> None:
+    click.echo(msg, err=True)
+
+
+def _load(config_path: Path | None, platform_path: Path | None, **rcm):
+    from i2snake.config.platform import load_platform
+    from i2snake.control import benchmarks as B
+
+    cfg = B.load_bench_config(config_path)
+    return cfg, B.make_setup(cfg, load_platform(platform_path), **rcm)
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _table(title: str, columns: list[str], rows: list[list[str]]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    t = Table(title=title)
+    for c in columns:
+        t.add_column(
+            c, justify="right" if c not in ("trajectory", "method", "quantity") else "left"
+        )
+    for r in rows:
+        t.add_row(*r)
+    Console().print(t)
+
+
+@click.group()
+def bench() -> None:
+    """Benchmarks of the control algorithms (the paper's Figs. 6 and 8)."""
+
+
+# -- ik --------------------------------------------------------------------------------------
+@bench.command()
+@click.option(
+    "--samples",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Samples per trajectory (default: the YAML's list, 100 and 6000).",
+)
+@click.option(
+    "--trajectory",
+    "traj_file",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Your own trajectory: CSV x,y,z,qx,qy,qz,qw (m, world frame).",
+)
+@click.option("--rcm", "rcm_text", default=None, metavar="X,Y,Z", help="RCM point [m] (world).")
+@click.option(
+    "--normal",
+    "normal_text",
+    default=None,
+    metavar="NX,NY,NZ",
+    help="Insertion direction at the RCM (world).",
+)
+@click.option(
+    "--method",
+    "methods",
+    multiple=True,
+    type=click.Choice(
+        ["dual_step", "dual_step_plain_dls", "rcm_2d_orth_cart", "rcm_2d_orth_pri_cart_sec"]
+    ),
+    help="Only these methods (repeatable; default: all).",
+)
+@click.option(
+    "--export",
+    "export_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Write the built-in trajectories (line.csv, screw.csv, rcm.json) and stop.",
+)
+@CONFIG
+@PLATFORM
+@JSON
+@PLOT
+@run_guarded
+def ik(
+    samples,
+    traj_file,
+    rcm_text,
+    normal_text,
+    methods,
+    export_dir,
+    config_path,
+    platform_path,
+    as_json,
+    plot_dir,
+) -> None:
+    """Fig. 6: tip and RCM errors of the dual-step IK and the two whole-chain baselines.
+
+    Each trajectory is tracked with one IK iteration per sample, from the home pose; errors
+    are measured on the real 14-DOF chain. The RCM error is the distance from the RCM to the
+    line through the snake base along its z axis, for every method.
+
+    \b
+    Examples:
+      i2snake bench ik
+      i2snake bench ik --samples 100 --json
+      i2snake bench ik --export /tmp/traj
+      i2snake bench ik --trajectory /tmp/traj/screw.csv --samples 500 \\
+          --rcm -0.1,0,0.92 --normal 0.766,0,-0.643
+    """
+    from i2snake.control import benchmarks as B
+
+    rcm = {}
+    if rcm_text is not None:
+        rcm["rcm_point"] = tuple(parse_floats(rcm_text, 3, "--rcm"))
+    if normal_text is not None:
+        rcm["rcm_normal"] = tuple(parse_floats(normal_text, 3, "--normal"))
+    cfg, setup = _load(config_path, platform_path, **rcm)
+    methods = list(methods) or list(B.IK_METHODS)
+
+    if export_dir is not None:
+        n = samples or cfg.ik.samples[0]
+        export_dir.mkdir(parents=True, exist_ok=True)
+        files = []
+        for name, poses in (
+            ("line", B.line_trajectory(setup, cfg.ik.line, n)),
+            ("screw", B.screw_trajectory(setup, cfg.ik.screw, n)),
+        ):
+            path = export_dir / f"{name}.csv"
+            B.write_trajectory_csv(path, poses)
+            files.append(str(path))
+        rcm_path = export_dir / "rcm.json"
+        rcm_path.write_text(
+            json.dumps(
+                {
+                    "point": setup.T_world_rcm[:3, 3].tolist(),
+                    "normal": setup.T_world_rcm[:3, 2].tolist(),
+                },
+                indent=2,
+            )
+            + "\n",
+            encoding="utf-8",
+        )
+        files.append(str(rcm_path))
+        if as_json:
+            echo_json({"exported": files, "samples": n})
+        else:
+            for f in files:
+                click.echo(f)
+        return
+
+    if traj_file is not None:
+        poses = B.read_trajectory_csv(traj_file)
+        if samples is not None:
+            poses = B.resample(poses, samples)
+        runs = [(traj_file.stem, poses)]
+    else:
+        runs = []
+        for n in [samples] if samples else list(cfg.ik.samples):
+            runs.append(("line", B.line_trajectory(setup, cfg.ik.line, n)))
+            runs.append(("screw", B.screw_trajectory(setup, cfg.ik.screw, n)))
+    B.warm_up(setup, cfg)
+    cases = []
+    for name, poses in runs:
+        for m in methods:
+            _err(f"bench ik: {name}, {len(poses) - 1} samples, {m} …")
+            cases.append(B.run_ik_case(setup, cfg.ik, name, poses, m, time.perf_counter))
+    doc = {
+        "cases": [c.summary() for c in cases],
+        "tip_axis_turn_rad": {name: B.tip_axis_turn(p, setup.T_world_rcm) for name, p in runs},
+        "rcm": {
+            "point": setup.T_world_rcm[:3, 3].tolist(),
+            "normal": setup.T_world_rcm[:3, 2].tolist(),
+        },
+    }
+    if plot_dir is not None:
+        doc["plots"] = _plot_ik(plot_dir, runs, cases, setup)
+    if as_json:
+        echo_json(doc)
+        return
+    rows = []
+    for s in doc["cases"]:
+        rows.append(
+            [
+                s["trajectory"],
+                str(s["samples"]),
+                s["method"],
+                f"{s['tip_error_max_m'] * 1e6:.4g}",
+                f"{s['tip_error_mean_m'] * 1e6:.4g}",
+                f"{s['orientation_error_max_rad'] * 1e3:.4g}",
+                f"{s['rcm_error_max_m'] * 1e6:.3g}",
+                f"{s['rcm_error_mean_m'] * 1e6:.3g}",
+                f"{math.degrees(s['snake_limit_margin_min_rad']):.1f}",
+                f"{s['seconds_per_sample'] * 1e6:.0f}",
+            ]
+        )
+    _table(
+        "IK along the trajectories (Fig. 6)",
+        [
+            "trajectory",
+            "samples",
+            "method",
+            "tip max µm",
+            "tip mean µm",
+            "orient. max mrad",
+            "RCM max µm",
+            "RCM mean µm",
+            "snake margin °",
+            "µs/sample",
+        ],
+        rows,
+    )
+    for name, turn in doc["tip_axis_turn_rad"].items():
+        click.echo(
+            f"{name}: tip axis turns up to {math.degrees(turn):.1f}° from the insertion axis"
+        )
+    for p in doc.get("plots", []):
+        click.echo(f"wrote {p}")
+
+
+def _plot_ik(plot_dir: Path, runs, cases, setup) -> list[str]:
+    plt = _pyplot()
+    plot_dir.mkdir(parents=True, exist_ok=True)
+    out = []
+    fig = plt.figure(figsize=(10, 5))
+    seen = {}
+    for name, poses in runs:
+        seen.setdefault(name, poses)
+    for i, (name, poses) in enumerate(seen.items()):
+        ax = fig.add_subplot(1, len(seen), i + 1, projection="3d")
+        P = poses[:, :3, 3]
+        ax.plot(P[:, 0], P[:, 1], P[:, 2], lw=1.5, label="desired tip")
+        r = setup.T_world_rcm[:3, 3]
+        ax.scatter([r[0]], [r[1]], [r[2]], s=80, c="c", label="RCM")
+        step = max(len(poses) // 12, 1)
+        Z = poses[::step, :3, 2]
+        ax.quiver(
+            P[::step, 0],
+            P[::step, 1],
+            P[::step, 2],
+            Z[:, 0],
+            Z[:, 1],
+            Z[:, 2],
+            length=0.02,
+            color="r",
+        )
+        ax.set_title(f"{name} (tip axis in red)")
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_zlabel("z [m]")
+        ax.legend(loc="upper left", fontsize=7)
+    path = plot_dir / "fig6_trajectories.png"
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    out.append(str(path))
+    keys = sorted({(c.trajectory, c.samples) for c in cases}, key=lambda k: (k[1], k[0]))
+    for what, attr in (("tip position error [m]", "tip_error"), ("RCM error [m]", "rcm_error")):
+        fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.6), squeeze=False)
+        for ax, key in zip(axes[0], keys, strict=True):
+            for c in cases:
+                if (c.trajectory, c.samples) == key:
+                    y = np.maximum(getattr(c, attr), 1e-17)
+                    ax.semilogy(np.arange(1, c.samples + 1), y, lw=1, label=c.method)
+            ax.set_title(f"{key[0]}, {key[1]} samples")
+            ax.set_xlabel("sample")
+            ax.set_ylabel(what)
+            ax.grid(True, which="both", alpha=0.3)
+        axes[0][0].legend(fontsize=7)
+        fig.tight_layout()
+        path = plot_dir / f"fig6_{attr}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        out.append(str(path))
+    return out
+
+
+# -- nullspace ------------------------------------------------------------------------------
+@bench.command()
+@CONFIG
+@PLATFORM
+@JSON
+@PLOT
+@run_guarded
+def nullspace(config_path, platform_path, as_json, plot_dir) -> None:
+    """Figs. 8b–d: a handle force drives joint 3 in the null space; the end effector holds.
+
+    \b
+    Examples:
+      i2snake bench nullspace
+      i2snake bench nullspace --json --plot /tmp/bench_plots
+    """
+    from i2snake.control import benchmarks as B
+
+    cfg, setup = _load(config_path, platform_path)
+    _err("bench nullspace: running …")
+    res = B.run_nullspace(setup, cfg.nullspace)
+    doc = dict(res["summary"])
+    if plot_dir is not None:
+        plt = _pyplot()
+        plot_dir.mkdir(parents=True, exist_ok=True)
+        fig, axes = plt.subplots(3, 1, figsize=(7, 8), sharex=True)
+        for i, _name in enumerate(setup.arm.joint_names):
+            axes[0].plot(res["t"], res["q"][:, i], label=f"A{i + 1}")
+        axes[0].set_ylabel("joint [rad]")
+        axes[0].legend(ncol=7, fontsize=7)
+        axes[0].set_title("(b) joints during null-space motion")
+        axes[1].plot(res["t"], res["drift"] * 1e6)
+        axes[1].set_ylabel("end-effector drift [µm]")
+        axes[1].set_title("(c) distance of the end effector from its start")
+        axes[2].plot(res["t"], res["elbow"])
+        axes[2].set_ylabel("elbow distance [m]")
+        axes[2].set_xlabel("t [s]")
+        axes[2].set_title("(d) distance of the elbow (base of joint 5) from its start")
+        fig.tight_layout()
+        path = plot_dir / "fig8bcd_nullspace.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        doc["plots"] = [str(path)]
+    if as_json:
+        echo_json(doc)
+        return
+    _table(
+        "Null-space motion (Figs. 8b–d)",
+        ["quantity", "value"],
+        [
+            ["end-effector drift, max", f"{doc['ee_drift_max_m'] * 1e6:.3g} µm"],
+            [
+                "end-effector orientation drift, max",
+                f"{doc['ee_orientation_drift_max_rad']:.3g} rad",
+            ],
+            ["elbow travel (max distance from start)", f"{doc['elbow_travel_m']:.3f} m"],
+            ["duration", f"{doc['duration_s']:.1f} s"],
+            [
+                "joints the projector cannot move (start)",
+                ", ".join(doc["immobile_joints_at_start"]) or "none",
+            ],
+            ["joint travel [rad]", " ".join(f"{v:.2f}" for v in doc["joint_travel_rad"])],
+        ],
+    )
+    for p in doc.get("plots", []):
+        click.echo(f"wrote {p}")
+
+
+# -- admittance -----------------------------------------------------------------------------
+@bench.command()
+@CONFIG
+@JSON
+@PLOT
+@run_guarded
+def admittance(config_path, as_json, plot_dir) -> None:
+    """Fig. 8a: a force on one handle axis through the admittance law (paper's parameters).
+
+    \b
+    Examples:
+      i2snake bench admittance --json
+    """
+    from i2snake.control import benchmarks as B
+
+    cfg = B.load_bench_config(config_path)
+    res = B.run_admittance(cfg.admittance)
+    doc = dict(res["summary"])
+    if plot_dir is not None:
+        plt = _pyplot()
+        plot_dir.mkdir(parents=True, exist_ok=True)
+        fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
+        axes[0].plot(res["t"], res["force"])
+        axes[0].axhline(0.1, ls="--", c="gray", lw=0.8)
+        axes[0].set_ylabel("force [N]")
+        axes[0].set_title("(a) admittance: m = 0.5 kg, f = 8 kg/s, f_c = 0.1, ε_v = 1e-9, 50 µs")
+        axes[1].plot(res["t"], res["v"])
+        axes[1].set_ylabel("velocity [m/s]")
+        axes[2].plot(res["t"], res["x"])
+        axes[2].set_ylabel("position [m]")
+        axes[2].set_xlabel("t [s]")
+        fig.tight_layout()
+        path = plot_dir / "fig8a_admittance.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        doc["plots"] = [str(path)]
+    if as_json:
+        echo_json(doc)
+        return
+    _table(
+        "Admittance (Fig. 8a)",
+        ["quantity", "value"],
+        [
+            ["max speed while |F| < f_c", f"{doc['max_speed_below_fc_m_s']:.3g} m/s"],
+            ["steady-state speed", f"{doc['steady_state_speed_m_s']:.6f} m/s"],
+            ["expected (F − f_c)/f", f"{doc['expected_steady_state_speed_m_s']:.6f} m/s"],
+            ["sign changes after release", str(doc["sign_changes_after_release"])],
+            ["stopped after release", f"{doc['stop_time_after_release_s']} s"],
+        ],
+    )
+    for p in doc.get("plots", []):
+        click.echo(f"wrote {p}")
+
+
+# -- rates ----------------------------------------------------------------------------------
+@bench.command()
+@click.option(
+    "--iterations",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Timed calls per measurement (default: the YAML's).",
+)
+@CONFIG
+@PLATFORM
+@JSON
+@run_guarded
+def rates(iterations, config_path, platform_path, as_json) -> None:
+    """Iterations per second, in-process: iiwa IK step, dual-step IK step, admittance step.
+
+    \b
+    Examples:
+      i2snake bench rates --json
+    """
+    import dataclasses
+
+    from i2snake.control import benchmarks as B
+
+    cfg, setup = _load(config_path, platform_path)
+    if iterations is not None:
+        cfg = dataclasses.replace(cfg, rates=dataclasses.replace(cfg.rates, iterations=iterations))
+    B.warm_up(setup, cfg)
+    _err("bench rates: timing …")
+    doc = B.measure_rates(setup, cfg, time.perf_counter)
+    if as_json:
+        echo_json(doc)
+        return
+    _table(
+        "In-process rates",
+        ["quantity", "rate", "µs per call"],
+        [
+            [
+                "iiwa IK step (DLS + null space + limits)",
+                f"{doc['iiwa_ik_hz'] / 1e3:.1f} kHz",
+                f"{1e6 / doc['iiwa_ik_hz']:.2f}",
+            ],
+            [
+                "dual-step IK step (both steps)",
+                f"{doc['dual_step_ik_hz'] / 1e3:.1f} kHz",
+                f"{1e6 / doc['dual_step_ik_hz']:.2f}",
+            ],
+            [
+                "6-DOF admittance step",
+                f"{doc['admittance_step_hz'] / 1e3:.1f} kHz",
+                f"{1e6 / doc['admittance_step_hz']:.2f}",
+            ],
+            [
+                "pinocchio FK + Jacobian floor",
+                f"{doc['fk_jacobian_floor_hz'] / 1e3:.1f} kHz",
+                f"{1e6 / doc['fk_jacobian_floor_hz']:.2f}",
+            ],
+        ],
+    )

@@ -1,0 +1,548 @@
+"""The control benchmarks behind ``i2snake bench`` (Figs. 6 and 8 of the paper), pure core.
+
+Configuration: ``scenes/bench_ik.yaml`` (:class:`BenchConfig`); the operating-room geometry
+comes from the ``placement:`` section of its ``scene`` through
+:func:`~i2snake.config.placement.load_placement`.  Timing uses a clock passed in by the caller
+(the CLI passes ``time.perf_counter``), so nothing here reads a clock by itself.
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from i2snake.config.placement import Placement, Rcm, load_placement
+from i2snake.config.platform import Platform, load_platform
+from i2snake.config.schema import from_dict, load_yaml, param
+from i2snake.control.admittance import Admittance, AdmittanceParams
+from i2snake.control.baselines import BaselineParams, WholeChainRcmIK
+from i2snake.control.dls import DlsParams
+from i2snake.control.dual_step import DualStepIK, DualStepParams
+from i2snake.control.jlm import JlmParams, limit_margin
+from i2snake.control.nullspace import ArmIK, CollisionPrevention, elbow_force_map, immobile_joints
+from i2snake.errors import ConfigError, InvalidInput, NameNotFound
+from i2snake.model.iiwa import ArmModel, PlatformModel, pose_matrix
+from i2snake.model.snake import SnakeModel
+from i2snake.resources import scenes_dir
+
+Clock = Callable[[], float]
+IK_METHODS = ("dual_step", "dual_step_plain_dls", "rcm_2d_orth_cart", "rcm_2d_orth_pri_cart_sec")
+"""``dual_step_plain_dls`` is the dual step with plain DLS instead of the JLM on the snake."""
+
+Profile = tuple[tuple[float, float], ...]
+
+
+def _profile_problems(key: str, prof: Profile) -> list[tuple[str, str]]:
+    t = [p[0] for p in prof]
+    if len(t) < 2 or any(b < a for a, b in itertools.pairwise(t)) or t[0] != 0.0:
+        return [(key, "expected ≥ 2 [t, value] pairs with t starting at 0 and non-decreasing")]
+    return []
+
+
+@dataclass(frozen=True, kw_only=True)
+class LineSpec:
+    """A straight line of the tip from the home pose, in the RCM frame."""
+
+    displacement: tuple[float, float, float] = param(unit="m")
+    rotation: tuple[float, float, float] = param((0.0, 0.0, 0.0), unit="rad")
+
+
+@dataclass(frozen=True, kw_only=True)
+class ScrewSpec:
+    """A screw while retroflexing, from the home pose (see ``scenes/bench_ik.yaml``)."""
+
+    advance: float = param(unit="m")
+    turns: float = param(1.0)
+    bend: float = param(unit="rad", ge=0.0, lt=math.pi)
+
+
+@dataclass(frozen=True, kw_only=True)
+class DualStepSpec:
+    virtual_joints: tuple[str, ...] = ("insertion",)
+    arm_iterations: int = param(4, ge=1)
+    virtual: DlsParams = field(default_factory=lambda: DlsParams(mu0=1e-4))
+    arm: DlsParams = field(default_factory=DlsParams)
+    jlm: JlmParams = field(default_factory=JlmParams)
+
+
+@dataclass(frozen=True, kw_only=True)
+class BaselineSpec:
+    dls: DlsParams = field(default_factory=lambda: DlsParams(mu0=1e-5))
+
+
+@dataclass(frozen=True, kw_only=True)
+class IkBench:
+    samples: tuple[int, ...] = param((100, 6000), ge=1)
+    duration: float = param(10.0, gt=0.0, unit="s")
+    line: LineSpec
+    screw: ScrewSpec
+    dual_step: DualStepSpec = field(default_factory=DualStepSpec)
+    baselines: BaselineSpec = field(default_factory=BaselineSpec)
+
+
+@dataclass(frozen=True, kw_only=True)
+class NullspaceBench:
+    dt: float = param(0.001, gt=0.0, unit="s")
+    gain: float = param(0.3, unit="rad/(s·N)")
+    joint: str = "lbr_iiwa_joint_3"
+    corrections: int = param(1, ge=0)
+    profile: Profile = ((0.0, 0.0), (1.0, 0.0))
+
+    def _problems(self) -> list[tuple[str, str]]:
+        return _profile_problems("profile", self.profile)
+
+
+@dataclass(frozen=True, kw_only=True)
+class AdmittanceBench:
+    axis: int = param(0, ge=0, le=2)
+    profile: Profile = ((0.0, 0.0), (1.0, 0.0))
+
+    def _problems(self) -> list[tuple[str, str]]:
+        return _profile_problems("profile", self.profile)
+
+
+@dataclass(frozen=True, kw_only=True)
+class RatesBench:
+    iterations: int = param(20000, ge=1)
+    repeats: int = param(3, ge=1)
+
+
+@dataclass(frozen=True, kw_only=True)
+class BenchConfig:
+    """``scenes/bench_ik.yaml``."""
+
+    scene: str = "ent"
+    ik: IkBench
+    nullspace: NullspaceBench = field(default_factory=NullspaceBench)
+    admittance: AdmittanceBench = field(default_factory=AdmittanceBench)
+    rates: RatesBench = field(default_factory=RatesBench)
+    source: str = ""
+
+
+def load_bench_config(path: str | Path | None = None) -> BenchConfig:
+    """Load and validate the benchmark configuration (default: the shipped one)."""
+    path = Path(path) if path is not None else scenes_dir() / "bench_ik.yaml"
+    data = load_yaml(path)
+    if isinstance(data, dict):
+        data = {**data, "source": str(path)}
+    return from_dict(BenchConfig, data, source=str(path))
+
+
+# -- geometry ---------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class BenchSetup:
+    """Models and placement shared by the benchmarks."""
+
+    platform: Platform
+    placement: Placement
+    T_world_arm_base: np.ndarray
+    T_world_rcm: np.ndarray
+    arm: ArmModel
+    snake: SnakeModel
+    platform_model: PlatformModel
+
+    @property
+    def q_arm_home(self) -> np.ndarray:
+        return np.array(self.placement.arm_home)
+
+    @property
+    def q_snake_home(self) -> np.ndarray:
+        return np.array(self.placement.snake_home)
+
+    def home_tip_pose(self) -> np.ndarray:
+        """The tip at the home pose, from the real chain (world, 4×4)."""
+        q = np.concatenate([self.q_arm_home, self.q_snake_home])
+        return self.T_world_arm_base @ self.platform_model.frame_pose(q, "snake_tip")
+
+
+def make_setup(
+    cfg: BenchConfig,
+    platform: Platform | None = None,
+    rcm_point: tuple | None = None,
+    rcm_normal: tuple | None = None,
+) -> BenchSetup:
+    """Build the models; ``rcm_point``/``rcm_normal`` override the scene's RCM."""
+    platform = platform or load_platform()
+    placement = load_placement(cfg.scene)
+    rcm = placement.rcm
+    if rcm_point is not None or rcm_normal is not None:
+        data = {
+            "point": list(rcm_point if rcm_point is not None else rcm.point),
+            "normal": list(rcm_normal if rcm_normal is not None else rcm.normal),
+            "up": list(rcm.up),
+        }
+        rcm = from_dict(Rcm, data, source="--rcm/--normal")
+    arm = ArmModel(platform)
+    return BenchSetup(
+        platform,
+        placement,
+        pose_matrix(placement.arm_base),
+        rcm.frame(),
+        arm,
+        SnakeModel(platform.snake),
+        PlatformModel(platform),
+    )
+
+
+def line_trajectory(setup: BenchSetup, spec: LineSpec, samples: int) -> np.ndarray:
+    """``samples + 1`` desired tip poses (world) along the line, from the home tip pose."""
+    T0 = setup.home_tip_pose()
+    R_rcm = setup.T_world_rcm[:3, :3]
+    d = R_rcm @ np.asarray(spec.displacement)
+    r = R_rcm @ np.asarray(spec.rotation)
+    out = np.empty((samples + 1, 4, 4))
+    for k, s in enumerate(np.linspace(0.0, 1.0, samples + 1)):
+        T = np.eye(4)
+        T[:3, :3] = pin.exp3(s * r) @ T0[:3, :3]
+        T[:3, 3] = T0[:3, 3] + s * d
+        out[k] = T
+    return out
+
+
+def screw_joint_path(setup: BenchSetup, spec: ScrewSpec, s: float) -> tuple[float, np.ndarray]:
+    """Insertion [m] and snake coordinates of the screw at ``s ∈ [0, 1]``."""
+    phi = 2.0 * math.pi * spec.turns * s
+    b = spec.bend * s / 3.0
+    q = setup.q_snake_home.copy()
+    for sec in range(3):
+        q[1 + 2 * sec] += b * math.cos(phi)
+        q[2 + 2 * sec] += b * math.sin(phi)
+    return setup.placement.insertion_home + spec.advance * s, q
+
+
+def screw_trajectory(setup: BenchSetup, spec: ScrewSpec, samples: int) -> np.ndarray:
+    """``samples + 1`` desired tip poses (world) of the screw while retroflexing."""
+    T0 = setup.home_tip_pose()
+    out = np.empty((samples + 1, 4, 4))
+    Tz = np.eye(4)
+    for k, s in enumerate(np.linspace(0.0, 1.0, samples + 1)):
+        d, q = screw_joint_path(setup, spec, float(s))
+        Tz[2, 3] = d
+        out[k] = setup.T_world_rcm @ Tz @ setup.snake.frame_pose(q, "tip")
+    # the home pose is the real chain's (the placement holds it to rounding)
+    out[0] = T0
+    return out
+
+
+def tip_axis_turn(poses: np.ndarray, T_world_rcm: np.ndarray) -> float:
+    """Largest angle between a pose's z axis and the insertion axis [rad] (retroflexion)."""
+    c = poses[:, :3, 2] @ T_world_rcm[:3, 2]
+    return float(np.max(np.arccos(np.clip(c, -1.0, 1.0))))
+
+
+def resample(poses: np.ndarray, samples: int) -> np.ndarray:
+    """``samples + 1`` poses evenly spaced in the index of ``poses`` (linear positions, slerp
+    orientations between neighbours)."""
+    if samples < 1 or len(poses) < 2:
+        raise InvalidInput("resampling needs ≥ 2 poses and ≥ 1 sample")
+    out = np.empty((samples + 1, 4, 4))
+    for k, u in enumerate(np.linspace(0.0, len(poses) - 1.0, samples + 1)):
+        i = min(int(u), len(poses) - 2)
+        f = u - i
+        A, B = poses[i], poses[i + 1]
+        T = np.eye(4)
+        T[:3, 3] = (1 - f) * A[:3, 3] + f * B[:3, 3]
+        T[:3, :3] = A[:3, :3] @ pin.exp3(f * pin.log3(A[:3, :3].T @ B[:3, :3]))
+        out[k] = T
+    return out
+
+
+CSV_HEADER = ("x", "y", "z", "qx", "qy", "qz", "qw")
+
+
+def read_trajectory_csv(path: str | Path) -> np.ndarray:
+    """Desired tip poses from a CSV with header ``x,y,z,qx,qy,qz,qw`` (m, world frame).
+
+    Any malformed line raises a one-line :class:`ConfigError` naming the file and the line.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(str(path), "", f"cannot be read ({exc.strerror or exc})") from None
+    rows = list(csv.reader(text.splitlines()))
+    if not rows or tuple(c.strip() for c in rows[0]) != CSV_HEADER:
+        raise ConfigError(str(path), "line 1", f"expected the header {','.join(CSV_HEADER)}")
+    poses = []
+    for no, row in enumerate(rows[1:], start=2):
+        if not row or all(not c.strip() for c in row):
+            continue
+        try:
+            v = [float(c) for c in row]
+        except ValueError:
+            raise ConfigError(
+                str(path), f"line {no}", "expected 7 numbers x,y,z,qx,qy,qz,qw"
+            ) from None
+        if len(v) != 7 or not all(math.isfinite(x) for x in v):
+            raise ConfigError(
+                str(path), f"line {no}", "expected 7 finite numbers x,y,z,qx,qy,qz,qw"
+            )
+        qn = math.sqrt(sum(x * x for x in v[3:]))
+        if qn < 1e-9:
+            raise ConfigError(str(path), f"line {no}", "expected a non-zero quaternion")
+        qx, qy, qz, qw = (x / qn for x in v[3:])
+        T = np.eye(4)
+        T[:3, :3] = pin.Quaternion(qw, qx, qy, qz).toRotationMatrix()
+        T[:3, 3] = v[:3]
+        poses.append(T)
+    if len(poses) < 2:
+        raise ConfigError(str(path), "", "expected at least 2 poses")
+    return np.array(poses)
+
+
+def write_trajectory_csv(path: str | Path, poses: np.ndarray) -> None:
+    """Write poses as ``x,y,z,qx,qy,qz,qw`` rows (full precision)."""
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(CSV_HEADER)
+        for T in poses:
+            q = pin.Quaternion(T[:3, :3]).coeffs()  # x, y, z, w
+            w.writerow([repr(float(x)) for x in (*T[:3, 3], *q)])
+
+
+# -- IK (Fig. 6) ------------------------------------------------------------------------------
+@dataclass
+class IkCase:
+    """One method on one trajectory: errors per sample and their summary."""
+
+    trajectory: str
+    samples: int
+    method: str
+    tip_error: np.ndarray
+    orientation_error: np.ndarray
+    rcm_error: np.ndarray
+    snake_margin: np.ndarray
+    seconds: float
+
+    def summary(self) -> dict:
+        return {
+            "trajectory": self.trajectory,
+            "samples": self.samples,
+            "method": self.method,
+            "tip_error_max_m": float(self.tip_error.max()),
+            "tip_error_mean_m": float(self.tip_error.mean()),
+            "orientation_error_max_rad": float(self.orientation_error.max()),
+            "rcm_error_max_m": float(self.rcm_error.max()),
+            "rcm_error_mean_m": float(self.rcm_error.mean()),
+            "snake_limit_margin_min_rad": float(self.snake_margin.min()),
+            "seconds_per_sample": self.seconds / self.samples,
+        }
+
+
+def _dual_step(setup: BenchSetup, spec: DualStepSpec, dt: float | None, jlm: bool) -> DualStepIK:
+    p = DualStepParams(
+        virtual_joints=spec.virtual_joints,
+        virtual=spec.virtual,
+        arm=spec.arm,
+        jlm=JlmParams(enabled=jlm, power=spec.jlm.power, h_min=spec.jlm.h_min),
+        arm_iterations=spec.arm_iterations,
+        dt=dt,
+    )
+    return DualStepIK(
+        setup.platform, setup.T_world_arm_base, setup.T_world_rcm, p, setup.arm, setup.snake
+    )
+
+
+def start_state(setup: BenchSetup, cfg: IkBench, T_first: np.ndarray):
+    """The common start of every method: the home pose, converged onto the first pose."""
+    ik = _dual_step(setup, cfg.dual_step, None, True)
+    st = ik.initial_state(setup.q_arm_home, setup.q_snake_home)
+    st, ok, _ = ik.solve(st, T_first, tol=1e-12, max_iterations=500)
+    if not ok:
+        raise InvalidInput("the trajectory's first pose cannot be reached from the home pose")
+    return st
+
+
+def run_ik_case(
+    setup: BenchSetup,
+    cfg: IkBench,
+    name: str,
+    poses: np.ndarray,
+    method: str,
+    clock: Clock | None = None,
+) -> IkCase:
+    """Track ``poses`` (``N + 1`` world tip poses; ``poses[0]`` the start) with one call of
+    ``method``'s iteration per sample, and measure the real chain after each."""
+    if method not in IK_METHODS:
+        raise NameNotFound("IK method", method, IK_METHODS)
+    n = len(poses) - 1
+    dt = cfg.duration / n
+    st = start_state(setup, cfg, poses[0])
+    pm, p_rcm = setup.platform_model, setup.T_world_rcm[:3, 3]
+    T_base_world = np.linalg.inv(setup.T_world_arm_base)
+    p_rcm_base = T_base_world[:3, :3] @ p_rcm + T_base_world[:3, 3]
+    tip_e, ori_e, rcm_e, marg = (np.empty(n) for _ in range(4))
+    elapsed = 0.0
+    if method.startswith("dual_step"):
+        ik = _dual_step(setup, cfg.dual_step, dt, method == "dual_step")
+        solver, state = (lambda s, T: ik.step(s, T)), st
+        to_q = lambda s: s.q  # noqa: E731
+    else:
+        bl = WholeChainRcmIK(
+            pm,
+            setup.T_world_arm_base,
+            setup.T_world_rcm,
+            method,  # type: ignore[arg-type]
+            BaselineParams(dls=cfg.baselines.dls, dt=dt),
+        )
+        solver, state = bl.step, st.q
+        to_q = lambda s: s  # noqa: E731
+    from i2snake.control.rcm import rcm_distance
+
+    for k in range(n):
+        T_d = poses[k + 1]
+        t0 = clock() if clock else 0.0
+        state = solver(state, T_d)
+        if clock:
+            elapsed += clock() - t0
+        q = to_q(state)
+        T_tip = setup.T_world_arm_base @ pm.frame_pose(q, "snake_tip")
+        tip_e[k] = np.linalg.norm(T_tip[:3, 3] - T_d[:3, 3])
+        ori_e[k] = np.linalg.norm(pin.log3(T_d[:3, :3] @ T_tip[:3, :3].T))
+        rcm_e[k] = rcm_distance(pm.frame_pose(q, "snake_base"), p_rcm_base)
+        marg[k] = limit_margin(q[7:], setup.snake.lower, setup.snake.upper)
+    return IkCase(name, n, method, tip_e, ori_e, rcm_e, marg, elapsed)
+
+
+# -- null space (Figs. 8b–d) ------------------------------------------------------------------
+def _interp(profile: Profile, t: float) -> float:
+    ts = [p[0] for p in profile]
+    vs = [p[1] for p in profile]
+    return float(np.interp(t, ts, vs))
+
+
+def run_nullspace(setup: BenchSetup, cfg: NullspaceBench) -> dict:
+    """The collision-prevention mode from the home pose; returns the summary and the series."""
+    ik = ArmIK(setup.arm, "snake_base", dt=cfg.dt)
+    q = setup.q_arm_home.copy()
+    j = setup.arm.joint_names.index(cfg.joint) if cfg.joint in setup.arm.joint_names else None
+    if j is None:
+        raise NameNotFound("arm joint", cfg.joint, setup.arm.joint_names)
+    T_fm = elbow_force_map(ik, q, j)
+    direction = T_fm.reshape(3)
+    cp = CollisionPrevention(ik, T_fm, cfg.gain, cfg.joint, cfg.corrections)
+    cp.start(q)
+    T_ref = cp.T_ref
+    e0 = setup.arm.elbow_position(q)
+    duration = cfg.profile[-1][0]
+    steps = round(duration / cfg.dt)
+    t = np.arange(1, steps + 1) * cfg.dt
+    Q = np.empty((steps, 7))
+    drift = np.empty(steps)
+    ori = np.empty(steps)
+    elbow = np.empty(steps)
+    for k in range(steps):
+        F = _interp(cfg.profile, float(t[k])) * direction
+        q = cp.step(q, F, cfg.dt)
+        T = ik.pose(q)
+        Q[k], drift[k] = q, np.linalg.norm(T[:3, 3] - T_ref[:3, 3])
+        ori[k] = np.linalg.norm(pin.log3(T_ref[:3, :3] @ T[:3, :3].T))
+        elbow[k] = np.linalg.norm(setup.arm.elbow_position(q) - e0)
+    N0 = ik.projector(setup.q_arm_home)
+    summary = {
+        "ee_drift_max_m": float(drift.max()),
+        "elbow_travel_m": float(elbow.max()),
+        "duration_s": float(duration),
+        "ee_orientation_drift_max_rad": float(ori.max()),
+        "joint_travel_rad": np.ptp(np.vstack([setup.q_arm_home, Q]), axis=0).tolist(),
+        "immobile_joints_at_start": [setup.arm.joint_names[i] for i in immobile_joints(N0)],
+        "force_map_T_fm": direction.tolist(),
+    }
+    return {"summary": summary, "t": t, "q": Q, "drift": drift, "elbow": elbow}
+
+
+# -- admittance (Fig. 8a) ---------------------------------------------------------------------
+def run_admittance(cfg: AdmittanceBench, params: AdmittanceParams | None = None) -> dict:
+    """A 1-D force profile on one axis; returns the summary and the series."""
+    p = params or AdmittanceParams()
+    adm = Admittance(p)
+    duration = cfg.profile[-1][0]
+    steps = round(duration / p.dt)
+    t = np.arange(1, steps + 1) * p.dt
+    ts = np.array([q[0] for q in cfg.profile])
+    vs = np.array([q[1] for q in cfg.profile])
+    F = np.interp(t, ts, vs)
+    # a step (two points with the same t) switches at that instant
+    v = np.empty(steps)
+    x = np.empty(steps)
+    w = np.zeros(6)
+    for k in range(steps):
+        w[cfg.axis] = F[k]
+        adm.step(w)
+        v[k] = adm._state[12 + cfg.axis]
+        x[k] = adm._state[cfg.axis]
+    below = np.abs(F) < p.coulomb
+    first_above = int(np.argmax(~below)) if (~below).any() else steps
+    last_above = steps - 1 - int(np.argmax(~below[::-1])) if (~below).any() else -1
+    push = F[last_above] if last_above >= 0 else 0.0
+    released = v[last_above + 1 :] if last_above >= 0 else v
+    signs = released[np.abs(released) > 0]
+    summary = {
+        "max_speed_below_fc_m_s": float(np.abs(v[:first_above]).max()) if first_above else 0.0,
+        "steady_state_speed_m_s": float(v[last_above]) if last_above >= 0 else 0.0,
+        "expected_steady_state_speed_m_s": float(
+            math.copysign(max(abs(push) - p.coulomb, 0.0), push) / p.damping
+        ),
+        "sign_changes_after_release": int(np.sum(signs[1:] * signs[:-1] < 0)),
+        "stop_time_after_release_s": float(np.argmax(released == 0) * p.dt)
+        if (released == 0).any()
+        else None,
+        "final_speed_m_s": float(v[-1]),
+    }
+    return {"summary": summary, "t": t, "force": F, "v": v, "x": x}
+
+
+# -- rates ------------------------------------------------------------------------------------
+def measure_rates(setup: BenchSetup, cfg: BenchConfig, clock: Clock) -> dict:
+    """Iterations per second, in-process, best of ``repeats`` runs of ``iterations`` calls."""
+    n, reps = cfg.rates.iterations, cfg.rates.repeats
+
+    def best(fn: Callable[[], object], iters: int) -> float:
+        fn()
+        t_best = math.inf
+        for _ in range(reps):
+            t0 = clock()
+            for _ in range(iters):
+                fn()
+            t_best = min(t_best, clock() - t0)
+        return iters / t_best
+
+    q = setup.q_arm_home.copy()
+    ik = ArmIK(setup.arm, "snake_base", dt=1e-3)
+    T_target = ik.pose(q)
+    T_target[:3, 3] += 1e-4
+    dq0 = np.zeros(7)
+    dq0[2] = 1e-4
+    model, data, fid = ik.model, ik.data, ik.fid
+
+    def floor() -> None:
+        pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
+        _ = data.oMf[fid].homogeneous
+
+    ds = _dual_step(setup, cfg.ik.dual_step, 1e-3, True)
+    st = ds.initial_state(setup.q_arm_home, setup.q_snake_home)
+    T_tip = setup.home_tip_pose()
+    T_tip[:3, 3] += 1e-4 * setup.T_world_rcm[:3, 2]
+    adm = Admittance()
+    wrench = np.array([1.0, 0.5, 0.0, 0.1, 0.0, 0.05])
+    return {
+        "iiwa_ik_hz": best(lambda: ik.step(q, T_target, dq0), n),
+        "dual_step_ik_hz": best(lambda: ds.step(st, T_tip), max(n // 10, 1)),
+        "admittance_step_hz": best(lambda: adm.step(wrench), n),
+        "fk_jacobian_floor_hz": best(floor, n),
+    }
+
+
+def warm_up(setup: BenchSetup, cfg: BenchConfig) -> None:
+    """Compile (or load from numba's cache) every kernel the benchmarks use, untimed."""
+    poses = line_trajectory(setup, cfg.ik.line, 2)
+    for m in IK_METHODS:
+        run_ik_case(setup, cfg.ik, "warm-up", poses, m)
+    Admittance().step(np.zeros(6))
