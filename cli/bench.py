@@ -61,6 +61,8 @@ def _pyplot():
 
 
 def _table(title: str, columns: list[str], rows: list[list[str]]) -> None:
+    import sys
+
     from rich.console import Console
     from rich.table import Table
 
@@ -71,7 +73,7 @@ def _table(title: str, columns: list[str], rows: list[list[str]]) -> None:
         )
     for r in rows:
         t.add_row(*r)
-    Console().print(t)
+    Console(width=None if sys.stdout.isatty() else 200).print(t)
 
 
 @click.group()

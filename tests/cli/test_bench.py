@@ -1,0 +1,145 @@
+"""``i2snake bench …``: help, small JSON runs, export / custom trajectory, one-line errors."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from click.testing import CliRunner
+from i2snake.cli import main
+
+from i2snake.resources import scenes_dir
+
+SMALL = """
+scene: ent
+ik:
+  samples: [4]
+  duration: 1.0
+  line: {displacement: [0.002, -0.001, 0.01]}
+  screw: {advance: 0.01, turns: 0.1, bend: 0.3}
+nullspace:
+  dt: 0.001
+  gain: 0.3
+  profile: [[0.0, 0.0], [0.05, 2.0], [0.1, 0.0]]
+admittance:
+  axis: 1
+  profile: [[0.0, 0.0], [0.01, 0.05], [0.02, 0.05], [0.02, 1.0], [0.8, 1.0], [0.8, 0.0], [1.0, 0.0]]
+rates: {iterations: 5, repeats: 1}
+"""
+
+
+@pytest.fixture()
+def small(tmp_path):
+    path = tmp_path / "bench_small.yaml"
+    path.write_text(SMALL)
+    return str(path)
+
+
+def _json(result) -> dict:
+    assert result.exit_code == 0, result.output
+    return json.loads(result.stdout)
+
+
+@pytest.mark.parametrize("cmd", [[], ["ik"], ["nullspace"], ["admittance"], ["rates"]])
+def test_help(cmd) -> None:
+    r = CliRunner().invoke(main, ["bench", *cmd, "--help"])
+    assert r.exit_code == 0 and "Usage:" in r.output
+
+
+def test_ik_json(small) -> None:
+    doc = _json(CliRunner().invoke(main, ["bench", "ik", "--config", small, "--json"]))
+    methods = {c["method"] for c in doc["cases"]}
+    assert methods == {
+        "dual_step",
+        "dual_step_plain_dls",
+        "rcm_2d_orth_cart",
+        "rcm_2d_orth_pri_cart_sec",
+    }
+    assert {(c["trajectory"], c["samples"]) for c in doc["cases"]} == {("line", 4), ("screw", 4)}
+    for c in doc["cases"]:
+        assert c["tip_error_max_m"] >= c["tip_error_mean_m"] >= 0.0
+        if c["method"].startswith("dual_step"):
+            assert c["rcm_error_max_m"] < 1e-12
+
+
+def test_ik_export_then_run_own_trajectory(small, tmp_path) -> None:
+    out = tmp_path / "traj"
+    doc = _json(
+        CliRunner().invoke(main, ["bench", "ik", "--config", small, "--export", str(out), "--json"])
+    )
+    assert sorted(p.rsplit("/", 1)[1] for p in doc["exported"]) == [
+        "line.csv",
+        "rcm.json",
+        "screw.csv",
+    ]
+    rcm = json.loads((out / "rcm.json").read_text())
+    args = [
+        "bench",
+        "ik",
+        "--config",
+        small,
+        "--trajectory",
+        str(out / "screw.csv"),
+        "--samples",
+        "3",
+        "--rcm",
+        ",".join(map(str, rcm["point"])),
+        "--normal",
+        ",".join(map(str, rcm["normal"])),
+        "--method",
+        "dual_step",
+        "--json",
+    ]
+    doc = _json(CliRunner().invoke(main, args))
+    assert [(c["trajectory"], c["samples"], c["method"]) for c in doc["cases"]] == [
+        ("screw", 3, "dual_step")
+    ]
+
+
+def test_malformed_trajectory_is_a_one_line_error(small, tmp_path) -> None:
+    bad = tmp_path / "bad.csv"
+    bad.write_text("x,y,z,qx,qy,qz,qw\n0,0,0,0,0,0,1\n0,0,zero,0,0,0,1\n")
+    r = CliRunner().invoke(main, ["bench", "ik", "--config", small, "--trajectory", str(bad)])
+    assert r.exit_code == 1
+    assert "line 3" in r.output and str(bad) in r.output and "Traceback" not in r.output
+    r = CliRunner().invoke(main, ["bench", "ik", "--config", small, "--rcm", "1,2"])
+    assert r.exit_code == 2 and "--rcm" in r.output
+
+
+def test_nullspace_json(small) -> None:
+    doc = _json(CliRunner().invoke(main, ["bench", "nullspace", "--config", small, "--json"]))
+    assert doc["duration_s"] == pytest.approx(0.1)
+    assert doc["ee_drift_max_m"] < 1e-9 and doc["elbow_travel_m"] > 0.0
+    assert doc["immobile_joints_at_start"] == ["lbr_iiwa_joint_4"]
+
+
+def test_admittance_json(small) -> None:
+    doc = _json(CliRunner().invoke(main, ["bench", "admittance", "--config", small, "--json"]))
+    assert doc["max_speed_below_fc_m_s"] == 0.0
+    assert doc["expected_steady_state_speed_m_s"] == pytest.approx(0.1125)
+    assert doc["steady_state_speed_m_s"] == pytest.approx(0.1125, rel=1e-3)
+    assert doc["sign_changes_after_release"] == 0
+
+
+def test_rates_json(small) -> None:
+    doc = _json(CliRunner().invoke(main, ["bench", "rates", "--config", small, "--json"]))
+    assert set(doc) == {
+        "iiwa_ik_hz",
+        "dual_step_ik_hz",
+        "admittance_step_hz",
+        "fk_jacobian_floor_hz",
+    }
+    assert all(v > 0 for v in doc.values())
+
+
+def test_plots_are_written(small, tmp_path) -> None:
+    r = CliRunner().invoke(
+        main, ["bench", "admittance", "--config", small, "--plot", str(tmp_path), "--json"]
+    )
+    doc = _json(r)
+    assert (tmp_path / "fig8a_admittance.png").stat().st_size > 1000
+    assert doc["plots"] == [str(tmp_path / "fig8a_admittance.png")]
+
+
+def test_shipped_config_is_found() -> None:
+    assert (scenes_dir() / "bench_ik.yaml").is_file()

@@ -1,0 +1,113 @@
+"""Admittance (Eqs. 10–12) against the analytic solution of Eq. 11."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from i2snake.control.admittance import Admittance, AdmittanceParams
+from i2snake.errors import InvalidInput
+
+
+def tustin_step_response(m: float, f: float, T: float, F: float, k: np.ndarray):
+    """Closed form of the bilinear discretisation of X/F = 1/(m s² + f s) for a step F at
+    sample 0 (everything zero before): v_k = v∞ + (bF − v∞) aᵏ, x_k = T Σ_{j≤k} v_j − T v_k/2."""
+    a = (2 * m - f * T) / (2 * m + f * T)
+    b = T / (2 * m + f * T)
+    v_inf = F / f
+    v = v_inf + (b * F - v_inf) * a**k
+    s = (k + 1) * v_inf + (b * F - v_inf) * (1 - a ** (k + 1)) / (1 - a)
+    return v, T * s - 0.5 * T * v
+
+
+def _run(adm: Admittance, wrench: np.ndarray, n: int):
+    v, x, w, th = (np.empty(n) for _ in range(4))
+    for i in range(n):
+        adm.step(wrench)
+        v[i], x[i] = adm.velocity[0], adm.position[0]
+        w[i] = adm.angular_velocity[2]
+        R = adm.pose[:3, :3]
+        th[i] = math.atan2(R[1, 0], R[0, 0])
+    return v, x, w, th
+
+
+def test_linear_regime_step_response_is_the_analytic_solution() -> None:
+    p = AdmittanceParams(coulomb=0.0, coulomb_torque=0.0)
+    n = 4000  # 0.2 s = 3.2 time constants
+    v, x, w, th = _run(Admittance(p), np.array([1.5, 0, 0, 0, 0, 0.2]), n)
+    k = np.arange(n)
+    v_ref, x_ref = tustin_step_response(p.mass, p.damping, p.dt, 1.5, k)
+    assert np.abs(v - v_ref).max() < 1e-12
+    assert np.abs(x - x_ref).max() < 1e-12
+    w_ref, th_ref = tustin_step_response(p.inertia, p.rot_damping, p.dt, 0.2, k)
+    assert np.abs(w - w_ref).max() < 1e-12
+    assert np.abs(th - th_ref).max() < 1e-11  # orientation through the exponential map
+
+
+def test_step_response_is_within_the_discretisation_bound_of_the_continuous_one() -> None:
+    """|v_k − v(kT)| ≤ bF aᵏ + v∞ k |a − e^{−fT/m}| (start-up half sample + pole error)."""
+    p = AdmittanceParams(coulomb=0.0)
+    F, n = 1.0, 20000
+    v, _, _, _ = _run(Admittance(p), np.array([F, 0, 0, 0, 0, 0]), n)
+    k = np.arange(n)
+    a, b = p.tustin()[:2]
+    tau = p.mass / p.damping
+    v_cont = F / p.damping * (1 - np.exp(-k * p.dt / tau))
+    bound = b * F * a**k + F / p.damping * k * abs(a - math.exp(-p.dt / tau))
+    assert np.all(np.abs(v - v_cont) <= bound + 1e-15)
+    assert bound.max() < 6e-5  # the 50 µs start-up artefact b·F dominates
+
+
+def test_sliding_with_paper_parameters_is_the_linear_response_to_f_minus_fc() -> None:
+    p = AdmittanceParams()
+    n = 3000
+    v, x, _, _ = _run(Admittance(p), np.array([1.0, 0, 0, 0, 0, 0]), n)
+    v_ref, x_ref = tustin_step_response(p.mass, p.damping, p.dt, 1.0 - p.coulomb, np.arange(n))
+    assert np.abs(v - v_ref).max() < 1e-12
+    assert np.abs(x - x_ref).max() < 1e-12
+
+
+def test_no_motion_below_coulomb_friction() -> None:
+    adm = Admittance()
+    T0 = adm.pose
+    for _ in range(5000):
+        assert adm.step(np.array([0.07, -0.06, 0.0, 0.0, 0.0, 0.009])) == 0
+    assert np.array_equal(adm.pose, T0)
+    assert not adm.velocity.any()
+
+
+def test_steady_speed_and_release_without_chatter() -> None:
+    p = AdmittanceParams()
+    adm = Admittance(p)
+    F = np.array([0.0, 2.0, 0.0, 0.0, 0.0, 0.0])
+    for _ in range(20000):  # 1 s = 16 time constants
+        adm.step(F)
+    assert adm.velocity[1] == pytest.approx((2.0 - p.coulomb) / p.damping, rel=1e-6)
+    vs = np.empty(20000)
+    for i in range(20000):
+        adm.step(np.zeros(6))
+        vs[i] = adm.velocity[1]
+    assert np.all(vs >= 0.0)  # never reverses
+    assert vs[-1] == 0.0 and np.all(vs[np.argmax(vs == 0.0) :] == 0.0)  # stopped, stays stopped
+    assert not np.any(vs[1:] * vs[:-1] < 0)
+
+
+def test_non_finite_wrench_holds_and_raises() -> None:
+    adm = Admittance()
+    adm.step(np.array([1.0, 0, 0, 0, 0, 0]))
+    before = adm.pose, adm.velocity
+    with pytest.raises(InvalidInput):
+        adm.step(np.array([np.nan, 0, 0, 0, 0, 0]))
+    assert np.array_equal(adm.pose, before[0]) and np.array_equal(adm.velocity, before[1])
+
+
+def test_rotation_stays_orthonormal() -> None:
+    adm = Admittance()
+    w = np.array([0.0, 0.0, 0.0, 0.3, -0.2, 0.5])
+    for _ in range(20000):
+        adm.step(w)
+    R = adm.pose[:3, :3]
+    assert np.abs(R @ R.T - np.eye(3)).max() < 1e-12
+    assert np.linalg.det(R) == pytest.approx(1.0, abs=1e-12)

@@ -1,0 +1,104 @@
+"""Benchmark configuration, trajectories and the CSV format."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import yaml
+
+from i2snake.control import benchmarks as B
+from i2snake.errors import ConfigError
+from i2snake.resources import scenes_dir
+
+
+@pytest.fixture(scope="module")
+def setup():
+    cfg = B.load_bench_config()
+    return cfg, B.make_setup(cfg)
+
+
+def test_bench_yaml_does_not_repeat_the_placement() -> None:
+    data = yaml.safe_load((scenes_dir() / "bench_ik.yaml").read_text(encoding="utf-8"))
+    text = repr(data)
+    assert "placement" not in data and "arm_home" not in text and "arm_base" not in text
+    assert data["scene"] == "ent"
+
+
+def test_trajectories_start_at_home_and_the_screw_retroflexes(setup) -> None:
+    cfg, s = setup
+    T_home = s.home_tip_pose()
+    line = B.line_trajectory(s, cfg.ik.line, 10)
+    screw = B.screw_trajectory(s, cfg.ik.screw, 10)
+    assert np.allclose(line[0], T_home) and np.allclose(screw[0], T_home)
+    # the snake base at home: 3 cm outside the mouth along the RCM normal
+    T_rcm_sb = np.linalg.inv(s.T_world_rcm) @ s.T_world_arm_base @ s.arm.frame_pose(s.q_arm_home)
+    assert T_rcm_sb[2, 3] == pytest.approx(-0.03, abs=1e-6)
+    d_rcm = np.linalg.inv(s.T_world_rcm)[:3, :3] @ (line[-1, :3, 3] - line[0, :3, 3])
+    assert np.allclose(d_rcm, cfg.ik.line.displacement, atol=1e-12)
+    assert B.tip_axis_turn(screw, s.T_world_rcm) > math.radians(110)
+
+
+def test_csv_round_trip_and_resampling(tmp_path, setup) -> None:
+    cfg, s = setup
+    poses = B.screw_trajectory(s, cfg.ik.screw, 20)
+    path = tmp_path / "screw.csv"
+    B.write_trajectory_csv(path, poses)
+    assert path.read_text().splitlines()[0] == "x,y,z,qx,qy,qz,qw"
+    back = B.read_trajectory_csv(path)
+    assert np.abs(back - poses).max() < 1e-14
+    again = B.resample(back, 20)
+    assert np.abs(again - poses).max() < 1e-12
+    finer = B.resample(back, 40)
+    assert np.allclose(finer[::2], poses, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("text", "where"),
+    [
+        ("x,y,z,qx,qy,qz,qw\n0,0,0,0,0,0,1\n1,2,three,0,0,0,1\n", "line 3"),
+        ("x,y,z,qx,qy,qz,qw\n0,0,0,0,0,0,1\n1,2,3,0,0,0\n", "line 3"),
+        ("x,y,z,qx,qy,qz,qw\n0,0,0,0,0,0,0\n", "line 2"),
+        ("a,b,c\n", "line 1"),
+    ],
+)
+def test_malformed_csv_names_file_and_line(tmp_path, text: str, where: str) -> None:
+    path = tmp_path / "bad.csv"
+    path.write_text(text)
+    with pytest.raises(ConfigError) as exc:
+        B.read_trajectory_csv(path)
+    msg = str(exc.value)
+    assert str(path) in msg and where in msg and "\n" not in msg
+
+
+def test_small_ik_cases(setup) -> None:
+    cfg, s = setup
+    poses = B.line_trajectory(s, cfg.ik.line, 10)
+    dual = B.run_ik_case(s, cfg.ik, "line", poses, "dual_step").summary()
+    base = B.run_ik_case(s, cfg.ik, "line", poses, "rcm_2d_orth_cart").summary()
+    assert dual["rcm_error_max_m"] < 1e-12
+    assert dual["tip_error_max_m"] < 1e-4 and base["tip_error_max_m"] < 1e-4
+    assert set(dual) >= {
+        "trajectory",
+        "samples",
+        "method",
+        "tip_error_max_m",
+        "tip_error_mean_m",
+        "orientation_error_max_rad",
+        "rcm_error_max_m",
+        "rcm_error_mean_m",
+        "seconds_per_sample",
+    }
+
+
+def test_unknown_key_in_the_bench_yaml_is_rejected(tmp_path) -> None:
+    text = (
+        (scenes_dir() / "bench_ik.yaml")
+        .read_text()
+        .replace("  duration: 10.0", "  durations: 10.0")
+    )
+    path = tmp_path / "b.yaml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=r"ik\.durations"):
+        B.load_bench_config(path)

@@ -1,0 +1,67 @@
+"""Joint-limit-based Jacobian modification."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from i2snake.control import _kernels as K
+from i2snake.control.dls import DlsParams, damped_step
+from i2snake.control.jlm import JlmParams, jlm_gains, limit_margin
+
+
+def test_gains_follow_the_documented_formula() -> None:
+    lower, upper = np.full(4, -1.0), np.full(4, 1.0)
+    q = np.array([0.0, 0.9, 0.9, -0.5])
+    dq = np.array([1.0, 1.0, -1.0, -1.0])
+    h = jlm_gains(q, dq, lower, upper, JlmParams(power=4.0, h_min=1e-3))
+    assert h[0] == 1.0  # mid-range: x = 0 → h = 1 − 0 = 1
+    assert h[1] == pytest.approx(1.0 - 0.9**4)  # towards the upper limit
+    assert h[2] == 1.0  # moving away from it
+    assert h[3] == pytest.approx(1.0 - 0.5**4)
+    h = jlm_gains(np.array([1.0]), np.array([1.0]), np.array([-1.0]), np.array([1.0]))
+    assert h[0] == pytest.approx(1e-3)  # on the limit: h_min
+    masked = jlm_gains(q, dq, lower, upper, mask=np.array([0, 0, 0, 1.0]))
+    assert np.array_equal(masked[:3], np.ones(3))
+
+
+def test_modified_step_still_meets_the_task_and_spares_the_joint_near_its_limit() -> None:
+    rng = np.random.default_rng(0)
+    J = rng.normal(size=(3, 6))
+    e = rng.normal(size=3)
+    lower, upper = np.full(6, -1.0), np.full(6, 1.0)
+    plain, _ = damped_step(J, e, params=DlsParams(mu0=1e-9))
+    j = int(np.argmax(np.abs(plain)))
+    q = np.zeros(6)
+    q[j] = 0.95 * np.sign(plain[j])  # joint j is near the limit it is moving towards
+    h = jlm_gains(q, plain, lower, upper)
+    dq, _ = damped_step(J, e, params=DlsParams(mu0=1e-9), weights=h)
+    assert np.allclose(J @ dq, e, atol=1e-10)  # J dq = J_m J_m⁺ e = e
+    assert abs(dq[j]) < 0.5 * abs(plain[j])
+
+
+def test_limit_margin() -> None:
+    assert limit_margin(
+        np.array([0.5, -0.9]), np.array([-1.0, -1.0]), np.array([1.0, 1.0])
+    ) == pytest.approx(0.1)
+
+
+def test_compiled_two_pass_step_equals_the_composition() -> None:
+    rng = np.random.default_rng(1)
+    J = rng.normal(size=(6, 8))
+    T_cur, T_des = np.eye(4), np.eye(4)
+    T_des[:3, 3] = [0.01, -0.02, 0.005]
+    lower, upper = np.full(8, -1.0), np.full(8, 1.0)
+    q = rng.uniform(-0.9, 0.9, size=8)
+    mask = np.array([0.0] + [1.0] * 7)
+    p = DlsParams(mu0=1e-9)
+    cfg = np.vstack([lower, upper, np.full(8, np.inf), np.ones(8)])
+    out = np.empty(8)
+    K.jlm_pose_step(J, T_cur, T_des, q, cfg, mask, JlmParams().vector(), p.vector(), out)
+    e = np.empty(6)
+    K.task_error(T_cur, T_des, p.vector(), e)
+    plain, _ = damped_step(J, e, params=p)
+    h = jlm_gains(q, plain, lower, upper, mask=mask)
+    dq, _ = damped_step(J, e, params=p, weights=h)
+    assert np.allclose(out - q, dq, atol=1e-13)
+    assert h[0] == 1.0 and np.any(h[1:] < 1.0)

@@ -1,0 +1,176 @@
+"""The virtual RCM-based chain, the dual-step IK and the whole-chain baselines."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from i2snake.config.placement import load_placement
+from i2snake.config.platform import load_platform
+from i2snake.control.baselines import METHODS, WholeChainRcmIK
+from i2snake.control.dls import pose_error
+from i2snake.control.dual_step import DualStepIK, DualStepParams
+from i2snake.control.rcm import (
+    BASE_JOINTS,
+    VirtualRcmChain,
+    rcm_distance,
+    rcm_plane_task,
+    shaft_plane_intersection,
+)
+from i2snake.errors import InvalidInput
+from i2snake.model.chain import rot_x, rot_y, rot_z
+from i2snake.model.iiwa import ArmModel, PlatformModel, pose_matrix
+from i2snake.model.snake import SnakeModel
+
+
+@pytest.fixture(scope="module")
+def world():
+    platform = load_platform()
+    pl = load_placement("ent")
+    return {
+        "platform": platform,
+        "placement": pl,
+        "T_wb": pose_matrix(pl.arm_base),
+        "T_wr": pl.rcm.frame(),
+        "arm": ArmModel(platform),
+        "snake": SnakeModel(platform.snake),
+        "pm": PlatformModel(platform),
+    }
+
+
+def _rand_qvir(chain: VirtualRcmChain, rng: np.random.Generator) -> np.ndarray:
+    return rng.uniform(0.7 * chain.lower, 0.7 * chain.upper)
+
+
+def test_virtual_chain_always_passes_through_the_rcm(world) -> None:
+    rng = np.random.default_rng(0)
+    T_root_rcm = np.linalg.inv(world["T_wb"]) @ world["T_wr"]
+    chain = VirtualRcmChain(world["snake"], T_root_rcm)
+    for _ in range(20):
+        qv = _rand_qvir(chain, rng)
+        T_p = chain.base_pose(qv[:4])
+        assert rcm_distance(T_p, T_root_rcm[:3, 3]) < 1e-12
+        # independent composition: T_rcm · Rx Ry Rz · Tz(d), then the snake's own FK
+        T = np.eye(4)
+        T[:3, :3] = rot_x(qv[0]) @ rot_y(qv[1]) @ rot_z(qv[2])
+        T[:3, 3] = T[:3, 2] * qv[3]
+        assert np.allclose(T_p, T_root_rcm @ T, atol=1e-13)
+        T_tip = chain.tip_pose(qv)
+        assert np.allclose(T_tip, T_p @ world["snake"].frame_pose(qv[4:], "tip"), atol=1e-12)
+
+
+def _fd_pose_jacobian(f, q: np.ndarray, h: float = 1e-6) -> np.ndarray:
+    J = np.empty((6, len(q)))
+    for i in range(len(q)):
+        dq = np.zeros(len(q))
+        dq[i] = h
+        A, B = f(q + dq), f(q - dq)
+        J[:3, i] = (A[:3, 3] - B[:3, 3]) / (2 * h)
+        J[3:, i] = pin.log3(A[:3, :3] @ B[:3, :3].T) / (2 * h)
+    return J
+
+
+def test_virtual_chain_jacobian_against_finite_differences(world) -> None:
+    rng = np.random.default_rng(1)
+    chain = VirtualRcmChain(world["snake"], world["T_wr"])
+    for _ in range(3):
+        qv = _rand_qvir(chain, rng)
+        J = chain.jacobian(qv)
+        J_fd = _fd_pose_jacobian(chain.tip_pose, qv)
+        assert np.abs(J - J_fd).max() < 1e-7
+        cols = VirtualRcmChain.columns(("insertion",))
+        assert np.array_equal(chain.jacobian(qv, cols), J[:, cols])
+
+
+def test_rcm_task_jacobian_against_finite_differences(world) -> None:
+    pm = world["pm"]
+    T_br = np.linalg.inv(world["T_wb"]) @ world["T_wr"]
+    p, U, n = T_br[:3, 3], T_br[:3, :2], T_br[:3, 2]
+    rng = np.random.default_rng(2)
+    q0 = np.concatenate([world["placement"].arm_home, np.zeros(7)])
+
+    def e_rcm(q):
+        T = pm.frame_pose(q, "snake_base")
+        return U.T @ (shaft_plane_intersection(T, p, n)[0] - p)
+
+    for _ in range(3):
+        q = q0 + 0.1 * rng.normal(size=14)
+        e, J = rcm_plane_task(pm.frame_pose(q, "snake_base"), pm.jacobian(q, "snake_base"), p, U, n)
+        assert np.allclose(e, e_rcm(q), atol=1e-15)
+        h = 1e-6
+        J_fd = np.column_stack(
+            [
+                (e_rcm(q + h * np.eye(14)[i]) - e_rcm(q - h * np.eye(14)[i])) / (2 * h)
+                for i in range(14)
+            ]
+        )
+        assert np.abs(J - J_fd).max() < 1e-7
+        assert np.abs(J[:, 7:]).max() == 0.0  # the snake does not move its own base
+
+
+def test_eq1_initial_base_reproduces_the_home_snake_base(world) -> None:
+    ik = DualStepIK(
+        world["platform"], world["T_wb"], world["T_wr"], arm=world["arm"], snake=world["snake"]
+    )
+    st = ik.initial_state(np.array(world["placement"].arm_home), np.zeros(7))
+    assert st.q_base[3] == pytest.approx(world["placement"].insertion_home, abs=1e-6)
+    assert np.abs(st.q_base[:3]).max() < 1e-6
+    T_vir_p = world["T_wb"] @ ik.vchain.base_pose(st.q_base)
+    assert np.allclose(T_vir_p, ik.snake_base_pose(st), atol=1e-6)
+
+
+@pytest.mark.parametrize("joints", [("insertion",), BASE_JOINTS, ("ball_x", "insertion")])
+def test_dual_step_converges_and_keeps_the_rcm(world, joints) -> None:
+    p = DualStepParams(virtual_joints=joints)
+    ik = DualStepIK(
+        world["platform"], world["T_wb"], world["T_wr"], p, world["arm"], world["snake"]
+    )
+    st0 = ik.initial_state(np.array(world["placement"].arm_home), np.zeros(7))
+    T0 = ik.tip_pose(st0)
+    T_goal = T0.copy()
+    T_goal[:3, 3] += world["T_wr"][:3, :3] @ np.array([0.01, -0.008, 0.03])
+    T_goal[:3, :3] = pin.exp3(np.array([0.1, 0.05, 0.0])) @ T0[:3, :3]
+    st1 = ik.step(st0, T_goal)
+    e0 = np.linalg.norm(pose_error(T0, T_goal))
+    e1 = np.linalg.norm(pose_error(ik.tip_pose(st1), T_goal))
+    assert e1 < 0.2 * e0  # one iteration already does most of the way
+    assert ik.rcm_error(st1) < 1e-9  # step (ii) solved the arm onto T_vir,p
+    st, ok, _ = ik.solve(st0, T_goal, tol=1e-10)
+    assert ok and ik.rcm_error(st) < 1e-10
+    disabled = [i for i, n in enumerate(BASE_JOINTS) if n not in joints]
+    assert np.allclose(st.q_base[disabled], st0.q_base[disabled])
+    assert st.q.shape == (14,)
+
+
+def test_dual_step_refuses_bad_input(world) -> None:
+    ik = DualStepIK(
+        world["platform"], world["T_wb"], world["T_wr"], arm=world["arm"], snake=world["snake"]
+    )
+    st = ik.initial_state(np.array(world["placement"].arm_home), np.zeros(7))
+    T = ik.tip_pose(st)
+    T[1, 3] = np.nan
+    with pytest.raises(InvalidInput):
+        ik.step(st, T)
+    with pytest.raises(InvalidInput):
+        ik.step(st, np.eye(3))
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_baselines_converge_with_the_rcm(world, method) -> None:
+    bl = WholeChainRcmIK(world["pm"], world["T_wb"], world["T_wr"], method)
+    q = np.concatenate([world["placement"].arm_home, np.zeros(7)])
+    T0 = bl.tip_pose(q)
+    T_goal = T0.copy()
+    T_goal[:3, 3] += world["T_wr"][:3, :3] @ np.array([0.01, 0.005, 0.03])
+    for _ in range(6):
+        q = bl.step(q, T_goal)
+    assert np.linalg.norm(pose_error(bl.tip_pose(q), T_goal)) < 1e-9
+    assert bl.rcm_error(q) < 1e-9
+
+
+def test_rcm_distance_is_the_point_line_distance() -> None:
+    T = np.eye(4)
+    T[:3, 3] = [1.0, 2.0, 3.0]
+    assert rcm_distance(T, [1.0, 2.0, 10.0]) == pytest.approx(0.0)
+    assert rcm_distance(T, [4.0, 6.0, -5.0]) == pytest.approx(5.0)
