@@ -19,7 +19,13 @@ The one formula behind every IK iteration in i2snake (Eq. 15 of the paper, gener
   property, is kept).
 
 Task vectors are ``(vx, vy, vz, ωx, ωy, ωz)`` in world-aligned axes (pinocchio's
-``LOCAL_WORLD_ALIGNED``); :func:`pose_error` is the paper's Δx for that convention.
+``LOCAL_WORLD_ALIGNED``).  The paper's Δx(T_a, T_b) — "the 6DOF task-space velocity necessary
+to transition from the second to the first homogeneous transformation" — is, by default
+(``DlsParams.error = "twist"``), the velocity of the frame moving from ``T_b`` to ``T_a`` in unit
+time with a constant twist, ``[R v_b; R ω_b]`` with ``(v_b, ω_b) = log6(T_b⁻¹ T_a)``;
+``error = "pose"`` selects the decoupled ``[p_a − p_b; log3(R_a R_bᵀ)]`` of :func:`pose_error`.
+Both have the same first-order term; the twist one follows screw-like paths (a tip circling
+an axis) with half the one-step error on the screw benchmark.
 """
 
 from __future__ import annotations
@@ -41,7 +47,7 @@ class DlsParams:
     mu0: float = param(1e-3, gt=0.0, doc="manipulability √det(J Jᵀ) below which damping starts")
     lambda_max: float = param(0.05, ge=0.0, doc="damping λ at μ = 0")
     sigma_tol: float = param(1e-9, gt=0.0, doc="σ below this counts as 0 in the exact J⁺")
-    error: Literal["pose", "twist"] = "twist"
+    error: Literal["pose", "twist"] = "twist"  # which Δx (module docstring)
     gain: float = param(
         1.0, gt=0.0, le=1.0, doc="fraction of the pose error corrected per iteration"
     )

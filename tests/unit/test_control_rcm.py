@@ -174,3 +174,22 @@ def test_rcm_distance_is_the_point_line_distance() -> None:
     T[:3, 3] = [1.0, 2.0, 3.0]
     assert rcm_distance(T, [1.0, 2.0, 10.0]) == pytest.approx(0.0)
     assert rcm_distance(T, [4.0, 6.0, -5.0]) == pytest.approx(5.0)
+
+
+def test_dual_step_unreachable_target_gives_bounded_finite_steps(world) -> None:
+    dt = 1e-3
+    p = DualStepParams(dt=dt)
+    ik = DualStepIK(
+        world["platform"], world["T_wb"], world["T_wr"], p, world["arm"], world["snake"]
+    )
+    st = ik.initial_state(np.array(world["placement"].arm_home), np.zeros(7))
+    T = ik.tip_pose(st)
+    T[:3, 3] += [1.5, -2.0, 1.0]  # metres away: unreachable
+    for _ in range(5):
+        new = ik.step(st, T)
+        assert np.all(np.isfinite(new.q)) and np.all(np.isfinite(new.q_base))
+        v_arm = np.abs(new.q_arm - st.q_arm) / dt
+        v_snake = np.abs(new.q_snake - st.q_snake) / dt
+        assert np.all(v_snake <= world["snake"].velocity_limit * (1 + 1e-9))
+        assert np.all(v_arm <= p.arm_iterations * world["arm"].velocity_limit * (1 + 1e-9))
+        st = new
