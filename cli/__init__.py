@@ -34,12 +34,13 @@ def main(verbose: int) -> None:
 
 
 def _register() -> None:
-    from i2snake.cli import model_cmds
+    from i2snake.cli import bench, model_cmds
 
     main.add_command(model_cmds.info)
     main.add_command(model_cmds.fk)
     main.add_command(model_cmds.export_urdf)
     main.add_command(model_cmds.tendons)
+    main.add_command(bench.bench)
 
 
 _register()

@@ -1,0 +1,143 @@
+"""Teleoperation settings and headless scenarios (``scenarios/*.yaml``), typed and validated.
+
+A scenario is a scene, the scripts that stand in for the surgeon (master CSV, handle-wrench
+CSV), where the platform starts, how long it runs, and the pass criteria that
+``i2snake simulate`` checks.  Script paths are relative to the scenario file.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from i2snake.config.schema import load_file, param
+from i2snake.errors import ConfigError
+
+
+@dataclass(frozen=True, kw_only=True)
+class Rates:
+    """Loop rates of the paper [Hz]; each period must be a whole number of physics ticks."""
+
+    arm: float = param(1000.0, unit="Hz", gt=0.0, doc="iiwa link (FRI)")
+    ik: float = param(1000.0, unit="Hz", gt=0.0, doc="dual-step IK iterations (paper: > 1 kHz)")
+    master: float = param(100.0, unit="Hz", gt=0.0)
+    snake: float = param(100.0, unit="Hz", gt=0.0, doc="snake and instrument motors")
+    ft: float = param(8000.0, unit="Hz", gt=0.0, doc="F/T samples, processed in blocks")
+    admittance_dt: float = param(50e-6, unit="s", gt=0.0, doc="admittance integration step")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Safety:
+    """Limits that make the runtime hold still (and log an event) rather than move."""
+
+    master_max_age: float = param(0.05, unit="s", gt=0.0, doc="older master data → hold")
+    tip_speed_max: float = param(0.05, unit="m/s", gt=0.0, doc="largest commanded tip speed")
+    rcm_error_max: float = param(0.002, unit="m", gt=0.0, doc="shaft farther from the RCM → hold")
+    contact_force_max: float = param(5.0, unit="N", gt=0.0, doc="warn above this contact force")
+
+
+@dataclass(frozen=True, kw_only=True)
+class TeleopSettings:
+    """The master mapping and the mode gains."""
+
+    scale: float = param(0.3, gt=0.0, le=10.0, doc="target translation per hand translation")
+    rotation_scale: float = param(1.0, gt=0.0, le=10.0)
+    R_monitor_tracker: tuple[tuple[float, float, float], ...] = param(
+        ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)),
+        doc="tracker axes in the monitor frame (from i2snake calibrate master)",
+    )
+    nullspace_gain: float = param(0.05, unit="rad/(s·N)", gt=0.0, doc="k of Eq. 16")
+    rates: Rates = field(default_factory=Rates)
+    safety: Safety = field(default_factory=Safety)
+
+    def _problems(self) -> list[tuple[str, str]]:
+        R = np.asarray(self.R_monitor_tracker, dtype=float)
+        if R.shape != (3, 3) or np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0:
+            return [("R_monitor_tracker", "expected a 3×3 rotation matrix")]
+        return []
+
+
+@dataclass(frozen=True, kw_only=True)
+class Start:
+    """Where the platform starts: the snake base on the insertion axis, the snake's shape."""
+
+    insertion: float = param(-0.03, unit="m", doc="snake base along the RCM normal (− = outside)")
+    snake: tuple[float, ...] = param((0.0,) * 7, unit="rad")
+
+    def _problems(self) -> list[tuple[str, str]]:
+        if len(self.snake) != 7:
+            return [("snake", f"expected 7 snake coordinates, got {len(self.snake)}")]
+        return []
+
+
+@dataclass(frozen=True, kw_only=True)
+class ReachTarget:
+    """Pass if the snake tip comes within ``tolerance`` of a phantom target marker."""
+
+    name: str
+    tolerance: float = param(0.005, unit="m", gt=0.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Criteria:
+    """Pass criteria; a criterion left out is not checked."""
+
+    tip_tracking_error_max: float | None = param(None, unit="m", gt=0.0)
+    rcm_error_max: float | None = param(None, unit="m", gt=0.0)
+    contact_force_max: float | None = param(None, unit="N", gt=0.0)
+    ee_drift_nullspace_max: float | None = param(None, unit="m", gt=0.0)
+    elbow_travel_min: float | None = param(None, unit="m", gt=0.0)
+    tip_bend_min: float | None = param(None, unit="rad", gt=0.0, doc="e.g. π/2 for a look back")
+    arm_travel_min: float | None = param(None, unit="m", gt=0.0, doc="global positioning moved")
+    no_limit_violations: bool = True
+    reach_target: ReachTarget | None = None
+
+
+@dataclass(frozen=True, kw_only=True)
+class Scenario:
+    """A headless run with pass criteria."""
+
+    name: str
+    description: str = ""
+    scene: str = "ent"
+    master: str = param(doc="master CSV, relative to the scenario file")
+    wrench: str = param("", doc="handle-wrench CSV (empty: no force on the handle)")
+    duration: float = param(unit="s", gt=0.0, le=3600.0)
+    seed: int = 0
+    start: Start = field(default_factory=Start)
+    teleop: TeleopSettings = field(default_factory=TeleopSettings)
+    criteria: Criteria = field(default_factory=Criteria)
+    source: str = ""
+
+    def path_of(self, rel: str) -> Path:
+        """A script path, resolved against the scenario file's folder."""
+        p = Path(rel)
+        return p if p.is_absolute() else Path(self.source).parent / p
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Load and validate a scenario file; script files must exist."""
+    path = Path(path)
+    sc = load_file(_ScenarioFile, path, root_key="scenario")
+    out = Scenario(**{k: getattr(sc, k) for k in sc.__dataclass_fields__}, source=str(path))
+    for key in ("master", "wrench"):
+        rel = getattr(out, key)
+        if rel and not out.path_of(rel).is_file():
+            raise ConfigError(str(path), f"scenario.{key}", f"file not found: {out.path_of(rel)}")
+    return out
+
+
+@dataclass(frozen=True, kw_only=True)
+class _ScenarioFile:
+    name: str
+    description: str = ""
+    scene: str = "ent"
+    master: str
+    wrench: str = ""
+    duration: float = param(unit="s", gt=0.0, le=3600.0)
+    seed: int = 0
+    start: Start = field(default_factory=Start)
+    teleop: TeleopSettings = field(default_factory=TeleopSettings)
+    criteria: Criteria = field(default_factory=Criteria)
