@@ -1,0 +1,196 @@
+"""The mounted platform as one URDF for PyBullet: iiwa → mount → snake → two instruments.
+
+The arm and mount come from :class:`~i2snake.model.iiwa.ArmModel` (its iiwa meshes are
+``meshes/link_N.obj`` relative to ``assets/iiwa14``; they are rewritten to absolute paths and
+checked), the snake from :class:`~i2snake.model.snake.SnakeModel` (attached at the
+``snake_mount`` link, frame ``snake_base``), and one instrument per instrument channel from
+:func:`instrument_chain` (the one place to swap in the instrument kinematics model).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import os
+import re
+import tempfile
+from pathlib import Path
+
+from i2snake.config.platform import Channel, Instrument, Platform
+from i2snake.errors import ConfigError
+from i2snake.model.chain import Joint, Link, Shape, cylinder_inertia
+from i2snake.model.iiwa import ArmModel
+from i2snake.model.snake import SnakeModel
+
+INSTRUMENT_JOINTS = ("hinge_1", "hinge_2", "hinge_3", "hinge_4", "hinge_5", "grasper")
+"""Actuated joints of one instrument, in command order (suffixes of ``<instrument>_…``)."""
+
+
+def cache_dir() -> Path:
+    """Where generated URDF and OBJ files go (``I2SNAKE_CACHE`` or the temp directory)."""
+    root = os.environ.get("I2SNAKE_CACHE")
+    path = Path(root) if root else Path(tempfile.gettempdir()) / f"i2snake-cache-{os.getuid()}"
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def instrument_chain(cfg: Instrument, channel: Channel, parent: str, prefix: str) -> tuple[list[Link], list[Joint]]:
+    """One instrument: a straight deployed shaft from the channel exit, ``cfg.hinges``
+    alternating orthogonal hinges, and a one-jaw grasper against a fixed jaw.
+
+    Joints ``<prefix>hinge_1 … hinge_5`` and ``<prefix>grasper``; link ``<prefix>tip``.
+    """
+    r = cfg.diameter / 2
+    m = 0.0005  # [kg] per link (steel, 3.8 mm × 4 mm ≈ 0.35 g)
+    colour = (0.35, 0.35, 0.38, 1.0)
+    links: list[Link] = []
+    joints: list[Joint] = []
+    shaft_len = max(cfg.deployed_length, 1e-3)
+    links.append(Link(
+        f"{prefix}shaft", mass=m, com=(0, 0, shaft_len / 2), inertia=cylinder_inertia(m, r, shaft_len),
+        visuals=(Shape("cylinder", (r, shaft_len), xyz=(0, 0, shaft_len / 2), rgba=colour),),
+        collisions=(Shape("cylinder", (r, shaft_len), xyz=(0, 0, shaft_len / 2)),),
+    ))
+    joints.append(Joint(f"{prefix}shaft_joint", "fixed", parent, f"{prefix}shaft"))
+    prev, z = f"{prefix}shaft", shaft_len
+    lo, hi = cfg.hinge_limits
+    L = cfg.hinge_spacing
+    for i in range(1, cfg.hinges + 1):
+        name = f"{prefix}link_{i}"
+        links.append(Link(
+            name, mass=m, com=(0, 0, L / 2), inertia=cylinder_inertia(m, r, L),
+            visuals=(Shape("cylinder", (r, L * 0.9), xyz=(0, 0, L / 2), rgba=colour),),
+            collisions=(Shape("cylinder", (r * 0.95, L * 0.8), xyz=(0, 0, L / 2)),),
+        ))
+        axis = (1.0, 0.0, 0.0) if i % 2 == 1 else (0.0, 1.0, 0.0)
+        joints.append(Joint(f"{prefix}hinge_{i}", "revolute", prev, name, xyz=(0, 0, z), axis=axis,
+                            lower=lo, upper=hi, velocity=cfg.velocity_limit, effort=0.05))
+        prev, z = name, L
+    jaw = cfg.jaw_length
+    jaw_colour = (0.8, 0.8, 0.82, 1.0)
+    for side, sign in (("fixed_jaw", -1.0), ("jaw", 1.0)):
+        links.append(Link(
+            f"{prefix}{side}", mass=m / 2, com=(0, 0, jaw / 2), inertia=cylinder_inertia(m / 2, r / 2, jaw),
+            visuals=(Shape("box", (r, r / 2, jaw), xyz=(0, sign * r / 4, jaw / 2), rgba=jaw_colour),),
+            collisions=(Shape("box", (r, r / 2, jaw), xyz=(0, sign * r / 4, jaw / 2)),),
+        ))
+    glo, ghi = cfg.grasper_limits
+    joints.append(Joint(f"{prefix}fixed_jaw_joint", "fixed", prev, f"{prefix}fixed_jaw", xyz=(0, 0, z)))
+    joints.append(Joint(f"{prefix}grasper", "revolute", prev, f"{prefix}jaw", xyz=(0, 0, z),
+                        axis=(-1.0, 0.0, 0.0), lower=glo, upper=ghi, velocity=cfg.velocity_limit, effort=0.05))
+    links.append(Link(f"{prefix}tip"))
+    joints.append(Joint(f"{prefix}tip_joint", "fixed", f"{prefix}fixed_jaw", f"{prefix}tip", xyz=(0, 0, jaw)))
+    return links, joints
+
+
+def instrument_names(platform: Platform) -> list[str]:
+    """Names of the simulated instruments: ``instrument_left``, ``instrument_right`` (the
+    instrument channels, at most ``instrument.count``)."""
+    chans = platform.snake.channel("instrument")[: platform.instrument.count]
+    return [c.name for c in chans]
+
+
+def _sim_mass_split(links: tuple[Link, ...], platform: Platform) -> list[Link]:
+    """Split each vertebra's mass with the massless link between its two half joints.
+
+    The kinematic model puts 1e-6 kg between the two half joints of a rolling joint; two
+    position motors in series around such a link make PyBullet's iterative solver drift
+    (one half joint holds, its partner wanders).  The simulator gives that link half of the
+    following vertebra's mass (the total stays the same) and a matching inertia.
+    """
+    cfg = platform.snake
+    m_half = cfg.vertebra_mass / 2
+    r = cfg.outer_diameter / 2
+    out = []
+    for link in links:
+        if link.name.startswith("snake_rj"):
+            out.append(dataclasses.replace(link, mass=m_half, com=(0.0, 0.0, 0.0),
+                                           inertia=cylinder_inertia(m_half, r, 2 * cfg.rolling_radius)))
+        elif link.name.startswith("snake_vertebra_") and link.name != "snake_vertebra_00":
+            scale = m_half / link.mass
+            out.append(dataclasses.replace(link, mass=m_half, inertia=tuple(i * scale for i in link.inertia)))
+        else:
+            out.append(link)
+    return out
+
+
+def platform_urdf(platform: Platform) -> str:
+    """The whole mounted platform as one URDF document (mesh paths absolute, checked)."""
+    arm = ArmModel(platform)
+    snake = SnakeModel(platform.snake)
+    arm_text = arm.urdf
+    mesh_root = platform.arm.urdf_path.parent
+    source = str(platform.arm.urdf_path)
+
+    def absolute(mt: re.Match) -> str:
+        name = mt.group(1)
+        p = Path(name) if os.path.isabs(name) else mesh_root / name
+        if not p.is_file():
+            raise ConfigError(source, "mesh", f"file not found: {p}")
+        return f'filename="{p}"'
+
+    arm_text = re.sub(r'filename="([^"]+)"', absolute, arm_text)
+    body = arm_text[arm_text.index(">", arm_text.index("<robot")) + 1 : arm_text.rindex("</robot>")]
+    parts = [body]
+    parts += [link.xml() for link in _sim_mass_split(snake.chain.links, platform)]
+    parts += [j.xml() for j in snake.chain.joints]
+    parts.append(Joint("snake_base_joint", "fixed", "snake_mount", snake.chain.links[0].name).xml())
+    for ch in platform.snake.channel("instrument")[: platform.instrument.count]:
+        links, joints = instrument_chain(platform.instrument, ch, f"snake_channel_{ch.name}", f"{ch.name}_")
+        parts += [link.xml() for link in links] + [j.xml() for j in joints]
+    text = _capsules("\n".join(parts))
+    text = re.sub(r'(<link name="[^"]+")\s*/>', r"\1></link>", text)
+    text = re.sub(r'(<link name="[^"]+">)((?:(?!</link>).)*?</link>)', _add_inertial, text, flags=re.S)
+    return (
+        '<?xml version="1.0"?>\n<!-- generated by i2snake.sim.assembly; do not edit -->\n'
+        '<robot name="i2snake_platform">\n' + text + "\n</robot>\n"
+    )
+
+
+_CYLINDER_COLLISION = re.compile(
+    r'<collision><origin xyz="([^"]*)" rpy="([^"]*)"/><geometry><cylinder radius="([^"]*)" length="([^"]*)"/>'
+)
+
+
+def _capsules(text: str) -> str:
+    """Collision cylinders become capsules of the same radius and overall length.
+
+    Bullet's cylinder–triangle contact is about twice as slow as capsule–triangle against
+    the phantom mesh; a vertebra's ends are rolling surfaces, so rounded ends are also
+    the better shape.  (Visual shapes and the kinematic model keep their cylinders.)
+    """
+
+    def cap(m: re.Match) -> str:
+        r, length = float(m.group(3)), float(m.group(4))
+        core = max(1e-5, length - 2 * r)
+        return (f'<collision><origin xyz="{m.group(1)}" rpy="{m.group(2)}"/>'
+                f'<geometry><capsule radius="{r!r}" length="{core!r}"/>')
+
+    return _CYLINDER_COLLISION.sub(cap, text)
+
+
+_TINY_INERTIAL = (
+    '<inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="1e-05"/>'
+    '<inertia ixx="1e-11" ixy="0" ixz="0" iyy="1e-11" iyz="0" izz="1e-11"/></inertial>'
+)
+
+
+def _add_inertial(mt: re.Match) -> str:
+    """Frame-only links get a negligible mass: PyBullet would give them 1 kg otherwise."""
+    head, rest = mt.group(1), mt.group(2)
+    if "<inertial" in rest:
+        return head + rest
+    return head + _TINY_INERTIAL + rest
+
+
+def write_platform_urdf(platform: Platform) -> Path:
+    """Write :func:`platform_urdf` into the cache directory (content-hashed name)."""
+    text = platform_urdf(platform)
+    digest = hashlib.sha1(text.encode()).hexdigest()[:16]
+    path = cache_dir() / f"platform_{digest}.urdf"
+    if not path.is_file():
+        tmp = path.with_suffix(f".tmp{os.getpid()}")
+        tmp.write_text(text, encoding="utf-8")
+        tmp.replace(path)
+    return path
+

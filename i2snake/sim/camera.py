@@ -1,0 +1,96 @@
+"""Rendering: the tip camera with its light, and room views.
+
+The tip camera sits on the ``snake_camera`` link (OpenCV convention: z along the view, x to the
+image's right, y down).  PyBullet renders with its TinyRenderer (works headless in DIRECT)
+lit from the camera's own direction; the light's falloff is then applied from the depth
+buffer: a source on the camera axis gives an irradiance ∝ 1/d², so each pixel is scaled by
+``gain · (d_ref / d)²`` (capped at 1) plus a small ambient term.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+from i2snake.sim._pybullet import pb
+
+from i2snake.config.platform import Camera as CameraConfig
+from i2snake.config.scene import CameraSettings
+
+if TYPE_CHECKING:
+    from i2snake.sim.world import World
+
+
+def linear_depth(buffer: np.ndarray, near: float, far: float) -> np.ndarray:
+    """Metric depth along the optical axis [m] from PyBullet's non-linear depth buffer."""
+    return far * near / (far - (far - near) * buffer)
+
+
+def render_view(client: int, eye: np.ndarray, target: np.ndarray, up: np.ndarray, fov_y: float,
+                width: int, height: int, near: float, far: float,
+                light_direction: tuple[float, float, float] | np.ndarray = (0.0, 0.0, 1.0)) -> tuple[np.ndarray, np.ndarray]:
+    """Render one view: (rgb uint8 H×W×3, metric depth H×W [m])."""
+    view = pb.computeViewMatrix(eye.tolist(), target.tolist(), up.tolist(), physicsClientId=client)
+    proj = pb.computeProjectionMatrixFOV(math.degrees(fov_y), width / height, near, far, physicsClientId=client)
+    _, _, rgba, depth, _ = pb.getCameraImage(
+        width, height, view, proj, lightDirection=list(light_direction), shadow=0,
+        lightAmbientCoeff=0.35, lightDiffuseCoeff=0.75, lightSpecularCoeff=0.1,
+        renderer=pb.ER_TINY_RENDERER, flags=pb.ER_NO_SEGMENTATION_MASK, physicsClientId=client)
+    rgba = np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)
+    depth = linear_depth(np.asarray(depth, dtype=np.float64).reshape(height, width), near, far)
+    return np.ascontiguousarray(rgba[:, :, :3]), depth
+
+
+def apply_light(rgb: np.ndarray, depth: np.ndarray, fov_y: float, reference_distance: float,
+                ambient: float, gain: float, far: float) -> np.ndarray:
+    """Scale ``rgb`` by the light on the camera axis: ``gain·(d_ref/d)²`` (≤ 1) + ambient,
+    ``d`` the distance along each pixel's ray [m]; beyond the far plane it is dark."""
+    h, w = depth.shape
+    f = 0.5 * h / math.tan(0.5 * fov_y)
+    u = (np.arange(w) - 0.5 * (w - 1)) / f
+    v = (np.arange(h) - 0.5 * (h - 1)) / f
+    ray = np.sqrt(1.0 + u[None, :] ** 2 + v[:, None] ** 2)
+    d = np.maximum(depth * ray, 1e-6)
+    light = np.minimum(1.0, gain * (reference_distance / d) ** 2) + ambient
+    light = np.where(depth >= far * 0.999, ambient, np.minimum(light, 1.0))
+    return np.clip(rgb * light[..., None], 0, 255).astype(np.uint8)
+
+
+class TipCamera:
+    """The snake's tip camera and light, rendered from a :class:`World`."""
+
+    def __init__(self, world: World, cfg: CameraConfig, settings: CameraSettings) -> None:
+        self.world = world
+        self.cfg = cfg
+        self.settings = settings
+        self.width, self.height = cfg.width, cfg.height
+        self.latest: tuple[float, np.ndarray, np.ndarray] | None = None
+        self.frames = 0
+
+    def pose(self) -> np.ndarray:
+        """``T_world_camera`` (OpenCV axes) [4×4]."""
+        return self.world.link_frame("snake_camera").T
+
+    def render(self) -> tuple[np.ndarray, np.ndarray]:
+        """Render now: (rgb with the light applied, metric depth [m])."""
+        T = self.pose()
+        eye, z, y = T[:3, 3], T[:3, 2], T[:3, 1]
+        c = self.cfg
+        k = self.settings.render_scale
+        w, h = max(1, round(c.width * k)), max(1, round(c.height * k))
+        rgb, depth = render_view(self.world.client, eye, eye + z, -y, c.fov_y, w, h, c.near, c.far,
+                                 light_direction=-z)
+        lt = self.settings.light
+        rgb = apply_light(rgb, depth, c.fov_y, lt.reference_distance, lt.ambient, lt.gain, c.far)
+        if (w, h) != (c.width, c.height):
+            rows = (np.arange(c.height) * h) // c.height
+            cols = (np.arange(c.width) * w) // c.width
+            rgb, depth = rgb[rows][:, cols], depth[rows][:, cols]
+        return np.ascontiguousarray(rgb), np.ascontiguousarray(depth)
+
+    def capture(self) -> None:
+        """Render and keep the frame as the newest (stamped with the world's time)."""
+        rgb, depth = self.render()
+        self.latest = (self.world.t, rgb, depth)
+        self.frames += 1

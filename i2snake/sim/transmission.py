@@ -1,0 +1,134 @@
+"""The simulated snake transmission: motors → capstans → tendons → section angles.
+
+Pipeline per motor (all 7, in motor order ``roll, proximal_A … distal_B``)::
+
+    φ_motor ──capstan──▶ x = R_c·φ          tendon displacement at the capstan [m]
+            ──backlash─▶ y ∈ [x − b/2, x + b/2]  (play b = backlash + elongation)
+            ──stretch──▶ y_eff = y − c·T     (tension T from the joints' load, compliance c)
+            ──map──────▶ q = sections_from_motors(y_eff / R_c)   section angles [rad]
+
+``sections_from_motors`` / ``motors_from_sections`` are one injectable pair of functions:
+the default is the diagonal capstan ratio ``k = actuation_radius / capstan_radius`` per section
+DOF and ``roll_pulley_radius / capstan_radius`` for the roll (small-angle tendon length
+``ΔL ≈ d·θ``); the exact coupled map of ``i2snake.model.tendons`` can be passed instead.
+
+The motor-side torque follows from the joint torques by virtual work,
+``τ_motor = (∂q/∂φ)ᵀ τ_q``, and the tension is ``T = τ_motor / R_c``.
+
+Everything named ``ground_truth_*`` is simulator-only truth; controllers never read it.
+Pure numpy: no PyBullet here.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from itertools import product
+
+import numpy as np
+
+from i2snake.config.platform import Snake
+from i2snake.config.scene import Transmission
+
+SectionMap = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass(frozen=True)
+class CapstanMap:
+    """A pair of maps between motor angles φ (7) [rad] and section angles q (7) [rad]."""
+
+    motors_from_sections: SectionMap
+    sections_from_motors: SectionMap
+
+
+def diagonal_ratio(snake: Snake) -> np.ndarray:
+    """Nominal motor-angle / section-angle ratio per DOF (the platform's capstan ratios)."""
+    t = snake.tendons
+    k = np.full(7, t.actuation_radius / t.capstan_radius)
+    k[0] = t.roll_pulley_radius / t.capstan_radius
+    return k
+
+
+def diagonal_map(snake: Snake) -> CapstanMap:
+    """``φ = k ⊙ q`` with :func:`diagonal_ratio` (the default until the coupled map lands)."""
+    k = diagonal_ratio(snake)
+    return CapstanMap(lambda q: np.asarray(q, dtype=float) * k, lambda phi: np.asarray(phi, dtype=float) / k)
+
+
+def motor_limits(snake: Snake, cmap: CapstanMap, lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A box of motor angles covering the section-angle box (exact for a diagonal map; the
+    corner envelope for a coupled one)."""
+    corners = np.array([cmap.motors_from_sections(np.where(np.array(c), upper, lower))
+                        for c in product((0, 1), repeat=7)])
+    return corners.min(axis=0), corners.max(axis=0)
+
+
+class TendonTransmission:
+    """State and update of the 7 tendon transmissions (pure; stepped by the world).
+
+    Args:
+        snake: Platform snake configuration (capstan radius).
+        params: The scene's transmission section (ground truth).
+        cmap: The motor ↔ section map (default :func:`diagonal_map`).
+        phi0: Initial motor angles [rad]; the tendons start taut and centred in their play.
+    """
+
+    def __init__(self, snake: Snake, params: Transmission, cmap: CapstanMap | None = None,
+                 phi0: np.ndarray | None = None) -> None:
+        self.cmap = cmap or diagonal_map(snake)
+        self.capstan_radius = snake.tendons.capstan_radius
+        self.ground_truth_play = np.asarray(params.ground_truth_backlash) + np.asarray(params.ground_truth_elongation)
+        self.ground_truth_compliance = np.asarray(params.ground_truth_compliance, dtype=float)
+        self.tension_filter = params.tension_filter
+        self.torque_constant = params.motor_torque_constant
+        phi0 = np.zeros(7) if phi0 is None else np.asarray(phi0, dtype=float)
+        self._x = self.capstan_radius * phi0         # capstan-side tendon displacement [m]
+        self._y = self._x.copy()                      # joint-side (after the play) [m]
+        self._tension = np.zeros(7)                   # filtered tension difference [N]
+        self._motor_torque = np.zeros(7)
+
+    # -- stepping ------------------------------------------------------------------------
+    def update(self, phi_motor: np.ndarray, joint_torque: np.ndarray | None, dt: float) -> np.ndarray:
+        """Advance by ``dt`` [s] with motor angles ``phi_motor`` [rad] and the section torques
+        ``joint_torque`` (7) [N·m] the joints apply now; return the section-angle targets."""
+        self._x = self.capstan_radius * np.asarray(phi_motor, dtype=float)
+        half = 0.5 * self.ground_truth_play
+        self._y = np.clip(self._y, self._x - half, self._x + half)
+        if joint_torque is not None:
+            tau_m = self.motor_torque_from_section_torque(joint_torque)
+            alpha = min(1.0, dt / self.tension_filter)
+            self._motor_torque += alpha * (tau_m - self._motor_torque)
+            self._tension = self._motor_torque / self.capstan_radius
+        y_eff = self._y - self.ground_truth_compliance * self._tension
+        return self.cmap.sections_from_motors(y_eff / self.capstan_radius)
+
+    def motor_torque_from_section_torque(self, tau_q: np.ndarray) -> np.ndarray:
+        """``τ_motor = (∂q/∂φ)ᵀ τ_q`` at the current effective motor angle [N·m]."""
+        phi = self._y / self.capstan_radius
+        h = 1e-6
+        J = np.empty((7, 7))
+        for i in range(7):
+            d = np.zeros(7)
+            d[i] = h
+            J[:, i] = (self.cmap.sections_from_motors(phi + d) - self.cmap.sections_from_motors(phi - d)) / (2 * h)
+        return J.T @ np.asarray(tau_q, dtype=float)
+
+    # -- measurements (what the motor drive sees) -----------------------------------------
+    @property
+    def motor_current(self) -> np.ndarray:
+        """Motor currents [A] from the load torque on each capstan."""
+        return self._motor_torque / self.torque_constant
+
+    # -- ground truth (simulator only) ----------------------------------------------------
+    @property
+    def ground_truth_tension(self) -> np.ndarray:
+        """Filtered tension difference of each antagonistic pair [N]."""
+        return self._tension.copy()
+
+    @property
+    def ground_truth_play_position(self) -> np.ndarray:
+        """Position of the tendon inside its play, −1 (at the lower stop) … +1 [1]."""
+        half = 0.5 * self.ground_truth_play
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = np.where(half > 0, (self._y - self._x) / np.where(half > 0, half, 1.0), 0.0)
+        return r

@@ -1,0 +1,641 @@
+"""The simulated operating room: one PyBullet client per :class:`World`.
+
+Build a world from a scene, step it, and hand its devices to the runtime::
+
+    from i2snake.sim import World
+    with World("ent") as world:            # headless (DIRECT); World("ent", gui=True) for the GUI
+        devices = world.backends()          # BackendSet: snake, arm, F/T, master, pedals, …
+        for _ in range(1000):
+            world.step()                    # one physics step (1 ms at 1 kHz)
+        q_true = world.ground_truth_section_angles()
+        contacts = world.contacts()
+
+The world owns time (``world.t``, sim seconds; every sim device's clock).  Stepping is
+deterministic: the same scene and seed give bit-identical states.  Joints and links are looked
+up by name once (:class:`JointMap`); PyBullet (x, y, z, w) quaternions never leave this package.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+import pinocchio as pin
+from i2snake.sim._pybullet import pb, stdout_to_stderr
+
+from i2snake.config.platform import Platform
+from i2snake.config.scene import Scene, load_scene
+from i2snake.errors import InvalidInput, NameNotFound
+from i2snake.model.chain import matrix_to_rpy, rpy_matrix
+from i2snake.model.iiwa import ARM_JOINTS
+from i2snake.model.snake import SnakeModel
+from i2snake.sim.assembly import INSTRUMENT_JOINTS, cache_dir, instrument_names, write_platform_urdf
+from i2snake.sim.camera import TipCamera, render_view
+from i2snake.sim.phantom import PhantomGeometry, build_geometry, write_obj
+from i2snake.sim.transmission import CapstanMap, TendonTransmission, diagonal_map, motor_limits
+
+log = logging.getLogger(__name__)
+
+# collision groups (bit masks): the arm and the room never collide with anything (harmless,
+# and cheaper); snake and instruments collide with the phantom and its obstacles only.
+GROUP_ARM, GROUP_SNAKE, GROUP_ROOM, GROUP_PHANTOM = 1, 2, 4, 8
+# joint servo stiffness [N·m/rad]: the iiwa is stiff; a half joint of the snake at 20 N·m/rad
+# gives the tip a lateral stiffness of the order of 100 N/m (tendon-driven snakes: 10²–10³ N/m)
+ARM_STIFFNESS = 2.0e4
+SNAKE_HALF_JOINT_STIFFNESS = 20.0
+SNAKE_ROLL_STIFFNESS = 50.0
+INSTRUMENT_STIFFNESS = 0.5
+SERVO_DAMPING_RATIO = 1.0
+
+
+def quat_xyzw_from_matrix(R: np.ndarray) -> tuple[float, float, float, float]:
+    """PyBullet quaternion (x, y, z, w) of a rotation matrix."""
+    return tuple(pb.getQuaternionFromEuler(matrix_to_rpy(R)))  # type: ignore[return-value]
+
+
+def matrix_from_quat_xyzw(quat_xyzw: Any) -> np.ndarray:
+    """Rotation matrix of a PyBullet quaternion (x, y, z, w)."""
+    return np.array(pb.getMatrixFromQuaternion(quat_xyzw)).reshape(3, 3)
+
+
+class LinkFrame(NamedTuple):
+    """A link frame in world: position [m] and rotation matrix."""
+
+    position: np.ndarray
+    rotation: np.ndarray
+
+    @property
+    def T(self) -> np.ndarray:
+        """4×4 homogeneous pose."""
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = self.rotation, self.position
+        return T
+
+
+@dataclass(frozen=True)
+class Contact:
+    """A contact between the robot and the phantom (or an obstacle).
+
+    Attributes:
+        link: Robot link name (``snake_vertebra_07``, ``instrument_left_link_3`` …).
+        body: ``phantom`` or ``obstacle_<i>``.
+        position_in_world: Contact point on the robot [m].
+        normal_in_world: Unit normal pointing from the phantom towards the robot.
+        force: Normal force [N] (≥ 0).
+        penetration: Depth of interpenetration [m] (≥ 0; 0 = touching).
+    """
+
+    link: str
+    body: str
+    position_in_world: np.ndarray
+    normal_in_world: np.ndarray
+    force: float
+    penetration: float
+
+
+class JointMap:
+    """Name → PyBullet joint/link index of one multibody, built once at load."""
+
+    def __init__(self, client: int, body: int) -> None:
+        self.joint: dict[str, int] = {}
+        self.link: dict[str, int] = {}
+        self.kind: dict[str, int] = {}
+        base = pb.getBodyInfo(body, physicsClientId=client)[0].decode()
+        self.link[base] = -1
+        for i in range(pb.getNumJoints(body, physicsClientId=client)):
+            info = pb.getJointInfo(body, i, physicsClientId=client)
+            self.joint[info[1].decode()] = i
+            self.kind[info[1].decode()] = info[2]
+            self.link[info[12].decode()] = i
+
+    def joints(self, names: tuple[str, ...] | list[str]) -> list[int]:
+        """Indices of joints by name."""
+        try:
+            return [self.joint[n] for n in names]
+        except KeyError as exc:
+            raise NameNotFound("joint", str(exc.args[0]), self.joint) from None
+
+    def link_index(self, name: str) -> int:
+        """Index of a link by name (−1 = base)."""
+        if name not in self.link:
+            raise NameNotFound("link", name, self.link)
+        return self.link[name]
+
+
+class World:
+    """A PyBullet world built from a scene.
+
+    Args:
+        scene: A :class:`Scene` or a scene name/path (``"ent"``).
+        gui: Open the PyBullet GUI (needs a display) instead of running headless (DIRECT).
+        seed: Overrides the scene's seed (sensor noise).
+        capstan_map: The motor ↔ section-angle map (default: the diagonal capstan ratios).
+        camera_stream: Render the tip camera at the scene's fps while stepping.
+    """
+
+    def __init__(self, scene: Scene | str | Path = "ent", *, gui: bool = False, seed: int | None = None,
+                 capstan_map: CapstanMap | None = None, camera_stream: bool = False) -> None:
+        self.scene = scene if isinstance(scene, Scene) else load_scene(scene)
+        self.platform: Platform = self.scene.load_platform()
+        self.seed = self.scene.seed if seed is None else int(seed)
+        self.rng = np.random.default_rng(self.seed)
+        self.rate = self.scene.physics.rate
+        self.dt = 1.0 / self.rate
+        self._steps = 0
+        self.gui = gui
+        with stdout_to_stderr():
+            self._client = pb.connect(pb.GUI if gui else pb.DIRECT)
+        if self._client < 0:
+            raise InvalidInput("could not connect to PyBullet (no display for --gui?)")
+        self._closed = False
+        try:
+            self._build(capstan_map)
+        except BaseException:
+            self.close()
+            raise
+        self.camera_stream = camera_stream
+        self._next_frame_step = 0
+        self._devices = None
+        self._step_hooks: list[Any] = []
+
+    # ------------------------------------------------------------------------------ build
+    @property
+    def client(self) -> int:
+        """The PyBullet client id of this world (pass as ``physicsClientId``)."""
+        return self._client
+
+    def _build(self, capstan_map: CapstanMap | None) -> None:
+        c = self._client
+        ph = self.scene.physics
+        if self.gui:
+            pb.configureDebugVisualizer(pb.COV_ENABLE_GUI, 0, physicsClientId=c)
+            pb.configureDebugVisualizer(pb.COV_ENABLE_SHADOWS, 0, physicsClientId=c)
+        pb.resetSimulation(physicsClientId=c)
+        pb.setTimeStep(self.dt, physicsClientId=c)
+        pb.setGravity(*ph.gravity, physicsClientId=c)
+        pb.setPhysicsEngineParameter(
+            numSolverIterations=ph.solver_iterations, deterministicOverlappingPairs=1,
+            erp=ph.contact_erp, contactERP=ph.contact_erp, frictionERP=ph.contact_erp,
+            enableConeFriction=0, physicsClientId=c,
+        )
+        self._build_room()
+        self.phantom_geometry: PhantomGeometry | None = None
+        self.phantom_body = -1
+        self.obstacle_bodies: list[int] = []
+        self.target_positions: dict[str, np.ndarray] = {}
+        self._build_phantom()
+        self._build_robot(capstan_map)
+
+    def _static_box(self, half: tuple[float, float, float], pos: tuple[float, float, float],
+                    rgba: tuple[float, float, float, float], collide: bool) -> int:
+        c = self._client
+        col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=c) if collide else -1
+        vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=rgba, physicsClientId=c)
+        body = pb.createMultiBody(0.0, col, vis, basePosition=pos, physicsClientId=c)
+        if collide:
+            pb.setCollisionFilterGroupMask(body, -1, GROUP_ROOM, 0, physicsClientId=c)
+        return body
+
+    def _build_room(self) -> None:
+        sc = self.scene
+        self.room_bodies: dict[str, int] = {}
+        if sc.floor.enabled:
+            h = sc.floor.size / 2
+            self.room_bodies["floor"] = self._static_box((h, h, 0.005), (0.0, 0.0, -0.005), (0.55, 0.58, 0.60, 1), True)
+        if sc.table.enabled:
+            t = sc.table
+            L, W, th = t.size
+            x0 = t.head_end_x + L / 2
+            self.room_bodies["table_top"] = self._static_box(
+                (L / 2, W / 2, th / 2), (x0, 0.0, t.top_height - th / 2), (0.25, 0.42, 0.50, 1), True)
+            self.room_bodies["table_column"] = self._static_box(
+                (0.15, 0.12, (t.top_height - th) / 2), (x0 + 0.2, 0.0, (t.top_height - th) / 2),
+                (0.45, 0.45, 0.48, 1), True)
+        # the arm's pedestal under its base
+        base_z = sc.placement.arm_base.xyz[2]
+        if base_z > 0.01:
+            bx, by = sc.placement.arm_base.xyz[:2]
+            self.room_bodies["pedestal"] = self._static_box(
+                (0.15, 0.15, base_z / 2), (bx, by, base_z / 2), (0.30, 0.30, 0.32, 1), True)
+        if sc.head.enabled:
+            path = _unit_sphere_obj()
+            vis = pb.createVisualShape(pb.GEOM_MESH, fileName=str(path), meshScale=sc.head.semi_axes,
+                                       rgbaColor=sc.head.rgba, physicsClientId=self._client)
+            centre = np.array(sc.placement.rcm.point) + np.array(sc.head.centre)
+            self.room_bodies["head"] = pb.createMultiBody(0.0, -1, vis, basePosition=centre.tolist(),
+                                                          physicsClientId=self._client)
+
+    def _build_phantom(self) -> None:
+        c = self._client
+        ph = self.scene.phantom
+        if not ph.enabled:
+            return
+        T = self.scene.placement.rcm.frame()
+        self.T_world_rcm = T
+        if ph.mesh:
+            path = col_path = Path(ph.mesh)
+        else:
+            self.phantom_geometry = build_geometry(ph)
+            path = write_obj(self.phantom_geometry, cache_dir())
+            coarse = dataclasses.replace(ph, segments_around=ph.collision_segments_around,
+                                         ring_spacing=ph.collision_ring_spacing)
+            col_path = write_obj(build_geometry(coarse), cache_dir())
+        col = pb.createCollisionShape(pb.GEOM_MESH, fileName=str(col_path), flags=pb.GEOM_FORCE_CONCAVE_TRIMESH,
+                                      physicsClientId=c)
+        vis = pb.createVisualShape(pb.GEOM_MESH, fileName=str(path), rgbaColor=ph.rgba, physicsClientId=c)
+        if col < 0 or vis < 0:
+            raise InvalidInput(f"{self.scene.source}: phantom.mesh: PyBullet could not load {path}")
+        self.phantom_body = pb.createMultiBody(
+            0.0, col, vis, basePosition=T[:3, 3].tolist(), baseOrientation=quat_xyzw_from_matrix(T[:3, :3]),
+            physicsClientId=c)
+        pb.setCollisionFilterGroupMask(self.phantom_body, -1, GROUP_PHANTOM, GROUP_SNAKE, physicsClientId=c)
+        pb.changeDynamics(self.phantom_body, -1, lateralFriction=self.scene.physics.friction, physicsClientId=c)
+        if self.phantom_geometry is None:
+            return
+        for o in ph.obstacles:
+            p, n = self.phantom_geometry.wall_point(o.s, o.angle)
+            pw = T[:3, :3] @ p + T[:3, 3]
+            cs = pb.createCollisionShape(pb.GEOM_SPHERE, radius=o.radius, physicsClientId=c)
+            vs = pb.createVisualShape(pb.GEOM_SPHERE, radius=o.radius, rgbaColor=o.rgba, physicsClientId=c)
+            b = pb.createMultiBody(0.0, cs, vs, basePosition=pw.tolist(), physicsClientId=c)
+            pb.setCollisionFilterGroupMask(b, -1, GROUP_PHANTOM, GROUP_SNAKE, physicsClientId=c)
+            self.obstacle_bodies.append(b)
+        for tg in ph.targets:
+            p, n = self.phantom_geometry.wall_point(tg.s, tg.angle)
+            p = p + n * tg.radius * 0.3
+            pw = T[:3, :3] @ p + T[:3, 3]
+            vs = pb.createVisualShape(pb.GEOM_SPHERE, radius=tg.radius, rgbaColor=tg.rgba, physicsClientId=c)
+            pb.createMultiBody(0.0, -1, vs, basePosition=pw.tolist(), physicsClientId=c)
+            self.target_positions[tg.name] = pw
+
+    def _build_robot(self, capstan_map: CapstanMap | None) -> None:
+        c = self._client
+        sc, pf = self.scene, self.platform
+        urdf = write_platform_urdf(pf)
+        urdf_text = urdf.read_text(encoding="utf-8")
+        base = sc.placement.arm_base
+        with stdout_to_stderr():
+            self.robot = pb.loadURDF(
+                str(urdf), basePosition=base.xyz, baseOrientation=quat_xyzw_from_matrix(rpy_matrix(base.rpy)),
+                useFixedBase=True, flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c)
+        jm = self.joints = JointMap(c, self.robot)
+        self.snake_model = SnakeModel(pf.snake)
+        self.arm_idx = jm.joints(ARM_JOINTS)
+        self.snake_joint_names = self.snake_model.urdf_joint_names
+        self.snake_idx = jm.joints(self.snake_joint_names)
+        # coupling in PyBullet order: half-joint targets = Cb @ section angles
+        m = self.snake_model.model
+        rows = [m.joints[m.getJointId(n)].idx_q for n in self.snake_joint_names]
+        self.Cb = self.snake_model.C[rows, :]
+        self.instrument_names = instrument_names(pf)
+        self.instrument_idx = {n: jm.joints([f"{n}_{j}" for j in INSTRUMENT_JOINTS]) for n in self.instrument_names}
+
+        # collision groups: arm/mount links collide with nothing; snake + instruments with the phantom
+        snake_prefixes = ("snake_",) + tuple(f"{n}_" for n in self.instrument_names)
+        for name, li in jm.link.items():
+            if name.startswith(snake_prefixes):
+                pb.setCollisionFilterGroupMask(self.robot, li, GROUP_SNAKE, GROUP_PHANTOM, physicsClientId=c)
+                pb.changeDynamics(self.robot, li, lateralFriction=sc.physics.friction, physicsClientId=c)
+            else:
+                pb.setCollisionFilterGroupMask(self.robot, li, GROUP_ARM, 0, physicsClientId=c)
+        for li in jm.link.values():
+            pb.changeDynamics(self.robot, li, linearDamping=0.0, angularDamping=0.0, physicsClientId=c)
+
+        # initial state (before any dynamics): arm home, snake home, instruments straight
+        q_arm = np.array(sc.placement.arm_home, dtype=float)
+        q_snake = np.array(sc.placement.snake_home, dtype=float)
+        for i, v in zip(self.arm_idx, q_arm, strict=True):
+            pb.resetJointState(self.robot, i, float(v), 0.0, physicsClientId=c)
+        for i, v in zip(self.snake_idx, self.Cb @ q_snake, strict=True):
+            pb.resetJointState(self.robot, i, float(v), 0.0, physicsClientId=c)
+        self.instrument_lower = np.array([pf.instrument.hinge_limits[0]] * pf.instrument.hinges + [pf.instrument.grasper_limits[0]])
+        self.instrument_upper = np.array([pf.instrument.hinge_limits[1]] * pf.instrument.hinges + [pf.instrument.grasper_limits[1]])
+        self._instrument_target = {n: np.clip(np.zeros(len(INSTRUMENT_JOINTS)), self.instrument_lower, self.instrument_upper)
+                                   for n in self.instrument_names}
+        for n, idx in self.instrument_idx.items():
+            for i, v in zip(idx, self._instrument_target[n], strict=True):
+                pb.resetJointState(self.robot, i, float(v), 0.0, physicsClientId=c)
+
+        # transmission
+        self.capstan_map = capstan_map or diagonal_map(pf.snake)
+        self.transmission = TendonTransmission(pf.snake, sc.transmission, self.capstan_map,
+                                               phi0=self.capstan_map.motors_from_sections(q_snake))
+        self.motor_lower, self.motor_upper = motor_limits(pf.snake, self.capstan_map, self.snake_model.lower,
+                                                          self.snake_model.upper)
+        k = np.abs(self.capstan_map.motors_from_sections(np.ones(7)) - self.capstan_map.motors_from_sections(np.zeros(7)))
+        self.motor_velocity_limit = self.snake_model.velocity_limit * np.maximum(k, 1e-9)
+        self._motor_position = self.capstan_map.motors_from_sections(q_snake)
+        self._motor_command = self._motor_position.copy()
+        self._section_target = q_snake.copy()
+        self._needs_torque = bool(np.any(self.transmission.ground_truth_compliance > 0))
+        self._setup_servo(urdf_text)
+        self._apply_snake_targets(q_snake)
+        self._arm_command = q_arm.copy()
+        self._apply_arm_targets()
+        for n in self.instrument_names:
+            self._apply_instrument(n)
+        # the external wrench on the handle (from the F/T device's script or the GUI)
+        self.handle_link = jm.link_index("handle")
+        self.ft_link = jm.link_index("ft_sensor")
+        self.camera_link = jm.link_index("snake_camera")
+        self.applied_wrench_in_sensor = np.zeros(6)
+        self.tip_camera = TipCamera(self, pf.snake.camera, sc.camera)
+
+    # --------------------------------------------------------------------------- control
+    def _setup_servo(self, urdf_text: str) -> None:
+        """Pinocchio model of the whole platform (the same URDF) and the servo gains."""
+        c = self._client
+        m = self._pin_model = pin.buildModelFromXML(urdf_text)
+        self._pin_data = m.createData()
+        R_world_base = rpy_matrix(self.scene.placement.arm_base.rpy)
+        m.gravity.linear = R_world_base.T @ np.array(self.scene.physics.gravity)
+        names = [m.names[i] for i in range(1, m.njoints)]
+        self._all_idx = self.joints.joints(names)
+        pos = {n: i for i, n in enumerate(names)}
+        self._arm_in_all = np.array([pos[n] for n in ARM_JOINTS])
+        self._snake_in_all = np.array([pos[n] for n in self.snake_joint_names])
+        self._instrument_in_all = {k: np.array([pos[f"{k}_{j}"] for j in INSTRUMENT_JOINTS])
+                                   for k in self.instrument_names}
+        n = len(names)
+        tr = self.scene.transmission
+        kp, tau_max = np.zeros(n), np.zeros(n)
+        kp[self._arm_in_all], tau_max[self._arm_in_all] = ARM_STIFFNESS, self.platform.arm.torque_limits
+        for i, name in zip(self._snake_in_all, self.snake_joint_names, strict=True):
+            kp[i] = SNAKE_ROLL_STIFFNESS if name.endswith("roll") else SNAKE_HALF_JOINT_STIFFNESS
+            tau_max[i] = tr.roll_max_torque if name.endswith("roll") else tr.joint_max_torque
+        for idx in self._instrument_in_all.values():
+            kp[idx], tau_max[idx] = INSTRUMENT_STIFFNESS, tr.instrument_max_torque
+        states = pb.getJointStates(self.robot, self._all_idx, physicsClientId=c)
+        q0 = np.array([s[0] for s in states])
+        M0 = pin.crba(m, self._pin_data, q0)
+        inertia = np.maximum(np.diag(M0), 1e-9)
+        self._kp, self._tau_max = kp, tau_max
+        self._kd = 2.0 * SERVO_DAMPING_RATIO * np.sqrt(kp * inertia)
+        self._q_target = q0.copy()
+        self._tau = np.zeros(n)
+        # the default velocity motors would fight the torque servo: switch them off
+        pb.setJointMotorControlArray(self.robot, self._all_idx, pb.VELOCITY_CONTROL, forces=[0.0] * n,
+                                     physicsClientId=c)
+
+    def _apply_snake_targets(self, q: np.ndarray) -> None:
+        """Set the section targets: every half joint is driven to a quarter of its section."""
+        self._section_target = np.clip(q, self.snake_model.lower, self.snake_model.upper)
+        self._q_target[self._snake_in_all] = self.Cb @ self._section_target
+
+    def _apply_arm_targets(self) -> None:
+        self._q_target[self._arm_in_all] = self._arm_command
+
+    def _apply_instrument(self, name: str) -> None:
+        self._q_target[self._instrument_in_all[name]] = self._instrument_target[name]
+
+    def _servo(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Joint torques of the position servos: stable PD plus model compensation.
+
+        Every joint (arm, 24 snake half joints + roll, instrument joints) is a stiff position
+        servo of finite torque, evaluated at the end of the step as the semi-implicit Euler
+        integrator will reach it (stable PD, after Tan, Liu & Turk, IEEE CG&A 2011)::
+
+            τ = h(q, v) − Kp(q + v·dt + a·dt² − q*) − Kd(v + a·dt),
+            (M + Kd·dt + Kp·dt²) a = −Kp(q + v·dt − q*) − Kd·v
+
+        with ``M`` and ``h`` from pinocchio on the same URDF, then clipped to each joint's
+        force limit.  Implicit in the gains, it is stable at 1 kHz even with sub-gram links,
+        and holds its target exactly in free space; against the phantom the torque saturates
+        and the body yields.
+        """
+        m, d = self._pin_model, self._pin_data
+        M = pin.crba(m, d, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        h = pin.nonLinearEffects(m, d, q, v)
+        p = -self._kp * (q + v * self.dt - self._q_target) - self._kd * v
+        implicit = self._kd * self.dt + self._kp * self.dt**2
+        a = np.linalg.solve(M + np.diag(implicit), p)
+        tau = h + p - implicit * a
+        return np.clip(tau, -self._tau_max, self._tau_max)
+
+    def set_motor_command(self, phi: np.ndarray) -> None:
+        """Snake motor set-points [rad] (the sim snake device calls this; checked there)."""
+        self._motor_command = np.asarray(phi, dtype=float).copy()
+
+    def set_arm_command(self, q: np.ndarray) -> None:
+        """iiwa joint position set-points [rad] (the sim arm device calls this)."""
+        self._arm_command = np.asarray(q, dtype=float).copy()
+        self._apply_arm_targets()
+
+    def set_instrument_command(self, name: str, q: np.ndarray) -> None:
+        """Instrument joint set-points [rad] (5 hinges + grasper)."""
+        if name not in self.instrument_idx:
+            raise NameNotFound("instrument", name, self.instrument_idx)
+        self._instrument_target[name] = np.asarray(q, dtype=float).copy()
+        self._apply_instrument(name)
+
+    def set_handle_wrench(self, wrench_in_sensor: np.ndarray) -> None:
+        """The wrench a hand applies to the handle, in the F/T sensor frame [N, N·m]."""
+        self.applied_wrench_in_sensor = np.asarray(wrench_in_sensor, dtype=float).reshape(6).copy()
+
+    # --------------------------------------------------------------------------- stepping
+    @property
+    def t(self) -> float:
+        """Simulated time [s] (the clock of every sim device)."""
+        return self._steps / self.rate
+
+    @property
+    def steps(self) -> int:
+        """Physics steps taken."""
+        return self._steps
+
+    def add_step_hook(self, fn: Any) -> None:
+        """Call ``fn(world)`` before every physics step (scripted devices use this)."""
+        self._step_hooks.append(fn)
+
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` physics steps of ``1/rate`` seconds."""
+        c = self._client
+        for _ in range(int(n)):
+            for fn in self._step_hooks:
+                fn(self)
+            # motors slew towards their set-points at their velocity limit
+            dmax = self.motor_velocity_limit * self.dt
+            err = self._motor_command - self._motor_position
+            moving = bool(np.any(err != 0.0))
+            if moving:
+                self._motor_position = self._motor_position + np.clip(err, -dmax, dmax)
+            states = pb.getJointStates(self.robot, self._all_idx, physicsClientId=c)
+            q = np.array([s[0] for s in states])
+            v = np.array([s[1] for s in states])
+            if moving or self._needs_torque:
+                tau_q = self.Cb.T @ self._tau[self._snake_in_all] if self._needs_torque else None
+                self._apply_snake_targets(self.transmission.update(self._motor_position, tau_q, self.dt))
+            self._tau = self._servo(q, v)
+            pb.setJointMotorControlArray(self.robot, self._all_idx, pb.TORQUE_CONTROL, forces=self._tau.tolist(),
+                                         physicsClientId=c)
+            w = self.applied_wrench_in_sensor
+            if np.any(w != 0.0):
+                ls = pb.getLinkState(self.robot, self.ft_link, computeForwardKinematics=True, physicsClientId=c)
+                R = matrix_from_quat_xyzw(ls[5])
+                pb.applyExternalForce(self.robot, self.handle_link, (R @ w[:3]).tolist(),
+                                      pb.getLinkState(self.robot, self.handle_link, physicsClientId=c)[4],
+                                      pb.WORLD_FRAME, physicsClientId=c)
+                pb.applyExternalTorque(self.robot, self.handle_link, (R @ w[3:]).tolist(), pb.WORLD_FRAME,
+                                       physicsClientId=c)
+            pb.stepSimulation(physicsClientId=c)
+            self._steps += 1
+            if self.camera_stream and self._steps >= self._next_frame_step:
+                self.tip_camera.capture()
+                self._next_frame_step = self._steps + max(1, round(self.rate / self.scene.camera.fps))
+
+    def run(self, duration: float) -> None:
+        """Step for ``duration`` simulated seconds."""
+        self.step(round(duration * self.rate))
+
+    def reset_state(self, q_arm: np.ndarray | None = None, q_snake: np.ndarray | None = None) -> None:
+        """Teleport the robot to a configuration (an explicit reset, not part of dynamics):
+        joints at rest, motors, transmission and commands consistent with it."""
+        c = self._client
+        if q_arm is not None:
+            q_arm = np.asarray(q_arm, dtype=float)
+            for i, v in zip(self.arm_idx, q_arm, strict=True):
+                pb.resetJointState(self.robot, i, float(v), 0.0, physicsClientId=c)
+            self.set_arm_command(q_arm)
+        if q_snake is not None:
+            q_snake = np.asarray(q_snake, dtype=float)
+            for i, v in zip(self.snake_idx, self.Cb @ q_snake, strict=True):
+                pb.resetJointState(self.robot, i, float(v), 0.0, physicsClientId=c)
+            phi = self.capstan_map.motors_from_sections(q_snake)
+            self.transmission = TendonTransmission(self.platform.snake, self.scene.transmission, self.capstan_map, phi)
+            self._motor_position = phi.copy()
+            self._motor_command = phi.copy()
+            self._apply_snake_targets(q_snake)
+            if self._devices is not None:
+                self._devices.snake.reset_command_history()
+
+    # --------------------------------------------------------------------------- measurements
+    @property
+    def motor_position(self) -> np.ndarray:
+        """Snake motor (capstan) angles [rad], what the encoders read."""
+        return self._motor_position.copy()
+
+    def arm_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Measured iiwa (position [rad], velocity [rad/s], joint torque [N·m])."""
+        s = pb.getJointStates(self.robot, self.arm_idx, physicsClientId=self._client)
+        return (np.array([x[0] for x in s]), np.array([x[1] for x in s]), np.array([x[3] for x in s]))
+
+    def instrument_state(self, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Measured instrument joints (position, velocity, torque)."""
+        s = pb.getJointStates(self.robot, self.instrument_idx[name], physicsClientId=self._client)
+        return (np.array([x[0] for x in s]), np.array([x[1] for x in s]), np.array([x[3] for x in s]))
+
+    def link_frame(self, name: str) -> LinkFrame:
+        """World frame of a robot link (the URDF link frame, not its centre of mass)."""
+        li = self.joints.link_index(name)
+        if li == -1:
+            pos, quat = pb.getBasePositionAndOrientation(self.robot, physicsClientId=self._client)
+        else:
+            ls = pb.getLinkState(self.robot, li, computeForwardKinematics=True, physicsClientId=self._client)
+            pos, quat = ls[4], ls[5]
+        return LinkFrame(np.array(pos), matrix_from_quat_xyzw(quat))
+
+    # -- ground truth (simulator only; controllers never read these) ----------------------
+    def ground_truth_half_joint_angles(self) -> np.ndarray:
+        """The 25 snake joint angles (roll + 24 half joints, URDF order) [rad]."""
+        s = pb.getJointStates(self.robot, self.snake_idx, physicsClientId=self._client)
+        return np.array([x[0] for x in s])
+
+    def ground_truth_section_angles(self) -> np.ndarray:
+        """The 7 actual snake coordinates (least-squares fit of the half joints) [rad]."""
+        qh = self.ground_truth_half_joint_angles()
+        return np.linalg.lstsq(self.Cb, qh, rcond=None)[0]
+
+    def ground_truth_section_targets(self) -> np.ndarray:
+        """The section angles the tendons currently drive the joints to [rad]."""
+        return self._section_target.copy()
+
+    def ground_truth_T_world(self, link: str) -> np.ndarray:
+        """True 4×4 world pose of a robot link (``snake_tip``, ``snake_camera``, ``handle`` …)."""
+        return self.link_frame(link).T
+
+    # -- contacts -------------------------------------------------------------------------
+    def contacts(self) -> list[Contact]:
+        """Current contacts of the snake and instruments with the phantom and obstacles."""
+        names = {i: n for n, i in self.joints.link.items()}
+        out = []
+        bodies = [(self.phantom_body, "phantom")] + [(b, f"obstacle_{i}") for i, b in enumerate(self.obstacle_bodies)]
+        for b, bname in bodies:
+            if b < 0:
+                continue
+            for cp in pb.getContactPoints(self.robot, b, physicsClientId=self._client):
+                out.append(Contact(
+                    link=names.get(cp[3], str(cp[3])), body=bname, position_in_world=np.array(cp[5]),
+                    normal_in_world=-np.array(cp[7]), force=float(cp[9]), penetration=max(0.0, -float(cp[8])),
+                ))
+        return out
+
+    # -- devices and images ---------------------------------------------------------------
+    def backends(self):
+        """The :class:`~i2snake.backends.base.BackendSet` of this world's sim devices
+        (created once; the same objects on every call)."""
+        if self._devices is None:
+            from i2snake.sim.devices import make_backends
+
+            self._devices = make_backends(self)
+        return self._devices
+
+    def render_tip(self) -> tuple[np.ndarray, np.ndarray]:
+        """Render the tip camera now: (rgb uint8 H×W×3 with the light applied, depth [m])."""
+        return self.tip_camera.render()
+
+    def render_overview(self) -> np.ndarray:
+        """Render the room camera of the scene (rgb uint8)."""
+        o = self.scene.camera.overview
+        rgb, _ = render_view(self._client, np.array(o.eye), np.array(o.target), np.array([0.0, 0.0, 1.0]),
+                             o.fov_y, o.width, o.height, 0.05, 10.0, light_direction=(0.3, 0.5, 1.0))
+        return rgb
+
+    # -- lifecycle ------------------------------------------------------------------------
+    def close(self) -> None:
+        """Disconnect the PyBullet client (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._devices is not None:
+            self._devices.close()
+        try:
+            pb.disconnect(physicsClientId=self._client)
+        except pb.error:  # already gone (GUI window closed by the user)
+            pass
+
+    def __enter__(self) -> World:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _unit_sphere_obj(n_lat: int = 16, n_lon: int = 24) -> Path:
+    """A unit UV sphere OBJ in the cache (the head is a scaled copy)."""
+    path = cache_dir() / f"unit_sphere_{n_lat}_{n_lon}.obj"
+    if path.is_file():
+        return path
+    lines = []
+    for i in range(n_lat + 1):
+        th = math.pi * i / n_lat
+        for j in range(n_lon):
+            ph = 2 * math.pi * j / n_lon
+            lines.append(f"v {math.sin(th) * math.cos(ph):.6f} {math.sin(th) * math.sin(ph):.6f} {math.cos(th):.6f}")
+    for i in range(n_lat):
+        for j in range(n_lon):
+            a = i * n_lon + j + 1
+            b = i * n_lon + (j + 1) % n_lon + 1
+            cc = (i + 1) * n_lon + (j + 1) % n_lon + 1
+            d = (i + 1) * n_lon + j + 1
+            lines.append(f"f {a} {d} {cc}")
+            lines.append(f"f {a} {cc} {b}")
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    tmp.replace(path)
+    return path
