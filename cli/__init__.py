@@ -30,10 +30,13 @@ def main(verbose: int) -> None:
 
 
 def _register() -> None:
-    from i2snake.cli import model_cmds
+    from i2snake.cli import model_cmds, sim_cmds
 
     main.add_command(model_cmds.info)
     main.add_command(model_cmds.fk)
+    main.add_command(sim_cmds.scene)
+    main.add_command(sim_cmds.sim)
+    main.add_command(sim_cmds.bench_sim, name="bench-sim")  # to move under `bench sim` at merge
 
 
 _register()

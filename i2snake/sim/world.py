@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -44,13 +45,13 @@ log = logging.getLogger(__name__)
 # collision groups (bit masks): the arm and the room never collide with anything (harmless,
 # and cheaper); snake and instruments collide with the phantom and its obstacles only.
 GROUP_ARM, GROUP_SNAKE, GROUP_ROOM, GROUP_PHANTOM = 1, 2, 4, 8
-# joint servo stiffness [N·m/rad]: the iiwa is stiff; a half joint of the snake at 20 N·m/rad
+# joint servo stiffness [N·m/rad]: the iiwa is stiff; a half joint of the snake at 100 N·m/rad
 # gives the tip a lateral stiffness of the order of 100 N/m (tendon-driven snakes: 10²–10³ N/m)
 ARM_STIFFNESS = 2.0e4
-SNAKE_HALF_JOINT_STIFFNESS = 20.0
+SNAKE_HALF_JOINT_STIFFNESS = 100.0
 SNAKE_ROLL_STIFFNESS = 50.0
 INSTRUMENT_STIFFNESS = 0.5
-SERVO_DAMPING_RATIO = 1.0
+SERVO_DAMPING_RATIO = 2.0
 
 
 def quat_xyzw_from_matrix(R: np.ndarray) -> tuple[float, float, float, float]:
@@ -332,7 +333,6 @@ class World:
         self._motor_position = self.capstan_map.motors_from_sections(q_snake)
         self._motor_command = self._motor_position.copy()
         self._section_target = q_snake.copy()
-        self._needs_torque = bool(np.any(self.transmission.ground_truth_compliance > 0))
         self._setup_servo(urdf_text)
         self._apply_snake_targets(q_snake)
         self._arm_command = q_arm.copy()
@@ -350,7 +350,8 @@ class World:
     def _setup_servo(self, urdf_text: str) -> None:
         """Pinocchio model of the whole platform (the same URDF) and the servo gains."""
         c = self._client
-        m = self._pin_model = pin.buildModelFromXML(urdf_text)
+        # dynamics only: collision elements are dropped (pinocchio's parser knows no capsules)
+        m = self._pin_model = pin.buildModelFromXML(re.sub(r"<collision>.*?</collision>", "", urdf_text, flags=re.S))
         self._pin_data = m.createData()
         R_world_base = rpy_matrix(self.scene.placement.arm_base.rpy)
         m.gravity.linear = R_world_base.T @ np.array(self.scene.physics.gravity)
@@ -416,6 +417,19 @@ class World:
         implicit = self._kd * self.dt + self._kp * self.dt**2
         a = np.linalg.solve(M + np.diag(implicit), p)
         tau = h + p - implicit * a
+        sat = np.abs(tau) > self._tau_max
+        for _ in range(4):
+            if not sat.any():
+                break
+            # saturated joints apply their limit; the others are re-solved knowing that, so the
+            # coupled prediction stays consistent (a naive clip destabilises the stiff arm)
+            tau_sat = np.clip(tau, -self._tau_max, self._tau_max)
+            a = np.linalg.solve(M + np.diag(np.where(sat, 0.0, implicit)), np.where(sat, tau_sat - h, p))
+            tau = np.where(sat, tau_sat, h + p - implicit * a)
+            grown = sat | (np.abs(tau) > self._tau_max)
+            if np.array_equal(grown, sat):
+                break
+            sat = grown
         return np.clip(tau, -self._tau_max, self._tau_max)
 
     def set_motor_command(self, phi: np.ndarray) -> None:
@@ -462,15 +476,14 @@ class World:
             # motors slew towards their set-points at their velocity limit
             dmax = self.motor_velocity_limit * self.dt
             err = self._motor_command - self._motor_position
-            moving = bool(np.any(err != 0.0))
-            if moving:
+            if np.any(err != 0.0):
                 self._motor_position = self._motor_position + np.clip(err, -dmax, dmax)
             states = pb.getJointStates(self.robot, self._all_idx, physicsClientId=c)
             q = np.array([s[0] for s in states])
             v = np.array([s[1] for s in states])
-            if moving or self._needs_torque:
-                tau_q = self.Cb.T @ self._tau[self._snake_in_all] if self._needs_torque else None
-                self._apply_snake_targets(self.transmission.update(self._motor_position, tau_q, self.dt))
+            # section torques from the joint servos (virtual work: τ_q = Cᵀ τ_half) load the tendons
+            tau_q = self.Cb.T @ self._tau[self._snake_in_all]
+            self._apply_snake_targets(self.transmission.update(self._motor_position, tau_q, self.dt))
             self._tau = self._servo(q, v)
             pb.setJointMotorControlArray(self.robot, self._all_idx, pb.TORQUE_CONTROL, forces=self._tau.tolist(),
                                          physicsClientId=c)

@@ -1,0 +1,121 @@
+"""``i2snake scene list|show``, ``i2snake sim`` and ``i2snake bench-sim``: the simulator."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+from i2snake.cli._common import echo_json, run_guarded
+
+
+@click.group()
+def scene() -> None:
+    """Simulator scenes (scenes/*.yaml with kind: simulator)."""
+
+
+@scene.command("list")
+@click.option("--json", "as_json", is_flag=True, help="Print JSON alone on stdout.")
+@run_guarded
+def scene_list(as_json: bool) -> None:
+    """List the shipped simulator scenes.
+
+    \b
+    Example:
+      i2snake scene list
+    """
+    from i2snake.config.scene import list_scenes, load_scene
+
+    names = list_scenes()
+    rows = []
+    for n in names:
+        try:
+            rows.append({"name": n, "description": load_scene(n).description, "error": None})
+        except Exception as exc:  # a broken scene is listed with its one-line error
+            rows.append({"name": n, "description": "", "error": str(exc)})
+    if as_json:
+        echo_json(rows)
+        return
+    for r in rows:
+        click.echo(f"{r['name']:<16} {r['error'] or r['description']}")
+
+
+@scene.command("show")
+@click.argument("name")
+@click.option("--camera", type=click.Choice(["overview", "tip"]), default="overview", show_default=True,
+              help="Room view or the snake's tip camera (with its light).")
+@click.option("--out", "out", type=click.Path(dir_okay=False, path_type=Path), required=True,
+              help="PNG file to write.")
+@click.option("--settle", type=float, default=0.1, show_default=True, help="Simulated seconds before the shot.")
+@run_guarded
+def scene_show(name: str, camera: str, out: Path, settle: float) -> None:
+    """Render a scene headless to a PNG file.
+
+    \b
+    Examples:
+      i2snake scene show ent --out room.png
+      i2snake scene show ent --camera tip --out tip.png
+    """
+    from i2snake.sim import World
+    from i2snake.sim.png import write_png
+
+    with World(name) as w:
+        w.run(max(0.0, settle))
+        rgb = w.render_tip()[0] if camera == "tip" else w.render_overview()
+    write_png(out, rgb)
+    click.echo(f"wrote {out} ({rgb.shape[1]}×{rgb.shape[0]}, {camera} camera)", err=True)
+
+
+@click.command()
+@click.option("--scene", "scene_name", default="ent", show_default=True, help="Scene name or YAML path.")
+@click.option("--gui", is_flag=True, help="Open the PyBullet GUI, paced to the wall clock.")
+@click.option("--duration", type=click.FloatRange(min=0.0), default=5.0, show_default=True,
+              help="Simulated seconds to run.")
+@click.option("--json", "as_json", is_flag=True, help="Print the run summary as JSON alone on stdout.")
+@run_guarded
+def sim(scene_name: str, gui: bool, duration: float, as_json: bool) -> None:
+    """Run a scene with the arm holding still (headless by default).
+
+    \b
+    Examples:
+      i2snake sim --scene ent --duration 2
+      i2snake sim --scene ent --gui            # keys: i/k j/l u/o push the handle, 1/2/3 pedals
+    """
+    from i2snake.sim import World
+    from i2snake.sim.run import run_hold
+
+    with World(scene_name, gui=gui) as w:
+        summary = run_hold(w, duration, gui=gui)
+    if as_json:
+        echo_json(summary.as_dict())
+        return
+    s = summary
+    click.echo(f"simulated {s.sim_time:.3f} s in {s.wall_time:.3f} s (real-time factor {s.rtf:.2f}); "
+               f"arm drift {s.max_arm_error:.2e} rad; largest contact force {s.max_contact_force:.3f} N")
+
+
+@click.command("bench-sim")
+@click.option("--scene", "scene_name", default="ent", show_default=True, help="Scene name or YAML path.")
+@click.option("--duration", type=click.FloatRange(min=0.1), default=2.0, show_default=True,
+              help="Simulated seconds per measurement.")
+@click.option("--json", "as_json", is_flag=True, help="Print JSON alone on stdout.")
+@run_guarded
+def bench_sim(scene_name: str, duration: float, as_json: bool) -> None:
+    """Benchmark the simulator: real-time factor without/with the tip camera, frame time.
+
+    \b
+    Example:
+      i2snake bench-sim --json
+    """
+    from i2snake.sim.run import bench_sim as run_bench
+
+    click.echo(f"benchmarking scene {scene_name} ({duration:g} s per measurement)…", err=True)
+    res = run_bench(scene_name, duration)
+    if as_json:
+        echo_json(res)
+        return
+    targets = {"rtf_no_camera": ">= 5", "rtf_with_camera": ">= 1", "camera_frame_ms": "<= 66"}
+    for k, v in res.items():
+        click.echo(f"{k:<20} {v:10.2f}   {targets.get(k, '')}")
+    sys.stdout.flush()

@@ -1,0 +1,125 @@
+"""The PyBullet GUI face: HUD, keyboard devices, the camera monitor, wall-clock pacing.
+
+Keys (held): ``i``/``k``, ``j``/``l``, ``u``/``o`` push the handle along the F/T sensor's
+x, y, z (±10 N); ``1``/``2``/``3`` hold the global-positioning, teleoperation and null-space
+pedals; arrow keys move the master in its tracker x/y, ``page up``/``page down`` in z.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from i2snake.backends.base import Pedal
+from i2snake.config.scene import MasterPoint
+from i2snake.sim._pybullet import pb
+
+if TYPE_CHECKING:
+    from i2snake.sim.world import World
+
+FORCE_KEYS = {ord("i"): (0, 10.0), ord("k"): (0, -10.0), ord("j"): (1, 10.0), ord("l"): (1, -10.0),
+              ord("u"): (2, 10.0), ord("o"): (2, -10.0)}
+PEDAL_KEYS = {ord("1"): Pedal.GLOBAL, ord("2"): Pedal.TELEOP, ord("3"): Pedal.NULLSPACE}
+CONTACT_WARNING = 0.5  # [N] total contact force above which the HUD warns
+
+
+class Gui:
+    """HUD text, keyboard input and a monitor showing the tip camera, for a GUI world."""
+
+    def __init__(self, world: World, monitor_size: tuple[int, int] = (160, 120)) -> None:
+        self.world = world
+        c = self.client = world.client
+        o = world.scene.camera.overview
+        eye, target = np.array(o.eye), np.array(o.target)
+        d = eye - target
+        dist = float(np.linalg.norm(d))
+        yaw = float(np.degrees(np.arctan2(d[1], d[0]))) + 90.0
+        pitch = -float(np.degrees(np.arcsin(d[2] / dist)))
+        pb.resetDebugVisualizerCamera(dist, yaw, pitch, target.tolist(), physicsClientId=c)
+        pb.configureDebugVisualizer(pb.COV_ENABLE_RGB_BUFFER_PREVIEW, 1, physicsClientId=c)
+        self._texts: dict[str, int] = {}
+        self._master_xyz = np.zeros(3)
+        self.monitor_size = monitor_size
+        self._monitor_tex = -1
+        self._make_monitor()
+
+    def _make_monitor(self) -> None:
+        """A screen beside the table that shows the tip camera (the monitor of Fig. 1)."""
+        from i2snake.sim.assembly import cache_dir
+        from i2snake.sim.png import write_png
+
+        c = self.client
+        w, h = self.monitor_size
+        path = write_png(cache_dir() / "monitor.png", np.full((h, w, 3), 40, dtype=np.uint8))
+        self._monitor_tex = pb.loadTexture(str(path), physicsClientId=c)
+        rcm = np.array(self.world.scene.placement.rcm.point)
+        vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[0.005, 0.24, 0.18], physicsClientId=c)
+        self._monitor = pb.createMultiBody(0.0, -1, vis, basePosition=(rcm + [0.45, 0.55, 0.45]).tolist(),
+                                           baseOrientation=pb.getQuaternionFromEuler([0, 0, -0.9]), physicsClientId=c)
+        pb.changeVisualShape(self._monitor, -1, textureUniqueId=self._monitor_tex, rgbaColor=[1, 1, 1, 1],
+                             physicsClientId=c)
+
+    def show_frame(self, rgb: np.ndarray) -> None:
+        """Put a camera frame on the monitor (downsampled)."""
+        w, h = self.monitor_size
+        rows = (np.arange(h) * rgb.shape[0]) // h
+        cols = (np.arange(w) * rgb.shape[1]) // w
+        small = np.ascontiguousarray(rgb[rows][:, cols])
+        pb.changeTexture(self._monitor_tex, small.reshape(-1).tolist(), w, h, physicsClientId=self.client)
+
+    def text(self, key: str, line: int, msg: str, colour: tuple[float, float, float] = (0.1, 0.1, 0.1)) -> None:
+        """Show (or replace) one HUD line, anchored near the mouth."""
+        rcm = np.array(self.world.scene.placement.rcm.point)
+        pos = (rcm + np.array([0.0, -0.35, 0.55 - 0.045 * line])).tolist()
+        kw = {"replaceItemUniqueId": self._texts[key]} if key in self._texts else {}
+        self._texts[key] = pb.addUserDebugText(msg, pos, colour, textSize=1.3, physicsClientId=self.client, **kw)
+
+    def hud(self, *, mode: str, clutch: bool, scale: float | None, rates: dict[str, float]) -> None:
+        """Refresh the HUD: mode, clutch, motion scale, loop rates, contact warnings."""
+        self.text("mode", 0, f"mode: {mode}")
+        self.text("clutch", 1, f"clutch: {'engaged (master decoupled)' if clutch else 'released'}")
+        self.text("scale", 2, f"motion scale: {'-' if scale is None else f'{scale:.2f}'}")
+        self.text("rates", 3, "rates: " + "  ".join(f"{k} {v:.0f} Hz" for k, v in rates.items()))
+        contacts = self.world.contacts()
+        force = sum(ct.force for ct in contacts)
+        if force > CONTACT_WARNING:
+            worst = max(contacts, key=lambda ct: ct.force)
+            self.text("contact", 4, f"CONTACT {force:.2f} N at {worst.link}", (0.9, 0.05, 0.05))
+        else:
+            self.text("contact", 4, f"contacts: {len(contacts)} ({force:.2f} N)")
+
+    def poll_keys(self) -> None:
+        """Map held keys to the F/T sensor, the pedals and the master."""
+        keys = pb.getKeyboardEvents(physicsClientId=self.client)
+        devices = self.world.backends()
+        held = {k for k, s in keys.items() if s & pb.KEY_IS_DOWN}
+        w = np.zeros(6)
+        for k, (axis, f) in FORCE_KEYS.items():
+            if k in held:
+                w[axis] += f
+        devices.force_sensor.set_manual(w if np.any(w) else None)  # type: ignore[attr-defined]
+        pedals = frozenset(p for k, p in PEDAL_KEYS.items() if k in held)
+        devices.pedals.manual = pedals if pedals else None  # type: ignore[attr-defined]
+        step = 0.0005
+        for k, axis, sign in ((pb.B3G_UP_ARROW, 0, 1), (pb.B3G_DOWN_ARROW, 0, -1), (pb.B3G_LEFT_ARROW, 1, 1),
+                              (pb.B3G_RIGHT_ARROW, 1, -1), (pb.B3G_PAGE_UP, 2, 1), (pb.B3G_PAGE_DOWN, 2, -1)):
+            if k in held:
+                self._master_xyz[axis] += sign * step
+        devices.master.manual = MasterPoint(t=self.world.t, xyz=tuple(self._master_xyz))  # type: ignore[attr-defined]
+
+
+class WallClock:
+    """Paces a GUI run to the wall clock (the GUI face only; headless runs never sleep)."""
+
+    def __init__(self) -> None:
+        self.start = time.perf_counter()
+
+    def wait_until(self, sim_t: float) -> float:
+        """Sleep until ``sim_t`` seconds of wall time have passed since the start; return the
+        slack [s] (negative: behind real time)."""
+        slack = sim_t - (time.perf_counter() - self.start)
+        if slack > 0:
+            time.sleep(slack)
+        return slack

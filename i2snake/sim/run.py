@@ -1,0 +1,117 @@
+"""Running a world: hold the platform still (``i2snake sim``) and the simulator benchmark."""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from i2snake.backends.base import Pedal
+from i2snake.sim.world import World
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """What a run did: simulated and wall time [s], the real-time factor and contacts."""
+
+    sim_time: float
+    wall_time: float
+    rtf: float
+    steps: int
+    camera_frames: int
+    max_contact_force: float
+    max_arm_error: float
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain form for ``--json``."""
+        return dict(self.__dict__)
+
+
+def _mode(held: frozenset[Pedal]) -> str:
+    for p, name in ((Pedal.GLOBAL, "global positioning"), (Pedal.NULLSPACE, "collision prevention"),
+                    (Pedal.TELEOP, "teleoperation")):
+        if p in held:
+            return name
+    return "idle (no pedal)"
+
+
+def run_hold(world: World, duration: float, *, gui: bool = False) -> RunSummary:
+    """Run ``world`` for ``duration`` simulated seconds with the arm holding its pose and the
+    snake holding its motors (commands through the sim backends, as a runtime would send
+    them: the arm at 1 kHz, the snake at its command rate).  With ``gui`` the loop is paced to
+    the wall clock, the HUD is refreshed and the tip camera is shown on the monitor."""
+    dev = world.backends()
+    arm_hold = dev.arm.read().position.copy()
+    snake_hold = dev.snake.read().position.copy()
+    arm_every = max(1, round(world.rate / world.scene.devices.arm.command_rate))
+    snake_every = max(1, round(world.rate / world.scene.devices.snake.command_rate))
+    frame_every = max(1, round(world.rate / world.scene.camera.fps))
+    hud_every = max(1, round(world.rate / 10))
+    face = None
+    clock = None
+    if gui:
+        from i2snake.sim.gui import Gui, WallClock
+
+        face, clock = Gui(world), WallClock()
+    n = round(duration * world.rate)
+    t0 = time.perf_counter()
+    max_force = 0.0
+    max_err = 0.0
+    frames = 0
+    last_hud_wall, last_hud_step, last_frames = t0, 0, 0
+    for k in range(n):
+        if k % arm_every == 0:
+            dev.arm.command(arm_hold)
+        if k % snake_every == 0:
+            dev.snake.command(snake_hold)
+        world.step()
+        if face is not None and clock is not None:
+            if k % frame_every == 0:
+                face.show_frame(dev.camera.read().rgb)  # type: ignore[union-attr]
+                frames += 1
+            if k % hud_every == 0:
+                face.poll_keys()
+                now = time.perf_counter()
+                dt_wall = max(now - last_hud_wall, 1e-9)
+                rates = {"physics": (world.steps - last_hud_step) / dt_wall, "camera": (frames - last_frames) / dt_wall,
+                         "arm": world.rate / arm_every, "snake": world.rate / snake_every}
+                last_hud_wall, last_hud_step, last_frames = now, world.steps, frames
+                held = dev.pedals.read().held
+                face.hud(mode=_mode(held), clutch=Pedal.TELEOP not in held, scale=None, rates=rates)
+                max_force = max(max_force, sum(c.force for c in world.contacts()))
+                clock.wait_until(world.t)
+    wall = time.perf_counter() - t0
+    max_err = float(np.abs(dev.arm.read().position - arm_hold).max())
+    max_force = max(max_force, sum(c.force for c in world.contacts()))
+    return RunSummary(sim_time=n / world.rate, wall_time=wall, rtf=(n / world.rate) / max(wall, 1e-9), steps=n,
+                      camera_frames=frames, max_contact_force=max_force, max_arm_error=max_err)
+
+
+def bench_sim(scene: str = "ent", duration: float = 2.0, frames: int = 10) -> dict[str, float]:
+    """The simulator benchmark (full scene, headless): real-time factor without and with the
+    tip camera streaming at the scene's fps, the time of one 640×480 frame, and the physics
+    rate.  Timing happens here, never in tests."""
+    out: dict[str, float] = {}
+    with World(scene) as w:
+        w.step(200)  # settle
+        t0 = time.perf_counter()
+        w.run(duration)
+        out["rtf_no_camera"] = duration / (time.perf_counter() - t0)
+        w.render_tip()  # warm up the renderer
+        t0 = time.perf_counter()
+        for _ in range(frames):
+            w.render_tip()
+        out["camera_frame_ms"] = (time.perf_counter() - t0) / frames * 1e3
+        w.camera_stream = True
+        t0 = time.perf_counter()
+        w.run(duration)
+        out["rtf_with_camera"] = duration / (time.perf_counter() - t0)
+        out["physics_hz"] = w.rate
+        out["camera_fps"] = w.scene.camera.fps
+        out["step_us_no_camera"] = 1e6 / (out["rtf_no_camera"] * w.rate)
+    return out

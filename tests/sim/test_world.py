@@ -1,0 +1,162 @@
+"""The simulated world: scenes, determinism, tendons, contact, camera (PyBullet DIRECT)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from i2snake.config.scene import list_scenes, load_scene
+from i2snake.sim import World
+from i2snake.sim.transmission import diagonal_ratio
+from tests.sim.conftest import drive_motors, ideal
+
+pytestmark = pytest.mark.sim
+
+
+@pytest.mark.parametrize("name", list_scenes())
+def test_every_scene_loads_and_steps_one_second(name):
+    with World(name) as w:
+        w.run(1.0)
+        assert w.t == pytest.approx(1.0)
+        q = w.ground_truth_half_joint_angles()
+        assert np.all(np.isfinite(q))
+        # the arm holds its home pose and the snake its home shape
+        arm = w.arm_state()[0]
+        assert np.abs(arm - np.array(w.scene.placement.arm_home)).max() < 1e-3
+        assert np.abs(w.ground_truth_section_angles() - np.array(w.scene.placement.snake_home)).max() < 2e-2
+
+
+def _scripted_run(scene, seed):
+    rng = np.random.default_rng(7)
+    with World(scene, seed=seed) as w:
+        dev = w.backends()
+        phi = dev.snake.read().position.copy()
+        arm = dev.arm.read().position.copy()
+        for k in range(40):
+            phi = phi + rng.uniform(-1, 1, 7) * dev.snake.velocity_limit * dev.snake.command_period * 0.5
+            dev.snake.command(phi)
+            arm = arm + rng.uniform(-1, 1, 7) * 1e-4
+            for _ in range(10):
+                dev.arm.command(arm)
+                w.step()
+        states = w.ground_truth_half_joint_angles(), w.arm_state(), dev.force_sensor.read().vector, w.motor_position
+    return states
+
+
+def test_same_scene_and_seed_give_bit_identical_states(ent):
+    import dataclasses
+
+    sc = dataclasses.replace(ent, devices=dataclasses.replace(
+        ent.devices, force_sensor=dataclasses.replace(ent.devices.force_sensor, noise=0.2)))
+    a = _scripted_run(sc, seed=3)
+    b = _scripted_run(sc, seed=3)
+    assert np.array_equal(a[0], b[0])
+    for x, y in zip(a[1], b[1], strict=True):
+        assert np.array_equal(x, y)
+    assert np.array_equal(a[2], b[2])
+    assert np.array_equal(a[3], b[3])
+    c = _scripted_run(sc, seed=4)  # the seed matters (sensor noise)
+    assert not np.array_equal(a[2], c[2])
+
+
+def test_without_backlash_snake_follows_section_angles_in_free_space(ent):
+    q_target = np.array([0.2, 0.35, -0.25, 0.4, 0.3, -0.5, 0.45])
+    with World(ideal(ent, phantom=False)) as w:
+        drive_motors(w, w.capstan_map.motors_from_sections(q_target))
+        q = w.ground_truth_section_angles()
+        assert np.abs(q - q_target).max() < 1e-3
+        # the rolling half joints stay coupled: each is a quarter of its section angle
+        assert np.abs(w.ground_truth_half_joint_angles() - w.Cb @ q_target).max() < 1e-3
+        # the encoders read motor angles through the capstan ratio, not joint angles
+        k = diagonal_ratio(w.platform.snake)
+        assert np.allclose(w.backends().snake.read().position, k * q_target)
+
+
+def test_backlash_shows_a_deadband_on_direction_reversal(ent):
+    play = 0.0004  # [m] tendon play of the proximal_A pair
+    backlash = (0.0, play, 0.0, 0.0, 0.0, 0.0, 0.0)
+    k = diagonal_ratio(ent.load_platform().snake)[1]
+    r_c = ent.load_platform().snake.tendons.capstan_radius
+    band = play / r_c  # deadband in motor angle [rad]
+    with World(ideal(ent, phantom=False, backlash=backlash)) as w:
+        phi = w.motor_position
+        up = phi.copy()
+        up[1] += 0.3
+        drive_motors(w, up)
+        q_up = w.ground_truth_section_angles()[1]
+        # forward: the joint lags the motor by half the band
+        assert q_up == pytest.approx((0.3 - band / 2) / k, abs=1e-3)
+        back = up.copy()
+        back[1] -= 0.6 * band  # a reversal smaller than the band: the joint does not move
+        drive_motors(w, back)
+        assert w.ground_truth_section_angles()[1] == pytest.approx(q_up, abs=2e-4)
+        back2 = up.copy()
+        back2[1] -= band + 0.1  # past the band: it moves by what exceeds it
+        drive_motors(w, back2)
+        assert w.ground_truth_section_angles()[1] == pytest.approx(q_up - 0.1 / k, abs=1e-3)
+    with World(ideal(ent, phantom=False)) as w:  # without play the same reversal moves it
+        up = w.motor_position
+        up[1] += 0.3
+        drive_motors(w, up)
+        q_up = w.ground_truth_section_angles()[1]
+        back = up.copy()
+        back[1] -= 0.6 * band
+        drive_motors(w, back)
+        assert q_up - w.ground_truth_section_angles()[1] == pytest.approx(0.6 * band / k, abs=2e-4)
+
+
+def test_pushed_into_the_oesophagus_wall_the_snake_feels_deflects_and_barely_penetrates(ent):
+    q_cmd = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.9, 0.0])  # distal section bent hard sideways
+    with World(ideal(ent, phantom=True)) as w:
+        assert w.contacts() == [] or max(c.force for c in w.contacts()) < 1e-6
+        drive_motors(w, w.capstan_map.motors_from_sections(q_cmd))
+        contacts = w.contacts()
+        force = sum(c.force for c in contacts)
+        assert force > 0.05, "the snake must press on the wall"
+        assert all(c.body == "phantom" for c in contacts)
+        assert any(c.link.startswith(("snake_vertebra", "instrument_")) for c in contacts)
+        # it deflects: the body does not reach the commanded shape
+        q = w.ground_truth_section_angles()
+        assert q_cmd[5] - q[5] > 0.1
+        assert max(c.penetration for c in contacts) < 1e-3
+        # the motor currents show the load
+        assert np.abs(w.backends().snake.read().effort).max() > 0.0
+
+
+def test_tip_camera_inside_the_oesophagus(ent):
+    with World(ent) as w:
+        cam = w.backends().camera
+        f1 = cam.read()
+        assert f1.rgb.shape == (480, 640, 3) and f1.rgb.dtype == np.uint8
+        assert f1.rgb.std() > 10.0, "the frame must not be uniform"
+        # the tip looks into the lumen: everything it sees is closer than the far plane or dark
+        tip = w.ground_truth_T_world("snake_tip")[:3, 3]
+        rcm = w.T_world_rcm
+        depth_in = (tip - rcm[:3, 3]) @ rcm[:3, 2]
+        assert 0.15 < depth_in < 0.40  # past the upper oesophageal sphincter
+        drive_motors(w, w.capstan_map.motors_from_sections(np.array([0.4, 0, 0, 0, 0, 0.15, 0.1])))
+        f2 = cam.read()
+        assert f2.t > f1.t
+        assert np.abs(f2.rgb.astype(int) - f1.rgb.astype(int)).mean() > 2.0
+
+
+def test_light_falls_off_with_depth():
+    from i2snake.sim.camera import apply_light
+
+    rgb = np.full((4, 4, 3), 200, dtype=np.uint8)
+    near = apply_light(rgb, np.full((4, 4), 0.02), 1.0, 0.02, 0.0, 1.0, 0.15)
+    far = apply_light(rgb, np.full((4, 4), 0.04), 1.0, 0.02, 0.0, 1.0, 0.15)
+    assert far.mean() < near.mean() * 0.3  # ∝ 1/d²: twice as far, a quarter (plus the ray factor)
+    assert apply_light(rgb, np.full((4, 4), 0.15), 1.0, 0.02, 0.0, 1.0, 0.15).max() == 0
+
+
+def test_fk_of_the_sim_matches_pinocchio(ent):
+    from i2snake.model.iiwa import PlatformModel
+    from i2snake.model.chain import homogeneous, rpy_matrix
+
+    with World(ideal(ent, phantom=False)) as w:
+        q = np.concatenate([w.arm_state()[0], w.ground_truth_section_angles()])
+        pm = PlatformModel(w.platform)
+        base = w.scene.placement.arm_base
+        T = homogeneous(rpy_matrix(base.rpy), base.xyz) @ pm.frame_pose(q, "snake_tip")
+        assert np.allclose(w.ground_truth_T_world("snake_tip"), T, atol=1e-6)
