@@ -34,13 +34,16 @@ def main(verbose: int) -> None:
 
 
 def _register() -> None:
-    from i2snake.cli import bench, model_cmds
+    from i2snake.cli import bench, model_cmds, sim_cmds
 
     main.add_command(model_cmds.info)
     main.add_command(model_cmds.fk)
     main.add_command(model_cmds.export_urdf)
     main.add_command(model_cmds.tendons)
+    main.add_command(sim_cmds.scene)
+    main.add_command(sim_cmds.sim)
     main.add_command(bench.bench)
+    bench.bench.add_command(sim_cmds.bench_sim, name="sim")
 
 
 _register()
