@@ -1,0 +1,159 @@
+"""Assemble a run: a scene's world (sim) or the drivers (real), the scripts, the runtime.
+
+``run_scenario`` is what ``i2snake simulate`` and the headless ``i2snake teleop`` call.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from i2snake import __version__
+from i2snake.backends.base import BackendSet
+from i2snake.config.schema import to_dict
+from i2snake.errors import I2SnakeError
+from i2snake.model.chain import homogeneous, rpy_matrix
+from i2snake.runtime.clock import SimClock
+from i2snake.runtime.teleop import Summary, TeleopRuntime
+from i2snake.teleop.config import Criteria, Scenario
+from i2snake.teleop.scripted import ScriptedMaster, ScriptedPedals
+from i2snake.teleop.scripts import MasterScript, WrenchScript
+
+log = logging.getLogger(__name__)
+
+
+class WorldObserver:
+    """Ground truth of a simulated world, for evaluation only."""
+
+    def __init__(self, world: Any) -> None:
+        self.world = world
+
+    def tip_pose(self) -> np.ndarray:
+        return self.world.link_frame("snake_tip").T
+
+    def snake_base_pose(self) -> np.ndarray:
+        return self.world.link_frame("snake_base").T
+
+    def contact_force(self) -> tuple[float, list[Any]]:
+        contacts = self.world.contacts()
+        return (max((c.force for c in contacts), default=0.0), contacts)
+
+
+@dataclass
+class Verdict:
+    """Pass/fail of each criterion: ``(name, passed, measured, limit)``."""
+
+    checks: list[tuple[str, bool, float, float]] = field(default_factory=list)
+
+    @property
+    def passed(self) -> bool:
+        return all(ok for _, ok, _, _ in self.checks)
+
+
+def check_criteria(summary: Summary, c: Criteria) -> Verdict:
+    """Compare a run's summary with a scenario's criteria."""
+    v = Verdict()
+
+    def at_most(name: str, measured: float, limit: float | None) -> None:
+        if limit is not None:
+            v.checks.append((name, measured <= limit, measured, limit))
+
+    def at_least(name: str, measured: float, limit: float | None) -> None:
+        if limit is not None:
+            v.checks.append((name, measured >= limit, measured, limit))
+
+    at_most("tip_tracking_error_max_m", summary.tip_tracking_error_max_m, c.tip_tracking_error_max)
+    at_most("rcm_error_max_m", summary.rcm_error_max_m, c.rcm_error_max)
+    at_most("contact_force_max_n", summary.contact_force_max_n, c.contact_force_max)
+    at_most("ee_drift_nullspace_max_m", summary.ee_drift_nullspace_max_m, c.ee_drift_nullspace_max)
+    at_least("elbow_travel_m", summary.elbow_travel_m, c.elbow_travel_min)
+    at_least("tip_bend_max_rad", summary.tip_bend_max_rad, c.tip_bend_min)
+    at_least("arm_travel_m", summary.arm_travel_m, c.arm_travel_min)
+    if c.no_limit_violations:
+        v.checks.append(("limit_violations", summary.limit_violations == 0, float(summary.limit_violations), 0.0))
+    if c.reach_target is not None:
+        d = summary.target_distance_min_m.get(c.reach_target.name, math.inf)
+        v.checks.append((f"reach {c.reach_target.name}", d <= c.reach_target.tolerance, d, c.reach_target.tolerance))
+    return v
+
+
+def start_configuration(runtime_platform: Any, placement: Any, insertion: float, q_snake: np.ndarray) -> np.ndarray:
+    """iiwa joints that put the snake base ``insertion`` metres along the RCM normal, aligned
+    with the RCM frame, solved from ``placement.arm_home``."""
+    from i2snake.control import ArmIK
+    from i2snake.model.iiwa import ArmModel
+
+    arm = ArmModel(runtime_platform)
+    T_wb = homogeneous(rpy_matrix(placement.arm_base.rpy), np.array(placement.arm_base.xyz))
+    T_target = np.linalg.inv(T_wb) @ placement.rcm.frame() @ homogeneous(p=(0.0, 0.0, insertion))
+    res = ArmIK(arm, "snake_base").solve(np.array(placement.arm_home), T_target, tol=1e-10, max_iterations=200)
+    if not res.converged:
+        raise I2SnakeError(
+            f"the iiwa cannot put the snake base {insertion:+.3f} m along the insertion axis "
+            f"(IK residual {res.position_error_m * 1e3:.2f} mm)"
+        )
+    return res.q
+
+
+def run_scenario(
+    scenario: Scenario,
+    *,
+    record: str | Path | None = None,
+    gui: bool = False,
+    progress: Callable[[float], None] | None = None,
+    master_dropout: tuple[float, float] | None = None,
+    duration: float | None = None,
+) -> tuple[Summary, Verdict]:
+    """Run a scenario headless in the simulator; return the summary and the verdict."""
+    from i2snake.sim import World
+
+    master = MasterScript.load(scenario.path_of(scenario.master))
+    wrench = WrenchScript.load(scenario.path_of(scenario.wrench)) if scenario.wrench else None
+    world = World(scenario.scene, gui=gui, seed=scenario.seed)
+    recorder = None
+    try:
+        placement = world.scene.placement
+        q_snake = np.array(scenario.start.snake, dtype=float)
+        q_arm = start_configuration(world.platform, placement, scenario.start.insertion, q_snake)
+        world.reset_state(q_arm, q_snake)
+        sim = world.backends()
+        now = lambda: world.t  # noqa: E731
+        devices = BackendSet(
+            snake=sim.snake,
+            arm=sim.arm,
+            force_sensor=sim.force_sensor,
+            master=ScriptedMaster(master, now, scenario.teleop.rates.master,
+                                  max_age=scenario.teleop.safety.master_max_age, dropout=master_dropout),
+            pedals=ScriptedPedals(master, now),
+            instruments=sim.instruments,
+            camera=sim.camera,
+        )
+        if wrench is not None:
+            ft = sim.force_sensor
+            world.add_step_hook(lambda w: ft.set_manual(wrench.at(w.t)))
+        if record is not None:
+            from i2snake.recording.mcap_log import Recorder
+
+            recorder = Recorder(record, metadata={
+                "version": __version__,
+                "scenario": to_dict(scenario),
+                "platform": to_dict(world.platform),
+                "scene": world.scene.source if hasattr(world.scene, "source") else scenario.scene,
+            })
+        targets = {t.name: p for t, p in world.target_positions()} if hasattr(world, "target_positions") else {}
+        rt = TeleopRuntime(
+            world.platform, placement, devices, SimClock(world.dt, world.step), scenario.teleop,
+            world.capstan_map, observer=WorldObserver(world), recorder=recorder, targets=targets,
+        )
+        summary = rt.run(duration if duration is not None else scenario.duration, progress)
+    finally:
+        if recorder is not None:
+            recorder.close()
+        world.close()
+    return summary, check_criteria(summary, scenario.criteria)

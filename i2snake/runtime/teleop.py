@@ -1,0 +1,425 @@
+"""The multi-rate teleoperation runtime: pedals, master and handle → modes → IK → motors.
+
+One tick is one arm period (1 ms).  Every tick, in this order::
+
+    read pedals → mode machine (a change holds and clutches)
+    read the F/T sensor (a block of samples) → admittance (20 steps of 50 µs)   [global]
+    every master period (10 ms): read the master → clutched, scaled camera-frame target
+    IK: one dual-step iteration [teleop] / iiwa DLS [global] / Eq. 16 null space [nullspace]
+    safety: limits, speed, RCM, stale master → hold, with an event
+    send the arm command (every tick); every snake period (10 ms): the snake motors
+    clock.wait_next()   (simulated: one physics step; real: sleep to the deadline)
+
+The runtime sees only the backend roles (:mod:`i2snake.backends.base`), so the same code runs
+the simulator and the real robot.  Evaluation (tip error against the command, contact forces)
+reads an optional :class:`Observer` — the simulator's ground truth, or nothing on hardware,
+where the tip is then taken from the forward kinematics of the measured joints.  The control
+path never reads the observer.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+import pinocchio as pin
+
+from i2snake.backends.base import BackendError, BackendSet, StaleData
+from i2snake.config.placement import Placement
+from i2snake.config.platform import Platform
+from i2snake.control import Admittance, ArmIK, CollisionPrevention, DualStepIK, DualStepParams
+from i2snake.control.nullspace import elbow_force_map
+from i2snake.control.rcm import rcm_distance
+from i2snake.errors import I2SnakeError
+from i2snake.model.chain import homogeneous, rpy_matrix
+from i2snake.teleop.config import TeleopSettings
+from i2snake.teleop.mapping import ClutchedMapping
+from i2snake.teleop.modes import Mode, ModeMachine
+
+log = logging.getLogger(__name__)
+
+
+class MotorMap(Protocol):
+    """Snake section angles ↔ capstan angles (the tendon model, or a calibrated one)."""
+
+    def motors_from_sections(self, q: np.ndarray) -> np.ndarray: ...
+
+    def sections_from_motors(self, phi: np.ndarray) -> np.ndarray: ...
+
+
+class Observer(Protocol):
+    """Evaluation-only view of the true world (the simulator's ground truth)."""
+
+    def tip_pose(self) -> np.ndarray: ...
+
+    def snake_base_pose(self) -> np.ndarray: ...
+
+    def contact_force(self) -> tuple[float, list[Any]]: ...
+
+
+class Clock(Protocol):
+    """The runtime's clock (:mod:`i2snake.runtime.clock`)."""
+
+    tick: float
+    deadline_misses: int
+
+    def now(self) -> float: ...
+
+    def wait_next(self) -> None: ...
+
+
+@dataclass
+class Event:
+    """Something worth a line in the log and the recording."""
+
+    t: float
+    kind: str
+    text: str
+
+
+@dataclass
+class Summary:
+    """What ``i2snake teleop --json`` prints at the end of a run (SI units)."""
+
+    tip_tracking_error_max_m: float = 0.0
+    tip_tracking_error_mean_m: float = 0.0
+    rcm_error_max_m: float = 0.0
+    contact_force_max_n: float = 0.0
+    limit_violations: int = 0
+    deadline_misses: int = 0
+    mode_seconds: dict[str, float] = field(default_factory=dict)
+    ee_drift_nullspace_max_m: float = 0.0
+    # extras (not in the contract, useful to scenarios)
+    duration_s: float = 0.0
+    wall_seconds: float = 0.0
+    elbow_travel_m: float = 0.0
+    arm_travel_m: float = 0.0
+    tip_bend_max_rad: float = 0.0
+    target_distance_min_m: dict[str, float] = field(default_factory=dict)
+    holds: int = 0
+    events: list[dict] = field(default_factory=list)
+    master_to_command_latency_max_s: float = 0.0
+
+    def contract(self) -> dict:
+        """The JSON document of the CLI contract (plus the extras)."""
+        out = {k: v for k, v in self.__dict__.items()}
+        out["mode_seconds"] = {m.value: self.mode_seconds.get(m.value, 0.0) for m in Mode}
+        return out
+
+
+def _se3_step_limit(T_from: np.ndarray, T_to: np.ndarray, max_dp: float, max_dr: float) -> np.ndarray:
+    """``T_to``, pulled back towards ``T_from`` so the step is ≤ max_dp [m] and ≤ max_dr [rad]."""
+    dp = T_to[:3, 3] - T_from[:3, 3]
+    n = float(np.linalg.norm(dp))
+    out = T_to.copy()
+    if n > max_dp:
+        out[:3, 3] = T_from[:3, 3] + dp * (max_dp / n)
+    w = pin.log3(T_to[:3, :3] @ T_from[:3, :3].T)
+    a = float(np.linalg.norm(w))
+    if a > max_dr:
+        out[:3, :3] = pin.exp3(w * (max_dr / a)) @ T_from[:3, :3]
+    return out
+
+
+class TeleopRuntime:
+    """Runs the platform in the three pedal modes.
+
+    Args:
+        platform: The platform configuration.
+        placement: Arm base, RCM, home.
+        devices: The backends (sim or real — the runtime cannot tell).
+        clock: :class:`~i2snake.runtime.clock.SimClock` or ``WallClock``; its tick is the arm
+            period.
+        settings: Mapping, gains, rates and safety limits.
+        motor_map: Section angles ↔ capstan angles.
+        observer: Ground truth for evaluation only (optional).
+        recorder: An :class:`~i2snake.recording.mcap_log.Recorder` (optional).
+        on_master_sample: Called with the master samples actually used (latency measurement).
+    """
+
+    def __init__(
+        self,
+        platform: Platform,
+        placement: Placement,
+        devices: BackendSet,
+        clock: Clock,
+        settings: TeleopSettings,
+        motor_map: MotorMap,
+        *,
+        observer: Observer | None = None,
+        recorder: Any = None,
+        targets: dict[str, np.ndarray] | None = None,
+    ) -> None:
+        self.platform, self.placement, self.dev, self.clock = platform, placement, devices, clock
+        self.settings = s = settings
+        self.motor_map = motor_map
+        self.observer = observer
+        self.recorder = recorder
+        self.targets = targets or {}
+        self.dt = clock.tick
+        rates = s.rates
+        self._master_every = max(1, round(1.0 / (rates.master * self.dt)))
+        self._snake_every = max(1, round(1.0 / (rates.snake * self.dt)))
+        self._ik_per_tick = max(1, round(rates.ik * self.dt))
+        self._adm_steps = max(1, round(self.dt / rates.admittance_dt))
+
+        pb = placement.arm_base
+        self.T_world_base = homogeneous(rpy_matrix(pb.rpy), np.array(pb.xyz))
+        self.T_base_world = np.linalg.inv(self.T_world_base)
+        self.T_world_rcm = placement.rcm.frame()
+        self.ik = DualStepIK(platform, self.T_world_base, self.T_world_rcm, DualStepParams(dt=self.dt))
+        self.arm, self.snake = self.ik.arm, self.ik.snake
+        self.handle_ik = ArmIK(self.arm, "handle", dt=self.dt)
+        self.hold_ik = ArmIK(self.arm, "snake_base", dt=self.dt)
+        from i2snake.control import AdmittanceParams
+
+        self.admittance = Admittance(AdmittanceParams(dt=rates.admittance_dt))
+        self.mapping = ClutchedMapping(
+            scale=s.scale, rotation_scale=s.rotation_scale, R_monitor_tracker=np.array(s.R_monitor_tracker)
+        )
+        self.modes = ModeMachine()
+        self.events: list[Event] = []
+
+        # state: commands are continuous; they start at the measured configuration
+        q_arm = self.dev.arm.read().position.copy()
+        phi = self.dev.snake.read().position.copy()
+        self.q_arm_cmd = q_arm
+        self.q_snake_cmd = np.clip(self.motor_map.sections_from_motors(phi), self.snake.lower, self.snake.upper)
+        self.phi_cmd = phi
+        self.state = self.ik.initial_state(self.q_arm_cmd, self.q_snake_cmd)
+        self.T_tip_des: np.ndarray | None = None
+        self.nullspace: CollisionPrevention | None = None
+        self.master_T: np.ndarray | None = None
+        self.master_t = -math.inf
+        self.master_stale = False
+        self.held = False
+        self._ticks = 0
+        self._tip_ref: np.ndarray | None = None
+        self._elbow0 = self._elbow()
+        self._base0 = self._snake_base_pose_cmd()[:3, 3]
+        self._err_sum = 0.0
+        self._err_n = 0
+        self.summary = Summary()
+        self._pending_master_t: float | None = None
+
+    # -- helpers -----------------------------------------------------------------------------
+    def _event(self, kind: str, text: str) -> None:
+        ev = Event(self.clock.now(), kind, text)
+        self.events.append(ev)
+        log.info("%.3f s %s: %s", ev.t, kind, text)
+        if self.recorder is not None:
+            self.recorder.write("/events", ev.t, {"kind": kind, "text": text})
+
+    def _elbow(self) -> np.ndarray:
+        return (self.T_world_base @ np.append(self.arm.elbow_position(self.q_arm_cmd), 1.0))[:3]
+
+    def _snake_base_pose_cmd(self) -> np.ndarray:
+        return self.T_world_base @ self.arm.frame_pose(self.q_arm_cmd, "snake_base")
+
+    def _tip_pose_cmd(self) -> np.ndarray:
+        return self._snake_base_pose_cmd() @ self.snake.frame_pose(self.q_snake_cmd, "tip")
+
+    def _camera_pose_cmd(self) -> np.ndarray:
+        return self._snake_base_pose_cmd() @ self.snake.frame_pose(self.q_snake_cmd, "camera")
+
+    # -- mode transitions --------------------------------------------------------------------
+    def _on_mode_change(self, previous: Mode, current: Mode) -> None:
+        """Hold still and clutch: the next mode starts from the commanded configuration."""
+        self.mapping.release()
+        self.T_tip_des = None
+        self.nullspace = None
+        self._tip_ref = None
+        self._event("mode", f"{previous.value} → {current.value}")
+        if current is Mode.GLOBAL:
+            T_handle = self.T_world_base @ self.arm.frame_pose(self.q_arm_cmd, "handle")
+            self.admittance.reset(T_handle)
+        elif current is Mode.TELEOP:
+            self.state = self.ik.initial_state(self.q_arm_cmd, self.q_snake_cmd)
+            self.T_tip_des = self._tip_pose_cmd()
+            if self.master_T is not None and not self.master_stale:
+                self.mapping.engage(self.master_T, self._camera_pose_cmd(), self.T_tip_des)
+        elif current is Mode.NULLSPACE:
+            T_fm = elbow_force_map(self.hold_ik, self.q_arm_cmd, 2)
+            self.nullspace = CollisionPrevention(self.hold_ik, T_fm, self.settings.nullspace_gain)
+            self.nullspace.start(self.q_arm_cmd)
+            self._tip_ref = self._observed_tip()[:3, 3]
+
+    def _observed_tip(self) -> np.ndarray:
+        if self.observer is not None:
+            return self.observer.tip_pose()
+        q_arm = self.dev.arm.read().position
+        q_snake = self.motor_map.sections_from_motors(self.dev.snake.read().position)
+        return self.T_world_base @ self.arm.frame_pose(q_arm, "snake_base") @ self.snake.frame_pose(q_snake, "tip")
+
+    def _observed_base(self) -> np.ndarray:
+        if self.observer is not None:
+            return self.observer.snake_base_pose()
+        return self.T_world_base @ self.arm.frame_pose(self.dev.arm.read().position, "snake_base")
+
+    # -- one tick ------------------------------------------------------------------------------
+    def tick(self) -> None:
+        """One arm period of the loop (see the module docstring)."""
+        t = self.clock.now()
+        k = self._ticks
+        self._ticks += 1
+        # pedals (event-driven: read every tick, act on a change)
+        pedals = self.dev.pedals.read()
+        change = self.modes.update(t, pedals.held)
+        if change is not None:
+            self._on_mode_change(change.previous, change.current)
+        mode = self.modes.mode
+
+        # master at its rate
+        if k % self._master_every == 0:
+            try:
+                sample = self.dev.master.read()
+                self.master_T = sample.T_tracker_master
+                self.master_t = sample.t
+                if self.master_stale:
+                    self._event("master", "master data fresh again")
+                self.master_stale = False
+                self._pending_master_t = sample.t
+                if self.recorder is not None:
+                    self.recorder.write("/master", t, {"T_tracker_master": sample.T_tracker_master, "grip": sample.grip})
+            except StaleData as exc:
+                if not self.master_stale:
+                    self._event("hold", f"stale master: {exc}")
+                self.master_stale = True
+        if mode is Mode.TELEOP and self.master_stale and self.mapping.engaged:
+            self.mapping.release()  # clutch out; re-engage when fresh data arrives
+        if mode is Mode.TELEOP and not self.master_stale and not self.mapping.engaged and self.master_T is not None:
+            self.T_tip_des = self._tip_pose_cmd()
+            self.state = self.ik.initial_state(self.q_arm_cmd, self.q_snake_cmd)
+            self.mapping.engage(self.master_T, self._camera_pose_cmd(), self.T_tip_des)
+
+        wrench = self.dev.force_sensor.read()
+        R_world_ft = (self.T_world_base @ self.arm.frame_pose(self.q_arm_cmd, "ft_sensor"))[:3, :3]
+        f_world = R_world_ft @ wrench.force
+        tau_world = R_world_ft @ wrench.torque
+
+        new_arm = self.q_arm_cmd
+        new_snake = self.q_snake_cmd
+        s = self.settings.safety
+        if mode is Mode.GLOBAL:
+            if wrench.saturated:
+                self._event("hold", "F/T saturated: admittance off")
+            else:
+                w = np.concatenate([f_world, tau_world])
+                for _ in range(self._adm_steps):
+                    self.admittance.step(w)
+                T_des = self.T_base_world @ self.admittance.pose
+                new_arm = self.handle_ik.step(self.q_arm_cmd, T_des)
+        elif mode is Mode.TELEOP and self.mapping.engaged and self.T_tip_des is not None and self.master_T is not None:
+            goal = self.mapping.target(self.master_T)
+            self.T_tip_des = _se3_step_limit(self.T_tip_des, goal, s.tip_speed_max * self.dt, 2.0 * self.dt)
+            st = self.state
+            for _ in range(self._ik_per_tick):
+                st = self.ik.step(st, self.T_tip_des)
+            if self.ik.rcm_error(st) > s.rcm_error_max:
+                self._event("hold", f"RCM error {self.ik.rcm_error(st) * 1e3:.2f} mm beyond its limit")
+                self.mapping.release()
+            else:
+                self.state = st
+                new_arm, new_snake = st.q_arm, st.q_snake
+        elif mode is Mode.NULLSPACE and self.nullspace is not None:
+            f_base = self.T_base_world[:3, :3] @ f_world
+            new_arm = self.nullspace.step(self.q_arm_cmd, f_base, self.dt)
+
+        # safety: positions and speeds within limits (the backend would refuse otherwise)
+        new_arm = self._limit(new_arm, self.q_arm_cmd, self.arm.lower, self.arm.upper, self.arm.velocity_limit, self.dt)
+        self.q_arm_cmd = new_arm
+        try:
+            self.dev.arm.command(self.q_arm_cmd)
+        except BackendError as exc:
+            self._event("hold", f"arm refused the command: {exc}")
+        except I2SnakeError as exc:
+            self.summary.limit_violations += 1
+            self._event("limit", str(exc))
+        if k % self._snake_every == 0:
+            q = self._limit(new_snake, self.q_snake_cmd, self.snake.lower, self.snake.upper,
+                            self.snake.velocity_limit, self.dt * self._snake_every)
+            self.q_snake_cmd = q
+            phi = self.motor_map.motors_from_sections(q)
+            sm = self.dev.snake
+            phi = np.clip(phi, self.phi_cmd - sm.velocity_limit * sm.command_period,
+                          self.phi_cmd + sm.velocity_limit * sm.command_period)
+            try:
+                sm.command(np.clip(phi, sm.lower, sm.upper))
+                self.phi_cmd = np.clip(phi, sm.lower, sm.upper)
+                if self._pending_master_t is not None and mode is Mode.TELEOP:
+                    lat = self.clock.now() - self._pending_master_t
+                    self.summary.master_to_command_latency_max_s = max(self.summary.master_to_command_latency_max_s, lat)
+                    self._pending_master_t = None
+            except I2SnakeError as exc:
+                self.summary.limit_violations += 1
+                self._event("limit", f"snake motors refused: {exc}")
+        self._evaluate(t, mode)
+
+    def _limit(self, q_new, q_old, lo, hi, vmax, dt) -> np.ndarray:
+        q = np.asarray(q_new, dtype=float)
+        clipped = np.clip(q, lo, hi)
+        if np.any(np.abs(clipped - q) > 1e-9):
+            self.summary.limit_violations += 1
+        step = np.clip(clipped - q_old, -vmax * dt, vmax * dt)
+        return q_old + step
+
+    # -- evaluation -----------------------------------------------------------------------------
+    def _evaluate(self, t: float, mode: Mode) -> None:
+        sm = self.summary
+        T_tip = self._observed_tip()
+        T_base = self._observed_base()
+        rcm = rcm_distance(T_base, self.T_world_rcm[:3, 3])
+        if mode is Mode.TELEOP:
+            sm.rcm_error_max_m = max(sm.rcm_error_max_m, rcm)
+        if mode is Mode.TELEOP and self.T_tip_des is not None and self.mapping.engaged:
+            e = float(np.linalg.norm(T_tip[:3, 3] - self.T_tip_des[:3, 3]))
+            sm.tip_tracking_error_max_m = max(sm.tip_tracking_error_max_m, e)
+            self._err_sum += e
+            self._err_n += 1
+        if mode is Mode.NULLSPACE and self._tip_ref is not None:
+            sm.ee_drift_nullspace_max_m = max(sm.ee_drift_nullspace_max_m, float(np.linalg.norm(T_tip[:3, 3] - self._tip_ref)))
+        z_base = self.T_world_rcm[:3, 2]
+        bend = math.acos(max(-1.0, min(1.0, float(T_tip[:3, 2] @ z_base))))
+        sm.tip_bend_max_rad = max(sm.tip_bend_max_rad, bend)
+        sm.elbow_travel_m = max(sm.elbow_travel_m, float(np.linalg.norm(self._elbow() - self._elbow0)))
+        sm.arm_travel_m = max(sm.arm_travel_m, float(np.linalg.norm(self._snake_base_pose_cmd()[:3, 3] - self._base0)))
+        for name, p in self.targets.items():
+            d = float(np.linalg.norm(T_tip[:3, 3] - p))
+            sm.target_distance_min_m[name] = min(sm.target_distance_min_m.get(name, math.inf), d)
+        if self.observer is not None:
+            f, _ = self.observer.contact_force()
+            sm.contact_force_max_n = max(sm.contact_force_max_n, f)
+        if self.recorder is not None and self._ticks % 10 == 1:
+            rec = self.recorder
+            rec.write("/mode", t, {"mode": mode.value})
+            rec.write("/tip", t, {
+                "actual_m": T_tip[:3, 3], "desired_m": None if self.T_tip_des is None else self.T_tip_des[:3, 3],
+                "rcm_error_m": rcm,
+            })
+            rec.write("/command", t, {"arm_rad": self.q_arm_cmd, "snake_rad": self.q_snake_cmd, "motors_rad": self.phi_cmd})
+
+    # -- the loop ----------------------------------------------------------------------------
+    def run(self, duration: float, progress: Callable[[float], None] | None = None) -> Summary:
+        """Run for ``duration`` seconds of clock time; return the summary."""
+        import time
+
+        n = round(duration / self.dt)
+        wall0 = time.perf_counter()
+        for i in range(n):
+            self.tick()
+            self.clock.wait_next()
+            if progress is not None and i % 100 == 0:
+                progress(self.clock.now())
+        sm = self.summary
+        sm.duration_s = self.clock.now()
+        sm.wall_seconds = time.perf_counter() - wall0
+        sm.tip_tracking_error_mean_m = self._err_sum / self._err_n if self._err_n else 0.0
+        sm.deadline_misses = self.clock.deadline_misses
+        sm.mode_seconds = {m.value: self.modes.seconds[m] for m in Mode}
+        sm.holds = sum(1 for e in self.events if e.kind == "hold")
+        sm.events = [{"t": e.t, "kind": e.kind, "text": e.text} for e in self.events]
+        return sm
