@@ -261,6 +261,14 @@ def ik(
         click.echo(f"wrote {p}")
 
 
+_STYLE = {
+    "dual_step": {"lw": 2.0, "color": "tab:blue"},
+    "dual_step_plain_dls": {"lw": 1.0, "color": "tab:cyan", "ls": "--"},
+    "rcm_2d_orth_cart": {"lw": 2.0, "color": "tab:red"},
+    "rcm_2d_orth_pri_cart_sec": {"lw": 1.0, "color": "tab:orange", "ls": ":"},
+}
+
+
 def _plot_ik(plot_dir: Path, runs, cases, setup) -> list[str]:
     plt = _pyplot()
     plot_dir.mkdir(parents=True, exist_ok=True)
@@ -304,7 +312,9 @@ def _plot_ik(plot_dir: Path, runs, cases, setup) -> list[str]:
             for c in cases:
                 if (c.trajectory, c.samples) == key:
                     y = np.maximum(getattr(c, attr), 1e-17)
-                    ax.semilogy(np.arange(1, c.samples + 1), y, lw=1, label=c.method)
+                    ax.semilogy(
+                        np.arange(1, c.samples + 1), y, label=c.method, **_STYLE.get(c.method, {})
+                    )
             ax.set_title(f"{key[0]}, {key[1]} samples")
             ax.set_xlabel("sample")
             ax.set_ylabel(what)

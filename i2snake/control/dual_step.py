@@ -172,7 +172,7 @@ class DualStepIK:
             raise InvalidInput("DualStepIK.step: non-finite state or desired pose")
         qv[self.cols] = out
         K.virtual_base_pose(vc.T_root_virb, qv[:4], self._T_vir_p)  # Eq. 6
-        self.last_T_vir_p = self._T_vir_p
+        self.last_T_vir_p = self._T_vir_p.copy()
         q_arm = self.arm_ik.step(state.q_arm, self._T_vir_p, dq0_arm)  # Eq. 7
         for _ in range(self.params.arm_iterations - 1):  # step (ii): solve the iiwa to T_vir,p
             q_new = self.arm_ik.step(q_arm, self._T_vir_p)
