@@ -193,3 +193,24 @@ def test_dual_step_unreachable_target_gives_bounded_finite_steps(world) -> None:
         assert np.all(v_snake <= world["snake"].velocity_limit * (1 + 1e-9))
         assert np.all(v_arm <= p.arm_iterations * world["arm"].velocity_limit * (1 + 1e-9))
         st = new
+
+
+def test_task_priority_keeps_the_rcm_where_the_extended_task_gives_way(world) -> None:
+    """Unreachable tip target: Azimian (RCM primary) keeps the RCM; Locke & Patel (one
+    extended task) trades RCM error for tip error."""
+    from i2snake.control.baselines import BaselineParams
+    from i2snake.control.dls import DlsParams
+
+    rcm = {}
+    for method in METHODS:
+        params = BaselineParams(dls=DlsParams(mu0=1e-2, lambda_max=0.1), dt=0.01)
+        bl = WholeChainRcmIK(world["pm"], world["T_wb"], world["T_wr"], method, params)
+        q = np.concatenate([world["placement"].arm_home, np.zeros(7)])
+        T = bl.tip_pose(q)
+        T[:3, 3] += world["T_wr"][:3, :3] @ np.array([0.8, 0.6, 0.3])
+        for _ in range(300):
+            q = bl.step(q, T)
+            assert np.all(np.isfinite(q))
+        rcm[method] = bl.rcm_error(q)
+    assert rcm["rcm_2d_orth_pri_cart_sec"] < 1e-3
+    assert rcm["rcm_2d_orth_cart"] > 100 * rcm["rcm_2d_orth_pri_cart_sec"]
