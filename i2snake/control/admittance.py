@@ -105,6 +105,10 @@ class Admittance:
         3 stopped by the stick rule).  A non-finite wrench raises :class:`InvalidInput` and
         leaves the state unchanged (the pose holds).
         """
+        if type(wrench) is not np.ndarray or wrench.shape != (6,) or wrench.dtype != np.float64:
+            wrench = np.asarray(wrench, dtype=float)
+            if wrench.shape != (6,):
+                raise InvalidInput(f"admittance: expected a wrench of 6 values, got {wrench.shape}")
         c = K.admittance_step(wrench, self._state, self._coef, self._coef[8])
         if c < 0:
             raise InvalidInput(f"admittance: non-finite wrench {np.asarray(wrench).tolist()}")

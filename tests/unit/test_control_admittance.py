@@ -101,6 +101,9 @@ def test_non_finite_wrench_holds_and_raises() -> None:
     with pytest.raises(InvalidInput):
         adm.step(np.array([np.nan, 0, 0, 0, 0, 0]))
     assert np.array_equal(adm.pose, before[0]) and np.array_equal(adm.velocity, before[1])
+    with pytest.raises(InvalidInput):
+        adm.step(np.zeros(3))
+    assert adm.step([0.0, 0.0, 0.0, 0.0, 0.0, 0.0]) in (0, 2, 3, 8, 10, 11)  # a list is fine
 
 
 def test_rotation_stays_orthonormal() -> None:
