@@ -150,6 +150,10 @@ class DualStepIK:
             raise InvalidInput(f"expected a 4×4 desired tip pose, got shape {T_des.shape}")
         T_des = self.T_base_world @ T_des
         qv = np.concatenate([state.q_base, state.q_snake])
+        if qv.shape != (11,) or np.shape(state.q_arm) != (7,):
+            raise InvalidInput(
+                "DualStepIK.step: expected a state of 7 arm, 4 virtual, 7 snake values"
+            )
         vc = self.vchain
         J = pin.computeFrameJacobian(
             vc.model, vc.data, vc.C @ qv, vc.fid_tip, pin.LOCAL_WORLD_ALIGNED
