@@ -150,6 +150,10 @@ class DualStepIK:
             raise InvalidInput(f"expected a 4×4 desired tip pose, got shape {T_des.shape}")
         T_des = self.T_base_world @ T_des
         qv = np.concatenate([state.q_base, state.q_snake])
+        if qv.shape != (11,) or np.shape(state.q_arm) != (7,):
+            raise InvalidInput(
+                "DualStepIK.step: expected a state of 7 arm, 4 virtual, 7 snake values"
+            )
         vc = self.vchain
         J = pin.computeFrameJacobian(
             vc.model, vc.data, vc.C @ qv, vc.fid_tip, pin.LOCAL_WORLD_ALIGNED
@@ -172,7 +176,7 @@ class DualStepIK:
             raise InvalidInput("DualStepIK.step: non-finite state or desired pose")
         qv[self.cols] = out
         K.virtual_base_pose(vc.T_root_virb, qv[:4], self._T_vir_p)  # Eq. 6
-        self.last_T_vir_p = self._T_vir_p
+        self.last_T_vir_p = self._T_vir_p.copy()
         q_arm = self.arm_ik.step(state.q_arm, self._T_vir_p, dq0_arm)  # Eq. 7
         for _ in range(self.params.arm_iterations - 1):  # step (ii): solve the iiwa to T_vir,p
             q_new = self.arm_ik.step(q_arm, self._T_vir_p)
