@@ -276,9 +276,10 @@ class JointActuators(Backend):
         if not np.all(np.isfinite(q)):
             raise InvalidInput(f"{self.name}: command must be finite, got {q.tolist()}")
         tol = 1e-9
-        for n, v, lo, hi in zip(self.joint_names, q, self.lower, self.upper, strict=True):
-            if not lo - tol <= v <= hi + tol:
-                raise NotWithinLimits(n, float(v), float(lo), float(hi))
+        bad = np.flatnonzero((q < self.lower - tol) | (q > self.upper + tol))
+        if bad.size:
+            i = int(bad[0])
+            raise NotWithinLimits(self.joint_names[i], float(q[i]), float(self.lower[i]), float(self.upper[i]))
         if self._last_command is not None:
             # each set-point is reached within one period, whatever time has passed since
             # the previous one, so the step per command is what the velocity limit bounds

@@ -242,7 +242,8 @@ def _convert_dataclass(cls: Any, value: Any, source: str, key: str) -> Any:
         value = {}
     if not isinstance(value, dict):
         raise ConfigError(source, key, f"expected a mapping, got {_describe(value)}")
-    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    # fields marked internal (e.g. the file a configuration came from) are not for users
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init and not f.metadata.get("internal")}
     unknown = [k for k in value if k not in fields]
     if unknown:
         raise ConfigError(

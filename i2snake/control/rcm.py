@@ -98,7 +98,8 @@ class VirtualRcmChain:
         T_root_rcm: The RCM frame in the root frame used by the caller (for the dual-step IK:
             the arm base frame), 4×4, z along the insertion.
         T_vir_init: Orientation offset of the ball joint (Eq. 2), identity by default.
-        base_lower, base_upper: Limits of the 4 base joints [rad, rad, rad, m].
+        base_lower, base_upper: Limits of the 4 base joints [rad, rad, rad, m]; the insertion
+            may reach back a snake length + 5 cm by default.
 
     Coordinates ``q_vir = (α, β, γ, d, q_snake[7])`` (11); :attr:`C` expands them to the
     pinocchio configuration (29).
@@ -109,9 +110,13 @@ class VirtualRcmChain:
         snake: SnakeModel,
         T_root_rcm: np.ndarray,
         T_vir_init: np.ndarray | None = None,
-        base_lower: tuple[float, ...] = (-1.2, -1.2, -math.pi, -0.2),
+        base_lower: tuple[float, ...] | None = None,
         base_upper: tuple[float, ...] = (1.2, 1.2, math.pi, 0.4),
     ) -> None:
+        if base_lower is None:
+            # the snake base may start a whole snake length (and 5 cm) outside the mouth, so
+            # that an insertion can begin with the tip at the entry
+            base_lower = (-1.2, -1.2, -math.pi, -(snake.cfg.straight_length + 0.05))
         self.snake = snake
         self.T_root_rcm = np.array(T_root_rcm, dtype=float)
         self.T_vir_init = np.eye(4) if T_vir_init is None else np.array(T_vir_init, dtype=float)

@@ -101,6 +101,23 @@ def start_configuration(runtime_platform: Any, placement: Any, insertion: float,
     return res.q
 
 
+def scene_for(scenario: Scenario) -> Any:
+    """The scenario's scene, with its ``ideal_transmission`` and ``phantom`` overrides."""
+    import dataclasses
+
+    from i2snake.config.scene import load_scene
+
+    scene = load_scene(scenario.scene)
+    if scenario.ideal_transmission:
+        tr = scene.transmission
+        zero = (0.0,) * 7
+        scene = dataclasses.replace(scene, transmission=dataclasses.replace(
+            tr, ground_truth_backlash=zero, ground_truth_elongation=zero, ground_truth_compliance=zero))
+    if not scenario.phantom:
+        scene = dataclasses.replace(scene, phantom=dataclasses.replace(scene.phantom, enabled=False))
+    return scene
+
+
 def run_scenario(
     scenario: Scenario,
     *,
@@ -115,7 +132,7 @@ def run_scenario(
 
     master = MasterScript.load(scenario.path_of(scenario.master))
     wrench = WrenchScript.load(scenario.path_of(scenario.wrench)) if scenario.wrench else None
-    world = World(scenario.scene, gui=gui, seed=scenario.seed)
+    world = World(scene_for(scenario), gui=gui, seed=scenario.seed)
     recorder = None
     try:
         placement = world.scene.placement
@@ -146,7 +163,7 @@ def run_scenario(
                 "platform": to_dict(world.platform),
                 "scene": world.scene.source if hasattr(world.scene, "source") else scenario.scene,
             })
-        targets = {t.name: p for t, p in world.target_positions()} if hasattr(world, "target_positions") else {}
+        targets = dict(getattr(world, "target_positions", {}))
         rt = TeleopRuntime(
             world.platform, placement, devices, SimClock(world.dt, world.step), scenario.teleop,
             world.capstan_map, observer=WorldObserver(world), recorder=recorder, targets=targets,

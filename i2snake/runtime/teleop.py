@@ -297,9 +297,10 @@ class TeleopRuntime:
             self.mapping.engage(self.master_T, self._camera_pose_cmd(), self.T_tip_des)
 
         wrench = self.dev.force_sensor.read()
-        R_world_ft = (self.T_world_base @ self.arm.frame_pose(self.q_arm_cmd, "ft_sensor"))[:3, :3]
-        f_world = R_world_ft @ wrench.force
-        tau_world = R_world_ft @ wrench.torque
+        if mode is Mode.GLOBAL or mode is Mode.NULLSPACE:
+            R_world_ft = (self.T_world_base @ self.arm.frame_pose(self.q_arm_cmd, "ft_sensor"))[:3, :3]
+            f_world = R_world_ft @ wrench.force
+            tau_world = R_world_ft @ wrench.torque
 
         new_arm = self.q_arm_cmd
         new_snake = self.q_snake_cmd
@@ -357,7 +358,8 @@ class TeleopRuntime:
             except I2SnakeError as exc:
                 self.summary.limit_violations += 1
                 self._event("limit", f"snake motors refused: {exc}")
-        self._evaluate(t, mode)
+        if k % self._master_every == 0:  # evaluation at the master rate (100 Hz)
+            self._evaluate(t, mode)
 
     def _limit(self, q_new, q_old, lo, hi, vmax, dt) -> np.ndarray:
         q = np.asarray(q_new, dtype=float)
@@ -393,7 +395,7 @@ class TeleopRuntime:
         if self.observer is not None:
             f, _ = self.observer.contact_force()
             sm.contact_force_max_n = max(sm.contact_force_max_n, f)
-        if self.recorder is not None and self._ticks % 10 == 1:
+        if self.recorder is not None:
             rec = self.recorder
             rec.write("/mode", t, {"mode": mode.value})
             rec.write("/tip", t, {

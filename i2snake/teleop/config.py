@@ -7,6 +7,7 @@ CSV), where the platform starts, how long it runs, and the pass criteria that
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -106,10 +107,12 @@ class Scenario:
     wrench: str = param("", doc="handle-wrench CSV (empty: no force on the handle)")
     duration: float = param(unit="s", gt=0.0, le=3600.0)
     seed: int = 0
+    ideal_transmission: bool = param(False, doc="no backlash, elongation or compliance")
+    phantom: bool = param(True, doc="false: free space (no anatomy)")
     start: Start = field(default_factory=Start)
     teleop: TeleopSettings = field(default_factory=TeleopSettings)
     criteria: Criteria = field(default_factory=Criteria)
-    source: str = ""
+    source: str = field(default="", metadata={"internal": True})
 
     def path_of(self, rel: str) -> Path:
         """A script path, resolved against the scenario file's folder."""
@@ -120,24 +123,9 @@ class Scenario:
 def load_scenario(path: str | Path) -> Scenario:
     """Load and validate a scenario file; script files must exist."""
     path = Path(path)
-    sc = load_file(_ScenarioFile, path, root_key="scenario")
-    out = Scenario(**{k: getattr(sc, k) for k in sc.__dataclass_fields__}, source=str(path))
+    out = dataclasses.replace(load_file(Scenario, path, root_key="scenario"), source=str(path))
     for key in ("master", "wrench"):
         rel = getattr(out, key)
         if rel and not out.path_of(rel).is_file():
             raise ConfigError(str(path), f"scenario.{key}", f"file not found: {out.path_of(rel)}")
     return out
-
-
-@dataclass(frozen=True, kw_only=True)
-class _ScenarioFile:
-    name: str
-    description: str = ""
-    scene: str = "ent"
-    master: str
-    wrench: str = ""
-    duration: float = param(unit="s", gt=0.0, le=3600.0)
-    seed: int = 0
-    start: Start = field(default_factory=Start)
-    teleop: TeleopSettings = field(default_factory=TeleopSettings)
-    criteria: Criteria = field(default_factory=Criteria)
