@@ -1,0 +1,611 @@
+"""The calibration procedures, over the backend roles only (sim and real look the same).
+
+Each procedure drives devices through their public role methods, lets time pass with
+``advance()`` (the sim steps one command period; on hardware the runtime waits for the next
+tick), reports progress through ``progress(done, total, label)`` and returns a result with the
+identified values and what is needed for plots.  Nothing here reads a ``ground_truth_*``
+attribute: the comparison with the truth is the caller's business, after the fit.
+
+A procedure that cannot identify something raises a
+:class:`~i2snake.calibration.errors.CalibrationError` naming the DOF/axis/motion; it writes no
+file (saving is a separate step, :func:`i2snake.calibration.files.update_calibration`).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from i2snake.backends.base import Backend, ForceSensor, JointActuators, Master
+from i2snake.calibration import deadband, ft, homing, registration
+from i2snake.calibration.deadband import DeadbandFit
+from i2snake.calibration.errors import CalibrationDidNotConverge, CalibrationError
+from i2snake.calibration.files import (
+    Calibration,
+    DofEntry,
+    FTSection,
+    HomingSection,
+    MasterSection,
+    TendonSection,
+    finite,
+)
+from i2snake.calibration.sensors import PoseSensor, joint_angle_from_tip_pose
+from i2snake.errors import InvalidInput, NameNotFound
+
+log = logging.getLogger(__name__)
+
+ProgressFn = Callable[[int, int, str], None]
+AdvanceFn = Callable[[], None]
+
+
+def _no_progress(done: int, total: int, label: str) -> None:
+    return None
+
+
+def device_ids(**devices: Backend | None) -> dict[str, str]:
+    """Role → device id for the calibration file (``device_id`` attribute if the backend has
+    one — a serial number — else its ``name``).  Example: ``device_ids(snake=acts)``."""
+    return {
+        role: str(getattr(b, "device_id", None) or b.name)
+        for role, b in devices.items()
+        if b is not None
+    }
+
+
+def _ramp(
+    actuators: JointActuators,
+    advance: AdvanceFn,
+    q_from: np.ndarray,
+    q_to: np.ndarray,
+    speed_fraction: float,
+) -> None:
+    """Move all axes from ``q_from`` to ``q_to`` in straight line at a fraction of the limit."""
+    step = speed_fraction * actuators.velocity_limit * actuators.command_period
+    n = int(np.max(np.ceil(np.abs(q_to - q_from) / np.maximum(step, 1e-12)))) if q_to.size else 0
+    for s in np.linspace(0.0, 1.0, n + 1)[1:]:
+        actuators.command(q_from + s * (q_to - q_from))
+        advance()
+
+
+# ---------------------------------------------------------------------------------------------
+# tendons
+
+
+@dataclass(frozen=True)
+class TendonSweepConfig:
+    """Parameters of the tendon sweep.
+
+    Attributes:
+        amplitude_fractions: Triangle amplitudes as fractions of each DOF's free half-range
+            about the centre (growing).
+        step: Stair height [rad].
+        dwell: Commands held per stair before the settled sample.
+        speed_fraction: Commanded speed as a fraction of the velocity limit.
+        margin: Distance kept from the joint limits [rad].
+        smoothing_velocity: v₀ stored for the teleop inverse [rad/s].
+    """
+
+    amplitude_fractions: tuple[float, ...] = (0.15, 0.3, 0.5)
+    step: float = 0.03
+    dwell: int = 2
+    speed_fraction: float = 0.6
+    margin: float = 0.05
+    smoothing_velocity: float = 0.02
+
+
+@dataclass(frozen=True)
+class TendonResult:
+    """Identified deadband and gain of every swept DOF.
+
+    Attributes:
+        fits: One :class:`~i2snake.calibration.deadband.DeadbandFit` per DOF, in sweep order.
+        center: The centre of the sweeps (7) [rad].
+        smoothing_velocity: v₀ for the inverse [rad/s].
+    """
+
+    fits: list[DeadbandFit]
+    center: np.ndarray
+    smoothing_velocity: float
+
+    def fit(self, name: str) -> DeadbandFit:
+        """The fit of DOF ``name``."""
+        for f in self.fits:
+            if f.name == name:
+                return f
+        raise NameNotFound("swept DOF", name, [f.name for f in self.fits])
+
+    def section(self, date: str) -> TendonSection:
+        """The ``tendons`` section of a calibration file."""
+        return TendonSection(
+            date=date,
+            smoothing_velocity=self.smoothing_velocity,
+            dofs=[
+                DofEntry(
+                    name=f.name,
+                    backlash_rad=max(0.0, float(f.backlash)),
+                    backlash_std_rad=finite(f.backlash_std),
+                    gain=float(f.gain),
+                    gain_std=finite(f.gain_std),
+                    offset_rad=float(f.offset),
+                    rms_residual_rad=float(f.rms_residual),
+                )
+                for f in self.fits
+            ],
+        )
+
+
+def _angles_from_poses(
+    snake, q_ref: np.ndarray, index: int, poses: list[np.ndarray | None], iterations: int = 15
+) -> tuple[np.ndarray, np.ndarray]:
+    """One DOF's angles from tip poses, jointly with the other DOFs' (constant) angles.
+
+    During the sweep of DOF ``index`` the 6 held DOFs sit somewhere in their own deadband, not
+    exactly at their command.  Unknowns: one angle per pose plus the 6 held angles; residuals:
+    the 6-D pose errors (position [m], orientation [rad] × 0.05 m).  Gauss–Newton, the held
+    block eliminated by its Schur complement (the per-pose blocks are 1×1).  Poses that are
+    ``None`` or not finite give NaN.  Returns ``(angles, q_held)``.
+    """
+    q = np.asarray(q_ref, dtype=float).copy()
+    others = [j for j in range(q.size) if j != index]
+    ok = [k for k, T in enumerate(poses) if T is not None and np.all(np.isfinite(T))]
+    ang = np.full(len(poses), np.nan)
+    if not ok:
+        return ang, q
+    # start: each angle alone, the held DOFs at their command
+    guess = float(q[index])
+    for k in ok:
+        ang[k] = joint_angle_from_tip_pose(snake, q, index, poses[k], guess=guess)
+        guess = ang[k]
+    w = np.array([1.0, 1.0, 1.0, 0.05, 0.05, 0.05])
+    targets = {k: pin.SE3(poses[k][:3, :3], poses[k][:3, 3]) for k in ok}
+    nh = len(others)
+    for _ in range(iterations):
+        S = 1e-9 * len(ok) * np.eye(nh)
+        g = np.zeros(nh)
+        cache = []
+        for k in ok:
+            qk = q.copy()
+            qk[index] = ang[k]
+            T = snake.frame_pose(qk, "tip")
+            e = w * pin.log6(pin.SE3(T[:3, :3], T[:3, 3]).actInv(targets[k])).vector
+            J = w[:, None] * snake.jacobian(qk, "tip", "local")
+            j, Jh = J[:, index], J[:, others]
+            a = max(float(j @ j), 1e-18)
+            C = j @ Jh
+            bk = float(j @ e)
+            S += Jh.T @ Jh - np.outer(C, C) / a
+            g += Jh.T @ e - C * bk / a
+            cache.append((k, a, C, bk))
+        dh = np.linalg.solve(S, g)
+        q[others] += dh
+        step = float(np.abs(dh).max()) if dh.size else 0.0
+        for k, a, C, bk in cache:
+            d = (bk - float(C @ dh)) / a
+            ang[k] += d
+            step = max(step, abs(d))
+        if step < 1e-10:
+            break
+    return ang, q
+
+
+def calibrate_tendons(
+    actuators: JointActuators,
+    sensor: PoseSensor,
+    advance: AdvanceFn,
+    *,
+    snake=None,
+    center: np.ndarray | None = None,
+    dofs: Sequence[str] | None = None,
+    config: TendonSweepConfig | None = None,
+    progress: ProgressFn | None = None,
+) -> TendonResult:
+    """Sweep each DOF with triangle waves of growing amplitude and fit deadband and gain.
+
+    Args:
+        actuators: The snake's 7 position-commanded DOFs (joint-space set-points [rad]).
+        sensor: Measures the tip (joint angles, or tip pose in the snake base frame).
+        advance: Lets one command period pass.
+        snake: A :class:`~i2snake.model.snake.SnakeModel`; needed if the sensor reports
+            tip poses rather than joint angles.
+        center: Centre of the sweeps (default: straight snake), clipped inside the limits.
+        dofs: Which DOFs to sweep (default all, in actuator order).
+        config: Sweep parameters.
+        progress: ``progress(done, total, label)`` after each command.
+
+    Raises:
+        CalibrationDidNotConverge: for the first DOF whose fit fails (message names it).
+    """
+    cfg = config or TendonSweepConfig()
+    progress = progress or _no_progress
+    names = list(actuators.joint_names)
+    chosen = list(dofs) if dofs is not None else names
+    for n in chosen:
+        if n not in names:
+            raise NameNotFound("DOF", n, names)
+    lo = actuators.lower + cfg.margin
+    hi = actuators.upper - cfg.margin
+    c = np.zeros(actuators.dof) if center is None else np.asarray(center, dtype=float)
+    c = np.clip(c.reshape(actuators.dof), lo, hi)
+
+    sweeps = {}
+    for n in chosen:
+        i = names.index(n)
+        half = float(min(c[i] - lo[i], hi[i] - c[i]))
+        if half <= 0:
+            raise CalibrationDidNotConverge(n, "no room to sweep inside the joint limits")
+        per_tick = cfg.speed_fraction * actuators.velocity_limit[i] * actuators.command_period
+        sweeps[n] = deadband.triangle_sweep(
+            c[i],
+            [f * half for f in cfg.amplitude_fractions],
+            min(cfg.step, 0.9 * half),
+            max_step_per_tick=per_tick,
+            dwell=cfg.dwell,
+        )
+    total = sum(s.ticks for s in sweeps.values())
+    done = 0
+
+    actuators.reset_command_history()
+    q_now = np.clip(actuators.read().position, actuators.lower, actuators.upper)
+    _ramp(actuators, advance, q_now, c, cfg.speed_fraction)
+    fits: list[DeadbandFit] = []
+    last = c.copy()
+    try:
+        for n in chosen:
+            i = names.index(n)
+            sw = sweeps[n]
+            u_s, q_meas, poses = [], [], []
+            for k in range(sw.ticks):
+                q = c.copy()
+                q[i] = sw.command[k]
+                actuators.command(q)
+                last = q
+                advance()
+                done += 1
+                if sw.settled[k]:
+                    m = sensor.read()
+                    u_s.append(sw.command[k])
+                    if not m.valid:
+                        q_meas.append(math.nan)
+                        poses.append(None)
+                    elif m.q is not None:
+                        q_meas.append(float(np.asarray(m.q, dtype=float)[i]))
+                        poses.append(None)
+                    else:
+                        q_meas.append(math.nan)
+                        poses.append(np.asarray(m.T_base_tip, dtype=float))
+                progress(done, total, n)
+            theta = np.asarray(q_meas, dtype=float)
+            if any(p is not None for p in poses):
+                if snake is None:
+                    raise InvalidInput(
+                        f"{sensor.name} reports tip poses: calibrate_tendons needs the snake model"
+                    )
+                ang, _ = _angles_from_poses(snake, c, i, poses)
+                theta = np.where(np.isnan(theta), ang, theta)
+            fit = deadband.fit_deadband(n, np.asarray(u_s), theta)
+            log.info(
+                "%s: backlash %.4g ± %.2g rad, gain %.4g ± %.2g",
+                n,
+                fit.backlash,
+                fit.backlash_std,
+                fit.gain,
+                fit.gain_std,
+            )
+            fits.append(fit)
+    except BaseException:
+        try:  # leave the snake at the centre of the sweep
+            _ramp(actuators, advance, last, c, cfg.speed_fraction)
+        except Exception:
+            log.exception("could not return the snake to the sweep centre")
+        raise
+    return TendonResult(fits, c, cfg.smoothing_velocity)
+
+
+# ---------------------------------------------------------------------------------------------
+# force/torque sensor
+
+
+@dataclass(frozen=True)
+class FTResult:
+    """Bias (and optional axis check) of the F/T sensor.
+
+    Attributes:
+        bias: The new total bias [N, N·m] (what ``ForceSensor.set_bias`` got).
+        rest: The rest-sample statistics (bias correction, noise, drift).
+        check: The known-load check, if loads were applied.
+        applied, measured: The known loads and mean readings (K × 6), for plots.
+        cal_file: The ATI ``.cal`` file used by the driver, if known.
+    """
+
+    bias: np.ndarray
+    rest: ft.FTBias
+    check: ft.AxisCheck | None = None
+    applied: np.ndarray | None = None
+    measured: np.ndarray | None = None
+    cal_file: str = ""
+
+    def section(self, date: str) -> FTSection:
+        """The ``ft`` section of a calibration file."""
+        return FTSection(
+            date=date,
+            bias=tuple(float(x) for x in self.bias),
+            bias_std=tuple(float(x) for x in self.rest.bias_std),
+            noise_std=tuple(float(x) for x in self.rest.noise_std),
+            cal_file=self.cal_file,
+            gain_error=tuple(float(x) for x in self.check.gain_error) if self.check else (),
+            max_crosstalk=float(self.check.max_crosstalk) if self.check else None,
+        )
+
+
+def calibrate_ft(
+    sensor: ForceSensor,
+    advance: AdvanceFn,
+    *,
+    samples: int = 500,
+    limits: ft.RestLimits | None = None,
+    known_loads: np.ndarray | None = None,
+    apply_load: Callable[[np.ndarray | None], None] | None = None,
+    settle: int = 20,
+    load_samples: int = 100,
+    full_scale: Sequence[float] = ft.MINI40_FULL_SCALE,
+    cal_file: str = "",
+    progress: ProgressFn | None = None,
+) -> FTResult:
+    """Bias at rest, then (optionally) the axis check with known loads.
+
+    Args:
+        sensor: The F/T sensor; its bias is set to the result.
+        advance: Lets one sample period pass.
+        samples: Samples at rest for the bias.
+        limits: Rest check thresholds.
+        known_loads: Wrenches to apply (K × 6) [N, N·m] (e.g. :func:`ft.standard_loads`).
+        apply_load: Puts a known wrench on the handle (``None`` removes it): in sim a force on
+            the handle; on hardware, a prompt to hang the weight.
+        settle: Samples skipped after each load change.
+        load_samples: Samples averaged per load.
+        full_scale: Rated range per axis (normalises the cross-talk).
+        cal_file: The ``.cal`` file the driver uses (recorded in the file).
+        progress: ``progress(done, total, label)``.
+
+    Raises:
+        NotAtRest: the samples show that the handle was touched or moving.
+    """
+    progress = progress or _no_progress
+    n_loads = 0 if known_loads is None else len(known_loads)
+    total = samples + n_loads * (settle + load_samples)
+    t, W = [], []
+    for k in range(samples):
+        advance()
+        w = sensor.read()
+        t.append(w.t)
+        W.append(w.vector)
+        progress(k + 1, total, "bias")
+    rest = ft.estimate_bias(np.array(t), np.array(W), limits)
+    bias = sensor.bias + rest.bias
+    sensor.set_bias(bias)
+    if known_loads is None:
+        return FTResult(bias, rest, cal_file=cal_file)
+    if apply_load is None:
+        raise InvalidInput("known loads need an apply_load callback")
+    loads = np.asarray(known_loads, dtype=float)
+    means = []
+    done = samples
+    try:
+        for j, load in enumerate(loads):
+            apply_load(load)
+            acc = []
+            for k in range(settle + load_samples):
+                advance()
+                w = sensor.read()
+                if k >= settle:
+                    acc.append(w.vector)
+                done += 1
+                progress(done, total, f"load {j + 1}/{len(loads)}")
+            means.append(np.mean(acc, axis=0))
+    finally:
+        apply_load(None)
+    measured = np.array(means)
+    check = ft.check_axes(loads, measured, full_scale)
+    return FTResult(bias, rest, check, loads, measured, cal_file)
+
+
+# ---------------------------------------------------------------------------------------------
+# master registration
+
+
+@dataclass(frozen=True)
+class MasterResult:
+    """Tracker → monitor registration and the motion scaling.
+
+    Attributes:
+        registration: The fit and its residuals.
+        scale, scale_limits: Motion scaling hand → target and its allowed range.
+        motions: The recorded tracker positions per guided motion (for plots) [m].
+    """
+
+    registration: registration.Registration
+    scale: float
+    scale_limits: tuple[float, float]
+    motions: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def section(self, date: str) -> MasterSection:
+        """The ``master`` section of a calibration file."""
+        r = self.registration
+        T = r.T_monitor_tracker
+        return MasterSection(
+            date=date,
+            T_monitor_tracker=tuple(tuple(float(x) for x in row) for row in T),
+            rms_m=r.rms_m,
+            max_m=r.max_m,
+            rms_rad=r.rms_rad,
+            max_rad=r.max_rad,
+            scale=self.scale,
+            scale_limits=self.scale_limits,
+        )
+
+
+def calibrate_master(
+    master: Master,
+    advance: AdvanceFn,
+    guide: Callable[[str], None],
+    *,
+    motions: Sequence[str] = ("+x", "+y", "+z"),
+    samples: int = 200,
+    hold_samples: int = 50,
+    scale: float = 0.3,
+    scale_limits: tuple[float, float] = (0.05, 1.0),
+    progress: ProgressFn | None = None,
+) -> MasterResult:
+    """Guided motions along the monitor's axes, then the Kabsch fit.
+
+    Args:
+        master: The tracked master.
+        advance: Lets one sample period pass.
+        guide: Called with ``"origin"`` and then each motion name before its samples are
+            taken: the CLI shows :data:`registration.MOTION_PROMPTS`; the sim starts the
+            scripted hand motion.
+        motions: Guided motions (at least two axes; see :data:`registration.MONITOR_AXES`).
+        samples: Samples recorded per motion.
+        hold_samples: Samples at the origin.
+        scale, scale_limits: Motion scaling to store and its limits (checked).
+        progress: ``progress(done, total, label)``.
+    """
+    progress = progress or _no_progress
+    registration.check_scale(scale, scale_limits)
+    total = hold_samples + samples * len(motions)
+    done = 0
+
+    def record(label: str, n: int) -> np.ndarray:
+        nonlocal done
+        guide(label)
+        pts = []
+        for _ in range(n):
+            advance()
+            pts.append(master.read().T_tracker_master[:3, 3].copy())
+            done += 1
+            progress(done, total, label)
+        return np.array(pts)
+
+    origin = record("origin", hold_samples)
+    if np.ptp(origin, axis=0).max() > 0.01:
+        raise CalibrationError(
+            f"the master moved {np.ptp(origin, axis=0).max() * 1e3:.0f} mm while it should be "
+            "held still at the start point"
+        )
+    recorded = {m: record(m, samples) for m in motions}
+    reg = registration.fit_axis_motions(recorded, origin)
+    return MasterResult(
+        reg, float(scale), (float(scale_limits[0]), float(scale_limits[1])), recorded
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# homing
+
+
+@dataclass(frozen=True)
+class HomingResult:
+    """Motor zeros.
+
+    Attributes:
+        offsets: Axis → offset [rad] (q_true = q_measured − offset).
+        stalls: Axis → where it stalled.
+        traces: Axis → (t, position, current) arrays, for plots.
+    """
+
+    offsets: dict[str, float]
+    stalls: dict[str, homing.Stall]
+    traces: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=dict)
+
+    def section(self, date: str) -> HomingSection:
+        """The ``homing`` section of a calibration file."""
+        return HomingSection(
+            date=date, method="hard_stop", offsets={k: float(v) for k, v in self.offsets.items()}
+        )
+
+
+def home_axes(
+    actuators: JointActuators,
+    advance: AdvanceFn,
+    stop_positions: Mapping[str, float],
+    *,
+    threshold: float,
+    speed: float = 0.1,
+    speed_tolerance: float = 0.02,
+    hold: int = 3,
+    progress: ProgressFn | None = None,
+) -> HomingResult:
+    """Hard-stop homing, one axis at a time, others held.
+
+    Each axis in ``stop_positions`` (name → the stop's true position [rad]; its sign gives
+    the direction to drive in) is driven at ``speed`` [rad/s] from where it is towards the
+    stop, as far as its command limit, until the current-threshold stall is seen; then it
+    returns to where it started.
+
+    Raises:
+        CalibrationDidNotConverge: an axis reached its limit without stalling.
+    """
+    progress = progress or _no_progress
+    names = list(actuators.joint_names)
+    for n in stop_positions:
+        if n not in names:
+            raise NameNotFound("axis", n, names)
+    if not speed > 0 or not threshold > 0:
+        raise InvalidInput("homing speed and current threshold must be > 0")
+    actuators.reset_command_history()
+    q0 = actuators.read().position.copy()
+    offsets, stalls, traces = {}, {}, {}
+    total = len(stop_positions)
+    for j, (n, stop) in enumerate(stop_positions.items()):
+        i = names.index(n)
+        direction = 1.0 if stop >= 0 else -1.0
+        limit = actuators.upper[i] if direction > 0 else actuators.lower[i]
+        dq = min(speed, actuators.velocity_limit[i]) * actuators.command_period
+        q = q0.copy()
+        t, x, cur = [], [], []
+        stall = None
+        run = 0
+        while True:
+            nxt = q[i] + direction * dq
+            if (nxt - limit) * direction > 0:
+                break
+            q[i] = nxt
+            actuators.command(q)
+            advance()
+            s = actuators.read()
+            t.append(float(s.t))
+            x.append(float(s.position[i]))
+            cur.append(float(s.effort[i]))
+            if len(t) >= 2:
+                dt = t[-1] - t[-2]
+                v = abs(x[-1] - x[-2]) / dt if dt > 0 else math.inf
+                run = run + 1 if abs(cur[-1]) >= threshold and v <= speed_tolerance else 0
+            if run >= hold:
+                k = len(t) - hold
+                stall = homing.Stall(k, t[k], x[k], cur[k])
+                break
+        _ramp(actuators, advance, q, q0, 0.5)
+        if stall is None:
+            raise CalibrationDidNotConverge(
+                n,
+                f"no hard stop found up to the command limit {limit:.3g} rad (current reached "
+                f"{max(map(abs, cur), default=0.0):.3g} A, threshold {threshold:g} A)",
+            )
+        offsets[n] = homing.offset_from_stall(stall, stop)
+        stalls[n] = stall
+        traces[n] = (np.array(t), np.array(x), np.array(cur))
+        progress(j + 1, total, n)
+    return HomingResult(offsets, stalls, traces)
+
+
+def calibration_update(date: str, devices: Mapping[str, str], **sections: object) -> Calibration:
+    """A :class:`Calibration` holding the given sections (for :func:`files.update_calibration`).
+
+    Example: ``calibration_update(date, device_ids(snake=acts), tendons=result.section(date))``.
+    """
+    return Calibration(date=date, devices=dict(devices), **sections)  # type: ignore[arg-type]
