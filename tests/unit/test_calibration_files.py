@@ -1,0 +1,113 @@
+"""The calibration file: round trip, schema errors, atomic writes, merge, device check."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from i2snake.calibration import files
+from i2snake.calibration.errors import DeviceMismatch
+from i2snake.calibration.files import (
+    Calibration,
+    DofEntry,
+    FTSection,
+    HomingSection,
+    MasterSection,
+    TendonSection,
+)
+from i2snake.errors import ConfigError
+
+
+def _full():
+    return Calibration(
+        date="2026-12-13T09:00:00Z",
+        devices={"snake": "snake-7", "force_sensor": "FT12288", "master": "trakstar-1"},
+        tendons=TendonSection(
+            date="2026-12-13T09:00:00Z",
+            dofs=[DofEntry(name="roll", backlash_rad=0.04, gain=0.97, gain_std=1e-4)],
+        ),
+        ft=FTSection(date="d", bias=(1.0, 2.0, 3.0, 0.1, 0.2, 0.3)),
+        master=MasterSection(
+            date="d",
+            T_monitor_tracker=((0, -1, 0, 0.1), (1, 0, 0, 0.2), (0, 0, 1, 0.3), (0, 0, 0, 1)),
+            rms_m=4e-4,
+        ),
+        homing=HomingSection(date="d", offsets={"roll": 0.01}),
+    )
+
+
+def test_round_trip(tmp_path):
+    p = files.save_calibration(tmp_path / "c.yaml", _full())
+    back = files.load_calibration(p)
+    assert back == _full()
+    np.testing.assert_allclose(back.master.T[:3, 3], [0.1, 0.2, 0.3])
+    assert back.tendons.dof("roll").gain == 0.97
+    assert not list(tmp_path.glob(".*tmp"))  # no temp file left behind
+
+
+@pytest.mark.parametrize(
+    ("text", "key"),
+    [
+        ("calibration: {version: 1, colour: red}", "calibration.colour: unknown key"),
+        (
+            "calibration: {devices: {}, homing: {date: d, offsets: {roll: 0.1}}}",
+            "calibration.devices: expected the id of the snake",
+        ),
+        (
+            "calibration: {devices: {snake: s}, tendons: {date: d, dofs: "
+            "[{name: roll, backlash_rad: -0.1, gain: 1.0}]}}",
+            "calibration.tendons.dofs[0].backlash_rad: expected a number >= 0",
+        ),
+    ],
+)
+def test_schema_errors_name_the_key(tmp_path, text, key):
+    p = tmp_path / "bad.yaml"
+    p.write_text(text)
+    with pytest.raises(ConfigError, match=key.replace("[", r"\[").replace("]", r"\]")):
+        files.load_calibration(p)
+
+
+def test_a_failed_write_leaves_the_previous_file_byte_identical(tmp_path, monkeypatch):
+    p = files.save_calibration(tmp_path / "c.yaml", _full())
+    before = p.read_bytes()
+
+    def boom(*a, **k):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(os, "replace", boom)
+    upd = Calibration(devices={"snake": "snake-7"}, homing=HomingSection(date="x", offsets={}))
+    with pytest.raises(OSError):
+        files.update_calibration(p, upd)
+    assert p.read_bytes() == before
+    assert not list(tmp_path.glob(".*tmp"))
+
+
+def test_merge_replaces_only_the_new_section_and_drops_stale_ones(tmp_path):
+    p = files.save_calibration(tmp_path / "c.yaml", _full())
+    new_ft = FTSection(date="later", bias=(0.0,) * 6)
+    merged = files.update_calibration(
+        p, Calibration(date="later", devices={"force_sensor": "FT12288"}, ft=new_ft)
+    )
+    assert merged.ft == new_ft and merged.tendons == _full().tendons
+    # a different snake: the old snake sections no longer apply
+    merged = files.update_calibration(
+        p,
+        Calibration(
+            devices={"snake": "snake-8"}, homing=HomingSection(date="x", offsets={"roll": 0.0})
+        ),
+    )
+    assert merged.tendons is None and merged.homing.offsets == {"roll": 0.0}
+    assert files.load_calibration(p) == merged
+
+
+def test_device_mismatch_is_refused_in_one_line():
+    c = _full()
+    files.check_devices(c, {"snake": "snake-7", "force_sensor": "FT12288"})  # fine
+    with pytest.raises(DeviceMismatch) as exc:
+        files.check_devices(c, {"snake": "snake-7", "force_sensor": "FT99999"}, "c.yaml")
+    msg = str(exc.value)
+    assert "\n" not in msg
+    assert "c.yaml: 'ft' was calibrated on force_sensor 'FT12288'" in msg
+    assert "'FT99999'" in msg and "i2snake calibrate ft" in msg
