@@ -40,6 +40,7 @@ def _register() -> None:
     main.add_command(model_cmds.fk)
     main.add_command(model_cmds.export_urdf)
     main.add_command(model_cmds.tendons)
+    main.add_command(__import__("i2snake.cli.calibrate_cmds", fromlist=["calibrate"]).calibrate)
 
 
 _register()

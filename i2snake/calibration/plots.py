@@ -35,7 +35,8 @@ def _save(fig, path: str | Path) -> Path:
 
 
 def plot_tendon_fits(result: TendonResult, path: str | Path) -> Path:
-    """One panel per DOF: measured angle against command, and the fitted deadband model."""
+    """One panel per DOF: measured angle minus the fitted line (g·u + c) against the command
+    u, with the fitted deadband model: the loop's height is g·b."""
     n = len(result.fits)
     cols = min(4, n)
     rows = math.ceil(n / cols)
@@ -43,15 +44,17 @@ def plot_tendon_fits(result: TendonResult, path: str | Path) -> Path:
     for ax in axes.flat[n:]:
         ax.set_visible(False)
     for ax, f in zip(axes.flat, result.fits, strict=False):
-        ax.plot(f.u, f.theta, ".", ms=3, color="0.5", label="measured")
-        ax.plot(f.u, f.fitted, "-", lw=1, color="C0", label="model")
+        # the deviation from the fitted straight line shows the deadband loop (height g·b)
+        lin = f.gain * f.u + f.offset
+        ax.plot(f.u, (f.theta - lin) * 1e3, ".", ms=3, color="0.5", label="measured")
+        ax.plot(f.u, (f.fitted - lin) * 1e3, "-", lw=1, color="C0", label="model")
         ax.set_title(
             f"{f.name}: b = {f.backlash * 1e3:.1f} ± {f.backlash_std * 1e3:.1f} mrad\n"
             f"g = {f.gain:.4f} ± {f.gain_std:.4f}",
             fontsize=8,
         )
         ax.set_xlabel("command [rad]", fontsize=8)
-        ax.set_ylabel("joint angle [rad]", fontsize=8)
+        ax.set_ylabel("θ − g·u − c [mrad]", fontsize=8)
         ax.tick_params(labelsize=7)
     axes.flat[0].legend(fontsize=7)
     fig.suptitle("tendon deadband and gain", fontsize=10)

@@ -609,3 +609,58 @@ def calibration_update(date: str, devices: Mapping[str, str], **sections: object
     Example: ``calibration_update(date, device_ids(snake=acts), tendons=result.section(date))``.
     """
     return Calibration(date=date, devices=dict(devices), **sections)  # type: ignore[arg-type]
+
+
+# ---------------------------------------------------------------------------------------------
+# wiring
+
+
+@dataclass
+class CalibrationRig:
+    """What the ``i2snake calibrate`` commands need from a backend, sim or real.
+
+    Built by the CLI's ``_make_backends(backend, scene)`` (the sim or driver integration
+    fills it); the procedures get only the devices and callbacks, never the ``ground_truth_*``
+    callables, which the CLI calls after the fit to print the truth beside the result.
+
+    Attributes:
+        snake: The 7 snake DOFs (joint-space set-points [rad]).
+        pose_sensor: Tip measurement for the tendon sweep.
+        force_sensor: The handle's F/T sensor.
+        master: The tracked master.
+        advance: Lets one command period pass (sim: step; hardware: wait for the tick).
+        snake_model: :class:`~i2snake.model.snake.SnakeModel`, for tip poses → angles.
+        guide: Guided-motion prompt for the master registration (sim: scripts the hand).
+        apply_load: Known-load hook for the F/T check (``None``: no check).
+        known_loads: The loads ``apply_load`` can apply (K × 6) [N, N·m].
+        homing_stops: Axis → true hard-stop position [rad] for ``home_axes``.
+        homing_threshold: Current threshold of the stall detection [A].
+        cal_file: The ATI ``.cal`` file the F/T driver uses, if any.
+        ground_truth_tendons: Sim only: DOF name → (backlash [rad], gain).
+        ground_truth_ft_bias: Sim only: the true bias (6).
+        ground_truth_T_monitor_tracker: Sim only: the true registration (4×4).
+        ground_truth_homing_offsets: Sim only: axis → true encoder offset [rad].
+        close: Releases everything (safe stop first).
+    """
+
+    snake: JointActuators | None = None
+    pose_sensor: PoseSensor | None = None
+    force_sensor: ForceSensor | None = None
+    master: Master | None = None
+    advance: AdvanceFn = lambda: None
+    snake_model: object | None = None
+    guide: Callable[[str], None] | None = None
+    apply_load: Callable[[np.ndarray | None], None] | None = None
+    known_loads: np.ndarray | None = None
+    homing_stops: dict[str, float] = field(default_factory=dict)
+    homing_threshold: float = 0.5
+    cal_file: str = ""
+    ground_truth_tendons: Callable[[], Mapping[str, tuple[float, float]]] | None = None
+    ground_truth_ft_bias: Callable[[], np.ndarray] | None = None
+    ground_truth_T_monitor_tracker: Callable[[], np.ndarray] | None = None
+    ground_truth_homing_offsets: Callable[[], Mapping[str, float]] | None = None
+    close: Callable[[], None] = lambda: None
+
+    def devices(self) -> dict[str, str]:
+        """Role → device id of the devices present (for the calibration file)."""
+        return device_ids(snake=self.snake, force_sensor=self.force_sensor, master=self.master)

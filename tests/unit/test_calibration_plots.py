@@ -3,10 +3,17 @@
 from __future__ import annotations
 
 import numpy as np
-from calib_fakes import Clock, FakeFT, FakeMaster, FakeStopMotors, FakeTipSensor, FakeTransmission
 
 from i2snake.calibration import plots
 from i2snake.calibration import procedures as proc
+from i2snake.calibration.fakes import (
+    Clock,
+    FakeFT,
+    FakeMaster,
+    FakeStopMotors,
+    FakeTipSensor,
+    FakeTransmission,
+)
 from i2snake.calibration.ft import standard_loads
 
 PNG = b"\x89PNG\r\n\x1a\n"

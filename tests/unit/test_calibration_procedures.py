@@ -6,7 +6,10 @@ import math
 
 import numpy as np
 import pytest
-from calib_fakes import (
+
+from i2snake.calibration import procedures as proc
+from i2snake.calibration.errors import CalibrationDidNotConverge, CalibrationError, NotAtRest
+from i2snake.calibration.fakes import (
     Clock,
     FakeFT,
     FakeMaster,
@@ -14,9 +17,6 @@ from calib_fakes import (
     FakeTipSensor,
     FakeTransmission,
 )
-
-from i2snake.calibration import procedures as proc
-from i2snake.calibration.errors import CalibrationDidNotConverge, CalibrationError, NotAtRest
 from i2snake.calibration.files import update_calibration
 from i2snake.calibration.ft import standard_loads
 from i2snake.calibration.procedures import TendonSweepConfig

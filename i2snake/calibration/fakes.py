@@ -1,8 +1,12 @@
-"""In-memory devices for the calibration tests: a snake transmission with deadband and gain,
-a tip sensor, an F/T sensor, a tracked master and motors with hard stops.
+"""In-memory devices for trying and testing the calibration procedures without a simulator.
 
-The true parameters sit in ``ground_truth_*`` attributes, as in the simulator: the tests
-check that the procedures never need them.
+A snake transmission with deadband and gain per DOF (:class:`FakeTransmission`), a tip sensor
+(joint angles or tip pose), an F/T sensor with bias, noise and a sensitivity matrix, a
+tracked master that performs the guided motions, and motors with encoder offsets and hard
+stops.  Each has a ``step()`` that lets one period pass (the procedures' ``advance``).
+
+As in the simulator, the true parameters sit in ``ground_truth_*`` attributes, which the
+procedures never read (the tests wrap the fakes to prove it).  Every RNG is passed in.
 """
 
 from __future__ import annotations

@@ -1,0 +1,444 @@
+"""``i2snake calibrate``: tendons, F/T sensor, master registration, motor homing.
+
+Thin commands over :mod:`i2snake.calibration.procedures`: build the devices (one function,
+:func:`_make_backends`), run the procedure with a progress bar on stderr, merge the result into
+the calibration YAML (atomically: a failed run leaves the previous file byte-identical), write
+PNG plots with ``--plot DIR``, and print a table, or with ``--json`` the identified values (and,
+in sim, the ground truth beside them, read only after the fit).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime
+import math
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import click
+import numpy as np
+from i2snake.cli._common import echo_json, run_guarded
+
+if TYPE_CHECKING:  # pragma: no cover - imported lazily: `i2snake --help` stays fast
+    from i2snake.calibration.procedures import CalibrationRig
+
+DEFAULT_OUT = Path("calibration.yaml")
+
+
+def _make_backends(backend: str, scene: str) -> CalibrationRig:
+    """The devices and callbacks of ``backend`` (``"sim"`` or ``"real"``) for ``scene``.
+
+    The one place where the calibration commands meet the simulator and the drivers.
+    """
+    devices = "PyBullet simulator's devices" if backend == "sim" else "hardware drivers"
+    raise click.ClickException(
+        f"the {backend} backend is not wired yet: the calibration procedures are ready "
+        f"(i2snake.calibration.procedures.CalibrationRig) and the {devices} get connected to "
+        f"them at integration (scene {scene!r})"
+    )
+
+
+def _options(f: Callable[..., Any]) -> Callable[..., Any]:
+    for opt in reversed(
+        [
+            click.option(
+                "--backend",
+                type=click.Choice(["sim", "real"]),
+                default="sim",
+                show_default=True,
+                help="Simulated devices (PyBullet) or the real robot's drivers.",
+            ),
+            click.option(
+                "--scene", default="ent", show_default=True, help="Scene name or YAML file."
+            ),
+            click.option("--json", "as_json", is_flag=True, help="Print JSON alone on stdout."),
+            click.option(
+                "--plot",
+                "plot_dir",
+                type=click.Path(file_okay=False, path_type=Path),
+                default=None,
+                help="Write PNG plots of the fits into this directory.",
+            ),
+            click.option(
+                "--out",
+                type=click.Path(dir_okay=False, path_type=Path),
+                default=DEFAULT_OUT,
+                show_default=True,
+                help="Calibration file to update (only this command's section is replaced).",
+            ),
+        ]
+    ):
+        f = opt(f)
+    return f
+
+
+def _now() -> str:
+    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+
+
+@contextlib.contextmanager
+def _rig(backend: str, scene: str) -> Iterator[CalibrationRig]:
+    rig = _make_backends(backend, scene)
+    try:
+        yield rig
+    finally:
+        rig.close()
+
+
+@contextlib.contextmanager
+def _progress(what: str) -> Iterator[Callable[[int, int, str], None]]:
+    """A rich progress bar on stderr; yields the procedures' ``progress`` callback."""
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    with Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total}"),
+        TimeRemainingColumn(),
+        console=Console(stderr=True),
+        transient=True,
+    ) as bar:
+        task = bar.add_task(what, total=None)
+
+        def update(done: int, total: int, label: str) -> None:
+            bar.update(task, completed=done, total=total, description=f"{what}: {label}")
+
+        yield update
+
+
+def _need(rig: CalibrationRig, *names: str) -> None:
+    missing = [n for n in names if getattr(rig, n) is None]
+    if missing:
+        raise click.ClickException(f"this backend provides no {', '.join(missing)}")
+
+
+def _save(out: Path, rig: CalibrationRig, date: str, **sections: Any) -> Path:
+    from i2snake.calibration.files import update_calibration
+    from i2snake.calibration.procedures import calibration_update
+
+    update_calibration(out, calibration_update(date, rig.devices(), **sections))
+    return out
+
+
+def _table(title: str, columns: list[str], rows: list[list[str]]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    t = Table(title=title)
+    for c in columns:
+        t.add_column(c)
+    for r in rows:
+        t.add_row(*r)
+    Console().print(t)
+
+
+@click.group()
+def calibrate() -> None:
+    """Identify what the hardware really does and save it for teleoperation.
+
+    Each subcommand runs one procedure on the chosen backend, updates its own section of the
+    calibration file (written atomically; a failed run leaves the old file untouched) and
+    prints a table, or JSON with --json.
+
+    \b
+    Examples:
+      i2snake calibrate tendons --backend sim --scene ent --json
+      i2snake calibrate ft --plot plots/
+      i2snake calibrate master --out calib.yaml
+      i2snake calibrate home --backend real
+    """
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+def run_tendons(rig: CalibrationRig, out: Path, plot_dir: Path | None) -> dict:
+    """Sweep, fit, save; the ``calibrate tendons --json`` document."""
+    from i2snake.calibration.procedures import calibrate_tendons
+
+    _need(rig, "snake", "pose_sensor")
+    with _progress("tendon sweep") as progress:
+        result = calibrate_tendons(
+            rig.snake, rig.pose_sensor, rig.advance, snake=rig.snake_model, progress=progress
+        )
+    date = _now()
+    _save(out, rig, date, tendons=result.section(date))
+    if plot_dir is not None:
+        from i2snake.calibration.plots import plot_tendon_fits
+
+        plot_tendon_fits(result, plot_dir / "tendons.png")
+    truth = rig.ground_truth_tendons() if rig.ground_truth_tendons is not None else None
+    dofs = []
+    for f in result.fits:
+        d: dict[str, Any] = {"name": f.name, "backlash_rad": f.backlash, "gain": f.gain}
+        if truth is not None and f.name in truth:
+            d["backlash_true_rad"], d["gain_true"] = (float(v) for v in truth[f.name])
+        dofs.append(d)
+    return {"dofs": dofs, "file": str(out), "_fits": result}
+
+
+@calibrate.command()
+@_options
+@run_guarded
+def tendons(backend: str, scene: str, as_json: bool, plot_dir: Path | None, out: Path) -> None:
+    """Backlash (deadband) and gain (elongation) of each snake DOF.
+
+    Sweeps every DOF with triangle waves of growing amplitude while the tip sensor measures
+    the joint angles, fits deadband b and gain g with uncertainties, and saves them;
+    teleoperation compensates with u = (x_d − c)/g + (b/2)·tanh(ẋ_d/v₀).
+
+    \b
+    JSON: {"dofs": [{"name", "backlash_rad", "gain", "backlash_true_rad", "gain_true"}],
+           "file"}   (the _true values only in sim)
+    """
+    with _rig(backend, scene) as rig:
+        doc = run_tendons(rig, out, plot_dir)
+    fits = doc.pop("_fits")
+    if as_json:
+        echo_json(doc)
+        return
+    rows = []
+    for f, d in zip(fits.fits, doc["dofs"], strict=True):
+        row = [
+            f.name,
+            f"{f.backlash * 1e3:.2f} ± {f.backlash_std * 1e3:.2f}",
+            f"{f.gain:.4f} ± {f.gain_std:.4f}",
+            f"{f.rms_residual * 1e3:.2f}",
+        ]
+        if "gain_true" in d:
+            row += [f"{d['backlash_true_rad'] * 1e3:.2f}", f"{d['gain_true']:.4f}"]
+        rows.append(row)
+    cols = ["DOF", "backlash [mrad]", "gain", "residual [mrad]"]
+    if rows and len(rows[0]) > 4:
+        cols += ["true backlash [mrad]", "true gain"]
+    _table(f"tendon calibration → {out}", cols, rows)
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+def run_ft(rig: CalibrationRig, out: Path, plot_dir: Path | None) -> dict:
+    """Bias (and known-load check), save; the ``calibrate ft --json`` document."""
+    from i2snake.calibration.procedures import calibrate_ft
+
+    _need(rig, "force_sensor")
+    loads = rig.known_loads if rig.apply_load is not None else None
+    with _progress("F/T sensor") as progress:
+        result = calibrate_ft(
+            rig.force_sensor,
+            rig.advance,
+            known_loads=loads,
+            apply_load=rig.apply_load,
+            cal_file=rig.cal_file,
+            progress=progress,
+        )
+    date = _now()
+    _save(out, rig, date, ft=result.section(date))
+    if plot_dir is not None:
+        from i2snake.calibration.plots import plot_ft
+
+        plot_ft(result, plot_dir / "ft.png")
+    doc: dict[str, Any] = {
+        "bias": result.bias,
+        "bias_std": result.rest.bias_std,
+        "noise_std": result.rest.noise_std,
+        "gain_error": None if result.check is None else result.check.gain_error,
+        "max_crosstalk": None if result.check is None else result.check.max_crosstalk,
+    }
+    if rig.ground_truth_ft_bias is not None:
+        doc["bias_true"] = np.asarray(rig.ground_truth_ft_bias(), dtype=float)
+    doc["file"] = str(out)
+    return doc
+
+
+@calibrate.command(name="ft")
+@_options
+@run_guarded
+def ft_cmd(backend: str, scene: str, as_json: bool, plot_dir: Path | None, out: Path) -> None:
+    """Force/torque sensor bias at rest, and the axis check with known loads.
+
+    The bias is taken only if the samples show rest (no hand on the handle, no drift).
+
+    \b
+    JSON: {"bias", "bias_std", "noise_std", "gain_error", "max_crosstalk", "bias_true", "file"}
+          [N, N·m; bias_true only in sim]
+    """
+    from i2snake.calibration.ft import AXES, UNITS
+
+    with _rig(backend, scene) as rig:
+        doc = run_ft(rig, out, plot_dir)
+    if as_json:
+        echo_json(doc)
+        return
+    rows = []
+    for i, ax in enumerate(AXES):
+        row = [f"{ax} [{UNITS[i]}]", f"{doc['bias'][i]:.4g}", f"{doc['noise_std'][i]:.3g}"]
+        row.append("" if doc["gain_error"] is None else f"{doc['gain_error'][i] * 100:+.2f} %")
+        if "bias_true" in doc:
+            row.append(f"{doc['bias_true'][i]:.4g}")
+        rows.append(row)
+    cols = ["axis", "bias", "noise σ", "gain error"] + (["true bias"] if "bias_true" in doc else [])
+    _table(f"F/T calibration → {out}", cols, rows)
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+def _prompt_guide(step: str) -> None:
+    from i2snake.calibration.registration import MOTION_PROMPTS
+
+    click.echo(f"{step}: {MOTION_PROMPTS.get(step, step)}", err=True)
+    click.pause("press any key to start recording …", err=True)
+
+
+def _rotation_deg(R: np.ndarray) -> float:
+    return math.degrees(math.acos(max(-1.0, min(1.0, (float(np.trace(R)) - 1.0) / 2.0))))
+
+
+def run_master(rig: CalibrationRig, out: Path, plot_dir: Path | None, scale: float = 0.3) -> dict:
+    """Guided motions, Kabsch fit, save; the ``calibrate master --json`` document."""
+    from i2snake.calibration.procedures import calibrate_master
+
+    _need(rig, "master")
+    with _progress("master registration") as progress:
+        result = calibrate_master(
+            rig.master, rig.advance, rig.guide or _prompt_guide, scale=scale, progress=progress
+        )
+    date = _now()
+    _save(out, rig, date, master=result.section(date))
+    if plot_dir is not None:
+        from i2snake.calibration.plots import plot_master
+
+        plot_master(result, plot_dir / "master.png")
+    r = result.registration
+    T = r.T_monitor_tracker
+    doc: dict[str, Any] = {
+        "T_monitor_tracker": T,
+        "rms_m": r.rms_m,
+        "max_m": r.max_m,
+        "rms_rad": r.rms_rad,
+        "max_rad": r.max_rad,
+        "scale": result.scale,
+        "scale_limits": list(result.scale_limits),
+    }
+    if rig.ground_truth_T_monitor_tracker is not None:
+        Tt = np.asarray(rig.ground_truth_T_monitor_tracker(), dtype=float)
+        doc["T_monitor_tracker_true"] = Tt
+        doc["rotation_error_rad"] = math.radians(_rotation_deg(T[:3, :3] @ Tt[:3, :3].T))
+        # where the fit puts the true monitor origin, i.e. the error at the start point
+        p = np.linalg.inv(Tt)[:3, 3]
+        doc["translation_error_m"] = float(np.linalg.norm(T[:3, :3] @ p + T[:3, 3]))
+    doc["file"] = str(out)
+    return doc
+
+
+@calibrate.command()
+@_options
+@click.option(
+    "--scale",
+    type=float,
+    default=0.3,
+    show_default=True,
+    help="Motion scaling hand → target to store (within the limits 0.05–1).",
+)
+@run_guarded
+def master(
+    backend: str, scene: str, as_json: bool, plot_dir: Path | None, out: Path, scale: float
+) -> None:
+    """Tracker → monitor registration from guided motions along the monitor's axes.
+
+    Hold the master at a start point, then move it to the right of the screen, down the
+    screen and towards the screen (holding at the end of each); the Kabsch fit gives
+    T_monitor_tracker with its residuals.
+
+    \b
+    JSON: {"T_monitor_tracker", "rms_m", "max_m", "rms_rad", "max_rad", "scale",
+           "scale_limits", "file"}  (+ the truth and errors in sim)
+    """
+    with _rig(backend, scene) as rig:
+        doc = run_master(rig, out, plot_dir, scale)
+    if as_json:
+        echo_json(doc)
+        return
+    rows = [
+        ["residual RMS / max", f"{doc['rms_m'] * 1e3:.2f} / {doc['max_m'] * 1e3:.2f} mm"],
+        [
+            "axis error RMS / max",
+            f"{math.degrees(doc['rms_rad']):.2f} / {math.degrees(doc['max_rad']):.2f}°",
+        ],
+        [
+            "scale",
+            f"{doc['scale']:g} (limits {doc['scale_limits'][0]:g}–{doc['scale_limits'][1]:g})",
+        ],
+    ]
+    if "rotation_error_rad" in doc:
+        rows.append(
+            [
+                "error vs truth",
+                f"{doc['translation_error_m'] * 1e3:.2f} mm, "
+                f"{math.degrees(doc['rotation_error_rad']):.3f}°",
+            ]
+        )
+    _table(f"master registration → {out}", ["", ""], rows)
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+def run_home(rig: CalibrationRig, out: Path, plot_dir: Path | None) -> dict:
+    """Hard-stop homing, save; the ``calibrate home --json`` document."""
+    from i2snake.calibration.procedures import home_axes
+
+    _need(rig, "snake")
+    if not rig.homing_stops:
+        raise click.ClickException("this backend defines no hard stops to home against")
+    with _progress("homing") as progress:
+        result = home_axes(
+            rig.snake,
+            rig.advance,
+            rig.homing_stops,
+            threshold=rig.homing_threshold,
+            progress=progress,
+        )
+    date = _now()
+    _save(out, rig, date, homing=result.section(date))
+    if plot_dir is not None:
+        from i2snake.calibration.plots import plot_homing
+
+        plot_homing(result, plot_dir / "homing.png")
+    truth = rig.ground_truth_homing_offsets() if rig.ground_truth_homing_offsets else None
+    axes = []
+    for name, off in result.offsets.items():
+        a: dict[str, Any] = {"name": name, "offset_rad": off}
+        if truth is not None and name in truth:
+            a["offset_true_rad"] = float(truth[name])
+        axes.append(a)
+    return {"axes": axes, "file": str(out)}
+
+
+@calibrate.command()
+@_options
+@run_guarded
+def home(backend: str, scene: str, as_json: bool, plot_dir: Path | None, out: Path) -> None:
+    """Motor zero (straight snake) per axis by hard stop, saved as offsets.
+
+    Each axis is driven slowly to its mechanical stop; the stall is found by the
+    current-threshold method and offset = measured − known stop position.
+
+    \b
+    JSON: {"axes": [{"name", "offset_rad", "offset_true_rad"}], "file"}  (_true only in sim)
+    """
+    with _rig(backend, scene) as rig:
+        doc = run_home(rig, out, plot_dir)
+    if as_json:
+        echo_json(doc)
+        return
+    rows = [
+        [a["name"], f"{a['offset_rad'] * 1e3:.3f}"]
+        + ([f"{a['offset_true_rad'] * 1e3:.3f}"] if "offset_true_rad" in a else [])
+        for a in doc["axes"]
+    ]
+    cols = ["axis", "offset [mrad]"] + (["true [mrad]"] if rows and len(rows[0]) > 2 else [])
+    _table(f"homing → {out}", cols, rows)

@@ -1,0 +1,174 @@
+"""``i2snake calibrate …`` as a user runs it, on in-memory devices put behind
+``_make_backends`` (the sim/real wiring comes at integration)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from i2snake.cli import calibrate_cmds, main
+
+from i2snake.calibration.fakes import (
+    Clock,
+    FakeFT,
+    FakeMaster,
+    FakeStopMotors,
+    FakeTipSensor,
+    FakeTransmission,
+)
+from i2snake.calibration.files import load_calibration
+from i2snake.calibration.ft import standard_loads
+from i2snake.calibration.procedures import CalibrationRig
+from i2snake.model.snake import ACTUATED
+
+BACKLASH = np.array([0.04, 0.06, 0.05, 0.08, 0.03, 0.07, 0.05])
+GAIN = np.array([0.97, 0.92, 0.95, 0.90, 0.93, 0.96, 0.94])
+
+
+def _rig(stuck=()):
+    rng = np.random.default_rng(11)
+    clock = Clock()
+    trans = FakeTransmission(clock, BACKLASH, GAIN, stuck=stuck)
+    sensor = FakeTipSensor(trans, rng)
+    ftd = FakeFT(clock, rng, bias=[0.5, -0.2, 1.0, 0.01, 0.02, -0.01], noise=np.full(6, 1e-3))
+    T = np.eye(4)
+    T[:3, :3] = [[0, -1, 0], [1, 0, 0], [0, 0, 1]]
+    T[:3, 3] = [0.1, -0.2, 0.3]
+    m = FakeMaster(clock, rng, T)
+    stops = FakeStopMotors(clock, [0.02, -0.03], [0.6, -0.6])
+
+    def advance():
+        trans.step()
+        m.step()
+
+    return {
+        "tendons": CalibrationRig(
+            snake=trans,
+            pose_sensor=sensor,
+            advance=advance,
+            ground_truth_tendons=lambda: {
+                n: (b, g) for n, b, g in zip(ACTUATED, BACKLASH, GAIN, strict=True)
+            },
+        ),
+        "ft": CalibrationRig(
+            force_sensor=ftd,
+            advance=ftd.step,
+            apply_load=ftd.apply,
+            known_loads=standard_loads(),
+            ground_truth_ft_bias=lambda: ftd.ground_truth_bias,
+        ),
+        "master": CalibrationRig(
+            master=m, advance=advance, guide=m.guide, ground_truth_T_monitor_tracker=lambda: T
+        ),
+        "home": CalibrationRig(
+            snake=stops,
+            advance=stops.step,
+            homing_stops={"m0": 0.6, "m1": -0.6},
+            homing_threshold=0.1,
+            ground_truth_homing_offsets=lambda: {"m0": 0.02, "m1": -0.03},
+        ),
+    }
+
+
+@pytest.fixture()
+def run():
+    runner = CliRunner()
+
+    def _run(*args):
+        return runner.invoke(main, list(args), catch_exceptions=False)
+
+    return _run
+
+
+@pytest.fixture()
+def fake_backends(monkeypatch):
+    state = {"stuck": ()}
+
+    def make(backend, scene):
+        assert backend == "sim" and scene == "ent"
+        return state["rig"]
+
+    def use(which, **kw):
+        state["rig"] = _rig(**kw)[which]
+
+    monkeypatch.setattr(calibrate_cmds, "_make_backends", make)
+    return use
+
+
+def test_help_of_every_calibrate_command(run):
+    for cmd in ((), ("tendons",), ("ft",), ("master",), ("home",)):
+        res = run("calibrate", *cmd, "--help")
+        assert res.exit_code == 0 and "Usage:" in res.output
+    assert "backlash_true_rad" in run("calibrate", "tendons", "--help").output
+
+
+def test_unwired_backend_is_a_one_line_error(run, tmp_path):
+    res = run("calibrate", "tendons", "--backend", "sim", "--out", str(tmp_path / "c.yaml"))
+    assert res.exit_code == 1
+    assert "the sim backend is not wired yet" in res.output
+    assert res.output.strip().count("\n") == 0 and "Traceback" not in res.output
+    assert not (tmp_path / "c.yaml").exists()
+
+
+def test_tendons_json_contract_file_and_plot(run, fake_backends, tmp_path):
+    fake_backends("tendons")
+    out, plots = tmp_path / "calib.yaml", tmp_path / "plots"
+    res = run("calibrate", "tendons", "--json", "--out", str(out), "--plot", str(plots))
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert set(doc) == {"dofs", "file"} and doc["file"] == str(out)
+    assert [d["name"] for d in doc["dofs"]] == list(ACTUATED)
+    for d in doc["dofs"]:
+        assert set(d) == {"name", "backlash_rad", "gain", "backlash_true_rad", "gain_true"}
+        assert abs(d["backlash_rad"] / d["backlash_true_rad"] - 1) < 0.10
+        assert abs(d["gain"] / d["gain_true"] - 1) < 0.02
+    calib = load_calibration(out)
+    assert calib.devices == {"snake": "fake-snake"}
+    assert calib.tendons.dof("middle_A").gain == pytest.approx(doc["dofs"][3]["gain"])
+    assert (plots / "tendons.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_stuck_dof_fails_naming_it_and_keeps_the_file(run, fake_backends, tmp_path):
+    out = tmp_path / "calib.yaml"
+    fake_backends("ft")
+    assert run("calibrate", "ft", "--out", str(out)).exit_code == 0
+    before = out.read_bytes()
+    fake_backends("tendons", stuck=("distal_A",))
+    res = run("calibrate", "tendons", "--out", str(out))
+    assert res.exit_code == 1
+    assert "DOF 'distal_A'" in res.output and "no motion measured" in res.output
+    assert "Traceback" not in res.output
+    assert out.read_bytes() == before
+
+
+def test_ft_master_home_json_with_truth(run, fake_backends, tmp_path):
+    out = tmp_path / "calib.yaml"
+    fake_backends("ft")
+    doc = json.loads(run("calibrate", "ft", "--json", "--out", str(out)).stdout)
+    assert np.all(np.abs(np.subtract(doc["bias"], doc["bias_true"])) < 1e-3)
+    assert doc["max_crosstalk"] < 1e-3
+
+    fake_backends("master")
+    doc = json.loads(run("calibrate", "master", "--json", "--out", str(out)).stdout)
+    assert doc["translation_error_m"] < 1e-3 and np.degrees(doc["rotation_error_rad"]) < 0.5
+
+    fake_backends("home")
+    doc = json.loads(run("calibrate", "home", "--json", "--out", str(out)).stdout)
+    offs = {a["name"]: (a["offset_rad"], a["offset_true_rad"]) for a in doc["axes"]}
+    for got, true in offs.values():
+        assert abs(got - true) < 0.01
+    calib = load_calibration(out)
+    assert calib.sections() == ["ft", "master", "homing"]
+    assert set(calib.devices) == {"force_sensor", "master", "snake"}
+
+
+def test_tables_for_people(run, fake_backends, tmp_path):
+    fake_backends("tendons")
+    res = run("calibrate", "tendons", "--out", str(tmp_path / "c.yaml"))
+    assert res.exit_code == 0 and "tendon calibration" in res.stdout
+    assert "distal_B" in res.stdout and "true gain" in res.stdout
+    fake_backends("master")
+    res = run("calibrate", "master", "--out", str(tmp_path / "c.yaml"), "--scale", "3")
+    assert res.exit_code == 1 and "motion scale" in res.output
