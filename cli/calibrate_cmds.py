@@ -161,7 +161,12 @@ def run_tendons(rig: CalibrationRig, out: Path, plot_dir: Path | None) -> dict:
     _need(rig, "snake", "pose_sensor")
     with _progress("tendon sweep") as progress:
         result = calibrate_tendons(
-            rig.snake, rig.pose_sensor, rig.advance, snake=rig.snake_model, progress=progress
+            rig.snake,
+            rig.pose_sensor,
+            rig.advance,
+            snake=rig.snake_model,
+            config=rig.tendon_config,
+            progress=progress,
         )
     date = _now()
     _save(out, rig, date, tendons=result.section(date))

@@ -439,6 +439,23 @@ class DeadbandCompensator:
         self.names = tuple(names) if names is not None else tuple(f"dof{i}" for i in range(n))
         self._prev: np.ndarray | None = None
 
+    @classmethod
+    def from_tendons(cls, section, names: Sequence[str]) -> DeadbandCompensator:
+        """Build from a calibration file's ``tendons`` section, in the order ``names``.
+
+        Args:
+            section: A :class:`~i2snake.calibration.files.TendonSection`.
+            names: The actuators' DOF names (each must be in the section).
+        """
+        dofs = [section.dof(n) for n in names]
+        return cls(
+            [d.backlash_rad for d in dofs],
+            [d.gain for d in dofs],
+            [d.offset_rad for d in dofs],
+            v0=section.smoothing_velocity,
+            names=names,
+        )
+
     def reset(self) -> None:
         """Forget the previous set-point."""
         self._prev = None

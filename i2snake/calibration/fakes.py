@@ -34,9 +34,10 @@ class Clock:
 
 
 class FakeTransmission(JointActuators):
-    """7 snake DOFs: the motor follows the command, the joint = gain·(play) + offset."""
+    """7 snake DOFs: the motor follows the command, the joint = gain·(play) + offset, reached
+    with a first-order lag of time constant ``lag`` [s] (0: at once)."""
 
-    def __init__(self, clock, backlash, gain, offset=None, *, stuck=(), name="fake-snake"):
+    def __init__(self, clock, backlash, gain, offset=None, *, stuck=(), lag=0.0, name="fake-snake"):
         n = len(ACTUATED)
         lower = np.array([-1.57] + [-1.396] * 6)
         super().__init__(name, ACTUATED, lower, -lower, np.full(n, 1.5), DT)
@@ -49,6 +50,7 @@ class FakeTransmission(JointActuators):
             for b, g, c in zip(self.ground_truth_backlash, self.ground_truth_gain, off, strict=True)
         ]
         self._stuck = {ACTUATED.index(s) for s in stuck}
+        self.lag = float(lag)  # first-order joint lag [s] behind the play output
         self._cmd = np.zeros(n)
         self.ground_truth_q = np.array([d.output(0.0) for d in self._dofs])
         self.commands = 0
@@ -64,7 +66,9 @@ class FakeTransmission(JointActuators):
         self.clock.t += DT
         for i, d in enumerate(self._dofs):
             if i not in self._stuck:
-                self.ground_truth_q[i] = d.output(float(self._cmd[i]))
+                target = d.output(float(self._cmd[i]))
+                a = 1.0 if self.lag <= 0 else 1.0 - np.exp(-DT / self.lag)
+                self.ground_truth_q[i] += a * (target - self.ground_truth_q[i])
 
     def _read(self):
         z = np.zeros(self.dof)

@@ -231,6 +231,18 @@ def check_devices(
             )
 
 
+def load_for_devices(path: str | Path, configured: Mapping[str, str]) -> Calibration:
+    """Load a calibration file and refuse it unless it was made on the configured devices.
+
+    What teleoperation calls at start-up, e.g.
+    ``load_for_devices(path, device_ids(snake=acts, force_sensor=ft, master=m))``; then
+    ``DeadbandCompensator.from_tendons(calib.tendons, acts.joint_names)``.
+    """
+    calib = load_calibration(path)
+    check_devices(calib, configured, str(path))
+    return calib
+
+
 def merge(existing: Calibration | None, update: Calibration) -> Calibration:
     """``existing`` with the sections of ``update`` replacing its own.
 

@@ -84,7 +84,9 @@ class TendonSweepConfig:
         amplitude_fractions: Triangle amplitudes as fractions of each DOF's free half-range
             about the centre (growing).
         step: Stair height [rad].
-        dwell: Commands held per stair before the settled sample.
+        dwell: Commands held per stair before the settled sample.  The joint must have
+            settled by then (≳ 5 time constants of its lag; a joint still moving looks like
+            extra backlash): 5 periods = 50 ms at 100 Hz.
         speed_fraction: Commanded speed as a fraction of the velocity limit.
         margin: Distance kept from the joint limits [rad].
         smoothing_velocity: v₀ stored for the teleop inverse [rad/s].
@@ -92,7 +94,7 @@ class TendonSweepConfig:
 
     amplitude_fractions: tuple[float, ...] = (0.15, 0.3, 0.5)
     step: float = 0.03
-    dwell: int = 2
+    dwell: int = 5
     speed_fraction: float = 0.6
     margin: float = 0.05
     smoothing_velocity: float = 0.02
@@ -633,6 +635,8 @@ class CalibrationRig:
         guide: Guided-motion prompt for the master registration (sim: scripts the hand).
         apply_load: Known-load hook for the F/T check (``None``: no check).
         known_loads: The loads ``apply_load`` can apply (K × 6) [N, N·m].
+        tendon_config: Sweep parameters suited to this backend (e.g. a longer dwell for a
+            slow joint); default :class:`TendonSweepConfig`.
         homing_stops: Axis → true hard-stop position [rad] for ``home_axes``.
         homing_threshold: Current threshold of the stall detection [A].
         cal_file: The ATI ``.cal`` file the F/T driver uses, if any.
@@ -652,6 +656,7 @@ class CalibrationRig:
     guide: Callable[[str], None] | None = None
     apply_load: Callable[[np.ndarray | None], None] | None = None
     known_loads: np.ndarray | None = None
+    tendon_config: TendonSweepConfig | None = None
     homing_stops: dict[str, float] = field(default_factory=dict)
     homing_threshold: float = 0.5
     cal_file: str = ""

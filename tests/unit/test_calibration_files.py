@@ -111,3 +111,25 @@ def test_device_mismatch_is_refused_in_one_line():
     assert "\n" not in msg
     assert "c.yaml: 'ft' was calibrated on force_sensor 'FT12288'" in msg
     assert "'FT99999'" in msg and "i2snake calibrate ft" in msg
+
+
+def test_teleop_loads_a_matching_file_and_builds_the_compensator(tmp_path):
+    from i2snake.calibration.deadband import DeadbandCompensator
+
+    p = files.save_calibration(tmp_path / "c.yaml", _full())
+    calib = files.load_for_devices(p, {"snake": "snake-7", "master": "trakstar-1"})
+    comp = DeadbandCompensator.from_tendons(calib.tendons, ["roll"])
+    u = comp.step(np.array([0.1]), 0.01)  # first call: zero velocity, so no band offset
+    assert u[0] == pytest.approx(0.1 / 0.97)
+    u = comp.step(np.array([0.2]), 0.01)  # 10 rad/s ≫ v0: the full half band ahead
+    assert u[0] == pytest.approx(0.2 / 0.97 + 0.02, abs=1e-9)
+    with pytest.raises(DeviceMismatch, match=r"c\.yaml: 'master' was calibrated on master"):
+        files.load_for_devices(p, {"master": "trakstar-2"})
+
+
+def test_the_shipped_example_file_loads():
+    from i2snake.resources import assets_dir
+
+    calib = files.load_calibration(assets_dir() / "config" / "calibration.example.yaml")
+    assert calib.sections() == ["tendons", "ft", "master", "homing"]
+    assert len(calib.tendons.dofs) == 7

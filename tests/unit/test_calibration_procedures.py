@@ -39,10 +39,10 @@ class NoTruth:
         return getattr(self._inner, name)
 
 
-def _tendon_rig(seed, *, mode="q", snake=None, stuck=(), blind=False, noise=1e-3):
+def _tendon_rig(seed, *, mode="q", snake=None, stuck=(), blind=False, noise=1e-3, lag=0.0):
     rng = np.random.default_rng(seed)
     clock = Clock()
-    trans = FakeTransmission(clock, BACKLASH, GAIN, OFFSET, stuck=stuck)
+    trans = FakeTransmission(clock, BACKLASH, GAIN, OFFSET, stuck=stuck, lag=lag)
     sensor = FakeTipSensor(trans, rng, mode=mode, noise=noise, snake=snake, blind=blind)
     return trans, sensor
 
@@ -67,6 +67,24 @@ def test_tendons_recovered_from_joint_angle_measurements():
     assert [f.name for f in result.fits] == list(ACTUATED)
     errs = _check_recovery(result, trans)
     print("max backlash error", max(e[1] for e in errs), "max gain error", max(e[2] for e in errs))
+
+
+def test_joint_lag_needs_the_dwell():
+    # a joint lagging 20 ms behind its transmission (~ a PD-controlled sim joint): the default
+    # dwell of 5 periods lets it settle; without dwell the lag reads as extra backlash
+    trans, sensor = _tendon_rig(6, lag=0.02)
+    _check_recovery(proc.calibrate_tendons(trans, sensor, trans.step), trans)
+    trans, sensor = _tendon_rig(6, lag=0.02)
+    fast = proc.calibrate_tendons(trans, sensor, trans.step, config=TendonSweepConfig(dwell=0))
+    assert fast.fit("middle_B").backlash > 1.2 * trans.ground_truth_backlash[4]
+
+
+def test_same_seed_same_numbers():
+    runs = []
+    for _ in range(2):
+        trans, sensor = _tendon_rig(9)
+        runs.append(proc.calibrate_tendons(trans, sensor, trans.step, dofs=["roll"]).fits[0])
+    assert runs[0].backlash == runs[1].backlash and runs[0].gain == runs[1].gain
 
 
 def test_tendons_recovered_from_noisy_tip_poses(snake):
