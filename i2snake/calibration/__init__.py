@@ -10,7 +10,9 @@ Pure core (numpy + pinocchio; no clocks, sockets or threads):
 * :mod:`~i2snake.calibration.homing` — motor zero by hard stop (current threshold) or index;
 * :mod:`~i2snake.calibration.files` — the calibration YAML (atomic write, schema load, device check);
 * :mod:`~i2snake.calibration.sensors` — the ``PoseSensor`` role (tip pose or joint angles);
-* :mod:`~i2snake.calibration.procedures` — the procedures over the backend roles.
+* :mod:`~i2snake.calibration.procedures` — the procedures over the backend roles, and
+  ``CalibrationRig``, what the CLI needs from a sim or real backend;
+* :mod:`~i2snake.calibration.fakes` — in-memory devices (truth in ``ground_truth_*``) for tests.
 
 :mod:`~i2snake.calibration.plots` (matplotlib, imported lazily) is a face, used by the CLI.
 """

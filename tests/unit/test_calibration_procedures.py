@@ -225,12 +225,9 @@ def test_homing_offsets_from_hard_stops():
         NoTruth(dev), dev.step, {"m0": 0.8, "m1": -0.9, "m2": 1.0}, threshold=0.1, speed=0.2
     )
     got = np.array([res.offsets[n] for n in ("m0", "m1", "m2")])
-    # the stall is detected within a few commands of travel (speed × period per command)
-    np.testing.assert_allclose(got, offsets, atol=0.2 * DT_TRAVEL)
+    # the encoder stops at the stop, so the stall position is the stop seen by the encoder
+    np.testing.assert_allclose(got, offsets, atol=1e-9)
     np.testing.assert_allclose(dev.read().position, offsets, atol=1e-9)  # back where it started
-
-
-DT_TRAVEL = 0.2 * 0.01 * 5  # 5 commands at 0.2 rad/s
 
 
 def test_homing_without_a_stop_names_the_axis():
