@@ -34,7 +34,7 @@ def main(verbose: int) -> None:
 
 
 def _register() -> None:
-    from i2snake.cli import bench, model_cmds, sim_cmds
+    from i2snake.cli import bench, calibrate_cmds, model_cmds, sim_cmds
 
     main.add_command(model_cmds.info)
     main.add_command(model_cmds.fk)
@@ -43,6 +43,7 @@ def _register() -> None:
     main.add_command(sim_cmds.scene)
     main.add_command(sim_cmds.sim)
     main.add_command(bench.bench)
+    main.add_command(calibrate_cmds.calibrate)
     bench.bench.add_command(sim_cmds.bench_sim, name="sim")
 
 

@@ -279,7 +279,9 @@ class JointActuators(Backend):
         bad = np.flatnonzero((q < self.lower - tol) | (q > self.upper + tol))
         if bad.size:
             i = int(bad[0])
-            raise NotWithinLimits(self.joint_names[i], float(q[i]), float(self.lower[i]), float(self.upper[i]))
+            raise NotWithinLimits(
+                self.joint_names[i], float(q[i]), float(self.lower[i]), float(self.upper[i])
+            )
         if self._last_command is not None:
             # each set-point is reached within one period, whatever time has passed since
             # the previous one, so the step per command is what the velocity limit bounds

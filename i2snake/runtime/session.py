@@ -76,14 +76,30 @@ def check_criteria(summary: Summary, c: Criteria) -> Verdict:
     at_least("tip_bend_max_rad", summary.tip_bend_max_rad, c.tip_bend_min)
     at_least("arm_travel_m", summary.arm_travel_m, c.arm_travel_min)
     if c.no_limit_violations:
-        v.checks.append(("limit_violations", summary.limit_violations == 0, float(summary.limit_violations), 0.0))
+        v.checks.append(
+            (
+                "limit_violations",
+                summary.limit_violations == 0,
+                float(summary.limit_violations),
+                0.0,
+            )
+        )
     if c.reach_target is not None:
         d = summary.target_distance_min_m.get(c.reach_target.name, math.inf)
-        v.checks.append((f"reach {c.reach_target.name}", d <= c.reach_target.tolerance, d, c.reach_target.tolerance))
+        v.checks.append(
+            (
+                f"reach {c.reach_target.name}",
+                d <= c.reach_target.tolerance,
+                d,
+                c.reach_target.tolerance,
+            )
+        )
     return v
 
 
-def start_configuration(runtime_platform: Any, placement: Any, insertion: float, q_snake: np.ndarray) -> np.ndarray:
+def start_configuration(
+    runtime_platform: Any, placement: Any, insertion: float, q_snake: np.ndarray
+) -> np.ndarray:
     """iiwa joints that put the snake base ``insertion`` metres along the RCM normal, aligned
     with the RCM frame, solved from ``placement.arm_home``."""
     from i2snake.control import ArmIK
@@ -92,7 +108,9 @@ def start_configuration(runtime_platform: Any, placement: Any, insertion: float,
     arm = ArmModel(runtime_platform)
     T_wb = homogeneous(rpy_matrix(placement.arm_base.rpy), np.array(placement.arm_base.xyz))
     T_target = np.linalg.inv(T_wb) @ placement.rcm.frame() @ homogeneous(p=(0.0, 0.0, insertion))
-    res = ArmIK(arm, "snake_base").solve(np.array(placement.arm_home), T_target, tol=1e-10, max_iterations=200)
+    res = ArmIK(arm, "snake_base").solve(
+        np.array(placement.arm_home), T_target, tol=1e-10, max_iterations=200
+    )
     if not res.converged:
         raise I2SnakeError(
             f"the iiwa cannot put the snake base {insertion:+.3f} m along the insertion axis "
@@ -111,10 +129,19 @@ def scene_for(scenario: Scenario) -> Any:
     if scenario.ideal_transmission:
         tr = scene.transmission
         zero = (0.0,) * 7
-        scene = dataclasses.replace(scene, transmission=dataclasses.replace(
-            tr, ground_truth_backlash=zero, ground_truth_elongation=zero, ground_truth_compliance=zero))
+        scene = dataclasses.replace(
+            scene,
+            transmission=dataclasses.replace(
+                tr,
+                ground_truth_backlash=zero,
+                ground_truth_elongation=zero,
+                ground_truth_compliance=zero,
+            ),
+        )
     if not scenario.phantom:
-        scene = dataclasses.replace(scene, phantom=dataclasses.replace(scene.phantom, enabled=False))
+        scene = dataclasses.replace(
+            scene, phantom=dataclasses.replace(scene.phantom, enabled=False)
+        )
     return scene
 
 
@@ -145,8 +172,13 @@ def run_scenario(
             snake=sim.snake,
             arm=sim.arm,
             force_sensor=sim.force_sensor,
-            master=ScriptedMaster(master, now, scenario.teleop.rates.master,
-                                  max_age=scenario.teleop.safety.master_max_age, dropout=master_dropout),
+            master=ScriptedMaster(
+                master,
+                now,
+                scenario.teleop.rates.master,
+                max_age=scenario.teleop.safety.master_max_age,
+                dropout=master_dropout,
+            ),
             pedals=ScriptedPedals(master, now),
             instruments=sim.instruments,
             camera=sim.camera,
@@ -157,16 +189,28 @@ def run_scenario(
         if record is not None:
             from i2snake.recording.mcap_log import Recorder
 
-            recorder = Recorder(record, metadata={
-                "version": __version__,
-                "scenario": to_dict(scenario),
-                "platform": to_dict(world.platform),
-                "scene": world.scene.source if hasattr(world.scene, "source") else scenario.scene,
-            })
+            recorder = Recorder(
+                record,
+                metadata={
+                    "version": __version__,
+                    "scenario": to_dict(scenario),
+                    "platform": to_dict(world.platform),
+                    "scene": world.scene.source
+                    if hasattr(world.scene, "source")
+                    else scenario.scene,
+                },
+            )
         targets = dict(getattr(world, "target_positions", {}))
         rt = TeleopRuntime(
-            world.platform, placement, devices, SimClock(world.dt, world.step), scenario.teleop,
-            world.capstan_map, observer=WorldObserver(world), recorder=recorder, targets=targets,
+            world.platform,
+            placement,
+            devices,
+            SimClock(world.dt, world.step),
+            scenario.teleop,
+            world.capstan_map,
+            observer=WorldObserver(world),
+            recorder=recorder,
+            targets=targets,
         )
         summary = rt.run(duration if duration is not None else scenario.duration, progress)
     finally:

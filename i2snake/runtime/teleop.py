@@ -111,7 +111,9 @@ class Summary:
         return out
 
 
-def _se3_step_limit(T_from: np.ndarray, T_to: np.ndarray, max_dp: float, max_dr: float) -> np.ndarray:
+def _se3_step_limit(
+    T_from: np.ndarray, T_to: np.ndarray, max_dp: float, max_dr: float
+) -> np.ndarray:
     """``T_to``, pulled back towards ``T_from`` so the step is ≤ max_dp [m] and ≤ max_dr [rad]."""
     dp = T_to[:3, 3] - T_from[:3, 3]
     n = float(np.linalg.norm(dp))
@@ -138,7 +140,9 @@ class TeleopRuntime:
         motor_map: Section angles ↔ capstan angles.
         observer: Ground truth for evaluation only (optional).
         recorder: An :class:`~i2snake.recording.mcap_log.Recorder` (optional).
-        on_master_sample: Called with the master samples actually used (latency measurement).
+        targets: Named points (world) whose closest approach by the tip is reported.
+        motor_compensation: ``f(φ_desired, dt) -> φ_command`` applied to the snake motor
+            set-points (e.g. the calibrated inverse deadband and gain).
     """
 
     def __init__(
@@ -153,6 +157,7 @@ class TeleopRuntime:
         observer: Observer | None = None,
         recorder: Any = None,
         targets: dict[str, np.ndarray] | None = None,
+        motor_compensation: Callable[[np.ndarray, float], np.ndarray] | None = None,
     ) -> None:
         self.platform, self.placement, self.dev, self.clock = platform, placement, devices, clock
         self.settings = s = settings
@@ -160,6 +165,7 @@ class TeleopRuntime:
         self.observer = observer
         self.recorder = recorder
         self.targets = targets or {}
+        self.motor_compensation = motor_compensation
         self.dt = clock.tick
         rates = s.rates
         self._master_every = max(1, round(1.0 / (rates.master * self.dt)))
@@ -171,7 +177,9 @@ class TeleopRuntime:
         self.T_world_base = homogeneous(rpy_matrix(pb.rpy), np.array(pb.xyz))
         self.T_base_world = np.linalg.inv(self.T_world_base)
         self.T_world_rcm = placement.rcm.frame()
-        self.ik = DualStepIK(platform, self.T_world_base, self.T_world_rcm, DualStepParams(dt=self.dt))
+        self.ik = DualStepIK(
+            platform, self.T_world_base, self.T_world_rcm, DualStepParams(dt=self.dt)
+        )
         self.arm, self.snake = self.ik.arm, self.ik.snake
         self.handle_ik = ArmIK(self.arm, "handle", dt=self.dt)
         self.hold_ik = ArmIK(self.arm, "snake_base", dt=self.dt)
@@ -179,7 +187,9 @@ class TeleopRuntime:
 
         self.admittance = Admittance(AdmittanceParams(dt=rates.admittance_dt))
         self.mapping = ClutchedMapping(
-            scale=s.scale, rotation_scale=s.rotation_scale, R_monitor_tracker=np.array(s.R_monitor_tracker)
+            scale=s.scale,
+            rotation_scale=s.rotation_scale,
+            R_monitor_tracker=np.array(s.R_monitor_tracker),
         )
         self.modes = ModeMachine()
         self.events: list[Event] = []
@@ -188,7 +198,9 @@ class TeleopRuntime:
         q_arm = self.dev.arm.read().position.copy()
         phi = self.dev.snake.read().position.copy()
         self.q_arm_cmd = q_arm
-        self.q_snake_cmd = np.clip(self.motor_map.sections_from_motors(phi), self.snake.lower, self.snake.upper)
+        self.q_snake_cmd = np.clip(
+            self.motor_map.sections_from_motors(phi), self.snake.lower, self.snake.upper
+        )
         self.phi_cmd = phi
         self.state = self.ik.initial_state(self.q_arm_cmd, self.q_snake_cmd)
         self.T_tip_des: np.ndarray | None = None
@@ -253,7 +265,11 @@ class TeleopRuntime:
             return self.observer.tip_pose()
         q_arm = self.dev.arm.read().position
         q_snake = self.motor_map.sections_from_motors(self.dev.snake.read().position)
-        return self.T_world_base @ self.arm.frame_pose(q_arm, "snake_base") @ self.snake.frame_pose(q_snake, "tip")
+        return (
+            self.T_world_base
+            @ self.arm.frame_pose(q_arm, "snake_base")
+            @ self.snake.frame_pose(q_snake, "tip")
+        )
 
     def _observed_base(self) -> np.ndarray:
         if self.observer is not None:
@@ -284,21 +300,32 @@ class TeleopRuntime:
                 self.master_stale = False
                 self._pending_master_t = sample.t
                 if self.recorder is not None:
-                    self.recorder.write("/master", t, {"T_tracker_master": sample.T_tracker_master, "grip": sample.grip})
+                    self.recorder.write(
+                        "/master",
+                        t,
+                        {"T_tracker_master": sample.T_tracker_master, "grip": sample.grip},
+                    )
             except StaleData as exc:
                 if not self.master_stale:
                     self._event("hold", f"stale master: {exc}")
                 self.master_stale = True
         if mode is Mode.TELEOP and self.master_stale and self.mapping.engaged:
             self.mapping.release()  # clutch out; re-engage when fresh data arrives
-        if mode is Mode.TELEOP and not self.master_stale and not self.mapping.engaged and self.master_T is not None:
+        if (
+            mode is Mode.TELEOP
+            and not self.master_stale
+            and not self.mapping.engaged
+            and self.master_T is not None
+        ):
             self.T_tip_des = self._tip_pose_cmd()
             self.state = self.ik.initial_state(self.q_arm_cmd, self.q_snake_cmd)
             self.mapping.engage(self.master_T, self._camera_pose_cmd(), self.T_tip_des)
 
         wrench = self.dev.force_sensor.read()
         if mode is Mode.GLOBAL or mode is Mode.NULLSPACE:
-            R_world_ft = (self.T_world_base @ self.arm.frame_pose(self.q_arm_cmd, "ft_sensor"))[:3, :3]
+            R_world_ft = (self.T_world_base @ self.arm.frame_pose(self.q_arm_cmd, "ft_sensor"))[
+                :3, :3
+            ]
             f_world = R_world_ft @ wrench.force
             tau_world = R_world_ft @ wrench.torque
 
@@ -314,14 +341,23 @@ class TeleopRuntime:
                     self.admittance.step(w)
                 T_des = self.T_base_world @ self.admittance.pose
                 new_arm = self.handle_ik.step(self.q_arm_cmd, T_des)
-        elif mode is Mode.TELEOP and self.mapping.engaged and self.T_tip_des is not None and self.master_T is not None:
+        elif (
+            mode is Mode.TELEOP
+            and self.mapping.engaged
+            and self.T_tip_des is not None
+            and self.master_T is not None
+        ):
             goal = self.mapping.target(self.master_T)
-            self.T_tip_des = _se3_step_limit(self.T_tip_des, goal, s.tip_speed_max * self.dt, 2.0 * self.dt)
+            self.T_tip_des = _se3_step_limit(
+                self.T_tip_des, goal, s.tip_speed_max * self.dt, 2.0 * self.dt
+            )
             st = self.state
             for _ in range(self._ik_per_tick):
                 st = self.ik.step(st, self.T_tip_des)
             if self.ik.rcm_error(st) > s.rcm_error_max:
-                self._event("hold", f"RCM error {self.ik.rcm_error(st) * 1e3:.2f} mm beyond its limit")
+                self._event(
+                    "hold", f"RCM error {self.ik.rcm_error(st) * 1e3:.2f} mm beyond its limit"
+                )
                 self.mapping.release()
             else:
                 self.state = st
@@ -331,7 +367,14 @@ class TeleopRuntime:
             new_arm = self.nullspace.step(self.q_arm_cmd, f_base, self.dt)
 
         # safety: positions and speeds within limits (the backend would refuse otherwise)
-        new_arm = self._limit(new_arm, self.q_arm_cmd, self.arm.lower, self.arm.upper, self.arm.velocity_limit, self.dt)
+        new_arm = self._limit(
+            new_arm,
+            self.q_arm_cmd,
+            self.arm.lower,
+            self.arm.upper,
+            self.arm.velocity_limit,
+            self.dt,
+        )
         self.q_arm_cmd = new_arm
         try:
             self.dev.arm.command(self.q_arm_cmd)
@@ -341,19 +384,32 @@ class TeleopRuntime:
             self.summary.limit_violations += 1
             self._event("limit", str(exc))
         if k % self._snake_every == 0:
-            q = self._limit(new_snake, self.q_snake_cmd, self.snake.lower, self.snake.upper,
-                            self.snake.velocity_limit, self.dt * self._snake_every)
+            q = self._limit(
+                new_snake,
+                self.q_snake_cmd,
+                self.snake.lower,
+                self.snake.upper,
+                self.snake.velocity_limit,
+                self.dt * self._snake_every,
+            )
             self.q_snake_cmd = q
             phi = self.motor_map.motors_from_sections(q)
+            if self.motor_compensation is not None:  # calibrated backlash/gain (issue 7)
+                phi = self.motor_compensation(phi, self.dt * self._snake_every)
             sm = self.dev.snake
-            phi = np.clip(phi, self.phi_cmd - sm.velocity_limit * sm.command_period,
-                          self.phi_cmd + sm.velocity_limit * sm.command_period)
+            phi = np.clip(
+                phi,
+                self.phi_cmd - sm.velocity_limit * sm.command_period,
+                self.phi_cmd + sm.velocity_limit * sm.command_period,
+            )
             try:
                 sm.command(np.clip(phi, sm.lower, sm.upper))
                 self.phi_cmd = np.clip(phi, sm.lower, sm.upper)
                 if self._pending_master_t is not None and mode is Mode.TELEOP:
                     lat = self.clock.now() - self._pending_master_t
-                    self.summary.master_to_command_latency_max_s = max(self.summary.master_to_command_latency_max_s, lat)
+                    self.summary.master_to_command_latency_max_s = max(
+                        self.summary.master_to_command_latency_max_s, lat
+                    )
                     self._pending_master_t = None
             except I2SnakeError as exc:
                 self.summary.limit_violations += 1
@@ -383,12 +439,18 @@ class TeleopRuntime:
             self._err_sum += e
             self._err_n += 1
         if mode is Mode.NULLSPACE and self._tip_ref is not None:
-            sm.ee_drift_nullspace_max_m = max(sm.ee_drift_nullspace_max_m, float(np.linalg.norm(T_tip[:3, 3] - self._tip_ref)))
+            sm.ee_drift_nullspace_max_m = max(
+                sm.ee_drift_nullspace_max_m, float(np.linalg.norm(T_tip[:3, 3] - self._tip_ref))
+            )
         z_base = self.T_world_rcm[:3, 2]
         bend = math.acos(max(-1.0, min(1.0, float(T_tip[:3, 2] @ z_base))))
         sm.tip_bend_max_rad = max(sm.tip_bend_max_rad, bend)
-        sm.elbow_travel_m = max(sm.elbow_travel_m, float(np.linalg.norm(self._elbow() - self._elbow0)))
-        sm.arm_travel_m = max(sm.arm_travel_m, float(np.linalg.norm(self._snake_base_pose_cmd()[:3, 3] - self._base0)))
+        sm.elbow_travel_m = max(
+            sm.elbow_travel_m, float(np.linalg.norm(self._elbow() - self._elbow0))
+        )
+        sm.arm_travel_m = max(
+            sm.arm_travel_m, float(np.linalg.norm(self._snake_base_pose_cmd()[:3, 3] - self._base0))
+        )
         for name, p in self.targets.items():
             d = float(np.linalg.norm(T_tip[:3, 3] - p))
             sm.target_distance_min_m[name] = min(sm.target_distance_min_m.get(name, math.inf), d)
@@ -398,11 +460,24 @@ class TeleopRuntime:
         if self.recorder is not None:
             rec = self.recorder
             rec.write("/mode", t, {"mode": mode.value})
-            rec.write("/tip", t, {
-                "actual_m": T_tip[:3, 3], "desired_m": None if self.T_tip_des is None else self.T_tip_des[:3, 3],
-                "rcm_error_m": rcm,
-            })
-            rec.write("/command", t, {"arm_rad": self.q_arm_cmd, "snake_rad": self.q_snake_cmd, "motors_rad": self.phi_cmd})
+            rec.write(
+                "/tip",
+                t,
+                {
+                    "actual_m": T_tip[:3, 3],
+                    "desired_m": None if self.T_tip_des is None else self.T_tip_des[:3, 3],
+                    "rcm_error_m": rcm,
+                },
+            )
+            rec.write(
+                "/command",
+                t,
+                {
+                    "arm_rad": self.q_arm_cmd,
+                    "snake_rad": self.q_snake_cmd,
+                    "motors_rad": self.phi_cmd,
+                },
+            )
 
     # -- the loop ----------------------------------------------------------------------------
     def run(self, duration: float, progress: Callable[[float], None] | None = None) -> Summary:

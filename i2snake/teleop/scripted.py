@@ -26,8 +26,14 @@ class ScriptedMaster(Master):
             stale-data hold).
     """
 
-    def __init__(self, script: MasterScript, now: Callable[[], float], rate: float = 100.0,
-                 max_age: float = math.inf, dropout: tuple[float, float] | None = None) -> None:
+    def __init__(
+        self,
+        script: MasterScript,
+        now: Callable[[], float],
+        rate: float = 100.0,
+        max_age: float = math.inf,
+        dropout: tuple[float, float] | None = None,
+    ) -> None:
         super().__init__("scripted master", max_age=max_age)
         self.script, self._now, self.rate, self.dropout = script, now, float(rate), dropout
 
