@@ -34,7 +34,7 @@ def main(verbose: int) -> None:
 
 
 def _register() -> None:
-    from i2snake.cli import bench, calibrate_cmds, model_cmds, sim_cmds
+    from i2snake.cli import bench, calibrate_cmds, model_cmds, sim_cmds, teleop_cmds
 
     main.add_command(model_cmds.info)
     main.add_command(model_cmds.fk)
@@ -44,6 +44,10 @@ def _register() -> None:
     main.add_command(sim_cmds.sim)
     main.add_command(bench.bench)
     main.add_command(calibrate_cmds.calibrate)
+    main.add_command(teleop_cmds.teleop)
+    main.add_command(teleop_cmds.simulate)
+    main.add_command(teleop_cmds.replay)
+    main.add_command(teleop_cmds.plot)
     bench.bench.add_command(sim_cmds.bench_sim, name="sim")
 
 

@@ -25,6 +25,12 @@ def scenes_dir() -> Path:
     return Path(override) if override else Path(str(files("i2snake.scenes")))
 
 
+def scenarios_dir() -> Path:
+    """The directory holding the shipped headless scenarios and their scripts."""
+    override = os.environ.get("I2SNAKE_SCENARIOS")
+    return Path(override) if override else Path(str(files("i2snake.scenarios")))
+
+
 def default_platform_config() -> Path:
     """The platform configuration used when none is given: ``assets/config/platform.yaml``."""
     return assets_dir() / "config" / "platform.yaml"

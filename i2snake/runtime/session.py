@@ -153,12 +153,19 @@ def run_scenario(
     progress: Callable[[float], None] | None = None,
     master_dropout: tuple[float, float] | None = None,
     duration: float | None = None,
+    master: MasterScript | None = None,
+    wrench: WrenchScript | None = None,
 ) -> tuple[Summary, Verdict]:
-    """Run a scenario headless in the simulator; return the summary and the verdict."""
+    """Run a scenario headless in the simulator; return the summary and the verdict.
+
+    ``master``/``wrench`` override the scenario's script files (replay of a recording).
+    """
     from i2snake.sim import World
 
-    master = MasterScript.load(scenario.path_of(scenario.master))
-    wrench = WrenchScript.load(scenario.path_of(scenario.wrench)) if scenario.wrench else None
+    if master is None:
+        master = MasterScript.load(scenario.path_of(scenario.master))
+    if wrench is None and scenario.wrench:
+        wrench = WrenchScript.load(scenario.path_of(scenario.wrench))
     world = World(scene_for(scenario), gui=gui, seed=scenario.seed)
     recorder = None
     try:
@@ -194,13 +201,15 @@ def run_scenario(
                 metadata={
                     "version": __version__,
                     "scenario": to_dict(scenario),
+                    "scenario_file": scenario.source,
+                    "master_csv": master.text,
+                    "wrench_csv": wrench.text if wrench is not None else "",
                     "platform": to_dict(world.platform),
-                    "scene": world.scene.source
-                    if hasattr(world.scene, "source")
-                    else scenario.scene,
+                    "scene": to_dict(world.scene),
                 },
             )
         targets = dict(getattr(world, "target_positions", {}))
+        targets["mouth"] = np.array(placement.rcm.point, dtype=float)
         rt = TeleopRuntime(
             world.platform,
             placement,

@@ -217,6 +217,7 @@ class TeleopRuntime:
         self._err_n = 0
         self.summary = Summary()
         self._pending_master_t: float | None = None
+        self._last_pedals: frozenset = frozenset()
 
     # -- helpers -----------------------------------------------------------------------------
     def _event(self, kind: str, text: str) -> None:
@@ -285,6 +286,9 @@ class TeleopRuntime:
         # pedals (event-driven: read every tick, act on a change)
         pedals = self.dev.pedals.read()
         change = self.modes.update(t, pedals.held)
+        if self.recorder is not None and (k == 0 or pedals.held != self._last_pedals):
+            self.recorder.write("/pedals", t, {"held": sorted(p.value for p in pedals.held)})
+        self._last_pedals = pedals.held
         if change is not None:
             self._on_mode_change(change.previous, change.current)
         mode = self.modes.mode
@@ -322,6 +326,16 @@ class TeleopRuntime:
             self.mapping.engage(self.master_T, self._camera_pose_cmd(), self.T_tip_des)
 
         wrench = self.dev.force_sensor.read()
+        if self.recorder is not None and k % self._master_every == 0:
+            self.recorder.write(
+                "/wrench",
+                t,
+                {
+                    "force_n": wrench.force,
+                    "torque_nm": wrench.torque,
+                    "saturated": wrench.saturated,
+                },
+            )
         if mode is Mode.GLOBAL or mode is Mode.NULLSPACE:
             R_world_ft = (self.T_world_base @ self.arm.frame_pose(self.q_arm_cmd, "ft_sensor"))[
                 :3, :3
@@ -455,8 +469,20 @@ class TeleopRuntime:
             d = float(np.linalg.norm(T_tip[:3, 3] - p))
             sm.target_distance_min_m[name] = min(sm.target_distance_min_m.get(name, math.inf), d)
         if self.observer is not None:
-            f, _ = self.observer.contact_force()
+            f, contacts = self.observer.contact_force()
             sm.contact_force_max_n = max(sm.contact_force_max_n, f)
+            if self.recorder is not None:
+                self.recorder.write(
+                    "/contacts",
+                    t,
+                    {
+                        "force_max_n": f,
+                        "contacts": [
+                            {"link": c.link, "force_n": c.force, "position_m": c.position_in_world}
+                            for c in contacts[:8]
+                        ],
+                    },
+                )
         if self.recorder is not None:
             rec = self.recorder
             rec.write("/mode", t, {"mode": mode.value})

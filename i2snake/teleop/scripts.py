@@ -17,8 +17,9 @@ last row the last.  A malformed file gets one line naming the file, the line and
 from __future__ import annotations
 
 import csv
+import io
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -36,33 +37,38 @@ class ScriptError(I2SnakeError):
     """A script file is malformed (the message names the file, line and column)."""
 
 
-def _read_rows(path: Path, columns: tuple[str, ...]) -> list[tuple[int, dict[str, str]]]:
+def _read_text(path: Path) -> str:
     try:
-        f = path.open(newline="", encoding="utf-8")
+        return path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise ScriptError(f"{path}: file not found") from None
-    except OSError as exc:
-        raise ScriptError(f"{path}: cannot be read ({exc.strerror})") from None
-    with f:
-        reader = csv.reader(f)
-        try:
-            header = next(reader)
-        except StopIteration:
-            raise ScriptError(f"{path}: empty file (expected header {','.join(columns)})") from None
-        header = [h.strip() for h in header]
-        if tuple(header) != columns:
-            raise ScriptError(
-                f"{path}: line 1: expected header {','.join(columns)}, got {','.join(header)}"
-            )
-        rows = []
-        for i, raw in enumerate(reader, start=2):
-            if not raw or all(not c.strip() for c in raw):
-                continue
-            if len(raw) != len(columns):
-                raise ScriptError(
-                    f"{path}: line {i}: expected {len(columns)} values, got {len(raw)}"
-                )
-            rows.append((i, dict(zip(columns, (c.strip() for c in raw), strict=True))))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScriptError(f"{path}: cannot be read ({exc})") from None
+
+
+def _read_rows(
+    path: Path, columns: tuple[str, ...], text: str | None = None
+) -> list[tuple[int, dict[str, str]]]:
+    """Rows of a CSV (``text`` if given, else the file), with their line numbers."""
+    if text is None:
+        text = _read_text(path)
+    reader = csv.reader(io.StringIO(text))
+    try:
+        header = next(reader)
+    except StopIteration:
+        raise ScriptError(f"{path}: empty file (expected header {','.join(columns)})") from None
+    header = [h.strip() for h in header]
+    if tuple(header) != columns:
+        raise ScriptError(
+            f"{path}: line 1: expected header {','.join(columns)}, got {','.join(header)}"
+        )
+    rows = []
+    for i, raw in enumerate(reader, start=2):
+        if not raw or all(not c.strip() for c in raw):
+            continue
+        if len(raw) != len(columns):
+            raise ScriptError(f"{path}: line {i}: expected {len(columns)} values, got {len(raw)}")
+        rows.append((i, dict(zip(columns, (c.strip() for c in raw), strict=True))))
     if not rows:
         raise ScriptError(f"{path}: no data rows")
     return rows
@@ -99,12 +105,14 @@ class MasterScript:
     grip: np.ndarray  # (n,) [rad]
     pedal: tuple[str, ...]
     source: str = ""
+    text: str = field(default="", repr=False)
 
     @classmethod
-    def load(cls, path: str | Path) -> MasterScript:
-        """Read and validate a master CSV."""
+    def load(cls, path: str | Path, text: str | None = None) -> MasterScript:
+        """Read and validate a master CSV (or its ``text``, named ``path`` in errors)."""
         path = Path(path)
-        rows = _read_rows(path, MASTER_COLUMNS)
+        text = _read_text(path) if text is None else text
+        rows = _read_rows(path, MASTER_COLUMNS, text)
         num = np.array(
             [[_number(path, ln, c, r[c]) for c in MASTER_COLUMNS[:-1]] for ln, r in rows]
         )
@@ -124,7 +132,9 @@ class MasterScript:
                 f"got norm {norms[bad[0]]:.4g}"
             )
         _times(path, rows, num[:, 0])
-        return cls(num[:, 0], num[:, 1:4], q / norms[:, None], num[:, 8], tuple(pedals), str(path))
+        return cls(
+            num[:, 0], num[:, 1:4], q / norms[:, None], num[:, 8], tuple(pedals), str(path), text
+        )
 
     @property
     def duration(self) -> float:
@@ -172,15 +182,17 @@ class WrenchScript:
     t: np.ndarray
     wrench: np.ndarray  # (n, 6): fx fy fz [N], tx ty tz [N·m]
     source: str = ""
+    text: str = field(default="", repr=False)
 
     @classmethod
-    def load(cls, path: str | Path) -> WrenchScript:
-        """Read and validate a wrench CSV."""
+    def load(cls, path: str | Path, text: str | None = None) -> WrenchScript:
+        """Read and validate a wrench CSV (or its ``text``, named ``path`` in errors)."""
         path = Path(path)
-        rows = _read_rows(path, WRENCH_COLUMNS)
+        text = _read_text(path) if text is None else text
+        rows = _read_rows(path, WRENCH_COLUMNS, text)
         num = np.array([[_number(path, ln, c, r[c]) for c in WRENCH_COLUMNS] for ln, r in rows])
         _times(path, rows, num[:, 0])
-        return cls(num[:, 0], num[:, 1:], str(path))
+        return cls(num[:, 0], num[:, 1:], str(path), text)
 
     def at(self, t: float) -> np.ndarray:
         """The wrench at time ``t`` [s] (linear interpolation)."""

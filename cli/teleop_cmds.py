@@ -1,0 +1,319 @@
+"""``i2snake teleop``, ``simulate``, ``replay`` and ``plot``: the product's main job."""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+from pathlib import Path
+from xml.sax.saxutils import escape, quoteattr
+
+import click
+from i2snake.cli._common import echo_json, run_guarded
+
+from i2snake.resources import scenarios_dir
+
+DEMO_SCENARIO = "demo"
+
+
+def _progress(duration: float, label: str):
+    """A rich progress bar on stderr for ``duration`` simulated seconds (None if quiet)."""
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    console = Console(stderr=True)
+    if not console.is_terminal:
+        return None, None
+    prog = Progress(
+        TextColumn(label),
+        BarColumn(),
+        TextColumn("{task.completed:.1f}/{task.total:.1f} s"),
+        TimeRemainingColumn(),
+        console=console,
+        transient=True,
+    )
+    task = prog.add_task(label, total=duration)
+    return prog, (lambda t: prog.update(task, completed=t))
+
+
+def _resolve_scenario(name_or_path: str) -> Path:
+    p = Path(name_or_path)
+    if p.suffix in (".yaml", ".yml") or p.exists():
+        return p
+    return scenarios_dir() / f"{name_or_path}.yaml"
+
+
+def _print_summary(summary, verdict=None) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    s = summary
+    t = Table(
+        title=f"{s.duration_s:.2f} s simulated in {s.wall_seconds:.2f} s "
+        f"(×{s.duration_s / max(s.wall_seconds, 1e-9):.1f} real time)"
+    )
+    t.add_column("measure")
+    t.add_column("value", justify="right")
+    t.add_row(
+        "tip tracking error max / mean",
+        f"{s.tip_tracking_error_max_m * 1e3:.3f} / {s.tip_tracking_error_mean_m * 1e3:.3f} mm",
+    )
+    t.add_row("RCM error max", f"{s.rcm_error_max_m * 1e3:.3f} mm")
+    t.add_row("contact force max", f"{s.contact_force_max_n:.3f} N")
+    t.add_row("end-effector drift in null space", f"{s.ee_drift_nullspace_max_m * 1e6:.2f} µm")
+    t.add_row("elbow travel", f"{s.elbow_travel_m * 1e3:.1f} mm")
+    t.add_row("tip bend max", f"{math.degrees(s.tip_bend_max_rad):.1f}°")
+    t.add_row(
+        "limit violations / holds / deadline misses",
+        f"{s.limit_violations} / {s.holds} / {s.deadline_misses}",
+    )
+    t.add_row("modes", ", ".join(f"{k} {v:.2f} s" for k, v in s.contract()["mode_seconds"].items()))
+    Console().print(t)
+    if verdict is not None:
+        v = Table(title="criteria: " + ("PASS" if verdict.passed else "FAIL"))
+        for col in ("criterion", "measured", "limit", "result"):
+            v.add_column(col)
+        for name, ok, measured, limit in verdict.checks:
+            v.add_row(name, f"{measured:.6g}", f"{limit:.6g}", "pass" if ok else "FAIL")
+        Console().print(v)
+
+
+def _junit(path: Path, name: str, verdict, summary) -> None:
+    cases = []
+    for crit, ok, measured, limit in verdict.checks:
+        body = (
+            ""
+            if ok
+            else f"<failure message={quoteattr(f'{crit} = {measured:.6g}, limit {limit:.6g}')}/>"
+        )
+        cases.append(
+            f'  <testcase classname={quoteattr(name)} name={quoteattr(crit)} time="0">{body}</testcase>'
+        )
+    failures = sum(1 for _, ok, _, _ in verdict.checks if not ok)
+    path.write_text(
+        '<?xml version="1.0" encoding="UTF-8"?>\n'
+        f'<testsuite name={quoteattr(name)} tests="{len(cases)}" failures="{failures}" '
+        f'time="{summary.wall_seconds:.3f}">\n' + "\n".join(cases) + "\n"
+        f"  <system-out>{escape(str(summary.contract()))}</system-out>\n</testsuite>\n",
+        encoding="utf-8",
+    )
+
+
+@click.command()
+@click.argument("scenario_path", metavar="SCENARIO.yaml")
+@click.option("--json", "as_json", is_flag=True, help="Print the summary and the verdict as JSON.")
+@click.option(
+    "--junit",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Write JUnit XML (one test case per criterion).",
+)
+@click.option(
+    "--record",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Record the run to an MCAP file.",
+)
+@run_guarded
+def simulate(scenario_path: str, as_json: bool, junit: Path | None, record: Path | None) -> None:
+    """Run a scenario headless and check its pass criteria; exit 1 if one fails.
+
+    A scenario (scenarios/*.yaml) is a scene, a master script, a handle-wrench script, where
+    the platform starts, and the criteria: tip tracking error, RCM error, contact force, no
+    limit violation, reaching a target. The shipped ones: global_positioning,
+    insertion_oesophagus, lookback_free, nullspace_elbow.
+
+    \b
+    Examples:
+      i2snake simulate scenarios/insertion_oesophagus.yaml
+      i2snake simulate nullspace_elbow --junit report.xml
+    """
+    from i2snake.runtime.session import run_scenario
+    from i2snake.teleop.config import load_scenario
+
+    sc = load_scenario(_resolve_scenario(scenario_path))
+    prog, cb = _progress(sc.duration, sc.name)
+    if prog is not None:
+        with prog:
+            summary, verdict = run_scenario(sc, record=record, progress=cb)
+    else:
+        summary, verdict = run_scenario(sc, record=record)
+    if junit is not None:
+        _junit(junit, sc.name, verdict, summary)
+    if as_json:
+        echo_json(
+            {
+                "scenario": sc.name,
+                "passed": verdict.passed,
+                "summary": summary.contract(),
+                "criteria": [
+                    {"name": n, "passed": ok, "measured": m, "limit": lim}
+                    for n, ok, m, lim in verdict.checks
+                ],
+            }
+        )
+    else:
+        _print_summary(summary, verdict)
+    if not verdict.passed:
+        sys.exit(1)
+
+
+@click.command()
+@click.option("--scene", default="ent", show_default=True, help="Scene name or YAML file.")
+@click.option(
+    "--gui/--headless", default=None, help="Open the PyBullet GUI (default: if there is a display)."
+)
+@click.option(
+    "--master",
+    "master_spec",
+    default=None,
+    metavar="keyboard|igtl://HOST:PORT|replay:FILE",
+    help="The master device (default: keyboard in the GUI, the shipped demo script headless).",
+)
+@click.option(
+    "--wrench",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Handle-wrench CSV t,fx,fy,fz,tx,ty,tz (headless).",
+)
+@click.option("--backend", type=click.Choice(["sim", "real"]), default="sim", show_default=True)
+@click.option(
+    "--record",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Record to an MCAP file (opens in Foxglove).",
+)
+@click.option(
+    "--duration",
+    type=click.FloatRange(min=0.001),
+    help="Seconds to run (default: the script's length).",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print the run's summary as JSON at the end.")
+@run_guarded
+def teleop(
+    scene: str,
+    gui: bool | None,
+    master_spec: str | None,
+    wrench: Path | None,
+    backend: str,
+    record: Path | None,
+    duration: float | None,
+    as_json: bool,
+) -> None:
+    """Teleoperate the platform in the three pedal modes of the paper.
+
+    \b
+    Pedals (held): global positioning (hands-on admittance from the handle's wrench),
+    teleoperation (master → snake tip through the dual-step IK with the RCM at the mouth),
+    collision prevention (handle force → iiwa elbow in the null space; the tip stays still).
+    Releasing a pedal holds the platform and clutches the master.
+
+    \b
+    With a display this opens the GUI on the scene with the keyboard master; without one it
+    runs the scene headless on the shipped demo master and wrench scripts and prints the
+    summary.  Script formats (CSV with a header):
+      master: t,x,y,z,qx,qy,qz,qw,grip,pedal   (metres; pedal none|global|teleop|nullspace)
+      wrench: t,fx,fy,fz,tx,ty,tz              (N, N·m in the F/T sensor frame)
+    """
+    from i2snake.errors import I2SnakeError
+
+    if backend == "real":
+        raise I2SnakeError(
+            "--backend real: the hardware drivers (EPOS2, FRI, ATI, OpenIGTLink) are not wired into "
+            "teleop yet; run with --backend sim"
+        )
+    if gui is None:
+        gui = bool(os.environ.get("DISPLAY")) and sys.stdin.isatty()
+    if master_spec is None:
+        master_spec = "keyboard" if gui else "demo"
+    if master_spec.startswith("igtl://"):
+        raise I2SnakeError(
+            f"{master_spec}: the OpenIGTLink master is not wired into teleop yet (use replay:FILE)"
+        )
+    if gui:
+        from i2snake.runtime.gui_session import run_gui
+
+        summary = run_gui(scene, master_spec, wrench, record, duration)
+    else:
+        summary = _headless(scene, master_spec, wrench, record, duration)
+    if as_json:
+        echo_json(summary.contract())
+    else:
+        _print_summary(summary)
+
+
+def _headless(
+    scene: str, master_spec: str, wrench: Path | None, record: Path | None, duration: float | None
+):
+    import dataclasses
+
+    from i2snake.errors import I2SnakeError
+    from i2snake.runtime.session import run_scenario
+    from i2snake.teleop.config import load_scenario
+
+    sc = load_scenario(_resolve_scenario(DEMO_SCENARIO))
+    sc = dataclasses.replace(sc, scene=scene)
+    if master_spec == "keyboard":
+        raise I2SnakeError("the keyboard master needs the GUI (--gui); headless, use replay:FILE")
+    if master_spec != "demo":
+        if not master_spec.startswith("replay:"):
+            raise I2SnakeError(
+                f"--master {master_spec!r}: expected keyboard, igtl://HOST:PORT or replay:FILE"
+            )
+        sc = dataclasses.replace(
+            sc, master=str(Path(master_spec[len("replay:") :]).resolve()), wrench=""
+        )
+    if wrench is not None:
+        sc = dataclasses.replace(sc, wrench=str(wrench.resolve()))
+    from i2snake.teleop.scripts import MasterScript
+
+    dur = (
+        duration
+        if duration is not None
+        else MasterScript.load(sc.path_of(sc.master)).duration + 0.5
+    )
+    prog, cb = _progress(dur, "teleop")
+    if prog is not None:
+        with prog:
+            summary, _ = run_scenario(sc, record=record, progress=cb, duration=dur)
+    else:
+        summary, _ = run_scenario(sc, record=record, duration=dur)
+    return summary
+
+
+@click.command()
+@click.argument("recording", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="Print the comparison as JSON.")
+@run_guarded
+def replay(recording: Path, as_json: bool) -> None:
+    """Re-run a recording in simulation and report how far the new run is from it.
+
+    The recording carries its scenario and scripts; the re-run uses the same scene, seed and
+    inputs, so a deterministic simulator reproduces it (deviation 0).
+    """
+    from i2snake.runtime.replay import replay_recording
+
+    report = replay_recording(recording)
+    if as_json:
+        echo_json(report)
+        return
+    click.echo(
+        f"{report['recording']}: {report['samples']} tip samples compared; "
+        f"largest deviation {report['tip_deviation_max_m'] * 1e3:.6f} mm, "
+        f"mean {report['tip_deviation_mean_m'] * 1e3:.6f} mm"
+        + (" (recording was cut off; compared what it holds)" if report["truncated"] else "")
+    )
+
+
+@click.command()
+@click.argument("recording", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "--out",
+    "out_dir",
+    required=True,
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Directory for the PNG files.",
+)
+@run_guarded
+def plot(recording: Path, out_dir: Path) -> None:
+    """PNG plots of a recording: master vs tip, RCM error, forces, modes over time."""
+    from i2snake.recording.plots import plot_recording
+
+    for p in plot_recording(recording, out_dir):
+        click.echo(str(p))

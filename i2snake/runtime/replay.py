@@ -1,0 +1,67 @@
+"""Re-run a recording in simulation and measure how far the new run is from the recorded one."""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from i2snake.config.schema import from_dict
+from i2snake.recording.mcap_log import RecordingError, read_recording
+from i2snake.teleop.config import Scenario
+from i2snake.teleop.scripts import MasterScript, WrenchScript
+
+
+def replay_recording(path: str | Path) -> dict:
+    """Re-run ``path`` (recorded by ``i2snake teleop/simulate --record``) and compare tips.
+
+    Returns:
+        ``{"recording", "samples", "tip_deviation_max_m", "tip_deviation_mean_m",
+        "truncated", "summary"}``.
+    """
+    from i2snake.runtime.session import run_scenario
+
+    rec = read_recording(path)
+    meta = rec.metadata
+    for key in ("scenario", "master_csv"):
+        if key not in meta:
+            raise RecordingError(
+                f"{path}: no {key!r} in the recording's metadata (not recorded by i2snake?)"
+            )
+    data = dict(meta["scenario"])
+    data.pop("source", None)
+    scenario = from_dict(Scenario, data, source=f"{path} (metadata)")
+    src = meta.get("scenario_file") or str(path)
+    scenario = Scenario(**{**scenario.__dict__, "source": src})
+    master = MasterScript.load(f"{path}:master_csv", meta["master_csv"])
+    wrench = (
+        WrenchScript.load(f"{path}:wrench_csv", meta["wrench_csv"])
+        if meta.get("wrench_csv")
+        else None
+    )
+    old = rec.topic("/tip")
+    if not old:
+        raise RecordingError(f"{path}: holds no /tip messages to compare with")
+    duration = old[-1].t + 1e-3 if rec.truncated else scenario.duration
+    with tempfile.TemporaryDirectory() as tmp:
+        new_path = Path(tmp) / "replay.mcap"
+        summary, _ = run_scenario(
+            scenario, record=new_path, master=master, wrench=wrench, duration=duration
+        )
+        new = {round(m.t, 6): m.data["actual_m"] for m in read_recording(new_path).topic("/tip")}
+    dev = []
+    for m in old:
+        p_new = new.get(round(m.t, 6))
+        if p_new is not None:
+            dev.append(float(np.linalg.norm(np.asarray(m.data["actual_m"]) - np.asarray(p_new))))
+    if not dev:
+        raise RecordingError(f"{path}: no common time stamps between the recording and the re-run")
+    return {
+        "recording": str(path),
+        "samples": len(dev),
+        "tip_deviation_max_m": max(dev),
+        "tip_deviation_mean_m": float(np.mean(dev)),
+        "truncated": rec.truncated,
+        "summary": summary.contract(),
+    }

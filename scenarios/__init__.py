@@ -1,0 +1,1 @@
+"""Package data: the shipped headless scenarios and their scripts."""
