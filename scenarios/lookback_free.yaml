@@ -1,7 +1,11 @@
 # A retroflexed look back. The oesophagus (2.5 cm) and the oral cavity (5 × 3.5 cm) are far too
-# narrow for a 16 mm snake to turn 120°, so this runs in free space: insert 4 cm, then turn the
-# hand 120° about the monitor's x axis while holding it still — the tip turns back through the
-# dual-step IK (snake + virtual insertion), keeping its position, with the RCM held.
+# narrow for a 16 mm snake to turn 120°, so this runs in free space: insert 4 cm, then the hand
+# follows the arc of a retroflexion and turns 120° about the monitor's x axis; the dual-step IK
+# (snake + virtual insertion) curls the snake back, with the RCM held.
+# The default transmission has 0.3 mm of tendon backlash per capstan (≈ 2.4° per section) and
+# compliance: a retroflexed tip then misses its command by about a centimetre — the paper's
+# "main limitation"; `i2snake calibrate tendons` and the compensation reduce it. With an ideal
+# transmission the same run stays within 2 mm.
 scenario:
   name: lookback_free
   description: insertion, then a 120° retroflexed look back in free space
@@ -13,6 +17,6 @@ scenario:
   teleop: {scale: 0.5}
   criteria:
     tip_bend_min: 1.92                # [rad] 110°: the tip looks back
-    tip_tracking_error_max: 0.005     # [m]
+    tip_tracking_error_max: 0.015     # [m] with backlash
     rcm_error_max: 0.001              # [m]
     no_limit_violations: true

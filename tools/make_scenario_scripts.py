@@ -54,19 +54,49 @@ write(
     ),
 )
 
-# look back in free space: insert 4 cm, then turn the hand 120° about the monitor's x axis
-write(
-    "lookback_master.csv",
-    master_rows(
-        [
-            (0.0, Z, 0.0, "none"),
-            (0.3, Z, 0.0, "teleop"),
-            (2.3, (0.0, 0.0, 0.08), 0.0, "teleop"),
-            (8.3, (0.0, 0.0, 0.08), math.radians(-120.0), "teleop"),
-            (9.0, (0.0, 0.0, 0.08), math.radians(-120.0), "teleop"),
-        ]
-    ),
-)
+
+# look back in free space: insert 4 cm, then follow the tip along a retroflexion of the three
+# sections (40° each in plane A, base held): the hand moves along that arc and turns 120° about
+# the monitor's x axis, as a surgeon curling the view back would.
+def lookback_rows(scale=0.5, insert=0.04, start_insertion=-0.20, bend=math.radians(120.0), n=60):
+    import pinocchio as pin
+
+    from i2snake.config.placement import load_placement
+    from i2snake.config.platform import load_platform
+    from i2snake.model.snake import SnakeModel
+
+    platform, placement = load_platform(), load_placement("ent")
+    snake = SnakeModel(platform.snake)
+    T_world_base = placement.rcm.frame() @ np.diag([1.0, 1.0, 1.0, 1.0])
+    T_world_base[:3, 3] += (start_insertion + insert) * T_world_base[:3, 2]
+    T_cam0 = T_world_base @ snake.frame_pose(np.zeros(7), "camera")
+    T_tip0 = T_world_base @ snake.frame_pose(np.zeros(7), "tip")
+    R_c = T_cam0[:3, :3]
+    keys = [
+        (0.0, Z, None, "none"),
+        (0.3, Z, None, "teleop"),
+        (2.3, (0.0, 0.0, insert / scale), None, "teleop"),
+    ]
+    for i in range(1, n + 1):
+        a = bend * i / n / 3
+        T = T_world_base @ snake.frame_pose(np.array([0, a, 0, a, 0, a, 0.0]), "tip")
+        dp = R_c.T @ (T[:3, 3] - T_tip0[:3, 3]) / scale  # hand motion in monitor = camera axes
+        dR = R_c.T @ (T[:3, :3] @ T_tip0[:3, :3].T) @ R_c
+        keys.append((2.3 + 6.0 * i / n, (dp[0], dp[1], insert / scale + dp[2]), dR, "teleop"))
+    keys.append((9.0, keys[-1][1], keys[-1][2], "teleop"))
+    rows = [HEADER_M]
+    for t, xyz, R, pedal in keys:
+        qx, qy, qz, qw = (0.0, 0.0, 0.0, 1.0)
+        if R is not None:
+            qu = pin.Quaternion(R)
+            qx, qy, qz, qw = qu.x, qu.y, qu.z, qu.w
+        rows.append(
+            f"{t:.3f},{xyz[0]:.6f},{xyz[1]:.6f},{xyz[2]:.6f},{qx:.7f},{qy:.7f},{qz:.7f},{qw:.7f},0.0,{pedal}"
+        )
+    return "\n".join(rows) + "\n"
+
+
+write("lookback_master.csv", lookback_rows())
 
 # global positioning: the global pedal held while the hand pushes the handle towards the mouth
 write(

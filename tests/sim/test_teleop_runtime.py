@@ -1,0 +1,198 @@
+"""The teleoperation runtime in the simulator: the shipped scenarios, engagement without a
+jump, the camera-frame mapping, the stale-master hold, latency and replay determinism."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from i2snake.cli import main
+from i2snake.recording.mcap_log import read_recording
+from i2snake.resources import scenarios_dir
+from i2snake.runtime.replay import replay_recording
+from i2snake.runtime.session import run_scenario
+from i2snake.teleop.config import load_scenario
+
+pytestmark = pytest.mark.sim
+
+SHIPPED = sorted(p.stem for p in scenarios_dir().glob("*.yaml") if p.stem != "demo")
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_scenarios_pass(name):
+    summary, verdict = run_scenario(load_scenario(scenarios_dir() / f"{name}.yaml"))
+    assert verdict.checks, "a scenario must check something"
+    failed = [c for c in verdict.checks if not c[1]]
+    assert not failed, failed
+    assert summary.deadline_misses == 0
+
+
+def _scenario(tmp_path, rows, duration, **kw):
+    """A free-space, ideal-transmission scenario driven by the given master rows."""
+    csv = tmp_path / "m.csv"
+    csv.write_text("t,x,y,z,qx,qy,qz,qw,grip,pedal\n" + "\n".join(rows) + "\n")
+    yml = tmp_path / "s.yaml"
+    start = kw.pop("start", -0.20)
+    yml.write_text(
+        "scenario:\n  name: t\n  master: m.csv\n  phantom: false\n  ideal_transmission: true\n"
+        f"  duration: {duration}\n  start: {{insertion: {start}}}\n  teleop: {{scale: 0.5}}\n"
+    )
+    return load_scenario(yml)
+
+
+def test_engaging_teleop_with_a_still_hand_moves_nothing(tmp_path):
+    sc = _scenario(
+        tmp_path,
+        [
+            "0,0,0,0,0,0,0,1,0,none",
+            "0.2,0,0,0,0,0,0,1,0,teleop",
+            "0.6,0,0,0,0,0,0,1,0,none",
+            "0.8,0,0,0,0,0,0,1,0,teleop",
+        ],
+        1.0,
+    )
+    rec = tmp_path / "r.mcap"
+    summary, _ = run_scenario(sc, record=rec)
+    cmds = np.array(
+        [m.data["arm_rad"] + m.data["snake_rad"] for m in read_recording(rec).topic("/command")]
+    )
+    # through two engagements and a release the commanded joints stay where they were
+    assert np.abs(cmds - cmds[0]).max() < 1e-9
+    assert summary.mode_seconds["teleop"] == pytest.approx(0.6, abs=0.002)
+
+
+def test_hand_to_the_right_moves_the_view_to_the_right(tmp_path):
+    """Monitor x (the image's right) → the tip moves along +x of the camera frame at the press."""
+    sc = _scenario(
+        tmp_path,
+        [
+            "0,0,0,0,0,0,0,1,0,none",
+            "0.1,0,0,0,0,0,0,1,0,teleop",
+            "1.1,0.02,0,0,0,0,0,1,0,teleop",
+            "1.5,0.02,0,0,0,0,0,1,0,teleop",
+        ],
+        1.5,
+    )
+    rec = tmp_path / "r.mcap"
+    run_scenario(sc, record=rec)
+    tip = read_recording(rec).topic("/tip")
+    p0 = np.array(tip[5].data["actual_m"])
+    p1 = np.array(tip[-1].data["actual_m"])
+    from i2snake.config.placement import load_placement
+    from i2snake.config.platform import load_platform
+    from i2snake.model.snake import SnakeModel
+
+    T_base = load_placement("ent").rcm.frame()
+    T_base[:3, 3] += -0.20 * T_base[:3, 2]
+    R_cam = (T_base @ SnakeModel(load_platform().snake).frame_pose(np.zeros(7), "camera"))[:3, :3]
+    d_cam = R_cam.T @ (p1 - p0)
+    assert d_cam[0] == pytest.approx(0.5 * 0.02, abs=0.5e-3)  # scaled, to the image's right
+    assert abs(d_cam[1]) < 0.5e-3 and abs(d_cam[2]) < 0.5e-3
+
+
+def test_stale_master_holds_then_reengages_without_a_jump(tmp_path):
+    sc = _scenario(
+        tmp_path,
+        ["0,0,0,0,0,0,0,1,0,none", "0.1,0,0,0,0,0,0,1,0,teleop", "2.0,0,0,0.1,0,0,0,1,0,teleop"],
+        2.0,
+    )
+    rec = tmp_path / "r.mcap"
+    summary, _ = run_scenario(sc, record=rec, master_dropout=(0.8, 1.2))
+    assert any(e["kind"] == "hold" and "stale master" in e["text"] for e in summary.events)
+    r = read_recording(rec)
+    cmd = {round(m.t, 3): np.array(m.data["arm_rad"]) for m in r.topic("/command")}
+    # while the master is silent (it goes stale 50 ms after its last sample) nothing moves
+    held = [cmd[t] for t in sorted(cmd) if 0.86 <= t <= 1.19]
+    assert len(held) > 20 and np.abs(np.array(held) - held[0]).max() < 1e-12
+    # afterwards it moves again, and every step stays within one tick of the velocity limits
+    assert np.abs(cmd[1.9] - held[-1]).max() > 1e-4
+    steps = np.abs(np.diff(np.array([cmd[t] for t in sorted(cmd)]), axis=0)).max(axis=0)
+    assert np.all(steps <= np.radians([85, 85, 100, 75, 130, 135, 135]) * 0.01 + 1e-12)
+
+
+def test_free_space_tracking_with_an_ideal_transmission(tmp_path):
+    sc = _scenario(
+        tmp_path,
+        [
+            "0,0,0,0,0,0,0,1,0,none",
+            "0.2,0,0,0,0,0,0,1,0,teleop",
+            "2.2,0.02,-0.02,0.06,0,0,0,1,0,teleop",
+            "2.6,0.02,-0.02,0.06,0,0,0,1,0,teleop",
+        ],
+        2.6,
+    )
+    summary, _ = run_scenario(sc)
+    assert summary.tip_tracking_error_max_m < 2e-3
+    assert summary.rcm_error_max_m < 1e-3
+    # a master sample reaches the snake motors within one 100 Hz cycle
+    assert summary.master_to_command_latency_max_s <= 0.01 + 1e-9
+
+
+def test_replay_reproduces_a_recording(tmp_path):
+    sc = load_scenario(scenarios_dir() / "global_positioning.yaml")
+    sc = dataclasses.replace(sc, duration=1.2)
+    rec = tmp_path / "gp.mcap"
+    run_scenario(sc, record=rec)
+    report = replay_recording(rec)
+    assert report["samples"] >= 100
+    assert report["tip_deviation_max_m"] == 0.0  # the simulator is deterministic
+
+
+def test_simulate_cli_exit_code_and_junit(tmp_path):
+    sc_dir = tmp_path / "sc"
+    sc_dir.mkdir()
+    (sc_dir / "m.csv").write_text(
+        "t,x,y,z,qx,qy,qz,qw,grip,pedal\n0,0,0,0,0,0,0,1,0,none\n0.3,0,0,0,0,0,0,1,0,none\n"
+    )
+    (sc_dir / "s.yaml").write_text(
+        "scenario:\n  name: impossible\n  master: m.csv\n  phantom: false\n  duration: 0.3\n"
+        "  criteria: {elbow_travel_min: 0.5}\n"
+    )
+    junit = tmp_path / "r.xml"
+    res = CliRunner().invoke(
+        main, ["simulate", str(sc_dir / "s.yaml"), "--json", "--junit", str(junit)]
+    )
+    assert res.exit_code == 1
+    doc = json.loads(res.stdout)
+    assert doc["passed"] is False and doc["criteria"][0]["name"] == "elbow_travel_m"
+    text = junit.read_text()
+    assert 'failures="1"' in text and "elbow_travel_m" in text
+
+
+@pytest.mark.parametrize(
+    ("csv", "words"),
+    [
+        (
+            "t,x,y,z,qx,qy,qz,qw,grip,pedal\n0,0,0,0,0,0,0,1,0,none\n1,0,0,0,0,0,0,1,0,brake\n",
+            "column 'pedal'",
+        ),
+        ("t,x,y,z,qx,qy,qz,qw,grip,pedal\n0,0,0,0,0,0,0,1,0\n", "expected 10 values"),
+    ],
+)
+def test_bad_scripts_are_one_line_errors(tmp_path, csv, words):
+    (tmp_path / "m.csv").write_text(csv)
+    (tmp_path / "s.yaml").write_text("scenario:\n  name: bad\n  master: m.csv\n  duration: 1.0\n")
+    res = CliRunner().invoke(main, ["simulate", str(tmp_path / "s.yaml")])
+    assert res.exit_code != 0 and words in res.output and "Traceback" not in res.output
+
+
+def test_truncated_recording_is_replayed_as_far_as_it_goes(tmp_path):
+    sc = dataclasses.replace(
+        load_scenario(scenarios_dir() / "global_positioning.yaml"), duration=1.5
+    )
+    rec = tmp_path / "gp.mcap"
+    run_scenario(sc, record=rec)
+    data = rec.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    report = replay_recording(cut)
+    assert report["truncated"] and report["samples"] >= 50
+    assert report["tip_deviation_max_m"] == 0.0
+    out = CliRunner().invoke(main, ["plot", str(cut), "--out", str(tmp_path / "plots")])
+    assert out.exit_code == 0
+    assert all(Path(p).stat().st_size > 1000 for p in out.output.split())
