@@ -58,13 +58,14 @@ write(
 # look back in free space: insert 4 cm, then follow the tip along a retroflexion of the three
 # sections (40° each in plane A, base held): the hand moves along that arc and turns 120° about
 # the monitor's x axis, as a surgeon curling the view back would.
-def lookback_rows(scale=0.5, insert=0.04, start_insertion=-0.20, bend=math.radians(120.0), n=60):
+def lookback_rows(scale=0.5, insert=0.04, start_insertion=-0.20, bend_deg=120.0, n=60):
     import pinocchio as pin
 
     from i2snake.config.placement import load_placement
     from i2snake.config.platform import load_platform
     from i2snake.model.snake import SnakeModel
 
+    bend = math.radians(bend_deg)
     platform, placement = load_platform(), load_placement("ent")
     snake = SnakeModel(platform.snake)
     T_world_base = placement.rcm.frame() @ np.diag([1.0, 1.0, 1.0, 1.0])

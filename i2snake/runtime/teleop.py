@@ -116,14 +116,14 @@ def _se3_step_limit(
 ) -> np.ndarray:
     """``T_to``, pulled back towards ``T_from`` so the step is ≤ max_dp [m] and ≤ max_dr [rad]."""
     dp = T_to[:3, 3] - T_from[:3, 3]
-    n = float(np.linalg.norm(dp))
+    n = math.sqrt(float(dp @ dp))
     out = T_to.copy()
     if n > max_dp:
         out[:3, 3] = T_from[:3, 3] + dp * (max_dp / n)
-    w = pin.log3(T_to[:3, :3] @ T_from[:3, :3].T)
-    a = float(np.linalg.norm(w))
-    if a > max_dr:
-        out[:3, :3] = pin.exp3(w * (max_dr / a)) @ T_from[:3, :3]
+    R = T_to[:3, :3] @ T_from[:3, :3].T
+    if 0.5 * (np.trace(R) - 1.0) < math.cos(max_dr):  # turning faster than allowed
+        w = pin.log3(R)
+        out[:3, :3] = pin.exp3(w * (max_dr / float(np.linalg.norm(w)))) @ T_from[:3, :3]
     return out
 
 
@@ -218,6 +218,7 @@ class TeleopRuntime:
         self.summary = Summary()
         self._pending_master_t: float | None = None
         self._last_pedals: frozenset = frozenset()
+        self._goal: np.ndarray | None = None
 
     # -- helpers -----------------------------------------------------------------------------
     def _event(self, kind: str, text: str) -> None:
@@ -243,6 +244,7 @@ class TeleopRuntime:
     def _on_mode_change(self, previous: Mode, current: Mode) -> None:
         """Hold still and clutch: the next mode starts from the commanded configuration."""
         self.mapping.release()
+        self._goal = None
         self.T_tip_des = None
         self.nullspace = None
         self._tip_ref = None
@@ -303,6 +305,7 @@ class TeleopRuntime:
                     self._event("master", "master data fresh again")
                 self.master_stale = False
                 self._pending_master_t = sample.t
+                self._goal = None  # a new sample: the mapped target is recomputed once
                 if self.recorder is not None:
                     self.recorder.write(
                         "/master",
@@ -324,6 +327,7 @@ class TeleopRuntime:
             self.T_tip_des = self._tip_pose_cmd()
             self.state = self.ik.initial_state(self.q_arm_cmd, self.q_snake_cmd)
             self.mapping.engage(self.master_T, self._camera_pose_cmd(), self.T_tip_des)
+            self._goal = None
 
         wrench = self.dev.force_sensor.read()
         if self.recorder is not None and k % self._master_every == 0:
@@ -361,14 +365,16 @@ class TeleopRuntime:
             and self.T_tip_des is not None
             and self.master_T is not None
         ):
-            goal = self.mapping.target(self.master_T)
+            if self._goal is None:
+                self._goal = self.mapping.target(self.master_T)
+            goal = self._goal
             self.T_tip_des = _se3_step_limit(
                 self.T_tip_des, goal, s.tip_speed_max * self.dt, 2.0 * self.dt
             )
             st = self.state
             for _ in range(self._ik_per_tick):
                 st = self.ik.step(st, self.T_tip_des)
-            if self.ik.rcm_error(st) > s.rcm_error_max:
+            if k % self._master_every == 0 and self.ik.rcm_error(st) > s.rcm_error_max:
                 self._event(
                     "hold", f"RCM error {self.ik.rcm_error(st) * 1e3:.2f} mm beyond its limit"
                 )

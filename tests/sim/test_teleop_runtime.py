@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
-
 from i2snake.cli import main
+
 from i2snake.recording.mcap_log import read_recording
 from i2snake.resources import scenarios_dir
 from i2snake.runtime.replay import replay_recording
