@@ -1,0 +1,233 @@
+"""The real hardware's configuration: CAN buses and EPOS2 axes, FRI, F/T sensor, EM master, pedals.
+
+``assets/config/hardware.yaml`` is the shipped example.  Everything is SI except where a device
+counts in its own units (encoder lines, CAN node ids, key names): those are converted once, in
+the driver's codec, through the named properties here (``counts_per_rad``).
+
+Loaded by the same validating loader as the platform (:mod:`i2snake.config.schema`): unknown keys,
+wrong types, out-of-range numbers and inconsistent ids are one-line
+:class:`~i2snake.errors.ConfigError` naming the file and the key.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from i2snake.config.schema import from_dict, load_file, param
+from i2snake.resources import assets_dir
+
+#: The EPOS2 counts four edges per encoder line (quadrature): position unit "qc".
+QUADRATURE = 4
+
+PEDAL_NAMES = ("global", "teleop", "nullspace")
+
+
+@dataclass(frozen=True, kw_only=True)
+class CanBus:
+    """One CAN bus (a python-can channel)."""
+
+    interface: str = param("socketcan", doc="python-can interface name (socketcan, pcan, virtual…)")
+    channel: str = param("can0", doc="python-can channel")
+    bitrate: int = param(1_000_000, gt=0, le=1_000_000, unit="bit/s")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Epos2Axis:
+    """One EPOS2-driven motor and how its position maps to a joint angle.
+
+    joint angle [rad] = offset + sign · position [qc] / counts_per_rad
+    """
+
+    name: str = param(doc="joint name (the platform's actuated coordinate)")
+    node_id: int = param(ge=1, le=127)
+    encoder_lines: int = param(512, gt=0, doc="encoder pulses per motor turn, before ×4 quadrature")
+    gear_ratio: float = param(1.0, gt=0.0, doc="motor turns per gearhead output turn")
+    transmission: float = param(1.0, gt=0.0, doc="gearhead output turns per joint turn (capstan, pulley)")
+    sign: Literal[1, -1] = 1
+    offset: float = param(0.0, unit="rad", doc="joint angle at 0 qc (after homing)")
+    limits: tuple[float, float] | None = param(None, unit="rad", doc="narrower than the platform's")
+    max_following_error: float = param(0.05, unit="rad", gt=0.0, doc="drive faults beyond this (0x6065)")
+    current_limit: float = param(0.5, unit="A", gt=0.0, doc="continuous current limit (0x6410:1)")
+
+    @property
+    def counts_per_rad(self) -> float:
+        """Position counts (qc) per joint radian: 4 × lines × gear × transmission / 2π."""
+        return QUADRATURE * self.encoder_lines * self.gear_ratio * self.transmission / (2.0 * math.pi)
+
+    @property
+    def motor_turns_per_rad(self) -> float:
+        """Motor turns per joint radian (for rpm conversions)."""
+        return self.gear_ratio * self.transmission / (2.0 * math.pi)
+
+    def _problems(self) -> list[tuple[str, str]]:
+        if self.limits is not None and self.limits[0] >= self.limits[1]:
+            return [("limits", f"expected lower < upper, got {list(self.limits)}")]
+        return []
+
+
+@dataclass(frozen=True, kw_only=True)
+class Epos2Group:
+    """A group of EPOS2 axes commanded together (the snake, or one instrument) on one bus."""
+
+    bus: str = param(doc="name of an entry of can_buses")
+    master_id: int = param(ge=1, le=127, doc="node id of this driver's own heartbeat (0x700+id)")
+    rate: float = param(100.0, unit="Hz", gt=0.0, le=1000.0, doc="SYNC / set-point rate")
+    heartbeat_period: float = param(0.010, unit="s", gt=0.0, doc="drives' and master's producer time")
+    heartbeat_timeout: float = param(0.050, unit="s", gt=0.0, doc="consumer time: later = node lost")
+    homing_method: Literal[0, -3, -4] = param(0, doc="0: none; -3/-4: current threshold +/- (hard stop)")
+    homing_current: float = param(0.3, unit="A", gt=0.0, doc="hard-stop current threshold (0x2080)")
+    homing_speed: float = param(0.2, unit="rad/s", gt=0.0, doc="joint speed while searching the stop")
+    homing_offset: float = param(0.0, unit="rad", doc="joint travel from the hard stop to zero (0x607C)")
+    axes: tuple[Epos2Axis, ...] = param(doc="the drives, in command order")
+
+    def _problems(self) -> list[tuple[str, str]]:
+        ids = [a.node_id for a in self.axes]
+        if len(set(ids)) != len(ids):
+            return [("axes", f"expected unique node ids, got {ids}")]
+        names = [a.name for a in self.axes]
+        if len(set(names)) != len(names):
+            return [("axes", f"expected unique axis names, got {names}")]
+        if self.master_id in ids:
+            return [("master_id", f"expected an id no drive uses, got {self.master_id}")]
+        if self.heartbeat_timeout <= 1.5 * self.heartbeat_period:
+            return [("heartbeat_timeout", "expected > 1.5 × heartbeat_period")]
+        return []
+
+
+@dataclass(frozen=True, kw_only=True)
+class Fri:
+    """The iiwa's Fast Robot Interface link (UDP)."""
+
+    controller_host: str = param("172.31.1.147", doc="the KUKA controller (KONI)")
+    port: int = param(30200, ge=0, le=65535, doc="UDP port the client listens on (0: any free)")
+    bind_host: str = param("0.0.0.0", doc="local address to listen on")
+    version: Literal[1, 2] = param(1, doc="FRI major version: 1 (Sunrise 1.x, FRI 1.15) or 2 (FRI 2.x)")
+    send_period: float = param(0.001, unit="s", gt=0.0, doc="the controller's sendPeriod")
+    max_age: float = param(0.020, unit="s", gt=0.0, doc="older monitoring data is stale")
+
+
+@dataclass(frozen=True, kw_only=True)
+class NetFt:
+    """An ATI Net F/T box streaming RDT over UDP."""
+
+    host: str = param("192.168.1.1")
+    port: int = param(49152, ge=0, le=65535)
+    bind_host: str = param("0.0.0.0")
+    counts_per_force: float = param(1_000_000.0, gt=0.0, unit="counts/N", doc="cfgcpf")
+    counts_per_torque: float = param(1_000_000.0, gt=0.0, unit="counts/(N·m)", doc="cfgcpt")
+    rated_force: tuple[float, float, float] = param((80.0, 80.0, 240.0), unit="N", gt=0.0)
+    rated_torque: tuple[float, float, float] = param((4.0, 4.0, 4.0), unit="N·m", gt=0.0)
+    max_age: float = param(0.010, unit="s", gt=0.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class NiDaq:
+    """An ATI DAQ transducer read through NI-DAQmx, converted with the ATI .cal matrix."""
+
+    channels: str = param("Dev1/ai0:5", doc="NI-DAQmx physical channels of the 6 gauges")
+    terminal: Literal["RSE", "NRSE", "DIFF"] = "RSE"
+    calibration: str = param("", doc="path of the ATI .cal file (XML)")
+    rate: float = param(1000.0, unit="Hz", gt=0.0)
+    voltage_range: float = param(10.0, unit="V", gt=0.0)
+    max_age: float = param(0.010, unit="s", gt=0.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ForceSensorConfig:
+    """Which F/T path is used, and its settings."""
+
+    kind: Literal["netft", "daq"] = "netft"
+    netft: NetFt = field(default_factory=NetFt)
+    daq: NiDaq = field(default_factory=NiDaq)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Igtl:
+    """The EM-tracked master as streamed by PLUS Server over OpenIGTLink."""
+
+    host: str = param("127.0.0.1")
+    port: int = param(18944, ge=0, le=65535)
+    pose_device: str = param("MasterToTracker", doc="TRANSFORM name of the master's body sensor")
+    jaw_device: str = param("JawToTracker", doc="TRANSFORM name of the sensor on the gripper jaw")
+    grip_closed: float = param(0.0, unit="rad", doc="relative sensor rotation when the grip is closed")
+    max_age: float = param(0.050, unit="s", gt=0.0)
+
+    def _problems(self) -> list[tuple[str, str]]:
+        for key in ("pose_device", "jaw_device"):
+            name = getattr(self, key)
+            if not 0 < len(name.encode()) <= 20:
+                return [(key, f"expected 1–20 bytes (OpenIGTLink device name), got {name!r}")]
+        if self.pose_device == self.jaw_device:
+            return [("jaw_device", "expected a name different from pose_device")]
+        return []
+
+
+@dataclass(frozen=True, kw_only=True)
+class PedalsConfig:
+    """USB foot pedals seen as an input device (evdev key events)."""
+
+    device: str = param("", doc="/dev/input/eventN, or a device name to look for; empty: none")
+    grab: bool = param(True, doc="take the device exclusively (no keys typed into other windows)")
+    keys: dict[str, str] = param(
+        default_factory=lambda: {"global": "KEY_A", "teleop": "KEY_B", "nullspace": "KEY_C"},
+        doc="pedal name → key name (linux/input-event-codes.h)",
+    )
+
+    def _problems(self) -> list[tuple[str, str]]:
+        if sorted(self.keys) != sorted(PEDAL_NAMES):
+            return [("keys", f"expected exactly the pedals {', '.join(PEDAL_NAMES)}, got {sorted(self.keys)}")]
+        if len(set(self.keys.values())) != len(self.keys):
+            return [("keys", "expected a different key for each pedal")]
+        return []
+
+
+@dataclass(frozen=True, kw_only=True)
+class Hardware:
+    """The whole ``hardware.yaml``."""
+
+    can_buses: dict[str, CanBus] = param(doc="bus name → python-can channel")
+    snake: Epos2Group
+    instruments: dict[str, Epos2Group] = param(default_factory=dict)
+    arm: Fri = field(default_factory=Fri)
+    force_sensor: ForceSensorConfig = field(default_factory=ForceSensorConfig)
+    master: Igtl = field(default_factory=Igtl)
+    pedals: PedalsConfig = field(default_factory=PedalsConfig)
+
+    def groups(self) -> dict[str, Epos2Group]:
+        """Every EPOS2 group by name: ``snake`` then the instruments."""
+        return {"snake": self.snake, **self.instruments}
+
+    def _problems(self) -> list[tuple[str, str]]:
+        per_bus: dict[str, list[int]] = {}
+        for gname, g in self.groups().items():
+            key = "snake" if gname == "snake" else f"instruments.{gname}"
+            if g.bus not in self.can_buses:
+                return [(f"{key}.bus", f"expected one of {', '.join(sorted(self.can_buses))}, got {g.bus!r}")]
+            ids = per_bus.setdefault(g.bus, [])
+            for i in [a.node_id for a in g.axes] + [g.master_id]:
+                if i in ids:
+                    return [(key, f"node id {i} is used twice on bus {g.bus!r}")]
+                ids.append(i)
+        return []
+
+
+def default_hardware_config() -> Path:
+    """The shipped example: ``assets/config/hardware.yaml``."""
+    return assets_dir() / "config" / "hardware.yaml"
+
+
+def load_hardware(path: str | Path | None = None) -> Hardware:
+    """Load and validate a hardware YAML; ``None`` loads the shipped example.
+
+    Raises:
+        ConfigError: naming the file, the key and what was expected.
+    """
+    return load_file(Hardware, Path(path) if path is not None else default_hardware_config())
+
+
+def hardware_from_dict(data: dict, source: str = "<dict>") -> Hardware:
+    """Build the hardware configuration from a mapping shaped like the YAML file."""
+    return from_dict(Hardware, data, source=source)
