@@ -85,6 +85,11 @@ class _Drive:
     error_register: int = 0
     following_error: float = 0.0
     emcy_sent: list[int] = field(default_factory=list)
+    # object dictionary values the tick needs, cached when written (0x1016:1, 0x1017, 0x6065)
+    heartbeat_period: float = 0.0
+    consumer_id: int = 0
+    consumer_timeout: float = 0.0
+    max_following_error: float = 2000.0
 
     @property
     def position(self) -> int:
@@ -205,16 +210,21 @@ class Epos2Emulator:
                 return None
             with self._lock:
                 d = self._drives[nid]
-                return {
-                    c.OD_STATUSWORD: self._statusword(d),
-                    c.OD_MODES_DISPLAY: d.mode,
-                    c.OD_POSITION_ACTUAL: d.position,
-                    c.OD_CURRENT_ACTUAL: max(-32768, min(32767, round(d.current))),
-                    c.OD_VELOCITY_ACTUAL: round(d.v / max(1, self._get(nid, c.OD_ENCODER, 1) * 4) * 60),
-                    c.OD_FOLLOWING_ERROR_ACTUAL: max(-32768, min(32767, round(d.following_error))),
-                    0x6062: c.clamp_int32(round(d.setpoint + d.ref)),
-                    c.OD_ERROR_REGISTER: d.error_register,
-                }[index]
+                if index == c.OD_STATUSWORD:
+                    return self._statusword(d)
+                if index == c.OD_POSITION_ACTUAL:
+                    return d.position
+                if index == c.OD_CURRENT_ACTUAL:
+                    return max(-32768, min(32767, round(d.current)))
+                if index == c.OD_MODES_DISPLAY:
+                    return d.mode
+                if index == c.OD_VELOCITY_ACTUAL:
+                    return round(d.v / max(1, self._get(nid, c.OD_ENCODER, 1) * 4) * 60)
+                if index == c.OD_FOLLOWING_ERROR_ACTUAL:
+                    return max(-32768, min(32767, round(d.following_error)))
+                if index == 0x6062:
+                    return c.clamp_int32(round(d.setpoint + d.ref))
+                return d.error_register
 
         return cb
 
@@ -231,7 +241,13 @@ class Epos2Emulator:
                 elif index in _PDO_COMM or index in _PDO_MAP or index in _TPDO_COMM or index in _TPDO_MAP:
                     self._maps.pop(nid, None)  # re-parse the mapping on next use
                 elif index == c.OD_CONSUMER_HEARTBEAT and subindex == 1:
-                    self._watch_master(nid, struct.unpack("<I", data)[0])
+                    value = struct.unpack("<I", data)[0]
+                    d.consumer_id, d.consumer_timeout = (value >> 16) & 0x7F, (value & 0xFFFF) / 1000.0
+                    self._watch_master(nid, value)
+                elif index == c.OD_PRODUCER_HEARTBEAT:
+                    d.heartbeat_period = struct.unpack("<H", data)[0] / 1000.0
+                elif index == c.OD_MAX_FOLLOWING_ERROR:
+                    d.max_following_error = struct.unpack("<I", data)[0]
 
         return cb
 
@@ -287,6 +303,8 @@ class Epos2Emulator:
                     if cs == c.NMT_RESET_NODE:
                         self._nodes[nid].data_store.clear()
                         d.state, d.error_register, d.mode = c.State402.SWITCH_ON_DISABLED, 0, 1
+                        d.heartbeat_period, d.consumer_id, d.consumer_timeout = 0.0, 0, 0.0
+                        d.max_following_error = 2000.0
                     self._maps.pop(nid, None)
                     self._boot(nid)
                 else:
@@ -340,8 +358,8 @@ class Epos2Emulator:
         master = can_id - c.COB_HEARTBEAT
         now = time.monotonic()
         with self._lock:
-            for nid, d in self._drives.items():
-                if (self._get(nid, c.OD_CONSUMER_HEARTBEAT, 1) >> 16) & 0x7F == master:
+            for d in self._drives.values():
+                if d.consumer_id == master:
                     d.master_seen = now
 
     # -- drive logic (under the lock) -----------------------------------------------------------------
@@ -449,8 +467,7 @@ class Epos2Emulator:
         if enabled:
             stalled = d.blocked or (x in (lo, hi) and abs(d.following_error) > 1)
             d.current = m.stall_current if stalled else m.amps_per_count * d.following_error + m.friction * math.copysign(1.0, d.v) * (d.v != 0)
-            limit = self._get(d.node_id, c.OD_MAX_FOLLOWING_ERROR)
-            if abs(d.following_error) > limit:
+            if abs(d.following_error) > d.max_following_error:
                 self._fault(d, c.EMCY_FOLLOWING_ERROR)
         else:
             d.current = 0.0
@@ -500,12 +517,11 @@ class Epos2Emulator:
             with self._lock:
                 self._step(now)
                 for nid, d in self._drives.items():
-                    period = self._get(nid, c.OD_PRODUCER_HEARTBEAT) / 1000.0
+                    period = d.heartbeat_period
                     if d.heartbeat and period > 0 and now >= d.next_heartbeat:
                         beats.append((nid, d.nmt))
                         d.next_heartbeat = max(d.next_heartbeat + period, now)
-                    consumer = self._get(nid, c.OD_CONSUMER_HEARTBEAT, 1)
-                    timeout = (consumer & 0xFFFF) / 1000.0
+                    timeout = d.consumer_timeout
                     if timeout > 0 and d.master_seen is not None and now - d.master_seen > timeout:
                         d.master_seen = None
                         self._fault(d, c.EMCY_HEARTBEAT)

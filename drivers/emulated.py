@@ -1,0 +1,190 @@
+"""The whole platform's real drivers, pointed at emulators on this machine.
+
+:func:`start_emulated_platform` starts an emulator of every device — EPOS2 drives on python-can
+``virtual`` buses (one per configured bus, unique channel names), the FRI controller, the Net F/T
+box and a PLUS-like OpenIGTLink server on 127.0.0.1 (free ports), a queue of pedal events — and
+builds a :class:`~i2snake.backends.base.BackendSet` of the *real* drivers connected to them,
+configured from ``hardware.yaml`` exactly as on the robot except for the addresses.  So the
+runtime can run "real" against emulated hardware (``i2snake teleop --backend real --emulate``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import uuid
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from i2snake.backends.base import Backend, BackendSet
+from i2snake.config.hardware import CanBus, Epos2Group, Hardware, load_hardware
+from i2snake.config.platform import Platform, load_platform
+
+log = logging.getLogger(__name__)
+
+#: emulated motors may run this much faster than the joint velocity limit
+MOTOR_SPEED_MARGIN = 2.0
+
+
+@dataclass
+class Emulators:
+    """The running emulators (for fault injection and inspection)."""
+
+    can: dict[str, Any] = field(default_factory=dict)  #: bus name → Epos2Emulator
+    channels: dict[str, str] = field(default_factory=dict)  #: bus name → virtual channel
+    arm: Any = None  #: FriControllerEmulator
+    force_sensor: Any = None  #: NetFtEmulator
+    master: Any = None  #: IgtlMasterEmulator
+    pedals: Any = None  #: QueueEventSource
+
+    def close(self) -> None:
+        """Stop every emulator (idempotent)."""
+        for e in (self.master, self.arm, self.force_sensor, *self.can.values()):
+            if e is not None:
+                try:
+                    e.close()
+                except Exception:
+                    log.exception("closing emulator %r failed", e)
+
+
+def joint_limits(platform: Platform, group_name: str, group: Epos2Group) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(lower, upper, velocity_limit) of an EPOS2 group from the platform configuration."""
+    n = len(group.axes)
+    if group_name == "snake":
+        s = platform.snake
+        lo = np.array([s.roll_limits[0]] + [s.section_limits[0]] * 6)
+        hi = np.array([s.roll_limits[1]] + [s.section_limits[1]] * 6)
+        v = np.array([s.roll_velocity_limit] + [s.section_velocity_limit] * 6)
+        if n != 7:
+            from i2snake.errors import ConfigError
+
+            raise ConfigError("hardware", "snake.axes", f"expected 7 axes (roll + 3 sections × 2), got {n}")
+        return lo, hi, v
+    ins = platform.instrument
+    hinge = [ins.hinge_limits] * (n - 1) + [ins.grasper_limits]
+    lo = np.array([h[0] for h in hinge])
+    hi = np.array([h[1] for h in hinge])
+    return lo, hi, np.full(n, ins.velocity_limit)
+
+
+def build_epos2_groups(hw: Hardware, platform: Platform, buses: dict[str, CanBus], *, home: bool = False) -> dict[str, Any]:
+    """Every configured EPOS2 group as an :class:`~i2snake.drivers.epos2.Epos2Axes` on ``buses``."""
+    from i2snake.drivers.epos2 import Epos2Axes
+
+    out: dict[str, Any] = {}
+    try:
+        for name, g in hw.groups().items():
+            lo, hi, v = joint_limits(platform, name, g)
+            out[name] = Epos2Axes(name, g, lo, hi, v, buses[g.bus], home=home)
+    except BaseException:
+        for b in out.values():
+            b.close()
+        raise
+    return out
+
+
+def start_emulated_platform(
+    platform: Platform | None = None,
+    hardware: Hardware | None = None,
+    *,
+    arm_q0: np.ndarray | None = None,
+    fri_loss: float = 0.0,
+    seed: int = 0,
+    wait_for_commanding: bool = True,
+) -> tuple[BackendSet, Callable[[], None]]:
+    """Start emulators of every device and the real drivers connected to them.
+
+    Args:
+        platform: Platform configuration (default: the shipped one).
+        hardware: Hardware configuration (default: ``assets/config/hardware.yaml``).
+        arm_q0: Initial iiwa joints [rad] (default: the ENT placement's ``arm_home``).
+        fri_loss: Fraction of FRI monitoring messages the emulated link drops.
+        seed: Seed of every emulator RNG.
+        wait_for_commanding: Return once the FRI session is ``COMMANDING_ACTIVE``.
+
+    Returns:
+        ``(backends, stop)``: the :class:`BackendSet` (``backends.extra["emulators"]`` is the
+        :class:`Emulators`) and a function that safely stops the drivers, then the emulators
+        (idempotent).
+    """
+    from i2snake.drivers.ati import NetFtEmulator, NetFtSensor
+    from i2snake.drivers.epos2 import Epos2Emulator, MotorModel
+    from i2snake.drivers.fri import FriArm, FriControllerEmulator
+    from i2snake.drivers.igtl import IgtlMaster, IgtlMasterEmulator
+    from i2snake.drivers.pedals import EvdevPedals, QueueEventSource
+
+    platform = platform or load_platform()
+    hw = hardware or load_hardware()
+    emus = Emulators()
+    backends: list[Backend] = []
+    stopped = False
+
+    def stop() -> None:
+        nonlocal stopped
+        if stopped:
+            return
+        stopped = True
+        for b in backends:  # motors first: safe stop
+            b.close()
+        emus.close()
+
+    try:
+        buses: dict[str, CanBus] = {}
+        for bus_name in hw.can_buses:
+            channel = f"i2snake-{bus_name}-{uuid.uuid4().hex[:12]}"
+            emus.channels[bus_name] = channel
+            buses[bus_name] = CanBus(interface="virtual", channel=channel)
+            motors = {}
+            for gname, g in hw.groups().items():
+                if g.bus != bus_name:
+                    continue
+                _, _, v = joint_limits(platform, gname, g)
+                for a, vmax in zip(g.axes, v, strict=True):
+                    motors[a.node_id] = MotorModel(max_speed=MOTOR_SPEED_MARGIN * vmax * a.counts_per_rad)
+            emus.can[bus_name] = Epos2Emulator(channel, sorted(motors), motors=motors)
+        groups = build_epos2_groups(hw, platform, buses)
+        backends += list(groups.values())
+
+        lo = np.array([a for a, _ in platform.arm.joint_limits])
+        hi = np.array([b for _, b in platform.arm.joint_limits])
+        vel = np.array(platform.arm.velocity_limits)
+        fri_cfg = dataclasses.replace(hw.arm, controller_host="127.0.0.1", port=0, bind_host="127.0.0.1")
+        arm = FriArm("iiwa", fri_cfg, lo, hi, vel)
+        backends.insert(len(groups), arm)
+        if arm_q0 is None:
+            from i2snake.config.placement import load_placement
+
+            arm_q0 = np.array(load_placement("ent").arm_home)
+        emus.arm = FriControllerEmulator(arm.address, arm_q0, vel, version=hw.arm.version,
+                                         send_period=hw.arm.send_period, loss=fri_loss, seed=seed)
+
+        nf = hw.force_sensor.netft
+        emus.force_sensor = NetFtEmulator(counts_per_force=nf.counts_per_force,
+                                          counts_per_torque=nf.counts_per_torque, seed=seed)
+        host, port = emus.force_sensor.address
+        ft = NetFtSensor("ft_sensor", dataclasses.replace(nf, host=host, port=port, bind_host="127.0.0.1"))
+        backends.append(ft)
+
+        m = hw.master
+        emus.master = IgtlMasterEmulator(m.pose_device, m.jaw_device)
+        master = IgtlMaster("master", dataclasses.replace(m, host="127.0.0.1", port=emus.master.port))
+        backends.append(master)
+
+        emus.pedals = QueueEventSource()
+        pedals = EvdevPedals("pedals", hw.pedals, emus.pedals)
+        backends.append(pedals)
+
+        if wait_for_commanding:
+            arm.wait_for_session(timeout=5.0)
+    except BaseException:
+        stop()
+        raise
+    instruments = [groups[n] for n in hw.instruments]
+    bs = BackendSet(
+        snake=groups["snake"], arm=arm, force_sensor=ft, master=master, pedals=pedals,
+        instruments=instruments, extra={"emulators": emus, "hardware": hw},
+    )
+    return bs, stop

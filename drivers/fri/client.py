@@ -1,0 +1,224 @@
+"""The iiwa over FRI: a UDP client implementing the ``Arm`` role.
+
+Like KUKA's ``ClientApplication::step`` (``research/hardware_protocols.md`` §2.1), a receive thread
+answers **every** monitoring message (every ``receiveMultiplier``-th) with a command that carries
+its own sequence counter and the reflected one, except in IDLE.  The joint position it sends:
+
+* in ``COMMANDING_ACTIVE`` with quality ``GOOD`` or ``EXCELLENT`` and a command from
+  :meth:`FriArm.command`: the last commanded position, approached by at most
+  ``velocity_limit · send_period`` per cycle (so a slower control loop never makes the arm jump);
+* otherwise the controller's interpolated position (``ipo``), or the measured one: the arm holds.
+
+:meth:`FriArm.command` itself is refused (``DeviceFault``) unless the session is
+``COMMANDING_ACTIVE`` at ``GOOD`` or better (the ``Arm`` base class), so the controller holds.
+Malformed datagrams, datagrams from another host and lost cycles (gaps in the controller's
+sequence counter) are counted in :attr:`FriArm.stats`, never raised.
+"""
+
+from __future__ import annotations
+
+import logging
+import socket
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from i2snake.backends.base import Arm, ArmSession, ArmState, DeviceFault, LinkQuality
+from i2snake.config.hardware import Fri
+from i2snake.drivers.fri import codec as fc
+
+log = logging.getLogger(__name__)
+
+RECEIVE_TIMEOUT = 0.1  #: socket timeout of the receive thread [s]
+MS_PER_S = 1000.0
+
+_SESSION = {
+    fc.SessionState.IDLE: ArmSession.IDLE,
+    fc.SessionState.MONITORING_WAIT: ArmSession.MONITORING_WAIT,
+    fc.SessionState.MONITORING_READY: ArmSession.MONITORING_READY,
+    fc.SessionState.COMMANDING_WAIT: ArmSession.COMMANDING_WAIT,
+    fc.SessionState.COMMANDING_ACTIVE: ArmSession.COMMANDING_ACTIVE,
+}
+
+
+@dataclass
+class FriStats:
+    """Link counters (read any time)."""
+
+    received: int = 0
+    sent: int = 0
+    malformed: int = 0
+    foreign: int = 0
+    lost: int = 0  #: monitoring messages missing from the controller's sequence
+    quality_counts: dict[str, int] | None = None
+
+    def loss_ratio(self) -> float:
+        """Fraction of the controller's cycles that did not arrive."""
+        total = self.received + self.lost
+        return self.lost / total if total else 0.0
+
+
+class FriArm(Arm):
+    """KUKA LBR iiwa over the Fast Robot Interface.
+
+    Args:
+        name: Device name.
+        cfg: FRI settings (port, bind address, version, send period, controller address).
+        lower, upper: Joint limits [rad] (7).
+        velocity_limit: Joint speed limits [rad/s] (7).
+        command_period: Period of :meth:`command` calls [s] (default: the FRI send period).
+        sock: An already bound UDP socket to use (injected transport).
+    """
+
+    def __init__(
+        self,
+        name: str,
+        cfg: Fri,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        velocity_limit: np.ndarray,
+        *,
+        command_period: float | None = None,
+        sock: socket.socket | None = None,
+    ) -> None:
+        names = tuple(f"lbr_iiwa_joint_{i + 1}" for i in range(len(lower)))
+        super().__init__(
+            name, names, lower, upper, velocity_limit,
+            cfg.send_period if command_period is None else command_period, max_age=cfg.max_age,
+        )
+        self.cfg = cfg
+        self.version = cfg.version
+        self.stats = FriStats(quality_counts={q.name: 0 for q in LinkQuality})
+        self._lock = threading.Lock()
+        self._monitor: fc.MonitorMessage | None = None
+        self._t = 0.0
+        self._prev: tuple[float, np.ndarray] | None = None
+        self._velocity = np.full(self.dof, np.nan)
+        self._target: np.ndarray | None = None
+        self._sent: np.ndarray | None = None
+        self._seq = 0
+        self._cycles = 0
+        self._received_event = threading.Event()
+        self.sock = sock or socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        if sock is None:
+            self.sock.bind((cfg.bind_host, cfg.port))
+        self.sock.settimeout(RECEIVE_TIMEOUT)
+        self._running = True
+        self._thread = threading.Thread(target=self._run, name=f"{name}-fri", daemon=True)
+        self._thread.start()
+
+    @property
+    def address(self) -> tuple[str, int]:
+        """(host, port) the client listens on."""
+        return self.sock.getsockname()
+
+    def now(self) -> float:
+        """Monotonic host time [s]."""
+        return time.monotonic()
+
+    def wait_for_session(self, session: ArmSession = ArmSession.COMMANDING_ACTIVE, timeout: float = 5.0) -> ArmState:
+        """Block until the controller reports ``session`` (raise ``DeviceFault`` after ``timeout`` s)."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            m = self._monitor
+            if m is not None and _SESSION[m.session_state] is session:
+                return self._read()
+            time.sleep(0.002)
+        got = "nothing" if self._monitor is None else _SESSION[self._monitor.session_state].value
+        raise DeviceFault(f"{self.name}: no {session.value} session within {timeout:g} s (got {got})")
+
+    # -- Arm hooks -------------------------------------------------------------------------------
+    def _read(self) -> ArmState:
+        with self._lock:
+            m = self._monitor
+            if m is None:
+                raise DeviceFault(f"{self.name}: no monitoring message received yet on {self.address}")
+            return ArmState(
+                t=self._t,
+                position=np.array(m.measured_position),
+                velocity=self._velocity.copy(),
+                effort=np.array(m.measured_torque) if m.measured_torque else np.full(self.dof, np.nan),
+                session=_SESSION[m.session_state],
+                quality=LinkQuality(int(m.quality)),
+            )
+
+    def _command(self, position: np.ndarray) -> None:
+        with self._lock:
+            self._target = position.copy()
+
+    def _close(self) -> None:
+        # hold: the last answers send the controller's own position, then stop answering
+        with self._lock:
+            self._target = None
+        self._received_event.clear()
+        self._received_event.wait(5 * self.cfg.send_period + 0.01)
+        self._running = False
+        self._thread.join(timeout=2 * RECEIVE_TIMEOUT + 0.5)
+        self.sock.close()
+
+    # -- the link ------------------------------------------------------------------------------------
+    def _run(self) -> None:
+        while self._running:
+            try:
+                data, addr = self.sock.recvfrom(fc.MAX_MESSAGE_SIZE + 1)
+            except (TimeoutError, socket.timeout):
+                continue
+            except OSError:
+                return  # socket closed
+            if self.cfg.controller_host not in ("", "0.0.0.0") and addr[0] != self.cfg.controller_host:
+                self.stats.foreign += 1
+                continue
+            try:
+                m = fc.decode_monitor(data)
+                if len(m.measured_position) != self.dof:
+                    raise fc.MalformedMessage(f"{len(m.measured_position)} joint positions, expected {self.dof}")
+            except fc.MalformedMessage as exc:
+                self.stats.malformed += 1
+                log.debug("%s: dropped datagram from %s: %s", self.name, addr, exc)
+                continue
+            self._on_monitor(m, addr)
+
+    def _on_monitor(self, m: fc.MonitorMessage, addr: tuple[str, int]) -> None:
+        now = time.monotonic()
+        q = np.array(m.measured_position)
+        with self._lock:
+            prev = self._monitor
+            if prev is not None:
+                gap = (m.sequence_counter - prev.sequence_counter) & 0xFFFFFFFF
+                if 1 < gap < 1 << 31:
+                    self.stats.lost += gap - 1
+                dt = m.timestamp - prev.timestamp
+                if dt <= 0:
+                    dt = max(gap, 1) * m.send_period / MS_PER_S
+                self._velocity = (q - np.array(prev.measured_position)) / dt
+            self._monitor, self._t = m, now
+            self.stats.received += 1
+            self.stats.quality_counts[LinkQuality(int(m.quality)).name] += 1
+            self._cycles += 1
+            if m.session_state is fc.SessionState.IDLE or self._cycles % max(1, m.receive_multiplier):
+                self._received_event.set()
+                return
+            hold = np.array(m.ipo_position) if len(m.ipo_position) == self.dof else q
+            can_command = (
+                m.session_state is fc.SessionState.COMMANDING_ACTIVE
+                and m.quality >= fc.ConnectionQuality.GOOD
+                and self._target is not None
+            )
+            if not can_command or self._sent is None:
+                out = hold
+            else:
+                step = self.velocity_limit * m.send_period / MS_PER_S * max(1, m.receive_multiplier)
+                out = self._sent + np.clip(self._target - self._sent, -step, step)
+            if m.session_state is not fc.SessionState.COMMANDING_ACTIVE:
+                self._target = None
+            self._sent = out
+            self._seq = (self._seq + 1) & 0xFFFFFFFF
+            msg = fc.CommandMessage(self._seq, m.sequence_counter, tuple(float(v) for v in out))
+        try:
+            self.sock.sendto(fc.encode_command(msg, self.version), addr)
+            self.stats.sent += 1
+        except OSError as exc:
+            log.debug("%s: send failed: %s", self.name, exc)
+        self._received_event.set()

@@ -1,0 +1,138 @@
+"""The EM-tracked master from PLUS Server over OpenIGTLink (pyigtl client) as a ``Master``.
+
+PLUS streams one TRANSFORM per sensor, named ``<Sensor>To<Reference>`` with the translation in
+mm (``research/hardware_protocols.md`` §4.1–4.2).  The master's pose is the body sensor's
+(``pose_device``), converted mm → m; the grip angle is the rotation angle between the body sensor
+and the sensor on the gripper jaw (``jaw_device``), minus the angle of a closed grip.
+
+pyigtl keeps only the newest message per device name and its own receive thread reconnects on
+errors.  Every :meth:`read` drains those messages: each TRANSFORM is checked (finite, a rotation,
+bottom row 0 0 0 1) and a bad one is dropped and counted (:attr:`IgtlMaster.stats`), as are
+messages of other types or unknown names.  A sample is timestamped when :meth:`read` first sees
+it (host monotonic clock), so staleness (``max_age``) holds for the stream as this process sees it.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from i2snake.backends.base import DeviceFault, Master, MasterSample
+from i2snake.config.hardware import Igtl
+from i2snake.drivers._optional import require
+
+log = logging.getLogger(__name__)
+
+METRES_PER_MILLIMETRE = 1e-3
+ROTATION_TOLERANCE = 1e-3  #: float32 on the wire: |RᵀR − I| above this is not a rotation
+
+
+@dataclass
+class IgtlStats:
+    """Counters (read any time)."""
+
+    transforms: int = 0
+    malformed: int = 0
+    other: int = 0  #: other message types, or names we do not use
+
+
+def rotation_angle(R: np.ndarray) -> float:
+    """Angle of a rotation matrix [rad], robust near 0 and π."""
+    c = (np.trace(R) - 1.0) / 2.0
+    s = np.linalg.norm([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2.0
+    return math.atan2(s, max(-1.0, min(1.0, c)))
+
+
+def checked_transform(matrix: np.ndarray) -> np.ndarray | None:
+    """``matrix`` as a float 4×4 rigid transform, or None if it is not one."""
+    T = np.asarray(matrix, dtype=float)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        return None
+    if not np.allclose(T[3], [0, 0, 0, 1], atol=1e-6):
+        return None
+    R = T[:3, :3]
+    if np.abs(R.T @ R - np.eye(3)).max() > ROTATION_TOLERANCE or np.linalg.det(R) <= 0:
+        return None
+    return T
+
+
+def orthonormalize(R: np.ndarray) -> np.ndarray:
+    """The rotation nearest to ``R`` (SVD), to remove float32 rounding."""
+    U, _, Vt = np.linalg.svd(R)
+    return U @ np.diag([1.0, 1.0, float(np.linalg.det(U @ Vt))]) @ Vt
+
+
+class IgtlMaster(Master):
+    """The hand-held master as streamed by PLUS Server.
+
+    Args:
+        name: Device name.
+        cfg: Server address, device names, closed-grip angle, staleness.
+        client: An ``pyigtl.OpenIGTLinkClient`` (injected transport); made from ``cfg`` if None.
+        connect_timeout: Wait for the first pose this long [s] (0: do not wait).
+    """
+
+    def __init__(self, name: str, cfg: Igtl, *, client: object | None = None, connect_timeout: float = 2.0) -> None:
+        super().__init__(name, max_age=cfg.max_age)
+        self.cfg = cfg
+        self.stats = IgtlStats()
+        if client is None:
+            pyigtl = require("pyigtl")
+            client = pyigtl.OpenIGTLinkClient(host=cfg.host, port=cfg.port, start_now=True)
+        self.client = client
+        self._T: dict[str, tuple[float, np.ndarray]] = {}
+        if connect_timeout > 0:
+            end = time.monotonic() + connect_timeout
+            while time.monotonic() < end:
+                self._drain()
+                if cfg.pose_device in self._T:
+                    break
+                time.sleep(0.005)
+            else:
+                self.client.stop()
+                self._closed = True
+                raise DeviceFault(f"{name}: no {cfg.pose_device} transform from {cfg.host}:{cfg.port} "
+                                  f"within {connect_timeout:g} s")
+
+    def now(self) -> float:
+        """Monotonic host time [s]."""
+        return time.monotonic()
+
+    def _drain(self) -> None:
+        now = time.monotonic()
+        for msg in self.client.get_latest_messages():
+            device = getattr(msg, "device_name", "")
+            if device not in (self.cfg.pose_device, self.cfg.jaw_device) or type(msg).__name__ != "TransformMessage":
+                self.stats.other += 1
+                continue
+            T = checked_transform(getattr(msg, "matrix", None))
+            if T is None:
+                self.stats.malformed += 1
+                log.debug("%s: dropped a malformed %s transform", self.name, device)
+                continue
+            T = T.copy()
+            T[:3, :3] = orthonormalize(T[:3, :3])
+            T[:3, 3] *= METRES_PER_MILLIMETRE
+            self.stats.transforms += 1
+            self._T[device] = (now, T)
+
+    def _read(self) -> MasterSample:
+        self._drain()
+        pose = self._T.get(self.cfg.pose_device)
+        if pose is None:
+            raise DeviceFault(f"{self.name}: no {self.cfg.pose_device} transform yet")
+        t, T = pose
+        grip = 0.0
+        jaw = self._T.get(self.cfg.jaw_device)
+        if jaw is not None:
+            R_rel = T[:3, :3].T @ jaw[1][:3, :3]
+            grip = max(0.0, rotation_angle(R_rel) - self.cfg.grip_closed)
+            t = min(t, jaw[0])
+        return MasterSample(t, T, grip)
+
+    def _close(self) -> None:
+        self.client.stop()
