@@ -34,6 +34,7 @@ def _register() -> None:
 
     main.add_command(model_cmds.info)
     main.add_command(model_cmds.fk)
+    from i2snake.cli import hw_cmds; main.add_command(hw_cmds.hw)  # noqa: E702
 
 
 _register()

@@ -71,14 +71,19 @@ def joint_limits(platform: Platform, group_name: str, group: Epos2Group) -> tupl
 
 
 def build_epos2_groups(hw: Hardware, platform: Platform, buses: dict[str, CanBus], *, home: bool = False) -> dict[str, Any]:
-    """Every configured EPOS2 group as an :class:`~i2snake.drivers.epos2.Epos2Axes` on ``buses``."""
+    """Every configured EPOS2 group as an :class:`~i2snake.drivers.epos2.Epos2Axes` on ``buses``.
+
+    The first group on each bus sends its SYNC (the others' feedback rides on it).
+    """
     from i2snake.drivers.epos2 import Epos2Axes
 
     out: dict[str, Any] = {}
+    synced: set[str] = set()
     try:
         for name, g in hw.groups().items():
             lo, hi, v = joint_limits(platform, name, g)
-            out[name] = Epos2Axes(name, g, lo, hi, v, buses[g.bus], home=home)
+            out[name] = Epos2Axes(name, g, lo, hi, v, buses[g.bus], home=home, produce_sync=g.bus not in synced)
+            synced.add(g.bus)
     except BaseException:
         for b in out.values():
             b.close()
@@ -127,6 +132,8 @@ def start_emulated_platform(
         if stopped:
             return
         stopped = True
+        if emus.master is not None:  # stop streaming first, so no send races the client's close
+            emus.master.close()
         for b in backends:  # motors first: safe stop
             b.close()
         emus.close()

@@ -85,6 +85,8 @@ class Epos2Axes(JointActuators):
         bus: The CAN bus: a :class:`~i2snake.config.hardware.CanBus` (opened here) or an open
             python-can bus (injected; not shut down by :meth:`close`).
         home: Run the configured homing before enabling.
+        produce_sync: Send the SYNC.  Exactly one group per bus does (groups sharing a bus share
+            its SYNC: :func:`i2snake.drivers.emulated.build_epos2_groups` picks the first).
         max_age: Feedback older than this is stale [s] (default: 5 cycles).
     """
 
@@ -98,6 +100,7 @@ class Epos2Axes(JointActuators):
         bus: CanBus | Any,
         *,
         home: bool = False,
+        produce_sync: bool = True,
         max_age: float | None = None,
     ) -> None:
         lower = np.asarray(lower, dtype=float).copy()
@@ -113,6 +116,7 @@ class Epos2Axes(JointActuators):
         canopen = require("canopen")
         require("can")
         self.group = group
+        self.produce_sync = produce_sync
         self.stats = Epos2Stats()
         self.scales = [c.AxisScale.of(a) for a in group.axes]
         self._ids = [a.node_id for a in group.axes]
@@ -142,7 +146,12 @@ class Epos2Axes(JointActuators):
                 self.network.connect()
             self.nodes = {}
             for nid in self._ids:
-                self.nodes[nid] = self.network.add_node(nid, build_object_dictionary(nid))
+                node = self.network.add_node(nid, build_object_dictionary(nid))
+                self.nodes[nid] = node
+                # canopen's own EMCY and heartbeat consumers raise on malformed frames (and then
+                # the later callbacks of that frame are skipped): this driver decodes them itself
+                self.network.unsubscribe(c.COB_EMCY + nid, node.emcy.on_emcy)
+                self.network.unsubscribe(c.COB_HEARTBEAT + nid, node.nmt.on_heartbeat)
                 self.network.subscribe(c.COB_TPDO[c.STREAM_TPDO - 1] + nid, self._on_feedback)
                 self.network.subscribe(c.COB_EMCY + nid, self._on_emcy)
                 self.network.subscribe(c.COB_HEARTBEAT + nid, self._on_heartbeat)
@@ -250,7 +259,8 @@ class Epos2Axes(JointActuators):
         self.network.send_message(c.COB_NMT, bytes([c.NMT_START, 0]))
         for nid in self._ids:
             self.nodes[nid].nmt.state = "OPERATIONAL"
-        self._sync_task = self.network.send_periodic(c.COB_SYNC, b"", 1.0 / g.rate)
+        if self.produce_sync:
+            self._sync_task = self.network.send_periodic(c.COB_SYNC, b"", 1.0 / g.rate)
         self._wait(lambda: all(nid in self._feedback for nid in self._ids), STATE_TIMEOUT,
                    lambda: f"no feedback PDO from node(s) {[n for n in self._ids if n not in self._feedback]}")
         now = time.time()
@@ -452,6 +462,7 @@ class Epos2Axes(JointActuators):
             log.debug("%s: node %d: %s", self.name, nid, exc)
             return
         self.stats.heartbeats += 1
+        self.nodes[nid].nmt.on_heartbeat(can_id, data, timestamp)  # keeps canopen's NMT state
         self._heartbeat[nid] = timestamp
         self._nmt[nid] = state
         if state == 0x00 and self._fault is None and self._running():
