@@ -7,7 +7,6 @@ import time
 from pathlib import Path
 
 import click
-
 from i2snake.cli._common import echo_json, run_guarded
 
 HW_CONFIG_OPTION = click.option(
@@ -24,23 +23,42 @@ def hw() -> None:
     """Real hardware: EPOS2 over CANopen, iiwa over FRI, ATI F/T, EM master, pedals."""
 
 
-def busload_report(snake_axes: int, instrument_axes: int, rate: float, bitrate: float, heartbeat_period: float) -> dict:
+def busload_report(
+    snake_axes: int, instrument_axes: int, rate: float, bitrate: float, heartbeat_period: float
+) -> dict:
     """The ``i2snake hw busload --json`` document."""
     from i2snake.drivers.busload import RPDO_BYTES, TPDO_BYTES, bus_load, frame_bits
 
     buses = [
-        bus_load("snake", snake_axes, rate=rate, bitrate=bitrate, heartbeat_period=heartbeat_period),
-        bus_load("instruments", instrument_axes, rate=rate, bitrate=bitrate, heartbeat_period=heartbeat_period, masters=2),
+        bus_load(
+            "snake", snake_axes, rate=rate, bitrate=bitrate, heartbeat_period=heartbeat_period
+        ),
+        bus_load(
+            "instruments",
+            instrument_axes,
+            rate=rate,
+            bitrate=bitrate,
+            heartbeat_period=heartbeat_period,
+            masters=2,
+        ),
     ]
-    single = bus_load("single bus (all axes)", snake_axes + instrument_axes, rate=rate, bitrate=bitrate,
-                      heartbeat_period=heartbeat_period, masters=3)
+    single = bus_load(
+        "single bus (all axes)",
+        snake_axes + instrument_axes,
+        rate=rate,
+        bitrate=bitrate,
+        heartbeat_period=heartbeat_period,
+        masters=3,
+    )
     total_bits = sum(b.bits_per_cycle * b.rate + b.heartbeat_bits_per_s for b in buses)
     return {
         "rate_hz": rate,
         "bitrate_bps": bitrate,
         "frame_bits_worst_case": {
-            "sync_0B": frame_bits(0), "heartbeat_1B": frame_bits(1),
-            f"rpdo_{RPDO_BYTES}B": frame_bits(RPDO_BYTES), f"tpdo_{TPDO_BYTES}B": frame_bits(TPDO_BYTES),
+            "sync_0B": frame_bits(0),
+            "heartbeat_1B": frame_bits(1),
+            f"rpdo_{RPDO_BYTES}B": frame_bits(RPDO_BYTES),
+            f"tpdo_{TPDO_BYTES}B": frame_bits(TPDO_BYTES),
         },
         "buses": [b.__dict__ for b in buses],
         "single_bus": single.__dict__,
@@ -50,12 +68,34 @@ def busload_report(snake_axes: int, instrument_axes: int, rate: float, bitrate: 
 
 @hw.command()
 @click.option("--snake-axes", type=click.IntRange(0, 127), default=7, show_default=True)
-@click.option("--instrument-axes", type=click.IntRange(0, 127), default=10, show_default=True,
-              help="2 × 5 hinges (use 12 to count the graspers too).")
-@click.option("--rate", type=click.FloatRange(min=1.0), default=100.0, show_default=True, help="Cycle rate [Hz].")
-@click.option("--bitrate", type=click.FloatRange(min=10_000), default=1_000_000.0, show_default=True, help="[bit/s]")
-@click.option("--heartbeat-period", type=click.FloatRange(min=0.0), default=0.010, show_default=True,
-              help="Heartbeat period of drives and driver [s] (0: none).")
+@click.option(
+    "--instrument-axes",
+    type=click.IntRange(0, 127),
+    default=10,
+    show_default=True,
+    help="2 × 5 hinges (use 12 to count the graspers too).",
+)
+@click.option(
+    "--rate",
+    type=click.FloatRange(min=1.0),
+    default=100.0,
+    show_default=True,
+    help="Cycle rate [Hz].",
+)
+@click.option(
+    "--bitrate",
+    type=click.FloatRange(min=10_000),
+    default=1_000_000.0,
+    show_default=True,
+    help="[bit/s]",
+)
+@click.option(
+    "--heartbeat-period",
+    type=click.FloatRange(min=0.0),
+    default=0.010,
+    show_default=True,
+    help="Heartbeat period of drives and driver [s] (0: none).",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print JSON only.")
 @run_guarded
 def busload(snake_axes, instrument_axes, rate, bitrate, heartbeat_period, as_json) -> None:
@@ -73,12 +113,28 @@ def busload(snake_axes, instrument_axes, rate, bitrate, heartbeat_period, as_jso
 
     fb = r["frame_bits_worst_case"]
     t = Table(title=f"CAN bus load at {rate:g} Hz, {bitrate / 1e6:g} Mbit/s (worst-case stuffing)")
-    for col in ("bus", "axes", "frames/cycle", "bits/cycle", "heartbeat bit/s", "load", "busy/cycle", "max rate"):
+    for col in (
+        "bus",
+        "axes",
+        "frames/cycle",
+        "bits/cycle",
+        "heartbeat bit/s",
+        "load",
+        "busy/cycle",
+        "max rate",
+    ):
         t.add_column(col, justify="right" if col != "bus" else "left")
     for b in [*r["buses"], r["single_bus"]]:
-        t.add_row(b["name"], str(b["axes"]), str(b["frames_per_cycle"]), str(b["bits_per_cycle"]),
-                  f"{b['heartbeat_bits_per_s']:.0f}", f"{100 * b['load']:.1f} %",
-                  f"{b['cycle_time'] * 1e3:.2f} ms", f"{b['max_rate']:.0f} Hz")
+        t.add_row(
+            b["name"],
+            str(b["axes"]),
+            str(b["frames_per_cycle"]),
+            str(b["bits_per_cycle"]),
+            f"{b['heartbeat_bits_per_s']:.0f}",
+            f"{100 * b['load']:.1f} %",
+            f"{b['cycle_time'] * 1e3:.2f} ms",
+            f"{b['max_rate']:.0f} Hz",
+        )
     c = Console()
     c.print(t)
     c.print("frame bits: " + ", ".join(f"{k} = {v}" for k, v in fb.items()))
@@ -87,10 +143,21 @@ def busload(snake_axes, instrument_axes, rate, bitrate, heartbeat_period, as_jso
 
 @hw.command()
 @HW_CONFIG_OPTION
-@click.option("--duration", type=click.FloatRange(min=0.0), default=0.0,
-              help="Stop after this many seconds (0: run until Ctrl-C).")
-@click.option("--fri-loss", type=click.FloatRange(0.0, 0.9), default=0.0, help="Fraction of FRI messages dropped.")
-@click.option("--json", "as_json", is_flag=True, help="Print the final link statistics as JSON only.")
+@click.option(
+    "--duration",
+    type=click.FloatRange(min=0.0),
+    default=0.0,
+    help="Stop after this many seconds (0: run until Ctrl-C).",
+)
+@click.option(
+    "--fri-loss",
+    type=click.FloatRange(0.0, 0.9),
+    default=0.0,
+    help="Fraction of FRI messages dropped.",
+)
+@click.option(
+    "--json", "as_json", is_flag=True, help="Print the final link statistics as JSON only."
+)
 @run_guarded
 def emulate(hardware_path, duration, fri_loss, as_json) -> None:
     """Run every device emulator (virtual CAN buses, FRI, Net F/T, OpenIGTLink on 127.0.0.1)
@@ -99,8 +166,9 @@ def emulate(hardware_path, duration, fri_loss, as_json) -> None:
     The CAN buses are python-can ``virtual`` buses, which live inside this process: the
     command exercises the real drivers against the emulators (a soak test / demo).
     """
-    from i2snake.config.hardware import load_hardware
     from i2snake.drivers.emulated import start_emulated_platform
+
+    from i2snake.config.hardware import load_hardware
 
     hwcfg = load_hardware(hardware_path)
     bs, stop = start_emulated_platform(hardware=hwcfg, fri_loss=fri_loss)
@@ -108,20 +176,30 @@ def emulate(hardware_path, duration, fri_loss, as_json) -> None:
     start = time.monotonic()
     last = (start, emus.arm.cycles, {g.name: g.stats.feedback for g in [bs.snake, *bs.instruments]})
     try:
-        click.echo(f"emulating: CAN {emus.channels}, FRI client {bs.arm.address}, "
-                   f"Net F/T {emus.force_sensor.address}, OpenIGTLink 127.0.0.1:{emus.master.port} "
-                   "(Ctrl-C to stop)", err=True)
+        click.echo(
+            f"emulating: CAN {emus.channels}, FRI client {bs.arm.address}, "
+            f"Net F/T {emus.force_sensor.address}, OpenIGTLink 127.0.0.1:{emus.master.port} "
+            "(Ctrl-C to stop)",
+            err=True,
+        )
         while duration <= 0 or time.monotonic() - start < duration:
-            time.sleep(min(1.0, max(0.05, duration - (time.monotonic() - start))) if duration > 0 else 1.0)
+            time.sleep(
+                min(1.0, max(0.05, duration - (time.monotonic() - start))) if duration > 0 else 1.0
+            )
             now = time.monotonic()
             dt = max(now - last[0], 1e-9)
             fb = {g.name: g.stats.feedback for g in [bs.snake, *bs.instruments]}
-            rates = {n: (fb[n] - last[2][n]) / dt / len(g.joint_names)
-                     for n, g in ((g.name, g) for g in [bs.snake, *bs.instruments])}
+            rates = {
+                n: (fb[n] - last[2][n]) / dt / len(g.joint_names)
+                for n, g in ((g.name, g) for g in [bs.snake, *bs.instruments])
+            }
             arm = bs.arm.read()
-            click.echo(f"t={now - start:6.1f} s  FRI {(emus.arm.cycles - last[1]) / dt:6.0f} Hz "
-                       f"{arm.session.value} {arm.quality.name}  "
-                       + "  ".join(f"{n} {r:5.1f} Hz" for n, r in rates.items()), err=True)
+            click.echo(
+                f"t={now - start:6.1f} s  FRI {(emus.arm.cycles - last[1]) / dt:6.0f} Hz "
+                f"{arm.session.value} {arm.quality.name}  "
+                + "  ".join(f"{n} {r:5.1f} Hz" for n, r in rates.items()),
+                err=True,
+            )
             last = (now, emus.arm.cycles, fb)
     except KeyboardInterrupt:
         click.echo("stopping (safe stop of every axis)", err=True)
@@ -137,6 +215,8 @@ def emulate(hardware_path, duration, fri_loss, as_json) -> None:
     if as_json:
         echo_json(stats)
     else:
-        click.echo(f"FRI: {stats['fri']['received']} received, {stats['fri']['lost']} lost; "
-                   f"faults: {stats['faults'] or 'none'}")
+        click.echo(
+            f"FRI: {stats['fri']['received']} received, {stats['fri']['lost']} lost; "
+            f"faults: {stats['faults'] or 'none'}"
+        )
     sys.stdout.flush()

@@ -4,16 +4,16 @@ Each driver is a pure codec (bytes ↔ dataclasses, unit conversion at the edge 
 constants) plus an injected transport (a python-can bus, a UDP/TCP socket), and implements a
 role of :mod:`i2snake.backends.base`:
 
-=====================  ==========================================  =============================
-role                   driver                                      emulator
-=====================  ==========================================  =============================
-``JointActuators``     :class:`~i2snake.drivers.epos2.Epos2Axes`   :class:`~i2snake.drivers.epos2.Epos2Emulator`
-``Arm``                :class:`~i2snake.drivers.fri.FriArm`        :class:`~i2snake.drivers.fri.FriControllerEmulator`
-``ForceSensor``        :class:`~i2snake.drivers.ati.NetFtSensor`,  :class:`~i2snake.drivers.ati.NetFtEmulator`
-                       :class:`~i2snake.drivers.ati.DaqForceSensor`
-``Master``             :class:`~i2snake.drivers.igtl.IgtlMaster`   :class:`~i2snake.drivers.igtl.IgtlMasterEmulator`
-``Pedals``             :class:`~i2snake.drivers.pedals.EvdevPedals` :class:`~i2snake.drivers.pedals.QueueEventSource`
-=====================  ==========================================  =============================
+==================  ===================================  ===============================
+role                driver                               emulator
+==================  ===================================  ===============================
+``JointActuators``  ``epos2.Epos2Axes``                  ``epos2.Epos2Emulator``
+``Arm``             ``fri.FriArm``                       ``fri.FriControllerEmulator``
+``ForceSensor``     ``ati.NetFtSensor``,                 ``ati.NetFtEmulator``
+                    ``ati.DaqForceSensor``               (synthetic voltage sources)
+``Master``          ``igtl.IgtlMaster``                  ``igtl.IgtlMasterEmulator``
+``Pedals``          ``pedals.EvdevPedals``               ``pedals.QueueEventSource``
+==================  ===================================  ===============================
 
 :func:`i2snake.drivers.emulated.start_emulated_platform` starts every emulator and returns a
 :class:`~i2snake.backends.base.BackendSet` of real drivers pointed at them.

@@ -24,7 +24,7 @@ HEARTBEAT_BYTES = 1
 
 
 def frame_bits(n_bytes: int, *, worst_case_stuffing: bool = True) -> int:
-    """Bits on the wire of one CAN 2.0A data frame with ``n_bytes`` data bytes (incl. intermission)."""
+    """Bits on the wire of one CAN 2.0A frame with ``n_bytes`` data bytes (with intermission)."""
     if not 0 <= n_bytes <= 8:
         raise ValueError(f"a classic CAN frame carries 0–8 data bytes, got {n_bytes}")
     bits = 47 + 8 * n_bytes
@@ -83,7 +83,11 @@ def bus_load(
     """
     rpdo, tpdo, sync = frame_bits(RPDO_BYTES), frame_bits(TPDO_BYTES), frame_bits(SYNC_BYTES)
     per_cycle = sync + axes * (rpdo + tpdo)
-    hb = 0.0 if heartbeat_period <= 0 else (axes + masters) * frame_bits(HEARTBEAT_BYTES) / heartbeat_period
+    hb = (
+        0.0
+        if heartbeat_period <= 0
+        else (axes + masters) * frame_bits(HEARTBEAT_BYTES) / heartbeat_period
+    )
     load = (per_cycle * rate + hb) / bitrate
     return BusLoad(
         name=name,

@@ -50,7 +50,9 @@ class Emulators:
                     log.exception("closing emulator %r failed", e)
 
 
-def joint_limits(platform: Platform, group_name: str, group: Epos2Group) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def joint_limits(
+    platform: Platform, group_name: str, group: Epos2Group
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(lower, upper, velocity_limit) of an EPOS2 group from the platform configuration."""
     n = len(group.axes)
     if group_name == "snake":
@@ -61,7 +63,9 @@ def joint_limits(platform: Platform, group_name: str, group: Epos2Group) -> tupl
         if n != 7:
             from i2snake.errors import ConfigError
 
-            raise ConfigError("hardware", "snake.axes", f"expected 7 axes (roll + 3 sections × 2), got {n}")
+            raise ConfigError(
+                "hardware", "snake.axes", f"expected 7 axes (roll + 3 sections × 2), got {n}"
+            )
         return lo, hi, v
     ins = platform.instrument
     hinge = [ins.hinge_limits] * (n - 1) + [ins.grasper_limits]
@@ -70,7 +74,9 @@ def joint_limits(platform: Platform, group_name: str, group: Epos2Group) -> tupl
     return lo, hi, np.full(n, ins.velocity_limit)
 
 
-def build_epos2_groups(hw: Hardware, platform: Platform, buses: dict[str, CanBus], *, home: bool = False) -> dict[str, Any]:
+def build_epos2_groups(
+    hw: Hardware, platform: Platform, buses: dict[str, CanBus], *, home: bool = False
+) -> dict[str, Any]:
     """Every configured EPOS2 group as an :class:`~i2snake.drivers.epos2.Epos2Axes` on ``buses``.
 
     The first group on each bus sends its SYNC (the others' feedback rides on it).
@@ -82,7 +88,9 @@ def build_epos2_groups(hw: Hardware, platform: Platform, buses: dict[str, CanBus
     try:
         for name, g in hw.groups().items():
             lo, hi, v = joint_limits(platform, name, g)
-            out[name] = Epos2Axes(name, g, lo, hi, v, buses[g.bus], home=home, produce_sync=g.bus not in synced)
+            out[name] = Epos2Axes(
+                name, g, lo, hi, v, buses[g.bus], home=home, produce_sync=g.bus not in synced
+            )
             synced.add(g.bus)
     except BaseException:
         for b in out.values():
@@ -150,7 +158,9 @@ def start_emulated_platform(
                     continue
                 _, _, v = joint_limits(platform, gname, g)
                 for a, vmax in zip(g.axes, v, strict=True):
-                    motors[a.node_id] = MotorModel(max_speed=MOTOR_SPEED_MARGIN * vmax * a.counts_per_rad)
+                    motors[a.node_id] = MotorModel(
+                        max_speed=MOTOR_SPEED_MARGIN * vmax * a.counts_per_rad
+                    )
             emus.can[bus_name] = Epos2Emulator(channel, sorted(motors), motors=motors)
         groups = build_epos2_groups(hw, platform, buses)
         backends += list(groups.values())
@@ -158,26 +168,40 @@ def start_emulated_platform(
         lo = np.array([a for a, _ in platform.arm.joint_limits])
         hi = np.array([b for _, b in platform.arm.joint_limits])
         vel = np.array(platform.arm.velocity_limits)
-        fri_cfg = dataclasses.replace(hw.arm, controller_host="127.0.0.1", port=0, bind_host="127.0.0.1")
+        fri_cfg = dataclasses.replace(
+            hw.arm, controller_host="127.0.0.1", port=0, bind_host="127.0.0.1"
+        )
         arm = FriArm("iiwa", fri_cfg, lo, hi, vel)
         backends.insert(len(groups), arm)
         if arm_q0 is None:
             from i2snake.config.placement import load_placement
 
             arm_q0 = np.array(load_placement("ent").arm_home)
-        emus.arm = FriControllerEmulator(arm.address, arm_q0, vel, version=hw.arm.version,
-                                         send_period=hw.arm.send_period, loss=fri_loss, seed=seed)
+        emus.arm = FriControllerEmulator(
+            arm.address,
+            arm_q0,
+            vel,
+            version=hw.arm.version,
+            send_period=hw.arm.send_period,
+            loss=fri_loss,
+            seed=seed,
+        )
 
         nf = hw.force_sensor.netft
-        emus.force_sensor = NetFtEmulator(counts_per_force=nf.counts_per_force,
-                                          counts_per_torque=nf.counts_per_torque, seed=seed)
+        emus.force_sensor = NetFtEmulator(
+            counts_per_force=nf.counts_per_force, counts_per_torque=nf.counts_per_torque, seed=seed
+        )
         host, port = emus.force_sensor.address
-        ft = NetFtSensor("ft_sensor", dataclasses.replace(nf, host=host, port=port, bind_host="127.0.0.1"))
+        ft = NetFtSensor(
+            "ft_sensor", dataclasses.replace(nf, host=host, port=port, bind_host="127.0.0.1")
+        )
         backends.append(ft)
 
         m = hw.master
         emus.master = IgtlMasterEmulator(m.pose_device, m.jaw_device)
-        master = IgtlMaster("master", dataclasses.replace(m, host="127.0.0.1", port=emus.master.port))
+        master = IgtlMaster(
+            "master", dataclasses.replace(m, host="127.0.0.1", port=emus.master.port)
+        )
         backends.append(master)
 
         emus.pedals = QueueEventSource()
@@ -191,7 +215,12 @@ def start_emulated_platform(
         raise
     instruments = [groups[n] for n in hw.instruments]
     bs = BackendSet(
-        snake=groups["snake"], arm=arm, force_sensor=ft, master=master, pedals=pedals,
-        instruments=instruments, extra={"emulators": emus, "hardware": hw},
+        snake=groups["snake"],
+        arm=arm,
+        force_sensor=ft,
+        master=master,
+        pedals=pedals,
+        instruments=instruments,
+        extra={"emulators": emus, "hardware": hw},
     )
     return bs, stop

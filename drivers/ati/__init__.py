@@ -6,5 +6,12 @@ from i2snake.drivers.ati.daq import DaqForceSensor, NiDaqVoltageSource
 from i2snake.drivers.ati.emulator import NetFtEmulator
 from i2snake.drivers.ati.netft import NetFtSensor, NetFtStats
 
-__all__ = ["Calibration", "DaqForceSensor", "NetFtEmulator", "NetFtSensor", "NetFtStats",
-           "NiDaqVoltageSource", "load_calibration"]
+__all__ = [
+    "Calibration",
+    "DaqForceSensor",
+    "NetFtEmulator",
+    "NetFtSensor",
+    "NetFtStats",
+    "NiDaqVoltageSource",
+    "load_calibration",
+]

@@ -23,10 +23,23 @@ import numpy as np
 from i2snake.errors import ConfigError, InvalidInput
 
 AXES = ("Fx", "Fy", "Fz", "Tx", "Ty", "Tz")
-NEWTONS_PER = {"N": 1.0, "kN": 1000.0, "lbf": 4.4482216152605, "klbf": 4448.2216152605, "kgf": 9.80665, "g": 0.00980665}
+NEWTONS_PER = {
+    "N": 1.0,
+    "kN": 1000.0,
+    "lbf": 4.4482216152605,
+    "klbf": 4448.2216152605,
+    "kgf": 9.80665,
+    "g": 0.00980665,
+}
 NEWTON_METRES_PER = {
-    "N-m": 1.0, "Nm": 1.0, "N-mm": 1e-3, "Nmm": 1e-3, "lbf-in": 0.1129848290276167,
-    "lbf-ft": 1.3558179483314004, "kgf-cm": 0.0980665, "kgf-m": 9.80665,
+    "N-m": 1.0,
+    "Nm": 1.0,
+    "N-mm": 1e-3,
+    "Nmm": 1e-3,
+    "lbf-in": 0.1129848290276167,
+    "lbf-ft": 1.3558179483314004,
+    "kgf-cm": 0.0980665,
+    "kgf-m": 9.80665,
 }
 
 
@@ -50,7 +63,9 @@ class Calibration:
     max: np.ndarray
     gauges: int
 
-    def convert(self, volts: np.ndarray, bias: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def convert(
+        self, volts: np.ndarray, bias: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Gauge voltages [V] (minus the bias voltages) → (force [N], torque [N·m])."""
         v = np.asarray(volts, dtype=float).reshape(-1)
         if v.shape != (self.gauges,) or not np.all(np.isfinite(v)):
@@ -75,7 +90,9 @@ def load_calibration(path: str | Path, index: int = 0) -> Calibration:
         raise ConfigError(src, root.tag, "expected an <FTSensor> root element (an ATI .cal file)")
     cals = root.findall("Calibration")
     if not 0 <= index < len(cals):
-        raise ConfigError(src, "Calibration", f"expected calibration #{index}, the file has {len(cals)}")
+        raise ConfigError(
+            src, "Calibration", f"expected calibration #{index}, the file has {len(cals)}"
+        )
     cal = cals[index]
     try:
         gauges = int(root.get("NumGages", "6"))
@@ -83,17 +100,29 @@ def load_calibration(path: str | Path, index: int = 0) -> Calibration:
         raise ConfigError(src, "FTSensor.NumGages", "expected an integer") from None
     fu, tu = cal.get("ForceUnits", "N"), cal.get("TorqueUnits", "N-m")
     if fu not in NEWTONS_PER:
-        raise ConfigError(src, "Calibration.ForceUnits", f"expected one of {', '.join(NEWTONS_PER)}, got {fu!r}")
+        raise ConfigError(
+            src, "Calibration.ForceUnits", f"expected one of {', '.join(NEWTONS_PER)}, got {fu!r}"
+        )
     if tu not in NEWTON_METRES_PER:
-        raise ConfigError(src, "Calibration.TorqueUnits", f"expected one of {', '.join(NEWTON_METRES_PER)}, got {tu!r}")
+        raise ConfigError(
+            src,
+            "Calibration.TorqueUnits",
+            f"expected one of {', '.join(NEWTON_METRES_PER)}, got {tu!r}",
+        )
     rows = {e.get("Name"): e for e in cal.findall("UserAxis")}
     use_user = len(rows) > 0
     if not use_user:
         rows = {e.get("Name"): e for e in cal.findall("Axis")}
         bt = cal.find("BasicTransform")
-        if bt is not None and any(float(bt.get(k, "0")) != 0.0 for k in ("Dx", "Dy", "Dz", "Rx", "Ry", "Rz")):
-            raise ConfigError(src, "Calibration.BasicTransform",
-                              "no UserAxis rows and a non-zero BasicTransform: not supported, use ATI's file with UserAxis")
+        if bt is not None and any(
+            float(bt.get(k, "0")) != 0.0 for k in ("Dx", "Dy", "Dz", "Rx", "Ry", "Rz")
+        ):
+            raise ConfigError(
+                src,
+                "Calibration.BasicTransform",
+                "no UserAxis rows and a non-zero BasicTransform: not supported "
+                "(use ATI's file with UserAxis rows)",
+            )
     M = np.empty((6, gauges))
     mx = np.empty(6)
     kind = "UserAxis" if use_user else "Axis"
@@ -106,9 +135,13 @@ def load_calibration(path: str | Path, index: int = 0) -> Calibration:
             scale = 1.0 if use_user else float(e.get("scale", "1"))
             mx[i] = float(e.get("max", "nan"))
         except ValueError:
-            raise ConfigError(src, f"Calibration.{kind}[{name}]", "expected numbers in values/max/scale") from None
+            raise ConfigError(
+                src, f"Calibration.{kind}[{name}]", "expected numbers in values/max/scale"
+            ) from None
         if vals.shape != (gauges,) or not np.all(np.isfinite(vals)) or scale == 0:
-            raise ConfigError(src, f"Calibration.{kind}[{name}]", f"expected {gauges} finite values")
+            raise ConfigError(
+                src, f"Calibration.{kind}[{name}]", f"expected {gauges} finite values"
+            )
         unit = NEWTONS_PER[fu] if i < 3 else NEWTON_METRES_PER[tu]
         M[i] = vals / scale * unit
         mx[i] *= unit

@@ -15,11 +15,11 @@ import time
 from typing import Protocol
 
 import numpy as np
+from i2snake.drivers._optional import require
+from i2snake.drivers.ati.cal import Calibration
 
 from i2snake.backends.base import ForceSensor, Wrench
 from i2snake.config.hardware import NiDaq
-from i2snake.drivers._optional import require
-from i2snake.drivers.ati.cal import Calibration
 from i2snake.errors import InvalidInput
 
 log = logging.getLogger(__name__)
@@ -40,7 +40,10 @@ class VoltageSource(Protocol):
 
 
 class NiDaqVoltageSource:
-    """Continuous NI-DAQmx acquisition of the gauge channels (needs ``pip install 'i2snake[daq]'``)."""
+    """Continuous NI-DAQmx acquisition of the gauge channels.
+
+    Needs ``pip install 'i2snake[daq]'`` and NI's driver.
+    """
 
     def __init__(self, cfg: NiDaq) -> None:
         nidaqmx = require("nidaqmx")
@@ -61,7 +64,9 @@ class NiDaqVoltageSource:
         """The newest sample of every channel."""
         from nidaqmx.constants import READ_ALL_AVAILABLE
 
-        data = np.asarray(self._task.read(number_of_samples_per_channel=READ_ALL_AVAILABLE), dtype=float)
+        data = np.asarray(
+            self._task.read(number_of_samples_per_channel=READ_ALL_AVAILABLE), dtype=float
+        )
         if data.ndim == 2 and data.shape[1] > 0:
             self._last = data[:, -1]
         if self._last is None:
@@ -84,8 +89,13 @@ class DaqForceSensor(ForceSensor):
         cfg: DAQ settings (channels, range, staleness).
     """
 
-    def __init__(self, name: str, calibration: Calibration, source: VoltageSource | None = None,
-                 cfg: NiDaq | None = None) -> None:
+    def __init__(
+        self,
+        name: str,
+        calibration: Calibration,
+        source: VoltageSource | None = None,
+        cfg: NiDaq | None = None,
+    ) -> None:
         cfg = cfg or NiDaq()
         super().__init__(name, max_age=cfg.max_age)
         self.calibration = calibration

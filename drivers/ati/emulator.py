@@ -13,7 +13,6 @@ import threading
 import time
 
 import numpy as np
-
 from i2snake.drivers.ati import rdt
 
 
@@ -71,7 +70,10 @@ class NetFtEmulator:
     def set_wrench(self, force: np.ndarray, torque: np.ndarray) -> None:
         """The load on the sensor [N], [N·m]."""
         with self._lock:
-            self.force, self.torque = np.asarray(force, float).copy(), np.asarray(torque, float).copy()
+            self.force, self.torque = (
+                np.asarray(force, float).copy(),
+                np.asarray(torque, float).copy(),
+            )
 
     def set_status(self, status: int) -> None:
         """The status word the box reports (0 = healthy)."""
@@ -123,7 +125,9 @@ class NetFtEmulator:
         self.seq = (self.seq + 1 + self._skip) & 0xFFFFFFFF
         self._skip = 0
         self.ft_seq += 1
-        return rdt.encode_record(rdt.Record(self.seq, self.ft_seq, self.status, self.scale.to_counts(v[:3], v[3:])))
+        return rdt.encode_record(
+            rdt.Record(self.seq, self.ft_seq, self.status, self.scale.to_counts(v[:3], v[3:]))
+        )
 
     def _run(self) -> None:
         period = 1.0 / self.rate

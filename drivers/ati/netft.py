@@ -17,10 +17,10 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from i2snake.drivers.ati import rdt
 
 from i2snake.backends.base import DeviceFault, ForceSensor, Wrench
 from i2snake.config.hardware import NetFt
-from i2snake.drivers.ati import rdt
 
 log = logging.getLogger(__name__)
 
@@ -51,7 +51,14 @@ class NetFtSensor(ForceSensor):
         start_timeout: Wait this long for the first record [s].
     """
 
-    def __init__(self, name: str, cfg: NetFt, *, sock: socket.socket | None = None, start_timeout: float = 2.0) -> None:
+    def __init__(
+        self,
+        name: str,
+        cfg: NetFt,
+        *,
+        sock: socket.socket | None = None,
+        start_timeout: float = 2.0,
+    ) -> None:
         super().__init__(name, max_age=cfg.max_age)
         self.cfg = cfg
         self.scale = rdt.Scale(cfg.counts_per_force, cfg.counts_per_torque)
@@ -75,7 +82,9 @@ class NetFtSensor(ForceSensor):
         else:
             self._close()
             self._closed = True
-            raise DeviceFault(f"{name}: no RDT data from {cfg.host}:{cfg.port} within {start_timeout:g} s")
+            raise DeviceFault(
+                f"{name}: no RDT data from {cfg.host}:{cfg.port} within {start_timeout:g} s"
+            )
 
     def now(self) -> float:
         """Monotonic host time [s]."""
@@ -112,7 +121,7 @@ class NetFtSensor(ForceSensor):
         while self._running:
             try:
                 data, addr = self.sock.recvfrom(2048)
-            except (TimeoutError, socket.timeout):
+            except TimeoutError:
                 continue
             except OSError:
                 return

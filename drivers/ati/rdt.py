@@ -23,8 +23,14 @@ CMD_START_BUFFERED = 0x0003
 CMD_START_MULTI_UNIT = 0x0004
 CMD_RESET_THRESHOLD_LATCH = 0x0041
 CMD_SET_SOFTWARE_BIAS = 0x0042
-COMMANDS = (CMD_STOP, CMD_START_REALTIME, CMD_START_BUFFERED, CMD_START_MULTI_UNIT,
-            CMD_RESET_THRESHOLD_LATCH, CMD_SET_SOFTWARE_BIAS)
+COMMANDS = (
+    CMD_STOP,
+    CMD_START_REALTIME,
+    CMD_START_BUFFERED,
+    CMD_START_MULTI_UNIT,
+    CMD_RESET_THRESHOLD_LATCH,
+    CMD_SET_SOFTWARE_BIAS,
+)
 
 _REQUEST = struct.Struct(">HHI")
 _RECORD = struct.Struct(">III6i")
@@ -72,13 +78,17 @@ def decode_request(data: bytes) -> Request:
 
 def encode_record(r: Record) -> bytes:
     """36 bytes."""
-    return _RECORD.pack(r.rdt_sequence & 0xFFFFFFFF, r.ft_sequence & 0xFFFFFFFF, r.status, *r.counts)
+    return _RECORD.pack(
+        r.rdt_sequence & 0xFFFFFFFF, r.ft_sequence & 0xFFFFFFFF, r.status, *r.counts
+    )
 
 
 def decode_records(data: bytes) -> list[Record]:
     """One or more back-to-back records (buffered mode); :class:`MalformedPacket` otherwise."""
     if not data or len(data) % RECORD_SIZE:
-        raise MalformedPacket(f"RDT data must be a multiple of {RECORD_SIZE} bytes, got {len(data)}")
+        raise MalformedPacket(
+            f"RDT data must be a multiple of {RECORD_SIZE} bytes, got {len(data)}"
+        )
     out = []
     for off in range(0, len(data), RECORD_SIZE):
         seq, ft_seq, status, *counts = _RECORD.unpack_from(data, off)
@@ -98,7 +108,11 @@ class Scale:
         c = np.asarray(counts, dtype=float)
         return c[:3] / self.counts_per_force, c[3:] / self.counts_per_torque
 
-    def to_counts(self, force: np.ndarray, torque: np.ndarray) -> tuple[int, int, int, int, int, int]:
+    def to_counts(
+        self, force: np.ndarray, torque: np.ndarray
+    ) -> tuple[int, int, int, int, int, int]:
         """(force [N], torque [N·m]) → counts (saturated to INT32)."""
-        v = np.concatenate([np.asarray(force) * self.counts_per_force, np.asarray(torque) * self.counts_per_torque])
+        v = np.concatenate(
+            [np.asarray(force) * self.counts_per_force, np.asarray(torque) * self.counts_per_torque]
+        )
         return tuple(int(max(-INT32_MAX, min(INT32_MAX, round(x)))) for x in v)  # type: ignore[return-value]

@@ -276,7 +276,9 @@ def decode_emcy(data: bytes) -> Emcy:
 def decode_heartbeat(data: bytes) -> int:
     """The NMT state byte of a heartbeat / boot-up frame."""
     if len(data) != 1 or data[0] & 0x7F not in HEARTBEAT_STATES:
-        raise MalformedFrame(f"heartbeat must be 1 byte with a known state, got {bytes(data).hex()}")
+        raise MalformedFrame(
+            f"heartbeat must be 1 byte with a known state, got {bytes(data).hex()}"
+        )
     return data[0] & 0x7F
 
 
@@ -316,7 +318,9 @@ def decode_setpoint(data: bytes) -> SetPoint:
 
 def encode_feedback(f: Feedback) -> bytes:
     """Pack TxPDO1 (8 bytes)."""
-    return _TPDO.pack(f.statusword & 0xFFFF, clamp_int32(f.position), max(-32768, min(32767, f.current)))
+    return _TPDO.pack(
+        f.statusword & 0xFFFF, clamp_int32(f.position), max(-32768, min(32767, f.current))
+    )
 
 
 def decode_feedback(data: bytes) -> Feedback:
@@ -343,7 +347,10 @@ SECONDS_PER_MINUTE = 60.0
 
 @dataclass(frozen=True)
 class AxisScale:
-    """Joint [rad] ↔ drive [qc, rpm, mA] for one axis (``joint = offset + sign·qc/counts_per_rad``)."""
+    """Joint [rad] ↔ drive units [qc, rpm] of one axis.
+
+    ``joint = offset + sign · qc / counts_per_rad``.
+    """
 
     counts_per_rad: float
     sign: int = 1
@@ -365,7 +372,7 @@ class AxisScale:
 
     def span_counts(self, dq: float) -> int:
         """A joint distance [rad] as a (positive) number of qc."""
-        return int(math.ceil(abs(dq) * self.counts_per_rad))
+        return math.ceil(abs(dq) * self.counts_per_rad)
 
     def to_rpm(self, speed: float) -> int:
         """Joint speed [rad/s] → motor speed [rpm] (positive)."""

@@ -21,11 +21,13 @@ Cycle: the driver sends SYNC at ``rate``; every drive answers with TxPDO1 (statu
 actual, current actual; transmission type 1); :meth:`command` sends RxPDO1 (controlword, set
 value; event-driven).  The drives produce a heartbeat every ``heartbeat_period`` and consume the
 driver's (0x1016), so a dead driver process faults them (EMCY 0x8130).  The driver consumes the
-drives' heartbeats: a node silent for ``heartbeat_timeout`` is lost and **every** axis of the group
-is quick-stopped at once.  An EMCY from any node does the same and the group's mode drops
+drives' heartbeats: a node silent for ``heartbeat_timeout`` (measured in bus time against the
+newest frame processed, so a late-scheduled receive thread is not a lost node; a bus silent for
+1.5 × the timeout loses every node) is lost and **every** axis of the group is quick-stopped at
+once.  An EMCY from any node does the same and the group's mode drops
 (:attr:`Epos2Axes.fault`; :meth:`command` raises :class:`DeviceFault` naming the node and the
-error) until :meth:`Epos2Axes.recover`.  ``close()`` (also at interpreter exit, so on Ctrl-C) is a
-safe stop: quick stop, disable, NMT pre-operational.
+error) until :meth:`Epos2Axes.recover`.  ``close()`` (also at interpreter exit, so on Ctrl-C) is
+a safe stop: quick stop, disable, NMT pre-operational, consumer heartbeat off.
 
 Setup over SDO: heartbeat producer/consumer, max following error (0x6065), current limit
 (0x6410:1), software position limits (0x607D) from the joint limits, max profile velocity,
@@ -46,18 +48,19 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-
-from i2snake.backends.base import BackendError, DeviceFault, JointActuators, JointState
-from i2snake.config.hardware import CanBus, Epos2Group
 from i2snake.drivers._optional import require
 from i2snake.drivers.epos2 import codec as c
 from i2snake.drivers.epos2.od import build_object_dictionary
+
+from i2snake.backends.base import BackendError, DeviceFault, JointActuators, JointState
+from i2snake.config.hardware import CanBus, Epos2Group
 
 log = logging.getLogger(__name__)
 
 #: EPOS statusword for "no fresh feedback yet"
 _NO_FEEDBACK = -1
 WATCHDOG_PERIOD = 0.005  #: heartbeat-consumer check period [s]
+SILENCE_FACTOR = 1.5  #: no frame at all for this × the consumer time: every node is lost
 STATE_TIMEOUT = 1.0  #: wait for a CiA 402 transition [s]
 QUICK_STOP_DECELERATION = 100_000  #: [rpm/s]
 
@@ -110,7 +113,12 @@ class Epos2Axes(JointActuators):
                 lower[i], upper[i] = max(lower[i], a.limits[0]), min(upper[i], a.limits[1])
         period = 1.0 / group.rate
         super().__init__(
-            name, tuple(a.name for a in group.axes), lower, upper, velocity_limit, period,
+            name,
+            tuple(a.name for a in group.axes),
+            lower,
+            upper,
+            velocity_limit,
+            period,
             max_age=5 * period if max_age is None else max_age,
         )
         canopen = require("canopen")
@@ -127,6 +135,7 @@ class Epos2Axes(JointActuators):
         self._prev: dict[int, tuple[float, c.Feedback]] = {}
         self._heartbeat: dict[int, float] = {}
         self._nmt: dict[int, int] = {}
+        self._last_frame = 0.0  # bus timestamp of the newest frame processed
         self._setpoint = {nid: 0 for nid in self._ids}
         self._fault: str | None = None
         self.fault_time: float | None = None  #: bus time [s] when the fault was detected
@@ -141,7 +150,9 @@ class Epos2Axes(JointActuators):
         self._watchdog: threading.Thread | None = None
         try:
             if self._owns_bus:
-                self.network.connect(channel=bus.channel, interface=bus.interface, bitrate=bus.bitrate)
+                self.network.connect(
+                    channel=bus.channel, interface=bus.interface, bitrate=bus.bitrate
+                )
             else:
                 self.network.connect()
             self.nodes = {}
@@ -162,7 +173,7 @@ class Epos2Axes(JointActuators):
         self._atexit = weakref.WeakMethod(self.close)
         atexit.register(_close_at_exit, self._atexit)
 
-    # -- public ---------------------------------------------------------------------------------
+    # -- public ------------------------------------------------------------------------------------
     def now(self) -> float:
         """Monotonic host time [s]."""
         return time.monotonic()
@@ -176,7 +187,9 @@ class Epos2Axes(JointActuators):
         """CiA 402 state of each axis, from its latest statusword."""
         with self._lock:
             return {
-                self._axis_of[nid].name: c.decode_state(fb.statusword) if (fb := self._feedback.get(nid, (0, None))[1]) else c.State402.NOT_READY_TO_SWITCH_ON
+                self._axis_of[nid].name: c.decode_state(fb.statusword)
+                if (fb := self._feedback.get(nid, (0, None))[1])
+                else c.State402.NOT_READY_TO_SWITCH_ON
                 for nid in self._ids
             }
 
@@ -205,7 +218,7 @@ class Epos2Axes(JointActuators):
         self._enable_all()
         self.reset_command_history()
 
-    # -- JointActuators hooks ------------------------------------------------------------------------
+    # -- JointActuators hooks ----------------------------------------------------------------------
     def _command(self, position: np.ndarray) -> None:
         if self._fault is not None:
             raise DeviceFault(self._fault)
@@ -224,13 +237,20 @@ class Epos2Axes(JointActuators):
             for i, (nid, scale) in enumerate(zip(self._ids, self.scales, strict=True)):
                 got = self._feedback.get(nid)
                 if got is None:
-                    raise DeviceFault(f"{self.name}: no feedback yet from node {nid} ({self._axis_of[nid].name})")
+                    raise DeviceFault(
+                        f"{self.name}: no feedback yet from node {nid} ({self._axis_of[nid].name})"
+                    )
                 ti, fb = got
                 pos[i] = scale.to_rad(fb.position)
                 eff[i] = scale.sign * c.amps(fb.current)
                 prev = self._prev.get(nid)
                 if prev is not None and ti > prev[0]:
-                    vel[i] = scale.sign * (fb.position - prev[1].position) / scale.counts_per_rad / (ti - prev[0])
+                    vel[i] = (
+                        scale.sign
+                        * (fb.position - prev[1].position)
+                        / scale.counts_per_rad
+                        / (ti - prev[0])
+                    )
                 t = min(t, ti)
         return JointState(float(t), pos, vel, eff)
 
@@ -239,13 +259,22 @@ class Epos2Axes(JointActuators):
             self._safe_stop("closing")
             for nid in self._ids:
                 self._send_setpoint(nid, c.CW_DISABLE_VOLTAGE, self._setpoint[nid])
-            self.network.send_message(c.COB_NMT, bytes([c.NMT_PRE_OPERATIONAL, 0]))
+            for nid in self._ids:
+                self.network.send_message(c.COB_NMT, bytes([c.NMT_PRE_OPERATIONAL, nid]))
+            lost = set(self._stale_heartbeats(time.time()))
+            for nid in self._ids:  # an orderly exit: the drives stop watching our heartbeat
+                if nid in lost:
+                    continue
+                try:
+                    self._sdo_write(nid, c.OD_CONSUMER_HEARTBEAT, 1, 0)
+                except DeviceFault as exc:
+                    log.warning("%s", exc)
         except Exception:
             log.warning("%s: could not send the safe stop", self.name, exc_info=True)
         finally:
             self._shutdown_transport()
 
-    # -- start-up -----------------------------------------------------------------------------------
+    # -- start-up ----------------------------------------------------------------------------------
     def _start(self, home: bool) -> None:
         g = self.group
         for nid in self._ids:
@@ -256,17 +285,23 @@ class Epos2Axes(JointActuators):
         self._master_hb = self.network.send_periodic(
             c.COB_HEARTBEAT + g.master_id, bytes([0x05]), g.heartbeat_period
         )
-        self.network.send_message(c.COB_NMT, bytes([c.NMT_START, 0]))
-        for nid in self._ids:
+        for nid in self._ids:  # per node: another group may share the bus
             self.nodes[nid].nmt.state = "OPERATIONAL"
         if self.produce_sync:
             self._sync_task = self.network.send_periodic(c.COB_SYNC, b"", 1.0 / g.rate)
-        self._wait(lambda: all(nid in self._feedback for nid in self._ids), STATE_TIMEOUT,
-                   lambda: f"no feedback PDO from node(s) {[n for n in self._ids if n not in self._feedback]}")
+        self._wait(
+            lambda: all(nid in self._feedback for nid in self._ids),
+            STATE_TIMEOUT,
+            lambda: (
+                f"no feedback PDO from node(s) {[n for n in self._ids if n not in self._feedback]}"
+            ),
+        )
         now = time.time()
         for nid in self._ids:
             self._heartbeat.setdefault(nid, now)
-        self._watchdog = threading.Thread(target=self._watch_heartbeats, name=f"{self.name}-heartbeat", daemon=True)
+        self._watchdog = threading.Thread(
+            target=self._watch_heartbeats, name=f"{self.name}-heartbeat", daemon=True
+        )
         self._watchdog.start()
         with self._lock:
             for nid in self._ids:
@@ -275,6 +310,9 @@ class Epos2Axes(JointActuators):
             self._home()
         self._set_mode_all(c.MODE_POSITION)
         self._enable_all()
+
+    def _who(self, nid: int) -> str:
+        return f"{self.name}: node {nid} ({self._axis_of[nid].name})"
 
     def _sdo_var(self, nid: int, index: int, sub: int) -> Any:
         obj = self.nodes[nid].sdo[index]
@@ -286,7 +324,7 @@ class Epos2Axes(JointActuators):
                 self._sdo_var(nid, index, sub).raw = value
         except Exception as exc:
             raise DeviceFault(
-                f"{self.name}: node {nid} ({self._axis_of[nid].name}): SDO write 0x{index:04X}:{sub} = {value} failed: {exc}"
+                f"{self._who(nid)}: SDO write 0x{index:04X}:{sub} = {value} failed: {exc}"
             ) from None
 
     def _sdo_read(self, nid: int, index: int, sub: int = 0) -> int:
@@ -295,7 +333,7 @@ class Epos2Axes(JointActuators):
                 return self._sdo_var(nid, index, sub).raw
         except Exception as exc:
             raise DeviceFault(
-                f"{self.name}: node {nid} ({self._axis_of[nid].name}): SDO read 0x{index:04X}:{sub} failed: {exc}"
+                f"{self._who(nid)}: SDO read 0x{index:04X}:{sub} failed: {exc}"
             ) from None
 
     def _configure(self, nid: int) -> None:
@@ -306,7 +344,12 @@ class Epos2Axes(JointActuators):
         log.info("%s: node %d (%s) device type 0x%08X", self.name, nid, a.name, device)
         w = self._sdo_write
         w(nid, c.OD_PRODUCER_HEARTBEAT, 0, max(1, round(g.heartbeat_period * 1000)))
-        w(nid, c.OD_CONSUMER_HEARTBEAT, 1, (g.master_id << 16) | max(1, round(g.heartbeat_timeout * 1000)))
+        w(
+            nid,
+            c.OD_CONSUMER_HEARTBEAT,
+            1,
+            (g.master_id << 16) | max(1, round(g.heartbeat_timeout * 1000)),
+        )
         w(nid, c.OD_MAX_FOLLOWING_ERROR, 0, scale.span_counts(a.max_following_error))
         w(nid, c.OD_MOTOR_DATA, 1, c.milliamps(a.current_limit))
         w(nid, c.OD_ENCODER, 1, a.encoder_lines)
@@ -346,15 +389,21 @@ class Epos2Axes(JointActuators):
                     tp.save()
                     rp.save()
                 # canopen subscribed its own PdoMap callback; we decode these frames ourselves
-                self.network.unsubscribe(c.COB_TPDO[c.STREAM_TPDO - 1] + nid, node.tpdo.map[c.STREAM_TPDO].on_message)
+                self.network.unsubscribe(
+                    c.COB_TPDO[c.STREAM_TPDO - 1] + nid, node.tpdo.map[c.STREAM_TPDO].on_message
+                )
         except Exception as exc:
-            raise DeviceFault(f"{self.name}: node {nid} ({self._axis_of[nid].name}): PDO mapping failed: {exc}") from None
+            raise DeviceFault(
+                f"{self.name}: node {nid} ({self._axis_of[nid].name}): PDO mapping failed: {exc}"
+            ) from None
 
     def _wait(self, cond, timeout: float, what) -> None:
         end = time.monotonic() + timeout
         while not cond():
             if time.monotonic() > end:
-                raise DeviceFault(f"{self.name}: {what() if callable(what) else what} (waited {timeout:g} s)")
+                raise DeviceFault(
+                    f"{self.name}: {what() if callable(what) else what} (waited {timeout:g} s)"
+                )
             if self._fault is not None and not self._recovering:
                 raise DeviceFault(self._fault)
             time.sleep(0.002)
@@ -364,7 +413,7 @@ class Epos2Axes(JointActuators):
             self._sdo_write(nid, c.OD_MODES_OF_OPERATION, 0, mode)
             got = self._sdo_read(nid, c.OD_MODES_DISPLAY)
             if got != mode:
-                raise DeviceFault(f"{self.name}: node {nid} ({self._axis_of[nid].name}) stays in mode {got}, not {mode}")
+                raise DeviceFault(f"{self._who(nid)}: stays in mode {got}, not {mode}")
 
     def _state_of(self, nid: int) -> c.State402:
         fb = self._feedback.get(nid)
@@ -376,7 +425,9 @@ class Epos2Axes(JointActuators):
     def _enable_all(self) -> None:
         s = c.State402
         t0 = time.monotonic()
-        self._wait(lambda: self._fresh_after(t0), STATE_TIMEOUT, "no fresh feedback before enabling")
+        self._wait(
+            lambda: self._fresh_after(t0), STATE_TIMEOUT, "no fresh feedback before enabling"
+        )
         with self._lock:
             for nid in self._ids:
                 self._setpoint[nid] = self._feedback[nid][1].position
@@ -385,14 +436,23 @@ class Epos2Axes(JointActuators):
                 self._send_setpoint(nid, c.CW_DISABLE_VOLTAGE, self._setpoint[nid])
             for nid in self._ids:
                 self._send_setpoint(nid, c.CW_FAULT_RESET, self._setpoint[nid])
-            self._wait(lambda: all(self._state_of(n) is s.SWITCH_ON_DISABLED for n in self._ids), STATE_TIMEOUT,
-                       lambda: f"fault reset failed: {self.states()}")
-        for cw, want in ((c.CW_SHUTDOWN, s.READY_TO_SWITCH_ON), (c.CW_SWITCH_ON, s.SWITCHED_ON),
-                         (c.CW_ENABLE_OPERATION, s.OPERATION_ENABLED)):
+            self._wait(
+                lambda: all(self._state_of(n) is s.SWITCH_ON_DISABLED for n in self._ids),
+                STATE_TIMEOUT,
+                lambda: f"fault reset failed: {self.states()}",
+            )
+        for cw, want in (
+            (c.CW_SHUTDOWN, s.READY_TO_SWITCH_ON),
+            (c.CW_SWITCH_ON, s.SWITCHED_ON),
+            (c.CW_ENABLE_OPERATION, s.OPERATION_ENABLED),
+        ):
             for nid in self._ids:
                 self._send_setpoint(nid, cw, self._setpoint[nid])
-            self._wait(lambda want=want: all(self._state_of(n) is want for n in self._ids), STATE_TIMEOUT,
-                       lambda want=want: f"drives did not reach {want.value}: {self.states()}")
+            self._wait(
+                lambda want=want: all(self._state_of(n) is want for n in self._ids),
+                STATE_TIMEOUT,
+                lambda want=want: f"drives did not reach {want.value}: {self.states()}",
+            )
 
     def _home(self) -> None:
         s = c.State402
@@ -405,8 +465,13 @@ class Epos2Axes(JointActuators):
             for nid in self._ids:
                 fb = self._feedback[nid][1]
                 if fb.statusword & c.SW_HOMING_ERROR:
-                    raise DeviceFault(f"{self.name}: node {nid} ({self._axis_of[nid].name}): homing error")
-                if not fb.statusword & c.SW_HOMING_ATTAINED or self._state_of(nid) is not s.OPERATION_ENABLED:
+                    raise DeviceFault(
+                        f"{self.name}: node {nid} ({self._axis_of[nid].name}): homing error"
+                    )
+                if (
+                    not fb.statusword & c.SW_HOMING_ATTAINED
+                    or self._state_of(nid) is not s.OPERATION_ENABLED
+                ):
                     return False
             return True
 
@@ -414,14 +479,18 @@ class Epos2Axes(JointActuators):
         for nid in self._ids:
             self._send_setpoint(nid, c.CW_ENABLE_OPERATION, self._setpoint[nid])
 
-    # -- traffic ----------------------------------------------------------------------------------------
+    # -- traffic -----------------------------------------------------------------------------------
     def _send_setpoint(self, nid: int, controlword: int, position: int) -> None:
         self._setpoint[nid] = position
-        self.network.send_message(c.COB_RPDO[c.STREAM_RPDO - 1] + nid, c.encode_setpoint(c.SetPoint(controlword, position)))
+        self.network.send_message(
+            c.COB_RPDO[c.STREAM_RPDO - 1] + nid,
+            c.encode_setpoint(c.SetPoint(controlword, position)),
+        )
         self.stats.setpoints += 1
 
     def _on_feedback(self, can_id: int, data: bytes, timestamp: float) -> None:
         nid = can_id - c.COB_TPDO[c.STREAM_TPDO - 1]
+        self._last_frame = max(self._last_frame, timestamp)
         try:
             fb = c.decode_feedback(data)
         except c.MalformedFrame as exc:
@@ -449,12 +518,22 @@ class Epos2Axes(JointActuators):
         if e.is_reset:
             return
         if e.code == 0x8210:  # PDO length: the drive drops the frame and carries on
-            log.warning("%s: node %d (%s): EMCY 0x%04X %s", self.name, nid, self._axis_of[nid].name, e.code, e.name)
+            log.warning(
+                "%s: node %d (%s): EMCY 0x%04X %s",
+                self.name,
+                nid,
+                self._axis_of[nid].name,
+                e.code,
+                e.name,
+            )
             return
-        self._trip(nid, f"EMCY 0x{e.code:04X} {e.name} (error register 0x{e.register:02X})", timestamp)
+        self._trip(
+            nid, f"EMCY 0x{e.code:04X} {e.name} (error register 0x{e.register:02X})", timestamp
+        )
 
     def _on_heartbeat(self, can_id: int, data: bytes, timestamp: float) -> None:
         nid = can_id - c.COB_HEARTBEAT
+        self._last_frame = max(self._last_frame, timestamp)
         try:
             state = c.decode_heartbeat(data)
         except c.MalformedFrame as exc:
@@ -473,24 +552,41 @@ class Epos2Axes(JointActuators):
         return self._watchdog is not None and not self._watch.is_set() and not self._recovering
 
     def _stale_heartbeats(self, now: float) -> list[int]:
+        """Nodes whose heartbeat is older than the consumer time.
+
+        The age is measured against the newest frame this driver has processed (bus time), so
+        a receive thread that the host scheduled late does not read as lost nodes; a bus that
+        went silent altogether is caught by ``SILENCE_FACTOR`` × the consumer time of host time.
+        """
         limit = self.group.heartbeat_timeout
-        return [nid for nid in self._ids if now - self._heartbeat.get(nid, now) > limit]
+        bus_now = self._last_frame or now
+        silent = now - bus_now > SILENCE_FACTOR * limit
+        ref = now if silent else bus_now
+        return [nid for nid in self._ids if ref - self._heartbeat.get(nid, ref) > limit]
 
     def _watch_heartbeats(self) -> None:
         while not self._watch.wait(WATCHDOG_PERIOD):
             now = time.time()  # the bus clock: python-can stamps frames with time.time()
             for nid in self._stale_heartbeats(now):
                 if self._fault is None:
-                    age = now - self._heartbeat[nid]
-                    self._trip(nid, f"heartbeat lost (none for {age * 1e3:.0f} ms, limit "
-                                    f"{self.group.heartbeat_timeout * 1e3:.0f} ms)", now)
+                    age = max(self._last_frame, 0.0) - self._heartbeat[nid]
+                    if now - self._last_frame > SILENCE_FACTOR * self.group.heartbeat_timeout:
+                        age = now - self._heartbeat[nid]
+                    self._trip(
+                        nid,
+                        f"heartbeat lost (none for {age * 1e3:.0f} ms, limit "
+                        f"{self.group.heartbeat_timeout * 1e3:.0f} ms)",
+                        now,
+                    )
 
     def _trip(self, nid: int, why: str, when: float) -> None:
         with self._lock:
             if self._fault is not None:
                 log.debug("%s: node %d: %s (already stopped)", self.name, nid, why)
                 return
-            self._fault = f"{self.name}: node {nid} ({self._axis_of[nid].name}): {why}; all axes stopped"
+            self._fault = (
+                f"{self.name}: node {nid} ({self._axis_of[nid].name}): {why}; all axes stopped"
+            )
             self.fault_time = when
             self.faults.append(self._fault)
         log.error("%s", self._fault)

@@ -31,8 +31,16 @@ from i2snake.drivers.epos2.od import build_object_dictionary
 
 log = logging.getLogger(__name__)
 
-_RO_LIVE = (c.OD_STATUSWORD, c.OD_MODES_DISPLAY, c.OD_POSITION_ACTUAL, c.OD_CURRENT_ACTUAL,
-            c.OD_VELOCITY_ACTUAL, c.OD_FOLLOWING_ERROR_ACTUAL, 0x6062, c.OD_ERROR_REGISTER)
+_RO_LIVE = (
+    c.OD_STATUSWORD,
+    c.OD_MODES_DISPLAY,
+    c.OD_POSITION_ACTUAL,
+    c.OD_CURRENT_ACTUAL,
+    c.OD_VELOCITY_ACTUAL,
+    c.OD_FOLLOWING_ERROR_ACTUAL,
+    0x6062,
+    c.OD_ERROR_REGISTER,
+)
 _PDO_COMM = range(0x1400, 0x1404)
 _PDO_MAP = range(0x1600, 0x1604)
 _TPDO_COMM = range(0x1800, 0x1804)
@@ -131,6 +139,7 @@ class Epos2Emulator:
         self._nodes: dict[int, Any] = {}
         self._maps: dict[int, dict[str, Any]] = {}
         self._master_subs: dict[int, int] = {}
+        self._last_frame = 0.0  # bus time of the newest frame received
         self.malformed = 0  #: frames the emulated drives could not decode
         motors = motors or {}
         for nid in node_ids:
@@ -153,7 +162,7 @@ class Epos2Emulator:
             self._boot(nid)
         self._thread.start()
 
-    # -- public: inspection and fault injection ------------------------------------------------
+    # -- public: inspection and fault injection ----------------------------------------------------
     def drive(self, node_id: int) -> _Drive:
         """The emulated drive state of ``node_id`` (read-only use)."""
         return self._drives[node_id]
@@ -203,7 +212,7 @@ class Epos2Emulator:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    # -- object dictionary glue -------------------------------------------------------------------
+    # -- object dictionary glue --------------------------------------------------------------------
     def _make_read_cb(self, nid: int):
         def cb(index: int, subindex: int, od: Any) -> int | None:
             if index not in _RO_LIVE:
@@ -238,11 +247,19 @@ class Epos2Emulator:
                     self._set_mode(d, struct.unpack("<b", data)[0])
                 elif index == c.OD_POSITION_MODE_SETPOINT:
                     d.setpoint = struct.unpack("<i", data)[0] - d.ref
-                elif index in _PDO_COMM or index in _PDO_MAP or index in _TPDO_COMM or index in _TPDO_MAP:
+                elif (
+                    index in _PDO_COMM
+                    or index in _PDO_MAP
+                    or index in _TPDO_COMM
+                    or index in _TPDO_MAP
+                ):
                     self._maps.pop(nid, None)  # re-parse the mapping on next use
                 elif index == c.OD_CONSUMER_HEARTBEAT and subindex == 1:
                     value = struct.unpack("<I", data)[0]
-                    d.consumer_id, d.consumer_timeout = (value >> 16) & 0x7F, (value & 0xFFFF) / 1000.0
+                    d.consumer_id, d.consumer_timeout = (
+                        (value >> 16) & 0x7F,
+                        (value & 0xFFFF) / 1000.0,
+                    )
                     self._watch_master(nid, value)
                 elif index == c.OD_PRODUCER_HEARTBEAT:
                     d.heartbeat_period = struct.unpack("<H", data)[0] / 1000.0
@@ -282,7 +299,7 @@ class Epos2Emulator:
             self._master_subs[master] = 1
             self.network.subscribe(c.COB_HEARTBEAT + master, self._on_master_heartbeat)
 
-    # -- bus callbacks (notifier thread) ------------------------------------------------------------
+    # -- bus callbacks (notifier thread) -----------------------------------------------------------
     def _on_nmt(self, can_id: int, data: bytes, timestamp: float) -> None:
         if len(data) != 2:
             self.malformed += 1
@@ -318,6 +335,7 @@ class Epos2Emulator:
 
     def _on_rpdo(self, can_id: int, data: bytes, timestamp: float) -> None:
         nid = can_id & 0x7F
+        self._seen(timestamp)
         with self._lock:
             d = self._drives.get(nid)
             if d is None or d.nmt != 0x05:
@@ -339,6 +357,7 @@ class Epos2Emulator:
                 off += n
 
     def _on_sync(self, can_id: int, data: bytes, timestamp: float) -> None:
+        self._seen(timestamp)
         with self._lock:
             self._step(time.monotonic())
             out = []
@@ -356,13 +375,18 @@ class Epos2Emulator:
 
     def _on_master_heartbeat(self, can_id: int, data: bytes, timestamp: float) -> None:
         master = can_id - c.COB_HEARTBEAT
-        now = time.monotonic()
+        self._seen(timestamp)
         with self._lock:
             for d in self._drives.values():
                 if d.consumer_id == master:
-                    d.master_seen = now
+                    d.master_seen = timestamp
 
-    # -- drive logic (under the lock) -----------------------------------------------------------------
+    def _seen(self, timestamp: float) -> None:
+        """Note the bus time of a received frame (the consumer-heartbeat reference)."""
+        if timestamp > self._last_frame:
+            self._last_frame = timestamp
+
+    # -- drive logic (under the lock) --------------------------------------------------------------
     def _statusword(self, d: _Drive) -> int:
         sw = c.STATUSWORD_OF_STATE[d.state] | c.SW_OFFSET_CURRENT_MEASURED
         if d.nmt == 0x05:
@@ -401,7 +425,12 @@ class Epos2Emulator:
             # quick-stop option code 2: decelerate, then switch on disabled
             d.state = s.SWITCH_ON_DISABLED
         elif cmd is c.Command402.SHUTDOWN:
-            if d.state in (s.SWITCH_ON_DISABLED, s.SWITCHED_ON, s.OPERATION_ENABLED, s.READY_TO_SWITCH_ON):
+            if d.state in (
+                s.SWITCH_ON_DISABLED,
+                s.SWITCHED_ON,
+                s.OPERATION_ENABLED,
+                s.READY_TO_SWITCH_ON,
+            ):
                 d.state = s.READY_TO_SWITCH_ON
         elif cmd is c.Command402.SWITCH_ON:
             if d.state in (s.READY_TO_SWITCH_ON, s.OPERATION_ENABLED, s.SWITCHED_ON):
@@ -466,7 +495,12 @@ class Epos2Emulator:
         d.following_error = target - d.x
         if enabled:
             stalled = d.blocked or (x in (lo, hi) and abs(d.following_error) > 1)
-            d.current = m.stall_current if stalled else m.amps_per_count * d.following_error + m.friction * math.copysign(1.0, d.v) * (d.v != 0)
+            d.current = (
+                m.stall_current
+                if stalled
+                else m.amps_per_count * d.following_error
+                + m.friction * math.copysign(1.0, d.v) * (d.v != 0)
+            )
             if abs(d.following_error) > d.max_following_error:
                 self._fault(d, c.EMCY_FOLLOWING_ERROR)
         else:
@@ -521,8 +555,13 @@ class Epos2Emulator:
                     if d.heartbeat and period > 0 and now >= d.next_heartbeat:
                         beats.append((nid, d.nmt))
                         d.next_heartbeat = max(d.next_heartbeat + period, now)
+                    # consumer heartbeat, in bus time against the newest frame received (so a
+                    # late-scheduled receive thread is not a lost master); a silent bus counts too
                     timeout = d.consumer_timeout
-                    if timeout > 0 and d.master_seen is not None and now - d.master_seen > timeout:
+                    bus_now = time.time()
+                    if bus_now - self._last_frame < 1.5 * timeout:
+                        bus_now = self._last_frame
+                    if timeout > 0 and d.master_seen is not None and bus_now - d.master_seen > timeout:
                         d.master_seen = None
                         self._fault(d, c.EMCY_HEARTBEAT)
             for nid, state in beats:

@@ -24,10 +24,10 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from i2snake.drivers.fri import codec as fc
 
 from i2snake.backends.base import Arm, ArmSession, ArmState, DeviceFault, LinkQuality
 from i2snake.config.hardware import Fri
-from i2snake.drivers.fri import codec as fc
 
 log = logging.getLogger(__name__)
 
@@ -85,8 +85,13 @@ class FriArm(Arm):
     ) -> None:
         names = tuple(f"lbr_iiwa_joint_{i + 1}" for i in range(len(lower)))
         super().__init__(
-            name, names, lower, upper, velocity_limit,
-            cfg.send_period if command_period is None else command_period, max_age=cfg.max_age,
+            name,
+            names,
+            lower,
+            upper,
+            velocity_limit,
+            cfg.send_period if command_period is None else command_period,
+            max_age=cfg.max_age,
         )
         self.cfg = cfg
         self.version = cfg.version
@@ -118,8 +123,10 @@ class FriArm(Arm):
         """Monotonic host time [s]."""
         return time.monotonic()
 
-    def wait_for_session(self, session: ArmSession = ArmSession.COMMANDING_ACTIVE, timeout: float = 5.0) -> ArmState:
-        """Block until the controller reports ``session`` (raise ``DeviceFault`` after ``timeout`` s)."""
+    def wait_for_session(
+        self, session: ArmSession = ArmSession.COMMANDING_ACTIVE, timeout: float = 5.0
+    ) -> ArmState:
+        """Block until the controller reports ``session`` (``DeviceFault`` after ``timeout`` s)."""
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             m = self._monitor
@@ -127,19 +134,25 @@ class FriArm(Arm):
                 return self._read()
             time.sleep(0.002)
         got = "nothing" if self._monitor is None else _SESSION[self._monitor.session_state].value
-        raise DeviceFault(f"{self.name}: no {session.value} session within {timeout:g} s (got {got})")
+        raise DeviceFault(
+            f"{self.name}: no {session.value} session within {timeout:g} s (got {got})"
+        )
 
-    # -- Arm hooks -------------------------------------------------------------------------------
+    # -- Arm hooks ---------------------------------------------------------------------------------
     def _read(self) -> ArmState:
         with self._lock:
             m = self._monitor
             if m is None:
-                raise DeviceFault(f"{self.name}: no monitoring message received yet on {self.address}")
+                raise DeviceFault(
+                    f"{self.name}: no monitoring message received yet on {self.address}"
+                )
             return ArmState(
                 t=self._t,
                 position=np.array(m.measured_position),
                 velocity=self._velocity.copy(),
-                effort=np.array(m.measured_torque) if m.measured_torque else np.full(self.dof, np.nan),
+                effort=np.array(m.measured_torque)
+                if m.measured_torque
+                else np.full(self.dof, np.nan),
                 session=_SESSION[m.session_state],
                 quality=LinkQuality(int(m.quality)),
             )
@@ -158,22 +171,27 @@ class FriArm(Arm):
         self._thread.join(timeout=2 * RECEIVE_TIMEOUT + 0.5)
         self.sock.close()
 
-    # -- the link ------------------------------------------------------------------------------------
+    # -- the link ----------------------------------------------------------------------------------
     def _run(self) -> None:
         while self._running:
             try:
                 data, addr = self.sock.recvfrom(fc.MAX_MESSAGE_SIZE + 1)
-            except (TimeoutError, socket.timeout):
+            except TimeoutError:
                 continue
             except OSError:
                 return  # socket closed
-            if self.cfg.controller_host not in ("", "0.0.0.0") and addr[0] != self.cfg.controller_host:
+            if (
+                self.cfg.controller_host not in ("", "0.0.0.0")
+                and addr[0] != self.cfg.controller_host
+            ):
                 self.stats.foreign += 1
                 continue
             try:
                 m = fc.decode_monitor(data)
                 if len(m.measured_position) != self.dof:
-                    raise fc.MalformedMessage(f"{len(m.measured_position)} joint positions, expected {self.dof}")
+                    raise fc.MalformedMessage(
+                        f"{len(m.measured_position)} joint positions, expected {self.dof}"
+                    )
             except fc.MalformedMessage as exc:
                 self.stats.malformed += 1
                 log.debug("%s: dropped datagram from %s: %s", self.name, addr, exc)
@@ -197,7 +215,9 @@ class FriArm(Arm):
             self.stats.received += 1
             self.stats.quality_counts[LinkQuality(int(m.quality)).name] += 1
             self._cycles += 1
-            if m.session_state is fc.SessionState.IDLE or self._cycles % max(1, m.receive_multiplier):
+            if m.session_state is fc.SessionState.IDLE or self._cycles % max(
+                1, m.receive_multiplier
+            ):
                 self._received_event.set()
                 return
             hold = np.array(m.ipo_position) if len(m.ipo_position) == self.dof else q

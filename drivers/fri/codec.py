@@ -169,7 +169,7 @@ def _read_varint(buf: bytes, i: int) -> tuple[int, int]:
 
 
 def parse(buf: bytes) -> dict[int, list[object]]:
-    """Split one message into ``tag → values`` (ints, floats or nested bytes), validating framing."""
+    """Split one message into ``tag → [(wire type, value)]``, validating the framing."""
     fields: dict[int, list[object]] = {}
     i, n = 0, len(buf)
     while i < n:
@@ -284,11 +284,20 @@ def encode_monitor(m: MonitorMessage, version: int = 1) -> bytes:
         mon += _joint_values(3, m.commanded_position)
     mon += _joint_values(4, m.commanded_torque) + _joint_values(5, m.external_torque)
     mon += _sub(15, _uint(1, m.timestamp_sec) + _uint(2, m.timestamp_nanosec))
-    conn = _uint(1, m.session_state) + _uint(2, m.quality) + _uint(3, m.send_period) + _uint(4, m.receive_multiplier)
+    conn = (
+        _uint(1, m.session_state)
+        + _uint(2, m.quality)
+        + _uint(3, m.send_period)
+        + _uint(4, m.receive_multiplier)
+    )
     body = _header(MONITOR_MESSAGE_ID, m.sequence_counter, m.reflected_sequence_counter)
     body += _sub(2, robot) + _sub(3, mon) + _sub(4, conn)
     if m.ipo_position or m.session_state >= SessionState.COMMANDING_WAIT:
-        ipo = _joint_values(1, m.ipo_position) + _uint(10, m.client_command_mode) + _uint(11, m.overlay_type)
+        ipo = (
+            _joint_values(1, m.ipo_position)
+            + _uint(10, m.client_command_mode)
+            + _uint(11, m.overlay_type)
+        )
         ipo += _double(12, m.tracking_performance)
         body += _sub(5, ipo)
     return _end_of(body) if version == 1 else body
@@ -336,7 +345,9 @@ def encode_command(cmd: CommandMessage, version: int = 1) -> bytes:
     data = _joint_values(1, cmd.joint_position)
     if cmd.joint_torque:
         data += _joint_values(3, cmd.joint_torque)
-    body = _header(COMMAND_MESSAGE_ID, cmd.sequence_counter, cmd.reflected_sequence_counter) + _sub(2, data)
+    body = _header(COMMAND_MESSAGE_ID, cmd.sequence_counter, cmd.reflected_sequence_counter) + _sub(
+        2, data
+    )
     return _end_of(body) if version == 1 else body
 
 

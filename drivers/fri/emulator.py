@@ -22,7 +22,6 @@ import time
 from collections import deque
 
 import numpy as np
-
 from i2snake.drivers.fri import codec as fc
 
 log = logging.getLogger(__name__)
@@ -91,7 +90,7 @@ class FriControllerEmulator:
         self._thread = threading.Thread(target=self._run, name="fri-controller", daemon=True)
         self._thread.start()
 
-    # -- control of the emulation -------------------------------------------------------------------
+    # -- control of the emulation ------------------------------------------------------------------
     def force_quality(self, quality: fc.ConnectionQuality | None) -> None:
         """Report this quality regardless of the link (None: measure it again)."""
         self.forced_quality = quality
@@ -122,7 +121,7 @@ class FriControllerEmulator:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    # -- the cycle ------------------------------------------------------------------------------------
+    # -- the cycle ---------------------------------------------------------------------------------
     def _receive(self) -> None:
         while True:
             try:
@@ -194,7 +193,9 @@ class FriControllerEmulator:
 
     def _step_arm(self, dt: float) -> None:
         if self.session is not fc.SessionState.COMMANDING_ACTIVE:
-            self.q_cmd = self.q.copy() if self.session is not fc.SessionState.COMMANDING_WAIT else self.q_cmd
+            self.q_cmd = (
+                self.q.copy() if self.session is not fc.SessionState.COMMANDING_WAIT else self.q_cmd
+            )
         err = self.q_cmd - self.q
         step = err * (1.0 - math.exp(-dt / self.tau))
         lim = self.velocity_limit * dt
@@ -232,10 +233,14 @@ class FriControllerEmulator:
                     external_torque=(0.0,) * self.q.size,
                     timestamp_sec=int(wall),
                     timestamp_nanosec=int((wall % 1.0) * 1e9),
-                    ipo_position=tuple(self.q_cmd) if self.session >= fc.SessionState.COMMANDING_WAIT else (),
+                    ipo_position=tuple(self.q_cmd)
+                    if self.session >= fc.SessionState.COMMANDING_WAIT
+                    else (),
                     client_command_mode=fc.ClientCommandMode.POSITION,
                     overlay_type=1,
-                    tracking_performance=1.0 if self.session is fc.SessionState.COMMANDING_ACTIVE else 0.0,
+                    tracking_performance=1.0
+                    if self.session is fc.SessionState.COMMANDING_ACTIVE
+                    else 0.0,
                 )
                 drop = self.loss > 0 and self._rng.random() < self.loss
             if not drop:

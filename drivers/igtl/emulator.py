@@ -13,7 +13,6 @@ import time
 from contextlib import contextmanager
 
 import numpy as np
-
 from i2snake.drivers._optional import require
 
 MILLIMETRES_PER_METRE = 1000.0
@@ -24,7 +23,7 @@ class _NoSignals:
     SIGINT, SIGTERM = 2, 15
 
     @staticmethod
-    def signal(signum, handler):  # noqa: ARG004 - same signature as signal.signal
+    def signal(signum, handler):
         return None
 
 
@@ -54,8 +53,14 @@ class IgtlMasterEmulator:
         rate: Messages per second per device [Hz] (0: only on :meth:`send_now`).
     """
 
-    def __init__(self, pose_device: str = "MasterToTracker", jaw_device: str = "JawToTracker", *,
-                 port: int = 0, rate: float = 100.0) -> None:
+    def __init__(
+        self,
+        pose_device: str = "MasterToTracker",
+        jaw_device: str = "JawToTracker",
+        *,
+        port: int = 0,
+        rate: float = 100.0,
+    ) -> None:
         pyigtl = require("pyigtl")
         self._pyigtl = pyigtl
         with _without_signal_handlers(pyigtl.comm):
@@ -77,7 +82,9 @@ class IgtlMasterEmulator:
 
     def send_matrix(self, device: str, matrix_mm: np.ndarray) -> None:
         """Send one TRANSFORM as given (any 4×4, translation in mm) — for malformed-data tests."""
-        self.server.send_message(self._pyigtl.TransformMessage(np.asarray(matrix_mm), device_name=device), wait=False)
+        self.server.send_message(
+            self._pyigtl.TransformMessage(np.asarray(matrix_mm), device_name=device), wait=False
+        )
 
     def send_message(self, message: object) -> None:
         """Send any pyigtl message."""

@@ -16,14 +16,15 @@ from __future__ import annotations
 
 import logging
 import math
+import socket
 import time
 from dataclasses import dataclass
 
 import numpy as np
+from i2snake.drivers._optional import require
 
 from i2snake.backends.base import DeviceFault, Master, MasterSample
 from i2snake.config.hardware import Igtl
-from i2snake.drivers._optional import require
 
 log = logging.getLogger(__name__)
 
@@ -38,6 +39,62 @@ class IgtlStats:
     transforms: int = 0
     malformed: int = 0
     other: int = 0  #: other message types, or names we do not use
+    stream_errors: int = 0  #: undecodable data on the TCP stream (the client reconnected)
+    connects: int = 0
+
+
+RECONNECT_PERIOD = 0.01  #: [s]
+
+
+def make_client(host: str, port: int, stats: IgtlStats) -> object:
+    """A ``pyigtl.OpenIGTLinkClient`` whose connection thread closes every socket it drops.
+
+    pyigtl 0.3.4's own thread replaces a failed socket without closing it (a leaked file
+    descriptor every 10 ms while the server is away) and, after a decoding error, retries
+    ``connect`` on the broken socket.  This subclass keeps pyigtl's message framing and parsing
+    (``_receive_message_from_socket``) and only replaces that loop: on any error the socket is
+    closed and a new one connects; bad data is counted in ``stats.stream_errors``.
+    """
+    pyigtl = require("pyigtl")
+
+    class _Client(pyigtl.OpenIGTLinkClient):
+        def _client_thread_function(self) -> None:
+            sock = None
+            while not self.communication_thread_stop_requested:
+                if sock is None:
+                    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+                    sock.settimeout(RECONNECT_PERIOD)
+                    try:
+                        sock.connect((self.host, self.port))
+                    except OSError:
+                        sock.close()
+                        sock = None
+                        time.sleep(RECONNECT_PERIOD)
+                        continue
+                    self._connected = True
+                    stats.connects += 1
+                try:
+                    while self._receive_message_from_socket(sock):
+                        pass
+                    while self._send_queued_message_from_socket(sock):
+                        pass
+                except Exception as exc:  # undecodable stream: drop the connection, reconnect
+                    stats.stream_errors += 1
+                    log.warning(
+                        "OpenIGTLink %s:%d: dropped the connection after bad data (%s)",
+                        self.host,
+                        self.port,
+                        exc,
+                    )
+                    self._connected = False
+                    sock.close()
+                    sock = None
+            if sock is not None:
+                sock.close()
+            self._connected = False
+            self.communication_thread_stopped = True
+
+    return _Client(host=host, port=port, start_now=True)
 
 
 def rotation_angle(R: np.ndarray) -> float:
@@ -76,13 +133,14 @@ class IgtlMaster(Master):
         connect_timeout: Wait for the first pose this long [s] (0: do not wait).
     """
 
-    def __init__(self, name: str, cfg: Igtl, *, client: object | None = None, connect_timeout: float = 2.0) -> None:
+    def __init__(
+        self, name: str, cfg: Igtl, *, client: object | None = None, connect_timeout: float = 2.0
+    ) -> None:
         super().__init__(name, max_age=cfg.max_age)
         self.cfg = cfg
         self.stats = IgtlStats()
         if client is None:
-            pyigtl = require("pyigtl")
-            client = pyigtl.OpenIGTLinkClient(host=cfg.host, port=cfg.port, start_now=True)
+            client = make_client(cfg.host, cfg.port, self.stats)
         self.client = client
         self._T: dict[str, tuple[float, np.ndarray]] = {}
         if connect_timeout > 0:
@@ -95,8 +153,10 @@ class IgtlMaster(Master):
             else:
                 self.client.stop()
                 self._closed = True
-                raise DeviceFault(f"{name}: no {cfg.pose_device} transform from {cfg.host}:{cfg.port} "
-                                  f"within {connect_timeout:g} s")
+                raise DeviceFault(
+                    f"{name}: no {cfg.pose_device} transform from {cfg.host}:{cfg.port} "
+                    f"within {connect_timeout:g} s"
+                )
 
     def now(self) -> float:
         """Monotonic host time [s]."""
@@ -106,7 +166,10 @@ class IgtlMaster(Master):
         now = time.monotonic()
         for msg in self.client.get_latest_messages():
             device = getattr(msg, "device_name", "")
-            if device not in (self.cfg.pose_device, self.cfg.jaw_device) or type(msg).__name__ != "TransformMessage":
+            if (
+                device not in (self.cfg.pose_device, self.cfg.jaw_device)
+                or type(msg).__name__ != "TransformMessage"
+            ):
                 self.stats.other += 1
                 continue
             T = checked_transform(getattr(msg, "matrix", None))

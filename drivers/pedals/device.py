@@ -20,10 +20,11 @@ import threading
 import time
 from dataclasses import dataclass
 
-from i2snake.backends.base import DeviceFault, Pedal, Pedals, PedalState
-from i2snake.config.hardware import PedalsConfig
 from i2snake.drivers._optional import require
 from i2snake.drivers.pedals.keys import EV_KEY, KEY_DOWN, KEY_HOLD, KEY_UP, key_code
+
+from i2snake.backends.base import DeviceFault, Pedal, Pedals, PedalState
+from i2snake.config.hardware import PedalsConfig
 
 log = logging.getLogger(__name__)
 
@@ -93,7 +94,9 @@ class EvdevSource:
         if not device.startswith("/dev/"):
             found = [p for p in evdev.list_devices() if evdev.InputDevice(p).name == device]
             if not found:
-                raise DeviceFault(f"no input device named {device!r} (check permissions on /dev/input)")
+                raise DeviceFault(
+                    f"no input device named {device!r} (check permissions on /dev/input)"
+                )
             path = found[0]
         try:
             self._dev = evdev.InputDevice(path)

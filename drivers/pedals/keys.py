@@ -16,16 +16,54 @@ KEY_DOWN = 1  #: pressed
 KEY_HOLD = 2  #: auto-repeat while held
 
 _LETTERS = {
-    "Q": 16, "W": 17, "E": 18, "R": 19, "T": 20, "Y": 21, "U": 22, "I": 23, "O": 24, "P": 25,
-    "A": 30, "S": 31, "D": 32, "F": 33, "G": 34, "H": 35, "J": 36, "K": 37, "L": 38,
-    "Z": 44, "X": 45, "C": 46, "V": 47, "B": 48, "N": 49, "M": 50,
+    "Q": 16,
+    "W": 17,
+    "E": 18,
+    "R": 19,
+    "T": 20,
+    "Y": 21,
+    "U": 22,
+    "I": 23,
+    "O": 24,
+    "P": 25,
+    "A": 30,
+    "S": 31,
+    "D": 32,
+    "F": 33,
+    "G": 34,
+    "H": 35,
+    "J": 36,
+    "K": 37,
+    "L": 38,
+    "Z": 44,
+    "X": 45,
+    "C": 46,
+    "V": 47,
+    "B": 48,
+    "N": 49,
+    "M": 50,
 }
 KEY_CODES: dict[str, int] = {f"KEY_{k}": v for k, v in _LETTERS.items()}
 KEY_CODES.update({f"KEY_{i}": 1 + i for i in range(1, 10)})  # KEY_1 = 2 … KEY_9 = 10
-KEY_CODES.update({"KEY_0": 11, "KEY_ESC": 1, "KEY_ENTER": 28, "KEY_SPACE": 57, "KEY_TAB": 15,
-                  "KEY_LEFTCTRL": 29, "KEY_LEFTSHIFT": 42, "KEY_LEFTALT": 56, "KEY_RIGHTCTRL": 97,
-                  "KEY_UP": 103, "KEY_LEFT": 105, "KEY_RIGHT": 106, "KEY_DOWN": 108,
-                  "KEY_PAGEUP": 104, "KEY_PAGEDOWN": 109})
+KEY_CODES.update(
+    {
+        "KEY_0": 11,
+        "KEY_ESC": 1,
+        "KEY_ENTER": 28,
+        "KEY_SPACE": 57,
+        "KEY_TAB": 15,
+        "KEY_LEFTCTRL": 29,
+        "KEY_LEFTSHIFT": 42,
+        "KEY_LEFTALT": 56,
+        "KEY_RIGHTCTRL": 97,
+        "KEY_UP": 103,
+        "KEY_LEFT": 105,
+        "KEY_RIGHT": 106,
+        "KEY_DOWN": 108,
+        "KEY_PAGEUP": 104,
+        "KEY_PAGEDOWN": 109,
+    }
+)
 KEY_CODES.update({f"KEY_F{i}": 58 + i for i in range(1, 11)})  # F1 = 59 … F10 = 68
 KEY_CODES.update({"KEY_F11": 87, "KEY_F12": 88})
 KEY_CODES.update({f"KEY_F{i}": 183 + i - 13 for i in range(13, 25)})  # F13 = 183 … F24 = 194

@@ -45,17 +45,23 @@ class Epos2Axis:
     node_id: int = param(ge=1, le=127)
     encoder_lines: int = param(512, gt=0, doc="encoder pulses per motor turn, before ×4 quadrature")
     gear_ratio: float = param(1.0, gt=0.0, doc="motor turns per gearhead output turn")
-    transmission: float = param(1.0, gt=0.0, doc="gearhead output turns per joint turn (capstan, pulley)")
+    transmission: float = param(
+        1.0, gt=0.0, doc="gearhead output turns per joint turn (capstan, pulley)"
+    )
     sign: Literal[1, -1] = 1
     offset: float = param(0.0, unit="rad", doc="joint angle at 0 qc (after homing)")
     limits: tuple[float, float] | None = param(None, unit="rad", doc="narrower than the platform's")
-    max_following_error: float = param(0.05, unit="rad", gt=0.0, doc="drive faults beyond this (0x6065)")
+    max_following_error: float = param(
+        0.05, unit="rad", gt=0.0, doc="drive faults beyond this (0x6065)"
+    )
     current_limit: float = param(0.5, unit="A", gt=0.0, doc="continuous current limit (0x6410:1)")
 
     @property
     def counts_per_rad(self) -> float:
         """Position counts (qc) per joint radian: 4 × lines × gear × transmission / 2π."""
-        return QUADRATURE * self.encoder_lines * self.gear_ratio * self.transmission / (2.0 * math.pi)
+        return (
+            QUADRATURE * self.encoder_lines * self.gear_ratio * self.transmission / (2.0 * math.pi)
+        )
 
     @property
     def motor_turns_per_rad(self) -> float:
@@ -75,12 +81,22 @@ class Epos2Group:
     bus: str = param(doc="name of an entry of can_buses")
     master_id: int = param(ge=1, le=127, doc="node id of this driver's own heartbeat (0x700+id)")
     rate: float = param(100.0, unit="Hz", gt=0.0, le=1000.0, doc="SYNC / set-point rate")
-    heartbeat_period: float = param(0.010, unit="s", gt=0.0, doc="drives' and master's producer time")
-    heartbeat_timeout: float = param(0.050, unit="s", gt=0.0, doc="consumer time: later = node lost")
-    homing_method: Literal[0, -3, -4] = param(0, doc="0: none; -3/-4: current threshold +/- (hard stop)")
+    heartbeat_period: float = param(
+        0.010, unit="s", gt=0.0, doc="drives' and master's producer time"
+    )
+    heartbeat_timeout: float = param(
+        0.050, unit="s", gt=0.0, doc="consumer time: later = node lost"
+    )
+    homing_method: Literal[0, -3, -4] = param(
+        0, doc="0: none; -3/-4: current threshold +/- (hard stop)"
+    )
     homing_current: float = param(0.3, unit="A", gt=0.0, doc="hard-stop current threshold (0x2080)")
-    homing_speed: float = param(0.2, unit="rad/s", gt=0.0, doc="joint speed while searching the stop")
-    homing_offset: float = param(0.0, unit="rad", doc="joint travel from the hard stop to zero (0x607C)")
+    homing_speed: float = param(
+        0.2, unit="rad/s", gt=0.0, doc="joint speed while searching the stop"
+    )
+    homing_offset: float = param(
+        0.0, unit="rad", doc="joint travel from the hard stop to zero (0x607C)"
+    )
     axes: tuple[Epos2Axis, ...] = param(doc="the drives, in command order")
 
     def _problems(self) -> list[tuple[str, str]]:
@@ -104,7 +120,9 @@ class Fri:
     controller_host: str = param("172.31.1.147", doc="the KUKA controller (KONI)")
     port: int = param(30200, ge=0, le=65535, doc="UDP port the client listens on (0: any free)")
     bind_host: str = param("0.0.0.0", doc="local address to listen on")
-    version: Literal[1, 2] = param(1, doc="FRI major version: 1 (Sunrise 1.x, FRI 1.15) or 2 (FRI 2.x)")
+    version: Literal[1, 2] = param(
+        1, doc="FRI major version: 1 (Sunrise 1.x, FRI 1.15) or 2 (FRI 2.x)"
+    )
     send_period: float = param(0.001, unit="s", gt=0.0, doc="the controller's sendPeriod")
     max_age: float = param(0.020, unit="s", gt=0.0, doc="older monitoring data is stale")
 
@@ -152,7 +170,9 @@ class Igtl:
     port: int = param(18944, ge=0, le=65535)
     pose_device: str = param("MasterToTracker", doc="TRANSFORM name of the master's body sensor")
     jaw_device: str = param("JawToTracker", doc="TRANSFORM name of the sensor on the gripper jaw")
-    grip_closed: float = param(0.0, unit="rad", doc="relative sensor rotation when the grip is closed")
+    grip_closed: float = param(
+        0.0, unit="rad", doc="relative sensor rotation when the grip is closed"
+    )
     max_age: float = param(0.050, unit="s", gt=0.0)
 
     def _problems(self) -> list[tuple[str, str]]:
@@ -171,14 +191,20 @@ class PedalsConfig:
 
     device: str = param("", doc="/dev/input/eventN, or a device name to look for; empty: none")
     grab: bool = param(True, doc="take the device exclusively (no keys typed into other windows)")
-    keys: dict[str, str] = param(
-        default_factory=lambda: {"global": "KEY_A", "teleop": "KEY_B", "nullspace": "KEY_C"},
-        doc="pedal name → key name (linux/input-event-codes.h)",
+    #: pedal name → key name (linux/input-event-codes.h)
+    keys: dict[str, str] = field(
+        default_factory=lambda: {"global": "KEY_A", "teleop": "KEY_B", "nullspace": "KEY_C"}
     )
 
     def _problems(self) -> list[tuple[str, str]]:
         if sorted(self.keys) != sorted(PEDAL_NAMES):
-            return [("keys", f"expected exactly the pedals {', '.join(PEDAL_NAMES)}, got {sorted(self.keys)}")]
+            return [
+                (
+                    "keys",
+                    f"expected exactly the pedals {', '.join(PEDAL_NAMES)}, "
+                    f"got {sorted(self.keys)}",
+                )
+            ]
         if len(set(self.keys.values())) != len(self.keys):
             return [("keys", "expected a different key for each pedal")]
         return []
@@ -188,9 +214,9 @@ class PedalsConfig:
 class Hardware:
     """The whole ``hardware.yaml``."""
 
-    can_buses: dict[str, CanBus] = param(doc="bus name → python-can channel")
+    can_buses: dict[str, CanBus]  #: bus name → python-can channel
     snake: Epos2Group
-    instruments: dict[str, Epos2Group] = param(default_factory=dict)
+    instruments: dict[str, Epos2Group] = field(default_factory=dict)
     arm: Fri = field(default_factory=Fri)
     force_sensor: ForceSensorConfig = field(default_factory=ForceSensorConfig)
     master: Igtl = field(default_factory=Igtl)
@@ -205,7 +231,12 @@ class Hardware:
         for gname, g in self.groups().items():
             key = "snake" if gname == "snake" else f"instruments.{gname}"
             if g.bus not in self.can_buses:
-                return [(f"{key}.bus", f"expected one of {', '.join(sorted(self.can_buses))}, got {g.bus!r}")]
+                return [
+                    (
+                        f"{key}.bus",
+                        f"expected one of {', '.join(sorted(self.can_buses))}, got {g.bus!r}",
+                    )
+                ]
             ids = per_bus.setdefault(g.bus, [])
             for i in [a.node_id for a in g.axes] + [g.master_id]:
                 if i in ids:

@@ -12,10 +12,11 @@ import pytest
 can = pytest.importorskip("can")
 pytest.importorskip("canopen")
 
-from i2snake.backends.base import DeviceFault  # noqa: E402
-from i2snake.config.hardware import CanBus, Epos2Axis, Epos2Group, load_hardware  # noqa: E402
 from i2snake.drivers.epos2 import Epos2Axes, Epos2Emulator, MotorModel  # noqa: E402
 from i2snake.drivers.epos2 import codec as c  # noqa: E402
+
+from i2snake.backends.base import DeviceFault  # noqa: E402
+from i2snake.config.hardware import CanBus, Epos2Axis, Epos2Group, load_hardware  # noqa: E402
 from i2snake.testing import check_backend  # noqa: E402
 
 from .conftest import wait_until  # noqa: E402
@@ -89,7 +90,9 @@ def test_follows_position_commands_and_reports_current(snake, emulator):
     s = snake.read()
     # the emulated drive holds the same position in qc: the driver's unit conversion is consistent
     for a, qi in zip(SNAKE.axes, q, strict=True):
-        assert emulator.position(a.node_id) == pytest.approx(qi * a.counts_per_rad, abs=0.01 * a.counts_per_rad)
+        assert emulator.position(a.node_id) == pytest.approx(
+            qi * a.counts_per_rad, abs=0.01 * a.counts_per_rad
+        )
     assert s.position.shape == s.effort.shape == (7,)
     assert snake.stats.malformed == 0 and snake.fault is None
 
@@ -100,18 +103,37 @@ def test_lost_heartbeat_stops_every_axis_within_100_ms(snake, emulator, recorder
     wait_until(lambda: snake.fault is not None, what="the heartbeat fault")
     assert "node 3 (proximal_B)" in snake.fault and "heartbeat lost" in snake.fault
     t_last = max(m.timestamp for m in recorder.of(c.COB_HEARTBEAT + 3))
-    for a in SNAKE.axes:
-        stops = [
-            m.timestamp for m in recorder.of(c.COB_RPDO[0] + a.node_id)
+
+    def stops(node_id: int) -> list[float]:
+        return [
+            m.timestamp
+            for m in recorder.of(c.COB_RPDO[0] + node_id)
             if m.timestamp > t_last and c.decode_setpoint(m.data).controlword == c.CW_QUICK_STOP
         ]
-        assert stops, f"no quick stop sent to node {a.node_id}"
+
+    # the recorder's own receive thread may lag behind the driver
+    wait_until(lambda: all(stops(a.node_id) for a in SNAKE.axes), what="a quick stop to every node")
+    for a in SNAKE.axes:
         # measured on the bus clock (frame timestamps), not by timing the test
-        assert stops[0] - t_last < 0.100
-    wait_until(lambda: all(emulator.state(a.node_id) is c.State402.SWITCH_ON_DISABLED for a in SNAKE.axes),
-               what="every drive disabled")
+        assert stops(a.node_id)[0] - t_last < 0.100
+    wait_until(
+        lambda: all(emulator.state(a.node_id) is c.State402.SWITCH_ON_DISABLED for a in SNAKE.axes),
+        what="every drive disabled",
+    )
     with pytest.raises(DeviceFault, match="node 3"):
         snake.command(snake.read().position)
+
+
+def test_a_silent_bus_stops_every_axis(snake, emulator, recorder):
+    emulator.close()  # every drive falls silent at once (cable cut, power loss)
+    wait_until(lambda: snake.fault is not None, what="the heartbeat fault")
+    assert "heartbeat lost" in snake.fault
+
+    def quick_stopped(node_id: int) -> bool:
+        frames = recorder.of(c.COB_RPDO[0] + node_id)
+        return c.CW_QUICK_STOP in [c.decode_setpoint(m.data).controlword for m in frames]
+
+    wait_until(lambda: all(quick_stopped(a.node_id) for a in SNAKE.axes), what="every node stopped")
 
 
 def test_emcy_drops_the_mode_with_the_node_and_error_named(snake, emulator):
@@ -119,7 +141,9 @@ def test_emcy_drops_the_mode_with_the_node_and_error_named(snake, emulator):
     wait_until(lambda: snake.fault is not None, what="the EMCY fault")
     assert "node 4 (middle_A)" in snake.fault and "0x2310 over-current" in snake.fault
     wait_until(lambda: snake.states()["middle_A"] is c.State402.FAULT, what="the FAULT state")
-    wait_until(lambda: snake.states()["roll"] is c.State402.SWITCH_ON_DISABLED, what="the others stopped")
+    wait_until(
+        lambda: snake.states()["roll"] is c.State402.SWITCH_ON_DISABLED, what="the others stopped"
+    )
     with pytest.raises(DeviceFault, match="over-current"):
         snake.command(snake.read().position)
     snake.recover()
@@ -152,12 +176,19 @@ def tx(channel):
 
 
 def test_malformed_frames_are_dropped_and_counted(snake, emulator, tx, rng):
-    bad = [(c.COB_TPDO[0] + 1, b"\x01"), (c.COB_EMCY + 2, b"\x10\x23"), (c.COB_HEARTBEAT + 5, b"\x05\x05"),
-           (c.COB_TPDO[0] + 6, bytes(3)), (c.COB_HEARTBEAT + 7, b"\x42")]
+    bad = [
+        (c.COB_TPDO[0] + 1, b"\x01"),
+        (c.COB_EMCY + 2, b"\x10\x23"),
+        (c.COB_HEARTBEAT + 5, b"\x05\x05"),
+        (c.COB_TPDO[0] + 6, bytes(3)),
+        (c.COB_HEARTBEAT + 7, b"\x42"),
+    ]
     for cob, data in bad:
         emulator.send_raw(cob, data)
     for _ in range(50):  # frames on ids nobody uses
-        emulator.send_raw(int(rng.integers(0x7A0, 0x7FF)), bytes(rng.integers(0, 256, int(rng.integers(0, 9)))))
+        emulator.send_raw(
+            int(rng.integers(0x7A0, 0x7FF)), bytes(rng.integers(0, 256, int(rng.integers(0, 9))))
+        )
     tx.send(can.Message(arbitration_id=c.COB_RPDO[0] + 1, data=b"\x0f\x00", is_extended_id=False))
     wait_until(lambda: snake.stats.malformed >= len(bad), what="the malformed frames to be counted")
     wait_until(lambda: emulator.malformed >= 1, what="the emulated drive to count its bad RxPDO")
@@ -170,12 +201,20 @@ def test_close_is_a_safe_stop(channel, emulator, recorder):
     ax = Epos2Axes("snake", SNAKE, LOWER, UPPER, VEL, CanBus(interface="virtual", channel=channel))
     ramp(ax, 3)
     ax.close()
+    wait_until(lambda: len(recorder.of(c.COB_NMT)) >= 3 * 7, what="the recorder to catch up")
     for a in SNAKE.axes:
-        cws = [c.decode_setpoint(m.data).controlword for m in recorder.of(c.COB_RPDO[0] + a.node_id)]
+        cws = [
+            c.decode_setpoint(m.data).controlword for m in recorder.of(c.COB_RPDO[0] + a.node_id)
+        ]
         assert cws[-2:] == [c.CW_QUICK_STOP, c.CW_DISABLE_VOLTAGE]
-    assert [bytes(m.data) for m in recorder.of(c.COB_NMT)][-1] == bytes([c.NMT_PRE_OPERATIONAL, 0])
-    wait_until(lambda: all(emulator.state(a.node_id) is c.State402.SWITCH_ON_DISABLED for a in SNAKE.axes),
-               what="every drive disabled")
+    nmt = [bytes(m.data) for m in recorder.of(c.COB_NMT)]
+    assert nmt[-7:] == [bytes([c.NMT_PRE_OPERATIONAL, a.node_id]) for a in SNAKE.axes]  # per node
+    # an orderly exit: the drives no longer consume the driver's heartbeat, so they do not fault
+    assert all(emulator.drive(a.node_id).consumer_timeout == 0 for a in SNAKE.axes)
+    wait_until(
+        lambda: all(emulator.state(a.node_id) is c.State402.SWITCH_ON_DISABLED for a in SNAKE.axes),
+        what="every drive disabled",
+    )
 
 
 def test_pdo_mapping_and_heartbeat_are_configured_over_sdo(snake, emulator):
@@ -195,26 +234,55 @@ def test_missing_node_is_a_one_line_fault(channel):
     with Epos2Emulator(channel, [1]) as _:
         group = dataclasses.replace(SNAKE, axes=SNAKE.axes[:2])
         with pytest.raises(DeviceFault, match=r"node 2 \(proximal_A\): SDO read 0x1000"):
-            Epos2Axes("snake", group, LOWER[:2], UPPER[:2], VEL[:2], CanBus(interface="virtual", channel=channel))
+            Epos2Axes(
+                "snake",
+                group,
+                LOWER[:2],
+                UPPER[:2],
+                VEL[:2],
+                CanBus(interface="virtual", channel=channel),
+            )
 
 
 def test_current_threshold_homing_into_the_hard_stop(channel):
-    axes = (Epos2Axis(name="a", node_id=1, encoder_lines=512, gear_ratio=24.0, transmission=2.0),
-            Epos2Axis(name="b", node_id=2, encoder_lines=512, gear_ratio=24.0, transmission=2.0, sign=-1))
-    group = Epos2Group(bus="x", master_id=100, homing_method=-4, homing_current=0.3, homing_speed=2.0,
-                       homing_offset=0.1, axes=axes)
+    axes = (
+        Epos2Axis(name="a", node_id=1, encoder_lines=512, gear_ratio=24.0, transmission=2.0),
+        Epos2Axis(
+            name="b", node_id=2, encoder_lines=512, gear_ratio=24.0, transmission=2.0, sign=-1
+        ),
+    )
+    group = Epos2Group(
+        bus="x",
+        master_id=100,
+        homing_method=-4,
+        homing_current=0.3,
+        homing_speed=2.0,
+        homing_offset=0.1,
+        axes=axes,
+    )
     stop = -20_000.0
-    m = {a.node_id: MotorModel(max_speed=3 * a.counts_per_rad, hard_stops=(stop, 20_000.0), start=-15_000.0)
-         for a in axes}
+    m = {
+        a.node_id: MotorModel(
+            max_speed=3 * a.counts_per_rad, hard_stops=(stop, 20_000.0), start=-15_000.0
+        )
+        for a in axes
+    }
     with Epos2Emulator(channel, [1, 2], motors=m) as emu:
-        ax = Epos2Axes("inst", group, -np.ones(2), np.ones(2), np.full(2, 3.0),
-                       CanBus(interface="virtual", channel=channel), home=True)
+        ax = Epos2Axes(
+            "inst",
+            group,
+            -np.ones(2),
+            np.ones(2),
+            np.full(2, 3.0),
+            CanBus(interface="virtual", channel=channel),
+            home=True,
+        )
         try:
             offset = round(0.1 * axes[0].counts_per_rad)
             for a in axes:
                 d = emu.drive(a.node_id)
                 assert d.homed and d.x == pytest.approx(stop + offset, abs=1)
-            # home position 0x2081 = the joint zero: both axes read 0 rad at the offset from the stop
+            # home position 0x2081 = the joint zero: both read 0 rad at the offset from the stop
             assert np.abs(ax.read().position).max() < 2 / axes[0].counts_per_rad
             assert all(s is c.State402.OPERATION_ENABLED for s in ax.states().values())
             ax.command(np.array([0.003, 0.003]))

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-
-from i2snake.config.hardware import Epos2Axis
 from i2snake.drivers.busload import bus_load, frame_bits
 from i2snake.drivers.epos2 import codec as c
+
+from i2snake.config.hardware import Epos2Axis
 
 
 @pytest.mark.parametrize(
@@ -67,7 +67,9 @@ def test_malformed_emcy_is_rejected(data):
         c.decode_emcy(data)
 
 
-@given(sw=st.integers(0, 0xFFFF), pos=st.integers(-(2**31), 2**31 - 1), cur=st.integers(-32768, 32767))
+@given(
+    sw=st.integers(0, 0xFFFF), pos=st.integers(-(2**31), 2**31 - 1), cur=st.integers(-32768, 32767)
+)
 def test_feedback_pdo_round_trip(sw, pos, cur):
     fb = c.Feedback(sw, pos, cur)
     data = c.encode_feedback(fb)
@@ -93,7 +95,15 @@ def test_heartbeat_states():
 
 
 def test_counts_per_rad_includes_quadrature_gear_and_transmission():
-    a = Epos2Axis(name="x", node_id=1, encoder_lines=512, gear_ratio=24.0, transmission=1.8, sign=-1, offset=0.1)
+    a = Epos2Axis(
+        name="x",
+        node_id=1,
+        encoder_lines=512,
+        gear_ratio=24.0,
+        transmission=1.8,
+        sign=-1,
+        offset=0.1,
+    )
     assert a.counts_per_rad == pytest.approx(512 * 4 * 24 * 1.8 / (2 * math.pi))
     s = c.AxisScale.of(a)
     # one joint turn = 4·512 qc per motor turn × 24 motor turns per output turn × 1.8

@@ -1,0 +1,51 @@
+"""``i2snake hw``: bus load and the emulated platform."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from click.testing import CliRunner
+from i2snake.cli import main
+
+
+@pytest.mark.parametrize("args", [["hw"], ["hw", "busload"], ["hw", "emulate"]])
+def test_help(args):
+    r = CliRunner().invoke(main, [*args, "--help"])
+    assert r.exit_code == 0 and "Usage" in r.output
+
+
+def test_busload_json_matches_the_frame_arithmetic():
+    r = CliRunner().invoke(main, ["hw", "busload", "--json", "--heartbeat-period", "0"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout)
+    snake, inst = d["buses"]
+    assert (snake["axes"], inst["axes"]) == (7, 10)
+    assert snake["bits_per_cycle"] == 55 + 7 * (115 + 135)
+    assert inst["load"] == pytest.approx((55 + 10 * 250) * 100 / 1e6)
+    assert d["single_bus"]["bits_per_cycle"] == 55 + 17 * 250
+    assert d["frame_bits_worst_case"] == {
+        "sync_0B": 55,
+        "heartbeat_1B": 65,
+        "rpdo_6B": 115,
+        "tpdo_8B": 135,
+    }
+
+
+def test_busload_table():
+    r = CliRunner().invoke(main, ["hw", "busload"])
+    assert r.exit_code == 0 and "snake" in r.output and "%" in r.output
+
+
+def test_emulate_runs_and_stops_safely():
+    r = CliRunner().invoke(main, ["hw", "emulate", "--duration", "1.2", "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout)
+    assert d["faults"] == [] and d["fri"]["received"] > 100 and d["epos2"]["snake"]["feedback"] > 50
+
+
+def test_bad_hardware_file_is_one_line(tmp_path):
+    p = tmp_path / "hw.yaml"
+    p.write_text("can_buses: {}\nsnake: {bus: x, master_id: 1, axes: []}\n")
+    r = CliRunner().invoke(main, ["hw", "emulate", "--hardware", str(p), "--duration", "0.1"])
+    assert r.exit_code == 1 and "snake.bus" in r.output and "Traceback" not in r.output

@@ -1,0 +1,264 @@
+"""ATI: Net F/T RDT codec and client against the loopback box; the .cal matrix and DAQ path."""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from i2snake.drivers import MissingDependency
+from i2snake.drivers.ati import DaqForceSensor, NetFtEmulator, NetFtSensor, load_calibration, rdt
+
+from i2snake.backends.base import DeviceFault
+from i2snake.config.hardware import NetFt, NiDaq
+from i2snake.errors import ConfigError
+from i2snake.resources import assets_dir
+from i2snake.testing import check_backend
+
+from .conftest import wait_until
+
+CAL = assets_dir() / "calibration" / "ATI_synthetic_Mini40.cal"
+CPF, CPT = 1_000_000.0, 500_000.0
+
+
+def test_request_and_record_layout_big_endian():
+    assert rdt.encode_request(rdt.Request(rdt.CMD_START_REALTIME, 0)) == bytes.fromhex(
+        "1234000200000000"
+    )
+    assert rdt.decode_request(bytes.fromhex("1234004200000001")) == rdt.Request(
+        rdt.CMD_SET_SOFTWARE_BIAS, 1
+    )
+    rec = rdt.Record(1, 2, 0, (1, -1, 2, -2, 3, -3))
+    data = rdt.encode_record(rec)
+    assert len(data) == 36 and data[12:16] == (1).to_bytes(4, "big") and data[16:20] == b"\xff" * 4
+    assert rdt.decode_records(data + data) == [rec, rec]  # buffered mode: back-to-back records
+    for bad in (b"", data[:-1], bytes(8)):
+        with pytest.raises(rdt.MalformedPacket):
+            rdt.decode_records(bad)
+    with pytest.raises(rdt.MalformedPacket):
+        rdt.decode_request(bytes.fromhex("4321000200000000"))
+
+
+def test_counts_to_newtons():
+    f, t = rdt.Scale(CPF, CPT).to_wrench((1_500_000, 0, -2_000_000, 250_000, 0, 0))
+    np.testing.assert_allclose(f, [1.5, 0, -2.0])
+    np.testing.assert_allclose(t, [0.5, 0, 0])
+
+
+@pytest.fixture
+def box():
+    emu = NetFtEmulator(counts_per_force=CPF, counts_per_torque=CPT)
+    yield emu
+    emu.close()
+
+
+@pytest.fixture
+def sensor(box):
+    host, port = box.address
+    cfg = NetFt(
+        host=host,
+        port=port,
+        bind_host="127.0.0.1",
+        counts_per_force=CPF,
+        counts_per_torque=CPT,
+        max_age=0.5,
+    )
+    s = NetFtSensor("ft", cfg)
+    yield s
+    s.close()
+
+
+def test_passes_the_backend_contract(sensor, box):
+    box.set_wrench([1.0, -2.0, 3.0], [0.1, 0.2, -0.3])
+    check_backend(sensor, advance=lambda: time.sleep(0.01))
+
+
+def test_wrench_in_si_units(sensor, box):
+    box.set_wrench([1.0, -2.0, 30.0], [0.1, 0.2, -0.3])
+    wait_until(
+        lambda: np.allclose(sensor.read().force, [1.0, -2.0, 30.0], atol=1e-6), what="the load"
+    )
+    w = sensor.read()
+    np.testing.assert_allclose(w.torque, [0.1, 0.2, -0.3], atol=1e-5)
+    assert not w.saturated
+
+
+def test_device_bias_zeroes_the_current_load(sensor, box):
+    box.set_wrench([5.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    wait_until(lambda: sensor.read().force[0] > 4.9, what="the load")
+    sensor.device_bias()
+    wait_until(lambda: abs(sensor.read().force[0]) < 1e-6, what="the biased reading")
+    box.set_wrench([6.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    wait_until(
+        lambda: abs(sensor.read().force[0] - 1.0) < 1e-6, what="the load change after the bias"
+    )
+
+
+def test_sequence_gaps_are_counted(sensor, box):
+    wait_until(lambda: sensor.stats.records > 5, what="records")
+    box.drop(7)
+    wait_until(lambda: sensor.stats.lost >= 7, what="the gap")
+    assert sensor.stats.lost == 7
+
+
+def test_malformed_datagrams_are_dropped_and_counted(sensor, box):
+    wait_until(lambda: sensor.stats.records > 5, what="records")
+    for data in (b"", b"\x00" * 35, b"x" * 37):
+        box.send_raw(data)
+    wait_until(lambda: sensor.stats.malformed == 3, what="3 malformed datagrams")
+    n = sensor.stats.records
+    wait_until(lambda: sensor.stats.records > n + 10, what="the stream to carry on")
+
+
+@pytest.mark.parametrize(
+    ("force", "status"), [([0.0, 0.0, 241.0], 0), ([0.0, 0.0, 0.0], 0x80010000)]
+)
+def test_saturation_and_device_errors_flag_the_wrench(sensor, box, force, status):
+    box.set_wrench(force, [0.0, 0.0, 0.0])
+    box.set_status(status)
+    wait_until(lambda: sensor.read().saturated, what="the saturated flag")
+    box.set_wrench([0.0, 0.0, 1.0], [0.0, 0.0, 0.0])
+    box.set_status(0)
+    wait_until(lambda: not sensor.read().saturated, what="the flag to clear")
+
+
+def test_silent_box_is_a_one_line_fault():
+    emu = NetFtEmulator()
+    host, port = emu.address
+    emu.close()  # nobody answers
+    with pytest.raises(DeviceFault, match="no RDT data"):
+        NetFtSensor("ft", NetFt(host=host, port=port, bind_host="127.0.0.1"), start_timeout=0.2)
+
+
+def test_stale_when_the_stream_stops(sensor, box):
+    cfg = dataclasses.replace(sensor.cfg)
+    sensor.max_age = 0.05
+    box.close()
+    time.sleep(0.1)
+    from i2snake.backends.base import StaleData
+
+    with pytest.raises(StaleData):
+        sensor.read()
+    assert cfg.max_age == 0.5
+
+
+# --- the .cal file and the DAQ path --------------------------------------------------------------
+def test_calibration_file_parses_user_axis_rows():
+    cal = load_calibration(CAL)
+    assert (cal.serial, cal.body_style, cal.part_number, cal.gauges) == (
+        "FT-SYNTH-0001",
+        "Mini40",
+        "SI-80-4",
+        6,
+    )
+    np.testing.assert_allclose(cal.max, [80, 80, 240, 4, 4, 4])
+    # the Axis rows divided by their scale give the same matrix (BasicTransform is zero)
+    import xml.etree.ElementTree as ET
+
+    c = ET.parse(CAL).getroot().find("Calibration")
+    basic = np.array(
+        [
+            [float(v) / float(e.get("scale")) for v in e.get("values").split()]
+            for e in c.findall("Axis")
+        ]
+    )
+    np.testing.assert_allclose(basic, cal.matrix, atol=1e-5)
+
+
+def test_voltages_to_wrench_with_bias(rng):
+    cal = load_calibration(CAL)
+    bias = rng.uniform(-0.5, 0.5, 6)
+    for _ in range(10):
+        w = rng.uniform(-1, 1, 6) * cal.max * 0.5
+        v = bias + np.linalg.solve(cal.matrix, w)  # the voltages this load would produce
+        f, t = cal.convert(v, bias)
+        np.testing.assert_allclose(np.concatenate([f, t]), w, atol=1e-9)
+
+
+def test_units_of_the_file_are_converted(tmp_path):
+    text = (
+        CAL.read_text()
+        .replace('ForceUnits="N"', 'ForceUnits="lbf"')
+        .replace('TorqueUnits="N-m"', 'TorqueUnits="N-mm"')
+    )
+    p = tmp_path / "lbf.cal"
+    p.write_text(text)
+    a, b = load_calibration(CAL), load_calibration(p)
+    np.testing.assert_allclose(b.matrix[:3], a.matrix[:3] * 4.4482216152605)
+    np.testing.assert_allclose(b.matrix[3:], a.matrix[3:] * 1e-3)
+
+
+@pytest.mark.parametrize(
+    ("edit", "key"),
+    [
+        (lambda s: s.replace('<UserAxis Name="Tz"', '<UserAxis Name="Qz"'), "Tz row"),
+        (lambda s: s.replace('ForceUnits="N"', 'ForceUnits="furlong"'), "ForceUnits"),
+        (
+            lambda s: s.replace("<FTSensor", "<Sensor").replace("</FTSensor>", "</Sensor>"),
+            "FTSensor",
+        ),
+        (lambda s: s[: len(s) // 2], "invalid XML"),
+    ],
+)
+def test_bad_calibration_files_are_one_line_errors(tmp_path, edit, key):
+    p = tmp_path / "bad.cal"
+    p.write_text(edit(CAL.read_text()))
+    with pytest.raises(ConfigError, match=key) as e:
+        load_calibration(p)
+    assert str(p) in str(e.value) and "\n" not in str(e.value)
+
+
+class SyntheticVoltages:
+    """Gauge voltages of a known load (a recording stand-in)."""
+
+    def __init__(self, cal, bias):
+        self.cal, self.bias, self.load = cal, bias, np.zeros(6)
+        self.closed = False
+
+    def read(self):
+        return time.monotonic(), self.bias + np.linalg.solve(self.cal.matrix, self.load)
+
+    def close(self):
+        self.closed = True
+
+
+def test_daq_sensor_contract_bias_and_saturation(rng):
+    cal = load_calibration(CAL)
+    src = SyntheticVoltages(cal, rng.uniform(-0.3, 0.3, 6))
+    s = DaqForceSensor("daq", cal, src, NiDaq(max_age=1.0))
+    np.testing.assert_allclose(s.bias_gauges(5), src.bias)
+    src.load = np.array([1.0, 2.0, -3.0, 0.1, -0.2, 0.05])
+    w = s.read()
+    np.testing.assert_allclose(w.vector, src.load, atol=1e-9)
+    assert not w.saturated
+    src.load = np.array([0.0, 0.0, 250.0, 0.0, 0.0, 0.0])  # beyond the 240 N rating
+    assert s.read().saturated
+    src.load = np.zeros(6)
+    check_backend(s)
+    assert src.closed
+
+
+def test_daq_rail_voltage_is_saturation():
+    cal = load_calibration(CAL)
+
+    class Rail:
+        def read(self):
+            return time.monotonic(), np.array([0.0, 9.99, 0.0, 0.0, 0.0, 0.0])
+
+        def close(self):
+            pass
+
+    assert DaqForceSensor("daq", cal, Rail(), NiDaq(voltage_range=10.0)).read().saturated
+
+
+@pytest.mark.skipif(importlib.util.find_spec("nidaqmx") is not None, reason="nidaqmx is installed")
+def test_missing_nidaqmx_names_the_extra():
+    with pytest.raises(MissingDependency, match=r"pip install 'i2snake\[daq\]'"):
+        DaqForceSensor("daq", load_calibration(CAL), None, NiDaq())
+
+
+def test_shipped_calibration_is_marked_synthetic():
+    assert "SYNTHETIC" in Path(CAL).read_text()

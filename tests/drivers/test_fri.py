@@ -1,0 +1,249 @@
+"""FRI: the hand-written protobuf codec, and the client against the loopback controller emulator."""
+
+from __future__ import annotations
+
+import dataclasses
+import struct
+import time
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from i2snake.drivers.fri import FriArm, FriControllerEmulator
+from i2snake.drivers.fri import codec as fc
+
+from i2snake.backends.base import ArmSession, DeviceFault, LinkQuality
+from i2snake.config.hardware import Fri
+from i2snake.config.platform import load_platform
+from i2snake.testing import check_backend
+
+from .conftest import wait_until
+
+PLATFORM = load_platform()
+LOWER = np.array([lo for lo, _ in PLATFORM.arm.joint_limits])
+UPPER = np.array([hi for _, hi in PLATFORM.arm.joint_limits])
+VEL = np.array(PLATFORM.arm.velocity_limits)
+Q0 = np.array([0.0, 0.5, 0.0, -1.2, 0.0, 0.8, 0.0])
+
+
+def monitor(**kw) -> fc.MonitorMessage:
+    base = dict(
+        sequence_counter=7,
+        session_state=fc.SessionState.COMMANDING_ACTIVE,
+        quality=fc.ConnectionQuality.GOOD,
+        measured_position=tuple(Q0),
+        measured_torque=(1.0,) * 7,
+        commanded_position=tuple(Q0 + 0.01),
+        commanded_torque=(0.0,) * 7,
+        external_torque=(0.5,) * 7,
+        timestamp_sec=1_700_000_000,
+        timestamp_nanosec=123_456_789,
+        ipo_position=tuple(Q0 + 0.02),
+        client_command_mode=fc.ClientCommandMode.POSITION,
+        overlay_type=1,
+        tracking_performance=1.0,
+        drive_states=(2,) * 7,
+    )
+    base.update(kw)
+    return fc.MonitorMessage(**base)
+
+
+def test_monitor_round_trip_fri1_keeps_commanded_position_and_end_of_message():
+    m = monitor()
+    data = fc.encode_monitor(m, version=1)
+    assert fc.decode_monitor(data) == m
+    end = fc._msg(fc.parse(data), 15)
+    assert fc._int(end, 1) == len(data)  # messageLength counts the whole message
+
+
+def test_fri2_drops_the_fields_removed_in_2x():
+    data = fc.encode_monitor(monitor(), version=2)
+    f = fc.parse(data)
+    assert 15 not in f and 3 not in fc._msg(f, 3)
+    d = fc.decode_monitor(data)
+    assert d.commanded_position == () and d.measured_position == tuple(Q0)
+
+
+def test_wire_bytes_of_the_header_are_protobuf():
+    data = fc.encode_command(fc.CommandMessage(1, 300, (0.0,) * 7), version=2)
+    # field 1 (header), length-delimited: 0x0A, then messageIdentifier 0x34001 as a varint
+    assert data[0] == 0x0A
+    assert data[2:6] == bytes([0x08, 0x81, 0x80, 0x0D])
+    # reflected counter 300 = varint AC 02 (field 3 → key 0x18)
+    assert bytes([0x18, 0xAC, 0x02]) in data[:12]
+    # joint positions: unpacked repeated double (key 0x09 + 8 bytes each), as the SDK writes
+    assert data.count(bytes([0x09]) + struct.pack("<d", 0.0)) == 7
+
+
+def test_packed_joint_values_and_unknown_fields_are_accepted():
+    packed = fc._sub(1, fc._key(1, fc.LENGTH) + fc._varint(56) + struct.pack("<7d", *Q0))
+    cmd = fc._header(fc.COMMAND_MESSAGE_ID, 5, 4) + fc._sub(2, packed) + fc._uint(99, 1)
+    d = fc.decode_command(cmd)
+    assert d.joint_position == tuple(Q0) and (d.sequence_counter, d.reflected_sequence_counter) == (
+        5,
+        4,
+    )
+
+
+@pytest.mark.parametrize(
+    "data",
+    [
+        b"",
+        b"\x0a",
+        b"\xff" * 11,
+        fc.encode_command(fc.CommandMessage(1, 1, (0.0,) * 7))[:-3],
+        fc.encode_command(fc.CommandMessage(1, 1, (0.0,) * 7)),
+        b"\x00\x01",
+    ],
+)
+def test_malformed_monitor_messages_raise_the_codec_error(data):
+    with pytest.raises(fc.MalformedMessage):
+        fc.decode_monitor(data)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=300))
+def test_random_bytes_never_crash_the_decoder(data):
+    try:
+        fc.decode_monitor(data)
+    except fc.MalformedMessage:
+        pass
+
+
+@pytest.fixture
+def arm():
+    a = FriArm(
+        "iiwa", Fri(controller_host="127.0.0.1", port=0, bind_host="127.0.0.1"), LOWER, UPPER, VEL
+    )
+    yield a
+    a.close()
+
+
+def controller(arm: FriArm, **kw) -> FriControllerEmulator:
+    return FriControllerEmulator(arm.address, Q0, VEL, **kw)
+
+
+def test_passes_the_backend_contract(arm):
+    with controller(arm):
+        s = arm.wait_for_session(ArmSession.COMMANDING_ACTIVE, timeout=10)
+        assert s.quality >= LinkQuality.GOOD
+        np.testing.assert_allclose(s.position, Q0, atol=1e-9)
+        check_backend(arm, advance=lambda: time.sleep(0.02))
+
+
+@pytest.mark.parametrize("version", [1, 2])
+def test_every_cycle_is_answered_and_the_arm_follows(arm, version):
+    arm.version = version
+    with controller(arm, version=version) as emu:
+        arm.wait_for_session(timeout=10)
+        target = Q0 + 0.2  # far: the client approaches it at the velocity limit, cycle by cycle
+        arm.command(Q0)
+        arm._target = target.copy()  # as if commanded long ago: the client must rate-limit
+        wait_until(
+            lambda: np.abs(arm.read().position - target).max() < 1e-3, what="the arm at the target"
+        )
+        assert emu.violations == 0 and emu.aborts == 0
+        assert emu.malformed == 0 and emu.commands > 100
+        # one command per monitoring message received, reflecting its sequence counter
+        assert abs(arm.stats.sent - arm.stats.received) <= 1
+
+
+def test_ten_percent_loss_keeps_the_session_and_reports_quality(arm):
+    with controller(arm, loss=0.10, seed=3) as emu:
+        arm.wait_for_session(timeout=10)
+        start = emu.cycles
+        q = arm.read().position.copy()
+        while emu.cycles - start < 1500:
+            s = arm.read()
+            assert s.session is ArmSession.COMMANDING_ACTIVE
+            q = q + 1e-4
+            arm.command(q)
+            time.sleep(0.002)
+        assert emu.aborts == 0
+        assert arm.read().quality in (LinkQuality.GOOD, LinkQuality.EXCELLENT)
+        assert arm.stats.quality_counts["GOOD"] > 0
+        assert 0.05 < arm.stats.loss_ratio() < 0.2  # ≈ the 10 % the emulator dropped
+
+
+def test_quality_below_good_holds(arm):
+    with controller(arm) as emu:
+        arm.wait_for_session(timeout=10)
+        arm.command(arm.read().position)
+        emu.force_quality(fc.ConnectionQuality.FAIR)
+        wait_until(lambda: arm.read().quality is LinkQuality.FAIR, what="quality FAIR")
+        with pytest.raises(DeviceFault, match="quality FAIR"):
+            arm.command(arm.read().position)
+        wait_until(
+            lambda: arm.read().session is not ArmSession.COMMANDING_ACTIVE,
+            what="the session to drop",
+        )
+        held = arm.read().position
+        time.sleep(0.05)
+        np.testing.assert_allclose(arm.read().position, held, atol=1e-6)
+        emu.force_quality(None)  # the link recovers: the controller commands again
+        arm.wait_for_session(timeout=10)
+        arm.reset_command_history()
+        arm.command(arm.read().position)
+
+
+def test_heavy_loss_drops_quality_and_commanding(arm):
+    with controller(arm, seed=5) as emu:
+        arm.wait_for_session(timeout=10)
+        emu.set_loss(0.6)
+        wait_until(lambda: arm.read().quality < LinkQuality.GOOD, what="quality below GOOD")
+        wait_until(lambda: emu.aborts >= 1, what="commanding aborted")
+        with pytest.raises(DeviceFault):
+            arm.command(arm.read().position)
+
+
+def test_malformed_and_foreign_datagrams_are_dropped_and_counted(arm):
+    with controller(arm) as emu:
+        arm.wait_for_session(timeout=10)
+        before = arm.stats.received
+        for data in (
+            b"garbage",
+            b"",
+            fc.encode_command(fc.CommandMessage(1, 1, (0.0,) * 7)),
+            fc.encode_monitor(monitor(measured_position=(0.0,) * 3)),
+        ):
+            emu.send_raw(data)
+        wait_until(lambda: arm.stats.malformed == 4, what="4 malformed datagrams counted")
+        wait_until(lambda: arm.stats.received > before + 50, what="the link to carry on")
+        assert arm.read().session is ArmSession.COMMANDING_ACTIVE
+
+
+def test_datagrams_from_another_host_are_ignored():
+    cfg = Fri(controller_host="127.0.0.2", port=0, bind_host="127.0.0.1")
+    a = FriArm("iiwa", cfg, LOWER, UPPER, VEL)
+    try:
+        with controller(a):
+            wait_until(lambda: a.stats.foreign > 10, what="foreign datagrams counted")
+            assert a.stats.received == 0
+            with pytest.raises(DeviceFault, match="no monitoring message"):
+                a.read()
+    finally:
+        a.close()
+
+
+def test_close_sends_hold_then_stops(arm):
+    with controller(arm) as emu:
+        arm.wait_for_session(timeout=10)
+        arm.command(arm.read().position)
+        arm.close()
+        time.sleep(0.02)  # the last answers may still be in flight
+        n = emu.commands
+        time.sleep(0.05)
+        assert emu.commands == n  # no more answers
+        assert emu.violations == 0
+
+
+def test_config_version_is_used():
+    cfg = dataclasses.replace(
+        Fri(controller_host="127.0.0.1", port=0, bind_host="127.0.0.1"), version=2
+    )
+    a = FriArm("iiwa", cfg, LOWER, UPPER, VEL)
+    try:
+        assert a.version == 2
+    finally:
+        a.close()

@@ -1,0 +1,45 @@
+"""The typed hardware YAML."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from i2snake.config.hardware import hardware_from_dict, load_hardware
+from i2snake.config.schema import to_dict
+from i2snake.errors import ConfigError
+
+
+def test_shipped_example_loads_with_one_bus_per_subsystem():
+    hw = load_hardware()
+    assert len(hw.snake.axes) == 7 and [len(g.axes) for g in hw.instruments.values()] == [6, 6]
+    assert hw.snake.bus != next(iter(hw.instruments.values())).bus
+    roll = hw.snake.axes[0]
+    assert roll.counts_per_rad == pytest.approx(4 * 512 * 24 * 2.0 / (2 * math.pi))
+
+
+@pytest.mark.parametrize(
+    ("edit", "key"),
+    [
+        (lambda d: d["snake"]["axes"][1].update(node_id=1), "snake.axes"),
+        (lambda d: d["snake"].update(bus="nope"), "snake.bus"),
+        (
+            lambda d: d["instruments"]["instrument_left"]["axes"][0].update(node_id=8),
+            "instruments.instrument_right",
+        ),
+        (lambda d: d["snake"].update(heartbeat_timeout=0.012), "snake.heartbeat_timeout"),
+        (lambda d: d["snake"]["axes"][0].update(sign=2), "snake.axes[0].sign"),
+        (lambda d: d["snake"].update(homing_method=7), "snake.homing_method"),
+        (lambda d: d["arm"].update(version=3), "arm.version"),
+        (lambda d: d["snake"].update(master_id=3), "snake.master_id"),
+        (lambda d: d["snake"]["axes"][0].update(node_id=128), "snake.axes[0].node_id"),
+        (lambda d: d.update(extra=1), "extra"),
+    ],
+)
+def test_bad_values_name_the_key(edit, key):
+    d = to_dict(load_hardware())
+    edit(d)
+    with pytest.raises(ConfigError) as e:
+        hardware_from_dict(d, "hw.yaml")
+    assert f"hw.yaml: {key}" in str(e.value)
