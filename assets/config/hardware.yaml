@@ -17,6 +17,7 @@ snake:
   rate: 100.0               # [paper] snake motors at 100 Hz
   heartbeat_period: 0.010   # drives and driver produce a heartbeat every 10 ms
   heartbeat_timeout: 0.050  # a node silent for 50 ms is lost → all axes quick-stopped
+  master_timeout: 0.200     # drives fault (EMCY 0x8130) if this driver is silent for 200 ms
   homing_method: -4         # current threshold, negative speed: run into the hard stop
   homing_current: 0.3       # A
   homing_speed: 0.2         # rad/s (joint)

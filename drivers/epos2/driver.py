@@ -348,7 +348,7 @@ class Epos2Axes(JointActuators):
             nid,
             c.OD_CONSUMER_HEARTBEAT,
             1,
-            (g.master_id << 16) | max(1, round(g.heartbeat_timeout * 1000)),
+            (g.master_id << 16) | max(1, round(g.master_timeout * 1000)),
         )
         w(nid, c.OD_MAX_FOLLOWING_ERROR, 0, scale.span_counts(a.max_following_error))
         w(nid, c.OD_MOTOR_DATA, 1, c.milliamps(a.current_limit))

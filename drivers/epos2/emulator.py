@@ -359,8 +359,9 @@ class Epos2Emulator:
     def _on_sync(self, can_id: int, data: bytes, timestamp: float) -> None:
         self._seen(timestamp)
         with self._lock:
-            self._step(time.monotonic())
-            out = []
+            now = time.monotonic()
+            self._step(now)
+            out = self._due_heartbeats(now)  # also here: a late tick thread must not skip beats
             for nid, d in self._drives.items():
                 if d.nmt != 0x05:
                     continue
@@ -542,31 +543,41 @@ class Epos2Emulator:
                 d.homing, d.homed, d.v, d.current = "done", True, 0.0, 0.0
                 d.setpoint = d.x
 
+    def _due_heartbeats(self, now: float) -> list[tuple[int, bytes]]:
+        """Heartbeat frames due now (under the lock)."""
+        out = []
+        for nid, d in self._drives.items():
+            period = d.heartbeat_period
+            if d.heartbeat and period > 0 and now >= d.next_heartbeat:
+                out.append((c.COB_HEARTBEAT + nid, bytes([d.nmt])))
+                d.next_heartbeat = max(d.next_heartbeat + period, now)
+        return out
+
     # -- the tick thread ---------------------------------------------------------------------------
     def _run(self) -> None:
         next_t = time.monotonic()
         while not self._stop.is_set():
             now = time.monotonic()
-            beats = []
             with self._lock:
                 self._step(now)
-                for nid, d in self._drives.items():
-                    period = d.heartbeat_period
-                    if d.heartbeat and period > 0 and now >= d.next_heartbeat:
-                        beats.append((nid, d.nmt))
-                        d.next_heartbeat = max(d.next_heartbeat + period, now)
+                beats = self._due_heartbeats(now)
+                for d in self._drives.values():
                     # consumer heartbeat, in bus time against the newest frame received (so a
                     # late-scheduled receive thread is not a lost master); a silent bus counts too
                     timeout = d.consumer_timeout
                     bus_now = time.time()
                     if bus_now - self._last_frame < 1.5 * timeout:
                         bus_now = self._last_frame
-                    if timeout > 0 and d.master_seen is not None and bus_now - d.master_seen > timeout:
+                    if (
+                        timeout > 0
+                        and d.master_seen is not None
+                        and bus_now - d.master_seen > timeout
+                    ):
                         d.master_seen = None
                         self._fault(d, c.EMCY_HEARTBEAT)
-            for nid, state in beats:
+            for cob, payload in beats:
                 try:
-                    self.network.send_message(c.COB_HEARTBEAT + nid, bytes([state]))
+                    self.network.send_message(cob, payload)
                 except Exception:  # bus shut down under us
                     return
             next_t += self.tick

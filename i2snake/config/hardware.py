@@ -87,6 +87,9 @@ class Epos2Group:
     heartbeat_timeout: float = param(
         0.050, unit="s", gt=0.0, doc="consumer time: later = node lost"
     )
+    master_timeout: float = param(
+        0.200, unit="s", gt=0.0, doc="drives fault when the driver's heartbeat is older (0x1016)"
+    )
     homing_method: Literal[0, -3, -4] = param(
         0, doc="0: none; -3/-4: current threshold +/- (hard stop)"
     )
@@ -110,6 +113,8 @@ class Epos2Group:
             return [("master_id", f"expected an id no drive uses, got {self.master_id}")]
         if self.heartbeat_timeout <= 1.5 * self.heartbeat_period:
             return [("heartbeat_timeout", "expected > 1.5 × heartbeat_period")]
+        if self.master_timeout <= 1.5 * self.heartbeat_period:
+            return [("master_timeout", "expected > 1.5 × heartbeat_period")]
         return []
 
 

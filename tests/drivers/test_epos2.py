@@ -225,7 +225,7 @@ def test_pdo_mapping_and_heartbeat_are_configured_over_sdo(snake, emulator):
     rpdo = [node.sdo[0x1600][k].raw for k in range(1, node.sdo[0x1600][0].raw + 1)]
     assert rpdo == [c.mapping_entry(*e) for e in c.RPDO_MAPPING]
     assert node.sdo[0x1017].raw == 10
-    assert node.sdo[0x1016][1].raw == (SNAKE.master_id << 16) | 50
+    assert node.sdo[0x1016][1].raw == (SNAKE.master_id << 16) | 200
     assert node.sdo[0x6060].raw == c.MODE_POSITION
     assert node.sdo[0x6065].raw == int(np.ceil(0.05 * SNAKE.axes[0].counts_per_rad))
 

@@ -60,9 +60,13 @@ def test_pose_in_metres_and_grip_from_the_two_sensors(server, rng):
         for grip in (0.0, 0.3, 0.9):
             T = random_pose(rng)
             server.set_pose(T, grip)
+            # the two sensors arrive as two messages: wait for both
             wait_until(
-                lambda T=T: np.allclose(m.read().T_tracker_master, T, atol=1e-5),
-                what="the new pose",
+                lambda T=T, g=grip: (
+                    np.allclose(m.read().T_tracker_master, T, atol=1e-5)
+                    and abs(m.read().grip - g) < 1e-4
+                ),
+                what="the new pose and grip",
             )
             s = m.read()
             assert s.grip == pytest.approx(grip, abs=1e-4)
