@@ -107,6 +107,7 @@ def start_emulated_platform(
     fri_loss: float = 0.0,
     seed: int = 0,
     wait_for_commanding: bool = True,
+    timing_margin: float = 4.0,
 ) -> tuple[BackendSet, Callable[[], None]]:
     """Start emulators of every device and the real drivers connected to them.
 
@@ -117,6 +118,12 @@ def start_emulated_platform(
         fri_loss: Fraction of FRI monitoring messages the emulated link drops.
         seed: Seed of every emulator RNG.
         wait_for_commanding: Return once the FRI session is ``COMMANDING_ACTIVE``.
+        timing_margin: Heartbeat consumer times (``heartbeat_timeout``, ``master_timeout``) and
+            the staleness limits (``max_age``) of the arm, F/T sensor and master are multiplied
+            by this.  Every emulator and driver runs in this one Python process, whose
+            ~30 threads share one interpreter lock: on a loaded machine a thread can be late by
+            tens of ms, which real drives are not.  The heartbeat-fault tests use the configured
+            times on one bus (``tests/drivers/test_epos2.py``); 1.0 here keeps them exactly.
 
     Returns:
         ``(backends, stop)``: the :class:`BackendSet` (``backends.extra["emulators"]`` is the
@@ -131,6 +138,26 @@ def start_emulated_platform(
 
     platform = platform or load_platform()
     hw = hardware or load_hardware()
+    if timing_margin != 1.0:
+
+        def relaxed(g: Epos2Group) -> Epos2Group:
+            return dataclasses.replace(
+                g,
+                heartbeat_timeout=g.heartbeat_timeout * timing_margin,
+                master_timeout=g.master_timeout * timing_margin,
+            )
+
+        fs = hw.force_sensor
+        hw = dataclasses.replace(
+            hw,
+            snake=relaxed(hw.snake),
+            instruments={k: relaxed(v) for k, v in hw.instruments.items()},
+            arm=dataclasses.replace(hw.arm, max_age=hw.arm.max_age * timing_margin),
+            force_sensor=dataclasses.replace(
+                fs, netft=dataclasses.replace(fs.netft, max_age=fs.netft.max_age * timing_margin)
+            ),
+            master=dataclasses.replace(hw.master, max_age=hw.master.max_age * timing_margin),
+        )
     emus = Emulators()
     backends: list[Backend] = []
     stopped = False

@@ -138,6 +138,12 @@ class FriArm(Arm):
             f"{self.name}: no {session.value} session within {timeout:g} s (got {got})"
         )
 
+    def command(self, position: np.ndarray) -> None:
+        """Send a joint position command [rad]; refused on stale monitoring data (``StaleData``)
+        and unless the session is ``COMMANDING_ACTIVE`` at ``GOOD`` or better (``DeviceFault``)."""
+        self.read()  # the freshness check: ``Arm.command`` itself looks at the session only
+        super().command(position)
+
     # -- Arm hooks ---------------------------------------------------------------------------------
     def _read(self) -> ArmState:
         with self._lock:

@@ -5,7 +5,8 @@ commands.  The session goes MONITORING_WAIT → MONITORING_READY (quality ≥ GO
 COMMANDING_WAIT → COMMANDING_ACTIVE (``auto_command``, as when the robot application adds the
 FRI joint overlay), and back to MONITORING_WAIT when the quality falls below GOOD or a command
 would exceed a joint's velocity limit.  The quality is the fraction of the last ``window`` cycles
-the client answered (reflected sequence counter): ≥ 0.95 EXCELLENT, ≥ 0.8 GOOD, ≥ 0.5 FAIR.
+(but the newest ``latency_slack``, whose answers may be in flight) that the client answered
+(reflected sequence counter): ≥ 0.95 EXCELLENT, ≥ 0.8 GOOD, ≥ 0.5 FAIR.
 ``loss`` drops that fraction of the monitoring messages (seeded RNG), to emulate a lossy link.
 
 The arm: a first-order joint position follower (time constant ``tau``) limited to the iiwa's
@@ -55,7 +56,8 @@ class FriControllerEmulator:
         loss: float = 0.0,
         seed: int = 0,
         auto_command: bool = True,
-        window: int = 100,
+        window: int = 200,
+        latency_slack: int = 20,
         bind_host: str = "127.0.0.1",
     ) -> None:
         self.client = client
@@ -69,6 +71,7 @@ class FriControllerEmulator:
         self.q_cmd = self.q.copy()
         self._rng = np.random.default_rng(seed)
         self._answered: deque[bool] = deque(maxlen=window)
+        self.latency_slack = int(latency_slack)
         self._pending: dict[int, int] = {}  # seq → slot index
         self.session = fc.SessionState.MONITORING_WAIT
         self.forced_quality: fc.ConnectionQuality | None = None
@@ -162,7 +165,7 @@ class FriControllerEmulator:
     def _measure_quality(self) -> fc.ConnectionQuality:
         if self.forced_quality is not None:
             return self.forced_quality
-        settled = list(self._answered)[:-3]  # the newest may still be in flight
+        settled = list(self._answered)[: -self.latency_slack]  # the newest may be in flight
         if len(settled) < 10:
             return fc.ConnectionQuality.POOR
         ratio = sum(settled) / len(settled)

@@ -40,6 +40,7 @@ def test_start_emulated_platform_gives_working_real_drivers():
             and not bs.instruments[1].produce_sync
         )
         assert set(emus.channels) == {"snake", "instruments"}
+        assert bs.snake.group.heartbeat_timeout == pytest.approx(4 * 0.050)  # timing_margin
         # every device answers through its real protocol
         emus.force_sensor.set_wrench([0.0, 0.0, 2.0], [0.0, 0.0, 0.0])
         wait_until(lambda: abs(bs.force_sensor.read().force[2] - 2.0) < 1e-6, what="the F/T load")

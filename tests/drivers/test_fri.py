@@ -113,9 +113,9 @@ def test_random_bytes_never_crash_the_decoder(data):
 
 @pytest.fixture
 def arm():
-    a = FriArm(
-        "iiwa", Fri(controller_host="127.0.0.1", port=0, bind_host="127.0.0.1"), LOWER, UPPER, VEL
-    )
+    # max_age: a loaded CI machine may starve the receive thread for tens of ms
+    cfg = Fri(controller_host="127.0.0.1", port=0, bind_host="127.0.0.1", max_age=1.0)
+    a = FriArm("iiwa", cfg, LOWER, UPPER, VEL)
     yield a
     a.close()
 
@@ -222,6 +222,24 @@ def test_datagrams_from_another_host_are_ignored():
             assert a.stats.received == 0
             with pytest.raises(DeviceFault, match="no monitoring message"):
                 a.read()
+    finally:
+        a.close()
+
+
+def test_stale_when_the_controller_stops():
+    from i2snake.backends.base import StaleData
+
+    a = FriArm(
+        "iiwa", Fri(controller_host="127.0.0.1", port=0, bind_host="127.0.0.1"), LOWER, UPPER, VEL
+    )
+    try:
+        with controller(a):
+            a.wait_for_session(timeout=10)
+        time.sleep(0.05)  # > max_age (20 ms): the controller went silent
+        with pytest.raises(StaleData, match="iiwa"):
+            a.read()
+        with pytest.raises(StaleData):
+            a.command(Q0)
     finally:
         a.close()
 
