@@ -211,6 +211,15 @@ def emulate(hardware_path, duration, fri_loss, as_json) -> None:
             "igtl": bs.master.stats.__dict__,
             "faults": [g.fault for g in [bs.snake, *bs.instruments] if g.fault],
         }
+        elapsed = max(time.monotonic() - start, 1e-9)
+        stats["rates_hz"] = {
+            "fri_client_received": bs.arm.stats.received / elapsed,
+            "netft_records": bs.force_sensor.stats.records / elapsed,
+            **{
+                f"epos2_{g.name}_feedback_per_axis": g.stats.feedback / elapsed / g.dof
+                for g in [bs.snake, *bs.instruments]
+            },
+        }
         stop()
     if as_json:
         echo_json(stats)

@@ -288,3 +288,14 @@ def test_current_threshold_homing_into_the_hard_stop(channel):
             ax.command(np.array([0.003, 0.003]))
         finally:
             ax.close()
+
+
+def test_interpreter_exit_closes_the_group_safely(snake, emulator):
+    from i2snake.drivers.epos2.driver import _close_at_exit
+
+    _close_at_exit(snake._atexit)  # what atexit runs (also after Ctrl-C ends the program)
+    assert snake.closed
+    wait_until(
+        lambda: all(emulator.state(a.node_id) is c.State402.SWITCH_ON_DISABLED for a in SNAKE.axes),
+        what="every drive disabled",
+    )
