@@ -34,7 +34,7 @@ def main(verbose: int) -> None:
 
 
 def _register() -> None:
-    from i2snake.cli import bench, calibrate_cmds, model_cmds, sim_cmds, teleop_cmds
+    from i2snake.cli import bench, calibrate_cmds, hw_cmds, model_cmds, sim_cmds, teleop_cmds
 
     main.add_command(model_cmds.info)
     main.add_command(model_cmds.fk)
@@ -49,6 +49,7 @@ def _register() -> None:
     main.add_command(teleop_cmds.replay)
     main.add_command(teleop_cmds.plot)
     bench.bench.add_command(sim_cmds.bench_sim, name="sim")
+    main.add_command(hw_cmds.hw)
 
 
 _register()
