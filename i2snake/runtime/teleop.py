@@ -523,9 +523,13 @@ class TeleopRuntime:
             self.clock.wait_next()
             if progress is not None and i % 100 == 0:
                 progress(self.clock.now())
+        return self.finish(time.perf_counter() - wall0)
+
+    def finish(self, wall_seconds: float) -> Summary:
+        """Close the books: the summary of everything run so far."""
         sm = self.summary
         sm.duration_s = self.clock.now()
-        sm.wall_seconds = time.perf_counter() - wall0
+        sm.wall_seconds = wall_seconds
         sm.tip_tracking_error_mean_m = self._err_sum / self._err_n if self._err_n else 0.0
         sm.deadline_misses = self.clock.deadline_misses
         sm.mode_seconds = {m.value: self.modes.seconds[m] for m in Mode}

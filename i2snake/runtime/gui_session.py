@@ -1,0 +1,144 @@
+"""``i2snake teleop --gui``: the runtime on a GUI world, keyboard master, paced to the wall clock.
+
+Keys (held):
+
+=====================  ======================================================================
+``1`` / ``2`` / ``3``  pedals: global positioning / teleoperation / collision prevention
+arrows, PgUp/PgDn      master translation along the monitor's x (right), y (down), z (in)
+``w``/``s``            master pitch (about the monitor's x);  ``a``/``d`` yaw;  ``q``/``e`` roll
+``i``/``k`` ``j``/``l`` ``u``/``o``   push the handle along the F/T sensor's x, y, z (±10 N)
+``g`` / ``h``          grip closes / opens
+``+`` / ``-``          motion scale up / down (re-anchored: no jump)
+=====================  ======================================================================
+
+The HUD shows the mode, the clutch, the scale, the loop rates and contact warnings; the tip
+camera is shown on the monitor beside the table.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from i2snake.errors import I2SnakeError
+from i2snake.runtime.clock import SimClock
+from i2snake.runtime.session import WorldObserver, start_configuration
+from i2snake.runtime.teleop import Summary, TeleopRuntime
+from i2snake.teleop.config import TeleopSettings
+
+log = logging.getLogger(__name__)
+
+ROT_KEYS = {"w": (0, 1), "s": (0, -1), "a": (1, 1), "d": (1, -1), "q": (2, 1), "e": (2, -1)}
+ROT_RATE = 0.5  # [rad/s] of the keyboard master's rotation
+GRIP_RATE = 0.5  # [rad/s]
+
+
+def run_gui(
+    scene: str,
+    master_spec: str,
+    wrench: Path | None,
+    record: Path | None,
+    duration: float | None,
+    *,
+    start_insertion: float = -0.33,
+) -> Summary:
+    """Run the GUI until the window is closed or ``duration`` [s] has passed."""
+    from i2snake.config.scene import MasterPoint
+    from i2snake.sim import World
+    from i2snake.sim._pybullet import pb
+    from i2snake.sim.gui import Gui, WallClock
+
+    if master_spec != "keyboard":
+        raise I2SnakeError(
+            f"--gui takes the keyboard master; got {master_spec!r} (use --headless for replay)"
+        )
+    world = World(scene, gui=True)
+    recorder = None
+    try:
+        q_arm = start_configuration(
+            world.platform, world.scene.placement, start_insertion, np.zeros(7)
+        )
+        world.reset_state(q_arm, np.zeros(7))
+        devices = world.backends()
+        face = Gui(world)
+        pacer = WallClock()
+        clock = SimClock(world.dt, world.step)
+        settings = TeleopSettings()
+        if record is not None:
+            from i2snake.recording.mcap_log import Recorder
+
+            recorder = Recorder(record, metadata={"scene": scene, "gui": True})
+        rt = TeleopRuntime(
+            world.platform,
+            world.scene.placement,
+            devices,
+            clock,
+            settings,
+            world.capstan_map,
+            observer=WorldObserver(world),
+            recorder=recorder,
+        )
+        rpy = np.zeros(3)
+        grip = 0.0
+        poll_every = max(1, round(1.0 / (30.0 * world.dt)))  # keys, HUD and drawing at 30 Hz
+        camera_every = max(1, round(1.0 / (10.0 * world.dt)))
+        n = math.inf if duration is None else round(duration / world.dt)
+        k = 0
+        wall0 = time.perf_counter()
+        face.rendering(False)
+        while k < n and pb.isConnected(world.client):
+            if k % poll_every == 0:
+                face.rendering(True)
+                face.rendering(False)
+                face.poll_keys()
+                keys = pb.getKeyboardEvents(physicsClientId=world.client)
+                held = {c for c, st in keys.items() if st & pb.KEY_IS_DOWN}
+                dt_poll = poll_every * world.dt
+                for ch, (axis, sign) in ROT_KEYS.items():
+                    if ord(ch) in held:
+                        rpy[axis] += sign * ROT_RATE * dt_poll
+                if ord("g") in held:
+                    grip = max(0.0, grip - GRIP_RATE * dt_poll)
+                if ord("h") in held:
+                    grip = min(1.0, grip + GRIP_RATE * dt_poll)
+                for ch, factor in (("=", 1.02), ("+", 1.02), ("-", 1 / 1.02)):
+                    if ord(ch) in held and rt.master_T is not None:
+                        new = min(2.0, max(0.05, rt.mapping.scale * factor))
+                        rt.mapping.set_scale(
+                            new,
+                            rt.master_T,
+                            rt.T_tip_des if rt.T_tip_des is not None else rt._tip_pose_cmd(),
+                        )
+                        rt._goal = None
+                pt = devices.master.manual  # the Gui set the translation; add rotation and grip
+                if pt is not None:
+                    devices.master.manual = MasterPoint(
+                        t=world.t, xyz=pt.xyz, rpy=tuple(rpy), grip=grip
+                    )
+                face.hud(
+                    mode=rt.modes.mode.value,
+                    clutch=not rt.mapping.engaged,
+                    scale=rt.mapping.scale,
+                    rates={
+                        "physics": 1.0 / world.dt,
+                        "IK": settings.rates.ik,
+                        "master": settings.rates.master,
+                        "snake": settings.rates.snake,
+                    },
+                )
+                pacer.wait_until(world.t)
+            if k % camera_every == 0:
+                rgb, _ = world.render_tip()
+                face.show_frame(rgb)
+            rt.tick()
+            clock.wait_next()
+            k += 1
+        return rt.finish(time.perf_counter() - wall0)
+    finally:
+        if recorder is not None:
+            recorder.close()
+        world.close()
