@@ -47,7 +47,8 @@ log = logging.getLogger(__name__)
 GROUP_ARM, GROUP_SNAKE, GROUP_ROOM, GROUP_PHANTOM = 1, 2, 4, 8
 # joint servo stiffness [N·m/rad]: the iiwa is stiff; a half joint of the snake at 100 N·m/rad
 # gives the tip a lateral stiffness of the order of 100 N/m (tendon-driven snakes: 10²–10³ N/m)
-ARM_STIFFNESS = 2.0e4
+ARM_STIFFNESS = 2.0e5
+ARM_DAMPING_RATIO = 1.0
 SNAKE_HALF_JOINT_STIFFNESS = 100.0
 SNAKE_ROLL_STIFFNESS = 50.0
 INSTRUMENT_STIFFNESS = 0.5
@@ -154,6 +155,8 @@ class World:
         if self._client < 0:
             raise InvalidInput("could not connect to PyBullet (no display for --gui?)")
         self._closed = False
+        self._devices = None
+        self._step_hooks: list[Any] = []
         try:
             self._build(capstan_map)
         except BaseException:
@@ -161,8 +164,6 @@ class World:
             raise
         self.camera_stream = camera_stream
         self._next_frame_step = 0
-        self._devices = None
-        self._step_hooks: list[Any] = []
 
     # ------------------------------------------------------------------------------ build
     @property
@@ -376,7 +377,9 @@ class World:
         M0 = pin.crba(m, self._pin_data, q0)
         inertia = np.maximum(np.diag(M0), 1e-9)
         self._kp, self._tau_max = kp, tau_max
-        self._kd = 2.0 * SERVO_DAMPING_RATIO * np.sqrt(kp * inertia)
+        zeta = np.full(n, SERVO_DAMPING_RATIO)
+        zeta[self._arm_in_all] = ARM_DAMPING_RATIO
+        self._kd = 2.0 * zeta * np.sqrt(kp * inertia)
         self._q_target = q0.copy()
         self._tau = np.zeros(n)
         # the default velocity motors would fight the torque servo: switch them off
@@ -536,12 +539,13 @@ class World:
     def arm_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Measured iiwa (position [rad], velocity [rad/s], joint torque [N·m])."""
         s = pb.getJointStates(self.robot, self.arm_idx, physicsClientId=self._client)
-        return (np.array([x[0] for x in s]), np.array([x[1] for x in s]), np.array([x[3] for x in s]))
+        return (np.array([x[0] for x in s]), np.array([x[1] for x in s]), self._tau[self._arm_in_all].copy())
 
     def instrument_state(self, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Measured instrument joints (position, velocity, torque)."""
         s = pb.getJointStates(self.robot, self.instrument_idx[name], physicsClientId=self._client)
-        return (np.array([x[0] for x in s]), np.array([x[1] for x in s]), np.array([x[3] for x in s]))
+        tau = self._tau[self._instrument_in_all[name]].copy()
+        return (np.array([x[0] for x in s]), np.array([x[1] for x in s]), tau)
 
     def link_frame(self, name: str) -> LinkFrame:
         """World frame of a robot link (the URDF link frame, not its centre of mass)."""
