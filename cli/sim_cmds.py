@@ -6,7 +6,6 @@ import sys
 from pathlib import Path
 
 import click
-
 from i2snake.cli._common import echo_json, run_guarded
 
 
@@ -43,11 +42,27 @@ def scene_list(as_json: bool) -> None:
 
 @scene.command("show")
 @click.argument("name")
-@click.option("--camera", type=click.Choice(["overview", "tip"]), default="overview", show_default=True,
-              help="Room view or the snake's tip camera (with its light).")
-@click.option("--out", "out", type=click.Path(dir_okay=False, path_type=Path), required=True,
-              help="PNG file to write.")
-@click.option("--settle", type=float, default=0.1, show_default=True, help="Simulated seconds before the shot.")
+@click.option(
+    "--camera",
+    type=click.Choice(["overview", "tip"]),
+    default="overview",
+    show_default=True,
+    help="Room view or the snake's tip camera (with its light).",
+)
+@click.option(
+    "--out",
+    "out",
+    type=click.Path(dir_okay=False, path_type=Path),
+    required=True,
+    help="PNG file to write.",
+)
+@click.option(
+    "--settle",
+    type=float,
+    default=0.1,
+    show_default=True,
+    help="Simulated seconds before the shot.",
+)
 @run_guarded
 def scene_show(name: str, camera: str, out: Path, settle: float) -> None:
     """Render a scene headless to a PNG file.
@@ -68,11 +83,20 @@ def scene_show(name: str, camera: str, out: Path, settle: float) -> None:
 
 
 @click.command()
-@click.option("--scene", "scene_name", default="ent", show_default=True, help="Scene name or YAML path.")
+@click.option(
+    "--scene", "scene_name", default="ent", show_default=True, help="Scene name or YAML path."
+)
 @click.option("--gui", is_flag=True, help="Open the PyBullet GUI, paced to the wall clock.")
-@click.option("--duration", type=click.FloatRange(min=0.0), default=5.0, show_default=True,
-              help="Simulated seconds to run.")
-@click.option("--json", "as_json", is_flag=True, help="Print the run summary as JSON alone on stdout.")
+@click.option(
+    "--duration",
+    type=click.FloatRange(min=0.0),
+    default=5.0,
+    show_default=True,
+    help="Simulated seconds to run.",
+)
+@click.option(
+    "--json", "as_json", is_flag=True, help="Print the run summary as JSON alone on stdout."
+)
 @run_guarded
 def sim(scene_name: str, gui: bool, duration: float, as_json: bool) -> None:
     """Run a scene with the arm holding still (headless by default).
@@ -91,14 +115,23 @@ def sim(scene_name: str, gui: bool, duration: float, as_json: bool) -> None:
         echo_json(summary.as_dict())
         return
     s = summary
-    click.echo(f"simulated {s.sim_time:.3f} s in {s.wall_time:.3f} s (real-time factor {s.rtf:.2f}); "
-               f"arm drift {s.max_arm_error:.2e} rad; largest contact force {s.max_contact_force:.3f} N")
+    click.echo(
+        f"simulated {s.sim_time:.3f} s in {s.wall_time:.3f} s (real-time factor {s.rtf:.2f}); "
+        f"arm drift {s.max_arm_error:.2e} rad; largest contact force {s.max_contact_force:.3f} N"
+    )
 
 
 @click.command("bench-sim")
-@click.option("--scene", "scene_name", default="ent", show_default=True, help="Scene name or YAML path.")
-@click.option("--duration", type=click.FloatRange(min=0.1), default=2.0, show_default=True,
-              help="Simulated seconds per measurement.")
+@click.option(
+    "--scene", "scene_name", default="ent", show_default=True, help="Scene name or YAML path."
+)
+@click.option(
+    "--duration",
+    type=click.FloatRange(min=0.1),
+    default=2.0,
+    show_default=True,
+    help="Simulated seconds per measurement.",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print JSON alone on stdout.")
 @run_guarded
 def bench_sim(scene_name: str, duration: float, as_json: bool) -> None:

@@ -52,7 +52,9 @@ class Table:
 
     enabled: bool = True
     top_height: float = param(0.75, unit="m", gt=0.0)
-    size: tuple[float, float, float] = param((2.0, 0.55, 0.08), unit="m", gt=0.0, doc="length, width, top thickness")
+    size: tuple[float, float, float] = param(
+        (2.0, 0.55, 0.08), unit="m", gt=0.0, doc="length, width, top thickness"
+    )
     head_end_x: float = param(-0.05, unit="m", doc="x of the table's head end (world)")
 
 
@@ -61,8 +63,12 @@ class Head:
     """The patient's head and upper body, drawn (visual only) around the phantom."""
 
     enabled: bool = True
-    semi_axes: tuple[float, float, float] = param((0.10, 0.075, 0.09), unit="m", gt=0.0, doc="x, y, z")
-    centre: tuple[float, float, float] = param((-0.03, 0.0, 0.0), unit="m", doc="offset from the RCM point (world axes)")
+    semi_axes: tuple[float, float, float] = param(
+        (0.10, 0.075, 0.09), unit="m", gt=0.0, doc="x, y, z"
+    )
+    centre: tuple[float, float, float] = param(
+        (-0.03, 0.0, 0.0), unit="m", doc="offset from the RCM point (world axes)"
+    )
     rgba: tuple[float, float, float, float] = param((0.93, 0.76, 0.65, 0.35), ge=0.0, le=1.0)
 
 
@@ -80,7 +86,9 @@ class Obstacle:
     """A sphere on the lumen wall (a polyp, a tumour): collides with the snake."""
 
     s: float = param(unit="m", ge=0.0, doc="arc length from the mouth entry")
-    angle: float = param(0.0, unit="rad", doc="around the lumen, from the patient's left (+x of the RCM frame)")
+    angle: float = param(
+        0.0, unit="rad", doc="around the lumen, from the patient's left (+x of the RCM frame)"
+    )
     radius: float = param(unit="m", gt=0.0)
     rgba: tuple[float, float, float, float] = param((0.75, 0.25, 0.25, 1.0), ge=0.0, le=1.0)
 
@@ -116,7 +124,9 @@ class Phantom:
     wall_thickness: float = param(0.004, unit="m", gt=0.0, doc="drawn wall thickness (visual)")
     segments_around: int = param(32, ge=8, le=256, doc="visual mesh: vertices per ring")
     ring_spacing: float = param(0.004, unit="m", gt=0.0, doc="visual mesh: distance between rings")
-    collision_segments_around: int = param(16, ge=8, le=256, doc="collision mesh (coarser: faster contacts)")
+    collision_segments_around: int = param(
+        16, ge=8, le=256, doc="collision mesh (coarser: faster contacts)"
+    )
     collision_ring_spacing: float = param(0.02, unit="m", gt=0.0)
     rgba: tuple[float, float, float, float] = param((0.86, 0.50, 0.48, 1.0), ge=0.0, le=1.0)
     obstacles: list[Obstacle] = field(default_factory=list)
@@ -166,8 +176,12 @@ class Transmission:
     ground_truth_compliance: tuple[float, ...] = param(
         (0.0,) * 7, unit="m/N", ge=0.0, doc="elastic tendon stretch per newton of tension"
     )
-    tension_filter: float = param(0.005, unit="s", gt=0.0, doc="time constant of the tension estimate")
-    joint_max_torque: float = param(1.0, unit="N·m", gt=0.0, doc="force cap of each half-joint motor")
+    tension_filter: float = param(
+        0.005, unit="s", gt=0.0, doc="time constant of the tension estimate"
+    )
+    joint_max_torque: float = param(
+        1.0, unit="N·m", gt=0.0, doc="force cap of each half-joint motor"
+    )
     roll_max_torque: float = param(2.0, unit="N·m", gt=0.0)
     motor_torque_constant: float = param(
         0.0036, unit="N·m/A", gt=0.0, doc="capstan torque per ampere (EC 13 class motor + gearhead)"
@@ -178,7 +192,9 @@ class Transmission:
         out = []
         for name in ("ground_truth_backlash", "ground_truth_elongation", "ground_truth_compliance"):
             if len(getattr(self, name)) != 7:
-                out.append((name, f"expected 7 values (one per motor), got {len(getattr(self, name))}"))
+                out.append(
+                    (name, f"expected 7 values (one per motor), got {len(getattr(self, name))}")
+                )
         return out
 
 
@@ -253,7 +269,9 @@ def _sorted_problem(points: list, key: str) -> list[tuple[str, str]]:
 class ForceSensorDevice:
     backend: Literal["sim"] = "sim"
     rate: float = param(8000.0, unit="Hz", gt=0.0, doc="sample rate (paper: 8 kHz)")
-    noise: float = param(0.0, unit="N", ge=0.0, doc="standard deviation of the force noise (torque: ×0.01 m)")
+    noise: float = param(
+        0.0, unit="N", ge=0.0, doc="standard deviation of the force noise (torque: ×0.01 m)"
+    )
     script: list[WrenchPoint] = field(default_factory=list)
 
     def _problems(self) -> list[tuple[str, str]]:
@@ -286,7 +304,9 @@ class PedalsDevice:
 @dataclass(frozen=True, kw_only=True)
 class MotorDevice:
     backend: Literal["sim"] = "sim"
-    command_rate: float = param(100.0, unit="Hz", gt=0.0, doc="expected command rate (paper: 100 Hz)")
+    command_rate: float = param(
+        100.0, unit="Hz", gt=0.0, doc="expected command rate (paper: 100 Hz)"
+    )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -360,12 +380,16 @@ def _resolve_relative(data: dict, base: Path) -> dict:
     return data
 
 
-def scene_from_dict(data: object, source: str = "<dict>", name: str = "", base: Path | None = None) -> Scene:
+def scene_from_dict(
+    data: object, source: str = "<dict>", name: str = "", base: Path | None = None
+) -> Scene:
     """Build and validate a scene from a mapping shaped like the YAML file."""
     if not isinstance(data, dict):
         raise ConfigError(source, "", "expected a mapping at the top level")
     if data.get("kind") != SCENE_KIND:
-        raise ConfigError(source, "kind", f"expected kind: {SCENE_KIND} (this file is not a simulator scene)")
+        raise ConfigError(
+            source, "kind", f"expected kind: {SCENE_KIND} (this file is not a simulator scene)"
+        )
     data = _resolve_relative(dict(data), base or Path.cwd())
     scene = from_dict(Scene, data, source=source)
     object.__setattr__(scene, "name", name)

@@ -33,6 +33,6 @@ def stdout_to_stderr() -> Iterator[None]:
 
 
 with stdout_to_stderr():
-    import pybullet as pb  # noqa: E402
+    import pybullet as pb
 
 __all__ = ["pb", "stdout_to_stderr"]

@@ -34,7 +34,9 @@ def cache_dir() -> Path:
     return path
 
 
-def instrument_chain(cfg: Instrument, channel: Channel, parent: str, prefix: str) -> tuple[list[Link], list[Joint]]:
+def instrument_chain(
+    cfg: Instrument, channel: Channel, parent: str, prefix: str
+) -> tuple[list[Link], list[Joint]]:
     """One instrument: a straight deployed shaft from the channel exit, ``cfg.hinges``
     alternating orthogonal hinges, and a one-jaw grasper against a fixed jaw.
 
@@ -46,40 +48,85 @@ def instrument_chain(cfg: Instrument, channel: Channel, parent: str, prefix: str
     links: list[Link] = []
     joints: list[Joint] = []
     shaft_len = max(cfg.deployed_length, 1e-3)
-    links.append(Link(
-        f"{prefix}shaft", mass=m, com=(0, 0, shaft_len / 2), inertia=cylinder_inertia(m, r, shaft_len),
-        visuals=(Shape("cylinder", (r, shaft_len), xyz=(0, 0, shaft_len / 2), rgba=colour),),
-        collisions=(Shape("cylinder", (r, shaft_len), xyz=(0, 0, shaft_len / 2)),),
-    ))
+    links.append(
+        Link(
+            f"{prefix}shaft",
+            mass=m,
+            com=(0, 0, shaft_len / 2),
+            inertia=cylinder_inertia(m, r, shaft_len),
+            visuals=(Shape("cylinder", (r, shaft_len), xyz=(0, 0, shaft_len / 2), rgba=colour),),
+            collisions=(Shape("cylinder", (r, shaft_len), xyz=(0, 0, shaft_len / 2)),),
+        )
+    )
     joints.append(Joint(f"{prefix}shaft_joint", "fixed", parent, f"{prefix}shaft"))
     prev, z = f"{prefix}shaft", shaft_len
     lo, hi = cfg.hinge_limits
     L = cfg.hinge_spacing
     for i in range(1, cfg.hinges + 1):
         name = f"{prefix}link_{i}"
-        links.append(Link(
-            name, mass=m, com=(0, 0, L / 2), inertia=cylinder_inertia(m, r, L),
-            visuals=(Shape("cylinder", (r, L * 0.9), xyz=(0, 0, L / 2), rgba=colour),),
-            collisions=(Shape("cylinder", (r * 0.95, L * 0.8), xyz=(0, 0, L / 2)),),
-        ))
+        links.append(
+            Link(
+                name,
+                mass=m,
+                com=(0, 0, L / 2),
+                inertia=cylinder_inertia(m, r, L),
+                visuals=(Shape("cylinder", (r, L * 0.9), xyz=(0, 0, L / 2), rgba=colour),),
+                collisions=(Shape("cylinder", (r * 0.95, L * 0.8), xyz=(0, 0, L / 2)),),
+            )
+        )
         axis = (1.0, 0.0, 0.0) if i % 2 == 1 else (0.0, 1.0, 0.0)
-        joints.append(Joint(f"{prefix}hinge_{i}", "revolute", prev, name, xyz=(0, 0, z), axis=axis,
-                            lower=lo, upper=hi, velocity=cfg.velocity_limit, effort=0.05))
+        joints.append(
+            Joint(
+                f"{prefix}hinge_{i}",
+                "revolute",
+                prev,
+                name,
+                xyz=(0, 0, z),
+                axis=axis,
+                lower=lo,
+                upper=hi,
+                velocity=cfg.velocity_limit,
+                effort=0.05,
+            )
+        )
         prev, z = name, L
     jaw = cfg.jaw_length
     jaw_colour = (0.8, 0.8, 0.82, 1.0)
     for side, sign in (("fixed_jaw", -1.0), ("jaw", 1.0)):
-        links.append(Link(
-            f"{prefix}{side}", mass=m / 2, com=(0, 0, jaw / 2), inertia=cylinder_inertia(m / 2, r / 2, jaw),
-            visuals=(Shape("box", (r, r / 2, jaw), xyz=(0, sign * r / 4, jaw / 2), rgba=jaw_colour),),
-            collisions=(Shape("box", (r, r / 2, jaw), xyz=(0, sign * r / 4, jaw / 2)),),
-        ))
+        links.append(
+            Link(
+                f"{prefix}{side}",
+                mass=m / 2,
+                com=(0, 0, jaw / 2),
+                inertia=cylinder_inertia(m / 2, r / 2, jaw),
+                visuals=(
+                    Shape("box", (r, r / 2, jaw), xyz=(0, sign * r / 4, jaw / 2), rgba=jaw_colour),
+                ),
+                collisions=(Shape("box", (r, r / 2, jaw), xyz=(0, sign * r / 4, jaw / 2)),),
+            )
+        )
     glo, ghi = cfg.grasper_limits
-    joints.append(Joint(f"{prefix}fixed_jaw_joint", "fixed", prev, f"{prefix}fixed_jaw", xyz=(0, 0, z)))
-    joints.append(Joint(f"{prefix}grasper", "revolute", prev, f"{prefix}jaw", xyz=(0, 0, z),
-                        axis=(-1.0, 0.0, 0.0), lower=glo, upper=ghi, velocity=cfg.velocity_limit, effort=0.05))
+    joints.append(
+        Joint(f"{prefix}fixed_jaw_joint", "fixed", prev, f"{prefix}fixed_jaw", xyz=(0, 0, z))
+    )
+    joints.append(
+        Joint(
+            f"{prefix}grasper",
+            "revolute",
+            prev,
+            f"{prefix}jaw",
+            xyz=(0, 0, z),
+            axis=(-1.0, 0.0, 0.0),
+            lower=glo,
+            upper=ghi,
+            velocity=cfg.velocity_limit,
+            effort=0.05,
+        )
+    )
     links.append(Link(f"{prefix}tip"))
-    joints.append(Joint(f"{prefix}tip_joint", "fixed", f"{prefix}fixed_jaw", f"{prefix}tip", xyz=(0, 0, jaw)))
+    joints.append(
+        Joint(f"{prefix}tip_joint", "fixed", f"{prefix}fixed_jaw", f"{prefix}tip", xyz=(0, 0, jaw))
+    )
     return links, joints
 
 
@@ -104,11 +151,21 @@ def _sim_mass_split(links: tuple[Link, ...], platform: Platform) -> list[Link]:
     out = []
     for link in links:
         if link.name.startswith("snake_rj"):
-            out.append(dataclasses.replace(link, mass=m_half, com=(0.0, 0.0, 0.0),
-                                           inertia=cylinder_inertia(m_half, r, 2 * cfg.rolling_radius)))
+            out.append(
+                dataclasses.replace(
+                    link,
+                    mass=m_half,
+                    com=(0.0, 0.0, 0.0),
+                    inertia=cylinder_inertia(m_half, r, 2 * cfg.rolling_radius),
+                )
+            )
         elif link.name.startswith("snake_vertebra_") and link.name != "snake_vertebra_00":
             scale = m_half / link.mass
-            out.append(dataclasses.replace(link, mass=m_half, inertia=tuple(i * scale for i in link.inertia)))
+            out.append(
+                dataclasses.replace(
+                    link, mass=m_half, inertia=tuple(i * scale for i in link.inertia)
+                )
+            )
         else:
             out.append(link)
     return out
@@ -136,11 +193,15 @@ def platform_urdf(platform: Platform) -> str:
     parts += [j.xml() for j in snake.chain.joints]
     parts.append(Joint("snake_base_joint", "fixed", "snake_mount", snake.chain.links[0].name).xml())
     for ch in platform.snake.channel("instrument")[: platform.instrument.count]:
-        links, joints = instrument_chain(platform.instrument, ch, f"snake_channel_{ch.name}", f"{ch.name}_")
+        links, joints = instrument_chain(
+            platform.instrument, ch, f"snake_channel_{ch.name}", f"{ch.name}_"
+        )
         parts += [link.xml() for link in links] + [j.xml() for j in joints]
     text = _capsules("\n".join(parts))
     text = re.sub(r'(<link name="[^"]+")\s*/>', r"\1></link>", text)
-    text = re.sub(r'(<link name="[^"]+">)((?:(?!</link>).)*?</link>)', _add_inertial, text, flags=re.S)
+    text = re.sub(
+        r'(<link name="[^"]+">)((?:(?!</link>).)*?</link>)', _add_inertial, text, flags=re.S
+    )
     return (
         '<?xml version="1.0"?>\n<!-- generated by i2snake.sim.assembly; do not edit -->\n'
         '<robot name="i2snake_platform">\n' + text + "\n</robot>\n"
@@ -148,7 +209,8 @@ def platform_urdf(platform: Platform) -> str:
 
 
 _CYLINDER_COLLISION = re.compile(
-    r'<collision><origin xyz="([^"]*)" rpy="([^"]*)"/><geometry><cylinder radius="([^"]*)" length="([^"]*)"/>'
+    r'<collision><origin xyz="([^"]*)" rpy="([^"]*)"/>'
+    r'<geometry><cylinder radius="([^"]*)" length="([^"]*)"/>'
 )
 
 
@@ -163,8 +225,10 @@ def _capsules(text: str) -> str:
     def cap(m: re.Match) -> str:
         r, length = float(m.group(3)), float(m.group(4))
         core = max(1e-5, length - 2 * r)
-        return (f'<collision><origin xyz="{m.group(1)}" rpy="{m.group(2)}"/>'
-                f'<geometry><capsule radius="{r!r}" length="{core!r}"/>')
+        return (
+            f'<collision><origin xyz="{m.group(1)}" rpy="{m.group(2)}"/>'
+            f'<geometry><capsule radius="{r!r}" length="{core!r}"/>'
+        )
 
     return _CYLINDER_COLLISION.sub(cap, text)
 
@@ -193,4 +257,3 @@ def write_platform_urdf(platform: Platform) -> Path:
         tmp.write_text(text, encoding="utf-8")
         tmp.replace(path)
     return path
-

@@ -13,10 +13,10 @@ import math
 from typing import TYPE_CHECKING
 
 import numpy as np
-from i2snake.sim._pybullet import pb
 
 from i2snake.config.platform import Camera as CameraConfig
 from i2snake.config.scene import CameraSettings
+from i2snake.sim._pybullet import pb
 
 if TYPE_CHECKING:
     from i2snake.sim.world import World
@@ -27,23 +27,51 @@ def linear_depth(buffer: np.ndarray, near: float, far: float) -> np.ndarray:
     return far * near / (far - (far - near) * buffer)
 
 
-def render_view(client: int, eye: np.ndarray, target: np.ndarray, up: np.ndarray, fov_y: float,
-                width: int, height: int, near: float, far: float,
-                light_direction: tuple[float, float, float] | np.ndarray = (0.0, 0.0, 1.0)) -> tuple[np.ndarray, np.ndarray]:
+def render_view(
+    client: int,
+    eye: np.ndarray,
+    target: np.ndarray,
+    up: np.ndarray,
+    fov_y: float,
+    width: int,
+    height: int,
+    near: float,
+    far: float,
+    light_direction: tuple[float, float, float] | np.ndarray = (0.0, 0.0, 1.0),
+) -> tuple[np.ndarray, np.ndarray]:
     """Render one view: (rgb uint8 H×W×3, metric depth H×W [m])."""
     view = pb.computeViewMatrix(eye.tolist(), target.tolist(), up.tolist(), physicsClientId=client)
-    proj = pb.computeProjectionMatrixFOV(math.degrees(fov_y), width / height, near, far, physicsClientId=client)
+    proj = pb.computeProjectionMatrixFOV(
+        math.degrees(fov_y), width / height, near, far, physicsClientId=client
+    )
     _, _, rgba, depth, _ = pb.getCameraImage(
-        width, height, view, proj, lightDirection=list(light_direction), shadow=0,
-        lightAmbientCoeff=0.35, lightDiffuseCoeff=0.75, lightSpecularCoeff=0.1,
-        renderer=pb.ER_TINY_RENDERER, flags=pb.ER_NO_SEGMENTATION_MASK, physicsClientId=client)
+        width,
+        height,
+        view,
+        proj,
+        lightDirection=list(light_direction),
+        shadow=0,
+        lightAmbientCoeff=0.35,
+        lightDiffuseCoeff=0.75,
+        lightSpecularCoeff=0.1,
+        renderer=pb.ER_TINY_RENDERER,
+        flags=pb.ER_NO_SEGMENTATION_MASK,
+        physicsClientId=client,
+    )
     rgba = np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)
     depth = linear_depth(np.asarray(depth, dtype=np.float64).reshape(height, width), near, far)
     return np.ascontiguousarray(rgba[:, :, :3]), depth
 
 
-def apply_light(rgb: np.ndarray, depth: np.ndarray, fov_y: float, reference_distance: float,
-                ambient: float, gain: float, far: float) -> np.ndarray:
+def apply_light(
+    rgb: np.ndarray,
+    depth: np.ndarray,
+    fov_y: float,
+    reference_distance: float,
+    ambient: float,
+    gain: float,
+    far: float,
+) -> np.ndarray:
     """Scale ``rgb`` by the light on the camera axis: ``gain·(d_ref/d)²`` (≤ 1) + ambient,
     ``d`` the distance along each pixel's ray [m]; beyond the far plane it is dark."""
     h, w = depth.shape
@@ -79,8 +107,9 @@ class TipCamera:
         c = self.cfg
         k = self.settings.render_scale
         w, h = max(1, round(c.width * k)), max(1, round(c.height * k))
-        rgb, depth = render_view(self.world.client, eye, eye + z, -y, c.fov_y, w, h, c.near, c.far,
-                                 light_direction=-z)
+        rgb, depth = render_view(
+            self.world.client, eye, eye + z, -y, c.fov_y, w, h, c.near, c.far, light_direction=-z
+        )
         lt = self.settings.light
         rgb = apply_light(rgb, depth, c.fov_y, lt.reference_distance, lt.ambient, lt.gain, c.far)
         if (w, h) != (c.width, c.height):

@@ -16,6 +16,7 @@ controller cannot tell these from the real devices.  Their clock is the world's 
 
 from __future__ import annotations
 
+import itertools
 import math
 from typing import TYPE_CHECKING
 
@@ -31,18 +32,18 @@ from i2snake.backends.base import (
     ForceSensor,
     JointActuators,
     JointState,
+    LinkQuality,
     Master,
     MasterSample,
     Pedal,
     Pedals,
     PedalState,
     Wrench,
-    LinkQuality,
 )
 from i2snake.config.scene import MasterPoint, PedalPoint, WrenchPoint
 from i2snake.model.chain import rpy_matrix
-from i2snake.model.snake import ACTUATED
 from i2snake.model.iiwa import ARM_JOINTS
+from i2snake.model.snake import ACTUATED
 from i2snake.sim.assembly import INSTRUMENT_JOINTS
 
 if TYPE_CHECKING:
@@ -54,8 +55,12 @@ class SimSnakeMotors(JointActuators):
 
     def __init__(self, world: World, command_rate: float) -> None:
         super().__init__(
-            "sim snake motors", tuple(f"motor_{n}" for n in ACTUATED), world.motor_lower, world.motor_upper,
-            world.motor_velocity_limit, 1.0 / command_rate,
+            "sim snake motors",
+            tuple(f"motor_{n}" for n in ACTUATED),
+            world.motor_lower,
+            world.motor_upper,
+            world.motor_velocity_limit,
+            1.0 / command_rate,
         )
         self.world = world
         self._last_phi = world.motor_position
@@ -85,8 +90,14 @@ class SimInstrument(JointActuators):
 
     def __init__(self, world: World, name: str, command_rate: float) -> None:
         vel = np.full(len(INSTRUMENT_JOINTS), world.platform.instrument.velocity_limit)
-        super().__init__(f"sim {name}", tuple(f"{name}_{j}" for j in INSTRUMENT_JOINTS),
-                         world.instrument_lower, world.instrument_upper, vel, 1.0 / command_rate)
+        super().__init__(
+            f"sim {name}",
+            tuple(f"{name}_{j}" for j in INSTRUMENT_JOINTS),
+            world.instrument_lower,
+            world.instrument_upper,
+            vel,
+            1.0 / command_rate,
+        )
         self.world = world
         self.instrument = name
 
@@ -102,7 +113,9 @@ class SimInstrument(JointActuators):
 
     def _close(self) -> None:
         if not self.world._closed:
-            self.world.set_instrument_command(self.instrument, self.world.instrument_state(self.instrument)[0])
+            self.world.set_instrument_command(
+                self.instrument, self.world.instrument_state(self.instrument)[0]
+            )
 
 
 class SimArm(Arm):
@@ -110,8 +123,14 @@ class SimArm(Arm):
 
     def __init__(self, world: World, command_rate: float) -> None:
         a = world.platform.arm
-        super().__init__("sim iiwa", ARM_JOINTS, np.array([lo for lo, _ in a.joint_limits]),
-                         np.array([hi for _, hi in a.joint_limits]), np.array(a.velocity_limits), 1.0 / command_rate)
+        super().__init__(
+            "sim iiwa",
+            ARM_JOINTS,
+            np.array([lo for lo, _ in a.joint_limits]),
+            np.array([hi for _, hi in a.joint_limits]),
+            np.array(a.velocity_limits),
+            1.0 / command_rate,
+        )
         self.world = world
 
     def now(self) -> float:
@@ -122,7 +141,14 @@ class SimArm(Arm):
 
     def _read(self) -> ArmState:
         q, v, tau = self.world.arm_state()
-        return ArmState(self.world.t, q, v, tau, session=ArmSession.COMMANDING_ACTIVE, quality=LinkQuality.EXCELLENT)
+        return ArmState(
+            self.world.t,
+            q,
+            v,
+            tau,
+            session=ArmSession.COMMANDING_ACTIVE,
+            quality=LinkQuality.EXCELLENT,
+        )
 
     def _close(self) -> None:
         if not self.world._closed:
@@ -179,7 +205,9 @@ class SimForceSensor(ForceSensor):
         t = math.floor(self.world.t * self.rate + 1e-9) / self.rate
         w = self.applied(t)
         if self.noise > 0:
-            w = w + self.world.rng.normal(0.0, 1.0, 6) * np.array([self.noise] * 3 + [0.01 * self.noise] * 3)
+            w = w + self.world.rng.normal(0.0, 1.0, 6) * np.array(
+                [self.noise] * 3 + [0.01 * self.noise] * 3
+            )
         return Wrench(t, w[:3], w[3:])
 
 
@@ -206,11 +234,19 @@ class SimMaster(Master):
             return MasterPoint(t=t)
         if t <= pts[0].t:
             return pts[0]
-        for a, b in zip(pts, pts[1:], strict=False):
+        for a, b in itertools.pairwise(pts):
             if a.t <= t <= b.t:
                 u = 0.0 if b.t == a.t else (t - a.t) / (b.t - a.t)
-                lerp = lambda x, y: tuple(float(xi + u * (yi - xi)) for xi, yi in zip(x, y, strict=True))  # noqa: E731
-                return MasterPoint(t=t, xyz=lerp(a.xyz, b.xyz), rpy=lerp(a.rpy, b.rpy), grip=a.grip + u * (b.grip - a.grip))
+
+                def lerp(x: tuple, y: tuple, u: float = u) -> tuple:
+                    return tuple(float(xi + u * (yi - xi)) for xi, yi in zip(x, y, strict=True))
+
+                return MasterPoint(
+                    t=t,
+                    xyz=lerp(a.xyz, b.xyz),
+                    rpy=lerp(a.rpy, b.rpy),
+                    grip=a.grip + u * (b.grip - a.grip),
+                )
         return pts[-1]
 
     def _read(self) -> MasterSample:
@@ -281,9 +317,13 @@ def make_backends(world: World) -> BackendSet:
     return BackendSet(
         snake=SimSnakeMotors(world, d.snake.command_rate),
         arm=SimArm(world, d.arm.command_rate),
-        force_sensor=SimForceSensor(world, d.force_sensor.script, d.force_sensor.noise, d.force_sensor.rate),
+        force_sensor=SimForceSensor(
+            world, d.force_sensor.script, d.force_sensor.noise, d.force_sensor.rate
+        ),
         master=SimMaster(world, master_script, d.master.rate),
         pedals=SimPedals(world, d.pedals.script),
-        instruments=[SimInstrument(world, n, d.instruments.command_rate) for n in world.instrument_names],
+        instruments=[
+            SimInstrument(world, n, d.instruments.command_rate) for n in world.instrument_names
+        ],
         camera=SimCamera(world),
     )

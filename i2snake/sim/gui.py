@@ -19,8 +19,14 @@ from i2snake.sim._pybullet import pb
 if TYPE_CHECKING:
     from i2snake.sim.world import World
 
-FORCE_KEYS = {ord("i"): (0, 10.0), ord("k"): (0, -10.0), ord("j"): (1, 10.0), ord("l"): (1, -10.0),
-              ord("u"): (2, 10.0), ord("o"): (2, -10.0)}
+FORCE_KEYS = {
+    ord("i"): (0, 10.0),
+    ord("k"): (0, -10.0),
+    ord("j"): (1, 10.0),
+    ord("l"): (1, -10.0),
+    ord("u"): (2, 10.0),
+    ord("o"): (2, -10.0),
+}
 PEDAL_KEYS = {ord("1"): Pedal.GLOBAL, ord("2"): Pedal.TELEOP, ord("3"): Pedal.NULLSPACE}
 CONTACT_WARNING = 0.5  # [N] total contact force above which the HUD warns
 
@@ -56,10 +62,21 @@ class Gui:
         self._monitor_tex = pb.loadTexture(str(path), physicsClientId=c)
         rcm = np.array(self.world.scene.placement.rcm.point)
         vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[0.005, 0.24, 0.18], physicsClientId=c)
-        self._monitor = pb.createMultiBody(0.0, -1, vis, basePosition=(rcm + [0.45, 0.55, 0.45]).tolist(),
-                                           baseOrientation=pb.getQuaternionFromEuler([0, 0, -0.9]), physicsClientId=c)
-        pb.changeVisualShape(self._monitor, -1, textureUniqueId=self._monitor_tex, rgbaColor=[1, 1, 1, 1],
-                             physicsClientId=c)
+        self._monitor = pb.createMultiBody(
+            0.0,
+            -1,
+            vis,
+            basePosition=(rcm + np.array([0.45, 0.55, 0.45])).tolist(),
+            baseOrientation=pb.getQuaternionFromEuler([0, 0, -0.9]),
+            physicsClientId=c,
+        )
+        pb.changeVisualShape(
+            self._monitor,
+            -1,
+            textureUniqueId=self._monitor_tex,
+            rgbaColor=[1, 1, 1, 1],
+            physicsClientId=c,
+        )
 
     def show_frame(self, rgb: np.ndarray) -> None:
         """Put a camera frame on the monitor (downsampled)."""
@@ -67,14 +84,20 @@ class Gui:
         rows = (np.arange(h) * rgb.shape[0]) // h
         cols = (np.arange(w) * rgb.shape[1]) // w
         small = np.ascontiguousarray(rgb[rows][:, cols])
-        pb.changeTexture(self._monitor_tex, small.reshape(-1).tolist(), w, h, physicsClientId=self.client)
+        pb.changeTexture(
+            self._monitor_tex, small.reshape(-1).tolist(), w, h, physicsClientId=self.client
+        )
 
-    def text(self, key: str, line: int, msg: str, colour: tuple[float, float, float] = (0.1, 0.1, 0.1)) -> None:
+    def text(
+        self, key: str, line: int, msg: str, colour: tuple[float, float, float] = (0.1, 0.1, 0.1)
+    ) -> None:
         """Show (or replace) one HUD line, anchored near the mouth."""
         rcm = np.array(self.world.scene.placement.rcm.point)
         pos = (rcm + np.array([0.0, -0.35, 0.55 - 0.045 * line])).tolist()
         kw = {"replaceItemUniqueId": self._texts[key]} if key in self._texts else {}
-        self._texts[key] = pb.addUserDebugText(msg, pos, colour, textSize=1.3, physicsClientId=self.client, **kw)
+        self._texts[key] = pb.addUserDebugText(
+            msg, pos, colour, textSize=1.3, physicsClientId=self.client, **kw
+        )
 
     def hud(self, *, mode: str, clutch: bool, scale: float | None, rates: dict[str, float]) -> None:
         """Refresh the HUD: mode, clutch, motion scale, loop rates, contact warnings."""
@@ -103,8 +126,14 @@ class Gui:
         pedals = frozenset(p for k, p in PEDAL_KEYS.items() if k in held)
         devices.pedals.manual = pedals if pedals else None  # type: ignore[attr-defined]
         step = 0.0005
-        for k, axis, sign in ((pb.B3G_UP_ARROW, 0, 1), (pb.B3G_DOWN_ARROW, 0, -1), (pb.B3G_LEFT_ARROW, 1, 1),
-                              (pb.B3G_RIGHT_ARROW, 1, -1), (pb.B3G_PAGE_UP, 2, 1), (pb.B3G_PAGE_DOWN, 2, -1)):
+        for k, axis, sign in (
+            (pb.B3G_UP_ARROW, 0, 1),
+            (pb.B3G_DOWN_ARROW, 0, -1),
+            (pb.B3G_LEFT_ARROW, 1, 1),
+            (pb.B3G_RIGHT_ARROW, 1, -1),
+            (pb.B3G_PAGE_UP, 2, 1),
+            (pb.B3G_PAGE_DOWN, 2, -1),
+        ):
             if k in held:
                 self._master_xyz[axis] += sign * step
         devices.master.manual = MasterPoint(t=self.world.t, xyz=tuple(self._master_xyz))  # type: ignore[attr-defined]

@@ -49,7 +49,9 @@ class PhantomGeometry:
     uv: np.ndarray
     faces: np.ndarray
 
-    def frame_at(self, s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, float]:
+    def frame_at(
+        self, s: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, float]:
         """(centre, tangent, lateral, anterior, half_width, half_height) at arc length ``s``."""
         s = float(np.clip(s, self.s[0], self.s[-1]))
 
@@ -62,8 +64,12 @@ class PhantomGeometry:
         lat -= t * (lat @ t)
         lat /= np.linalg.norm(lat)
         return (
-            interp(self.centre), t, lat, np.cross(t, lat),
-            float(np.interp(s, self.s, self.half_width)), float(np.interp(s, self.s, self.half_height)),
+            interp(self.centre),
+            t,
+            lat,
+            np.cross(t, lat),
+            float(np.interp(s, self.s, self.half_width)),
+            float(np.interp(s, self.s, self.half_height)),
         )
 
     def wall_point(self, s: float, angle: float) -> tuple[np.ndarray, np.ndarray]:
@@ -86,7 +92,7 @@ def build_geometry(ph: Phantom) -> PhantomGeometry:
     ends = np.cumsum([s.length for s in secs])
     starts = ends - np.array([s.length for s in secs])
     total = float(ends[-1])
-    n_rings = max(2, int(math.ceil(total / ph.ring_spacing)) + 1)
+    n_rings = max(2, math.ceil(total / ph.ring_spacing) + 1)
     s = np.linspace(0.0, total, n_rings)
 
     # diameters: constant inside a section, smooth blend over ±blend around each boundary
@@ -100,7 +106,9 @@ def build_geometry(ph: Phantom) -> PhantomGeometry:
 
     # curvature about the RCM x axis: the bend spread over oro- and hypopharynx
     bend_start, bend_end = starts[1], ends[2]
-    kappa = np.where((s >= bend_start) & (s < bend_end), ph.pharynx_bend / (bend_end - bend_start), 0.0)
+    kappa = np.where(
+        (s >= bend_start) & (s < bend_end), ph.pharynx_bend / (bend_end - bend_start), 0.0
+    )
     kappa = np.where(s >= starts[3], ph.oesophagus_curvature, kappa)
     ds = np.diff(s)
     heading = np.concatenate([[0.0], np.cumsum(0.5 * (kappa[1:] + kappa[:-1]) * ds)])
@@ -120,7 +128,9 @@ def build_geometry(ph: Phantom) -> PhantomGeometry:
         + (b[:, None] * np.sin(theta)[None, :])[..., None] * anterior[:, None, :]
     )  # (n, m, 3)
     verts = ring.reshape(-1, 3)
-    uv = np.stack(np.meshgrid(theta / (2 * math.pi), s / 0.05, indexing="xy"), axis=-1).reshape(-1, 2)
+    uv = np.stack(np.meshgrid(theta / (2 * math.pi), s / 0.05, indexing="xy"), axis=-1).reshape(
+        -1, 2
+    )
     faces = []
     for i in range(n_rings - 1):
         for j in range(m):
@@ -138,8 +148,16 @@ def build_geometry(ph: Phantom) -> PhantomGeometry:
     for j in range(m):
         faces.append((cap, last + (j + 1) % m, last + j))
     return PhantomGeometry(
-        s=s, centre=centre, tangent=tangent, lateral=lateral, anterior=anterior,
-        half_width=a, half_height=b, vertices=verts, uv=uv, faces=np.array(faces, dtype=np.int64),
+        s=s,
+        centre=centre,
+        tangent=tangent,
+        lateral=lateral,
+        anterior=anterior,
+        half_width=a,
+        half_height=b,
+        vertices=verts,
+        uv=uv,
+        faces=np.array(faces, dtype=np.int64),
     )
 
 

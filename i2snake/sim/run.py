@@ -33,8 +33,11 @@ class RunSummary:
 
 
 def _mode(held: frozenset[Pedal]) -> str:
-    for p, name in ((Pedal.GLOBAL, "global positioning"), (Pedal.NULLSPACE, "collision prevention"),
-                    (Pedal.TELEOP, "teleoperation")):
+    for p, name in (
+        (Pedal.GLOBAL, "global positioning"),
+        (Pedal.NULLSPACE, "collision prevention"),
+        (Pedal.TELEOP, "teleoperation"),
+    ):
         if p in held:
             return name
     return "idle (no pedal)"
@@ -78,8 +81,12 @@ def run_hold(world: World, duration: float, *, gui: bool = False) -> RunSummary:
                 face.poll_keys()
                 now = time.perf_counter()
                 dt_wall = max(now - last_hud_wall, 1e-9)
-                rates = {"physics": (world.steps - last_hud_step) / dt_wall, "camera": (frames - last_frames) / dt_wall,
-                         "arm": world.rate / arm_every, "snake": world.rate / snake_every}
+                rates = {
+                    "physics": (world.steps - last_hud_step) / dt_wall,
+                    "camera": (frames - last_frames) / dt_wall,
+                    "arm": world.rate / arm_every,
+                    "snake": world.rate / snake_every,
+                }
                 last_hud_wall, last_hud_step, last_frames = now, world.steps, frames
                 held = dev.pedals.read().held
                 face.hud(mode=_mode(held), clutch=Pedal.TELEOP not in held, scale=None, rates=rates)
@@ -88,8 +95,15 @@ def run_hold(world: World, duration: float, *, gui: bool = False) -> RunSummary:
     wall = time.perf_counter() - t0
     max_err = float(np.abs(dev.arm.read().position - arm_hold).max())
     max_force = max(max_force, sum(c.force for c in world.contacts()))
-    return RunSummary(sim_time=n / world.rate, wall_time=wall, rtf=(n / world.rate) / max(wall, 1e-9), steps=n,
-                      camera_frames=frames, max_contact_force=max_force, max_arm_error=max_err)
+    return RunSummary(
+        sim_time=n / world.rate,
+        wall_time=wall,
+        rtf=(n / world.rate) / max(wall, 1e-9),
+        steps=n,
+        camera_frames=frames,
+        max_contact_force=max_force,
+        max_arm_error=max_err,
+    )
 
 
 def bench_sim(scene: str = "ent", duration: float = 2.0, frames: int = 10) -> dict[str, float]:

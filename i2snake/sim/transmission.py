@@ -52,14 +52,22 @@ def diagonal_ratio(snake: Snake) -> np.ndarray:
 def diagonal_map(snake: Snake) -> CapstanMap:
     """``φ = k ⊙ q`` with :func:`diagonal_ratio` (the default until the coupled map lands)."""
     k = diagonal_ratio(snake)
-    return CapstanMap(lambda q: np.asarray(q, dtype=float) * k, lambda phi: np.asarray(phi, dtype=float) / k)
+    return CapstanMap(
+        lambda q: np.asarray(q, dtype=float) * k, lambda phi: np.asarray(phi, dtype=float) / k
+    )
 
 
-def motor_limits(snake: Snake, cmap: CapstanMap, lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def motor_limits(
+    snake: Snake, cmap: CapstanMap, lower: np.ndarray, upper: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """A box of motor angles covering the section-angle box (exact for a diagonal map; the
     corner envelope for a coupled one)."""
-    corners = np.array([cmap.motors_from_sections(np.where(np.array(c), upper, lower))
-                        for c in product((0, 1), repeat=7)])
+    corners = np.array(
+        [
+            cmap.motors_from_sections(np.where(np.array(c), upper, lower))
+            for c in product((0, 1), repeat=7)
+        ]
+    )
     return corners.min(axis=0), corners.max(axis=0)
 
 
@@ -73,22 +81,31 @@ class TendonTransmission:
         phi0: Initial motor angles [rad]; the tendons start taut and centred in their play.
     """
 
-    def __init__(self, snake: Snake, params: Transmission, cmap: CapstanMap | None = None,
-                 phi0: np.ndarray | None = None) -> None:
+    def __init__(
+        self,
+        snake: Snake,
+        params: Transmission,
+        cmap: CapstanMap | None = None,
+        phi0: np.ndarray | None = None,
+    ) -> None:
         self.cmap = cmap or diagonal_map(snake)
         self.capstan_radius = snake.tendons.capstan_radius
-        self.ground_truth_play = np.asarray(params.ground_truth_backlash) + np.asarray(params.ground_truth_elongation)
+        self.ground_truth_play = np.asarray(params.ground_truth_backlash) + np.asarray(
+            params.ground_truth_elongation
+        )
         self.ground_truth_compliance = np.asarray(params.ground_truth_compliance, dtype=float)
         self.tension_filter = params.tension_filter
         self.torque_constant = params.motor_torque_constant
         phi0 = np.zeros(7) if phi0 is None else np.asarray(phi0, dtype=float)
-        self._x = self.capstan_radius * phi0         # capstan-side tendon displacement [m]
-        self._y = self._x.copy()                      # joint-side (after the play) [m]
-        self._tension = np.zeros(7)                   # filtered tension difference [N]
+        self._x = self.capstan_radius * phi0  # capstan-side tendon displacement [m]
+        self._y = self._x.copy()  # joint-side (after the play) [m]
+        self._tension = np.zeros(7)  # filtered tension difference [N]
         self._motor_torque = np.zeros(7)
 
     # -- stepping ------------------------------------------------------------------------
-    def update(self, phi_motor: np.ndarray, joint_torque: np.ndarray | None, dt: float) -> np.ndarray:
+    def update(
+        self, phi_motor: np.ndarray, joint_torque: np.ndarray | None, dt: float
+    ) -> np.ndarray:
         """Advance by ``dt`` [s] with motor angles ``phi_motor`` [rad] and the section torques
         ``joint_torque`` (7) [N·m] the joints apply now; return the section-angle targets."""
         self._x = self.capstan_radius * np.asarray(phi_motor, dtype=float)
@@ -110,7 +127,9 @@ class TendonTransmission:
         for i in range(7):
             d = np.zeros(7)
             d[i] = h
-            J[:, i] = (self.cmap.sections_from_motors(phi + d) - self.cmap.sections_from_motors(phi - d)) / (2 * h)
+            J[:, i] = (
+                self.cmap.sections_from_motors(phi + d) - self.cmap.sections_from_motors(phi - d)
+            ) / (2 * h)
         return J.T @ np.asarray(tau_q, dtype=float)
 
     # -- measurements (what the motor drive sees) -----------------------------------------

@@ -27,7 +27,6 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import pinocchio as pin
-from i2snake.sim._pybullet import pb, stdout_to_stderr
 
 from i2snake.config.platform import Platform
 from i2snake.config.scene import Scene, load_scene
@@ -35,6 +34,7 @@ from i2snake.errors import InvalidInput, NameNotFound
 from i2snake.model.chain import matrix_to_rpy, rpy_matrix
 from i2snake.model.iiwa import ARM_JOINTS
 from i2snake.model.snake import SnakeModel
+from i2snake.sim._pybullet import pb, stdout_to_stderr
 from i2snake.sim.assembly import INSTRUMENT_JOINTS, cache_dir, instrument_names, write_platform_urdf
 from i2snake.sim.camera import TipCamera, render_view
 from i2snake.sim.phantom import PhantomGeometry, build_geometry, write_obj
@@ -140,8 +140,15 @@ class World:
         camera_stream: Render the tip camera at the scene's fps while stepping.
     """
 
-    def __init__(self, scene: Scene | str | Path = "ent", *, gui: bool = False, seed: int | None = None,
-                 capstan_map: CapstanMap | None = None, camera_stream: bool = False) -> None:
+    def __init__(
+        self,
+        scene: Scene | str | Path = "ent",
+        *,
+        gui: bool = False,
+        seed: int | None = None,
+        capstan_map: CapstanMap | None = None,
+        camera_stream: bool = False,
+    ) -> None:
         self.scene = scene if isinstance(scene, Scene) else load_scene(scene)
         self.platform: Platform = self.scene.load_platform()
         self.seed = self.scene.seed if seed is None else int(seed)
@@ -181,9 +188,13 @@ class World:
         pb.setTimeStep(self.dt, physicsClientId=c)
         pb.setGravity(*ph.gravity, physicsClientId=c)
         pb.setPhysicsEngineParameter(
-            numSolverIterations=ph.solver_iterations, deterministicOverlappingPairs=1,
-            erp=ph.contact_erp, contactERP=ph.contact_erp, frictionERP=ph.contact_erp,
-            enableConeFriction=0, physicsClientId=c,
+            numSolverIterations=ph.solver_iterations,
+            deterministicOverlappingPairs=1,
+            erp=ph.contact_erp,
+            contactERP=ph.contact_erp,
+            frictionERP=ph.contact_erp,
+            enableConeFriction=0,
+            physicsClientId=c,
         )
         self._build_room()
         self.phantom_geometry: PhantomGeometry | None = None
@@ -193,10 +204,19 @@ class World:
         self._build_phantom()
         self._build_robot(capstan_map)
 
-    def _static_box(self, half: tuple[float, float, float], pos: tuple[float, float, float],
-                    rgba: tuple[float, float, float, float], collide: bool) -> int:
+    def _static_box(
+        self,
+        half: tuple[float, float, float],
+        pos: tuple[float, float, float],
+        rgba: tuple[float, float, float, float],
+        collide: bool,
+    ) -> int:
         c = self._client
-        col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=c) if collide else -1
+        col = (
+            pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=c)
+            if collide
+            else -1
+        )
         vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=rgba, physicsClientId=c)
         body = pb.createMultiBody(0.0, col, vis, basePosition=pos, physicsClientId=c)
         if collide:
@@ -208,29 +228,45 @@ class World:
         self.room_bodies: dict[str, int] = {}
         if sc.floor.enabled:
             h = sc.floor.size / 2
-            self.room_bodies["floor"] = self._static_box((h, h, 0.005), (0.0, 0.0, -0.005), (0.55, 0.58, 0.60, 1), True)
+            self.room_bodies["floor"] = self._static_box(
+                (h, h, 0.005), (0.0, 0.0, -0.005), (0.55, 0.58, 0.60, 1), True
+            )
         if sc.table.enabled:
             t = sc.table
             L, W, th = t.size
             x0 = t.head_end_x + L / 2
             self.room_bodies["table_top"] = self._static_box(
-                (L / 2, W / 2, th / 2), (x0, 0.0, t.top_height - th / 2), (0.25, 0.42, 0.50, 1), True)
+                (L / 2, W / 2, th / 2),
+                (x0, 0.0, t.top_height - th / 2),
+                (0.25, 0.42, 0.50, 1),
+                True,
+            )
             self.room_bodies["table_column"] = self._static_box(
-                (0.15, 0.12, (t.top_height - th) / 2), (x0 + 0.2, 0.0, (t.top_height - th) / 2),
-                (0.45, 0.45, 0.48, 1), True)
+                (0.15, 0.12, (t.top_height - th) / 2),
+                (x0 + 0.2, 0.0, (t.top_height - th) / 2),
+                (0.45, 0.45, 0.48, 1),
+                True,
+            )
         # the arm's pedestal under its base
         base_z = sc.placement.arm_base.xyz[2]
         if base_z > 0.01:
             bx, by = sc.placement.arm_base.xyz[:2]
             self.room_bodies["pedestal"] = self._static_box(
-                (0.15, 0.15, base_z / 2), (bx, by, base_z / 2), (0.30, 0.30, 0.32, 1), True)
+                (0.15, 0.15, base_z / 2), (bx, by, base_z / 2), (0.30, 0.30, 0.32, 1), True
+            )
         if sc.head.enabled:
             path = _unit_sphere_obj()
-            vis = pb.createVisualShape(pb.GEOM_MESH, fileName=str(path), meshScale=sc.head.semi_axes,
-                                       rgbaColor=sc.head.rgba, physicsClientId=self._client)
+            vis = pb.createVisualShape(
+                pb.GEOM_MESH,
+                fileName=str(path),
+                meshScale=sc.head.semi_axes,
+                rgbaColor=sc.head.rgba,
+                physicsClientId=self._client,
+            )
             centre = np.array(sc.placement.rcm.point) + np.array(sc.head.centre)
-            self.room_bodies["head"] = pb.createMultiBody(0.0, -1, vis, basePosition=centre.tolist(),
-                                                          physicsClientId=self._client)
+            self.room_bodies["head"] = pb.createMultiBody(
+                0.0, -1, vis, basePosition=centre.tolist(), physicsClientId=self._client
+            )
 
     def _build_phantom(self) -> None:
         c = self._client
@@ -244,26 +280,46 @@ class World:
         else:
             self.phantom_geometry = build_geometry(ph)
             path = write_obj(self.phantom_geometry, cache_dir())
-            coarse = dataclasses.replace(ph, segments_around=ph.collision_segments_around,
-                                         ring_spacing=ph.collision_ring_spacing)
+            coarse = dataclasses.replace(
+                ph,
+                segments_around=ph.collision_segments_around,
+                ring_spacing=ph.collision_ring_spacing,
+            )
             col_path = write_obj(build_geometry(coarse), cache_dir())
-        col = pb.createCollisionShape(pb.GEOM_MESH, fileName=str(col_path), flags=pb.GEOM_FORCE_CONCAVE_TRIMESH,
-                                      physicsClientId=c)
-        vis = pb.createVisualShape(pb.GEOM_MESH, fileName=str(path), rgbaColor=ph.rgba, physicsClientId=c)
+        col = pb.createCollisionShape(
+            pb.GEOM_MESH,
+            fileName=str(col_path),
+            flags=pb.GEOM_FORCE_CONCAVE_TRIMESH,
+            physicsClientId=c,
+        )
+        vis = pb.createVisualShape(
+            pb.GEOM_MESH, fileName=str(path), rgbaColor=ph.rgba, physicsClientId=c
+        )
         if col < 0 or vis < 0:
             raise InvalidInput(f"{self.scene.source}: phantom.mesh: PyBullet could not load {path}")
         self.phantom_body = pb.createMultiBody(
-            0.0, col, vis, basePosition=T[:3, 3].tolist(), baseOrientation=quat_xyzw_from_matrix(T[:3, :3]),
-            physicsClientId=c)
-        pb.setCollisionFilterGroupMask(self.phantom_body, -1, GROUP_PHANTOM, GROUP_SNAKE, physicsClientId=c)
-        pb.changeDynamics(self.phantom_body, -1, lateralFriction=self.scene.physics.friction, physicsClientId=c)
+            0.0,
+            col,
+            vis,
+            basePosition=T[:3, 3].tolist(),
+            baseOrientation=quat_xyzw_from_matrix(T[:3, :3]),
+            physicsClientId=c,
+        )
+        pb.setCollisionFilterGroupMask(
+            self.phantom_body, -1, GROUP_PHANTOM, GROUP_SNAKE, physicsClientId=c
+        )
+        pb.changeDynamics(
+            self.phantom_body, -1, lateralFriction=self.scene.physics.friction, physicsClientId=c
+        )
         if self.phantom_geometry is None:
             return
         for o in ph.obstacles:
             p, n = self.phantom_geometry.wall_point(o.s, o.angle)
             pw = T[:3, :3] @ p + T[:3, 3]
             cs = pb.createCollisionShape(pb.GEOM_SPHERE, radius=o.radius, physicsClientId=c)
-            vs = pb.createVisualShape(pb.GEOM_SPHERE, radius=o.radius, rgbaColor=o.rgba, physicsClientId=c)
+            vs = pb.createVisualShape(
+                pb.GEOM_SPHERE, radius=o.radius, rgbaColor=o.rgba, physicsClientId=c
+            )
             b = pb.createMultiBody(0.0, cs, vs, basePosition=pw.tolist(), physicsClientId=c)
             pb.setCollisionFilterGroupMask(b, -1, GROUP_PHANTOM, GROUP_SNAKE, physicsClientId=c)
             self.obstacle_bodies.append(b)
@@ -271,7 +327,9 @@ class World:
             p, n = self.phantom_geometry.wall_point(tg.s, tg.angle)
             p = p + n * tg.radius * 0.3
             pw = T[:3, :3] @ p + T[:3, 3]
-            vs = pb.createVisualShape(pb.GEOM_SPHERE, radius=tg.radius, rgbaColor=tg.rgba, physicsClientId=c)
+            vs = pb.createVisualShape(
+                pb.GEOM_SPHERE, radius=tg.radius, rgbaColor=tg.rgba, physicsClientId=c
+            )
             pb.createMultiBody(0.0, -1, vs, basePosition=pw.tolist(), physicsClientId=c)
             self.target_positions[tg.name] = pw
 
@@ -283,8 +341,13 @@ class World:
         base = sc.placement.arm_base
         with stdout_to_stderr():
             self.robot = pb.loadURDF(
-                str(urdf), basePosition=base.xyz, baseOrientation=quat_xyzw_from_matrix(rpy_matrix(base.rpy)),
-                useFixedBase=True, flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c)
+                str(urdf),
+                basePosition=base.xyz,
+                baseOrientation=quat_xyzw_from_matrix(rpy_matrix(base.rpy)),
+                useFixedBase=True,
+                flags=pb.URDF_USE_INERTIA_FROM_FILE,
+                physicsClientId=c,
+            )
         jm = self.joints = JointMap(c, self.robot)
         self.snake_model = SnakeModel(pf.snake)
         self.arm_idx = jm.joints(ARM_JOINTS)
@@ -295,18 +358,26 @@ class World:
         rows = [m.joints[m.getJointId(n)].idx_q for n in self.snake_joint_names]
         self.Cb = self.snake_model.C[rows, :]
         self.instrument_names = instrument_names(pf)
-        self.instrument_idx = {n: jm.joints([f"{n}_{j}" for j in INSTRUMENT_JOINTS]) for n in self.instrument_names}
+        self.instrument_idx = {
+            n: jm.joints([f"{n}_{j}" for j in INSTRUMENT_JOINTS]) for n in self.instrument_names
+        }
 
-        # collision groups: arm/mount links collide with nothing; snake + instruments with the phantom
-        snake_prefixes = ("snake_",) + tuple(f"{n}_" for n in self.instrument_names)
+        # collision groups: arm/mount links collide with nothing; snake + instruments with phantom
+        snake_prefixes = ("snake_", *(f"{n}_" for n in self.instrument_names))
         for name, li in jm.link.items():
             if name.startswith(snake_prefixes):
-                pb.setCollisionFilterGroupMask(self.robot, li, GROUP_SNAKE, GROUP_PHANTOM, physicsClientId=c)
-                pb.changeDynamics(self.robot, li, lateralFriction=sc.physics.friction, physicsClientId=c)
+                pb.setCollisionFilterGroupMask(
+                    self.robot, li, GROUP_SNAKE, GROUP_PHANTOM, physicsClientId=c
+                )
+                pb.changeDynamics(
+                    self.robot, li, lateralFriction=sc.physics.friction, physicsClientId=c
+                )
             else:
                 pb.setCollisionFilterGroupMask(self.robot, li, GROUP_ARM, 0, physicsClientId=c)
         for li in jm.link.values():
-            pb.changeDynamics(self.robot, li, linearDamping=0.0, angularDamping=0.0, physicsClientId=c)
+            pb.changeDynamics(
+                self.robot, li, linearDamping=0.0, angularDamping=0.0, physicsClientId=c
+            )
 
         # initial state (before any dynamics): arm home, snake home, instruments straight
         q_arm = np.array(sc.placement.arm_home, dtype=float)
@@ -315,21 +386,39 @@ class World:
             pb.resetJointState(self.robot, i, float(v), 0.0, physicsClientId=c)
         for i, v in zip(self.snake_idx, self.Cb @ q_snake, strict=True):
             pb.resetJointState(self.robot, i, float(v), 0.0, physicsClientId=c)
-        self.instrument_lower = np.array([pf.instrument.hinge_limits[0]] * pf.instrument.hinges + [pf.instrument.grasper_limits[0]])
-        self.instrument_upper = np.array([pf.instrument.hinge_limits[1]] * pf.instrument.hinges + [pf.instrument.grasper_limits[1]])
-        self._instrument_target = {n: np.clip(np.zeros(len(INSTRUMENT_JOINTS)), self.instrument_lower, self.instrument_upper)
-                                   for n in self.instrument_names}
+        self.instrument_lower = np.array(
+            [pf.instrument.hinge_limits[0]] * pf.instrument.hinges
+            + [pf.instrument.grasper_limits[0]]
+        )
+        self.instrument_upper = np.array(
+            [pf.instrument.hinge_limits[1]] * pf.instrument.hinges
+            + [pf.instrument.grasper_limits[1]]
+        )
+        self._instrument_target = {
+            n: np.clip(
+                np.zeros(len(INSTRUMENT_JOINTS)), self.instrument_lower, self.instrument_upper
+            )
+            for n in self.instrument_names
+        }
         for n, idx in self.instrument_idx.items():
             for i, v in zip(idx, self._instrument_target[n], strict=True):
                 pb.resetJointState(self.robot, i, float(v), 0.0, physicsClientId=c)
 
         # transmission
         self.capstan_map = capstan_map or diagonal_map(pf.snake)
-        self.transmission = TendonTransmission(pf.snake, sc.transmission, self.capstan_map,
-                                               phi0=self.capstan_map.motors_from_sections(q_snake))
-        self.motor_lower, self.motor_upper = motor_limits(pf.snake, self.capstan_map, self.snake_model.lower,
-                                                          self.snake_model.upper)
-        k = np.abs(self.capstan_map.motors_from_sections(np.ones(7)) - self.capstan_map.motors_from_sections(np.zeros(7)))
+        self.transmission = TendonTransmission(
+            pf.snake,
+            sc.transmission,
+            self.capstan_map,
+            phi0=self.capstan_map.motors_from_sections(q_snake),
+        )
+        self.motor_lower, self.motor_upper = motor_limits(
+            pf.snake, self.capstan_map, self.snake_model.lower, self.snake_model.upper
+        )
+        k = np.abs(
+            self.capstan_map.motors_from_sections(np.ones(7))
+            - self.capstan_map.motors_from_sections(np.zeros(7))
+        )
         self.motor_velocity_limit = self.snake_model.velocity_limit * np.maximum(k, 1e-9)
         self._motor_position = self.capstan_map.motors_from_sections(q_snake)
         self._motor_command = self._motor_position.copy()
@@ -352,7 +441,9 @@ class World:
         """Pinocchio model of the whole platform (the same URDF) and the servo gains."""
         c = self._client
         # dynamics only: collision elements are dropped (pinocchio's parser knows no capsules)
-        m = self._pin_model = pin.buildModelFromXML(re.sub(r"<collision>.*?</collision>", "", urdf_text, flags=re.S))
+        m = self._pin_model = pin.buildModelFromXML(
+            re.sub(r"<collision>.*?</collision>", "", urdf_text, flags=re.S)
+        )
         self._pin_data = m.createData()
         R_world_base = rpy_matrix(self.scene.placement.arm_base.rpy)
         m.gravity.linear = R_world_base.T @ np.array(self.scene.physics.gravity)
@@ -361,12 +452,16 @@ class World:
         pos = {n: i for i, n in enumerate(names)}
         self._arm_in_all = np.array([pos[n] for n in ARM_JOINTS])
         self._snake_in_all = np.array([pos[n] for n in self.snake_joint_names])
-        self._instrument_in_all = {k: np.array([pos[f"{k}_{j}"] for j in INSTRUMENT_JOINTS])
-                                   for k in self.instrument_names}
+        self._instrument_in_all = {
+            k: np.array([pos[f"{k}_{j}"] for j in INSTRUMENT_JOINTS]) for k in self.instrument_names
+        }
         n = len(names)
         tr = self.scene.transmission
         kp, tau_max = np.zeros(n), np.zeros(n)
-        kp[self._arm_in_all], tau_max[self._arm_in_all] = ARM_STIFFNESS, self.platform.arm.torque_limits
+        kp[self._arm_in_all], tau_max[self._arm_in_all] = (
+            ARM_STIFFNESS,
+            self.platform.arm.torque_limits,
+        )
         for i, name in zip(self._snake_in_all, self.snake_joint_names, strict=True):
             kp[i] = SNAKE_ROLL_STIFFNESS if name.endswith("roll") else SNAKE_HALF_JOINT_STIFFNESS
             tau_max[i] = tr.roll_max_torque if name.endswith("roll") else tr.joint_max_torque
@@ -383,8 +478,9 @@ class World:
         self._q_target = q0.copy()
         self._tau = np.zeros(n)
         # the default velocity motors would fight the torque servo: switch them off
-        pb.setJointMotorControlArray(self.robot, self._all_idx, pb.VELOCITY_CONTROL, forces=[0.0] * n,
-                                     physicsClientId=c)
+        pb.setJointMotorControlArray(
+            self.robot, self._all_idx, pb.VELOCITY_CONTROL, forces=[0.0] * n, physicsClientId=c
+        )
 
     def _apply_snake_targets(self, q: np.ndarray) -> None:
         """Set the section targets: every half joint is driven to a quarter of its section."""
@@ -427,7 +523,9 @@ class World:
             # saturated joints apply their limit; the others are re-solved knowing that, so the
             # coupled prediction stays consistent (a naive clip destabilises the stiff arm)
             tau_sat = np.clip(tau, -self._tau_max, self._tau_max)
-            a = np.linalg.solve(M + np.diag(np.where(sat, 0.0, implicit)), np.where(sat, tau_sat - h, p))
+            a = np.linalg.solve(
+                M + np.diag(np.where(sat, 0.0, implicit)), np.where(sat, tau_sat - h, p)
+            )
             tau = np.where(sat, tau_sat, h + p - implicit * a)
             grown = sat | (np.abs(tau) > self._tau_max)
             if np.array_equal(grown, sat):
@@ -486,30 +584,53 @@ class World:
             v = np.array([s[1] for s in states])
             # section torques from the joint servos (virtual work: τ_q = Cᵀ τ_half) load the tendons
             tau_q = self.Cb.T @ self._tau[self._snake_in_all]
-            self._apply_snake_targets(self.transmission.update(self._motor_position, tau_q, self.dt))
+            self._apply_snake_targets(
+                self.transmission.update(self._motor_position, tau_q, self.dt)
+            )
             self._tau = self._servo(q, v)
-            pb.setJointMotorControlArray(self.robot, self._all_idx, pb.TORQUE_CONTROL, forces=self._tau.tolist(),
-                                         physicsClientId=c)
+            pb.setJointMotorControlArray(
+                self.robot,
+                self._all_idx,
+                pb.TORQUE_CONTROL,
+                forces=self._tau.tolist(),
+                physicsClientId=c,
+            )
             w = self.applied_wrench_in_sensor
             if np.any(w != 0.0):
-                ls = pb.getLinkState(self.robot, self.ft_link, computeForwardKinematics=True, physicsClientId=c)
+                ls = pb.getLinkState(
+                    self.robot, self.ft_link, computeForwardKinematics=True, physicsClientId=c
+                )
                 R = matrix_from_quat_xyzw(ls[5])
-                pb.applyExternalForce(self.robot, self.handle_link, (R @ w[:3]).tolist(),
-                                      pb.getLinkState(self.robot, self.handle_link, physicsClientId=c)[4],
-                                      pb.WORLD_FRAME, physicsClientId=c)
-                pb.applyExternalTorque(self.robot, self.handle_link, (R @ w[3:]).tolist(), pb.WORLD_FRAME,
-                                       physicsClientId=c)
+                pb.applyExternalForce(
+                    self.robot,
+                    self.handle_link,
+                    (R @ w[:3]).tolist(),
+                    pb.getLinkState(self.robot, self.handle_link, physicsClientId=c)[4],
+                    pb.WORLD_FRAME,
+                    physicsClientId=c,
+                )
+                pb.applyExternalTorque(
+                    self.robot,
+                    self.handle_link,
+                    (R @ w[3:]).tolist(),
+                    pb.WORLD_FRAME,
+                    physicsClientId=c,
+                )
             pb.stepSimulation(physicsClientId=c)
             self._steps += 1
             if self.camera_stream and self._steps >= self._next_frame_step:
                 self.tip_camera.capture()
-                self._next_frame_step = self._steps + max(1, round(self.rate / self.scene.camera.fps))
+                self._next_frame_step = self._steps + max(
+                    1, round(self.rate / self.scene.camera.fps)
+                )
 
     def run(self, duration: float) -> None:
         """Step for ``duration`` simulated seconds."""
         self.step(round(duration * self.rate))
 
-    def reset_state(self, q_arm: np.ndarray | None = None, q_snake: np.ndarray | None = None) -> None:
+    def reset_state(
+        self, q_arm: np.ndarray | None = None, q_snake: np.ndarray | None = None
+    ) -> None:
         """Teleport the robot to a configuration (an explicit reset, not part of dynamics):
         joints at rest, motors, transmission and commands consistent with it."""
         c = self._client
@@ -523,7 +644,9 @@ class World:
             for i, v in zip(self.snake_idx, self.Cb @ q_snake, strict=True):
                 pb.resetJointState(self.robot, i, float(v), 0.0, physicsClientId=c)
             phi = self.capstan_map.motors_from_sections(q_snake)
-            self.transmission = TendonTransmission(self.platform.snake, self.scene.transmission, self.capstan_map, phi)
+            self.transmission = TendonTransmission(
+                self.platform.snake, self.scene.transmission, self.capstan_map, phi
+            )
             self._motor_position = phi.copy()
             self._motor_command = phi.copy()
             self._apply_snake_targets(q_snake)
@@ -539,7 +662,11 @@ class World:
     def arm_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Measured iiwa (position [rad], velocity [rad/s], joint torque [N·m])."""
         s = pb.getJointStates(self.robot, self.arm_idx, physicsClientId=self._client)
-        return (np.array([x[0] for x in s]), np.array([x[1] for x in s]), self._tau[self._arm_in_all].copy())
+        return (
+            np.array([x[0] for x in s]),
+            np.array([x[1] for x in s]),
+            self._tau[self._arm_in_all].copy(),
+        )
 
     def instrument_state(self, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Measured instrument joints (position, velocity, torque)."""
@@ -553,7 +680,9 @@ class World:
         if li == -1:
             pos, quat = pb.getBasePositionAndOrientation(self.robot, physicsClientId=self._client)
         else:
-            ls = pb.getLinkState(self.robot, li, computeForwardKinematics=True, physicsClientId=self._client)
+            ls = pb.getLinkState(
+                self.robot, li, computeForwardKinematics=True, physicsClientId=self._client
+            )
             pos, quat = ls[4], ls[5]
         return LinkFrame(np.array(pos), matrix_from_quat_xyzw(quat))
 
@@ -581,15 +710,23 @@ class World:
         """Current contacts of the snake and instruments with the phantom and obstacles."""
         names = {i: n for n, i in self.joints.link.items()}
         out = []
-        bodies = [(self.phantom_body, "phantom")] + [(b, f"obstacle_{i}") for i, b in enumerate(self.obstacle_bodies)]
+        bodies = [(self.phantom_body, "phantom")] + [
+            (b, f"obstacle_{i}") for i, b in enumerate(self.obstacle_bodies)
+        ]
         for b, bname in bodies:
             if b < 0:
                 continue
             for cp in pb.getContactPoints(self.robot, b, physicsClientId=self._client):
-                out.append(Contact(
-                    link=names.get(cp[3], str(cp[3])), body=bname, position_in_world=np.array(cp[5]),
-                    normal_in_world=-np.array(cp[7]), force=float(cp[9]), penetration=max(0.0, -float(cp[8])),
-                ))
+                out.append(
+                    Contact(
+                        link=names.get(cp[3], str(cp[3])),
+                        body=bname,
+                        position_in_world=np.array(cp[5]),
+                        normal_in_world=-np.array(cp[7]),
+                        force=float(cp[9]),
+                        penetration=max(0.0, -float(cp[8])),
+                    )
+                )
         return out
 
     # -- devices and images ---------------------------------------------------------------
@@ -609,8 +746,18 @@ class World:
     def render_overview(self) -> np.ndarray:
         """Render the room camera of the scene (rgb uint8)."""
         o = self.scene.camera.overview
-        rgb, _ = render_view(self._client, np.array(o.eye), np.array(o.target), np.array([0.0, 0.0, 1.0]),
-                             o.fov_y, o.width, o.height, 0.05, 10.0, light_direction=(0.3, 0.5, 1.0))
+        rgb, _ = render_view(
+            self._client,
+            np.array(o.eye),
+            np.array(o.target),
+            np.array([0.0, 0.0, 1.0]),
+            o.fov_y,
+            o.width,
+            o.height,
+            0.05,
+            10.0,
+            light_direction=(0.3, 0.5, 1.0),
+        )
         return rgb
 
     # -- lifecycle ------------------------------------------------------------------------
@@ -643,7 +790,8 @@ def _unit_sphere_obj(n_lat: int = 16, n_lon: int = 24) -> Path:
         th = math.pi * i / n_lat
         for j in range(n_lon):
             ph = 2 * math.pi * j / n_lon
-            lines.append(f"v {math.sin(th) * math.cos(ph):.6f} {math.sin(th) * math.sin(ph):.6f} {math.cos(th):.6f}")
+            x, y, z = math.sin(th) * math.cos(ph), math.sin(th) * math.sin(ph), math.cos(th)
+            lines.append(f"v {x:.6f} {y:.6f} {z:.6f}")
     for i in range(n_lat):
         for j in range(n_lon):
             a = i * n_lon + j + 1

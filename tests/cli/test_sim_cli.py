@@ -6,12 +6,19 @@ import json
 
 import pytest
 from click.testing import CliRunner
-
 from i2snake.cli import main
 
 
-@pytest.mark.parametrize("args", [["scene", "--help"], ["scene", "list", "--help"], ["scene", "show", "--help"],
-                                  ["sim", "--help"], ["bench-sim", "--help"]])
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["scene", "--help"],
+        ["scene", "list", "--help"],
+        ["scene", "show", "--help"],
+        ["sim", "--help"],
+        ["bench-sim", "--help"],
+    ],
+)
 def test_help(args):
     r = CliRunner().invoke(main, args)
     assert r.exit_code == 0, r.output
@@ -29,7 +36,9 @@ def test_scene_list_json():
 @pytest.mark.parametrize("camera", ["tip", "overview"])
 def test_scene_show_writes_a_png(tmp_path, camera):
     out = tmp_path / "x.png"
-    r = CliRunner().invoke(main, ["scene", "show", "ent", "--camera", camera, "--out", str(out), "--settle", "0.01"])
+    r = CliRunner().invoke(
+        main, ["scene", "show", "ent", "--camera", camera, "--out", str(out), "--settle", "0.01"]
+    )
     assert r.exit_code == 0, r.output
     data = out.read_bytes()
     assert data[:8] == b"\x89PNG\r\n\x1a\n"

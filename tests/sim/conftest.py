@@ -17,9 +17,15 @@ def ent() -> Scene:
 
 def ideal(scene: Scene, *, phantom: bool = True, backlash: tuple[float, ...] = (0.0,) * 7) -> Scene:
     """The scene with an ideal transmission (no play, no stretch) except ``backlash``."""
-    tr = dataclasses.replace(scene.transmission, ground_truth_backlash=backlash,
-                             ground_truth_elongation=(0.0,) * 7, ground_truth_compliance=(0.0,) * 7)
-    return dataclasses.replace(scene, transmission=tr, phantom=dataclasses.replace(scene.phantom, enabled=phantom))
+    tr = dataclasses.replace(
+        scene.transmission,
+        ground_truth_backlash=backlash,
+        ground_truth_elongation=(0.0,) * 7,
+        ground_truth_compliance=(0.0,) * 7,
+    )
+    return dataclasses.replace(
+        scene, transmission=tr, phantom=dataclasses.replace(scene.phantom, enabled=phantom)
+    )
 
 
 def drive_motors(world, target: np.ndarray) -> None:

@@ -19,18 +19,41 @@ pytestmark = pytest.mark.sim
 def world(ent):
     dev = dataclasses.replace(
         ent.devices,
-        force_sensor=dataclasses.replace(ent.devices.force_sensor, script=[
-            WrenchPoint(t=0.0, force=(0.0, 0.0, 0.0)), WrenchPoint(t=0.05, force=(2.0, 0.0, -1.0), torque=(0.0, 0.1, 0.0))]),
-        master=dataclasses.replace(ent.devices.master, script=[
-            MasterPoint(t=0.0, xyz=(0.0, 0.0, 0.0)), MasterPoint(t=1.0, xyz=(0.1, 0.0, 0.0), rpy=(0.0, 0.0, 0.2), grip=0.5)]),
-        pedals=dataclasses.replace(ent.devices.pedals, script=[PedalPoint(t=0.02, held=["teleop"])]),
+        force_sensor=dataclasses.replace(
+            ent.devices.force_sensor,
+            script=[
+                WrenchPoint(t=0.0, force=(0.0, 0.0, 0.0)),
+                WrenchPoint(t=0.05, force=(2.0, 0.0, -1.0), torque=(0.0, 0.1, 0.0)),
+            ],
+        ),
+        master=dataclasses.replace(
+            ent.devices.master,
+            script=[
+                MasterPoint(t=0.0, xyz=(0.0, 0.0, 0.0)),
+                MasterPoint(t=1.0, xyz=(0.1, 0.0, 0.0), rpy=(0.0, 0.0, 0.2), grip=0.5),
+            ],
+        ),
+        pedals=dataclasses.replace(
+            ent.devices.pedals, script=[PedalPoint(t=0.02, held=["teleop"])]
+        ),
     )
     with World(dataclasses.replace(ent, devices=dev)) as w:
         yield w
 
 
-@pytest.mark.parametrize("role", ["snake", "arm", "force_sensor", "master", "pedals", "camera", "instrument_left",
-                                  "instrument_right"])
+@pytest.mark.parametrize(
+    "role",
+    [
+        "snake",
+        "arm",
+        "force_sensor",
+        "master",
+        "pedals",
+        "camera",
+        "instrument_left",
+        "instrument_right",
+    ],
+)
 def test_every_sim_device_passes_check_backend(world, role):
     dev = world.backends()
     if role.startswith("instrument"):

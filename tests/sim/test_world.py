@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from i2snake.config.scene import list_scenes, load_scene
+from i2snake.config.scene import list_scenes
 from i2snake.sim import World
 from i2snake.sim.transmission import diagonal_ratio
 from tests.sim.conftest import drive_motors, ideal
@@ -23,7 +23,10 @@ def test_every_scene_loads_and_steps_one_second(name):
         # the arm holds its home pose and the snake its home shape
         arm = w.arm_state()[0]
         assert np.abs(arm - np.array(w.scene.placement.arm_home)).max() < 1e-3
-        assert np.abs(w.ground_truth_section_angles() - np.array(w.scene.placement.snake_home)).max() < 2e-2
+        assert (
+            np.abs(w.ground_truth_section_angles() - np.array(w.scene.placement.snake_home)).max()
+            < 2e-2
+        )
 
 
 def _scripted_run(scene, seed):
@@ -32,22 +35,34 @@ def _scripted_run(scene, seed):
         dev = w.backends()
         phi = dev.snake.read().position.copy()
         arm = dev.arm.read().position.copy()
-        for k in range(40):
-            phi = phi + rng.uniform(-1, 1, 7) * dev.snake.velocity_limit * dev.snake.command_period * 0.5
+        for _ in range(40):
+            phi = (
+                phi
+                + rng.uniform(-1, 1, 7) * dev.snake.velocity_limit * dev.snake.command_period * 0.5
+            )
             dev.snake.command(phi)
             arm = arm + rng.uniform(-1, 1, 7) * 1e-4
             for _ in range(10):
                 dev.arm.command(arm)
                 w.step()
-        states = w.ground_truth_half_joint_angles(), w.arm_state(), dev.force_sensor.read().vector, w.motor_position
+        states = (
+            w.ground_truth_half_joint_angles(),
+            w.arm_state(),
+            dev.force_sensor.read().vector,
+            w.motor_position,
+        )
     return states
 
 
 def test_same_scene_and_seed_give_bit_identical_states(ent):
     import dataclasses
 
-    sc = dataclasses.replace(ent, devices=dataclasses.replace(
-        ent.devices, force_sensor=dataclasses.replace(ent.devices.force_sensor, noise=0.2)))
+    sc = dataclasses.replace(
+        ent,
+        devices=dataclasses.replace(
+            ent.devices, force_sensor=dataclasses.replace(ent.devices.force_sensor, noise=0.2)
+        ),
+    )
     a = _scripted_run(sc, seed=3)
     b = _scripted_run(sc, seed=3)
     assert np.array_equal(a[0], b[0])
@@ -151,8 +166,8 @@ def test_light_falls_off_with_depth():
 
 
 def test_fk_of_the_sim_matches_pinocchio(ent):
-    from i2snake.model.iiwa import PlatformModel
     from i2snake.model.chain import homogeneous, rpy_matrix
+    from i2snake.model.iiwa import PlatformModel
 
     with World(ideal(ent, phantom=False)) as w:
         q = np.concatenate([w.arm_state()[0], w.ground_truth_section_angles()])

@@ -12,7 +12,13 @@ from i2snake.config.platform import load_platform
 from i2snake.config.scene import list_scenes, load_scene
 from i2snake.sim.phantom import build_geometry, obj_text
 from i2snake.sim.png import png_bytes
-from i2snake.sim.transmission import CapstanMap, TendonTransmission, diagonal_map, diagonal_ratio, motor_limits
+from i2snake.sim.transmission import (
+    CapstanMap,
+    TendonTransmission,
+    diagonal_map,
+    diagonal_ratio,
+    motor_limits,
+)
 
 
 @pytest.fixture(scope="module")
@@ -35,8 +41,12 @@ def test_backlash_operator(platform):
 
     scene = load_scene("ent")
     play = 0.001
-    tr = dataclasses.replace(scene.transmission, ground_truth_backlash=(play,) * 7,
-                             ground_truth_compliance=(0.0,) * 7, ground_truth_elongation=(0.0,) * 7)
+    tr = dataclasses.replace(
+        scene.transmission,
+        ground_truth_backlash=(play,) * 7,
+        ground_truth_compliance=(0.0,) * 7,
+        ground_truth_elongation=(0.0,) * 7,
+    )
     T = TendonTransmission(platform.snake, tr)
     r = platform.snake.tendons.capstan_radius
     k = diagonal_ratio(platform.snake)
@@ -60,8 +70,12 @@ def test_compliance_stretches_under_load(platform):
 
     scene = load_scene("ent")
     c = 1e-5
-    tr = dataclasses.replace(scene.transmission, ground_truth_backlash=(0.0,) * 7,
-                             ground_truth_compliance=(c,) * 7, tension_filter=1e-3)
+    tr = dataclasses.replace(
+        scene.transmission,
+        ground_truth_backlash=(0.0,) * 7,
+        ground_truth_compliance=(c,) * 7,
+        tension_filter=1e-3,
+    )
     T = TendonTransmission(platform.snake, tr)
     tau_q = np.array([0.0, 0.2, 0.0, 0.0, 0.0, 0.0, 0.0])
     for _ in range(20):
@@ -82,7 +96,9 @@ def test_injected_coupled_map_is_used(platform):
     T = TendonTransmission(platform.snake, tr, cmap)
     phi = A @ np.array([0.0, 0.1, 0.0, 0.2, 0.0, 0.0, 0.0])
     q = T.update(phi, None, 1e-3)
-    assert np.allclose(q, [0.0, 0.1, 0.0, 0.2, 0.0, 0.0, 0.0])  # the injected inverse, not the ratio
+    assert np.allclose(
+        q, [0.0, 0.1, 0.0, 0.2, 0.0, 0.0, 0.0]
+    )  # the injected inverse, not the ratio
     lo, hi = motor_limits(platform.snake, cmap, -np.ones(7), np.ones(7))
     assert np.all(lo < 0) and np.all(hi > 0)
     assert hi[6] == pytest.approx(1.6)  # row 6 sums 1 + 6 × 0.1 at the all-upper corner
@@ -94,7 +110,9 @@ def test_phantom_geometry_follows_the_sections():
     assert g.s[-1] == pytest.approx(ph.length)
     # inside the oesophagus the ring is a circle of the oesophagus' diameter
     i = int(np.searchsorted(g.s, ph.length - 0.05))
-    r = np.linalg.norm(g.vertices[i * ph.segments_around:(i + 1) * ph.segments_around] - g.centre[i], axis=1)
+    r = np.linalg.norm(
+        g.vertices[i * ph.segments_around : (i + 1) * ph.segments_around] - g.centre[i], axis=1
+    )
     assert np.allclose(r, ph.oesophagus.width / 2, rtol=1e-6)
     # in the oral cavity: the width and the height of the open mouth
     assert g.half_width[0] == pytest.approx(ph.oral_cavity.width / 2)
@@ -117,7 +135,7 @@ def test_phantom_bend_turns_the_centre_line():
     t_end = g.tangent[-1]
     assert math.degrees(math.atan2(t_end[1], t_end[2])) == pytest.approx(30.0, abs=0.5)
     p, n = g.wall_point(0.3, math.pi / 2)
-    c, _, _, _, a, b = g.frame_at(0.3)
+    c, _, _, _, _, b = g.frame_at(0.3)
     assert np.linalg.norm(p - c) == pytest.approx(b)
     assert n @ (c - p) > 0
 
@@ -127,8 +145,8 @@ def test_png_encodes_the_pixels():
     data = png_bytes(rgb)
     assert data[:8] == b"\x89PNG\r\n\x1a\n"
     idat = data.index(b"IDAT")
-    length = int.from_bytes(data[idat - 4:idat], "big")
-    raw = zlib.decompress(data[idat + 4: idat + 4 + length])
+    length = int.from_bytes(data[idat - 4 : idat], "big")
+    raw = zlib.decompress(data[idat + 4 : idat + 4 + length])
     rows = np.frombuffer(raw, dtype=np.uint8).reshape(5, 1 + 7 * 3)
     assert np.all(rows[:, 0] == 0)
     assert np.array_equal(rows[:, 1:].reshape(5, 7, 3), rgb)
@@ -146,7 +164,9 @@ def test_scene_module_is_pure():
     import subprocess
     import sys
 
-    code = ("import sys; sys.modules['pybullet'] = None; import i2snake.config.scene, i2snake.sim.phantom, "
-            "i2snake.sim.transmission, i2snake.sim.png; print('ok')")
+    code = (
+        "import sys; sys.modules['pybullet'] = None; import i2snake.config.scene, "
+        "i2snake.sim.phantom, i2snake.sim.transmission, i2snake.sim.png; print('ok')"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "ok"
