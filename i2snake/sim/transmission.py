@@ -35,10 +35,15 @@ SectionMap = Callable[[np.ndarray], np.ndarray]
 
 @dataclass(frozen=True)
 class CapstanMap:
-    """A pair of maps between motor angles φ (7) [rad] and section angles q (7) [rad]."""
+    """A pair of maps between motor angles φ (7) [rad] and section angles q (7) [rad].
+
+    ``sections_jacobian(φ)`` (∂q/∂φ, 7×7) is optional: without it a central difference of
+    ``sections_from_motors`` is used.
+    """
 
     motors_from_sections: SectionMap
     sections_from_motors: SectionMap
+    sections_jacobian: Callable[[np.ndarray], np.ndarray] | None = None
 
 
 def diagonal_ratio(snake: Snake) -> np.ndarray:
@@ -52,8 +57,11 @@ def diagonal_ratio(snake: Snake) -> np.ndarray:
 def diagonal_map(snake: Snake) -> CapstanMap:
     """``φ = k ⊙ q`` with :func:`diagonal_ratio` (the default until the coupled map lands)."""
     k = diagonal_ratio(snake)
+    J = np.diag(1.0 / k)
     return CapstanMap(
-        lambda q: np.asarray(q, dtype=float) * k, lambda phi: np.asarray(phi, dtype=float) / k
+        lambda q: np.asarray(q, dtype=float) * k,
+        lambda phi: np.asarray(phi, dtype=float) / k,
+        lambda phi: J,
     )
 
 
@@ -122,6 +130,8 @@ class TendonTransmission:
     def motor_torque_from_section_torque(self, tau_q: np.ndarray) -> np.ndarray:
         """``τ_motor = (∂q/∂φ)ᵀ τ_q`` at the current effective motor angle [N·m]."""
         phi = self._y / self.capstan_radius
+        if self.cmap.sections_jacobian is not None:
+            return self.cmap.sections_jacobian(phi).T @ np.asarray(tau_q, dtype=float)
         h = 1e-6
         J = np.empty((7, 7))
         for i in range(7):

@@ -472,6 +472,8 @@ class World:
         M0 = pin.crba(m, self._pin_data, q0)
         inertia = np.maximum(np.diag(M0), 1e-9)
         self._kp, self._tau_max = kp, tau_max
+        iu = np.triu_indices(n, 1)
+        self._iu_upper, self._iu_lower = iu, (iu[1], iu[0])
         zeta = np.full(n, SERVO_DAMPING_RATIO)
         zeta[self._arm_in_all] = ARM_DAMPING_RATIO
         self._kd = 2.0 * zeta * np.sqrt(kp * inertia)
@@ -509,8 +511,8 @@ class World:
         and the body yields.
         """
         m, d = self._pin_model, self._pin_data
-        M = pin.crba(m, d, q)
-        M = np.triu(M) + np.triu(M, 1).T
+        M = pin.crba(m, d, q)  # upper triangle only
+        M[self._iu_lower] = M[self._iu_upper]
         h = pin.nonLinearEffects(m, d, q, v)
         p = -self._kp * (q + v * self.dt - self._q_target) - self._kd * v
         implicit = self._kd * self.dt + self._kp * self.dt**2
