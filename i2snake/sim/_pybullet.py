@@ -8,9 +8,16 @@ writes are redirected to stderr (file descriptor level) around import, connect a
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import os
 import sys
 from collections.abc import Iterator
+
+
+def _flush_c_stdio() -> None:
+    """Flush the C library's stdout buffer (PyBullet prints with printf)."""
+    with contextlib.suppress(Exception):
+        ctypes.CDLL(None).fflush(None)
 
 
 @contextlib.contextmanager
@@ -28,6 +35,7 @@ def stdout_to_stderr() -> Iterator[None]:
     finally:
         with contextlib.suppress(OSError, ValueError):
             sys.stdout.flush()
+        _flush_c_stdio()
         os.dup2(saved, 1)
         os.close(saved)
 

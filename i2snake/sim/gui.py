@@ -51,6 +51,11 @@ class Gui:
         self._monitor_tex = -1
         self._make_monitor()
 
+    def rendering(self, on: bool) -> None:
+        """Switch the GUI's drawing on or off: off while stepping (every PyBullet call waits
+        for the GUI thread's frame otherwise), on to draw one frame."""
+        pb.configureDebugVisualizer(pb.COV_ENABLE_RENDERING, 1 if on else 0, physicsClientId=self.client)
+
     def _make_monitor(self) -> None:
         """A screen beside the table that shows the tip camera (the monitor of Fig. 1)."""
         from i2snake.sim.assembly import cache_dir

@@ -67,7 +67,13 @@ def run_hold(world: World, duration: float, *, gui: bool = False) -> RunSummary:
     max_err = 0.0
     frames = 0
     last_hud_wall, last_hud_step, last_frames = t0, 0, 0
+    draw_every = max(1, round(world.rate / 30))  # GUI redraws at 30 Hz, not per physics step
+    if face is not None:
+        face.rendering(False)
     for k in range(n):
+        if face is not None and k % draw_every == 0:
+            face.rendering(True)
+            face.rendering(False)
         if k % arm_every == 0:
             dev.arm.command(arm_hold)
         if k % snake_every == 0:
@@ -92,6 +98,8 @@ def run_hold(world: World, duration: float, *, gui: bool = False) -> RunSummary:
                 face.hud(mode=_mode(held), clutch=Pedal.TELEOP not in held, scale=None, rates=rates)
                 max_force = max(max_force, sum(c.force for c in world.contacts()))
                 clock.wait_until(world.t)
+    if face is not None:
+        face.rendering(True)
     wall = time.perf_counter() - t0
     max_err = float(np.abs(dev.arm.read().position - arm_hold).max())
     max_force = max(max_force, sum(c.force for c in world.contacts()))
