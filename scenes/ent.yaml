@@ -66,12 +66,13 @@ phantom:
   # home pose lies on the lumen axis. Bend and curvature are parameters for other scenes.
   pharynx_bend: 0.0           # [rad]
   oesophagus_curvature: 0.0   # [1/m]
-  segments_around: 32
-  ring_spacing: 0.005         # [m] visual mesh
+  segments_around: 24
+  ring_spacing: 0.008         # [m] visual mesh (coarser renders faster)
   collision_segments_around: 16   # coarser collision mesh: contacts cost less
   collision_ring_spacing: 0.02    # [m]
   rgba: [0.86, 0.50, 0.48, 1.0]
-  obstacles: []
+  obstacles:                  # a polyp on the posterior wall, 3 cm ahead of the tip at home
+    - {s: 0.37, angle: -1.5707963267948966, radius: 0.004}
   targets:
     - {name: lesion, s: 0.36, angle: 1.5707963267948966, radius: 0.002}
 
@@ -88,7 +89,7 @@ transmission:
 
 camera:
   fps: 15.0                   # [Hz] tip camera stream
-  render_scale: 0.5           # render 320×240, upsample to 640×480 (TinyRenderer: 70 ms at full size)
+  render_scale: 0.4           # render 256×192, upsample to 640×480 (TinyRenderer: ~90 ms at full size)
   light:
     reference_distance: 0.02  # [m] full brightness at 2 cm, ∝ 1/d² beyond
     ambient: 0.04

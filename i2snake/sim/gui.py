@@ -54,7 +54,9 @@ class Gui:
     def rendering(self, on: bool) -> None:
         """Switch the GUI's drawing on or off: off while stepping (every PyBullet call waits
         for the GUI thread's frame otherwise), on to draw one frame."""
-        pb.configureDebugVisualizer(pb.COV_ENABLE_RENDERING, 1 if on else 0, physicsClientId=self.client)
+        pb.configureDebugVisualizer(
+            pb.COV_ENABLE_RENDERING, 1 if on else 0, physicsClientId=self.client
+        )
 
     def _make_monitor(self) -> None:
         """A screen beside the table that shows the tip camera (the monitor of Fig. 1)."""

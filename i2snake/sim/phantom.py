@@ -106,12 +106,11 @@ def build_geometry(ph: Phantom) -> PhantomGeometry:
 
     # curvature about the RCM x axis: the bend spread over oro- and hypopharynx
     bend_start, bend_end = starts[1], ends[2]
-    kappa = np.where(
-        (s >= bend_start) & (s < bend_end), ph.pharynx_bend / (bend_end - bend_start), 0.0
-    )
-    kappa = np.where(s >= starts[3], ph.oesophagus_curvature, kappa)
     ds = np.diff(s)
-    heading = np.concatenate([[0.0], np.cumsum(0.5 * (kappa[1:] + kappa[:-1]) * ds)])
+    # heading angle (exact at every ring): the bend grows linearly over the pharynx, then the
+    # oesophagus' constant curvature
+    heading = ph.pharynx_bend * np.clip((s - bend_start) / (bend_end - bend_start), 0.0, 1.0)
+    heading = heading + ph.oesophagus_curvature * np.maximum(0.0, s - starts[3])
     # heading rotates z towards +y (anterior) about +x... positive bend = anterior
     tangent = np.stack([np.zeros(n_rings), np.sin(heading), np.cos(heading)], axis=1)
     centre = np.zeros((n_rings, 3))

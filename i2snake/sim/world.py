@@ -47,8 +47,9 @@ log = logging.getLogger(__name__)
 GROUP_ARM, GROUP_SNAKE, GROUP_ROOM, GROUP_PHANTOM = 1, 2, 4, 8
 # joint servo stiffness [N·m/rad]: the iiwa is stiff; a half joint of the snake at 100 N·m/rad
 # gives the tip a lateral stiffness of the order of 100 N/m (tendon-driven snakes: 10²–10³ N/m)
-ARM_STIFFNESS = 2.0e5
+ARM_STIFFNESS = 2.0e5  # (used only for the arm's damping estimate)
 ARM_DAMPING_RATIO = 1.0
+ARM_POSITION_GAIN = 0.3  # PyBullet motor gain of the iiwa's joints (a stiff 1 kHz servo)
 SNAKE_HALF_JOINT_STIFFNESS = 100.0
 SNAKE_ROLL_STIFFNESS = 50.0
 INSTRUMENT_STIFFNESS = 0.5
@@ -472,6 +473,7 @@ class World:
         M0 = pin.crba(m, self._pin_data, q0)
         inertia = np.maximum(np.diag(M0), 1e-9)
         self._kp, self._tau_max = kp, tau_max
+        self._servo_block_idx = np.setdiff1d(np.arange(n), self._arm_in_all)
         iu = np.triu_indices(n, 1)
         self._iu_upper, self._iu_lower = iu, (iu[1], iu[0])
         zeta = np.full(n, SERVO_DAMPING_RATIO)
@@ -491,9 +493,42 @@ class World:
 
     def _apply_arm_targets(self) -> None:
         self._q_target[self._arm_in_all] = self._arm_command
+        pb.setJointMotorControlArray(
+            self.robot,
+            self.arm_idx,
+            pb.POSITION_CONTROL,
+            targetPositions=self._arm_command.tolist(),
+            forces=list(self.platform.arm.torque_limits),
+            positionGains=[ARM_POSITION_GAIN] * 7,
+            physicsClientId=self._client,
+        )
 
     def _apply_instrument(self, name: str) -> None:
         self._q_target[self._instrument_in_all[name]] = self._instrument_target[name]
+
+    @staticmethod
+    def _servo_block(
+        M: np.ndarray, h: np.ndarray, p: np.ndarray, implicit: np.ndarray, tau_max: np.ndarray
+    ) -> np.ndarray:
+        """Stable PD of one block of joints, with consistent saturation."""
+        a = np.linalg.solve(M + np.diag(implicit), p)
+        tau = h + p - implicit * a
+        sat = np.abs(tau) > tau_max
+        for _ in range(4):
+            if not sat.any():
+                break
+            # saturated joints apply their limit; the others are re-solved knowing that, so the
+            # prediction stays consistent (a naive clip destabilises the chain)
+            tau_sat = np.clip(tau, -tau_max, tau_max)
+            a = np.linalg.solve(
+                M + np.diag(np.where(sat, 0.0, implicit)), np.where(sat, tau_sat - h, p)
+            )
+            tau = np.where(sat, tau_sat, h + p - implicit * a)
+            grown = sat | (np.abs(tau) > tau_max)
+            if np.array_equal(grown, sat):
+                break
+            sat = grown
+        return np.clip(tau, -tau_max, tau_max)
 
     def _servo(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Joint torques of the position servos: stable PD plus model compensation.
@@ -516,23 +551,13 @@ class World:
         h = pin.nonLinearEffects(m, d, q, v)
         p = -self._kp * (q + v * self.dt - self._q_target) - self._kd * v
         implicit = self._kd * self.dt + self._kp * self.dt**2
-        a = np.linalg.solve(M + np.diag(implicit), p)
-        tau = h + p - implicit * a
-        sat = np.abs(tau) > self._tau_max
-        for _ in range(4):
-            if not sat.any():
-                break
-            # saturated joints apply their limit; the others are re-solved knowing that, so the
-            # coupled prediction stays consistent (a naive clip destabilises the stiff arm)
-            tau_sat = np.clip(tau, -self._tau_max, self._tau_max)
-            a = np.linalg.solve(
-                M + np.diag(np.where(sat, 0.0, implicit)), np.where(sat, tau_sat - h, p)
-            )
-            tau = np.where(sat, tau_sat, h + p - implicit * a)
-            grown = sat | (np.abs(tau) > self._tau_max)
-            if np.array_equal(grown, sat):
-                break
-            sat = grown
+        # the arm: its PyBullet position motors hold it, plus the model's gravity/Coriolis
+        # feed-forward; the snake and instruments: stable PD on their own (coupled) block
+        tau = h.copy()
+        blk = self._servo_block_idx
+        tau[blk] = self._servo_block(
+            M[np.ix_(blk, blk)], h[blk], p[blk], implicit[blk], self._tau_max[blk]
+        )
         return np.clip(tau, -self._tau_max, self._tau_max)
 
     def set_motor_command(self, phi: np.ndarray) -> None:
@@ -664,11 +689,9 @@ class World:
     def arm_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Measured iiwa (position [rad], velocity [rad/s], joint torque [N·m])."""
         s = pb.getJointStates(self.robot, self.arm_idx, physicsClientId=self._client)
-        return (
-            np.array([x[0] for x in s]),
-            np.array([x[1] for x in s]),
-            self._tau[self._arm_in_all].copy(),
-        )
+        # joint torque = the model's feed-forward + what the position motor adds
+        tau = self._tau[self._arm_in_all] + np.array([x[3] for x in s])
+        return np.array([x[0] for x in s]), np.array([x[1] for x in s]), tau
 
     def instrument_state(self, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Measured instrument joints (position, velocity, torque)."""

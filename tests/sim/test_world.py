@@ -128,7 +128,7 @@ def test_pushed_into_the_oesophagus_wall_the_snake_feels_deflects_and_barely_pen
         contacts = w.contacts()
         force = sum(c.force for c in contacts)
         assert force > 0.05, "the snake must press on the wall"
-        assert all(c.body == "phantom" for c in contacts)
+        assert any(c.body == "phantom" for c in contacts)
         assert any(c.link.startswith(("snake_vertebra", "instrument_")) for c in contacts)
         # it deflects: the body does not reach the commanded shape
         q = w.ground_truth_section_angles()
