@@ -68,12 +68,12 @@ class Gui:
         path = write_png(cache_dir() / "monitor.png", np.full((h, w, 3), 40, dtype=np.uint8))
         self._monitor_tex = pb.loadTexture(str(path), physicsClientId=c)
         rcm = np.array(self.world.scene.placement.rcm.point)
-        vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[0.005, 0.24, 0.18], physicsClientId=c)
+        vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[0.005, 0.32, 0.24], physicsClientId=c)
         self._monitor = pb.createMultiBody(
             0.0,
             -1,
             vis,
-            basePosition=(rcm + np.array([0.45, 0.55, 0.45])).tolist(),
+            basePosition=(rcm + np.array([0.35, 0.95, 0.30])).tolist(),
             baseOrientation=pb.getQuaternionFromEuler([0, 0, -0.9]),
             physicsClientId=c,
         )
@@ -100,7 +100,7 @@ class Gui:
     ) -> None:
         """Show (or replace) one HUD line, anchored near the mouth."""
         rcm = np.array(self.world.scene.placement.rcm.point)
-        pos = (rcm + np.array([0.0, -0.35, 0.55 - 0.045 * line])).tolist()
+        pos = (rcm + np.array([0.0, -0.75, 0.60 - 0.05 * line])).tolist()
         kw = {"replaceItemUniqueId": self._texts[key]} if key in self._texts else {}
         self._texts[key] = pb.addUserDebugText(
             msg, pos, colour, textSize=1.3, physicsClientId=self.client, **kw
