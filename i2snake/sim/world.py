@@ -473,12 +473,16 @@ class World:
         M0 = pin.crba(m, self._pin_data, q0)
         inertia = np.maximum(np.diag(M0), 1e-9)
         self._kp, self._tau_max = kp, tau_max
-        self._servo_block_idx = np.setdiff1d(np.arange(n), self._arm_in_all)
+        blk = self._servo_block_idx = np.setdiff1d(np.arange(n), self._arm_in_all)
+        self._blk_ix = np.ix_(blk, blk)
         iu = np.triu_indices(n, 1)
         self._iu_upper, self._iu_lower = iu, (iu[1], iu[0])
         zeta = np.full(n, SERVO_DAMPING_RATIO)
         zeta[self._arm_in_all] = ARM_DAMPING_RATIO
         self._kd = 2.0 * zeta * np.sqrt(kp * inertia)
+        self._kp_blk, self._kd_blk = kp[blk], self._kd[blk]
+        self._implicit_blk = self._kd_blk * self.dt + self._kp_blk * self.dt**2
+        self._tau_max_blk = tau_max[blk]
         self._q_target = q0.copy()
         self._tau = np.zeros(n)
         # the default velocity motors would fight the torque servo: switch them off
@@ -549,15 +553,13 @@ class World:
         M = pin.crba(m, d, q)  # upper triangle only
         M[self._iu_lower] = M[self._iu_upper]
         h = pin.nonLinearEffects(m, d, q, v)
-        p = -self._kp * (q + v * self.dt - self._q_target) - self._kd * v
-        implicit = self._kd * self.dt + self._kp * self.dt**2
         # the arm: its PyBullet position motors hold it, plus the model's gravity/Coriolis
         # feed-forward; the snake and instruments: stable PD on their own (coupled) block
-        tau = h.copy()
         blk = self._servo_block_idx
-        tau[blk] = self._servo_block(
-            M[np.ix_(blk, blk)], h[blk], p[blk], implicit[blk], self._tau_max[blk]
-        )
+        kp, kd = self._kp_blk, self._kd_blk
+        p = -kp * (q[blk] + v[blk] * self.dt - self._q_target[blk]) - kd * v[blk]
+        tau = h.copy()
+        tau[blk] = self._servo_block(M[self._blk_ix], h[blk], p, self._implicit_blk, self._tau_max_blk)
         return np.clip(tau, -self._tau_max, self._tau_max)
 
     def set_motor_command(self, phi: np.ndarray) -> None:
