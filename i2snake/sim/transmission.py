@@ -120,12 +120,16 @@ class TendonTransmission:
         half = 0.5 * self.ground_truth_play
         self._y = np.clip(self._y, self._x - half, self._x + half)
         if joint_torque is not None:
-            tau_m = self.motor_torque_from_section_torque(joint_torque)
-            alpha = min(1.0, dt / self.tension_filter)
-            self._motor_torque += alpha * (tau_m - self._motor_torque)
-            self._tension = self._motor_torque / self.capstan_radius
+            self.load(joint_torque, dt)
         y_eff = self._y - self.ground_truth_compliance * self._tension
         return self.cmap.sections_from_motors(y_eff / self.capstan_radius)
+
+    def load(self, joint_torque: np.ndarray, dt: float) -> None:
+        """Update the (filtered) tendon tension from the section torques [N·m] over ``dt``."""
+        tau_m = self.motor_torque_from_section_torque(joint_torque)
+        alpha = min(1.0, dt / self.tension_filter)
+        self._motor_torque += alpha * (tau_m - self._motor_torque)
+        self._tension = self._motor_torque / self.capstan_radius
 
     def motor_torque_from_section_torque(self, tau_q: np.ndarray) -> np.ndarray:
         """``τ_motor = (∂q/∂φ)ᵀ τ_q`` at the current effective motor angle [N·m]."""

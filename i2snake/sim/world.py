@@ -424,6 +424,7 @@ class World:
         self._motor_position = self.capstan_map.motors_from_sections(q_snake)
         self._motor_command = self._motor_position.copy()
         self._section_target = q_snake.copy()
+        self._tendons_stretch = bool(np.any(self.transmission.ground_truth_compliance > 0))
         self._setup_servo(urdf_text)
         self._apply_snake_targets(q_snake)
         self._arm_command = q_arm.copy()
@@ -559,7 +560,9 @@ class World:
         kp, kd = self._kp_blk, self._kd_blk
         p = -kp * (q[blk] + v[blk] * self.dt - self._q_target[blk]) - kd * v[blk]
         tau = h.copy()
-        tau[blk] = self._servo_block(M[self._blk_ix], h[blk], p, self._implicit_blk, self._tau_max_blk)
+        tau[blk] = self._servo_block(
+            M[self._blk_ix], h[blk], p, self._implicit_blk, self._tau_max_blk
+        )
         return np.clip(tau, -self._tau_max, self._tau_max)
 
     def set_motor_command(self, phi: np.ndarray) -> None:
@@ -606,16 +609,21 @@ class World:
             # motors slew towards their set-points at their velocity limit
             dmax = self.motor_velocity_limit * self.dt
             err = self._motor_command - self._motor_position
-            if np.any(err != 0.0):
+            moving = bool(np.any(err != 0.0))
+            if moving:
                 self._motor_position = self._motor_position + np.clip(err, -dmax, dmax)
             states = pb.getJointStates(self.robot, self._all_idx, physicsClientId=c)
             q = np.array([s[0] for s in states])
             v = np.array([s[1] for s in states])
-            # section torques from the joint servos (virtual work: τ_q = Cᵀ τ_half) load the tendons
+            # section torques from the joint servos (virtual work: τ_q = Cᵀ τ_half) load the
+            # tendons; the tendon state only needs stepping when the motors move or stretch acts
             tau_q = self.Cb.T @ self._tau[self._snake_in_all]
-            self._apply_snake_targets(
-                self.transmission.update(self._motor_position, tau_q, self.dt)
-            )
+            if moving or self._tendons_stretch:
+                self._apply_snake_targets(
+                    self.transmission.update(self._motor_position, tau_q, self.dt)
+                )
+            else:
+                self.transmission.load(tau_q, self.dt)
             self._tau = self._servo(q, v)
             pb.setJointMotorControlArray(
                 self.robot,
