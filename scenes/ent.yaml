@@ -28,7 +28,7 @@ platform: ""                  # the shipped assets/config/platform.yaml
 
 physics:
   rate: 1000.0                # [Hz] 1 kHz: the iiwa link rate; never lower
-  solver_iterations: 10       # 10 instead of PyBullet's 50: ~40 % faster, holds 1e-3 rad
+  solver_iterations: 10       # contacts and the arm motors only (the snake has its own servo)
   gravity: [0.0, 0.0, -9.81]
   contact_erp: 0.2
   friction: 0.3               # wet mucosa on steel is slippery [chosen]

@@ -13,6 +13,14 @@ Build a world from a scene, step it, and hand its devices to the runtime::
 The world owns time (``world.t``, sim seconds; every sim device's clock).  Stepping is
 deterministic: the same scene and seed give bit-identical states.  Joints and links are looked
 up by name once (:class:`JointMap`); PyBullet (x, y, z, w) quaternions never leave this package.
+
+Joint servos.  The iiwa's joints are PyBullet position motors (its torque limits) plus a model
+feed-forward.  The snake's 25 joints and the instruments' are driven by an implicit ("stable")
+PD of finite torque computed with pinocchio on the same URDF (see :meth:`World._servo`):
+PyBullet's POSITION_CONTROL motors on this 25-deep chain of 5 g links did not converge (errors
+of 0.02–0.3 rad at 10–150 solver iterations, whatever the force limit) and cost about 12 µs
+per motor row.  Every half joint still gets a quarter of its section's target from the
+tendons, and still saturates at ``transmission.joint_max_torque``, so contact deflects the body.
 """
 
 from __future__ import annotations
