@@ -62,6 +62,7 @@ SNAKE_HALF_JOINT_STIFFNESS = 100.0
 SNAKE_ROLL_STIFFNESS = 50.0
 INSTRUMENT_STIFFNESS = 0.5
 SERVO_DAMPING_RATIO = 2.0
+SERVO_MASS_MATRIX_PERIOD = 5  # [steps] refresh of the servo's inertia matrix
 
 
 def quat_xyzw_from_matrix(R: np.ndarray) -> tuple[float, float, float, float]:
@@ -494,6 +495,8 @@ class World:
         self._tau_max_blk = tau_max[blk]
         self._q_target = q0.copy()
         self._tau = np.zeros(n)
+        self._servo_A_inv: np.ndarray | None = None
+        self._servo_M = np.zeros((len(blk), len(blk)))
         # the default velocity motors would fight the torque servo: switch them off
         pb.setJointMotorControlArray(
             self.robot, self._all_idx, pb.VELOCITY_CONTROL, forces=[0.0] * n, physicsClientId=c
@@ -521,10 +524,16 @@ class World:
 
     @staticmethod
     def _servo_block(
-        M: np.ndarray, h: np.ndarray, p: np.ndarray, implicit: np.ndarray, tau_max: np.ndarray
+        M: np.ndarray,
+        A_inv: np.ndarray,
+        h: np.ndarray,
+        p: np.ndarray,
+        implicit: np.ndarray,
+        tau_max: np.ndarray,
     ) -> np.ndarray:
-        """Stable PD of one block of joints, with consistent saturation."""
-        a = np.linalg.solve(M + np.diag(implicit), p)
+        """Stable PD of one block of joints (``A_inv = (M + implicit)⁻¹``), with consistent
+        saturation."""
+        a = A_inv @ p
         tau = h + p - implicit * a
         sat = np.abs(tau) > tau_max
         for _ in range(4):
@@ -559,8 +568,12 @@ class World:
         and the body yields.
         """
         m, d = self._pin_model, self._pin_data
-        M = pin.crba(m, d, q)  # upper triangle only
-        M[self._iu_lower] = M[self._iu_upper]
+        if self._servo_A_inv is None or self._steps % SERVO_MASS_MATRIX_PERIOD == 0:
+            # the joint-space inertia changes little in a few ms: refreshed every few steps
+            M = pin.crba(m, d, q)  # upper triangle only
+            M[self._iu_lower] = M[self._iu_upper]
+            self._servo_M = M[self._blk_ix]
+            self._servo_A_inv = np.linalg.inv(self._servo_M + np.diag(self._implicit_blk))
         h = pin.nonLinearEffects(m, d, q, v)
         # the arm: its PyBullet position motors hold it, plus the model's gravity/Coriolis
         # feed-forward; the snake and instruments: stable PD on their own (coupled) block
@@ -569,7 +582,7 @@ class World:
         p = -kp * (q[blk] + v[blk] * self.dt - self._q_target[blk]) - kd * v[blk]
         tau = h.copy()
         tau[blk] = self._servo_block(
-            M[self._blk_ix], h[blk], p, self._implicit_blk, self._tau_max_blk
+            self._servo_M, self._servo_A_inv, h[blk], p, self._implicit_blk, self._tau_max_blk
         )
         return np.clip(tau, -self._tau_max, self._tau_max)
 
@@ -679,6 +692,7 @@ class World:
         """Teleport the robot to a configuration (an explicit reset, not part of dynamics):
         joints at rest, motors, transmission and commands consistent with it."""
         c = self._client
+        self._servo_A_inv = None  # the configuration jumps: refresh the servo inertia
         if q_arm is not None:
             q_arm = np.asarray(q_arm, dtype=float)
             for i, v in zip(self.arm_idx, q_arm, strict=True):
