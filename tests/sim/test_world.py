@@ -175,3 +175,15 @@ def test_fk_of_the_sim_matches_pinocchio(ent):
         base = w.scene.placement.arm_base
         T = homogeneous(rpy_matrix(base.rpy), base.xyz) @ pm.frame_pose(q, "snake_tip")
         assert np.allclose(w.ground_truth_T_world("snake_tip"), T, atol=1e-6)
+
+
+def test_reset_state_teleports_consistently(ent):
+    q = np.array([0.1, 0.2, -0.1, 0.15, 0.0, -0.2, 0.1])
+    with World(ideal(ent, phantom=False)) as w:
+        w.reset_state(q_snake=q)
+        assert np.allclose(w.ground_truth_section_angles(), q, atol=1e-12)
+        assert np.allclose(
+            w.backends().snake.read().position, w.capstan_map.motors_from_sections(q)
+        )
+        w.run(0.3)  # and it stays there: motors, tendons and servos agree with the new state
+        assert np.abs(w.ground_truth_section_angles() - q).max() < 1e-3
