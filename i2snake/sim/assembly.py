@@ -209,7 +209,8 @@ def platform_urdf(platform: Platform) -> str:
 
 
 _CYLINDER_COLLISION = re.compile(
-    r'<collision><origin xyz="([^"]*)" rpy="([^"]*)"/><geometry><cylinder radius="([^"]*)" length="([^"]*)"/>'
+    r'<collision><origin xyz="([^"]*)" rpy="([^"]*)"/>'
+    r'<geometry><cylinder radius="([^"]*)" length="([^"]*)"/>'
 )
 
 

@@ -16,6 +16,7 @@ controller cannot tell these from the real devices.  Their clock is the world's 
 
 from __future__ import annotations
 
+import itertools
 import math
 from typing import TYPE_CHECKING
 
@@ -233,12 +234,13 @@ class SimMaster(Master):
             return MasterPoint(t=t)
         if t <= pts[0].t:
             return pts[0]
-        for a, b in zip(pts, pts[1:], strict=False):
+        for a, b in itertools.pairwise(pts):
             if a.t <= t <= b.t:
                 u = 0.0 if b.t == a.t else (t - a.t) / (b.t - a.t)
-                lerp = lambda x, y: tuple(
-                    float(xi + u * (yi - xi)) for xi, yi in zip(x, y, strict=True)
-                )  # noqa: E731
+
+                def lerp(x: tuple, y: tuple, u: float = u) -> tuple:
+                    return tuple(float(xi + u * (yi - xi)) for xi, yi in zip(x, y, strict=True))
+
                 return MasterPoint(
                     t=t,
                     xyz=lerp(a.xyz, b.xyz),

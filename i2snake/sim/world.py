@@ -13,6 +13,14 @@ Build a world from a scene, step it, and hand its devices to the runtime::
 The world owns time (``world.t``, sim seconds; every sim device's clock).  Stepping is
 deterministic: the same scene and seed give bit-identical states.  Joints and links are looked
 up by name once (:class:`JointMap`); PyBullet (x, y, z, w) quaternions never leave this package.
+
+Joint servos.  The iiwa's joints are PyBullet position motors (its torque limits) plus a model
+feed-forward.  The snake's 25 joints and the instruments' are driven by an implicit ("stable")
+PD of finite torque computed with pinocchio on the same URDF (see :meth:`World._servo`):
+PyBullet's POSITION_CONTROL motors on this 25-deep chain of 5 g links did not converge (errors
+of 0.02–0.3 rad at 10–150 solver iterations, whatever the force limit) and cost about 12 µs
+per motor row.  Every half joint still gets a quarter of its section's target from the
+tendons, and still saturates at ``transmission.joint_max_torque``, so contact deflects the body.
 """
 
 from __future__ import annotations
@@ -47,11 +55,14 @@ log = logging.getLogger(__name__)
 GROUP_ARM, GROUP_SNAKE, GROUP_ROOM, GROUP_PHANTOM = 1, 2, 4, 8
 # joint servo stiffness [N·m/rad]: the iiwa is stiff; a half joint of the snake at 100 N·m/rad
 # gives the tip a lateral stiffness of the order of 100 N/m (tendon-driven snakes: 10²–10³ N/m)
-ARM_STIFFNESS = 2.0e4
+ARM_STIFFNESS = 2.0e5  # (used only for the arm's damping estimate)
+ARM_DAMPING_RATIO = 1.0
+ARM_POSITION_GAIN = 0.3  # PyBullet motor gain of the iiwa's joints (a stiff 1 kHz servo)
 SNAKE_HALF_JOINT_STIFFNESS = 100.0
 SNAKE_ROLL_STIFFNESS = 50.0
 INSTRUMENT_STIFFNESS = 0.5
 SERVO_DAMPING_RATIO = 2.0
+SERVO_MASS_MATRIX_PERIOD = 5  # [steps] refresh of the servo's inertia matrix
 
 
 def quat_xyzw_from_matrix(R: np.ndarray) -> tuple[float, float, float, float]:
@@ -161,6 +172,8 @@ class World:
         if self._client < 0:
             raise InvalidInput("could not connect to PyBullet (no display for --gui?)")
         self._closed = False
+        self._devices = None
+        self._step_hooks: list[Any] = []
         try:
             self._build(capstan_map)
         except BaseException:
@@ -168,8 +181,6 @@ class World:
             raise
         self.camera_stream = camera_stream
         self._next_frame_step = 0
-        self._devices = None
-        self._step_hooks: list[Any] = []
 
     # ------------------------------------------------------------------------------ build
     @property
@@ -361,8 +372,8 @@ class World:
             n: jm.joints([f"{n}_{j}" for j in INSTRUMENT_JOINTS]) for n in self.instrument_names
         }
 
-        # collision groups: arm/mount links collide with nothing; snake + instruments with the phantom
-        snake_prefixes = ("snake_",) + tuple(f"{n}_" for n in self.instrument_names)
+        # collision groups: arm/mount links collide with nothing; snake + instruments with phantom
+        snake_prefixes = ("snake_", *(f"{n}_" for n in self.instrument_names))
         for name, li in jm.link.items():
             if name.startswith(snake_prefixes):
                 pb.setCollisionFilterGroupMask(
@@ -422,6 +433,7 @@ class World:
         self._motor_position = self.capstan_map.motors_from_sections(q_snake)
         self._motor_command = self._motor_position.copy()
         self._section_target = q_snake.copy()
+        self._tendons_stretch = bool(np.any(self.transmission.ground_truth_compliance > 0))
         self._setup_servo(urdf_text)
         self._apply_snake_targets(q_snake)
         self._arm_command = q_arm.copy()
@@ -471,9 +483,20 @@ class World:
         M0 = pin.crba(m, self._pin_data, q0)
         inertia = np.maximum(np.diag(M0), 1e-9)
         self._kp, self._tau_max = kp, tau_max
-        self._kd = 2.0 * SERVO_DAMPING_RATIO * np.sqrt(kp * inertia)
+        blk = self._servo_block_idx = np.setdiff1d(np.arange(n), self._arm_in_all)
+        self._blk_ix = np.ix_(blk, blk)
+        iu = np.triu_indices(n, 1)
+        self._iu_upper, self._iu_lower = iu, (iu[1], iu[0])
+        zeta = np.full(n, SERVO_DAMPING_RATIO)
+        zeta[self._arm_in_all] = ARM_DAMPING_RATIO
+        self._kd = 2.0 * zeta * np.sqrt(kp * inertia)
+        self._kp_blk, self._kd_blk = kp[blk], self._kd[blk]
+        self._implicit_blk = self._kd_blk * self.dt + self._kp_blk * self.dt**2
+        self._tau_max_blk = tau_max[blk]
         self._q_target = q0.copy()
         self._tau = np.zeros(n)
+        self._servo_A_inv: np.ndarray | None = None
+        self._servo_M = np.zeros((len(blk), len(blk)))
         # the default velocity motors would fight the torque servo: switch them off
         pb.setJointMotorControlArray(
             self.robot, self._all_idx, pb.VELOCITY_CONTROL, forces=[0.0] * n, physicsClientId=c
@@ -486,9 +509,48 @@ class World:
 
     def _apply_arm_targets(self) -> None:
         self._q_target[self._arm_in_all] = self._arm_command
+        pb.setJointMotorControlArray(
+            self.robot,
+            self.arm_idx,
+            pb.POSITION_CONTROL,
+            targetPositions=self._arm_command.tolist(),
+            forces=list(self.platform.arm.torque_limits),
+            positionGains=[ARM_POSITION_GAIN] * 7,
+            physicsClientId=self._client,
+        )
 
     def _apply_instrument(self, name: str) -> None:
         self._q_target[self._instrument_in_all[name]] = self._instrument_target[name]
+
+    @staticmethod
+    def _servo_block(
+        M: np.ndarray,
+        A_inv: np.ndarray,
+        h: np.ndarray,
+        p: np.ndarray,
+        implicit: np.ndarray,
+        tau_max: np.ndarray,
+    ) -> np.ndarray:
+        """Stable PD of one block of joints (``A_inv = (M + implicit)⁻¹``), with consistent
+        saturation."""
+        a = A_inv @ p
+        tau = h + p - implicit * a
+        sat = np.abs(tau) > tau_max
+        for _ in range(4):
+            if not sat.any():
+                break
+            # saturated joints apply their limit; the others are re-solved knowing that, so the
+            # prediction stays consistent (a naive clip destabilises the chain)
+            tau_sat = np.clip(tau, -tau_max, tau_max)
+            a = np.linalg.solve(
+                M + np.diag(np.where(sat, 0.0, implicit)), np.where(sat, tau_sat - h, p)
+            )
+            tau = np.where(sat, tau_sat, h + p - implicit * a)
+            grown = sat | (np.abs(tau) > tau_max)
+            if np.array_equal(grown, sat):
+                break
+            sat = grown
+        return np.clip(tau, -tau_max, tau_max)
 
     def _servo(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Joint torques of the position servos: stable PD plus model compensation.
@@ -506,28 +568,22 @@ class World:
         and the body yields.
         """
         m, d = self._pin_model, self._pin_data
-        M = pin.crba(m, d, q)
-        M = np.triu(M) + np.triu(M, 1).T
+        if self._servo_A_inv is None or self._steps % SERVO_MASS_MATRIX_PERIOD == 0:
+            # the joint-space inertia changes little in a few ms: refreshed every few steps
+            M = pin.crba(m, d, q)  # upper triangle only
+            M[self._iu_lower] = M[self._iu_upper]
+            self._servo_M = M[self._blk_ix]
+            self._servo_A_inv = np.linalg.inv(self._servo_M + np.diag(self._implicit_blk))
         h = pin.nonLinearEffects(m, d, q, v)
-        p = -self._kp * (q + v * self.dt - self._q_target) - self._kd * v
-        implicit = self._kd * self.dt + self._kp * self.dt**2
-        a = np.linalg.solve(M + np.diag(implicit), p)
-        tau = h + p - implicit * a
-        sat = np.abs(tau) > self._tau_max
-        for _ in range(4):
-            if not sat.any():
-                break
-            # saturated joints apply their limit; the others are re-solved knowing that, so the
-            # coupled prediction stays consistent (a naive clip destabilises the stiff arm)
-            tau_sat = np.clip(tau, -self._tau_max, self._tau_max)
-            a = np.linalg.solve(
-                M + np.diag(np.where(sat, 0.0, implicit)), np.where(sat, tau_sat - h, p)
-            )
-            tau = np.where(sat, tau_sat, h + p - implicit * a)
-            grown = sat | (np.abs(tau) > self._tau_max)
-            if np.array_equal(grown, sat):
-                break
-            sat = grown
+        # the arm: its PyBullet position motors hold it, plus the model's gravity/Coriolis
+        # feed-forward; the snake and instruments: stable PD on their own (coupled) block
+        blk = self._servo_block_idx
+        kp, kd = self._kp_blk, self._kd_blk
+        p = -kp * (q[blk] + v[blk] * self.dt - self._q_target[blk]) - kd * v[blk]
+        tau = h.copy()
+        tau[blk] = self._servo_block(
+            self._servo_M, self._servo_A_inv, h[blk], p, self._implicit_blk, self._tau_max_blk
+        )
         return np.clip(tau, -self._tau_max, self._tau_max)
 
     def set_motor_command(self, phi: np.ndarray) -> None:
@@ -574,16 +630,21 @@ class World:
             # motors slew towards their set-points at their velocity limit
             dmax = self.motor_velocity_limit * self.dt
             err = self._motor_command - self._motor_position
-            if np.any(err != 0.0):
+            moving = bool(np.any(err != 0.0))
+            if moving:
                 self._motor_position = self._motor_position + np.clip(err, -dmax, dmax)
             states = pb.getJointStates(self.robot, self._all_idx, physicsClientId=c)
             q = np.array([s[0] for s in states])
             v = np.array([s[1] for s in states])
-            # section torques from the joint servos (virtual work: τ_q = Cᵀ τ_half) load the tendons
+            # section torques from the joint servos (virtual work: τ_q = Cᵀ τ_half) load the
+            # tendons; the tendon state only needs stepping when the motors move or stretch acts
             tau_q = self.Cb.T @ self._tau[self._snake_in_all]
-            self._apply_snake_targets(
-                self.transmission.update(self._motor_position, tau_q, self.dt)
-            )
+            if moving or self._tendons_stretch:
+                self._apply_snake_targets(
+                    self.transmission.update(self._motor_position, tau_q, self.dt)
+                )
+            else:
+                self.transmission.load(tau_q, self.dt)
             self._tau = self._servo(q, v)
             pb.setJointMotorControlArray(
                 self.robot,
@@ -631,6 +692,7 @@ class World:
         """Teleport the robot to a configuration (an explicit reset, not part of dynamics):
         joints at rest, motors, transmission and commands consistent with it."""
         c = self._client
+        self._servo_A_inv = None  # the configuration jumps: refresh the servo inertia
         if q_arm is not None:
             q_arm = np.asarray(q_arm, dtype=float)
             for i, v in zip(self.arm_idx, q_arm, strict=True):
@@ -659,20 +721,15 @@ class World:
     def arm_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Measured iiwa (position [rad], velocity [rad/s], joint torque [N·m])."""
         s = pb.getJointStates(self.robot, self.arm_idx, physicsClientId=self._client)
-        return (
-            np.array([x[0] for x in s]),
-            np.array([x[1] for x in s]),
-            np.array([x[3] for x in s]),
-        )
+        # joint torque = the model's feed-forward + what the position motor adds
+        tau = self._tau[self._arm_in_all] + np.array([x[3] for x in s])
+        return np.array([x[0] for x in s]), np.array([x[1] for x in s]), tau
 
     def instrument_state(self, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Measured instrument joints (position, velocity, torque)."""
         s = pb.getJointStates(self.robot, self.instrument_idx[name], physicsClientId=self._client)
-        return (
-            np.array([x[0] for x in s]),
-            np.array([x[1] for x in s]),
-            np.array([x[3] for x in s]),
-        )
+        tau = self._tau[self._instrument_in_all[name]].copy()
+        return (np.array([x[0] for x in s]), np.array([x[1] for x in s]), tau)
 
     def link_frame(self, name: str) -> LinkFrame:
         """World frame of a robot link (the URDF link frame, not its centre of mass)."""
@@ -790,9 +847,8 @@ def _unit_sphere_obj(n_lat: int = 16, n_lon: int = 24) -> Path:
         th = math.pi * i / n_lat
         for j in range(n_lon):
             ph = 2 * math.pi * j / n_lon
-            lines.append(
-                f"v {math.sin(th) * math.cos(ph):.6f} {math.sin(th) * math.sin(ph):.6f} {math.cos(th):.6f}"
-            )
+            x, y, z = math.sin(th) * math.cos(ph), math.sin(th) * math.sin(ph), math.cos(th)
+            lines.append(f"v {x:.6f} {y:.6f} {z:.6f}")
     for i in range(n_lat):
         for j in range(n_lon):
             a = i * n_lon + j + 1
