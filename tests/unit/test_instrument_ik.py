@@ -106,7 +106,7 @@ def test_solve_reaches_fk_targets(im):
         assert _angle(T[:3, 2], z) <= 1e-9
         assert np.all(r.q >= im.lower) and np.all(r.q <= im.upper)
         iterations.append(r.iterations)
-    assert max(iterations) <= 30
+    assert max(iterations) <= 15  # measured 9
 
 
 def test_solve_from_the_straight_singular_instrument(im):
@@ -192,7 +192,7 @@ def test_tracking_a_moving_target_at_1khz(im):
             T_now = im.tip_pose(q)
             worst_m = max(worst_m, float(np.linalg.norm(T_now[:3, 3] - T[:3, 3])))
             worst_rad = max(worst_rad, _angle(T_now[:3, 2], T[:3, 2]))
-    assert worst_m < 1e-4 and worst_rad < 5e-3
+    assert worst_m < 1e-6 and worst_rad < 1e-5  # measured 2.1e-8 m, 1.7e-7 rad
 
 
 def test_length_scale_and_params(im):
