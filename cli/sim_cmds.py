@@ -1,4 +1,4 @@
-"""``i2snake scene list|show``, ``i2snake sim`` and ``i2snake bench-sim``: the simulator."""
+"""``i2snake scene list|show``, ``i2snake sim`` and ``i2snake bench sim``: the simulator."""
 
 from __future__ import annotations
 
@@ -121,7 +121,7 @@ def sim(scene_name: str, gui: bool, duration: float, as_json: bool) -> None:
     )
 
 
-@click.command("bench-sim")
+@click.command("sim")
 @click.option(
     "--scene", "scene_name", default="ent", show_default=True, help="Scene name or YAML path."
 )
@@ -139,7 +139,7 @@ def bench_sim(scene_name: str, duration: float, as_json: bool) -> None:
 
     \b
     Example:
-      i2snake bench-sim --json
+      i2snake bench sim --json
     """
     from i2snake.sim.run import bench_sim as run_bench
 

@@ -437,6 +437,8 @@ class World:
         self._setup_servo(urdf_text)
         self._apply_snake_targets(q_snake)
         self._arm_command = q_arm.copy()
+        self._arm_command_v = np.zeros(7)
+        self._arm_command_t = self.t
         self._apply_arm_targets()
         for n in self.instrument_names:
             self._apply_instrument(n)
@@ -514,6 +516,7 @@ class World:
             self.arm_idx,
             pb.POSITION_CONTROL,
             targetPositions=self._arm_command.tolist(),
+            targetVelocities=self._arm_command_v.tolist(),
             forces=list(self.platform.arm.torque_limits),
             positionGains=[ARM_POSITION_GAIN] * 7,
             physicsClientId=self._client,
@@ -591,8 +594,16 @@ class World:
         self._motor_command = np.asarray(phi, dtype=float).copy()
 
     def set_arm_command(self, q: np.ndarray) -> None:
-        """iiwa joint position set-points [rad] (the sim arm device calls this)."""
-        self._arm_command = np.asarray(q, dtype=float).copy()
+        """iiwa joint position set-points [rad] (the sim arm device calls this).
+
+        Like the robot's own position controller, the servo follows the commanded trajectory:
+        the set-point's rate of change since the previous command (one period earlier) is its
+        velocity feed-forward, so a moving command is tracked without a steady lag.
+        """
+        q = np.asarray(q, dtype=float).copy()
+        dt = self.t - self._arm_command_t
+        self._arm_command_v = (q - self._arm_command) / dt if dt > 0 else np.zeros(7)
+        self._arm_command, self._arm_command_t = q, self.t
         self._apply_arm_targets()
 
     def set_instrument_command(self, name: str, q: np.ndarray) -> None:
@@ -697,6 +708,8 @@ class World:
             q_arm = np.asarray(q_arm, dtype=float)
             for i, v in zip(self.arm_idx, q_arm, strict=True):
                 pb.resetJointState(self.robot, i, float(v), 0.0, physicsClientId=c)
+            self._arm_command_t = self.t  # a teleport: no velocity feed-forward
+            self._arm_command = np.asarray(q_arm, dtype=float).copy()
             self.set_arm_command(q_arm)
         if q_snake is not None:
             q_snake = np.asarray(q_snake, dtype=float)

@@ -16,7 +16,7 @@ from i2snake.cli import main
         ["scene", "list", "--help"],
         ["scene", "show", "--help"],
         ["sim", "--help"],
-        ["bench-sim", "--help"],
+        ["bench", "sim", "--help"],
     ],
 )
 def test_help(args):
