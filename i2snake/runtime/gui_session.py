@@ -9,6 +9,7 @@ arrows, PgUp/PgDn      master translation along the monitor's x (right), y (down
 ``i``/``k`` ``j``/``l`` ``u``/``o``   push the handle along the F/T sensor's x, y, z (±10 N)
 ``g`` / ``h``          grip closes / opens
 ``+`` / ``-``          motion scale up / down (re-anchored: no jump)
+``t``                  switch the master: snake → left instrument → right instrument → snake
 =====================  ======================================================================
 
 The HUD shows the mode, the clutch, the scale, the loop rates and contact warnings; the tip
@@ -101,6 +102,9 @@ def run_gui(
                 for ch, (axis, sign) in ROT_KEYS.items():
                     if ord(ch) in held:
                         rpy[axis] += sign * ROT_RATE * dt_poll
+                if ord("t") in keys and keys[ord("t")] & pb.KEY_WAS_TRIGGERED:
+                    order = ["snake", *rt.instrument_names]
+                    rt.set_target(order[(order.index(rt.target) + 1) % len(order)])
                 if ord("g") in held:
                     grip = max(0.0, grip - GRIP_RATE * dt_poll)
                 if ord("h") in held:
@@ -120,7 +124,7 @@ def run_gui(
                         t=world.t, xyz=pt.xyz, rpy=tuple(rpy), grip=grip
                     )
                 face.hud(
-                    mode=rt.modes.mode.value,
+                    mode=f"{rt.modes.mode.value} → {rt.target}",
                     clutch=not rt.mapping.engaged,
                     scale=rt.mapping.scale,
                     rates={

@@ -40,6 +40,9 @@ class WorldObserver:
     def snake_base_pose(self) -> np.ndarray:
         return self.world.link_frame("snake_base").T
 
+    def link_pose(self, link: str) -> np.ndarray:
+        return self.world.link_frame(link).T
+
     def contact_force(self) -> tuple[float, list[Any]]:
         contacts = self.world.contacts()
         return (max((c.force for c in contacts), default=0.0), contacts)
@@ -221,6 +224,8 @@ def run_scenario(
             recorder=recorder,
             targets=targets,
         )
+        if scenario.target != "snake":
+            rt.set_target(scenario.target)
         summary = rt.run(duration if duration is not None else scenario.duration, progress)
     finally:
         if recorder is not None:

@@ -31,11 +31,21 @@ import pinocchio as pin
 from i2snake.backends.base import BackendError, BackendSet, StaleData
 from i2snake.config.placement import Placement
 from i2snake.config.platform import Platform
-from i2snake.control import Admittance, ArmIK, CollisionPrevention, DualStepIK, DualStepParams
+from i2snake.control import (
+    Admittance,
+    ArmIK,
+    CollisionPrevention,
+    DualStepIK,
+    DualStepParams,
+    InstrumentIK,
+    grasper_command,
+)
 from i2snake.control.nullspace import elbow_force_map
 from i2snake.control.rcm import rcm_distance
 from i2snake.errors import I2SnakeError
 from i2snake.model.chain import homogeneous, rpy_matrix
+from i2snake.model.instrument import InstrumentModel
+from i2snake.model.urdf import instrument_prefixes
 from i2snake.teleop.config import TeleopSettings
 from i2snake.teleop.mapping import ClutchedMapping
 from i2snake.teleop.modes import Mode, ModeMachine
@@ -193,6 +203,23 @@ class TeleopRuntime:
         )
         self.modes = ModeMachine()
         self.events: list[Event] = []
+        # instruments: the master can be switched to either (its own IK, in the camera frame)
+        self.instrument_names = [ch for ch, _ in instrument_prefixes(platform)][
+            : len(devices.instruments)
+        ]
+        self.instrument_models = {
+            n: InstrumentModel(platform.instrument, f"{n}_") for n in self.instrument_names
+        }
+        self.instrument_ik = {
+            n: InstrumentIK(m, dt=self.dt) for n, m in self.instrument_models.items()
+        }
+        self.q_instr_cmd = {}
+        for n, dev in zip(self.instrument_names, devices.instruments, strict=True):
+            q = dev.read().position
+            m = self.instrument_models[n]
+            self.q_instr_cmd[n] = np.clip(q[:5], m.lower, m.upper)
+        self.grasp_cmd = dict.fromkeys(self.instrument_names, 0.0)
+        self.target = "snake"
 
         # state: commands are continuous; they start at the measured configuration
         q_arm = self.dev.arm.read().position.copy()
@@ -219,6 +246,7 @@ class TeleopRuntime:
         self._pending_master_t: float | None = None
         self._last_pedals: frozenset = frozenset()
         self._goal: np.ndarray | None = None
+        self._grip: float | None = None
 
     # -- helpers -----------------------------------------------------------------------------
     def _event(self, kind: str, text: str) -> None:
@@ -240,6 +268,38 @@ class TeleopRuntime:
     def _camera_pose_cmd(self) -> np.ndarray:
         return self._snake_base_pose_cmd() @ self.snake.frame_pose(self.q_snake_cmd, "camera")
 
+    def set_target(self, target: str) -> None:
+        """Switch what the master drives: ``snake`` or an instrument's name (clutches)."""
+        valid = ["snake", *self.instrument_names]
+        if target not in valid:
+            from i2snake.errors import NameNotFound
+
+            raise NameNotFound("teleoperation target", target, valid)
+        if target == self.target:
+            return
+        self.target = target
+        self.mapping.release()
+        self._goal = None
+        self._event("target", f"master drives {target}")
+
+    def _exit_pose_cmd(self, name: str) -> np.ndarray:
+        return self._snake_base_pose_cmd() @ self.snake.frame_pose(
+            self.q_snake_cmd, f"channel_{name}"
+        )
+
+    def _instrument_tip_cmd(self, name: str) -> np.ndarray:
+        return self._exit_pose_cmd(name) @ self.instrument_models[name].tip_pose(
+            self.q_instr_cmd[name]
+        )
+
+    def _target_pose_cmd(self) -> np.ndarray:
+        """The commanded pose of whatever the master drives."""
+        return (
+            self._tip_pose_cmd()
+            if self.target == "snake"
+            else self._instrument_tip_cmd(self.target)
+        )
+
     # -- mode transitions --------------------------------------------------------------------
     def _on_mode_change(self, previous: Mode, current: Mode) -> None:
         """Hold still and clutch: the next mode starts from the commanded configuration."""
@@ -254,7 +314,7 @@ class TeleopRuntime:
             self.admittance.reset(T_handle)
         elif current is Mode.TELEOP:
             self.state = self.ik.initial_state(self.q_arm_cmd, self.q_snake_cmd)
-            self.T_tip_des = self._tip_pose_cmd()
+            self.T_tip_des = self._target_pose_cmd()
             if self.master_T is not None and not self.master_stale:
                 self.mapping.engage(self.master_T, self._camera_pose_cmd(), self.T_tip_des)
         elif current is Mode.NULLSPACE:
@@ -273,6 +333,13 @@ class TeleopRuntime:
             @ self.arm.frame_pose(q_arm, "snake_base")
             @ self.snake.frame_pose(q_snake, "tip")
         )
+
+    def _observed_link(self, link: str) -> np.ndarray:
+        if self.observer is not None and hasattr(self.observer, "link_pose"):
+            return self.observer.link_pose(link)
+        name = link[: -len("_tip")]
+        q = self.dev.instruments[self.instrument_names.index(name)].read().position[:5]
+        return self._exit_pose_cmd(name) @ self.instrument_models[name].tip_pose(q)
 
     def _observed_base(self) -> np.ndarray:
         if self.observer is not None:
@@ -301,6 +368,7 @@ class TeleopRuntime:
                 sample = self.dev.master.read()
                 self.master_T = sample.T_tracker_master
                 self.master_t = sample.t
+                self._grip = sample.grip
                 if self.master_stale:
                     self._event("master", "master data fresh again")
                 self.master_stale = False
@@ -324,7 +392,7 @@ class TeleopRuntime:
             and not self.mapping.engaged
             and self.master_T is not None
         ):
-            self.T_tip_des = self._tip_pose_cmd()
+            self.T_tip_des = self._target_pose_cmd()
             self.state = self.ik.initial_state(self.q_arm_cmd, self.q_snake_cmd)
             self.mapping.engage(self.master_T, self._camera_pose_cmd(), self.T_tip_des)
             self._goal = None
@@ -371,17 +439,28 @@ class TeleopRuntime:
             self.T_tip_des = _se3_step_limit(
                 self.T_tip_des, goal, s.tip_speed_max * self.dt, 2.0 * self.dt
             )
-            st = self.state
-            for _ in range(self._ik_per_tick):
-                st = self.ik.step(st, self.T_tip_des)
-            if k % self._master_every == 0 and self.ik.rcm_error(st) > s.rcm_error_max:
-                self._event(
-                    "hold", f"RCM error {self.ik.rcm_error(st) * 1e3:.2f} mm beyond its limit"
+            if self.target == "snake":
+                st = self.state
+                for _ in range(self._ik_per_tick):
+                    st = self.ik.step(st, self.T_tip_des)
+                if k % self._master_every == 0 and self.ik.rcm_error(st) > s.rcm_error_max:
+                    self._event(
+                        "hold", f"RCM error {self.ik.rcm_error(st) * 1e3:.2f} mm beyond its limit"
+                    )
+                    self.mapping.release()
+                else:
+                    self.state = st
+                    new_arm, new_snake = st.q_arm, st.q_snake
+            else:  # an instrument: its tip position and pointing axis, in its channel-exit frame
+                name = self.target
+                T_exit_des = np.linalg.inv(self._exit_pose_cmd(name)) @ self.T_tip_des
+                self.q_instr_cmd[name] = self.instrument_ik[name].step(
+                    self.q_instr_cmd[name], T_exit_des[:3, 3], T_exit_des[:3, 2]
                 )
-                self.mapping.release()
-            else:
-                self.state = st
-                new_arm, new_snake = st.q_arm, st.q_snake
+                if self._grip is not None:
+                    self.grasp_cmd[name] = grasper_command(
+                        self._grip, self.platform.instrument.grasper_limits
+                    )
         elif mode is Mode.NULLSPACE and self.nullspace is not None:
             f_base = self.T_base_world[:3, :3] @ f_world
             new_arm = self.nullspace.step(self.q_arm_cmd, f_base, self.dt)
@@ -434,6 +513,15 @@ class TeleopRuntime:
             except I2SnakeError as exc:
                 self.summary.limit_violations += 1
                 self._event("limit", f"snake motors refused: {exc}")
+            for name, dev in zip(self.instrument_names, self.dev.instruments, strict=True):
+                cmd = np.clip(
+                    np.append(self.q_instr_cmd[name], self.grasp_cmd[name]), dev.lower, dev.upper
+                )
+                try:
+                    dev.command(cmd)
+                except I2SnakeError as exc:
+                    self.summary.limit_violations += 1
+                    self._event("limit", f"{name} refused: {exc}")
         if k % self._master_every == 0:  # evaluation at the master rate (100 Hz)
             self._evaluate(t, mode)
 
@@ -454,7 +542,12 @@ class TeleopRuntime:
         if mode is Mode.TELEOP:
             sm.rcm_error_max_m = max(sm.rcm_error_max_m, rcm)
         if mode is Mode.TELEOP and self.T_tip_des is not None and self.mapping.engaged:
-            e = float(np.linalg.norm(T_tip[:3, 3] - self.T_tip_des[:3, 3]))
+            p_target = (
+                T_tip[:3, 3]
+                if self.target == "snake"
+                else self._observed_link(f"{self.target}_tip")[:3, 3]
+            )
+            e = float(np.linalg.norm(p_target - self.T_tip_des[:3, 3]))
             sm.tip_tracking_error_max_m = max(sm.tip_tracking_error_max_m, e)
             self._err_sum += e
             self._err_n += 1
@@ -508,8 +601,21 @@ class TeleopRuntime:
                     "arm_rad": self.q_arm_cmd,
                     "snake_rad": self.q_snake_cmd,
                     "motors_rad": self.phi_cmd,
+                    "instruments_rad": {
+                        n: np.append(self.q_instr_cmd[n], self.grasp_cmd[n])
+                        for n in self.instrument_names
+                    },
                 },
             )
+            if self.target != "snake":
+                rec.write(
+                    "/instrument_tip",
+                    t,
+                    {
+                        "name": self.target,
+                        "actual_m": self._observed_link(f"{self.target}_tip")[:3, 3],
+                    },
+                )
 
     # -- the loop ----------------------------------------------------------------------------
     def run(self, duration: float, progress: Callable[[float], None] | None = None) -> Summary:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -107,6 +108,9 @@ class Scenario:
     wrench: str = param("", doc="handle-wrench CSV (empty: no force on the handle)")
     duration: float = param(unit="s", gt=0.0, le=3600.0)
     seed: int = 0
+    target: Literal["snake", "instrument_left", "instrument_right"] = param(
+        "snake", doc="what the master drives in teleoperation"
+    )
     ideal_transmission: bool = param(False, doc="no backlash, elongation or compliance")
     phantom: bool = param(True, doc="false: free space (no anatomy)")
     start: Start = field(default_factory=Start)

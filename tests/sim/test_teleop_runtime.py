@@ -196,3 +196,42 @@ def test_truncated_recording_is_replayed_as_far_as_it_goes(tmp_path):
     out = CliRunner().invoke(main, ["plot", str(cut), "--out", str(tmp_path / "plots")])
     assert out.exit_code == 0
     assert all(Path(p).stat().st_size > 1000 for p in out.output.split())
+
+
+def test_master_switched_to_an_instrument(tmp_path):
+    """The left instrument follows the hand in the camera frame; the grip opens the grasper;
+    the snake and the arm hold."""
+    csv = tmp_path / "m.csv"
+    csv.write_text(
+        "t,x,y,z,qx,qy,qz,qw,grip,pedal\n0,0,0,0,0,0,0,1,0,none\n0.1,0,0,0,0,0,0,1,0,teleop\n"
+        "1.1,0.01,0,0,0,0,0,1,0.6,teleop\n1.6,0.01,0,0,0,0,0,1,0.6,teleop\n"
+    )
+    yml = tmp_path / "s.yaml"
+    yml.write_text(
+        "scenario:\n  name: t\n  master: m.csv\n  phantom: false\n  ideal_transmission: true\n"
+        "  target: instrument_left\n  duration: 1.6\n  start: {insertion: -0.20}\n  teleop: {scale: 0.5}\n"
+    )
+    rec = tmp_path / "r.mcap"
+    summary, _ = run_scenario(load_scenario(yml), record=rec)
+    assert summary.tip_tracking_error_max_m < 3e-3
+    cmds = read_recording(rec).topic("/command")
+    first, last = np.array(cmds[0].data["arm_rad"]), np.array(cmds[-1].data["arm_rad"])
+    assert np.abs(last - first).max() < 1e-9  # the arm holds while an instrument is driven
+    assert np.abs(np.array(cmds[-1].data["snake_rad"])).max() < 1e-9
+    assert any(e["kind"] == "target" and "instrument_left" in e["text"] for e in summary.events)
+    r = read_recording(rec)
+    assert r.topic("/command")[-1].data["instruments_rad"]["instrument_left"][5] == pytest.approx(
+        0.6
+    )
+    tips = r.topic("/instrument_tip")
+    p0, p1 = np.array(tips[0].data["actual_m"]), np.array(tips[-1].data["actual_m"])
+    from i2snake.config.placement import load_placement
+    from i2snake.config.platform import load_platform
+    from i2snake.model.snake import SnakeModel
+
+    T_base = load_placement("ent").rcm.frame()
+    T_base[:3, 3] += -0.20 * T_base[:3, 2]
+    R_cam = (T_base @ SnakeModel(load_platform().snake).frame_pose(np.zeros(7), "camera"))[:3, :3]
+    d = R_cam.T @ (p1 - p0)
+    assert d[0] == pytest.approx(0.005, abs=1e-3)  # 1 cm of hand × 0.5, to the image's right
+    assert abs(d[1]) < 1e-3
