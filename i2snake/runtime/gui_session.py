@@ -90,11 +90,8 @@ def run_gui(
         n = math.inf if duration is None else round(duration / world.dt)
         k = 0
         wall0 = time.perf_counter()
-        face.rendering(False)
         while k < n and pb.isConnected(world.client):
             if k % poll_every == 0:
-                face.rendering(True)
-                face.rendering(False)
                 face.poll_keys()
                 keys = pb.getKeyboardEvents(physicsClientId=world.client)
                 held = {c for c, st in keys.items() if st & pb.KEY_IS_DOWN}
