@@ -26,17 +26,28 @@ if TYPE_CHECKING:  # pragma: no cover - imported lazily: `i2snake --help` stays 
 DEFAULT_OUT = Path("calibration.yaml")
 
 
-def _make_backends(backend: str, scene: str) -> CalibrationRig:
+def _make_backends(
+    backend: str,
+    scene: str,
+    command: str = "tendons",
+    *,
+    sweep: str = "full",
+    jam: tuple[str, ...] = (),
+) -> CalibrationRig:
     """The devices and callbacks of ``backend`` (``"sim"`` or ``"real"``) for ``scene``.
 
     The one place where the calibration commands meet the simulator and the drivers.
+    ``command`` (tendons, ft, master, home) says which devices the rig presents.
     """
-    devices = "PyBullet simulator's devices" if backend == "sim" else "hardware drivers"
-    raise click.ClickException(
-        f"the {backend} backend is not wired yet: the calibration procedures are ready "
-        f"(i2snake.calibration.procedures.CalibrationRig) and the {devices} get connected to "
-        f"them at integration (scene {scene!r})"
-    )
+    if backend == "real":
+        raise click.ClickException(
+            "--backend real needs the hardware drivers (i2snake.drivers: snake motors, tip EM "
+            "sensor over OpenIGTLink, ATI F/T, tracked master), which are not merged yet; "
+            "use --backend sim"
+        )
+    from i2snake.sim.calibration_devices import make_sim_rig
+
+    return make_sim_rig(scene, command, sweep=sweep, jam=jam)
 
 
 def _options(f: Callable[..., Any]) -> Callable[..., Any]:
@@ -78,8 +89,8 @@ def _now() -> str:
 
 
 @contextlib.contextmanager
-def _rig(backend: str, scene: str) -> Iterator[CalibrationRig]:
-    rig = _make_backends(backend, scene)
+def _rig(backend: str, scene: str, command: str, **opts: Any) -> Iterator[CalibrationRig]:
+    rig = _make_backends(backend, scene, command, **opts)
     try:
         yield rig
     finally:
@@ -186,8 +197,30 @@ def run_tendons(rig: CalibrationRig, out: Path, plot_dir: Path | None) -> dict:
 
 @calibrate.command()
 @_options
+@click.option(
+    "--sweep",
+    type=click.Choice(["full", "short"]),
+    default="full",
+    show_default=True,
+    help="Sweep length: full (three amplitudes) or short (two, coarser stairs; for CI).",
+)
+@click.option(
+    "--sim-jam",
+    "sim_jam",
+    multiple=True,
+    hidden=True,
+    help="Sim fault injection: seize the motor of this DOF (repeatable).",
+)
 @run_guarded
-def tendons(backend: str, scene: str, as_json: bool, plot_dir: Path | None, out: Path) -> None:
+def tendons(
+    backend: str,
+    scene: str,
+    as_json: bool,
+    plot_dir: Path | None,
+    out: Path,
+    sweep: str,
+    sim_jam: tuple[str, ...],
+) -> None:
     """Backlash (deadband) and gain (elongation) of each snake DOF.
 
     Sweeps every DOF with triangle waves of growing amplitude while the tip sensor measures
@@ -198,7 +231,7 @@ def tendons(backend: str, scene: str, as_json: bool, plot_dir: Path | None, out:
     JSON: {"dofs": [{"name", "backlash_rad", "gain", "backlash_true_rad", "gain_true"}],
            "file"}   (the _true values only in sim)
     """
-    with _rig(backend, scene) as rig:
+    with _rig(backend, scene, "tendons", sweep=sweep, jam=tuple(sim_jam)) as rig:
         doc = run_tendons(rig, out, plot_dir)
     fits = doc.pop("_fits")
     if as_json:
@@ -272,7 +305,7 @@ def ft_cmd(backend: str, scene: str, as_json: bool, plot_dir: Path | None, out: 
     """
     from i2snake.calibration.ft import AXES, UNITS
 
-    with _rig(backend, scene) as rig:
+    with _rig(backend, scene, "ft") as rig:
         doc = run_ft(rig, out, plot_dir)
     if as_json:
         echo_json(doc)
@@ -362,7 +395,7 @@ def master(
     JSON: {"T_monitor_tracker", "rms_m", "max_m", "rms_rad", "max_rad", "scale",
            "scale_limits", "file"}  (+ the truth and errors in sim)
     """
-    with _rig(backend, scene) as rig:
+    with _rig(backend, scene, "master") as rig:
         doc = run_master(rig, out, plot_dir, scale)
     if as_json:
         echo_json(doc)
@@ -435,7 +468,7 @@ def home(backend: str, scene: str, as_json: bool, plot_dir: Path | None, out: Pa
     \b
     JSON: {"axes": [{"name", "offset_rad", "offset_true_rad"}], "file"}  (_true only in sim)
     """
-    with _rig(backend, scene) as rig:
+    with _rig(backend, scene, "home") as rig:
         doc = run_home(rig, out, plot_dir)
     if as_json:
         echo_json(doc)
