@@ -12,6 +12,8 @@ Pure core (numpy + pinocchio; no clocks, sockets or threads):
 * :mod:`~i2snake.calibration.sensors` — the ``PoseSensor`` role (tip pose or joint angles);
 * :mod:`~i2snake.calibration.procedures` — the procedures over the backend roles, and
   ``CalibrationRig``, what the CLI needs from a sim or real backend;
+* :mod:`~i2snake.calibration.compensation` — ``load_motor_compensation``: a calibration file →
+  the runtime's ``motor_compensation`` hook (refuses files made on other devices);
 * :mod:`~i2snake.calibration.fakes` — in-memory devices (truth in ``ground_truth_*``) for tests.
 
 :mod:`~i2snake.calibration.plots` (matplotlib, imported lazily) is a face, used by the CLI.

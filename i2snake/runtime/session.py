@@ -153,8 +153,15 @@ def run_scenario(
     progress: Callable[[float], None] | None = None,
     master_dropout: tuple[float, float] | None = None,
     duration: float | None = None,
+    calibration: str | Path | None = None,
 ) -> tuple[Summary, Verdict]:
-    """Run a scenario headless in the simulator; return the summary and the verdict."""
+    """Run a scenario headless in the simulator; return the summary and the verdict.
+
+    ``calibration`` overrides the scenario's ``calibration`` file (``""``: run without one);
+    its tendon section becomes the runtime's ``motor_compensation`` (refused, with a one-line
+    error, if it was made on other devices).
+    """
+    from i2snake.calibration.compensation import load_motor_compensation
     from i2snake.sim import World
 
     master = MasterScript.load(scenario.path_of(scenario.master))
@@ -200,6 +207,9 @@ def run_scenario(
                     else scenario.scene,
                 },
             )
+        if calibration is None:
+            calibration = scenario.path_of(scenario.calibration) if scenario.calibration else ""
+        compensation = load_motor_compensation(calibration, devices, world.capstan_map)
         targets = dict(getattr(world, "target_positions", {}))
         rt = TeleopRuntime(
             world.platform,
@@ -211,6 +221,7 @@ def run_scenario(
             observer=WorldObserver(world),
             recorder=recorder,
             targets=targets,
+            motor_compensation=compensation,
         )
         summary = rt.run(duration if duration is not None else scenario.duration, progress)
     finally:

@@ -109,6 +109,9 @@ class Scenario:
     seed: int = 0
     ideal_transmission: bool = param(False, doc="no backlash, elongation or compliance")
     phantom: bool = param(True, doc="false: free space (no anatomy)")
+    calibration: str = param(
+        "", doc="calibration YAML (i2snake calibrate), relative to the scenario file; empty: none"
+    )
     start: Start = field(default_factory=Start)
     teleop: TeleopSettings = field(default_factory=TeleopSettings)
     criteria: Criteria = field(default_factory=Criteria)
@@ -124,7 +127,7 @@ def load_scenario(path: str | Path) -> Scenario:
     """Load and validate a scenario file; script files must exist."""
     path = Path(path)
     out = dataclasses.replace(load_file(Scenario, path, root_key="scenario"), source=str(path))
-    for key in ("master", "wrench"):
+    for key in ("master", "wrench", "calibration"):
         rel = getattr(out, key)
         if rel and not out.path_of(rel).is_file():
             raise ConfigError(str(path), f"scenario.{key}", f"file not found: {out.path_of(rel)}")

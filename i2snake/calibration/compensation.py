@@ -1,0 +1,81 @@
+"""The tendon calibration in teleoperation: a calibration file → the motor-command hook.
+
+The runtime computes the motor angles it wants, ``φ_d = M(q_d)`` through its motor map ``M``
+(section angles → capstan angles), and hands them to ``motor_compensation(φ_d, dt)``
+(:class:`~i2snake.runtime.teleop.TeleopRuntime`).  The calibration was identified with the
+snake presented to the procedure as section-angle set-points through the same map
+(``u`` → ``M(u)``), so its model is ``θ = g·p(u) + c`` in section angles.  The hook therefore
+goes back to section angles, applies the smoothed inverse deadband there and maps forward::
+
+    φ_command = M( (q_d − c)/g + (b/2)·tanh(q̇_d / v₀) ),   q_d = M⁻¹(φ_d).
+
+For the diagonal capstan map ``φ = k·q`` this is the same inverse in motor units with
+``b_φ = k·b`` (the sim's play ``P/R_c`` [rad of capstan]), ``c_φ = k·c`` and ``v₀,φ = k·v₀``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from i2snake.calibration.deadband import DeadbandCompensator
+from i2snake.calibration.errors import CalibrationError
+from i2snake.calibration.files import load_for_devices
+from i2snake.calibration.procedures import device_ids
+from i2snake.model.snake import ACTUATED
+
+MotorCompensation = Callable[[np.ndarray, float], np.ndarray]
+
+
+def _configured(devices: Any) -> dict[str, str]:
+    if isinstance(devices, Mapping):
+        return {str(k): str(v) for k, v in devices.items()}
+    return device_ids(
+        snake=getattr(devices, "snake", None),
+        force_sensor=getattr(devices, "force_sensor", None),
+        master=getattr(devices, "master", None),
+    )
+
+
+def load_motor_compensation(
+    path: str | Path | None, devices: Any, motor_map: Any
+) -> MotorCompensation | None:
+    """The ``motor_compensation`` hook of a calibration file, or ``None`` without a file.
+
+    Args:
+        path: Calibration YAML (``i2snake calibrate tendons``); ``None`` or ``""``: none.
+        devices: The configured devices: a :class:`~i2snake.backends.base.BackendSet` (its
+            snake, force sensor and master ids are checked) or a role → device id mapping.
+        motor_map: The runtime's section ↔ motor map (``motors_from_sections`` and
+            ``sections_from_motors``), the one the calibration was made through.
+
+    Raises:
+        DeviceMismatch: the file was made on other devices (one line, names the command to
+            re-run).
+        CalibrationError: the file has no ``tendons`` section, or not every snake DOF.
+        ConfigError: the file is not a valid calibration file.
+    """
+    if path is None or str(path) == "":
+        return None
+    calib = load_for_devices(path, _configured(devices))
+    if calib.tendons is None:
+        raise CalibrationError(
+            f"{path}: no 'tendons' section; run `i2snake calibrate tendons` to make one"
+        )
+    missing = [n for n in ACTUATED if n not in {d.name for d in calib.tendons.dofs}]
+    if missing:
+        raise CalibrationError(
+            f"{path}: 'tendons' has no entry for DOF {missing[0]!r}; run "
+            "`i2snake calibrate tendons` over all DOFs"
+        )
+    comp = DeadbandCompensator.from_tendons(calib.tendons, ACTUATED)
+
+    def compensate(phi_desired: np.ndarray, dt: float) -> np.ndarray:
+        q_d = motor_map.sections_from_motors(np.asarray(phi_desired, dtype=float))
+        return np.asarray(motor_map.motors_from_sections(comp.step(q_d, dt)), dtype=float)
+
+    compensate.compensator = comp  # type: ignore[attr-defined]
+    return compensate
