@@ -68,7 +68,7 @@ from i2snake.model.snake import ACTUATED
 FULL_SWEEP = TendonSweepConfig(dwell=10)
 #: ``--sweep short`` (tests, CI): two amplitudes, coarser and faster stairs.
 SHORT_SWEEP = TendonSweepConfig(
-    amplitude_fractions=(0.1, 0.2), step=0.06, dwell=10, speed_fraction=0.9
+    amplitude_fractions=(0.15,), step=0.06, dwell=10, speed_fraction=0.9
 )
 #: Sim-only truths that are not scene parameters (the scene schema is the simulator's).
 DEFAULT_TRUE_T_MONITOR_TRACKER_RPY_XYZ = ((0.35, -0.25, 2.1), (0.12, -0.30, 0.55))
@@ -358,7 +358,9 @@ def make_sim_rig(
             rig.tendon_config = SHORT_SWEEP if sweep == "short" else FULL_SWEEP
             rig.ground_truth_tendons = lambda: true_tendons(world, section)
         if command == "ft":
-            ft = SimBiasedForceSensor(world, dev.force_sensor, DEFAULT_TRUE_FT_BIAS, DEFAULT_FT_NOISE)
+            ft = SimBiasedForceSensor(
+                world, dev.force_sensor, DEFAULT_TRUE_FT_BIAS, DEFAULT_FT_NOISE
+            )
             rig.force_sensor = ft
             rig.apply_load = ft.apply_load
             rig.known_loads = standard_loads()

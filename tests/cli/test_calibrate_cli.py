@@ -1,5 +1,5 @@
 """``i2snake calibrate …`` as a user runs it, on in-memory devices put behind
-``_make_backends`` (the sim/real wiring comes at integration)."""
+``_make_backends`` (the PyBullet wiring is tested in ``tests/sim/test_calibration_sim.py``)."""
 
 from __future__ import annotations
 
@@ -86,8 +86,9 @@ def run():
 def fake_backends(monkeypatch):
     state = {"stuck": ()}
 
-    def make(backend, scene):
+    def make(backend, scene, command="tendons", **opts):
         assert backend == "sim" and scene == "ent"
+        assert command in ("tendons", "ft", "master", "home")
         return state["rig"]
 
     def use(which, **kw):
@@ -102,12 +103,13 @@ def test_help_of_every_calibrate_command(run):
         res = run("calibrate", *cmd, "--help")
         assert res.exit_code == 0 and "Usage:" in res.output
     assert "backlash_true_rad" in run("calibrate", "tendons", "--help").output
+    assert "--sweep" in run("calibrate", "tendons", "--help").output
 
 
-def test_unwired_backend_is_a_one_line_error(run, tmp_path):
-    res = run("calibrate", "tendons", "--backend", "sim", "--out", str(tmp_path / "c.yaml"))
+def test_real_backend_without_drivers_is_a_one_line_error(run, tmp_path):
+    res = run("calibrate", "tendons", "--backend", "real", "--out", str(tmp_path / "c.yaml"))
     assert res.exit_code == 1
-    assert "the sim backend is not wired yet" in res.output
+    assert "--backend real needs the hardware drivers" in res.output
     assert res.output.strip().count("\n") == 0 and "Traceback" not in res.output
     assert not (tmp_path / "c.yaml").exists()
 
