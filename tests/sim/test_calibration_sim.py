@@ -75,9 +75,10 @@ def test_tendons_cli_contract_and_recovery(tmp_path, hidden_truth, monkeypatch):
     assert [d["backlash_true_rad"] for d in doc["dofs"]] == pytest.approx(play / radius)
     calib = load_calibration(out)
     assert calib.devices == {"snake": "sim snake motors"}
-    assert calib.tendons.dof("middle_A").backlash_rad == pytest.approx(
-        doc["dofs"][3]["backlash_rad"]
-    )
+    by_name = {d["name"]: d for d in doc["dofs"]}
+    for e in calib.tendons.dofs:
+        assert e.backlash_rad == pytest.approx(by_name[e.name]["backlash_rad"])
+        assert e.gain == pytest.approx(by_name[e.name]["gain"])
 
 
 def test_stuck_dof_stops_naming_it_and_keeps_the_file(tmp_path, hidden_truth):
