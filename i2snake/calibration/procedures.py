@@ -621,8 +621,8 @@ def calibration_update(date: str, devices: Mapping[str, str], **sections: object
 class CalibrationRig:
     """What the ``i2snake calibrate`` commands need from a backend, sim or real.
 
-    Built by the CLI's ``_make_backends(backend, scene)`` (the sim or driver integration
-    fills it); the procedures get only the devices and callbacks, never the ``ground_truth_*``
+    Built by the CLI's ``_make_backends(backend, scene, command)`` (in sim:
+    :func:`i2snake.sim.calibration_devices.make_sim_rig`; on hardware the drivers); the procedures get only the devices and callbacks, never the ``ground_truth_*``
     callables, which the CLI calls after the fit to print the truth beside the result.
 
     Attributes:
