@@ -158,11 +158,16 @@ def run_scenario(
     duration: float | None = None,
     master: MasterScript | None = None,
     wrench: WrenchScript | None = None,
+    calibration: str | Path | None = None,
 ) -> tuple[Summary, Verdict]:
     """Run a scenario headless in the simulator; return the summary and the verdict.
 
     ``master``/``wrench`` override the scenario's script files (replay of a recording).
+    ``calibration`` overrides the scenario's ``calibration`` file (``""``: run without one);
+    its tendon section becomes the runtime's ``motor_compensation`` (refused, with a one-line
+    error, if it was made on other devices).
     """
+    from i2snake.calibration.compensation import load_motor_compensation
     from i2snake.sim import World
 
     if master is None:
@@ -211,6 +216,9 @@ def run_scenario(
                     "scene": to_dict(world.scene),
                 },
             )
+        if calibration is None:
+            calibration = scenario.path_of(scenario.calibration) if scenario.calibration else ""
+        compensation = load_motor_compensation(calibration, devices, world.capstan_map)
         targets = dict(getattr(world, "target_positions", {}))
         targets["mouth"] = np.array(placement.rcm.point, dtype=float)
         rt = TeleopRuntime(
@@ -223,6 +231,7 @@ def run_scenario(
             observer=WorldObserver(world),
             recorder=recorder,
             targets=targets,
+            motor_compensation=compensation,
         )
         if scenario.target != "snake":
             rt.set_target(scenario.target)
