@@ -13,7 +13,7 @@ scenario:
   duration: 10.0
   ideal_transmission: false
   phantom: false
-  calibration: insertion_calibrated.calibration.yaml
+  calibration: calibrations/insertion_calibrated.yaml
   criteria:
     # measured 2.9 mm max / 1.9 mm mean (without the calibration: 9.3 / 4.7 mm)
     tip_tracking_error_max: 0.004

@@ -90,8 +90,14 @@ def run_gui(
         n = math.inf if duration is None else round(duration / world.dt)
         k = 0
         wall0 = time.perf_counter()
+        # draw at 30 Hz only: rendering is on for one physics step in every poll period (a GUI
+        # that redraws on every step runs the world at a fraction of real time in software)
+        face.rendering(False)
         while k < n and pb.isConnected(world.client):
+            if k % poll_every == 1:
+                face.rendering(False)
             if k % poll_every == 0:
+                face.rendering(True)
                 face.poll_keys()
                 keys = pb.getKeyboardEvents(physicsClientId=world.client)
                 held = {c for c, st in keys.items() if st & pb.KEY_IS_DOWN}

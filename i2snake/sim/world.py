@@ -438,6 +438,7 @@ class World:
         self._apply_snake_targets(q_snake)
         self._arm_command = q_arm.copy()
         self._arm_command_v = np.zeros(7)
+        self._arm_command_v_on = False
         self._arm_command_t = self.t
         self._apply_arm_targets()
         for n in self.instrument_names:
@@ -603,6 +604,7 @@ class World:
         q = np.asarray(q, dtype=float).copy()
         dt = self.t - self._arm_command_t
         self._arm_command_v = (q - self._arm_command) / dt if dt > 0 else np.zeros(7)
+        self._arm_command_v_on = bool(np.any(self._arm_command_v != 0.0))
         self._arm_command, self._arm_command_t = q, self.t
         self._apply_arm_targets()
 
@@ -638,6 +640,11 @@ class World:
         for _ in range(int(n)):
             for fn in self._step_hooks:
                 fn(self)
+            if self._arm_command_v_on and self.t - self._arm_command_t > 1.5 * self.dt:
+                # no new set-point this period: the trajectory has stopped, hold it still
+                self._arm_command_v = np.zeros(7)
+                self._arm_command_v_on = False
+                self._apply_arm_targets()
             # motors slew towards their set-points at their velocity limit
             dmax = self.motor_velocity_limit * self.dt
             err = self._motor_command - self._motor_position
