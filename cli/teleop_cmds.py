@@ -223,9 +223,12 @@ def teleop(
     if master_spec is None:
         master_spec = "keyboard" if gui else "demo"
     if master_spec.startswith("igtl://"):
-        raise I2SnakeError(
-            f"{master_spec}: the OpenIGTLink master is not wired into teleop yet (use replay:FILE)"
-        )
+        summary = _igtl(scene, master_spec, record, duration)
+        if as_json:
+            echo_json(summary.contract())
+        else:
+            _print_summary(summary)
+        return
     if gui:
         from i2snake.runtime.gui_session import run_gui
 
@@ -236,6 +239,25 @@ def teleop(
         echo_json(summary.contract())
     else:
         _print_summary(summary)
+
+
+def _igtl(scene: str, spec: str, record: Path | None, duration: float | None):
+    """The EM master through OpenIGTLink (PLUS Server): teleop pedal held, paced to real time."""
+    import dataclasses
+    from urllib.parse import urlsplit
+
+    from i2snake.drivers.igtl.master import IgtlMaster
+
+    from i2snake.config.hardware import load_hardware
+    from i2snake.errors import I2SnakeError
+    from i2snake.runtime.session import run_live_master
+
+    u = urlsplit(spec)
+    if not u.hostname or u.port is None:
+        raise I2SnakeError(f"--master {spec!r}: expected igtl://HOST:PORT")
+    cfg = dataclasses.replace(load_hardware().master, host=u.hostname, port=u.port)
+    master = IgtlMaster("OpenIGTLink master", cfg, connect_timeout=2.0)  # one line if unreachable
+    return run_live_master(scene, master, duration if duration is not None else 10.0, record=record)
 
 
 def _headless(

@@ -104,3 +104,22 @@ def divides(period: float, tick: float) -> bool:
     """True if ``period`` is a whole number of ``tick`` (within 1e-9 relative)."""
     n = round(period / tick)
     return n >= 1 and abs(n * tick - period) <= 1e-9 * period
+
+
+class PacedSimClock(SimClock):
+    """Simulated time kept in step with the wall clock (a live device in the loop, such as an
+    OpenIGTLink master, streams in real time); ticks that run late count as misses."""
+
+    realtime = True
+
+    def __init__(self, tick: float, step: Callable[[], None] | None = None) -> None:
+        super().__init__(tick, step)
+        self._t0 = time.monotonic()
+
+    def wait_next(self) -> None:
+        super().wait_next()
+        ahead = self.now() - (time.monotonic() - self._t0)
+        if ahead > 0:
+            time.sleep(ahead)
+        elif ahead < -self.tick:
+            self.deadline_misses += 1

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from i2snake import __version__
-from i2snake.backends.base import BackendSet
+from i2snake.backends.base import BackendSet, Pedal, Pedals, PedalState
 from i2snake.config.schema import to_dict
 from i2snake.errors import I2SnakeError
 from i2snake.model.chain import homogeneous, rpy_matrix
@@ -241,3 +241,74 @@ def run_scenario(
             recorder.close()
         world.close()
     return summary, check_criteria(summary, scenario.criteria)
+
+
+class HeldPedals(Pedals):
+    """One pedal held for the whole run (a live master without a pedal device)."""
+
+    def __init__(self, pedal: str, now: Callable[[], float]) -> None:
+        super().__init__(f"held {pedal} pedal")
+        self._held = frozenset() if pedal == "none" else frozenset({Pedal(pedal)})
+        self._now = now
+
+    def now(self) -> float:
+        return self._now()
+
+    def _read(self) -> PedalState:
+        return PedalState(self._now(), self._held)
+
+
+def run_live_master(
+    scene: str,
+    master: Any,
+    duration: float,
+    *,
+    pedal: str = "teleop",
+    start_insertion: float = -0.33,
+    record: str | Path | None = None,
+) -> Summary:
+    """Teleoperate the simulated platform from a live master backend (e.g. OpenIGTLink), the
+    simulation paced to the wall clock, with one pedal held."""
+    from i2snake.runtime.clock import PacedSimClock
+    from i2snake.sim import World
+    from i2snake.teleop.config import TeleopSettings
+
+    world = World(scene)
+    recorder = None
+    try:
+        placement = world.scene.placement
+        q_arm = start_configuration(world.platform, placement, start_insertion, np.zeros(7))
+        world.reset_state(q_arm, np.zeros(7))
+        sim = world.backends()
+        devices = BackendSet(
+            snake=sim.snake,
+            arm=sim.arm,
+            force_sensor=sim.force_sensor,
+            master=master,
+            pedals=HeldPedals(pedal, lambda: world.t),
+            instruments=sim.instruments,
+            camera=sim.camera,
+        )
+        if record is not None:
+            from i2snake.recording.mcap_log import Recorder
+
+            recorder = Recorder(
+                record,
+                metadata={"version": __version__, "scene": scene, "live_master": master.name},
+            )
+        rt = TeleopRuntime(
+            world.platform,
+            placement,
+            devices,
+            PacedSimClock(world.dt, world.step),
+            TeleopSettings(),
+            world.capstan_map,
+            observer=WorldObserver(world),
+            recorder=recorder,
+        )
+        return rt.run(duration)
+    finally:
+        if recorder is not None:
+            recorder.close()
+        master.close()
+        world.close()
