@@ -158,7 +158,7 @@ def calibrate() -> None:
       i2snake calibrate tendons --backend sim --scene ent --json
       i2snake calibrate ft --plot plots/
       i2snake calibrate master --out calib.yaml
-      i2snake calibrate home --backend real
+      i2snake calibrate home --backend sim
     """
 
 
