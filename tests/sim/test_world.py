@@ -8,7 +8,7 @@ import pytest
 from i2snake.config.scene import list_scenes
 from i2snake.sim import World
 from i2snake.sim.transmission import diagonal_ratio
-from tests.sim.helpers import drive_motors, ideal
+from sim.helpers import drive_motors, ideal
 
 pytestmark = pytest.mark.sim
 
