@@ -260,6 +260,9 @@ class JointActuators(Backend):
         self.velocity_limit = np.asarray(velocity_limit, dtype=float).reshape(n)
         self.command_period = float(command_period)
         self._last_command: np.ndarray | None = None
+        self._lower_tol = self.lower - 1e-9
+        self._upper_tol = self.upper + 1e-9
+        self._step_max = (self.velocity_limit * (1 + 1e-6) + 1e-12) * self.command_period
 
     @property
     def dof(self) -> int:
@@ -273,25 +276,24 @@ class JointActuators(Backend):
             raise InvalidInput(
                 f"{self.name}: expected {self.dof} positions {self.joint_names}, got shape {q.shape}"
             )
-        if not np.all(np.isfinite(q)):
+        if not np.isfinite(q).all():
             raise InvalidInput(f"{self.name}: command must be finite, got {q.tolist()}")
-        tol = 1e-9
-        bad = np.flatnonzero((q < self.lower - tol) | (q > self.upper + tol))
-        if bad.size:
-            i = int(bad[0])
+        # the common case (all fine) costs two vector comparisons; the loops below only run
+        # to name the offending joint
+        if ((q < self._lower_tol) | (q > self._upper_tol)).any():
+            i = int(np.flatnonzero((q < self._lower_tol) | (q > self._upper_tol))[0])
             raise NotWithinLimits(
                 self.joint_names[i], float(q[i]), float(self.lower[i]), float(self.upper[i])
             )
         if self._last_command is not None:
             # each set-point is reached within one period, whatever time has passed since
             # the previous one, so the step per command is what the velocity limit bounds
-            speed = np.abs(q - self._last_command) / self.command_period
-            over = np.flatnonzero(speed > self.velocity_limit * (1 + 1e-6) + 1e-12)
-            if over.size:
-                i = int(over[0])
+            step = np.abs(q - self._last_command)
+            if (step > self._step_max).any():
+                i = int(np.flatnonzero(step > self._step_max)[0])
                 raise NotWithinLimits(
                     f"{self.joint_names[i]} velocity",
-                    float(speed[i]),
+                    float(step[i] / self.command_period),
                     -float(self.velocity_limit[i]),
                     float(self.velocity_limit[i]),
                 )
@@ -336,17 +338,24 @@ class Arm(JointActuators):
     role = "arm"
 
     def command(self, position: np.ndarray) -> None:
-        """Send a joint position command [rad]; refused unless the link can command."""
+        """Send a joint position command [rad]; refused unless the link can command (session
+        ``COMMANDING_ACTIVE``, quality ``GOOD`` or better) on fresh data."""
         self._ensure_open()
+        t, session, quality = self._link_state()
+        if session is not ArmSession.COMMANDING_ACTIVE or quality < LinkQuality.GOOD:
+            raise DeviceFault(
+                f"{self.name}: cannot command in session {session.value} with quality {quality.name}"
+            )
+        self._check_fresh(t)
+        super().command(position)
+
+    def _link_state(self) -> tuple[float, ArmSession, LinkQuality]:
+        """Hook: (time of the newest data [s], session, quality); by default from ``_read()``;
+        a backend may answer it more cheaply."""
         state = self._read()
         if not isinstance(state, ArmState):
             raise BackendError(f"{self.name}: _read() must return an ArmState")
-        if state.session is not ArmSession.COMMANDING_ACTIVE or state.quality < LinkQuality.GOOD:
-            raise DeviceFault(
-                f"{self.name}: cannot command in session {state.session.value} "
-                f"with quality {state.quality.name}"
-            )
-        super().command(position)
+        return state.t, state.session, state.quality
 
     def read(self) -> ArmState:
         """The newest measured arm state."""

@@ -526,12 +526,14 @@ class TeleopRuntime:
             self._evaluate(t, mode)
 
     def _limit(self, q_new, q_old, lo, hi, vmax, dt) -> np.ndarray:
+        """``q_new`` within [lo, hi] (a clip counts as a limit violation) and at most
+        ``vmax·dt`` from ``q_old``."""
         q = np.asarray(q_new, dtype=float)
-        clipped = np.clip(q, lo, hi)
-        if np.any(np.abs(clipped - q) > 1e-9):
+        clipped = np.minimum(np.maximum(q, lo), hi)
+        if (np.abs(clipped - q) > 1e-9).any():
             self.summary.limit_violations += 1
-        step = np.clip(clipped - q_old, -vmax * dt, vmax * dt)
-        return q_old + step
+        dq = vmax * dt
+        return q_old + np.minimum(np.maximum(clipped - q_old, -dq), dq)
 
     # -- evaluation -----------------------------------------------------------------------------
     def _evaluate(self, t: float, mode: Mode) -> None:

@@ -139,6 +139,9 @@ class SimArm(Arm):
     def _command(self, position: np.ndarray) -> None:
         self.world.set_arm_command(position)
 
+    def _link_state(self) -> tuple[float, ArmSession, LinkQuality]:
+        return self.world.t, ArmSession.COMMANDING_ACTIVE, LinkQuality.EXCELLENT
+
     def _read(self) -> ArmState:
         q, v, tau = self.world.arm_state()
         return ArmState(
