@@ -88,15 +88,19 @@ class Recorder:
                 "config", {k: json.dumps(_plain(v)) for k, v in metadata.items()}
             )
 
-    def write(self, topic: str, t: float, message: dict) -> None:
-        """Write one message on ``topic`` at log time ``t`` [s]."""
+    def write(self, topic: str, t: float, message: dict, schema_name: str | None = None) -> None:
+        """Write one message on ``topic`` at log time ``t`` [s].
+
+        ``schema_name`` names the channel's schema on first use (e.g.
+        ``foxglove.CompressedImage`` so that Foxglove shows the images); default: the topic.
+        """
         if self._closed:
             raise RecordingError(f"{self.path}: recorder is closed")
         msg = _plain(message)
         cid = self._channels.get(topic)
         if cid is None:
             sid = self._writer.register_schema(
-                name=topic.strip("/").replace("/", "_") or "root",
+                name=schema_name or topic.strip("/").replace("/", "_") or "root",
                 encoding="jsonschema",
                 data=json.dumps(_schema_of(msg)).encode(),
             )
@@ -204,3 +208,23 @@ def read_recording(path: str | Path) -> Recording:
 
 def _records(reader: Any) -> Iterator[Any]:
     yield from reader.records
+
+
+def jpeg_message(
+    t: float, rgb: np.ndarray, frame_id: str = "tip_camera", quality: int = 70
+) -> dict:
+    """A ``foxglove.CompressedImage`` (JSON encoding: the JPEG bytes in base64)."""
+    import base64
+    import io
+
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(np.asarray(rgb, dtype=np.uint8)).save(buf, format="JPEG", quality=quality)
+    sec = math.floor(t)
+    return {
+        "timestamp": {"sec": sec, "nsec": round((t - sec) * 1e9)},
+        "frame_id": frame_id,
+        "format": "jpeg",
+        "data": base64.b64encode(buf.getvalue()).decode("ascii"),
+    }

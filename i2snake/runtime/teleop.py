@@ -182,6 +182,7 @@ class TeleopRuntime:
         self._snake_every = max(1, round(1.0 / (rates.snake * self.dt)))
         self._ik_per_tick = max(1, round(rates.ik * self.dt))
         self._adm_steps = max(1, round(self.dt / rates.admittance_dt))
+        self._camera_every = max(1, round(0.2 / self.dt))  # tip camera into the recording at 5 Hz
 
         pb = placement.arm_base
         self.T_world_base = homogeneous(rpy_matrix(pb.rpy), np.array(pb.xyz))
@@ -584,6 +585,20 @@ class TeleopRuntime:
                         ],
                     },
                 )
+        if (
+            self.recorder is not None
+            and self.dev.camera is not None
+            and self._ticks % self._camera_every == 1
+        ):
+            from i2snake.recording.mcap_log import jpeg_message
+
+            frame = self.dev.camera.read()
+            self.recorder.write(
+                "/camera",
+                t,
+                jpeg_message(frame.t, frame.rgb),
+                schema_name="foxglove.CompressedImage",
+            )
         if self.recorder is not None:
             rec = self.recorder
             rec.write("/mode", t, {"mode": mode.value})

@@ -141,6 +141,16 @@ def test_replay_reproduces_a_recording(tmp_path):
     report = replay_recording(rec)
     assert report["samples"] >= 100
     assert report["tip_deviation_max_m"] == 0.0  # the simulator is deterministic
+    # the tip camera is in the recording as Foxglove JPEG images, at a reduced rate
+    import base64
+    import io
+
+    from PIL import Image
+
+    frames = read_recording(rec).topic("/camera")
+    assert 4 <= len(frames) <= 8  # 5 Hz over 1.2 s
+    img = Image.open(io.BytesIO(base64.b64decode(frames[-1].data["data"])))
+    assert img.format == "JPEG" and img.size == (640, 480)
 
 
 def test_simulate_cli_exit_code_and_junit(tmp_path):
