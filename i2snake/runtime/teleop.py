@@ -624,6 +624,17 @@ class TeleopRuntime:
                     },
                 },
             )
+            arm_m, snake_m = self.dev.arm.read(), self.dev.snake.read()
+            rec.write(
+                "/measured",
+                t,
+                {
+                    "arm_rad": arm_m.position,
+                    "arm_torque_nm": arm_m.effort,
+                    "motors_rad": snake_m.position,
+                    "motor_current_a": snake_m.effort,
+                },
+            )
             if self.target != "snake":
                 rec.write(
                     "/instrument_tip",
