@@ -99,6 +99,39 @@ def _junit(path: Path, name: str, verdict, summary) -> None:
     )
 
 
+def _backend_options(f):
+    """``--backend sim|real``, ``--emulate``, ``--hardware FILE`` (teleop and simulate)."""
+    f = click.option(
+        "--hardware",
+        type=click.Path(dir_okay=False, path_type=Path),
+        help="Hardware YAML (--backend real; default: the shipped assets/config/hardware.yaml).",
+    )(f)
+    f = click.option(
+        "--emulate",
+        is_flag=True,
+        help="With --backend real: start an emulator of every device on this machine "
+        "(virtual CAN bus, 127.0.0.1) and run the real drivers against them.",
+    )(f)
+    return f
+
+
+def _real_runner(emulate: bool, hardware: Path | None):
+    """The scenario runner of ``--backend real``: the emulated platform, or a one-line error."""
+    from i2snake.errors import I2SnakeError
+
+    if not emulate:
+        where = f" at the addresses in {hardware}" if hardware else ""
+        raise I2SnakeError(
+            f"--backend real without --emulate drives the robot{where}: not wired into the "
+            "runtime yet; add --emulate to run the real drivers against emulated devices"
+        )
+    from i2snake.config.hardware import load_hardware
+    from i2snake.runtime.emulated_session import run_scenario_emulated
+
+    hw = load_hardware(hardware)
+    return lambda sc, **kw: run_scenario_emulated(sc, hardware=hw, **kw)
+
+
 @click.command()
 @click.argument("scenario_path", metavar="SCENARIO.yaml")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary and the verdict as JSON.")
@@ -112,8 +145,24 @@ def _junit(path: Path, name: str, verdict, summary) -> None:
     type=click.Path(dir_okay=False, path_type=Path),
     help="Record the run to an MCAP file.",
 )
+@click.option(
+    "--backend",
+    type=click.Choice(["sim", "real"]),
+    default="sim",
+    show_default=True,
+    help="sim: the simulator; real: the hardware drivers (with --emulate: on emulated devices).",
+)
+@_backend_options
 @run_guarded
-def simulate(scenario_path: str, as_json: bool, junit: Path | None, record: Path | None) -> None:
+def simulate(
+    scenario_path: str,
+    as_json: bool,
+    junit: Path | None,
+    record: Path | None,
+    backend: str,
+    emulate: bool,
+    hardware: Path | None,
+) -> None:
     """Run a scenario headless and check its pass criteria; exit 1 if one fails.
 
     A scenario (scenarios/*.yaml) is a scene, a master script, a handle-wrench script, where
@@ -125,9 +174,13 @@ def simulate(scenario_path: str, as_json: bool, junit: Path | None, record: Path
     Examples:
       i2snake simulate scenarios/insertion_oesophagus.yaml
       i2snake simulate nullspace_elbow --junit report.xml
+      i2snake simulate lookback_free --backend real --emulate
     """
     from i2snake.runtime.session import run_scenario
     from i2snake.teleop.config import load_scenario
+
+    if backend == "real":
+        run_scenario = _real_runner(emulate, hardware)
 
     sc = load_scenario(_resolve_scenario(scenario_path))
     prog, cb = _progress(sc.duration, sc.name)
@@ -174,6 +227,7 @@ def simulate(scenario_path: str, as_json: bool, junit: Path | None, record: Path
     help="Handle-wrench CSV t,fx,fy,fz,tx,ty,tz (headless).",
 )
 @click.option("--backend", type=click.Choice(["sim", "real"]), default="sim", show_default=True)
+@_backend_options
 @click.option(
     "--record",
     type=click.Path(dir_okay=False, path_type=Path),
@@ -192,6 +246,8 @@ def teleop(
     master_spec: str | None,
     wrench: Path | None,
     backend: str,
+    emulate: bool,
+    hardware: Path | None,
     record: Path | None,
     duration: float | None,
     as_json: bool,
@@ -213,11 +269,12 @@ def teleop(
     """
     from i2snake.errors import I2SnakeError
 
+    runner = None
     if backend == "real":
-        raise I2SnakeError(
-            "--backend real: the hardware drivers (EPOS2, FRI, ATI, OpenIGTLink) are not wired into "
-            "teleop yet; run with --backend sim"
-        )
+        runner = _real_runner(emulate, hardware)
+        if gui:
+            raise I2SnakeError("--backend real --emulate runs headless (no --gui)")
+        gui = False
     if gui is None:
         gui = bool(os.environ.get("DISPLAY")) and sys.stdin.isatty()
     if master_spec is None:
@@ -231,7 +288,7 @@ def teleop(
 
         summary = run_gui(scene, master_spec, wrench, record, duration)
     else:
-        summary = _headless(scene, master_spec, wrench, record, duration)
+        summary = _headless(scene, master_spec, wrench, record, duration, runner)
     if as_json:
         echo_json(summary.contract())
     else:
@@ -239,13 +296,21 @@ def teleop(
 
 
 def _headless(
-    scene: str, master_spec: str, wrench: Path | None, record: Path | None, duration: float | None
+    scene: str,
+    master_spec: str,
+    wrench: Path | None,
+    record: Path | None,
+    duration: float | None,
+    runner=None,
 ):
     import dataclasses
 
     from i2snake.errors import I2SnakeError
     from i2snake.runtime.session import run_scenario
     from i2snake.teleop.config import load_scenario
+
+    if runner is not None:  # --backend real --emulate
+        run_scenario = runner
 
     sc = load_scenario(_resolve_scenario(DEMO_SCENARIO))
     sc = dataclasses.replace(sc, scene=scene)

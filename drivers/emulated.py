@@ -75,11 +75,17 @@ def joint_limits(
 
 
 def build_epos2_groups(
-    hw: Hardware, platform: Platform, buses: dict[str, CanBus], *, home: bool = False
+    hw: Hardware,
+    platform: Platform,
+    buses: dict[str, CanBus],
+    *,
+    home: bool = False,
+    max_age_scale: float = 1.0,
 ) -> dict[str, Any]:
     """Every configured EPOS2 group as an :class:`~i2snake.drivers.epos2.Epos2Axes` on ``buses``.
 
     The first group on each bus sends its SYNC (the others' feedback rides on it).
+    ``max_age_scale`` multiplies the feedback staleness limit (5 cycles).
     """
     from i2snake.drivers.epos2 import Epos2Axes
 
@@ -89,7 +95,15 @@ def build_epos2_groups(
         for name, g in hw.groups().items():
             lo, hi, v = joint_limits(platform, name, g)
             out[name] = Epos2Axes(
-                name, g, lo, hi, v, buses[g.bus], home=home, produce_sync=g.bus not in synced
+                name,
+                g,
+                lo,
+                hi,
+                v,
+                buses[g.bus],
+                home=home,
+                produce_sync=g.bus not in synced,
+                max_age=5.0 / g.rate * max_age_scale,
             )
             synced.add(g.bus)
     except BaseException:
@@ -104,6 +118,7 @@ def start_emulated_platform(
     hardware: Hardware | None = None,
     *,
     arm_q0: np.ndarray | None = None,
+    snake_q0: np.ndarray | None = None,
     fri_loss: float = 0.0,
     seed: int = 0,
     wait_for_commanding: bool = True,
@@ -115,12 +130,16 @@ def start_emulated_platform(
         platform: Platform configuration (default: the shipped one).
         hardware: Hardware configuration (default: ``assets/config/hardware.yaml``).
         arm_q0: Initial iiwa joints [rad] (default: the ENT placement's ``arm_home``).
+        snake_q0: Initial joint angles of the snake group's axes [rad] (7, in the drives'
+            joint units: ``counts_per_rad`` holds the capstan ratio), where the emulated motors
+            are at power-on (default: 0).
         fri_loss: Fraction of FRI monitoring messages the emulated link drops.
         seed: Seed of every emulator RNG.
         wait_for_commanding: Return once the FRI session is ``COMMANDING_ACTIVE``.
         timing_margin: Heartbeat consumer times (``heartbeat_timeout``, ``master_timeout``) and
-            the staleness limits (``max_age``) of the arm, F/T sensor and master are multiplied
-            by this.  Every emulator and driver runs in this one Python process, whose
+            the staleness limits (``max_age``) of the arm, F/T sensor, master and EPOS2
+            feedback, and the FRI emulator's allowance for answers in flight when it measures
+            the link quality (``latency_slack``, 20 cycles) are multiplied by this.  Every emulator and driver runs in this one Python process, whose
             ~30 threads share one interpreter lock: on a loaded machine a thread can be late by
             tens of ms, which real drives are not.  The heartbeat-fault tests use the configured
             times on one bus (``tests/drivers/test_epos2.py``); 1.0 here keeps them exactly.
@@ -132,6 +151,7 @@ def start_emulated_platform(
     """
     from i2snake.drivers.ati import NetFtEmulator, NetFtSensor
     from i2snake.drivers.epos2 import Epos2Emulator, MotorModel
+    from i2snake.drivers.epos2.codec import AxisScale
     from i2snake.drivers.fri import FriArm, FriControllerEmulator
     from i2snake.drivers.igtl import IgtlMaster, IgtlMasterEmulator
     from i2snake.drivers.pedals import EvdevPedals, QueueEventSource
@@ -184,12 +204,16 @@ def start_emulated_platform(
                 if g.bus != bus_name:
                     continue
                 _, _, v = joint_limits(platform, gname, g)
-                for a, vmax in zip(g.axes, v, strict=True):
+                q0 = np.zeros(len(g.axes))
+                if gname == "snake" and snake_q0 is not None:
+                    q0 = np.asarray(snake_q0, dtype=float).reshape(len(g.axes))
+                for a, vmax, qa in zip(g.axes, v, q0, strict=True):
                     motors[a.node_id] = MotorModel(
-                        max_speed=MOTOR_SPEED_MARGIN * vmax * a.counts_per_rad
+                        max_speed=MOTOR_SPEED_MARGIN * vmax * a.counts_per_rad,
+                        start=float(AxisScale.of(a).to_counts(float(qa))),
                     )
             emus.can[bus_name] = Epos2Emulator(channel, sorted(motors), motors=motors)
-        groups = build_epos2_groups(hw, platform, buses)
+        groups = build_epos2_groups(hw, platform, buses, max_age_scale=timing_margin)
         backends += list(groups.values())
 
         lo = np.array([a for a, _ in platform.arm.joint_limits])
@@ -212,6 +236,8 @@ def start_emulated_platform(
             send_period=hw.arm.send_period,
             loss=fri_loss,
             seed=seed,
+            # answers still in flight when the quality is measured: 20 cycles, × the margin
+            latency_slack=round(20 * timing_margin),
         )
 
         nf = hw.force_sensor.netft

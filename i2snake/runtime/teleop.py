@@ -103,6 +103,7 @@ class Summary:
     holds: int = 0
     events: list[dict] = field(default_factory=list)
     master_to_command_latency_max_s: float = 0.0
+    fault: str = ""  #: why a device fault ended the run early ("" if it ran to the end)
 
     def contract(self) -> dict:
         """The JSON document of the CLI contract (plus the extras)."""
@@ -219,6 +220,7 @@ class TeleopRuntime:
         self._pending_master_t: float | None = None
         self._last_pedals: frozenset = frozenset()
         self._goal: np.ndarray | None = None
+        self._arm_refused = False
 
     # -- helpers -----------------------------------------------------------------------------
     def _event(self, kind: str, text: str) -> None:
@@ -395,11 +397,23 @@ class TeleopRuntime:
             self.arm.velocity_limit,
             self.dt,
         )
+        q_arm_prev = self.q_arm_cmd
         self.q_arm_cmd = new_arm
         try:
             self.dev.arm.command(self.q_arm_cmd)
+            if self._arm_refused:
+                self._arm_refused = False
+                self._event("arm", "the arm accepts commands again")
         except BackendError as exc:
-            self._event("hold", f"arm refused the command: {exc}")
+            # e.g. FRI quality below GOOD: the controller holds the arm, so the whole platform
+            # holds — the command stays where the arm was last sent, the snake keeps its
+            # joints and the master is clutched (teleoperation re-engages from here)
+            if not self._arm_refused:
+                self._event("hold", f"arm refused the command: {exc}")
+            self._arm_refused = True
+            self.q_arm_cmd = q_arm_prev
+            new_snake = self.q_snake_cmd
+            self.mapping.release()
         except I2SnakeError as exc:
             self.summary.limit_violations += 1
             self._event("limit", str(exc))
@@ -426,11 +440,14 @@ class TeleopRuntime:
                 sm.command(np.clip(phi, sm.lower, sm.upper))
                 self.phi_cmd = np.clip(phi, sm.lower, sm.upper)
                 if self._pending_master_t is not None and mode is Mode.TELEOP:
-                    lat = self.clock.now() - self._pending_master_t
+                    # on the master's own clock (a driver stamps samples with host time)
+                    lat = self.dev.master.now() - self._pending_master_t
                     self.summary.master_to_command_latency_max_s = max(
                         self.summary.master_to_command_latency_max_s, lat
                     )
                     self._pending_master_t = None
+            except BackendError:
+                raise  # a drive fault: the run stops (see run)
             except I2SnakeError as exc:
                 self.summary.limit_violations += 1
                 self._event("limit", f"snake motors refused: {exc}")
@@ -519,7 +536,14 @@ class TeleopRuntime:
         n = round(duration / self.dt)
         wall0 = time.perf_counter()
         for i in range(n):
-            self.tick()
+            try:
+                self.tick()
+            except BackendError as exc:
+                # a device failed (drive fault, lost heartbeat, stale feedback): hold — no
+                # further command — and end the run; the caller closes the devices (safe stop)
+                self.summary.fault = str(exc)
+                self._event("fault", f"{exc}; holding and stopping the run")
+                break
             self.clock.wait_next()
             if progress is not None and i % 100 == 0:
                 progress(self.clock.now())

@@ -1,0 +1,108 @@
+"""The whole loop on emulators: the shipped scenarios through the real drivers
+(``--backend real --emulate``), judged by the same criteria as in the simulator, and a drive
+that dies mid-run."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from i2snake.drivers.epos2.codec import State402
+
+from i2snake.config.hardware import load_hardware
+from i2snake.config.platform import load_platform
+from i2snake.resources import scenarios_dir
+from i2snake.runtime.emulated_session import (
+    JointSpaceMap,
+    check_transmission,
+    run_scenario_emulated,
+)
+from i2snake.teleop.config import load_scenario
+
+SCENARIOS = ["global_positioning", "insertion_oesophagus", "nullspace_elbow", "lookback_free"]
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_shipped_scenario_passes_on_the_emulated_platform(name):
+    sc = load_scenario(scenarios_dir() / f"{name}.yaml")
+    summary, verdict = run_scenario_emulated(sc)
+    assert summary.fault == "", summary.fault
+    assert verdict.checks, "a scenario must check something"
+    failed = [c for c in verdict.checks if not c[1]]
+    assert not failed, f"{name}: {failed}; deadline misses {summary.deadline_misses}"
+    # no anatomy behind the emulators: a contact criterion is vacuous here
+    assert summary.contact_force_max_n == 0.0
+    # the scripted hand really drove the platform through the drivers
+    assert max(summary.mode_seconds[m] for m in ("global", "teleop", "nullspace")) > 0.5
+
+
+def test_a_drive_losing_its_heartbeat_holds_and_stops_the_run():
+    sc = load_scenario(scenarios_dir() / "insertion_oesophagus.yaml")
+    seen: dict = {"t": 0.0}
+
+    def kill(t, emus):
+        seen["t"] = t
+        seen["emus"] = emus
+        if t >= 1.0 and "killed" not in seen:
+            seen["killed"] = t
+            emus.can["snake"].stop_heartbeat(3)
+
+    summary, _ = run_scenario_emulated(sc, duration=4.0, inject=kill)
+    assert "killed" in seen, (summary.fault, summary.events[:3])
+    assert "node 3 (proximal_B)" in summary.fault and "heartbeat" in summary.fault
+    assert [e for e in summary.events if e["kind"] == "fault"], summary.events
+    # the loop stopped long before the end of its 4 s (counted in ticks, not wall time)
+    assert seen["t"] < 3.0
+    # and every snake drive was left stopped (quick stop / disabled), none still enabled
+    states = [seen["emus"].can["snake"].state(nid) for nid in range(1, 8)]
+    assert State402.OPERATION_ENABLED not in states, states
+
+
+def test_snake_units_agree_between_runtime_and_drives():
+    # the drives report section angles (counts_per_rad holds the capstan ratio), so the
+    # runtime's map is the identity and the ratio is the simulator's diagonal one
+    pf, hw = load_platform(), load_hardware()
+    assert check_transmission(pf, hw) == []
+    t = pf.snake.tendons
+    k = np.array([t.roll_pulley_radius] + [t.actuation_radius] * 6) / t.capstan_radius
+    assert np.allclose([a.transmission for a in hw.snake.axes], k, rtol=0.02)
+    q = np.random.default_rng(0).uniform(-1, 1, 7)
+    m = JointSpaceMap()
+    assert np.array_equal(m.sections_from_motors(m.motors_from_sections(q)), q)
+    bad = dataclasses.replace(
+        hw,
+        snake=dataclasses.replace(
+            hw.snake,
+            axes=(dataclasses.replace(hw.snake.axes[0], transmission=1.0), *hw.snake.axes[1:]),
+        ),
+    )
+    (warning,) = check_transmission(pf, bad)
+    assert "roll" in warning
+
+
+def test_teleop_cli_runs_the_real_drivers_on_emulators():
+    from i2snake.cli import main
+
+    r = CliRunner().invoke(
+        main, ["teleop", "--backend", "real", "--emulate", "--duration", "0.4", "--json"]
+    )
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.stdout)
+    assert out["fault"] == "" and out["limit_violations"] == 0
+    assert set(out["mode_seconds"]) == {"global", "teleop", "nullspace", "none"}
+
+
+def test_backend_real_without_emulate_is_a_one_line_error(tmp_path):
+    from i2snake.cli import main
+
+    for args in (
+        ["teleop", "--backend", "real"],
+        ["simulate", "global_positioning", "--backend", "real"],
+    ):
+        r = CliRunner().invoke(main, args)
+        assert r.exit_code != 0
+        lines = [ln for ln in r.output.splitlines() if ln.strip()]
+        assert len(lines) == 1 and "--emulate" in lines[0], r.output
