@@ -32,7 +32,10 @@ def test_shipped_scenario_passes_on_the_emulated_platform(name):
     assert summary.fault == "", summary.fault
     assert verdict.checks, "a scenario must check something"
     failed = [c for c in verdict.checks if not c[1]]
-    assert not failed, f"{name}: {failed}; deadline misses {summary.deadline_misses}"
+    assert not failed, (
+        f"{name}: {failed}; deadline misses {summary.deadline_misses}; "
+        f"events {[e for e in summary.events if e['kind'] != 'mode'][:4]}"
+    )
     # no anatomy behind the emulators: a contact criterion is vacuous here
     assert summary.contact_force_max_n == 0.0
     # the scripted hand really drove the platform through the drivers
@@ -106,3 +109,23 @@ def test_backend_real_without_emulate_is_a_one_line_error(tmp_path):
         assert r.exit_code != 0
         lines = [ln for ln in r.output.splitlines() if ln.strip()]
         assert len(lines) == 1 and "--emulate" in lines[0], r.output
+
+
+def test_fri_quality_below_good_holds_the_platform_then_it_resumes():
+    from i2snake.drivers.fri import codec as fc
+
+    sc = load_scenario(scenarios_dir() / "insertion_oesophagus.yaml")
+
+    def degrade(t, emus):
+        if 1.0 <= t < 1.4:
+            emus.arm.force_quality(fc.ConnectionQuality.FAIR)
+        elif t >= 1.4:
+            emus.arm.force_quality(None)
+
+    summary, _ = run_scenario_emulated(sc, duration=3.0, inject=degrade)
+    kinds = [(e["kind"], e["text"]) for e in summary.events]
+    holds = [t for k, t in kinds if k == "hold"]
+    assert holds and "quality FAIR" in holds[0], kinds
+    assert ("arm", "the arm accepts commands again") in kinds
+    # holding never made a command jump, and nothing faulted
+    assert summary.limit_violations == 0 and summary.fault == ""
