@@ -195,6 +195,7 @@ def run_scenario_emulated(
     timing_margin: float = 4.0,
     arm_period: float | None = EMULATED_ARM_PERIOD,
     script_clock: str = "ticks",
+    instruments: bool = False,
 ) -> tuple[Summary, Verdict]:
     """Run a scenario on the real drivers against emulated devices, in real time.
 
@@ -214,6 +215,11 @@ def run_scenario_emulated(
             driver both use it; the IK keeps its rate (``rates.ik``: iterations per tick).
         script_clock: ``"ticks"`` (default): the scripts are played on the loop's tick time,
             as in the simulator; ``"wall"``: on wall time (a late loop then loses input).
+        instruments: Emulate and drive the two instruments' EPOS2 groups too.  The runtime
+            does not command them yet, so by default they (and a bus used only by them) are
+            left out: a fifth of a core less for this one Python process, which more than
+            halves the deadline misses (measured on ``lookback_free``: 600–700 against
+            1500–1600 of 4500 ticks).
 
     Returns:
         ``(summary, verdict)`` as :func:`~i2snake.runtime.session.run_scenario`; when a device
@@ -230,6 +236,9 @@ def run_scenario_emulated(
     if script_clock not in ("ticks", "wall"):
         raise InvalidInput(f"script_clock must be 'ticks' or 'wall', got {script_clock!r}")
     hw = hardware or load_hardware()
+    if not instruments:
+        buses = {hw.snake.bus: hw.can_buses[hw.snake.bus]}
+        hw = dataclasses.replace(hw, instruments={}, can_buses=buses)
     if arm_period is not None:
         if not 0.001 <= arm_period <= 0.1:
             raise InvalidInput(f"arm_period must be 1..100 ms (FRI), got {arm_period * 1e3:g} ms")
