@@ -215,9 +215,9 @@ def run_scenario_emulated(
             driver both use it; the IK keeps its rate (``rates.ik``: iterations per tick).
         script_clock: ``"ticks"`` (default): the scripts are played on the loop's tick time,
             as in the simulator; ``"wall"``: on wall time (a late loop then loses input).
-        instruments: Emulate and drive the two instruments' EPOS2 groups too.  The runtime
-            does not command them yet, so by default they (and a bus used only by them) are
-            left out: a fifth of a core less for this one Python process, which more than
+        instruments: Emulate and drive the two instruments' EPOS2 groups too.  The shipped
+            scenarios do not use them, so by default they (and a bus used only by them) are
+            left out (the master then drives the snake only): a fifth of a core less for this one Python process, which more than
             halves the deadline misses (measured on ``lookback_free``: 600–700 against
             1500–1600 of 4500 ticks).
 
