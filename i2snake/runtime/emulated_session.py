@@ -89,7 +89,8 @@ class _FeedingClock:
 
     ``script_clock="ticks"``: ``t`` is the next tick's time, ``ticks × tick`` — the time base
     of the simulator's scripts — so a missed deadline delays the hand with the loop instead of
-    dropping part of its input.  ``"wall"``: ``t`` is wall time since the start.
+    dropping part of its input.  ``"wall"``: ``t`` is wall time since the start.  The wall
+    clock paces the loop and counts its deadline misses either way.
     """
 
     realtime = True
@@ -107,6 +108,10 @@ class _FeedingClock:
         return self.clock.ticks
 
     def now(self) -> float:
+        """The loop's time: ``ticks × tick`` (``"ticks"``, as in the simulator, so events,
+        modes and recordings line up with a simulated re-run) or wall time (``"wall"``)."""
+        if self.script_clock == "ticks":
+            return self.clock.ticks * self.tick
         return self.clock.now()
 
     def restart(self) -> None:
@@ -114,10 +119,7 @@ class _FeedingClock:
         self.clock = WallClock(tick=self.tick)
 
     def wait_next(self) -> None:
-        if self.script_clock == "ticks":
-            self._feed((self.clock.ticks + 1) * self.tick)
-        else:
-            self._feed(self.clock.now())
+        self._feed(self.now() + self.tick if self.script_clock == "ticks" else self.now())
         self.clock.wait_next()
 
 

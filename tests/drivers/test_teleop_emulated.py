@@ -129,3 +129,18 @@ def test_fri_quality_below_good_holds_the_platform_then_it_resumes():
     assert ("arm", "the arm accepts commands again") in kinds
     # holding never made a command jump, and nothing faulted
     assert summary.limit_violations == 0 and summary.fault == ""
+
+
+def test_an_emulated_recording_replays_in_the_simulator(tmp_path):
+    # the loop's time is ticks × tick, as in the simulator: the recording lines up with a
+    # simulated re-run of the same scripts, which reports how far the two backends differ
+    from i2snake.runtime.replay import replay_recording
+
+    sc = load_scenario(scenarios_dir() / "global_positioning.yaml")
+    rec = tmp_path / "emulated.mcap"
+    summary, _ = run_scenario_emulated(sc, record=rec)
+    assert summary.duration_s == pytest.approx(sc.duration)
+    report = replay_recording(rec)
+    assert report["samples"] >= round(sc.duration * 100) - 1
+    # same admittance, same scripts: the tips differ by the backends' servo lags only
+    assert report["tip_deviation_max_m"] < 0.01
