@@ -28,7 +28,7 @@ from typing import Any, Protocol
 import numpy as np
 import pinocchio as pin
 
-from i2snake.backends.base import BackendError, BackendSet, StaleData
+from i2snake.backends.base import BackendError, BackendSet, StaleData, Wrench
 from i2snake.config.placement import Placement
 from i2snake.config.platform import Platform
 from i2snake.control import Admittance, ArmIK, CollisionPrevention, DualStepIK, DualStepParams
@@ -221,6 +221,7 @@ class TeleopRuntime:
         self._last_pedals: frozenset = frozenset()
         self._goal: np.ndarray | None = None
         self._arm_refused = False
+        self._ft_stale = False
 
     # -- helpers -----------------------------------------------------------------------------
     def _event(self, kind: str, text: str) -> None:
@@ -331,8 +332,17 @@ class TeleopRuntime:
             self.mapping.engage(self.master_T, self._camera_pose_cmd(), self.T_tip_des)
             self._goal = None
 
-        wrench = self.dev.force_sensor.read()
-        if self.recorder is not None and k % self._master_every == 0:
+        try:
+            wrench = self.dev.force_sensor.read()
+            if self._ft_stale:
+                self._ft_stale = False
+                self._event("force", "F/T data fresh again")
+        except StaleData as exc:  # no fresh handle force: the hands-on modes hold
+            if not self._ft_stale:
+                self._event("hold", f"stale F/T: {exc}")
+            self._ft_stale = True
+            wrench = Wrench(t, np.zeros(3), np.zeros(3))
+        if self.recorder is not None and k % self._master_every == 0 and not self._ft_stale:
             self.recorder.write(
                 "/wrench",
                 t,
@@ -352,7 +362,9 @@ class TeleopRuntime:
         new_arm = self.q_arm_cmd
         new_snake = self.q_snake_cmd
         s = self.settings.safety
-        if mode is Mode.GLOBAL:
+        if mode is Mode.GLOBAL and self._ft_stale:
+            pass  # hold (the admittance keeps its state)
+        elif mode is Mode.GLOBAL:
             if wrench.saturated:
                 self._event("hold", "F/T saturated: admittance off")
             else:
@@ -384,7 +396,7 @@ class TeleopRuntime:
             else:
                 self.state = st
                 new_arm, new_snake = st.q_arm, st.q_snake
-        elif mode is Mode.NULLSPACE and self.nullspace is not None:
+        elif mode is Mode.NULLSPACE and self.nullspace is not None and not self._ft_stale:
             f_base = self.T_base_world[:3, :3] @ f_world
             new_arm = self.nullspace.step(self.q_arm_cmd, f_base, self.dt)
 

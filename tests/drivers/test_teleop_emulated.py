@@ -144,3 +144,20 @@ def test_an_emulated_recording_replays_in_the_simulator(tmp_path):
     assert report["samples"] >= round(sc.duration * 100) - 1
     # same admittance, same scripts: the tips differ by the backends' servo lags only
     assert report["tip_deviation_max_m"] < 0.01
+
+
+def test_a_silent_force_sensor_holds_the_hands_on_mode_without_ending_the_run():
+    sc = load_scenario(scenarios_dir() / "global_positioning.yaml")
+    seen: dict = {}
+
+    def silence(t, emus):
+        if t >= 0.5 and "at" not in seen:
+            seen["at"] = t
+            emus.force_sensor.close()  # the Net F/T box stops streaming
+
+    summary, verdict = run_scenario_emulated(sc, inject=silence)
+    holds = [e["text"] for e in summary.events if e["kind"] == "hold"]
+    assert len(holds) == 1 and holds[0].startswith("stale F/T"), summary.events
+    assert summary.fault == "" and summary.duration_s == pytest.approx(sc.duration)
+    # the push stopped counting when the data did: the platform fell short of the mouth
+    assert not verdict.passed
