@@ -28,7 +28,7 @@ from typing import Any, Protocol
 import numpy as np
 import pinocchio as pin
 
-from i2snake.backends.base import BackendError, BackendSet, StaleData
+from i2snake.backends.base import BackendError, BackendSet, StaleData, Wrench
 from i2snake.config.placement import Placement
 from i2snake.config.platform import Platform
 from i2snake.control import (
@@ -113,6 +113,7 @@ class Summary:
     holds: int = 0
     events: list[dict] = field(default_factory=list)
     master_to_command_latency_max_s: float = 0.0
+    fault: str = ""  #: why a device fault ended the run early ("" if it ran to the end)
 
     def contract(self) -> dict:
         """The JSON document of the CLI contract (plus the extras)."""
@@ -248,6 +249,9 @@ class TeleopRuntime:
         self._last_pedals: frozenset = frozenset()
         self._goal: np.ndarray | None = None
         self._grip: float | None = None
+        self._arm_refused = False
+        self._ft_stale = False
+        self._ft_saturated = False
 
     # -- helpers -----------------------------------------------------------------------------
     def _event(self, kind: str, text: str) -> None:
@@ -398,8 +402,17 @@ class TeleopRuntime:
             self.mapping.engage(self.master_T, self._camera_pose_cmd(), self.T_tip_des)
             self._goal = None
 
-        wrench = self.dev.force_sensor.read()
-        if self.recorder is not None and k % self._master_every == 0:
+        try:
+            wrench = self.dev.force_sensor.read()
+            if self._ft_stale:
+                self._ft_stale = False
+                self._event("force", "F/T data fresh again")
+        except StaleData as exc:  # no fresh handle force: the hands-on modes hold
+            if not self._ft_stale:
+                self._event("hold", f"stale F/T: {exc}")
+            self._ft_stale = True
+            wrench = Wrench(t, np.zeros(3), np.zeros(3))
+        if self.recorder is not None and k % self._master_every == 0 and not self._ft_stale:
             self.recorder.write(
                 "/wrench",
                 t,
@@ -419,10 +432,15 @@ class TeleopRuntime:
         new_arm = self.q_arm_cmd
         new_snake = self.q_snake_cmd
         s = self.settings.safety
-        if mode is Mode.GLOBAL:
+        if mode is Mode.GLOBAL and self._ft_stale:
+            pass  # hold (the admittance keeps its state)
+        elif mode is Mode.GLOBAL:
             if wrench.saturated:
-                self._event("hold", "F/T saturated: admittance off")
+                if not self._ft_saturated:
+                    self._event("hold", "F/T saturated: admittance off")
+                self._ft_saturated = True
             else:
+                self._ft_saturated = False
                 w = np.concatenate([f_world, tau_world])
                 for _ in range(self._adm_steps):
                     self.admittance.step(w)
@@ -462,7 +480,7 @@ class TeleopRuntime:
                     self.grasp_cmd[name] = grasper_command(
                         self._grip, self.platform.instrument.grasper_limits
                     )
-        elif mode is Mode.NULLSPACE and self.nullspace is not None:
+        elif mode is Mode.NULLSPACE and self.nullspace is not None and not self._ft_stale:
             f_base = self.T_base_world[:3, :3] @ f_world
             new_arm = self.nullspace.step(self.q_arm_cmd, f_base, self.dt)
 
@@ -475,11 +493,23 @@ class TeleopRuntime:
             self.arm.velocity_limit,
             self.dt,
         )
+        q_arm_prev = self.q_arm_cmd
         self.q_arm_cmd = new_arm
         try:
             self.dev.arm.command(self.q_arm_cmd)
+            if self._arm_refused:
+                self._arm_refused = False
+                self._event("arm", "the arm accepts commands again")
         except BackendError as exc:
-            self._event("hold", f"arm refused the command: {exc}")
+            # e.g. FRI quality below GOOD: the controller holds the arm, so the whole platform
+            # holds — the command stays where the arm was last sent, the snake keeps its
+            # joints and the master is clutched (teleoperation re-engages from here)
+            if not self._arm_refused:
+                self._event("hold", f"arm refused the command: {exc}")
+            self._arm_refused = True
+            self.q_arm_cmd = q_arm_prev
+            new_snake = self.q_snake_cmd
+            self.mapping.release()
         except I2SnakeError as exc:
             self.summary.limit_violations += 1
             self._event("limit", str(exc))
@@ -506,11 +536,14 @@ class TeleopRuntime:
                 sm.command(np.clip(phi, sm.lower, sm.upper))
                 self.phi_cmd = np.clip(phi, sm.lower, sm.upper)
                 if self._pending_master_t is not None and mode is Mode.TELEOP:
-                    lat = self.clock.now() - self._pending_master_t
+                    # on the master's own clock (a driver stamps samples with host time)
+                    lat = self.dev.master.now() - self._pending_master_t
                     self.summary.master_to_command_latency_max_s = max(
                         self.summary.master_to_command_latency_max_s, lat
                     )
                     self._pending_master_t = None
+            except BackendError:
+                raise  # a drive fault: the run stops (see run)
             except I2SnakeError as exc:
                 self.summary.limit_violations += 1
                 self._event("limit", f"snake motors refused: {exc}")
@@ -653,7 +686,14 @@ class TeleopRuntime:
         n = round(duration / self.dt)
         wall0 = time.perf_counter()
         for i in range(n):
-            self.tick()
+            try:
+                self.tick()
+            except BackendError as exc:
+                # a device failed (drive fault, lost heartbeat, stale feedback): hold — no
+                # further command — and end the run; the caller closes the devices (safe stop)
+                self.summary.fault = str(exc)
+                self._event("fault", f"{exc}; holding and stopping the run")
+                break
             self.clock.wait_next()
             if progress is not None and i % 100 == 0:
                 progress(self.clock.now())
