@@ -189,8 +189,13 @@ class TeleopRuntime:
         self.T_world_base = homogeneous(rpy_matrix(pb.rpy), np.array(pb.xyz))
         self.T_base_world = np.linalg.inv(self.T_world_base)
         self.T_world_rcm = placement.rcm.frame()
+        # one iiwa iteration per IK call: from the previous tick's solution Gauss–Newton leaves a
+        # residual second order in the step (nanometres at these speeds; see the RCM errors)
         self.ik = DualStepIK(
-            platform, self.T_world_base, self.T_world_rcm, DualStepParams(dt=self.dt)
+            platform,
+            self.T_world_base,
+            self.T_world_rcm,
+            DualStepParams(dt=self.dt / self._ik_per_tick, arm_iterations=1),
         )
         self.arm, self.snake = self.ik.arm, self.ik.snake
         self.handle_ik = ArmIK(self.arm, "handle", dt=self.dt)
