@@ -126,6 +126,8 @@ def _se3_step_limit(
     T_from: np.ndarray, T_to: np.ndarray, max_dp: float, max_dr: float
 ) -> np.ndarray:
     """``T_to``, pulled back towards ``T_from`` so the step is ≤ max_dp [m] and ≤ max_dr [rad]."""
+    if np.array_equal(T_from, T_to):
+        return T_to.copy()
     dp = T_to[:3, 3] - T_from[:3, 3]
     n = math.sqrt(float(dp @ dp))
     out = T_to.copy()
@@ -407,26 +409,29 @@ class TeleopRuntime:
             self.mapping.engage(self.master_T, self._camera_pose_cmd(), self.T_tip_des)
             self._goal = None
 
-        try:
-            wrench = self.dev.force_sensor.read()
-            if self._ft_stale:
-                self._ft_stale = False
-                self._event("force", "F/T data fresh again")
-        except StaleData as exc:  # no fresh handle force: the hands-on modes hold
-            if not self._ft_stale:
-                self._event("hold", f"stale F/T: {exc}")
-            self._ft_stale = True
-            wrench = Wrench(t, np.zeros(3), np.zeros(3))
-        if self.recorder is not None and k % self._master_every == 0 and not self._ft_stale:
-            self.recorder.write(
-                "/wrench",
-                t,
-                {
-                    "force_n": wrench.force,
-                    "torque_nm": wrench.torque,
-                    "saturated": wrench.saturated,
-                },
-            )
+        # the handle's wrench matters to the hands-on modes; otherwise it is only recorded
+        needs_ft = mode is Mode.GLOBAL or mode is Mode.NULLSPACE
+        if needs_ft or (self.recorder is not None and k % self._master_every == 0):
+            try:
+                wrench = self.dev.force_sensor.read()
+                if self._ft_stale:
+                    self._ft_stale = False
+                    self._event("force", "F/T data fresh again")
+            except StaleData as exc:  # no fresh handle force: the hands-on modes hold
+                if not self._ft_stale:
+                    self._event("hold", f"stale F/T: {exc}")
+                self._ft_stale = True
+                wrench = Wrench(t, np.zeros(3), np.zeros(3))
+            if self.recorder is not None and k % self._master_every == 0 and not self._ft_stale:
+                self.recorder.write(
+                    "/wrench",
+                    t,
+                    {
+                        "force_n": wrench.force,
+                        "torque_nm": wrench.torque,
+                        "saturated": wrench.saturated,
+                    },
+                )
         if mode is Mode.GLOBAL or mode is Mode.NULLSPACE:
             R_world_ft = (self.T_world_base @ self.arm.frame_pose(self.q_arm_cmd, "ft_sensor"))[
                 :3, :3

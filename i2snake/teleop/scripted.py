@@ -10,6 +10,8 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
+import numpy as np
+
 from i2snake.backends.base import Master, MasterSample, Pedals, PedalState
 from i2snake.teleop.scripts import MasterScript
 
@@ -53,10 +55,18 @@ class ScriptedPedals(Pedals):
     def __init__(self, script: MasterScript, now: Callable[[], float]) -> None:
         super().__init__("scripted pedals")
         self.script, self._now = script, now
+        self._span = (math.inf, -math.inf)  # [from, until) over which the cached state holds
+        self._held: frozenset = frozenset()
 
     def now(self) -> float:
         return self._now()
 
     def _read(self) -> PedalState:
         t = self._now()
-        return PedalState(t, self.script.pedals_at(t))
+        lo, hi = self._span
+        if not lo <= t < hi:  # the pedals change only at script rows: look up once per row
+            self._held = self.script.pedals_at(t)
+            ts = self.script.t
+            j = int(np.searchsorted(ts, t, side="right"))
+            self._span = (ts[j - 1] if j > 0 else -math.inf, ts[j] if j < len(ts) else math.inf)
+        return PedalState(t, self._held)
