@@ -17,7 +17,8 @@ F = TypeVar("F", bound=Callable[..., Any])
 
 
 def run_guarded(fn: F) -> F:
-    """Decorator: an :class:`I2SnakeError` becomes a one-line ``click.ClickException``."""
+    """Decorator: an :class:`I2SnakeError` (or a file the user named that cannot be read or
+    written) becomes a one-line ``click.ClickException``."""
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
@@ -25,6 +26,9 @@ def run_guarded(fn: F) -> F:
             return fn(*args, **kwargs)
         except I2SnakeError as exc:
             raise click.ClickException(str(exc)) from None
+        except OSError as exc:  # a path the user gave cannot be read or written
+            where = f"{exc.filename}: " if exc.filename else ""
+            raise click.ClickException(f"{where}{exc.strerror or exc}") from None
 
     return wrapper  # type: ignore[return-value]
 

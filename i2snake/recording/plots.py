@@ -23,7 +23,12 @@ def plot_recording(path: str | Path, out_dir: str | Path) -> list[Path]:
     if not tip:
         raise RecordingError(f"{path}: no /tip messages to plot")
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise RecordingError(
+            f"{out}: cannot create the output directory ({exc.strerror})"
+        ) from None
     t = np.array([m.t for m in tip])
     actual = np.array([m.data["actual_m"] for m in tip])
     desired = np.array(
@@ -77,7 +82,10 @@ def plot_recording(path: str | Path, out_dir: str | Path) -> list[Path]:
 
 def _save(fig, path: Path) -> Path:
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    try:
+        fig.savefig(path, dpi=110)
+    except OSError as exc:
+        raise RecordingError(f"{path}: cannot write ({exc.strerror})") from None
     import matplotlib.pyplot as plt
 
     plt.close(fig)
