@@ -10,7 +10,7 @@ from pathlib import Path
 
 import i2snake
 
-PURE_PACKAGES = ("config", "model", "control", "backends")
+PURE_PACKAGES = ("config", "model", "control", "backends", "teleop", "calibration")
 PURE_MODULES = ("errors.py", "resources.py", "testing.py")
 FORBIDDEN = {
     "pybullet",
