@@ -14,11 +14,12 @@ The world owns time (``world.t``, sim seconds; every sim device's clock).  Stepp
 deterministic: the same scene and seed give bit-identical states.  Joints and links are looked
 up by name once (:class:`JointMap`); PyBullet (x, y, z, w) quaternions never leave this package.
 
-Joint servos.  The iiwa's joints are PyBullet position motors (its torque limits) plus a model
-feed-forward.  The snake's 25 joints and the instruments' are driven by an implicit ("stable")
-PD of finite torque computed with pinocchio on the same URDF (see :meth:`World._servo`):
+Joint servos.  The stiff, position-controlled iiwa follows its commanded trajectory
+kinematically (:meth:`World._place_arm`), with the model's torques.  The snake's 25
+joints and the instruments' are driven by an implicit ("stable") PD of finite torque computed
+with pinocchio on the same URDF (see :meth:`World._servo`), compiled with numba:
 PyBullet's POSITION_CONTROL motors on this 25-deep chain of 5 g links did not converge (errors
-of 0.02–0.3 rad at 10–150 solver iterations, whatever the force limit) and cost about 12 µs
+of 0.02–0.3 rad at 10–150 solver iterations, whatever the force limit) and cost about 8 µs
 per motor row.  Every half joint still gets a quarter of its section's target from the
 tendons, and still saturates at ``transmission.joint_max_torque``, so contact deflects the body.
 """
@@ -43,6 +44,7 @@ from i2snake.model.chain import matrix_to_rpy, rpy_matrix
 from i2snake.model.iiwa import ARM_JOINTS
 from i2snake.model.snake import SnakeModel
 from i2snake.sim._pybullet import pb, stdout_to_stderr
+from i2snake.sim._servo import ServoBlock
 from i2snake.sim.assembly import INSTRUMENT_JOINTS, cache_dir, instrument_names, write_platform_urdf
 from i2snake.sim.camera import TipCamera, render_view
 from i2snake.sim.phantom import PhantomGeometry, build_geometry, write_obj
@@ -53,11 +55,8 @@ log = logging.getLogger(__name__)
 # collision groups (bit masks): the arm and the room never collide with anything (harmless,
 # and cheaper); snake and instruments collide with the phantom and its obstacles only.
 GROUP_ARM, GROUP_SNAKE, GROUP_ROOM, GROUP_PHANTOM = 1, 2, 4, 8
-# joint servo stiffness [N·m/rad]: the iiwa is stiff; a half joint of the snake at 100 N·m/rad
+# joint servo stiffness [N·m/rad]: a half joint of the snake at 100 N·m/rad
 # gives the tip a lateral stiffness of the order of 100 N/m (tendon-driven snakes: 10²–10³ N/m)
-ARM_STIFFNESS = 2.0e5  # (used only for the arm's damping estimate)
-ARM_DAMPING_RATIO = 1.0
-ARM_POSITION_GAIN = 0.3  # PyBullet motor gain of the iiwa's joints (a stiff 1 kHz servo)
 SNAKE_HALF_JOINT_STIFFNESS = 100.0
 SNAKE_ROLL_STIFFNESS = 50.0
 INSTRUMENT_STIFFNESS = 0.5
@@ -204,6 +203,7 @@ class World:
             contactERP=ph.contact_erp,
             frictionERP=ph.contact_erp,
             enableConeFriction=0,
+            contactBreakingThreshold=ph.contact_distance,
             physicsClientId=c,
         )
         self._build_room()
@@ -386,7 +386,12 @@ class World:
                 pb.setCollisionFilterGroupMask(self.robot, li, GROUP_ARM, 0, physicsClientId=c)
         for li in jm.link.values():
             pb.changeDynamics(
-                self.robot, li, linearDamping=0.0, angularDamping=0.0, physicsClientId=c
+                self.robot,
+                li,
+                linearDamping=0.0,
+                angularDamping=0.0,
+                jointDamping=0.0,  # the servo's model (pinocchio) has none
+                physicsClientId=c,
             )
 
         # initial state (before any dynamics): arm home, snake home, instruments straight
@@ -472,10 +477,7 @@ class World:
         n = len(names)
         tr = self.scene.transmission
         kp, tau_max = np.zeros(n), np.zeros(n)
-        kp[self._arm_in_all], tau_max[self._arm_in_all] = (
-            ARM_STIFFNESS,
-            self.platform.arm.torque_limits,
-        )
+        tau_max[self._arm_in_all] = self.platform.arm.torque_limits  # (the arm: no servo)
         for i, name in zip(self._snake_in_all, self.snake_joint_names, strict=True):
             kp[i] = SNAKE_ROLL_STIFFNESS if name.endswith("roll") else SNAKE_HALF_JOINT_STIFFNESS
             tau_max[i] = tr.roll_max_torque if name.endswith("roll") else tr.joint_max_torque
@@ -486,20 +488,21 @@ class World:
         M0 = pin.crba(m, self._pin_data, q0)
         inertia = np.maximum(np.diag(M0), 1e-9)
         self._kp, self._tau_max = kp, tau_max
-        blk = self._servo_block_idx = np.setdiff1d(np.arange(n), self._arm_in_all)
-        self._blk_ix = np.ix_(blk, blk)
         iu = np.triu_indices(n, 1)
         self._iu_upper, self._iu_lower = iu, (iu[1], iu[0])
         zeta = np.full(n, SERVO_DAMPING_RATIO)
-        zeta[self._arm_in_all] = ARM_DAMPING_RATIO
         self._kd = 2.0 * zeta * np.sqrt(kp * inertia)
-        self._kp_blk, self._kd_blk = kp[blk], self._kd[blk]
-        self._implicit_blk = self._kd_blk * self.dt + self._kp_blk * self.dt**2
-        self._tau_max_blk = tau_max[blk]
+        # the snake and instruments: stable PD on their own (coupled) block; the arm: PyBullet's
+        # position motors plus the model's gravity/Coriolis feed-forward (``h``)
+        body = np.setdiff1d(np.arange(n), self._arm_in_all)
+        self._servo_blocks = [ServoBlock(body, kp[body], self._kd[body], tau_max[body], self.dt)]
+        self._arm_body_ix = np.ix_(self._arm_in_all, body)
+        self._M_arm_body = np.zeros((len(self._arm_in_all), len(body)))
         self._q_target = q0.copy()
+        self._v_target = np.zeros(n)
         self._tau = np.zeros(n)
-        self._servo_A_inv: np.ndarray | None = None
-        self._servo_M = np.zeros((len(blk), len(blk)))
+        self._tau_out = np.zeros(n)
+        self._servo_stale = True
         # the default velocity motors would fight the torque servo: switch them off
         pb.setJointMotorControlArray(
             self.robot, self._all_idx, pb.VELOCITY_CONTROL, forces=[0.0] * n, physicsClientId=c
@@ -512,54 +515,39 @@ class World:
 
     def _apply_arm_targets(self) -> None:
         self._q_target[self._arm_in_all] = self._arm_command
-        pb.setJointMotorControlArray(
+
+    def _place_arm(self) -> None:
+        """Put the iiwa on its commanded trajectory (after each physics step).
+
+        The iiwa is position-controlled and stiff (KUKA's own servo tracks a 1 kHz FRI
+        set-point to a fraction of a milliradian, and a hand or the snake's contacts do not
+        deflect it measurably), so the simulator moves it kinematically: after each step its
+        joints are where the set-point's trajectory puts them, one step after the set-point
+        was sent, with the trajectory's velocity.  Within a step, the model's torques
+        (gravity, Coriolis and the reaction to the snake's predicted accelerations) keep its
+        acceleration at zero, so the placement agrees with what PyBullet integrated and the
+        snake's servo sees exactly the base motion it predicted.  (PyBullet's position motors
+        cost the constraint solver a Jacobian of the whole 61-link body per joint, about
+        55 µs a step.)
+        """
+        s = self.t - self._arm_command_t
+        v = self._arm_command_v
+        q = self._arm_command + v * (s - self.dt)
+        pb.resetJointStatesMultiDof(
             self.robot,
             self.arm_idx,
-            pb.POSITION_CONTROL,
-            targetPositions=self._arm_command.tolist(),
-            targetVelocities=self._arm_command_v.tolist(),
-            forces=list(self.platform.arm.torque_limits),
-            positionGains=[ARM_POSITION_GAIN] * 7,
+            [[x] for x in q.tolist()],
+            [[x] for x in v.tolist()],
             physicsClientId=self._client,
         )
 
     def _apply_instrument(self, name: str) -> None:
         self._q_target[self._instrument_in_all[name]] = self._instrument_target[name]
 
-    @staticmethod
-    def _servo_block(
-        M: np.ndarray,
-        A_inv: np.ndarray,
-        h: np.ndarray,
-        p: np.ndarray,
-        implicit: np.ndarray,
-        tau_max: np.ndarray,
-    ) -> np.ndarray:
-        """Stable PD of one block of joints (``A_inv = (M + implicit)⁻¹``), with consistent
-        saturation."""
-        a = A_inv @ p
-        tau = h + p - implicit * a
-        sat = np.abs(tau) > tau_max
-        for _ in range(4):
-            if not sat.any():
-                break
-            # saturated joints apply their limit; the others are re-solved knowing that, so the
-            # prediction stays consistent (a naive clip destabilises the chain)
-            tau_sat = np.clip(tau, -tau_max, tau_max)
-            a = np.linalg.solve(
-                M + np.diag(np.where(sat, 0.0, implicit)), np.where(sat, tau_sat - h, p)
-            )
-            tau = np.where(sat, tau_sat, h + p - implicit * a)
-            grown = sat | (np.abs(tau) > tau_max)
-            if np.array_equal(grown, sat):
-                break
-            sat = grown
-        return np.clip(tau, -tau_max, tau_max)
-
     def _servo(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Joint torques of the position servos: stable PD plus model compensation.
 
-        Every joint (arm, 24 snake half joints + roll, instrument joints) is a stiff position
+        Every joint of the snake (24 half joints + roll) and the instruments is a stiff position
         servo of finite torque, evaluated at the end of the step as the semi-implicit Euler
         integrator will reach it (stable PD, after Tan, Liu & Turk, IEEE CG&A 2011)::
 
@@ -569,26 +557,28 @@ class World:
         with ``M`` and ``h`` from pinocchio on the same URDF, then clipped to each joint's
         force limit.  Implicit in the gains, it is stable at 1 kHz even with sub-gram links,
         and holds its target exactly in free space; against the phantom the torque saturates
-        and the body yields.
+        and the body yields: saturated joints apply their limit and the others are re-solved
+        knowing that, so the prediction stays consistent (a naive clip destabilises the
+        chain).  The block's arithmetic is one compiled call (:mod:`i2snake.sim._servo`).
         """
         m, d = self._pin_model, self._pin_data
-        if self._servo_A_inv is None or self._steps % SERVO_MASS_MATRIX_PERIOD == 0:
+        if self._servo_stale or self._steps % SERVO_MASS_MATRIX_PERIOD == 0:
             # the joint-space inertia changes little in a few ms: refreshed every few steps
             M = pin.crba(m, d, q)  # upper triangle only
             M[self._iu_lower] = M[self._iu_upper]
-            self._servo_M = M[self._blk_ix]
-            self._servo_A_inv = np.linalg.inv(self._servo_M + np.diag(self._implicit_blk))
+            for blk in self._servo_blocks:
+                blk.factor(M)
+            self._M_arm_body = M[self._arm_body_ix]
+            self._servo_stale = False
         h = pin.nonLinearEffects(m, d, q, v)
-        # the arm: its PyBullet position motors hold it, plus the model's gravity/Coriolis
-        # feed-forward; the snake and instruments: stable PD on their own (coupled) block
-        blk = self._servo_block_idx
-        kp, kd = self._kp_blk, self._kd_blk
-        p = -kp * (q[blk] + v[blk] * self.dt - self._q_target[blk]) - kd * v[blk]
-        tau = h.copy()
-        tau[blk] = self._servo_block(
-            self._servo_M, self._servo_A_inv, h[blk], p, self._implicit_blk, self._tau_max_blk
-        )
-        return np.clip(tau, -self._tau_max, self._tau_max)
+        tau = self._tau_out
+        tau[:] = h
+        for blk in self._servo_blocks:
+            tau[blk.idx] = blk.torques(h, q, v, self._q_target, self._v_target)
+        # the arm holds its trajectory against the snake's reaction: zero acceleration given
+        # the accelerations the snake's servo will cause (M_ab·a_b)
+        tau[self._arm_in_all] += self._M_arm_body @ self._servo_blocks[0].acc
+        return np.clip(tau, -self._tau_max, self._tau_max, out=tau)
 
     def set_motor_command(self, phi: np.ndarray) -> None:
         """Snake motor set-points [rad] (the sim snake device calls this; checked there)."""
@@ -616,7 +606,12 @@ class World:
         self._apply_instrument(name)
 
     def set_handle_wrench(self, wrench_in_sensor: np.ndarray) -> None:
-        """The wrench a hand applies to the handle, in the F/T sensor frame [N, N·m]."""
+        """The wrench a hand applies to the handle, in the F/T sensor frame [N, N·m].
+
+        The F/T sensor reads it; it does not deflect the arm, which is stiff and
+        position-controlled (see :meth:`_place_arm`): the hand moves the platform only
+        through the admittance of the global-positioning and collision-prevention modes.
+        """
         self.applied_wrench_in_sensor = np.asarray(wrench_in_sensor, dtype=float).reshape(6).copy()
 
     # --------------------------------------------------------------------------- stepping
@@ -671,29 +666,9 @@ class World:
                 forces=self._tau.tolist(),
                 physicsClientId=c,
             )
-            w = self.applied_wrench_in_sensor
-            if np.any(w != 0.0):
-                ls = pb.getLinkState(
-                    self.robot, self.ft_link, computeForwardKinematics=True, physicsClientId=c
-                )
-                R = matrix_from_quat_xyzw(ls[5])
-                pb.applyExternalForce(
-                    self.robot,
-                    self.handle_link,
-                    (R @ w[:3]).tolist(),
-                    pb.getLinkState(self.robot, self.handle_link, physicsClientId=c)[4],
-                    pb.WORLD_FRAME,
-                    physicsClientId=c,
-                )
-                pb.applyExternalTorque(
-                    self.robot,
-                    self.handle_link,
-                    (R @ w[3:]).tolist(),
-                    pb.WORLD_FRAME,
-                    physicsClientId=c,
-                )
             pb.stepSimulation(physicsClientId=c)
             self._steps += 1
+            self._place_arm()
             if self.camera_stream and self._steps >= self._next_frame_step:
                 self.tip_camera.capture()
                 self._next_frame_step = self._steps + max(
@@ -710,7 +685,7 @@ class World:
         """Teleport the robot to a configuration (an explicit reset, not part of dynamics):
         joints at rest, motors, transmission and commands consistent with it."""
         c = self._client
-        self._servo_A_inv = None  # the configuration jumps: refresh the servo inertia
+        self._servo_stale = True  # the configuration jumps: refresh the servo inertia
         if q_arm is not None:
             q_arm = np.asarray(q_arm, dtype=float)
             for i, v in zip(self.arm_idx, q_arm, strict=True):
@@ -741,8 +716,8 @@ class World:
     def arm_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Measured iiwa (position [rad], velocity [rad/s], joint torque [N·m])."""
         s = pb.getJointStates(self.robot, self.arm_idx, physicsClientId=self._client)
-        # joint torque = the model's feed-forward + what the position motor adds
-        tau = self._tau[self._arm_in_all] + np.array([x[3] for x in s])
+        # joint torque = what holds it on its trajectory (the model's gravity/Coriolis torques)
+        tau = self._tau[self._arm_in_all].copy()
         return np.array([x[0] for x in s]), np.array([x[1] for x in s]), tau
 
     def instrument_state(self, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
