@@ -27,20 +27,26 @@ def servo_factor(M, implicit, A, L):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def stable_pd(
-    M, L, h, q, v, q_target, v_target, kp, kd, implicit, tau_max, dt, A, L_sat, tau, a
+    M, L, h, f, q, v, q_target, v_target, kp, kd, implicit, tau_max, dt, A, L_sat, tau, a
 ):  # pragma: no cover - compiled
     """Stable-PD torques of one block of joints, saturated consistently (see ``World._servo``).
 
     ``M`` is the block's inertia, ``L`` the Cholesky factor of ``M + diag(implicit)``; ``h``
-    the block's bias forces; ``v_target`` the set-point's velocity (its feed-forward).  ``A`` and ``L_sat`` are n×n work arrays; ``tau`` receives the
+    the block's bias forces; ``f`` the known coupling force of the rest of the body on the
+    block (``M_ba·a_a`` for a prescribed acceleration ``a_a`` of the joints outside it);
+    ``v_target`` the set-point's velocity (its feed-forward).  ``A`` and ``L_sat`` are n×n work arrays; ``tau`` receives the
     torques and ``a`` the accelerations they will cause.  Returns the number of saturated
     joints.
     """
     n = h.shape[0]
     p = np.empty(n)
     rhs = np.empty(n)
+    hf = np.empty(n)
     for i in range(n):
-        p[i] = -kp[i] * (q[i] + v[i] * dt - q_target[i]) - kd[i] * (v[i] - v_target[i])
+        # the coupling moves to the right-hand side: (M + implicit)·a = p − f, τ = h + p − implicit·a
+        p[i] = -kp[i] * (q[i] + v[i] * dt - q_target[i]) - kd[i] * (v[i] - v_target[i]) - f[i]
+        hf[i] = h[i] + f[i]
+    h = hf
     chol_solve(L, p, a)
     sat = np.zeros(n, dtype=np.bool_)
     nsat = 0
@@ -118,17 +124,20 @@ class ServoBlock:
     def torques(
         self,
         h: np.ndarray,
+        f: np.ndarray,
         q: np.ndarray,
         v: np.ndarray,
         q_target: np.ndarray,
         v_target: np.ndarray,
     ) -> np.ndarray:
-        """The block's torques (full-vector arguments; the result is the block's, reused)."""
+        """The block's torques (full-vector arguments except ``f``, the block's coupling force;
+        the result is the block's, reused; ``self.acc`` holds the accelerations)."""
         i = self.idx
         stable_pd(
             self.M,
             self.L,
             h[i],
+            f,
             q[i],
             v[i],
             q_target[i],

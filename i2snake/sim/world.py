@@ -14,8 +14,10 @@ The world owns time (``world.t``, sim seconds; every sim device's clock).  Stepp
 deterministic: the same scene and seed give bit-identical states.  Joints and links are looked
 up by name once (:class:`JointMap`); PyBullet (x, y, z, w) quaternions never leave this package.
 
-Joint servos.  The stiff, position-controlled iiwa follows its commanded trajectory
-kinematically (:meth:`World._place_arm`), with the model's torques.  The snake's 25
+Joint servos.  The iiwa is stiff and position-controlled (KUKA's servo tracks a 1 kHz FRI
+set-point to a fraction of a milliradian; a hand on the handle or the snake's contacts do not
+deflect it measurably): its torques are computed from the model to land it on its set-point
+trajectory at the end of every step (see :meth:`World._servo`).  The snake's 25
 joints and the instruments' are driven by an implicit ("stable") PD of finite torque computed
 with pinocchio on the same URDF (see :meth:`World._servo`), compiled with numba:
 PyBullet's POSITION_CONTROL motors on this 25-deep chain of 5 g links did not converge (errors
@@ -61,7 +63,19 @@ SNAKE_HALF_JOINT_STIFFNESS = 100.0
 SNAKE_ROLL_STIFFNESS = 50.0
 INSTRUMENT_STIFFNESS = 0.5
 SERVO_DAMPING_RATIO = 2.0
-SERVO_MASS_MATRIX_PERIOD = 5  # [steps] refresh of the servo's inertia matrix
+SERVO_MASS_MATRIX_PERIOD = 5
+ARM_POSITION_GAIN = 0.3  # fraction of the iiwa's position error closed per step
+# the iiwa lands on its set-point trajectory every step (dead-beat, None) unless that needs more
+# than its torque limits (a set-point stream that stops or jumps): then it catches up,
+# critically damped, at the fastest of these bandwidths [rad/s] that fits
+ARM_CATCH_UP_BANDWIDTHS = (
+    None,
+    300.0,
+    100.0,
+    30.0,
+    10.0,
+    3.0,
+)  # [steps] refresh of the servo's inertia matrix
 
 
 def quat_xyzw_from_matrix(R: np.ndarray) -> tuple[float, float, float, float]:
@@ -496,8 +510,8 @@ class World:
         # position motors plus the model's gravity/Coriolis feed-forward (``h``)
         body = np.setdiff1d(np.arange(n), self._arm_in_all)
         self._servo_blocks = [ServoBlock(body, kp[body], self._kd[body], tau_max[body], self.dt)]
-        self._arm_body_ix = np.ix_(self._arm_in_all, body)
-        self._M_arm_body = np.zeros((len(self._arm_in_all), len(body)))
+        self._body_arm_ix = np.ix_(body, self._arm_in_all)
+        self._arm_arm_ix = np.ix_(self._arm_in_all, self._arm_in_all)
         self._q_target = q0.copy()
         self._v_target = np.zeros(n)
         self._tau = np.zeros(n)
@@ -515,31 +529,6 @@ class World:
 
     def _apply_arm_targets(self) -> None:
         self._q_target[self._arm_in_all] = self._arm_command
-
-    def _place_arm(self) -> None:
-        """Put the iiwa on its commanded trajectory (after each physics step).
-
-        The iiwa is position-controlled and stiff (KUKA's own servo tracks a 1 kHz FRI
-        set-point to a fraction of a milliradian, and a hand or the snake's contacts do not
-        deflect it measurably), so the simulator moves it kinematically: after each step its
-        joints are where the set-point's trajectory puts them, one step after the set-point
-        was sent, with the trajectory's velocity.  Within a step, the model's torques
-        (gravity, Coriolis and the reaction to the snake's predicted accelerations) keep its
-        acceleration at zero, so the placement agrees with what PyBullet integrated and the
-        snake's servo sees exactly the base motion it predicted.  (PyBullet's position motors
-        cost the constraint solver a Jacobian of the whole 61-link body per joint, about
-        55 µs a step.)
-        """
-        s = self.t - self._arm_command_t
-        v = self._arm_command_v
-        q = self._arm_command + v * (s - self.dt)
-        pb.resetJointStatesMultiDof(
-            self.robot,
-            self.arm_idx,
-            [[x] for x in q.tolist()],
-            [[x] for x in v.tolist()],
-            physicsClientId=self._client,
-        )
 
     def _apply_instrument(self, name: str) -> None:
         self._q_target[self._instrument_in_all[name]] = self._instrument_target[name]
@@ -560,6 +549,14 @@ class World:
         and the body yields: saturated joints apply their limit and the others are re-solved
         knowing that, so the prediction stays consistent (a naive clip destabilises the
         chain).  The block's arithmetic is one compiled call (:mod:`i2snake.sim._servo`).
+
+        The iiwa is driven by computed torque with a prescribed acceleration: the ``a_arm``
+        that puts it on its set-point at the end of the step, ``τ_arm = h + M_aa·a_arm +
+        M_ab·a_snake``, while the snake's block sees ``M_ba·a_arm`` as a known force.  With
+        PyBullet integrating the same model, the arm lands on its set-point to rounding and
+        the snake's prediction stays exact while the base moves (PyBullet's own position
+        motors cost the constraint solver a Jacobian of the whole 61-link body per joint,
+        about 55 µs a step).
         """
         m, d = self._pin_model, self._pin_data
         if self._servo_stale or self._steps % SERVO_MASS_MATRIX_PERIOD == 0:
@@ -568,16 +565,36 @@ class World:
             M[self._iu_lower] = M[self._iu_upper]
             for blk in self._servo_blocks:
                 blk.factor(M)
-            self._M_arm_body = M[self._arm_body_ix]
+            self._M_body_arm = M[self._body_arm_ix]
+            self._M_arm_arm = M[self._arm_arm_ix]
             self._servo_stale = False
         h = pin.nonLinearEffects(m, d, q, v)
+        # the arm: the acceleration that puts it on its set-point trajectory at the end of the
+        # step (semi-implicit Euler: q' = q + v·dt + a·dt²); the set-point is reached one step
+        # after it is sent and extrapolated with its velocity
+        arm = self._arm_in_all
+        dt = self.dt
+        v_ref = self._arm_command_v
+        q_end = self._arm_command + v_ref * (self.t - self._arm_command_t)
+        body = self._servo_blocks[0]
         tau = self._tau_out
-        tau[:] = h
-        for blk in self._servo_blocks:
-            tau[blk.idx] = blk.torques(h, q, v, self._q_target, self._v_target)
-        # the arm holds its trajectory against the snake's reaction: zero acceleration given
-        # the accelerations the snake's servo will cause (M_ab·a_b)
-        tau[self._arm_in_all] += self._M_arm_body @ self._servo_blocks[0].acc
+        tau_max_arm = self._tau_max[arm]
+        # on its set-point trajectory the arm stays on it exactly (q' = q + v'·dt = q_end); off
+        # it (a set-point stream that starts, stops or jumps) it closes 30 % of the gap per
+        # step, like a stiff position servo, within its torque limits
+        e = q_end - q[arm] - v_ref * dt
+        a_arm = (v_ref + ARM_POSITION_GAIN * e / dt - v[arm]) / dt
+        for _ in range(3):
+            tau[body.idx] = body.torques(
+                h, self._M_body_arm @ a_arm, q, v, self._q_target, self._v_target
+            )
+            # the arm's torques realise a_arm given the snake's own accelerations
+            inertial = self._M_arm_arm @ a_arm + self._M_body_arm.T @ body.acc
+            tau[arm] = h[arm] + inertial
+            if np.all(np.abs(tau[arm]) <= tau_max_arm):
+                break
+            room = np.maximum(tau_max_arm - np.abs(h[arm]), 0.0)
+            a_arm = a_arm * 0.99 * float(np.min(room / np.maximum(np.abs(inertial), 1e-12)))
         return np.clip(tau, -self._tau_max, self._tau_max, out=tau)
 
     def set_motor_command(self, phi: np.ndarray) -> None:
@@ -609,7 +626,7 @@ class World:
         """The wrench a hand applies to the handle, in the F/T sensor frame [N, N·m].
 
         The F/T sensor reads it; it does not deflect the arm, which is stiff and
-        position-controlled (see :meth:`_place_arm`): the hand moves the platform only
+        position-controlled (see :meth:`_servo`): the hand moves the platform only
         through the admittance of the global-positioning and collision-prevention modes.
         """
         self.applied_wrench_in_sensor = np.asarray(wrench_in_sensor, dtype=float).reshape(6).copy()
@@ -668,7 +685,6 @@ class World:
             )
             pb.stepSimulation(physicsClientId=c)
             self._steps += 1
-            self._place_arm()
             if self.camera_stream and self._steps >= self._next_frame_step:
                 self.tip_camera.capture()
                 self._next_frame_step = self._steps + max(
