@@ -198,6 +198,21 @@ def platform_urdf(platform: Platform) -> str:
         )
         parts += [link.xml() for link in links] + [j.xml() for j in joints]
     text = _capsules("\n".join(parts))
+    # only the snake and the instruments touch anything (the phantom): the arm's and the
+    # mount's collision shapes would only cost the broadphase an update per link per step
+    touching = ("snake_", *(f"{ch.name}_" for ch in platform.snake.channel("instrument")))
+    text = re.sub(
+        r'(<link name="([^"]+)"[^>]*>)(.*?)(</link>)',
+        lambda mt: (
+            mt.group(0)
+            if mt.group(2).startswith(touching)
+            else mt.group(1)
+            + re.sub(r"<collision>.*?</collision>", "", mt.group(3), flags=re.S)
+            + mt.group(4)
+        ),
+        text,
+        flags=re.S,
+    )
     text = re.sub(r'(<link name="[^"]+")\s*/>', r"\1></link>", text)
     text = re.sub(
         r'(<link name="[^"]+">)((?:(?!</link>).)*?</link>)', _add_inertial, text, flags=re.S

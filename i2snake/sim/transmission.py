@@ -124,6 +124,11 @@ class TendonTransmission:
         y_eff = self._y - self.ground_truth_compliance * self._tension
         return self.cmap.sections_from_motors(y_eff / self.capstan_radius)
 
+    def kinematic_sections(self) -> np.ndarray:
+        """Section angles the tendons' positions alone give (after the play, before the
+        stretch): their rate is how fast the motors drive the joints."""
+        return self.cmap.sections_from_motors(self._y / self.capstan_radius)
+
     def load(self, joint_torque: np.ndarray, dt: float) -> None:
         """Update the (filtered) tendon tension from the section torques [N·m] over ``dt``."""
         tau_m = self.motor_torque_from_section_torque(joint_torque)

@@ -54,8 +54,8 @@ from i2snake.sim.transmission import CapstanMap, TendonTransmission, diagonal_ma
 
 log = logging.getLogger(__name__)
 
-# collision groups (bit masks): the arm and the room never collide with anything (harmless,
-# and cheaper); snake and instruments collide with the phantom and its obstacles only.
+# collision groups (bit masks): the arm and the room have no collision shapes at all (nothing
+# touches them); snake and instruments collide with the phantom and its obstacles only.
 GROUP_ARM, GROUP_SNAKE, GROUP_ROOM, GROUP_PHANTOM = 1, 2, 4, 8
 # joint servo stiffness [N·m/rad]: a half joint of the snake at 100 N·m/rad
 # gives the tip a lateral stiffness of the order of 100 N/m (tendon-driven snakes: 10²–10³ N/m)
@@ -236,6 +236,7 @@ class World:
         collide: bool,
     ) -> int:
         c = self._client
+        # the room is scenery: nothing collides with it (the snake only touches the phantom)
         col = (
             pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=c)
             if collide
@@ -253,7 +254,7 @@ class World:
         if sc.floor.enabled:
             h = sc.floor.size / 2
             self.room_bodies["floor"] = self._static_box(
-                (h, h, 0.005), (0.0, 0.0, -0.005), (0.55, 0.58, 0.60, 1), True
+                (h, h, 0.005), (0.0, 0.0, -0.005), (0.55, 0.58, 0.60, 1), False
             )
         if sc.table.enabled:
             t = sc.table
@@ -263,20 +264,20 @@ class World:
                 (L / 2, W / 2, th / 2),
                 (x0, 0.0, t.top_height - th / 2),
                 (0.25, 0.42, 0.50, 1),
-                True,
+                False,
             )
             self.room_bodies["table_column"] = self._static_box(
                 (0.15, 0.12, (t.top_height - th) / 2),
                 (x0 + 0.2, 0.0, (t.top_height - th) / 2),
                 (0.45, 0.45, 0.48, 1),
-                True,
+                False,
             )
         # the arm's pedestal under its base
         base_z = sc.placement.arm_base.xyz[2]
         if base_z > 0.01:
             bx, by = sc.placement.arm_base.xyz[:2]
             self.room_bodies["pedestal"] = self._static_box(
-                (0.15, 0.15, base_z / 2), (bx, by, base_z / 2), (0.30, 0.30, 0.32, 1), True
+                (0.15, 0.15, base_z / 2), (bx, by, base_z / 2), (0.30, 0.30, 0.32, 1), False
             )
         if sc.head.enabled:
             path = _unit_sphere_obj()
@@ -522,10 +523,28 @@ class World:
             self.robot, self._all_idx, pb.VELOCITY_CONTROL, forces=[0.0] * n, physicsClientId=c
         )
 
-    def _apply_snake_targets(self, q: np.ndarray) -> None:
-        """Set the section targets: every half joint is driven to a quarter of its section."""
+    def _apply_snake_targets(self, q: np.ndarray, moving: bool = False) -> None:
+        """Set the section targets: every half joint is driven to a quarter of its section.
+
+        ``moving``: the motors are driving the tendons, and the targets' rate of change is
+        the servo's velocity set-point (a joint moves with its tendon, it is not dragged
+        behind it); otherwise (a reset, or only the tendons' stretch changing) the targets
+        are at rest.
+        """
         self._section_target = np.clip(q, self.snake_model.lower, self.snake_model.upper)
-        self._q_target[self._snake_in_all] = self.Cb @ self._section_target
+        idx = self._snake_in_all
+        self._q_target[idx] = self.Cb @ self._section_target
+        # the rate comes from the tendons' positions only: the stretch depends on the servo's
+        # own torque, and feeding its rate back would close a loop inside the step
+        q_kin = np.clip(
+            self.transmission.kinematic_sections(), self.snake_model.lower, self.snake_model.upper
+        )
+        if moving:
+            self._v_target[idx] = self.Cb @ ((q_kin - self._q_kinematic) / self.dt)
+        else:
+            self._v_target[idx] = 0.0
+        self._q_kinematic = q_kin
+        self._snake_targets_moving = moving
 
     def _apply_arm_targets(self) -> None:
         self._q_target[self._arm_in_all] = self._arm_command
@@ -540,10 +559,11 @@ class World:
         servo of finite torque, evaluated at the end of the step as the semi-implicit Euler
         integrator will reach it (stable PD, after Tan, Liu & Turk, IEEE CG&A 2011)::
 
-            τ = h(q, v) − Kp(q + v·dt + a·dt² − q*) − Kd(v + a·dt),
-            (M + Kd·dt + Kp·dt²) a = −Kp(q + v·dt − q*) − Kd·v
+            τ = h(q, v) − Kp(q + v·dt + a·dt² − q*) − Kd(v + a·dt − v*),
+            (M + Kd·dt + Kp·dt²) a = −Kp(q + v·dt − q*) − Kd·(v − v*)
 
-        with ``M`` and ``h`` from pinocchio on the same URDF, then clipped to each joint's
+        with ``M`` and ``h`` from pinocchio on the same URDF and ``v*`` the rate of the
+        targets (they move with the tendons), then clipped to each joint's
         force limit.  Implicit in the gains, it is stable at 1 kHz even with sub-gram links,
         and holds its target exactly in free space; against the phantom the torque saturates
         and the body yields: saturated joints apply their limit and the others are re-solved
@@ -671,10 +691,13 @@ class World:
             tau_q = self.Cb.T @ self._tau[self._snake_in_all]
             if moving or self._tendons_stretch:
                 self._apply_snake_targets(
-                    self.transmission.update(self._motor_position, tau_q, self.dt)
+                    self.transmission.update(self._motor_position, tau_q, self.dt), moving=moving
                 )
             else:
                 self.transmission.load(tau_q, self.dt)
+            if not moving and self._snake_targets_moving:  # the motors stopped: targets at rest
+                self._v_target[self._snake_in_all] = 0.0
+                self._snake_targets_moving = False
             self._tau = self._servo(q, v)
             pb.setJointMotorControlArray(
                 self.robot,
