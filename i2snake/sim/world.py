@@ -518,6 +518,8 @@ class World:
         self._tau = np.zeros(n)
         self._tau_out = np.zeros(n)
         self._servo_stale = True
+        self._q_last = q0.copy()
+        self._ft_frame = m.getFrameId("ft_sensor")
         # the default velocity motors would fight the torque servo: switch them off
         pb.setJointMotorControlArray(
             self.robot, self._all_idx, pb.VELOCITY_CONTROL, forces=[0.0] * n, physicsClientId=c
@@ -686,6 +688,7 @@ class World:
             states = pb.getJointStates(self.robot, self._all_idx, physicsClientId=c)
             q = np.array([s[0] for s in states])
             v = np.array([s[1] for s in states])
+            self._q_last = q
             # section torques from the joint servos (virtual work: τ_q = Cᵀ τ_half) load the
             # tendons; the tendon state only needs stepping when the motors move or stretch acts
             tau_q = self.Cb.T @ self._tau[self._snake_in_all]
@@ -755,8 +758,15 @@ class World:
     def arm_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Measured iiwa (position [rad], velocity [rad/s], joint torque [N·m])."""
         s = pb.getJointStates(self.robot, self.arm_idx, physicsClientId=self._client)
-        # joint torque = what holds it on its trajectory (the model's gravity/Coriolis torques)
+        # joint torque = what the motors apply: the model's torques on the trajectory, and
+        # against the hand on the handle (its generalized force Jᵀ·w, w at the F/T sensor)
         tau = self._tau[self._arm_in_all].copy()
+        w = self.applied_wrench_in_sensor
+        if np.any(w != 0.0):
+            J = pin.computeFrameJacobian(
+                self._pin_model, self._pin_data, self._q_last, self._ft_frame, pin.LOCAL
+            )
+            tau -= (J.T @ w)[self._arm_in_all]
         return np.array([x[0] for x in s]), np.array([x[1] for x in s]), tau
 
     def instrument_state(self, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -100,9 +100,39 @@ def test_arm_session_and_limits(ent):
     world.close()
 
 
-def test_handle_wrench_is_applied_to_the_handle(world):
-    # the scripted push acts on the body: the arm's measured torques change
-    tau0 = world.backends().arm.read().effort.copy()
+def test_a_hand_on_the_handle_loads_the_arm_joints(world):
+    # the scripted push does not move the stiff, position-controlled arm, but its motors hold
+    # against it: the measured torques change by −Jᵀ·w (PyBullet's own Jacobian of the sensor)
+    import pybullet as pb
+
+    arm = world.backends().arm
+    world.run(0.03)  # settled, before the push starts at 0.05 s
+    tau0 = arm.read().effort.copy()
+    q0 = arm.read().position.copy()
     world.run(0.2)
-    tau1 = world.backends().arm.read().effort
+    tau1 = arm.read().effort
+    w = world.applied_wrench_in_sensor
+    assert np.abs(w).max() > 0.5  # the script is pushing
+    np.testing.assert_allclose(arm.read().position, q0, atol=1e-9)
+    c, body = world.client, world.robot
+    movable = [
+        i
+        for i in range(pb.getNumJoints(body, physicsClientId=c))
+        if pb.getJointInfo(body, i, physicsClientId=c)[2] != pb.JOINT_FIXED
+    ]
+    qs = [pb.getJointState(body, i, physicsClientId=c)[0] for i in movable]
+    J_lin, J_ang = pb.calculateJacobian(
+        body,
+        world.ft_link,
+        [0.0, 0.0, 0.0],
+        qs,
+        [0.0] * len(qs),
+        [0.0] * len(qs),
+        physicsClientId=c,
+    )
+    R = world.ground_truth_T_world("ft_sensor")[:3, :3]
+    gen = np.array(J_lin).T @ (R @ w[:3]) + np.array(J_ang).T @ (R @ w[3:])
+    arm_cols = [movable.index(i) for i in world.arm_idx]
+    # (to 0.02 N·m: the snake settles meanwhile; a wrong sign or frame would be off by ~1 N·m)
+    np.testing.assert_allclose(tau0 - tau1, gen[arm_cols], atol=0.02)
     assert np.abs(tau1 - tau0).max() > 0.1
