@@ -118,7 +118,8 @@ def bench() -> None:
     "export_dir",
     type=click.Path(file_okay=False, path_type=Path),
     default=None,
-    help="Write the built-in trajectories (line.csv, screw.csv, rcm.json) and stop.",
+    help="Write the built-in trajectories (line.csv, screw.csv, near_limit.csv, rcm.json) "
+    "and stop.",
 )
 @CONFIG
 @PLATFORM
@@ -165,10 +166,7 @@ def ik(
         n = samples or cfg.ik.samples[0]
         export_dir.mkdir(parents=True, exist_ok=True)
         files = []
-        for name, poses in (
-            ("line", B.line_trajectory(setup, cfg.ik.line, n)),
-            ("screw", B.screw_trajectory(setup, cfg.ik.screw, n)),
-        ):
+        for name, poses in B.ik_runs(setup, cfg.ik, n):
             path = export_dir / f"{name}.csv"
             B.write_trajectory_csv(path, poses)
             files.append(str(path))
@@ -200,12 +198,11 @@ def ik(
     else:
         runs = []
         for n in [samples] if samples else list(cfg.ik.samples):
-            runs.append(("line", B.line_trajectory(setup, cfg.ik.line, n)))
-            runs.append(("screw", B.screw_trajectory(setup, cfg.ik.screw, n)))
+            runs.extend(B.ik_runs(setup, cfg.ik, n))
     B.warm_up(setup, cfg)
     cases = []
     for name, poses in runs:
-        for m in methods:
+        for m in B.methods_for(name, methods):
             _err(f"bench ik: {name}, {len(poses) - 1} samples, {m} …")
             cases.append(B.run_ik_case(setup, cfg.ik, name, poses, m, time.perf_counter))
     doc = {
@@ -216,6 +213,9 @@ def ik(
             "normal": setup.T_world_rcm[:3, 2].tolist(),
         },
     }
+    jlm = B.jlm_comparison(cases)
+    if jlm:
+        doc["jlm_comparison"] = jlm
     if plot_dir is not None:
         doc["plots"] = _plot_ik(plot_dir, runs, cases, setup)
     if as_json:
@@ -233,7 +233,9 @@ def ik(
                 f"{s['orientation_error_max_rad'] * 1e3:.4g}",
                 f"{s['rcm_error_max_m'] * 1e6:.3g}",
                 f"{s['rcm_error_mean_m'] * 1e6:.3g}",
-                f"{math.degrees(s['snake_limit_margin_min_rad']):.1f}",
+                f"{math.degrees(s['snake_limit_margin_min_rad']):.2f}",
+                str(s["snake_limit_clamped_samples"]),
+                f"{math.degrees(s['shaft_pivot_max_rad']):.2f}",
                 f"{s['seconds_per_sample'] * 1e6:.0f}",
             ]
         )
@@ -249,6 +251,8 @@ def ik(
             "RCM max µm",
             "RCM mean µm",
             "snake margin °",
+            "clamped",
+            "shaft pivot °",
             "µs/sample",
         ],
         rows,
@@ -256,6 +260,16 @@ def ik(
     for name, turn in doc["tip_axis_turn_rad"].items():
         click.echo(
             f"{name}: tip axis turns up to {math.degrees(turn):.1f}° from the insertion axis"
+        )
+    for c in doc.get("jlm_comparison", []):
+        j, d = c["dual_step"], c["dual_step_plain_dls"]
+        click.echo(
+            f"{c['trajectory']}, {c['samples']} samples: JLM keeps "
+            f"{math.degrees(j['snake_limit_margin_min_rad']):.2f}° to the snake's limits "
+            f"({j['snake_limit_clamped_samples']} clamped samples), plain DLS "
+            f"{math.degrees(d['snake_limit_margin_min_rad']):.2f}° "
+            f"({d['snake_limit_clamped_samples']} clamped); tip max "
+            f"{j['tip_error_max_m'] * 1e6:.3g} vs {d['tip_error_max_m'] * 1e6:.3g} µm"
         )
     for p in doc.get("plots", []):
         click.echo(f"wrote {p}")
@@ -325,7 +339,45 @@ def _plot_ik(plot_dir: Path, runs, cases, setup) -> list[str]:
         fig.savefig(path, dpi=110)
         plt.close(fig)
         out.append(str(path))
+    lim = [c for c in cases if c.trajectory == "near_limit" and c.q is not None]
+    if lim:
+        out.append(_plot_near_limit(plot_dir, lim, setup))
     return out
+
+
+def _plot_near_limit(plot_dir: Path, cases, setup) -> str:
+    """The JLM comparison: smallest limit margin and the section angles, JLM vs plain DLS."""
+    plt = _pyplot()
+    ns = sorted({c.samples for c in cases})
+    fig, axes = plt.subplots(2, len(ns), figsize=(5.0 * len(ns), 6.5), squeeze=False)
+    upper = setup.snake.upper
+    for col, n in enumerate(ns):
+        ax0, ax1 = axes[0][col], axes[1][col]
+        for c in cases:
+            if c.samples != n:
+                continue
+            st = _STYLE.get(c.method, {})
+            x = np.arange(1, n + 1) / n
+            ax0.plot(x, np.degrees(c.snake_margin), label=c.method, **st)
+            # each section's larger coordinate (its two planes) against the limit
+            for sec in range(3):
+                a = np.abs(c.q[:, 8 + 2 * sec : 10 + 2 * sec]).max(axis=1)
+                ax1.plot(x, np.degrees(a), **{**st, "alpha": 0.4 + 0.3 * sec})
+        ax0.axhline(0.0, c="k", lw=0.8)
+        ax0.set_title(f"near-limit screw, {n} samples")
+        ax0.set_ylabel("smallest snake limit margin [°]")
+        ax0.grid(True, alpha=0.3)
+        ax0.legend(fontsize=7)
+        ax1.axhline(math.degrees(float(upper[1:].min())), c="k", ls="--", lw=0.8, label="limit")
+        ax1.set_ylabel("max(|A|, |B|) per section [°] (light → dark: proximal → distal)")
+        ax1.set_xlabel("trajectory fraction")
+        ax1.grid(True, alpha=0.3)
+        ax1.legend(fontsize=7)
+    fig.tight_layout()
+    path = plot_dir / "fig6_near_limit_jlm.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return str(path)
 
 
 # -- nullspace ------------------------------------------------------------------------------

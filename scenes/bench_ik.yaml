@@ -22,6 +22,14 @@ ik:
     advance: 0.05               # [m] snake base insertion over the screw
     turns: 0.5                  # turns of the bending plane about the insertion axis
     bend: 2.1                   # [rad] final angle of the tip axis from the insertion axis (120°)
+  # Near the joint limits (the JLM comparison: run with dual_step and dual_step_plain_dls only):
+  # the same kind of screw, but each section bends to its own final angle, the distal one to
+  # 1.38 rad, 0.9° from its 80° limit; the tip axis turns ~220°.  The redundancy lets the IK
+  # share the bend out; the JLM keeps the sections off their limits, plain DLS runs into them.
+  near_limit:
+    advance: 0.03               # [m]
+    turns: 0.5
+    section_bend: [1.2, 1.3, 1.38]   # [rad] final bend of the proximal, middle, distal section
   dual_step:
     virtual_joints: [insertion] # the paper: the prismatic virtual joint only (8 DOF with the snake)
     arm_iterations: 4

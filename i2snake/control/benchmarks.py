@@ -35,6 +35,10 @@ from i2snake.resources import scenes_dir
 Clock = Callable[[], float]
 IK_METHODS = ("dual_step", "dual_step_plain_dls", "rcm_2d_orth_cart", "rcm_2d_orth_pri_cart_sec")
 """``dual_step_plain_dls`` is the dual step with plain DLS instead of the JLM on the snake."""
+JLM_METHODS = ("dual_step", "dual_step_plain_dls")
+"""The methods run on the near-limit trajectory: the JLM against plain DLS."""
+CLAMP_TOL = 1e-12
+"""[rad] a snake coordinate this close to a limit counts as clamped on it."""
 
 Profile = tuple[tuple[float, float], ...]
 
@@ -64,6 +68,19 @@ class ScrewSpec:
 
 
 @dataclass(frozen=True, kw_only=True)
+class NearLimitSpec:
+    """A screw driving the snake's sections towards their limits (the JLM comparison).
+
+    As :class:`ScrewSpec`, but each section (proximal, middle, distal) bends to its own final
+    angle ``section_bend`` [rad] instead of a third of ``bend``.
+    """
+
+    advance: float = param(unit="m")
+    turns: float = param(0.5)
+    section_bend: tuple[float, float, float] = param(unit="rad")
+
+
+@dataclass(frozen=True, kw_only=True)
 class DualStepSpec:
     virtual_joints: tuple[str, ...] = ("insertion",)
     arm_iterations: int = param(4, ge=1)
@@ -83,6 +100,7 @@ class IkBench:
     duration: float = param(10.0, gt=0.0, unit="s")
     line: LineSpec
     screw: ScrewSpec
+    near_limit: NearLimitSpec | None = None  # run with JLM_METHODS only
     dual_step: DualStepSpec = field(default_factory=DualStepSpec)
     baselines: BaselineSpec = field(default_factory=BaselineSpec)
 
@@ -206,20 +224,37 @@ def line_trajectory(setup: BenchSetup, spec: LineSpec, samples: int) -> np.ndarr
     return out
 
 
-def screw_joint_path(setup: BenchSetup, spec: ScrewSpec, s: float) -> tuple[float, np.ndarray]:
+def _section_bends(spec: ScrewSpec | NearLimitSpec) -> tuple[float, float, float]:
+    if isinstance(spec, NearLimitSpec):
+        return spec.section_bend
+    return (spec.bend / 3.0,) * 3
+
+
+def screw_joint_path(
+    setup: BenchSetup, spec: ScrewSpec | NearLimitSpec, s: float
+) -> tuple[float, np.ndarray]:
     """Insertion [m] and snake coordinates of the screw at ``s ∈ [0, 1]``."""
     phi = 2.0 * math.pi * spec.turns * s
-    b = spec.bend * s / 3.0
     q = setup.q_snake_home.copy()
-    for sec in range(3):
+    for sec, bend in enumerate(_section_bends(spec)):
+        b = bend * s
         q[1 + 2 * sec] += b * math.cos(phi)
         q[2 + 2 * sec] += b * math.sin(phi)
     return setup.placement.insertion_home + spec.advance * s, q
 
 
-def screw_trajectory(setup: BenchSetup, spec: ScrewSpec, samples: int) -> np.ndarray:
+def screw_trajectory(
+    setup: BenchSetup, spec: ScrewSpec | NearLimitSpec, samples: int
+) -> np.ndarray:
     """``samples + 1`` desired tip poses (world) of the screw while retroflexing."""
     T0 = setup.home_tip_pose()
+    for i in range(3):  # the joint path itself must stay within the limits of both planes
+        lo, hi = setup.snake.lower[1 + 2 * i : 3 + 2 * i], setup.snake.upper[1 + 2 * i : 3 + 2 * i]
+        b = abs(_section_bends(spec)[i])
+        if b >= min(hi.min(), -lo.max()):
+            raise InvalidInput(
+                f"the screw's section {i + 1} bend {b:.3f} rad is not within the snake's limits"
+            )
     out = np.empty((samples + 1, 4, 4))
     Tz = np.eye(4)
     for k, s in enumerate(np.linspace(0.0, 1.0, samples + 1)):
@@ -229,6 +264,26 @@ def screw_trajectory(setup: BenchSetup, spec: ScrewSpec, samples: int) -> np.nda
     # the home pose is the real chain's (the placement holds it to rounding)
     out[0] = T0
     return out
+
+
+def ik_runs(setup: BenchSetup, cfg: IkBench, samples: int) -> list[tuple[str, np.ndarray]]:
+    """The built-in trajectories at ``samples`` samples: ``[(name, poses)]`` — the line, the
+    screw and, if configured, the near-limit screw (run with :data:`JLM_METHODS` only)."""
+    runs = [
+        ("line", line_trajectory(setup, cfg.line, samples)),
+        ("screw", screw_trajectory(setup, cfg.screw, samples)),
+    ]
+    if cfg.near_limit is not None:
+        runs.append(("near_limit", screw_trajectory(setup, cfg.near_limit, samples)))
+    return runs
+
+
+def methods_for(name: str, methods: list[str] | tuple[str, ...]) -> list[str]:
+    """The methods run on trajectory ``name``: all of ``methods`` but on the near-limit one,
+    where only the JLM comparison (:data:`JLM_METHODS`) is run."""
+    if name == "near_limit":
+        return [m for m in methods if m in JLM_METHODS]
+    return list(methods)
 
 
 def tip_axis_turn(poses: np.ndarray, T_world_rcm: np.ndarray) -> float:
@@ -320,6 +375,8 @@ class IkCase:
     rcm_error: np.ndarray
     snake_margin: np.ndarray
     seconds: float
+    shaft_pivot: np.ndarray | None = None
+    q: np.ndarray | None = None
 
     def summary(self) -> dict:
         return {
@@ -332,6 +389,13 @@ class IkCase:
             "rcm_error_max_m": float(self.rcm_error.max()),
             "rcm_error_mean_m": float(self.rcm_error.mean()),
             "snake_limit_margin_min_rad": float(self.snake_margin.min()),
+            # samples after which a snake coordinate sits on a limit (the limited step stopped
+            # it there), and samples with one outside its limits (never, by construction)
+            "snake_limit_clamped_samples": int(np.sum(np.abs(self.snake_margin) <= CLAMP_TOL)),
+            "snake_limit_violations": int(np.sum(self.snake_margin < -CLAMP_TOL)),
+            "shaft_pivot_max_rad": float(self.shaft_pivot.max())
+            if self.shaft_pivot is not None
+            else 0.0,
             "seconds_per_sample": self.seconds / self.samples,
         }
 
@@ -378,7 +442,9 @@ def run_ik_case(
     pm, p_rcm = setup.platform_model, setup.T_world_rcm[:3, 3]
     T_base_world = np.linalg.inv(setup.T_world_arm_base)
     p_rcm_base = T_base_world[:3, :3] @ p_rcm + T_base_world[:3, 3]
-    tip_e, ori_e, rcm_e, marg = (np.empty(n) for _ in range(4))
+    tip_e, ori_e, rcm_e, marg, pivot = (np.empty(n) for _ in range(5))
+    Q = np.empty((n, 14))
+    z0 = (setup.T_world_arm_base @ pm.frame_pose(st.q, "snake_base"))[:3, 2]
     elapsed = 0.0
     if method.startswith("dual_step"):
         ik = _dual_step(setup, cfg.dual_step, dt, method == "dual_step")
@@ -406,9 +472,29 @@ def run_ik_case(
         T_tip = setup.T_world_arm_base @ pm.frame_pose(q, "snake_tip")
         tip_e[k] = np.linalg.norm(T_tip[:3, 3] - T_d[:3, 3])
         ori_e[k] = np.linalg.norm(pin.log3(T_d[:3, :3] @ T_tip[:3, :3].T))
-        rcm_e[k] = rcm_distance(pm.frame_pose(q, "snake_base"), p_rcm_base)
+        T_sb = pm.frame_pose(q, "snake_base")
+        rcm_e[k] = rcm_distance(T_sb, p_rcm_base)
         marg[k] = limit_margin(q[7:], setup.snake.lower, setup.snake.upper)
-    return IkCase(name, n, method, tip_e, ori_e, rcm_e, marg, elapsed)
+        # how far the shaft has turned about the RCM (the approach angle; 0 for the dual step
+        # with the prismatic virtual joint only)
+        z = setup.T_world_arm_base[:3, :3] @ T_sb[:3, 2]
+        pivot[k] = math.atan2(float(np.linalg.norm(np.cross(z0, z))), float(z0 @ z))
+        Q[k] = q
+    return IkCase(name, n, method, tip_e, ori_e, rcm_e, marg, elapsed, pivot, Q)
+
+
+def jlm_comparison(cases: list[IkCase]) -> list[dict]:
+    """The JLM against plain DLS on the near-limit trajectory, one entry per sample count:
+    ``{"trajectory", "samples", "dual_step": summary, "dual_step_plain_dls": summary}``."""
+    by_key: dict[int, dict[str, dict]] = {}
+    for c in cases:
+        if c.trajectory == "near_limit" and c.method in JLM_METHODS:
+            by_key.setdefault(c.samples, {})[c.method] = c.summary()
+    return [
+        {"trajectory": "near_limit", "samples": n, **d}
+        for n, d in sorted(by_key.items())
+        if set(d) == set(JLM_METHODS)
+    ]
 
 
 # -- null space (Figs. 8b–d) ------------------------------------------------------------------

@@ -143,3 +143,31 @@ def test_plots_are_written(small, tmp_path) -> None:
 
 def test_shipped_config_is_found() -> None:
     assert (scenes_dir() / "bench_ik.yaml").is_file()
+
+
+def test_ik_near_limit_compares_jlm_with_plain_dls(tmp_path) -> None:
+    path = tmp_path / "bench_limit.yaml"
+    path.write_text(
+        SMALL.replace(
+            "  screw: {advance: 0.01, turns: 0.1, bend: 0.3}\n",
+            "  screw: {advance: 0.01, turns: 0.1, bend: 0.3}\n"
+            "  near_limit: {advance: 0.01, turns: 0.1, section_bend: [0.2, 0.3, 0.5]}\n",
+        )
+    )
+    plots = tmp_path / "plots"
+    r = CliRunner().invoke(
+        main, ["bench", "ik", "--config", str(path), "--json", "--plot", str(plots)]
+    )
+    doc = _json(r)
+    near = [c for c in doc["cases"] if c["trajectory"] == "near_limit"]
+    assert {c["method"] for c in near} == {"dual_step", "dual_step_plain_dls"}
+    (cmp,) = doc["jlm_comparison"]
+    assert cmp["samples"] == 4
+    for m in ("dual_step", "dual_step_plain_dls"):
+        assert cmp[m]["snake_limit_violations"] == 0
+        assert cmp[m]["snake_limit_margin_min_rad"] > 0.8  # 1.396 − 0.5 rad, less tracking
+    assert (plots / "fig6_near_limit_jlm.png").stat().st_size > 1000
+    assert str(plots / "fig6_tip_error.png") in doc["plots"]
+    # the table form names the comparison too
+    r = CliRunner().invoke(main, ["bench", "ik", "--config", str(path), "--samples", "3"])
+    assert r.exit_code == 0 and "near_limit, 3 samples: JLM keeps" in r.output

@@ -9,7 +9,7 @@ import pytest
 import yaml
 
 from i2snake.control import benchmarks as B
-from i2snake.errors import ConfigError
+from i2snake.errors import ConfigError, InvalidInput
 from i2snake.resources import scenes_dir
 
 
@@ -102,3 +102,63 @@ def test_unknown_key_in_the_bench_yaml_is_rejected(tmp_path) -> None:
     path.write_text(text)
     with pytest.raises(ConfigError, match=r"ik\.durations"):
         B.load_bench_config(path)
+
+
+# -- the joint-limit Jacobian modification against plain DLS, near the snake's limits ----------
+@pytest.fixture(scope="module")
+def near_limit_cases(setup):
+    cfg, s = setup
+    poses = B.screw_trajectory(s, cfg.ik.near_limit, 100)
+    return poses, {m: B.run_ik_case(s, cfg.ik, "near_limit", poses, m) for m in B.JLM_METHODS}
+
+
+def test_near_limit_path_itself_comes_within_a_degree_of_a_limit(setup) -> None:
+    cfg, s = setup
+    assert cfg.ik.near_limit is not None
+    q = np.array([B.screw_joint_path(s, cfg.ik.near_limit, u)[1] for u in np.linspace(0, 1, 201)])
+    margin = np.minimum(q - s.snake.lower, s.snake.upper - q).min()
+    assert 0.0 < margin < math.radians(1.0)
+    bad = B.NearLimitSpec(advance=0.0, turns=0.5, section_bend=(0.2, 0.2, 1.5))
+    with pytest.raises(InvalidInput, match="section 3"):
+        B.screw_trajectory(s, bad, 4)
+
+
+def test_jlm_keeps_a_larger_limit_margin_than_plain_dls(setup, near_limit_cases) -> None:
+    _, s = setup
+    _, cases = near_limit_cases
+    sc = s.platform.snake  # the limits straight from the platform YAML
+    lo = np.array([sc.roll_limits[0]] + [sc.section_limits[0]] * 6)
+    hi = np.array([sc.roll_limits[1]] + [sc.section_limits[1]] * 6)
+    margins = {}
+    for m, c in cases.items():
+        # independent margin: straight from the recorded coordinates and the platform YAML
+        qs = c.q[:, 7:]
+        margins[m] = float(np.min(np.minimum(qs - lo, hi - qs)))
+        assert margins[m] == pytest.approx(c.summary()["snake_limit_margin_min_rad"], abs=1e-15)
+        assert margins[m] >= -1e-12  # both stay within the limits
+        assert c.summary()["snake_limit_violations"] == 0
+        assert c.rcm_error.max() < 1e-12
+    jlm, plain = margins["dual_step"], margins["dual_step_plain_dls"]
+    assert jlm > plain + math.radians(1.0)
+    assert jlm > math.radians(1.0)
+    # plain DLS runs into a limit (a coordinate stopped on it); the JLM never does
+    assert cases["dual_step_plain_dls"].summary()["snake_limit_clamped_samples"] >= 1
+    assert cases["dual_step"].summary()["snake_limit_clamped_samples"] == 0
+
+
+def test_near_limit_tip_errors_match_an_independent_forward_kinematics(
+    setup, near_limit_cases
+) -> None:
+    _, s = setup
+    poses, cases = near_limit_cases
+    for c in cases.values():
+        for k in (0, 49, 99):
+            q = c.q[k]
+            # arm FK to the snake base, then the snake's own FK (not the 14-DOF model)
+            T = s.T_world_arm_base @ s.arm.frame_pose(q[:7], "snake_base")
+            T = T @ s.snake.frame_pose(q[7:], "tip")
+            assert np.linalg.norm(T[:3, 3] - poses[k + 1][:3, 3]) == pytest.approx(
+                c.tip_error[k], rel=1e-6, abs=1e-12
+            )
+    # the JLM tracks the tip no worse than plain DLS here (the clamped joint costs plain DLS)
+    assert cases["dual_step"].tip_error.max() < cases["dual_step_plain_dls"].tip_error.max()
