@@ -142,7 +142,9 @@ def ik(
 
     Each trajectory is tracked with one IK iteration per sample, from the home pose; errors
     are measured on the real 14-DOF chain. The RCM error is the distance from the RCM to the
-    line through the snake base along its z axis, for every method.
+    line through the snake base along its z axis, for every method. The near-limit screw
+    (near_limit in the YAML) compares the dual step's joint-limit Jacobian modification with
+    plain DLS (dual_step vs dual_step_plain_dls): limit margin and clamped samples.
 
     \b
     Examples:
@@ -358,18 +360,20 @@ def _plot_near_limit(plot_dir: Path, cases, setup) -> str:
                 continue
             st = _STYLE.get(c.method, {})
             x = np.arange(1, n + 1) / n
-            ax0.plot(x, np.degrees(c.snake_margin), label=c.method, **st)
+            lab = f"{c.method} (min {math.degrees(float(c.snake_margin.min())):.2f}°)"
+            ax0.plot(x, np.degrees(c.snake_margin), label=lab, **st)
             # each section's larger coordinate (its two planes) against the limit
             for sec in range(3):
                 a = np.abs(c.q[:, 8 + 2 * sec : 10 + 2 * sec]).max(axis=1)
                 ax1.plot(x, np.degrees(a), **{**st, "alpha": 0.4 + 0.3 * sec})
         ax0.axhline(0.0, c="k", lw=0.8)
         ax0.set_title(f"near-limit screw, {n} samples")
-        ax0.set_ylabel("smallest snake limit margin [°]")
+        ax0.set_ylabel("snake limit margin [°]")
         ax0.grid(True, alpha=0.3)
         ax0.legend(fontsize=7)
         ax1.axhline(math.degrees(float(upper[1:].min())), c="k", ls="--", lw=0.8, label="limit")
-        ax1.set_ylabel("max(|A|, |B|) per section [°] (light → dark: proximal → distal)")
+        ax1.set_title("sections, light → dark: proximal → distal", fontsize=9)
+        ax1.set_ylabel("max(|A|, |B|) per section [°]")
         ax1.set_xlabel("trajectory fraction")
         ax1.grid(True, alpha=0.3)
         ax1.legend(fontsize=7)

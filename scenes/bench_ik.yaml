@@ -24,7 +24,7 @@ ik:
     bend: 2.1                   # [rad] final angle of the tip axis from the insertion axis (120°)
   # Near the joint limits (the JLM comparison: run with dual_step and dual_step_plain_dls only):
   # the same kind of screw, but each section bends to its own final angle, the distal one to
-  # 1.38 rad, 0.9° from its 80° limit; the tip axis turns ~220°.  The redundancy lets the IK
+  # 1.38 rad, 0.9° from its 80° limit; the tip axis turns up to 166°.  The redundancy lets the IK
   # share the bend out; the JLM keeps the sections off their limits, plain DLS runs into them.
   near_limit:
     advance: 0.03               # [m]

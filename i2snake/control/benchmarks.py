@@ -4,6 +4,25 @@ Configuration: ``scenes/bench_ik.yaml`` (:class:`BenchConfig`); the operating-ro
 comes from the ``placement:`` section of its ``scene`` through
 :func:`~i2snake.config.placement.load_placement`.  Timing uses a clock passed in by the caller
 (the CLI passes ``time.perf_counter``), so nothing here reads a clock by itself.
+
+**IK (Fig. 6).**  Every method starts from the same converged pose and makes one iteration per
+sample of its tip solve (the dual step: one virtual-chain iteration, then step (ii) solves the
+iiwa to ``T_vir,p`` — at most ``arm_iterations``, converged after two); no damping is active and
+no velocity limit binds on the built-in trajectories; the errors are measured on the real
+14-DOF chain.  With feedback every sample, the error is the one-step linearisation error,
+O(step²), so it grows where the snake retroflexes (the screw's last samples) and falls 3600×
+from 100 to 6000 samples.  Beside the errors each case reports ``shaft_pivot_max_rad``, how far
+the shaft turned about the RCM: the dual step with the prismatic virtual joint only (the
+paper's choice: the approach angle must not change) never turns it; the whole-chain baselines
+turn it by 2.7° on the line and 5.3° on the screw, a freedom the dual step forgoes.  That
+freedom is why the baselines' *max* tip error on the screw is ~3 % below the dual step's (the
+dual step's mean tip error and its RCM error are lower): Locke & Patel's solve with the
+approach angle also held (10 rows) gets within 0.2 % of the dual step, and the dual step with
+all four virtual base joints enabled (so it may pivot too) within 0.4 % of the baselines.
+
+The ``near_limit`` trajectory (optional in the YAML) drives the snake's sections towards their
+limits and is run with :data:`JLM_METHODS` only: the joint-limit Jacobian modification against
+plain DLS (smallest limit margin, samples with a coordinate clamped on a limit, violations).
 """
 
 from __future__ import annotations

@@ -24,7 +24,12 @@ for plain DLS).  So:
 * only the snake's 7 coordinates are modified (the virtual base and the arm are not).
 
 In the dual-step IK this is step 1's solver; ``i2snake bench ik`` compares it with plain DLS
-(method ``dual_step_plain_dls``), reporting the smallest joint-limit margin of each.
+(method ``dual_step_plain_dls``), reporting the smallest joint-limit margin of each and the
+samples on which a coordinate was clamped on a limit.  On the built-in ``near_limit`` screw
+(``scenes/bench_ik.yaml``: the distal section's path comes 0.9° from its 80° limit) plain DLS
+runs a coordinate into its limit, where the limited step clamps it, and its max tip error is
+2.3–2.4× the JLM's; the JLM shares the bend out over the other sections and keeps ~2° from
+every limit.
 """
 
 from __future__ import annotations
