@@ -79,6 +79,15 @@ def test_small_ik_cases(setup) -> None:
     base = B.run_ik_case(s, cfg.ik, "line", poses, "rcm_2d_orth_cart").summary()
     assert dual["rcm_error_max_m"] < 1e-12
     assert dual["tip_error_max_m"] < 1e-4 and base["tip_error_max_m"] < 1e-4
+    # the dual step (prismatic virtual joint only) never turns the shaft about the RCM; the
+    # whole-chain baselines do (they are free to: only the 2-D offset at the RCM is a task)
+    assert dual["shaft_pivot_max_rad"] < 1e-12
+    assert base["shaft_pivot_max_rad"] > math.radians(1.0)
+    case = B.run_ik_case(s, cfg.ik, "line", poses, "rcm_2d_orth_cart")
+    z = [(s.T_world_arm_base @ s.arm.frame_pose(q[:7], "snake_base"))[:3, 2] for q in case.q]
+    z0 = s.T_world_rcm[:3, 2]  # the start: the shaft along the insertion direction
+    ang = [math.degrees(math.acos(min(1.0, float(z0 @ zk)))) for zk in z]
+    assert max(ang) == pytest.approx(math.degrees(base["shaft_pivot_max_rad"]), abs=1e-5)
     assert set(dual) >= {
         "trajectory",
         "samples",
