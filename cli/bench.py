@@ -109,7 +109,13 @@ def bench() -> None:
     "methods",
     multiple=True,
     type=click.Choice(
-        ["dual_step", "dual_step_plain_dls", "rcm_2d_orth_cart", "rcm_2d_orth_pri_cart_sec"]
+        [
+            "dual_step",
+            "dual_step_plain_dls",
+            "dual_step_one_arm_iteration",
+            "rcm_2d_orth_cart",
+            "rcm_2d_orth_pri_cart_sec",
+        ]
     ),
     help="Only these methods (repeatable; default: all).",
 )
@@ -141,7 +147,9 @@ def ik(
     """Fig. 6: tip and RCM errors of the dual-step IK and the two whole-chain baselines.
 
     Each trajectory is tracked with one IK iteration per sample, from the home pose; errors
-    are measured on the real 14-DOF chain. The RCM error is the distance from the RCM to the
+    are measured on the real 14-DOF chain. dual_step makes one virtual-chain iteration and
+    then solves the iiwa to T_vir,p (the paper's step ii); dual_step_one_arm_iteration cuts
+    that to one iiwa iteration, so every solve of every method gets one iteration. The RCM error is the distance from the RCM to the
     line through the snake base along its z axis, for every method. The near-limit screw
     (near_limit in the YAML) compares the dual step's joint-limit Jacobian modification with
     plain DLS (dual_step vs dual_step_plain_dls): limit margin and clamped samples.
@@ -280,6 +288,7 @@ def ik(
 _STYLE = {
     "dual_step": {"lw": 2.0, "color": "tab:blue"},
     "dual_step_plain_dls": {"lw": 1.0, "color": "tab:cyan", "ls": "--"},
+    "dual_step_one_arm_iteration": {"lw": 1.0, "color": "tab:purple", "ls": "-."},
     "rcm_2d_orth_cart": {"lw": 2.0, "color": "tab:red"},
     "rcm_2d_orth_pri_cart_sec": {"lw": 1.0, "color": "tab:orange", "ls": ":"},
 }

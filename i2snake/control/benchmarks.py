@@ -19,6 +19,9 @@ freedom is why the baselines' *max* tip error on the screw is ~3 % below the dua
 dual step's mean tip error and its RCM error are lower): Locke & Patel's solve with the
 approach angle also held (10 rows) gets within 0.2 % of the dual step, and the dual step with
 all four virtual base joints enabled (so it may pivot too) within 0.4 % of the baselines.
+``dual_step_one_arm_iteration`` shows what the solved step (ii) is worth: with one iiwa
+iteration per sample the arm's own one-step residual (~0.5 µm at 100 samples) adds to the tip
+and RCM errors, which decides the line, whose virtual-chain residual is only 0.04 µm.
 
 The ``near_limit`` trajectory (optional in the YAML) drives the snake's sections towards their
 limits and is run with :data:`JLM_METHODS` only: the joint-limit Jacobian modification against
@@ -52,8 +55,17 @@ from i2snake.model.snake import SnakeModel
 from i2snake.resources import scenes_dir
 
 Clock = Callable[[], float]
-IK_METHODS = ("dual_step", "dual_step_plain_dls", "rcm_2d_orth_cart", "rcm_2d_orth_pri_cart_sec")
-"""``dual_step_plain_dls`` is the dual step with plain DLS instead of the JLM on the snake."""
+IK_METHODS = (
+    "dual_step",
+    "dual_step_plain_dls",
+    "dual_step_one_arm_iteration",
+    "rcm_2d_orth_cart",
+    "rcm_2d_orth_pri_cart_sec",
+)
+"""``dual_step_plain_dls`` is the dual step with plain DLS instead of the JLM on the snake;
+``dual_step_one_arm_iteration`` the dual step with step (ii) cut to a single iiwa iteration
+per sample (``dual_step`` solves the iiwa to ``T_vir,p``, as the paper's step (ii) states, up
+to ``arm_iterations``), so that every solve of every method gets exactly one iteration."""
 JLM_METHODS = ("dual_step", "dual_step_plain_dls")
 """The methods run on the near-limit trajectory: the JLM against plain DLS."""
 CLAMP_TOL = 1e-12
@@ -419,13 +431,19 @@ class IkCase:
         }
 
 
-def _dual_step(setup: BenchSetup, spec: DualStepSpec, dt: float | None, jlm: bool) -> DualStepIK:
+def _dual_step(
+    setup: BenchSetup,
+    spec: DualStepSpec,
+    dt: float | None,
+    jlm: bool,
+    arm_iterations: int | None = None,
+) -> DualStepIK:
     p = DualStepParams(
         virtual_joints=spec.virtual_joints,
         virtual=spec.virtual,
         arm=spec.arm,
         jlm=JlmParams(enabled=jlm, power=spec.jlm.power, h_min=spec.jlm.h_min),
-        arm_iterations=spec.arm_iterations,
+        arm_iterations=spec.arm_iterations if arm_iterations is None else arm_iterations,
         dt=dt,
     )
     return DualStepIK(
@@ -466,7 +484,10 @@ def run_ik_case(
     z0 = (setup.T_world_arm_base @ pm.frame_pose(st.q, "snake_base"))[:3, 2]
     elapsed = 0.0
     if method.startswith("dual_step"):
-        ik = _dual_step(setup, cfg.dual_step, dt, method == "dual_step")
+        one = method == "dual_step_one_arm_iteration"
+        ik = _dual_step(
+            setup, cfg.dual_step, dt, method != "dual_step_plain_dls", 1 if one else None
+        )
         solver, state = (lambda s, T: ik.step(s, T)), st
         to_q = lambda s: s.q  # noqa: E731
     else:

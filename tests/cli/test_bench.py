@@ -52,13 +52,14 @@ def test_ik_json(small) -> None:
     assert methods == {
         "dual_step",
         "dual_step_plain_dls",
+        "dual_step_one_arm_iteration",
         "rcm_2d_orth_cart",
         "rcm_2d_orth_pri_cart_sec",
     }
     assert {(c["trajectory"], c["samples"]) for c in doc["cases"]} == {("line", 4), ("screw", 4)}
     for c in doc["cases"]:
         assert c["tip_error_max_m"] >= c["tip_error_mean_m"] >= 0.0
-        if c["method"].startswith("dual_step"):
+        if c["method"] in ("dual_step", "dual_step_plain_dls"):
             assert c["rcm_error_max_m"] < 1e-12
 
 

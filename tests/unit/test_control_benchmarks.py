@@ -83,6 +83,9 @@ def test_small_ik_cases(setup) -> None:
     # whole-chain baselines do (they are free to: only the 2-D offset at the RCM is a task)
     assert dual["shaft_pivot_max_rad"] < 1e-12
     assert base["shaft_pivot_max_rad"] > math.radians(1.0)
+    # step (ii) cut to one iiwa iteration: the arm lags T_vir,p, so the shaft leaves the RCM
+    one = B.run_ik_case(s, cfg.ik, "line", poses, "dual_step_one_arm_iteration").summary()
+    assert 1e-12 < one["rcm_error_max_m"] < 1e-4 and one["tip_error_max_m"] < 1e-4
     case = B.run_ik_case(s, cfg.ik, "line", poses, "rcm_2d_orth_cart")
     z = [(s.T_world_arm_base @ s.arm.frame_pose(q[:7], "snake_base"))[:3, 2] for q in case.q]
     z0 = s.T_world_rcm[:3, 2]  # the start: the shaft along the insertion direction
