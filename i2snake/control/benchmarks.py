@@ -4,6 +4,28 @@ Configuration: ``scenes/bench_ik.yaml`` (:class:`BenchConfig`); the operating-ro
 comes from the ``placement:`` section of its ``scene`` through
 :func:`~i2snake.config.placement.load_placement`.  Timing uses a clock passed in by the caller
 (the CLI passes ``time.perf_counter``), so nothing here reads a clock by itself.
+
+**IK (Fig. 6).**  Every method starts from the same converged pose and makes one iteration per
+sample of its tip solve (the dual step: one virtual-chain iteration, then step (ii) solves the
+iiwa to ``T_vir,p`` — at most ``arm_iterations``, converged after two); no damping is active and
+no velocity limit binds on the built-in trajectories; the errors are measured on the real
+14-DOF chain.  With feedback every sample, the error is the one-step linearisation error,
+O(step²), so it grows where the snake retroflexes (the screw's last samples) and falls 3600×
+from 100 to 6000 samples.  Beside the errors each case reports ``shaft_pivot_max_rad``, how far
+the shaft turned about the RCM: the dual step with the prismatic virtual joint only (the
+paper's choice: the approach angle must not change) never turns it; the whole-chain baselines
+turn it by 2.7° on the line and 5.3° on the screw, a freedom the dual step forgoes.  That
+freedom is why the baselines' *max* tip error on the screw is ~3 % below the dual step's (the
+dual step's mean tip error and its RCM error are lower): Locke & Patel's solve with the
+approach angle also held (10 rows) gets within 0.2 % of the dual step, and the dual step with
+all four virtual base joints enabled (so it may pivot too) within 0.4 % of the baselines.
+``dual_step_one_arm_iteration`` shows what the solved step (ii) is worth: with one iiwa
+iteration per sample the arm's own one-step residual (~0.5 µm at 100 samples) adds to the tip
+and RCM errors, which decides the line, whose virtual-chain residual is only 0.04 µm.
+
+The ``near_limit`` trajectory (optional in the YAML) drives the snake's sections towards their
+limits and is run with :data:`JLM_METHODS` only: the joint-limit Jacobian modification against
+plain DLS (smallest limit margin, samples with a coordinate clamped on a limit, violations).
 """
 
 from __future__ import annotations
@@ -33,8 +55,21 @@ from i2snake.model.snake import SnakeModel
 from i2snake.resources import scenes_dir
 
 Clock = Callable[[], float]
-IK_METHODS = ("dual_step", "dual_step_plain_dls", "rcm_2d_orth_cart", "rcm_2d_orth_pri_cart_sec")
-"""``dual_step_plain_dls`` is the dual step with plain DLS instead of the JLM on the snake."""
+IK_METHODS = (
+    "dual_step",
+    "dual_step_plain_dls",
+    "dual_step_one_arm_iteration",
+    "rcm_2d_orth_cart",
+    "rcm_2d_orth_pri_cart_sec",
+)
+"""``dual_step_plain_dls`` is the dual step with plain DLS instead of the JLM on the snake;
+``dual_step_one_arm_iteration`` the dual step with step (ii) cut to a single iiwa iteration
+per sample (``dual_step`` solves the iiwa to ``T_vir,p``, as the paper's step (ii) states, up
+to ``arm_iterations``), so that every solve of every method gets exactly one iteration."""
+JLM_METHODS = ("dual_step", "dual_step_plain_dls")
+"""The methods run on the near-limit trajectory: the JLM against plain DLS."""
+CLAMP_TOL = 1e-12
+"""[rad] a snake coordinate this close to a limit counts as clamped on it."""
 
 Profile = tuple[tuple[float, float], ...]
 
@@ -64,6 +99,19 @@ class ScrewSpec:
 
 
 @dataclass(frozen=True, kw_only=True)
+class NearLimitSpec:
+    """A screw driving the snake's sections towards their limits (the JLM comparison).
+
+    As :class:`ScrewSpec`, but each section (proximal, middle, distal) bends to its own final
+    angle ``section_bend`` [rad] instead of a third of ``bend``.
+    """
+
+    advance: float = param(unit="m")
+    turns: float = param(0.5)
+    section_bend: tuple[float, float, float] = param(unit="rad")
+
+
+@dataclass(frozen=True, kw_only=True)
 class DualStepSpec:
     virtual_joints: tuple[str, ...] = ("insertion",)
     arm_iterations: int = param(4, ge=1)
@@ -83,6 +131,7 @@ class IkBench:
     duration: float = param(10.0, gt=0.0, unit="s")
     line: LineSpec
     screw: ScrewSpec
+    near_limit: NearLimitSpec | None = None  # run with JLM_METHODS only
     dual_step: DualStepSpec = field(default_factory=DualStepSpec)
     baselines: BaselineSpec = field(default_factory=BaselineSpec)
 
@@ -206,20 +255,37 @@ def line_trajectory(setup: BenchSetup, spec: LineSpec, samples: int) -> np.ndarr
     return out
 
 
-def screw_joint_path(setup: BenchSetup, spec: ScrewSpec, s: float) -> tuple[float, np.ndarray]:
+def _section_bends(spec: ScrewSpec | NearLimitSpec) -> tuple[float, float, float]:
+    if isinstance(spec, NearLimitSpec):
+        return spec.section_bend
+    return (spec.bend / 3.0,) * 3
+
+
+def screw_joint_path(
+    setup: BenchSetup, spec: ScrewSpec | NearLimitSpec, s: float
+) -> tuple[float, np.ndarray]:
     """Insertion [m] and snake coordinates of the screw at ``s ∈ [0, 1]``."""
     phi = 2.0 * math.pi * spec.turns * s
-    b = spec.bend * s / 3.0
     q = setup.q_snake_home.copy()
-    for sec in range(3):
+    for sec, bend in enumerate(_section_bends(spec)):
+        b = bend * s
         q[1 + 2 * sec] += b * math.cos(phi)
         q[2 + 2 * sec] += b * math.sin(phi)
     return setup.placement.insertion_home + spec.advance * s, q
 
 
-def screw_trajectory(setup: BenchSetup, spec: ScrewSpec, samples: int) -> np.ndarray:
+def screw_trajectory(
+    setup: BenchSetup, spec: ScrewSpec | NearLimitSpec, samples: int
+) -> np.ndarray:
     """``samples + 1`` desired tip poses (world) of the screw while retroflexing."""
     T0 = setup.home_tip_pose()
+    for i in range(3):  # the joint path itself must stay within the limits of both planes
+        lo, hi = setup.snake.lower[1 + 2 * i : 3 + 2 * i], setup.snake.upper[1 + 2 * i : 3 + 2 * i]
+        b = abs(_section_bends(spec)[i])
+        if b >= min(hi.min(), -lo.max()):
+            raise InvalidInput(
+                f"the screw's section {i + 1} bend {b:.3f} rad is not within the snake's limits"
+            )
     out = np.empty((samples + 1, 4, 4))
     Tz = np.eye(4)
     for k, s in enumerate(np.linspace(0.0, 1.0, samples + 1)):
@@ -229,6 +295,26 @@ def screw_trajectory(setup: BenchSetup, spec: ScrewSpec, samples: int) -> np.nda
     # the home pose is the real chain's (the placement holds it to rounding)
     out[0] = T0
     return out
+
+
+def ik_runs(setup: BenchSetup, cfg: IkBench, samples: int) -> list[tuple[str, np.ndarray]]:
+    """The built-in trajectories at ``samples`` samples: ``[(name, poses)]`` — the line, the
+    screw and, if configured, the near-limit screw (run with :data:`JLM_METHODS` only)."""
+    runs = [
+        ("line", line_trajectory(setup, cfg.line, samples)),
+        ("screw", screw_trajectory(setup, cfg.screw, samples)),
+    ]
+    if cfg.near_limit is not None:
+        runs.append(("near_limit", screw_trajectory(setup, cfg.near_limit, samples)))
+    return runs
+
+
+def methods_for(name: str, methods: list[str] | tuple[str, ...]) -> list[str]:
+    """The methods run on trajectory ``name``: all of ``methods`` but on the near-limit one,
+    where only the JLM comparison (:data:`JLM_METHODS`) is run."""
+    if name == "near_limit":
+        return [m for m in methods if m in JLM_METHODS]
+    return list(methods)
 
 
 def tip_axis_turn(poses: np.ndarray, T_world_rcm: np.ndarray) -> float:
@@ -320,6 +406,8 @@ class IkCase:
     rcm_error: np.ndarray
     snake_margin: np.ndarray
     seconds: float
+    shaft_pivot: np.ndarray | None = None
+    q: np.ndarray | None = None
 
     def summary(self) -> dict:
         return {
@@ -332,17 +420,30 @@ class IkCase:
             "rcm_error_max_m": float(self.rcm_error.max()),
             "rcm_error_mean_m": float(self.rcm_error.mean()),
             "snake_limit_margin_min_rad": float(self.snake_margin.min()),
+            # samples after which a snake coordinate sits on a limit (the limited step stopped
+            # it there), and samples with one outside its limits (never, by construction)
+            "snake_limit_clamped_samples": int(np.sum(np.abs(self.snake_margin) <= CLAMP_TOL)),
+            "snake_limit_violations": int(np.sum(self.snake_margin < -CLAMP_TOL)),
+            "shaft_pivot_max_rad": float(self.shaft_pivot.max())
+            if self.shaft_pivot is not None
+            else 0.0,
             "seconds_per_sample": self.seconds / self.samples,
         }
 
 
-def _dual_step(setup: BenchSetup, spec: DualStepSpec, dt: float | None, jlm: bool) -> DualStepIK:
+def _dual_step(
+    setup: BenchSetup,
+    spec: DualStepSpec,
+    dt: float | None,
+    jlm: bool,
+    arm_iterations: int | None = None,
+) -> DualStepIK:
     p = DualStepParams(
         virtual_joints=spec.virtual_joints,
         virtual=spec.virtual,
         arm=spec.arm,
         jlm=JlmParams(enabled=jlm, power=spec.jlm.power, h_min=spec.jlm.h_min),
-        arm_iterations=spec.arm_iterations,
+        arm_iterations=spec.arm_iterations if arm_iterations is None else arm_iterations,
         dt=dt,
     )
     return DualStepIK(
@@ -378,10 +479,15 @@ def run_ik_case(
     pm, p_rcm = setup.platform_model, setup.T_world_rcm[:3, 3]
     T_base_world = np.linalg.inv(setup.T_world_arm_base)
     p_rcm_base = T_base_world[:3, :3] @ p_rcm + T_base_world[:3, 3]
-    tip_e, ori_e, rcm_e, marg = (np.empty(n) for _ in range(4))
+    tip_e, ori_e, rcm_e, marg, pivot = (np.empty(n) for _ in range(5))
+    Q = np.empty((n, 14))
+    z0 = (setup.T_world_arm_base @ pm.frame_pose(st.q, "snake_base"))[:3, 2]
     elapsed = 0.0
     if method.startswith("dual_step"):
-        ik = _dual_step(setup, cfg.dual_step, dt, method == "dual_step")
+        one = method == "dual_step_one_arm_iteration"
+        ik = _dual_step(
+            setup, cfg.dual_step, dt, method != "dual_step_plain_dls", 1 if one else None
+        )
         solver, state = (lambda s, T: ik.step(s, T)), st
         to_q = lambda s: s.q  # noqa: E731
     else:
@@ -406,9 +512,29 @@ def run_ik_case(
         T_tip = setup.T_world_arm_base @ pm.frame_pose(q, "snake_tip")
         tip_e[k] = np.linalg.norm(T_tip[:3, 3] - T_d[:3, 3])
         ori_e[k] = np.linalg.norm(pin.log3(T_d[:3, :3] @ T_tip[:3, :3].T))
-        rcm_e[k] = rcm_distance(pm.frame_pose(q, "snake_base"), p_rcm_base)
+        T_sb = pm.frame_pose(q, "snake_base")
+        rcm_e[k] = rcm_distance(T_sb, p_rcm_base)
         marg[k] = limit_margin(q[7:], setup.snake.lower, setup.snake.upper)
-    return IkCase(name, n, method, tip_e, ori_e, rcm_e, marg, elapsed)
+        # how far the shaft has turned about the RCM (the approach angle; 0 for the dual step
+        # with the prismatic virtual joint only)
+        z = setup.T_world_arm_base[:3, :3] @ T_sb[:3, 2]
+        pivot[k] = math.atan2(float(np.linalg.norm(np.cross(z0, z))), float(z0 @ z))
+        Q[k] = q
+    return IkCase(name, n, method, tip_e, ori_e, rcm_e, marg, elapsed, pivot, Q)
+
+
+def jlm_comparison(cases: list[IkCase]) -> list[dict]:
+    """The JLM against plain DLS on the near-limit trajectory, one entry per sample count:
+    ``{"trajectory", "samples", "dual_step": summary, "dual_step_plain_dls": summary}``."""
+    by_key: dict[int, dict[str, dict]] = {}
+    for c in cases:
+        if c.trajectory == "near_limit" and c.method in JLM_METHODS:
+            by_key.setdefault(c.samples, {})[c.method] = c.summary()
+    return [
+        {"trajectory": "near_limit", "samples": n, **d}
+        for n, d in sorted(by_key.items())
+        if set(d) == set(JLM_METHODS)
+    ]
 
 
 # -- null space (Figs. 8b–d) ------------------------------------------------------------------
