@@ -21,7 +21,7 @@ snake:
   homing_method: -4         # current threshold, negative speed: run into the hard stop
   homing_current: 0.3       # A
   homing_speed: 0.2         # rad/s (joint)
-  homing_offset: 0.0        # rad from the stop to the zero
+  homing_offset: 0.12       # rad of joint travel from the hard stop to the zero (straight)
   axes:
     - {name: roll, node_id: 1, encoder_lines: 512, gear_ratio: 24.0, transmission: 2.0, sign: 1}  # roll pulley 8 mm / capstan 4 mm
     - {name: proximal_A, node_id: 2, encoder_lines: 512, gear_ratio: 24.0, transmission: 1.8, sign: 1}  # ≈ actuation radius 7.2 mm / capstan 4 mm
@@ -78,6 +78,7 @@ force_sensor:
     rated_force: [80.0, 80.0, 240.0]   # ATI Mini40 SI-80-4
     rated_torque: [4.0, 4.0, 4.0]
     max_age: 0.010
+    calibration: ""               # path of the transducer's FTxxxxx.cal (serial, rated range)
   daq:                            # [paper] Mini40 through an NI USB-6009
     channels: Dev1/ai0:5
     terminal: RSE                 # the 6009 has 4 differential pairs only: 6 gauges need RSE
@@ -92,6 +93,12 @@ master:                           # PLUS Server streaming a trakSTAR
   pose_device: MasterToTracker
   jaw_device: JawToTracker
   grip_closed: 0.0
+  max_age: 0.050
+
+tip_sensor:                       # EM sensor on the snake tip (i2snake calibrate tendons)
+  host: 127.0.0.1                 # PLUS Server; a reference sensor on the snake base gives
+  port: 18944                     # the tip pose in the snake base frame
+  device: TipToSnakeBase
   max_age: 0.050
 
 pedals:

@@ -61,6 +61,14 @@ class NetFtSensor(ForceSensor):
     ) -> None:
         super().__init__(name, max_age=cfg.max_age)
         self.cfg = cfg
+        #: the transducer's ATI .cal (``cfg.calibration``), if configured: its serial is the
+        #: device id written into calibration files
+        self.calibration = None
+        if cfg.calibration:
+            from i2snake.drivers.ati.cal import load_calibration
+
+            self.calibration = load_calibration(cfg.calibration)
+            self.device_id = f"ATI {self.calibration.serial or cfg.calibration}"
         self.scale = rdt.Scale(cfg.counts_per_force, cfg.counts_per_torque)
         self.rated = np.concatenate([cfg.rated_force, cfg.rated_torque])
         self.stats = NetFtStats()

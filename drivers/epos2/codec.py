@@ -43,6 +43,8 @@ NMT_RESET_COMMUNICATION = 0x82
 HEARTBEAT_STATES = {0x00: "BOOTUP", 0x04: "STOPPED", 0x05: "OPERATIONAL", 0x7F: "PRE-OPERATIONAL"}
 
 # --- object indices ---------------------------------------------------------------------------
+OD_IDENTITY = 0x1018  #: identity object; sub 4 = serial number (CiA 301)
+OD_IDENTITY_SERIAL = 4
 OD_ERROR_REGISTER = 0x1001
 OD_CONSUMER_HEARTBEAT = 0x1016
 OD_PRODUCER_HEARTBEAT = 0x1017

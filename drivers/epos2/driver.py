@@ -76,6 +76,12 @@ class Epos2Stats:
     heartbeats: int = 0
 
 
+def device_id_of(serials: dict[int, int]) -> str:
+    """The group's device id for calibration files: every drive's node id and serial number,
+    e.g. ``EPOS2 1:1A2B0001 2:1A2B0002`` (a swapped drive gives another id)."""
+    return "EPOS2 " + " ".join(f"{nid}:{sn:08X}" for nid, sn in sorted(serials.items()))
+
+
 class Epos2Axes(JointActuators):
     """EPOS2 axes on one CAN bus, commanded together in Position Mode.
 
@@ -142,6 +148,8 @@ class Epos2Axes(JointActuators):
         self.faults: list[str] = []  #: every fault message, oldest first
         self._recovering = False
         self._watch = threading.Event()
+        self.serials: dict[int, int] = {}
+        self.device_id = ""
         self._owns_bus = isinstance(bus, CanBus)
         self.network = canopen.Network(None if self._owns_bus else bus)
         self.network.NOTIFIER_SHUTDOWN_TIMEOUT = 0.5
@@ -282,6 +290,11 @@ class Epos2Axes(JointActuators):
             node.nmt.state = "PRE-OPERATIONAL"  # NMT 0x80 (and tells canopen the state)
         for nid in self._ids:
             self._configure(nid)
+        #: node id → identity serial number (0x1018:4), read at start-up
+        self.serials = {
+            nid: int(self._sdo_read(nid, c.OD_IDENTITY, c.OD_IDENTITY_SERIAL)) for nid in self._ids
+        }
+        self.device_id = device_id_of(self.serials)
         self._master_hb = self.network.send_periodic(
             c.COB_HEARTBEAT + g.master_id, bytes([0x05]), g.heartbeat_period
         )

@@ -114,6 +114,7 @@ class Epos2Emulator:
         motors: Motor model per node id (default :class:`MotorModel`).
         tick: Period of the physics / heartbeat thread [s].
         bus: An already-open python-can bus to use instead of ``channel``/``interface``.
+        serials: Identity serial number (0x1018:4) per node id (default: the node id).
     """
 
     def __init__(
@@ -125,6 +126,7 @@ class Epos2Emulator:
         motors: dict[int, MotorModel] | None = None,
         tick: float = 0.002,
         bus: Any = None,
+        serials: dict[int, int] | None = None,
     ) -> None:
         canopen = require("canopen")
         self.network = canopen.Network(bus)
@@ -143,7 +145,7 @@ class Epos2Emulator:
         self.malformed = 0  #: frames the emulated drives could not decode
         motors = motors or {}
         for nid in node_ids:
-            node = canopen.LocalNode(nid, build_object_dictionary(nid))
+            node = canopen.LocalNode(nid, build_object_dictionary(nid, (serials or {}).get(nid)))
             # we produce heartbeats ourselves (one thread for all nodes), not one timer per node
             node._write_callbacks.remove(node.nmt.on_write)
             node.add_read_callback(self._make_read_cb(nid))

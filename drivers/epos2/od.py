@@ -39,8 +39,9 @@ def _var(
     return v
 
 
-def build_object_dictionary(node_id: int) -> Any:
-    """A ``canopen.ObjectDictionary`` of one EPOS2 at ``node_id``."""
+def build_object_dictionary(node_id: int, serial: int | None = None) -> Any:
+    """A ``canopen.ObjectDictionary`` of one EPOS2 at ``node_id`` (identity serial number
+    0x1018:4 = ``serial``, default the node id; only the emulator's answers use it)."""
     canopen = require("canopen")
     odm = canopen.objectdictionary
     od = odm.ObjectDictionary()
@@ -86,7 +87,7 @@ def build_object_dictionary(node_id: int) -> Any:
             1: ("Vendor-ID", UNSIGNED32, "ro", VENDOR_MAXON),
             2: ("Product code", UNSIGNED32, "ro", 0x0000_0000),
             3: ("Revision number", UNSIGNED32, "ro", 0x2122_0000),
-            4: ("Serial number", UNSIGNED32, "ro", node_id),
+            4: ("Serial number", UNSIGNED32, "ro", node_id if serial is None else serial),
         },
     )
     # PDOs: EPOS2 defaults (RxPDO1..4 valid, event-driven; TxPDO1 valid, 2..4 disabled)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections.abc import Callable, Mapping
 from contextlib import contextmanager
 
 import numpy as np
@@ -51,6 +52,8 @@ class IgtlMasterEmulator:
         pose_device, jaw_device: Transform names.
         port: TCP port (0: a free one, see :attr:`port`).
         rate: Messages per second per device [Hz] (0: only on :meth:`send_now`).
+        source: Optional ``source() -> (T_tracker_master [m], grip [rad])`` called before each
+            streamed message (a scripted hand moving in real time); else :meth:`set_pose`.
     """
 
     def __init__(
@@ -60,9 +63,11 @@ class IgtlMasterEmulator:
         *,
         port: int = 0,
         rate: float = 100.0,
+        source: Callable[[], tuple[np.ndarray, float]] | None = None,
     ) -> None:
         pyigtl = require("pyigtl")
         self._pyigtl = pyigtl
+        self.source = source
         with _without_signal_handlers(pyigtl.comm):
             self.server = pyigtl.OpenIGTLinkServer(port=port, local_server=True)
         self.port = self.server.server_address[1]
@@ -92,6 +97,8 @@ class IgtlMasterEmulator:
 
     def send_now(self) -> None:
         """Send both sensors' transforms once."""
+        if self.source is not None:
+            self.set_pose(*self.source())
         T = self.T_tracker_master.copy()
         T[:3, 3] *= MILLIMETRES_PER_METRE
         J = T.copy()
@@ -125,6 +132,67 @@ class IgtlMasterEmulator:
         next_t = time.monotonic()
         while not self._stop.is_set():
             if self.server.is_connected():
+                self.send_now()
+            next_t += period
+            delay = next_t - time.monotonic()
+            if delay < -10 * period:
+                next_t = time.monotonic()
+            self._stop.wait(max(0.0, delay))
+
+
+class IgtlTransformEmulator:
+    """A PLUS-like server streaming named TRANSFORMs, each computed by a callable, at ``rate``.
+
+    Args:
+        devices: TRANSFORM name → ``pose() -> 4×4`` (translation in [m]; sent in mm), called
+            from the streaming thread before each message (e.g. the emulated snake tip).
+        port: TCP port (0: a free one, see :attr:`port`).
+        rate: Messages per second per device [Hz].
+    """
+
+    def __init__(
+        self, devices: Mapping[str, Callable[[], np.ndarray]], *, port: int = 0, rate: float = 100.0
+    ) -> None:
+        pyigtl = require("pyigtl")
+        self._pyigtl = pyigtl
+        with _without_signal_handlers(pyigtl.comm):
+            self.server = pyigtl.OpenIGTLinkServer(port=port, local_server=True)
+        self.port = self.server.server_address[1]
+        self.devices = dict(devices)
+        self.rate = float(rate)
+        self.sent = 0
+        self.paused = False  #: True: stop streaming (a sensor that stops answering)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="igtl-transforms", daemon=True)
+        self._thread.start()
+
+    def send_now(self) -> None:
+        """Send every device's transform once."""
+        for name, pose in self.devices.items():
+            T = np.asarray(pose(), dtype=float).copy()
+            T[:3, 3] *= MILLIMETRES_PER_METRE
+            self.server.send_message(self._pyigtl.TransformMessage(T, device_name=name), wait=False)
+        self.sent += 1
+
+    def close(self) -> None:
+        """Stop streaming and close the server.  Idempotent."""
+        if self._stop.is_set():
+            return
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self.server.stop()
+
+    def __enter__(self) -> IgtlTransformEmulator:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _run(self) -> None:
+        period = 1.0 / self.rate
+        next_t = time.monotonic()
+        while not self._stop.is_set():
+            if self.server.is_connected() and not self.paused:
                 self.send_now()
             next_t += period
             delay = next_t - time.monotonic()

@@ -138,6 +138,9 @@ class IgtlMaster(Master):
     ) -> None:
         super().__init__(name, max_age=cfg.max_age)
         self.cfg = cfg
+        #: for calibration files: OpenIGTLink carries no tracker serial, so the stream's
+        #: source (the body sensor's TRANSFORM name and the server) identifies the master
+        self.device_id = f"OpenIGTLink {cfg.pose_device}@{cfg.host}:{cfg.port}"
         self.stats = IgtlStats()
         if client is None:
             client = make_client(cfg.host, cfg.port, self.stats)

@@ -622,7 +622,8 @@ class CalibrationRig:
     """What the ``i2snake calibrate`` commands need from a backend, sim or real.
 
     Built by the CLI's ``_make_backends(backend, scene, command)`` (in sim:
-    :func:`i2snake.sim.calibration_devices.make_sim_rig`; on hardware the drivers); the procedures get only the devices and callbacks, never the ``ground_truth_*``
+    :func:`i2snake.sim.calibration_devices.make_sim_rig`; on hardware
+    :func:`i2snake.drivers.calibration_rig.make_real_rig`); the procedures get only the devices and callbacks, never the ``ground_truth_*``
     callables, which the CLI calls after the fit to print the truth beside the result.
 
     Attributes:
@@ -639,12 +640,15 @@ class CalibrationRig:
             slow joint); default :class:`TendonSweepConfig`.
         homing_stops: Axis → true hard-stop position [rad] for ``home_axes``.
         homing_threshold: Current threshold of the stall detection [A].
+        homing_speed: Joint speed while searching the stop [rad/s].
         cal_file: The ATI ``.cal`` file the F/T driver uses, if any.
-        ground_truth_tendons: Sim only: DOF name → (backlash [rad], gain).
-        ground_truth_ft_bias: Sim only: the true bias (6).
-        ground_truth_T_monitor_tracker: Sim only: the true registration (4×4).
-        ground_truth_homing_offsets: Sim only: axis → true encoder offset [rad].
+        ground_truth_tendons: Sim and emulation only: DOF name → (backlash [rad], gain).
+        ground_truth_ft_bias: Sim and emulation only: the true bias (6).
+        ground_truth_T_monitor_tracker: Sim and emulation only: the true registration (4×4).
+        ground_truth_homing_offsets: Sim and emulation only: axis → true encoder offset [rad].
         close: Releases everything (safe stop first).
+        extra: Backend-specific objects for inspection (e.g. ``"emulators"`` of
+            ``--backend real --emulate``, ``"ft_calibration"``: the parsed ATI ``.cal``).
     """
 
     snake: JointActuators | None = None
@@ -659,12 +663,14 @@ class CalibrationRig:
     tendon_config: TendonSweepConfig | None = None
     homing_stops: dict[str, float] = field(default_factory=dict)
     homing_threshold: float = 0.5
+    homing_speed: float = 0.1
     cal_file: str = ""
     ground_truth_tendons: Callable[[], Mapping[str, tuple[float, float]]] | None = None
     ground_truth_ft_bias: Callable[[], np.ndarray] | None = None
     ground_truth_T_monitor_tracker: Callable[[], np.ndarray] | None = None
     ground_truth_homing_offsets: Callable[[], Mapping[str, float]] | None = None
     close: Callable[[], None] = lambda: None
+    extra: dict[str, object] = field(default_factory=dict)
 
     def devices(self) -> dict[str, str]:
         """Role → device id of the devices present (for the calibration file)."""

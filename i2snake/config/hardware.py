@@ -144,6 +144,9 @@ class NetFt:
     rated_force: tuple[float, float, float] = param((80.0, 80.0, 240.0), unit="N", gt=0.0)
     rated_torque: tuple[float, float, float] = param((4.0, 4.0, 4.0), unit="N·m", gt=0.0)
     max_age: float = param(0.010, unit="s", gt=0.0)
+    calibration: str = param(
+        "", doc="path of the transducer's ATI .cal file (XML): serial and rated range; empty: none"
+    )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -191,6 +194,28 @@ class Igtl:
 
 
 @dataclass(frozen=True, kw_only=True)
+class IgtlTip:
+    """The EM sensor on the snake tip, as streamed by PLUS Server over OpenIGTLink.
+
+    Used by ``i2snake calibrate tendons --backend real``: the TRANSFORM ``device`` must be the
+    tip sensor's pose in the snake base frame (PLUS names it ``<Sensor>To<Reference>``, with a
+    reference sensor fixed to the snake base), translation in mm.
+    """
+
+    host: str = param("127.0.0.1")
+    port: int = param(18944, ge=0, le=65535)
+    device: str = param("TipToSnakeBase", doc="TRANSFORM name of the tip sensor's pose")
+    max_age: float = param(0.050, unit="s", gt=0.0)
+
+    def _problems(self) -> list[tuple[str, str]]:
+        if not 0 < len(self.device.encode()) <= 20:
+            return [
+                ("device", f"expected 1–20 bytes (OpenIGTLink device name), got {self.device!r}")
+            ]
+        return []
+
+
+@dataclass(frozen=True, kw_only=True)
 class PedalsConfig:
     """USB foot pedals seen as an input device (evdev key events)."""
 
@@ -225,6 +250,7 @@ class Hardware:
     arm: Fri = field(default_factory=Fri)
     force_sensor: ForceSensorConfig = field(default_factory=ForceSensorConfig)
     master: Igtl = field(default_factory=Igtl)
+    tip_sensor: IgtlTip = field(default_factory=IgtlTip)
     pedals: PedalsConfig = field(default_factory=PedalsConfig)
 
     def groups(self) -> dict[str, Epos2Group]:
