@@ -33,18 +33,27 @@ def _make_backends(
     *,
     sweep: str = "full",
     jam: tuple[str, ...] = (),
+    emulate: bool = False,
+    hardware: Path | None = None,
+    cal_file: Path | None = None,
 ) -> CalibrationRig:
     """The devices and callbacks of ``backend`` (``"sim"`` or ``"real"``) for ``scene``.
 
     The one place where the calibration commands meet the simulator and the drivers.
-    ``command`` (tendons, ft, master, home) says which devices the rig presents.
+    ``command`` (tendons, ft, master, home) says which devices the rig presents.  ``real``:
+    the drivers at the addresses of ``hardware`` (default: the shipped ``hardware.yaml``), or
+    with ``emulate`` against emulators on this machine with a hidden ground truth.
     """
     if backend == "real":
-        raise click.ClickException(
-            "--backend real needs the hardware drivers (i2snake.drivers: snake motors, tip EM "
-            "sensor over OpenIGTLink, ATI F/T, tracked master), which are not merged yet; "
-            "use --backend sim"
+        if jam:
+            raise click.ClickException("--sim-jam is a simulator fault injection (--backend sim)")
+        from i2snake.drivers.calibration_rig import make_real_rig
+
+        return make_real_rig(
+            scene, command, hardware=hardware, emulate=emulate, sweep=sweep, cal_file=cal_file
         )
+    if emulate or hardware is not None or cal_file is not None:
+        raise click.ClickException("--emulate, --hardware and --cal go with --backend real")
     from i2snake.sim.calibration_devices import make_sim_rig
 
     return make_sim_rig(scene, command, sweep=sweep, jam=jam)
@@ -59,6 +68,19 @@ def _options(f: Callable[..., Any]) -> Callable[..., Any]:
                 default="sim",
                 show_default=True,
                 help="Simulated devices (PyBullet) or the real robot's drivers.",
+            ),
+            click.option(
+                "--emulate",
+                is_flag=True,
+                help="With --backend real: run the real drivers against emulated devices on "
+                "this machine (virtual CAN, 127.0.0.1) with a hidden ground truth.",
+            ),
+            click.option(
+                "--hardware",
+                type=click.Path(dir_okay=False, path_type=Path),
+                default=None,
+                help="Hardware YAML for --backend real (default: the shipped "
+                "assets/config/hardware.yaml).",
             ),
             click.option(
                 "--scene", default="ent", show_default=True, help="Scene name or YAML file."
@@ -90,6 +112,7 @@ def _now() -> str:
 
 @contextlib.contextmanager
 def _rig(backend: str, scene: str, command: str, **opts: Any) -> Iterator[CalibrationRig]:
+    opts = {k: v for k, v in opts.items() if v not in (None, False, ())}
     rig = _make_backends(backend, scene, command, **opts)
     try:
         yield rig
@@ -156,6 +179,7 @@ def calibrate() -> None:
     \b
     Examples:
       i2snake calibrate tendons --backend sim --scene ent --json
+      i2snake calibrate tendons --backend real --emulate --sweep short
       i2snake calibrate ft --plot plots/
       i2snake calibrate master --out calib.yaml
       i2snake calibrate home --backend sim
@@ -202,7 +226,7 @@ def run_tendons(rig: CalibrationRig, out: Path, plot_dir: Path | None) -> dict:
     type=click.Choice(["full", "short"]),
     default="full",
     show_default=True,
-    help="Sweep length: full (three amplitudes) or short (two, coarser stairs; for CI).",
+    help="Sweep length: full (three amplitudes) or short (one amplitude, coarser stairs; for CI).",
 )
 @click.option(
     "--sim-jam",
@@ -214,6 +238,8 @@ def run_tendons(rig: CalibrationRig, out: Path, plot_dir: Path | None) -> dict:
 @run_guarded
 def tendons(
     backend: str,
+    emulate: bool,
+    hardware: Path | None,
     scene: str,
     as_json: bool,
     plot_dir: Path | None,
@@ -228,10 +254,26 @@ def tendons(
     teleoperation compensates with u = (x_d − c)/g + (b/2)·tanh(ẋ_d/v₀).
 
     \b
+    --backend sim: the simulated snake and its tip pose sensor.
+    --backend real: the snake's EPOS2 drives (CANopen) and the EM sensor on the tip from
+      PLUS Server over OpenIGTLink (hardware.yaml tip_sensor: a TRANSFORM of the tip in
+      the snake base frame, mm); the snake is swept in free space, so clear it first.
+    --backend real --emulate: the same drivers against emulated drives and a simulated
+      snake (scene play, hidden gains) streaming its tip pose.
+
+    \b
     JSON: {"dofs": [{"name", "backlash_rad", "gain", "backlash_true_rad", "gain_true"}],
-           "file"}   (the _true values only in sim)
+           "file"}   (the _true values only in sim and with --emulate)
     """
-    with _rig(backend, scene, "tendons", sweep=sweep, jam=tuple(sim_jam)) as rig:
+    with _rig(
+        backend,
+        scene,
+        "tendons",
+        sweep=sweep,
+        jam=tuple(sim_jam),
+        emulate=emulate,
+        hardware=hardware,
+    ) as rig:
         doc = run_tendons(rig, out, plot_dir)
     fits = doc.pop("_fits")
     if as_json:
@@ -285,6 +327,16 @@ def run_ft(rig: CalibrationRig, out: Path, plot_dir: Path | None) -> dict:
         "gain_error": None if result.check is None else result.check.gain_error,
         "max_crosstalk": None if result.check is None else result.check.max_crosstalk,
     }
+    if loads is None:
+        doc["axis_check"] = "skipped (sim only)"
+    info = rig.extra.get("ft_calibration")
+    if info is not None:
+        doc["cal"] = {
+            "serial": info.serial,
+            "body_style": info.body_style,
+            "part_number": info.part_number,
+            "rated": info.max,
+        }
     if rig.ground_truth_ft_bias is not None:
         doc["bias_true"] = np.asarray(rig.ground_truth_ft_bias(), dtype=float)
     doc["file"] = str(out)
@@ -293,19 +345,44 @@ def run_ft(rig: CalibrationRig, out: Path, plot_dir: Path | None) -> dict:
 
 @calibrate.command(name="ft")
 @_options
+@click.option(
+    "--cal",
+    "cal_file",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="ATI .cal file (XML) of the transducer, for --backend real (default: hardware.yaml "
+    "force_sensor.netft.calibration; with --emulate the shipped synthetic one).",
+)
 @run_guarded
-def ft_cmd(backend: str, scene: str, as_json: bool, plot_dir: Path | None, out: Path) -> None:
-    """Force/torque sensor bias at rest, and the axis check with known loads.
+def ft_cmd(
+    backend: str,
+    emulate: bool,
+    hardware: Path | None,
+    scene: str,
+    as_json: bool,
+    plot_dir: Path | None,
+    out: Path,
+    cal_file: Path | None,
+) -> None:
+    """Force/torque sensor bias at rest, and (sim only) the axis check with known loads.
 
     The bias is taken only if the samples show rest (no hand on the handle, no drift).
 
     \b
+    --backend sim: bias, then the known-load axis check (gain error, cross-talk).
+    --backend real: the ATI Net F/T over RDT (hardware.yaml force_sensor.netft) and its
+      ATI .cal file (serial = the device id in the calibration file, rated range); bias
+      only: the known-load axis check is sim only (no loads are applied on hardware).
+
+    \b
     JSON: {"bias", "bias_std", "noise_std", "gain_error", "max_crosstalk", "bias_true", "file"}
-          [N, N·m; bias_true only in sim]
+          [N, N·m; bias_true only in sim and with --emulate; on --backend real also
+          "axis_check": "skipped (sim only)" and "cal": {serial, body_style, part_number,
+          rated}]
     """
     from i2snake.calibration.ft import AXES, UNITS
 
-    with _rig(backend, scene, "ft") as rig:
+    with _rig(backend, scene, "ft", emulate=emulate, hardware=hardware, cal_file=cal_file) as rig:
         doc = run_ft(rig, out, plot_dir)
     if as_json:
         echo_json(doc)
@@ -319,6 +396,11 @@ def ft_cmd(backend: str, scene: str, as_json: bool, plot_dir: Path | None, out: 
         rows.append(row)
     cols = ["axis", "bias", "noise σ", "gain error"] + (["true bias"] if "bias_true" in doc else [])
     _table(f"F/T calibration → {out}", cols, rows)
+    if "cal" in doc:
+        c = doc["cal"]
+        click.echo(f"ATI .cal: {c['serial']} {c['body_style']} {c['part_number']}", err=True)
+    if "axis_check" in doc:
+        click.echo(f"known-load axis check: {doc['axis_check']}", err=True)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -383,7 +465,14 @@ def run_master(rig: CalibrationRig, out: Path, plot_dir: Path | None, scale: flo
 )
 @run_guarded
 def master(
-    backend: str, scene: str, as_json: bool, plot_dir: Path | None, out: Path, scale: float
+    backend: str,
+    emulate: bool,
+    hardware: Path | None,
+    scene: str,
+    as_json: bool,
+    plot_dir: Path | None,
+    out: Path,
+    scale: float,
 ) -> None:
     """Tracker → monitor registration from guided motions along the monitor's axes.
 
@@ -392,10 +481,16 @@ def master(
     T_monitor_tracker with its residuals.
 
     \b
+    --backend sim: a scripted hand performs the motions.
+    --backend real: the EM master from PLUS Server over OpenIGTLink (hardware.yaml
+      master); each motion is prompted on stderr, press a key and perform it.
+    --backend real --emulate: the emulated PLUS server's hand performs them.
+
+    \b
     JSON: {"T_monitor_tracker", "rms_m", "max_m", "rms_rad", "max_rad", "scale",
-           "scale_limits", "file"}  (+ the truth and errors in sim)
+           "scale_limits", "file"}  (+ the truth and errors in sim and with --emulate)
     """
-    with _rig(backend, scene, "master") as rig:
+    with _rig(backend, scene, "master", emulate=emulate, hardware=hardware) as rig:
         doc = run_master(rig, out, plot_dir, scale)
     if as_json:
         echo_json(doc)
@@ -438,6 +533,7 @@ def run_home(rig: CalibrationRig, out: Path, plot_dir: Path | None) -> dict:
             rig.advance,
             rig.homing_stops,
             threshold=rig.homing_threshold,
+            speed=rig.homing_speed,
             progress=progress,
         )
     date = _now()
@@ -459,16 +555,30 @@ def run_home(rig: CalibrationRig, out: Path, plot_dir: Path | None) -> dict:
 @calibrate.command()
 @_options
 @run_guarded
-def home(backend: str, scene: str, as_json: bool, plot_dir: Path | None, out: Path) -> None:
+def home(
+    backend: str,
+    emulate: bool,
+    hardware: Path | None,
+    scene: str,
+    as_json: bool,
+    plot_dir: Path | None,
+    out: Path,
+) -> None:
     """Motor zero (straight snake) per axis by hard stop, saved as offsets.
 
     Each axis is driven slowly to its mechanical stop; the stall is found by the
     current-threshold method and offset = measured − known stop position.
 
     \b
-    JSON: {"axes": [{"name", "offset_rad", "offset_true_rad"}], "file"}  (_true only in sim)
+    --backend real: the snake's EPOS2 drives in Position Mode, the current read from
+      the drives; hardware.yaml snake: homing_method −3/−4 (direction), homing_offset
+      (the stop's distance from zero [rad]), homing_current [A], homing_speed [rad/s].
+
+    \b
+    JSON: {"axes": [{"name", "offset_rad", "offset_true_rad"}], "file"}
+          (_true only in sim and with --emulate)
     """
-    with _rig(backend, scene, "home") as rig:
+    with _rig(backend, scene, "home", emulate=emulate, hardware=hardware) as rig:
         doc = run_home(rig, out, plot_dir)
     if as_json:
         echo_json(doc)

@@ -79,23 +79,28 @@ MASTER_TICK = 0.01  #: [s] PLUS streams at 100 Hz
 HOMING_DIRECTION = {-3: 1.0, -4: -1.0}
 
 
-def emulated_serial(node_id: int) -> int:
-    """The identity serial number (0x1018:4) the emulated EPOS2 at ``node_id`` reports."""
-    return 0x2213_0000 + node_id
-
-
 def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split()) or type(exc).__name__
 
 
-def _open(what: str, where: str, build: Callable[[], Any]) -> Any:
-    """``build()``, or a one-line :class:`I2SnakeError` naming the device and its address."""
+def _open(what: str, where: str, build: Callable[[], Any], quiet: str = "") -> Any:
+    """``build()``, or a one-line :class:`I2SnakeError` naming the device and its address.
+
+    ``quiet``: a library logger silenced meanwhile (canopen logs every SDO timeout while the
+    drives are probed; the error says it once)."""
+    lg = logging.getLogger(quiet) if quiet else None
+    level = lg.level if lg is not None else 0
+    if lg is not None:
+        lg.setLevel(logging.CRITICAL)
     try:
         return build()
     except I2SnakeError as exc:
         raise I2SnakeError(f"{what} at {where} did not answer: {_one_line(exc)}") from None
     except Exception as exc:  # python-can, sockets: not our error types
         raise I2SnakeError(f"{what} at {where} cannot be reached: {_one_line(exc)}") from None
+    finally:
+        if lg is not None:
+            lg.setLevel(level)
 
 
 def _can_where(bus: CanBus) -> str:
@@ -324,8 +329,8 @@ def make_real_rig(
         for f in [e.close for e in streams] + closers + [e.close for e in emulators]:
             try:
                 f()
-            except Exception:
-                log.exception("closing a calibration device failed")
+            except Exception as exc:  # keep closing the others
+                log.warning("closing a calibration device failed: %s", _one_line(exc))
 
     rig = CalibrationRig(close=close)
     rig.extra["emulators"] = {}
@@ -344,7 +349,12 @@ def make_real_rig(
 
 
 def _snake(rig, hw, platform, sc, command, emulate, rng, closers, emulators, streams, sweep):
-    from i2snake.drivers.emulated import MOTOR_SPEED_MARGIN, build_epos2_groups, joint_limits
+    from i2snake.drivers.emulated import (
+        MOTOR_SPEED_MARGIN,
+        build_epos2_groups,
+        emulated_serial,
+        joint_limits,
+    )
 
     g = hw.snake
     only_snake = dataclasses.replace(hw, instruments={}, can_buses={g.bus: hw.can_buses[g.bus]})
@@ -373,7 +383,7 @@ def _snake(rig, hw, platform, sc, command, emulate, rng, closers, emulators, str
             )
         ids = sorted(motors)
         emu = Epos2Emulator(
-            bus.channel, ids, motors=motors, serials={n: emulated_serial(n) for n in ids}
+            bus.channel, ids, motors=motors, serials={n: emulated_serial(g.bus, n) for n in ids}
         )
         emulators.append(emu)
         rig.extra["emulators"]["snake"] = emu
@@ -386,6 +396,7 @@ def _snake(rig, hw, platform, sc, command, emulate, rng, closers, emulators, str
             {g.bus: bus},
             max_age_scale=TIMING_MARGIN if emulate else 1.0,
         ),
+        quiet="canopen",
     )
     snake = groups["snake"]
     closers.append(snake.close)

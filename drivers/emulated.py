@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import uuid
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -48,6 +49,12 @@ class Emulators:
                     e.close()
                 except Exception:
                     log.exception("closing emulator %r failed", e)
+
+
+def emulated_serial(bus_name: str, node_id: int) -> int:
+    """The identity serial number (0x1018:4) of the emulated EPOS2 ``node_id`` on ``bus_name``
+    (stable across runs, so calibration files made on the emulators match them later)."""
+    return 0x2213_0000 + (zlib.crc32(bus_name.encode()) & 0xFF) * 0x100 + node_id
 
 
 def joint_limits(
@@ -212,7 +219,12 @@ def start_emulated_platform(
                         max_speed=MOTOR_SPEED_MARGIN * vmax * a.counts_per_rad,
                         start=float(AxisScale.of(a).to_counts(float(qa))),
                     )
-            emus.can[bus_name] = Epos2Emulator(channel, sorted(motors), motors=motors)
+            emus.can[bus_name] = Epos2Emulator(
+                channel,
+                sorted(motors),
+                motors=motors,
+                serials={n: emulated_serial(bus_name, n) for n in motors},
+            )
         groups = build_epos2_groups(hw, platform, buses, max_age_scale=timing_margin)
         backends += list(groups.values())
 

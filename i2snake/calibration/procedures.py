@@ -302,8 +302,8 @@ def calibrate_tendons(
     except BaseException:
         try:  # leave the snake at the centre of the sweep
             _ramp(actuators, advance, last, c, cfg.speed_fraction)
-        except Exception:
-            log.exception("could not return the snake to the sweep centre")
+        except Exception as exc:  # the caller reports the first error (one line, no traceback)
+            log.warning("could not return the snake to the sweep centre: %s", exc)
         raise
     return TendonResult(fits, c, cfg.smoothing_velocity)
 
