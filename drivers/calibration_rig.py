@@ -199,7 +199,9 @@ class EmulatedHand:
         length: float = 0.10,
         duration: float = 1.2,
         noise: float = EMULATED_TRACKER_NOISE,
+        settle: float = 0.1,
     ) -> None:
+        self.settle = float(settle)
         self.ground_truth_T_monitor_tracker = np.asarray(T_monitor_tracker, dtype=float).copy()
         self.rng, self.length, self.duration, self.noise = rng, length, duration, noise
         self._motion = (np.zeros(3), time.monotonic())
@@ -209,6 +211,11 @@ class EmulatedHand:
         from i2snake.calibration.registration import MONITOR_AXES
 
         axis = np.zeros(3) if step == "origin" else np.asarray(MONITOR_AXES[step], dtype=float)
+        # back at the start point, held while the surgeon presses the key (the prompt): the
+        # tracker stream shows the start before the stroke (else its first samples would
+        # still be the previous stroke's end, ~10 cm off this one's line)
+        self._motion = (np.zeros(3), time.monotonic())
+        time.sleep(self.settle)
         self._motion = (axis, time.monotonic())
 
     def pose(self) -> tuple[np.ndarray, float]:

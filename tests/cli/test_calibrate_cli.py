@@ -104,13 +104,25 @@ def test_help_of_every_calibrate_command(run):
         assert res.exit_code == 0 and "Usage:" in res.output
     assert "backlash_true_rad" in run("calibrate", "tendons", "--help").output
     assert "--sweep" in run("calibrate", "tendons", "--help").output
+    for cmd in ("tendons", "ft", "master", "home"):
+        out = run("calibrate", cmd, "--help").output
+        assert "--emulate" in out and "--hardware" in out and "--backend real" in out
+    ft_help = run("calibrate", "ft", "--help").output
+    assert "--cal" in ft_help and "sim only" in ft_help
 
 
-def test_real_backend_without_drivers_is_a_one_line_error(run, tmp_path):
-    res = run("calibrate", "tendons", "--backend", "real", "--out", str(tmp_path / "c.yaml"))
-    assert res.exit_code == 1
-    assert "--backend real needs the hardware drivers" in res.output
-    assert res.output.strip().count("\n") == 0 and "Traceback" not in res.output
+def test_real_backend_options_are_checked_in_one_line(run, tmp_path):
+    """(--backend real itself is tested against the emulators in tests/drivers.)"""
+    for args in (
+        ("tendons", "--backend", "real", "--sim-jam", "roll"),
+        ("tendons", "--backend", "sim", "--emulate"),
+        ("ft", "--cal", "x.cal"),
+        ("home", "--hardware", "hw.yaml"),
+    ):
+        res = run("calibrate", *args, "--out", str(tmp_path / "c.yaml"))
+        assert res.exit_code == 1, args
+        assert res.output.strip().count("\n") == 0 and "Traceback" not in res.output
+        assert "--sim-jam" in res.output or "go with --backend real" in res.output
     assert not (tmp_path / "c.yaml").exists()
 
 
