@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import math
 import uuid
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -28,12 +29,14 @@ from i2snake.drivers.ati import load_calibration as load_cal
 from i2snake.drivers.emulated import emulated_serial
 from i2snake.drivers.epos2 import codec as c
 
+from i2snake.calibration.compensation import load_motor_compensation
 from i2snake.calibration.errors import DeviceMismatch
 from i2snake.calibration.files import load_calibration, load_for_devices
 from i2snake.config.hardware import default_hardware_config
 from i2snake.config.scene import load_scene
 from i2snake.errors import ConfigError
 from i2snake.model.snake import ACTUATED
+from i2snake.runtime.emulated_session import JointSpaceMap
 
 PREVIOUS = b"calibration: {version: 1}\n# previous file, must survive byte for byte\n"
 
@@ -96,6 +99,14 @@ def test_tendons_recover_the_hidden_play_and_gain(tmp_path, rigs, monkeypatch):
         f"{n}:{s:08X}" for n, s in zip(range(1, 8), serials, strict=True)
     )
     assert load_for_devices(out, {"snake": snake.device_id}).tendons is not None
+    # teleop's own loader, on a new connection to emulated drives: the same serials, accepted
+    again = calibration_rig.make_real_rig("ent", "home", emulate=True)
+    try:
+        assert again.snake.device_id == snake.device_id
+        comp = load_motor_compensation(out, SimpleNamespace(snake=again.snake), JointSpaceMap())
+        assert callable(comp)
+    finally:
+        again.close()
     swapped = snake.device_id.replace(f"3:{serials[2]:08X}", "3:0BADF00D")
     with pytest.raises(DeviceMismatch, match="calibrate tendons"):
         load_for_devices(out, {"snake": swapped})
