@@ -344,7 +344,21 @@ def make_real_rig(
     rig.extra["hardware"] = hw
     try:
         if command in ("tendons", "home"):
-            _snake(rig, hw, platform, sc, command, emulate, rng, closers, emulators, streams, sweep)
+            margin = timing_margin if emulate else 1.0
+            _snake(
+                rig,
+                hw,
+                platform,
+                sc,
+                command,
+                emulate,
+                rng,
+                closers,
+                emulators,
+                streams,
+                sweep,
+                margin,
+            )
         elif command == "ft":
             _ft(rig, hw, emulate, cal_file, seed, rng, closers, emulators)
         else:
@@ -355,7 +369,9 @@ def make_real_rig(
     return rig
 
 
-def _snake(rig, hw, platform, sc, command, emulate, rng, closers, emulators, streams, sweep):
+def _snake(
+    rig, hw, platform, sc, command, emulate, rng, closers, emulators, streams, sweep, margin
+):
     from i2snake.drivers.emulated import (
         MOTOR_SPEED_MARGIN,
         build_epos2_groups,
@@ -401,7 +417,7 @@ def _snake(rig, hw, platform, sc, command, emulate, rng, closers, emulators, str
             only_snake,
             platform,
             {g.bus: bus},
-            max_age_scale=TIMING_MARGIN if emulate else 1.0,
+            max_age_scale=margin,
         ),
         quiet="canopen",
     )
