@@ -238,6 +238,12 @@ def simulate(
     type=click.FloatRange(min=0.001),
     help="Seconds to run (default: the script's length).",
 )
+@click.option(
+    "--calibration",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Calibration YAML: its master registration maps the tracker to the monitor (EM "
+    "master, replayed tracker poses), its tendon section compensates the snake motors.",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print the run's summary as JSON at the end.")
 @run_guarded
 def teleop(
@@ -250,6 +256,7 @@ def teleop(
     hardware: Path | None,
     record: Path | None,
     duration: float | None,
+    calibration: Path | None,
     as_json: bool,
 ) -> None:
     """Teleoperate the platform in the three pedal modes of the paper.
@@ -280,7 +287,7 @@ def teleop(
     if master_spec is None:
         master_spec = "keyboard" if gui else "demo"
     if master_spec.startswith("igtl://"):
-        summary = _igtl(scene, master_spec, record, duration)
+        summary = _igtl(scene, master_spec, record, duration, calibration)
         if as_json:
             echo_json(summary.contract())
         else:
@@ -291,14 +298,20 @@ def teleop(
 
         summary = run_gui(scene, master_spec, wrench, record, duration)
     else:
-        summary = _headless(scene, master_spec, wrench, record, duration, runner)
+        summary = _headless(scene, master_spec, wrench, record, duration, runner, calibration)
     if as_json:
         echo_json(summary.contract())
     else:
         _print_summary(summary)
 
 
-def _igtl(scene: str, spec: str, record: Path | None, duration: float | None):
+def _igtl(
+    scene: str,
+    spec: str,
+    record: Path | None,
+    duration: float | None,
+    calibration: Path | None = None,
+):
     """The EM master through OpenIGTLink (PLUS Server): teleop pedal held, paced to real time."""
     import dataclasses
     from urllib.parse import urlsplit
@@ -314,7 +327,13 @@ def _igtl(scene: str, spec: str, record: Path | None, duration: float | None):
         raise I2SnakeError(f"--master {spec!r}: expected igtl://HOST:PORT")
     cfg = dataclasses.replace(load_hardware().master, host=u.hostname, port=u.port)
     master = IgtlMaster("OpenIGTLink master", cfg, connect_timeout=2.0)  # one line if unreachable
-    return run_live_master(scene, master, duration if duration is not None else 10.0, record=record)
+    return run_live_master(
+        scene,
+        master,
+        duration if duration is not None else 10.0,
+        record=record,
+        calibration=calibration,
+    )
 
 
 def _headless(
@@ -324,6 +343,7 @@ def _headless(
     record: Path | None,
     duration: float | None,
     runner=None,
+    calibration: Path | None = None,
 ):
     import dataclasses
 
@@ -333,6 +353,8 @@ def _headless(
 
     if runner is not None:  # --backend real --emulate
         run_scenario = runner
+        if calibration is not None:
+            raise I2SnakeError("--calibration is not wired into --backend real --emulate yet")
 
     sc = load_scenario(_resolve_scenario(DEMO_SCENARIO))
     sc = dataclasses.replace(sc, scene=scene)
@@ -358,9 +380,11 @@ def _headless(
     prog, cb = _progress(dur, "teleop")
     if prog is not None:
         with prog:
-            summary, _ = run_scenario(sc, record=record, progress=cb, duration=dur)
+            summary, _ = run_scenario(
+                sc, record=record, progress=cb, duration=dur, calibration=calibration
+            )
     else:
-        summary, _ = run_scenario(sc, record=record, duration=dur)
+        summary, _ = run_scenario(sc, record=record, duration=dur, calibration=calibration)
     return summary
 
 

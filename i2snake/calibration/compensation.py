@@ -40,6 +40,20 @@ def _configured(devices: Any) -> dict[str, str]:
     )
 
 
+def load_master_registration(path: str | Path | None, devices: Any) -> np.ndarray | None:
+    """``R_monitor_tracker`` (3×3) of a calibration file's ``master`` section, or ``None``
+    without a file or without that section (the mapping then uses identity).
+
+    ``devices`` as for :func:`load_motor_compensation`; a file made on other devices is
+    refused with :class:`DeviceMismatch` (one line, names the command to re-run).  Only the
+    rotation is used: the mapping is incremental (clutched), so the translation cancels.
+    """
+    if path is None or str(path) == "":
+        return None
+    calib = load_for_devices(path, _configured(devices))
+    return None if calib.master is None else calib.master.T[:3, :3].copy()
+
+
 def load_motor_compensation(
     path: str | Path | None, devices: Any, motor_map: Any
 ) -> MotorCompensation | None:

@@ -21,7 +21,7 @@ from i2snake.errors import I2SnakeError
 from i2snake.model.chain import homogeneous, rpy_matrix
 from i2snake.runtime.clock import SimClock
 from i2snake.runtime.teleop import Summary, TeleopRuntime
-from i2snake.teleop.config import Criteria, Scenario
+from i2snake.teleop.config import Criteria, Scenario, TeleopSettings
 from i2snake.teleop.scripted import ScriptedMaster, ScriptedPedals
 from i2snake.teleop.scripts import MasterScript, WrenchScript
 
@@ -167,7 +167,8 @@ def run_scenario(
     its tendon section becomes the runtime's ``motor_compensation`` (refused, with a one-line
     error, if it was made on other devices).
     """
-    from i2snake.calibration.compensation import load_motor_compensation
+    from i2snake.calibration.compensation import _configured, load_motor_compensation
+    from i2snake.calibration.files import load_calibration
     from i2snake.sim import World
 
     if master is None:
@@ -218,7 +219,15 @@ def run_scenario(
             )
         if calibration is None:
             calibration = scenario.path_of(scenario.calibration) if scenario.calibration else ""
-        compensation = load_motor_compensation(calibration, devices, world.capstan_map)
+        # a script is not a device: it stands in for the master the calibration was made on
+        configured = {k: v for k, v in _configured(devices).items() if k != "master"}
+        compensation = None
+        if calibration and (
+            load_calibration(calibration).tendons is not None
+            or load_calibration(calibration).master is None
+        ):
+            compensation = load_motor_compensation(calibration, configured, world.capstan_map)
+        settings = _with_registration(scenario.teleop, calibration, configured)
         targets = dict(getattr(world, "target_positions", {}))
         targets["mouth"] = np.array(placement.rcm.point, dtype=float)
         rt = TeleopRuntime(
@@ -226,7 +235,7 @@ def run_scenario(
             placement,
             devices,
             SimClock(world.dt, world.step),
-            scenario.teleop,
+            settings,
             world.capstan_map,
             observer=WorldObserver(world),
             recorder=recorder,
@@ -241,6 +250,20 @@ def run_scenario(
             recorder.close()
         world.close()
     return summary, check_criteria(summary, scenario.criteria)
+
+
+def _with_registration(settings: Any, calibration: str | Path | None, devices: Any) -> Any:
+    """``settings`` with ``R_monitor_tracker`` from the calibration's master registration
+    (``i2snake calibrate master``), if it has one; refused if made on other devices."""
+    import dataclasses
+
+    from i2snake.calibration.compensation import load_master_registration
+
+    R = load_master_registration(calibration, devices)
+    if R is None:
+        return settings
+    log.info("master registration from %s", calibration)
+    return dataclasses.replace(settings, R_monitor_tracker=tuple(tuple(map(float, r)) for r in R))
 
 
 class HeldPedals(Pedals):
@@ -259,19 +282,32 @@ class HeldPedals(Pedals):
 
 
 def run_live_master(
-    scene: str,
+    scene: Any,
     master: Any,
     duration: float,
     *,
     pedal: str = "teleop",
     start_insertion: float = -0.33,
     record: str | Path | None = None,
+    calibration: str | Path | None = None,
+    progress: Callable[[float], None] | None = None,
 ) -> Summary:
     """Teleoperate the simulated platform from a live master backend (e.g. OpenIGTLink), the
-    simulation paced to the wall clock, with one pedal held."""
+    simulation paced to the wall clock, with one pedal held.
+
+    ``calibration``: a calibration YAML whose ``master`` section (``i2snake calibrate
+    master``) gives the tracker-to-monitor rotation of the mapping (identity without one); a
+    file made on another master is refused before anything starts.
+    """
+    from i2snake.calibration.procedures import device_ids
+
+    try:
+        settings = _with_registration(TeleopSettings(), calibration, device_ids(master=master))
+    except BaseException:
+        master.close()
+        raise
     from i2snake.runtime.clock import PacedSimClock
     from i2snake.sim import World
-    from i2snake.teleop.config import TeleopSettings
 
     world = World(scene)
     recorder = None
@@ -294,19 +330,23 @@ def run_live_master(
 
             recorder = Recorder(
                 record,
-                metadata={"version": __version__, "scene": scene, "live_master": master.name},
+                metadata={
+                    "version": __version__,
+                    "scene": scene if isinstance(scene, str) else to_dict(scene),
+                    "live_master": master.name,
+                },
             )
         rt = TeleopRuntime(
             world.platform,
             placement,
             devices,
             PacedSimClock(world.dt, world.step),
-            TeleopSettings(),
+            settings,
             world.capstan_map,
             observer=WorldObserver(world),
             recorder=recorder,
         )
-        return rt.run(duration)
+        return rt.run(duration, progress)
     finally:
         if recorder is not None:
             recorder.close()

@@ -259,6 +259,7 @@ class TeleopRuntime:
         self._arm_refused = False
         self._ft_stale = False
         self._ft_saturated = False
+        self._predict_snake: Callable[[float], np.ndarray] | None = None
 
     # -- helpers -----------------------------------------------------------------------------
     def _event(self, kind: str, text: str) -> None:
@@ -442,20 +443,19 @@ class TeleopRuntime:
         new_arm = self.q_arm_cmd
         new_snake = self.q_snake_cmd
         s = self.settings.safety
-        if mode is Mode.GLOBAL and self._ft_stale:
-            pass  # hold (the admittance keeps its state)
+        self._predict_snake = None
+        if needs_ft and not self._ft_stale:
+            self._check_saturation(wrench, mode)
+        if (mode is Mode.GLOBAL or mode is Mode.NULLSPACE) and (
+            self._ft_stale or self._ft_saturated
+        ):
+            pass  # hold: a stale or saturated reading is never integrated
         elif mode is Mode.GLOBAL:
-            if wrench.saturated:
-                if not self._ft_saturated:
-                    self._event("hold", "F/T saturated: admittance off")
-                self._ft_saturated = True
-            else:
-                self._ft_saturated = False
-                w = np.concatenate([f_world, tau_world])
-                for _ in range(self._adm_steps):
-                    self.admittance.step(w)
-                T_des = self.T_base_world @ self.admittance.pose
-                new_arm = self.handle_ik.step(self.q_arm_cmd, T_des)
+            w = np.concatenate([f_world, tau_world])
+            for _ in range(self._adm_steps):
+                self.admittance.step(w)
+            T_des = self.T_base_world @ self.admittance.pose
+            new_arm = self.handle_ik.step(self.q_arm_cmd, T_des)
         elif (
             mode is Mode.TELEOP
             and self.mapping.engaged
@@ -480,6 +480,8 @@ class TeleopRuntime:
                 else:
                     self.state = st
                     new_arm, new_snake = st.q_arm, st.q_snake
+                    if k % self._snake_every == 0:
+                        self._predict_snake = self._snake_predictor(st, goal)
             else:  # an instrument: its tip position and pointing axis, in its channel-exit frame
                 name = self.target
                 T_exit_des = np.linalg.inv(self._exit_pose_cmd(name)) @ self.T_tip_des
@@ -490,7 +492,7 @@ class TeleopRuntime:
                     self.grasp_cmd[name] = grasper_command(
                         self._grip, self.platform.instrument.grasper_limits
                     )
-        elif mode is Mode.NULLSPACE and self.nullspace is not None and not self._ft_stale:
+        elif mode is Mode.NULLSPACE and self.nullspace is not None:
             f_base = self.T_base_world[:3, :3] @ f_world
             new_arm = self.nullspace.step(self.q_arm_cmd, f_base, self.dt)
 
@@ -519,6 +521,7 @@ class TeleopRuntime:
             self._arm_refused = True
             self.q_arm_cmd = q_arm_prev
             new_snake = self.q_snake_cmd
+            self._predict_snake = None
             self.mapping.release()
         except I2SnakeError as exc:
             self.summary.limit_violations += 1
@@ -532,8 +535,20 @@ class TeleopRuntime:
                 self.snake.velocity_limit,
                 self.dt * self._snake_every,
             )
+            # the drives hold each set-point for a whole cycle (position mode): send the one
+            # for the end of the coming cycle, extrapolated from the IK's last cycle (a velocity
+            # feed-forward; zero when the commanded sections stand still, so a hold is exact)
+            q_send = q
+            lead = self.settings.snake_lead
+            if lead > 0.0 and self._predict_snake is not None:
+                q_send = np.minimum(
+                    np.maximum(
+                        self._predict_snake(lead * self.dt * self._snake_every), self.snake.lower
+                    ),
+                    self.snake.upper,
+                )
             self.q_snake_cmd = q
-            phi = self.motor_map.motors_from_sections(q)
+            phi = self.motor_map.motors_from_sections(q_send)
             if self.motor_compensation is not None:  # calibrated backlash/gain (issue 7)
                 phi = self.motor_compensation(phi, self.dt * self._snake_every)
             sm = self.dev.snake
@@ -568,6 +583,42 @@ class TeleopRuntime:
                     self._event("limit", f"{name} refused: {exc}")
         if k % self._master_every == 0:  # evaluation at the master rate (100 Hz)
             self._evaluate(t, mode)
+
+    def _check_saturation(self, wrench: Wrench, mode: Mode) -> None:
+        """Flag a reading the sensor cannot resolve: the driver's (or simulator's) flag, or a
+        component at or beyond the sensing range.  Entering and leaving is an event; entering
+        stops the hands-on mode where it is (the admittance restarts at rest from there)."""
+        s = self.settings.safety
+        sat = bool(
+            wrench.saturated
+            or (np.abs(wrench.force) >= s.ft_force_range).any()
+            or (np.abs(wrench.torque) >= s.ft_torque_range).any()
+        )
+        if sat and not self._ft_saturated:
+            self._event(
+                "hold",
+                f"F/T saturated (|F| {float(np.linalg.norm(wrench.force)):.1f} N, "
+                f"|τ| {float(np.linalg.norm(wrench.torque)):.2f} N·m): {mode.value} mode holds",
+            )
+            if mode is Mode.GLOBAL:  # at rest where the handle is commanded now
+                self.admittance.reset(
+                    self.T_world_base @ self.arm.frame_pose(self.q_arm_cmd, "handle")
+                )
+        elif not sat and self._ft_saturated:
+            self._event("force", "F/T back within its range")
+        self._ft_saturated = sat
+
+    def _snake_predictor(self, st: Any, goal: np.ndarray) -> Callable[[float], np.ndarray]:
+        """The snake's sections ``horizon`` seconds ahead: the commanded tip keeps moving
+        towards the held master goal at the speed limit (as the next ticks will move it), and
+        one IK iteration from this tick's solution follows it."""
+        T_now, s = self.T_tip_des, self.settings.safety
+
+        def predict(horizon: float) -> np.ndarray:
+            T_ahead = _se3_step_limit(T_now, goal, s.tip_speed_max * horizon, 2.0 * horizon)
+            return self.ik.step(st, T_ahead).q_snake
+
+        return predict
 
     def _limit(self, q_new, q_old, lo, hi, vmax, dt) -> np.ndarray:
         """``q_new`` within [lo, hi] (a clip counts as a limit violation) and at most

@@ -38,6 +38,13 @@ class Safety:
     tip_speed_max: float = param(0.05, unit="m/s", gt=0.0, doc="largest commanded tip speed")
     rcm_error_max: float = param(0.002, unit="m", gt=0.0, doc="shaft farther from the RCM → hold")
     contact_force_max: float = param(5.0, unit="N", gt=0.0, doc="warn above this contact force")
+    ft_force_range: tuple[float, float, float] = param(
+        (80.0, 80.0, 240.0),
+        unit="N",
+        gt=0.0,
+        doc="F/T sensing range (ATI Mini40 SI-80-4): a reading at or beyond it is saturated",
+    )
+    ft_torque_range: tuple[float, float, float] = param((4.0, 4.0, 4.0), unit="N·m", gt=0.0)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -51,6 +58,13 @@ class TeleopSettings:
         doc="tracker axes in the monitor frame (from i2snake calibrate master)",
     )
     nullspace_gain: float = param(0.05, unit="rad/(s·N)", gt=0.0, doc="k of Eq. 16")
+    snake_lead: float = param(
+        1.0,
+        ge=0.0,
+        le=1.0,
+        doc="snake set-point sent this many 100 Hz cycles ahead (velocity feed-forward over "
+        "the zero-order hold of the drives; 0: the IK's current solution)",
+    )
     rates: Rates = field(default_factory=Rates)
     safety: Safety = field(default_factory=Safety)
 
