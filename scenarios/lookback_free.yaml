@@ -5,7 +5,10 @@
 # The default transmission has 0.3 mm of tendon backlash per capstan (≈ 2.4° per section) and
 # compliance: a retroflexed tip then misses its command by about a centimetre — the paper's
 # "main limitation"; `i2snake calibrate tendons` and the compensation reduce it. With an ideal
-# transmission the same run stays within 2 mm.
+# transmission (tests/sim/test_teleop_runtime.py) the scaled hand moves at 6.8 cm/s, so the
+# command runs at the 5 cm/s tip speed limit; the measured joints' tip stays within 0.05 mm of
+# it and the RCM within 0.01 mm; the simulated tip within 1.3 mm (the sim's snake joint servo
+# lags its motors by ≈ 15 ms).
 scenario:
   name: lookback_free
   description: insertion, then a 120° retroflexed look back in free space

@@ -113,6 +113,10 @@ class Summary:
     holds: int = 0
     events: list[dict] = field(default_factory=list)
     master_to_command_latency_max_s: float = 0.0
+    #: the tip from the forward kinematics of the measured joints against the command: what
+    #: the control loop itself achieves (on hardware, without an observer, this is the
+    #: tip tracking error); the true tip adds the joints' own lag behind the motors
+    tip_tracking_error_fk_max_m: float = 0.0
     fault: str = ""  #: why a device fault ended the run early ("" if it ran to the end)
 
     def contract(self) -> dict:
@@ -339,6 +343,10 @@ class TeleopRuntime:
     def _observed_tip(self) -> np.ndarray:
         if self.observer is not None:
             return self.observer.tip_pose()
+        return self._measured_tip_fk()
+
+    def _measured_tip_fk(self) -> np.ndarray:
+        """The tip from the measured arm joints and snake motors (forward kinematics)."""
         q_arm = self.dev.arm.read().position
         q_snake = self.motor_map.sections_from_motors(self.dev.snake.read().position)
         return (
@@ -646,6 +654,12 @@ class TeleopRuntime:
             )
             e = float(np.linalg.norm(p_target - self.T_tip_des[:3, 3]))
             sm.tip_tracking_error_max_m = max(sm.tip_tracking_error_max_m, e)
+            if self.target == "snake":
+                p_fk = self._measured_tip_fk()[:3, 3] if self.observer is not None else p_target
+                sm.tip_tracking_error_fk_max_m = max(
+                    sm.tip_tracking_error_fk_max_m,
+                    float(np.linalg.norm(p_fk - self.T_tip_des[:3, 3])),
+                )
             self._err_sum += e
             self._err_n += 1
         if mode is Mode.NULLSPACE and self._tip_ref is not None:

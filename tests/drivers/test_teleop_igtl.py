@@ -38,13 +38,24 @@ def test_unreachable_server_is_a_one_line_error():
     assert "Traceback" not in res.output
 
 
-def test_igtl_master_moves_the_tip():
+def test_igtl_master_moves_the_tip(monkeypatch):
     from i2snake.drivers.igtl.emulator import IgtlMasterEmulator
 
+    import i2snake.runtime.session as session
+
     emu = IgtlMasterEmulator(rate=100.0)
-    stop = threading.Event()
+    stop, started = threading.Event(), threading.Event()
+    live = session.run_live_master
+    # the hand's clock starts at the runtime's first tick (building the world takes a
+    # machine-dependent while, during which a moving hand would be clutched in already moved)
+    monkeypatch.setattr(
+        session,
+        "run_live_master",
+        lambda *a, **kw: live(*a, **kw, progress=lambda t: started.set()),
+    )
 
     def hand() -> None:  # 20 mm towards the monitor over 1 s, after 0.5 s held still
+        started.wait(10.0)
         t0 = time.monotonic()
         while not stop.is_set():
             t = time.monotonic() - t0
@@ -189,5 +200,6 @@ def test_registration_of_another_master_is_refused(tmp_path):
     finally:
         emu.close()
     assert res.exit_code == 1
-    assert "'master' was calibrated on master 'trakstar-2'" in res.output
-    assert "i2snake calibrate master" in res.output and "Traceback" not in res.output
+    last = res.output.strip().splitlines()[-1]  # (the emulator's thread may log its hang-up)
+    assert "'master' was calibrated on master 'trakstar-2'" in last
+    assert "i2snake calibrate master" in last and "i2snake/runtime" not in res.output

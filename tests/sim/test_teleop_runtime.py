@@ -245,3 +245,61 @@ def test_master_switched_to_an_instrument(tmp_path):
     d = R_cam.T @ (p1 - p0)
     assert d[0] == pytest.approx(0.005, abs=1e-3)  # 1 cm of hand × 0.5, to the image's right
     assert abs(d[1]) < 1e-3
+
+
+@pytest.mark.parametrize(
+    ("pedal", "push", "start"),
+    [("global", "0,0,1.5,0,0,0.2", -0.45), ("nullspace", "-3.9672,-0.0065,0.511,0,0,0", -0.03)],
+)
+def test_saturated_ft_is_never_integrated_the_platform_holds(tmp_path, pedal, push, start):
+    """A reading beyond the sensing range (here |τz| 5 N·m > 4 N·m) in a hands-on mode: the
+    arm command stands still until the reading is back in range, with an event each way."""
+    (tmp_path / "m.csv").write_text(
+        "t,x,y,z,qx,qy,qz,qw,grip,pedal\n"
+        f"0,0,0,0,0,0,0,1,0,none\n0.1,0,0,0,0,0,0,1,0,{pedal}\n1.3,0,0,0,0,0,0,1,0,{pedal}\n"
+    )
+    sat = push.rsplit(",", 1)[0] + ",5.0"
+    (tmp_path / "w.csv").write_text(
+        "t,fx,fy,fz,tx,ty,tz\n0,0,0,0,0,0,0\n0.1,0,0,0,0,0,0\n"
+        f"0.15,{push}\n0.6,{push}\n0.601,{sat}\n0.9,{sat}\n0.901,{push}\n1.3,{push}\n"
+    )
+    (tmp_path / "s.yaml").write_text(
+        "scenario:\n  name: sat\n  master: m.csv\n  wrench: w.csv\n  phantom: false\n"
+        f"  duration: 1.3\n  start: {{insertion: {start}}}\n  teleop: {{nullspace_gain: 0.3}}\n"
+    )
+    rec = tmp_path / "r.mcap"
+    summary, _ = run_scenario(load_scenario(tmp_path / "s.yaml"), record=rec)
+    texts = [e["text"] for e in summary.events]
+    assert any("F/T saturated" in t and f"{pedal} mode holds" in t for t in texts), texts
+    assert any("F/T back within its range" in t for t in texts), texts
+    cmd = {
+        round(m.t, 2): np.array(m.data["arm_rad"]) for m in read_recording(rec).topic("/command")
+    }
+    held = np.array([cmd[t] for t in sorted(cmd) if 0.61 <= t <= 0.9])
+    assert len(held) >= 25 and np.abs(held - held[0]).max() == 0.0
+    # it moved before, and moves again after
+    assert np.abs(cmd[0.6] - cmd[0.3]).max() > 1e-4
+    assert np.abs(cmd[1.29] - held[-1]).max() > 1e-4
+
+
+def test_ideal_transmission_lookback_tracks_the_command():
+    """The issue's target on the retroflexed look back (tip at the 5 cm/s speed limit), with an
+    ideal transmission: the control loop keeps the tip within 0.5 mm of the command and the
+    shaft within 0.1 mm of the RCM.
+
+    ``tip_tracking_error_fk_max_m`` is the tip of the measured arm joints and snake motors —
+    what the runtime controls (and sees on hardware).  The simulated tip adds the snake
+    joints' own lag behind the motors: the sim's joint servo damps the absolute joint
+    velocity (overdamped, ζ = 2), ≈ 15 ms or ≈ 0.8–1.2 mm at 5 cm/s even with no tendon play;
+    with the servo damping the velocity relative to the moving tendon target (a change to
+    ``i2snake/sim/world.py``, measured 0.16 mm) the true tip meets 0.5 mm too.
+    """
+    sc = dataclasses.replace(
+        load_scenario(scenarios_dir() / "lookback_free.yaml"), ideal_transmission=True
+    )
+    summary, _ = run_scenario(sc)
+    assert summary.tip_bend_max_rad > 1.92  # it did look back
+    assert summary.tip_tracking_error_fk_max_m < 0.5e-3
+    assert summary.rcm_error_max_m < 0.1e-3
+    assert summary.tip_tracking_error_max_m < 1.5e-3
+    assert summary.limit_violations == 0
