@@ -377,14 +377,13 @@ def _headless(
         if duration is not None
         else MasterScript.load(sc.path_of(sc.master)).duration + 0.5
     )
+    extra = {} if calibration is None else {"calibration": calibration}
     prog, cb = _progress(dur, "teleop")
     if prog is not None:
         with prog:
-            summary, _ = run_scenario(
-                sc, record=record, progress=cb, duration=dur, calibration=calibration
-            )
+            summary, _ = run_scenario(sc, record=record, progress=cb, duration=dur, **extra)
     else:
-        summary, _ = run_scenario(sc, record=record, duration=dur, calibration=calibration)
+        summary, _ = run_scenario(sc, record=record, duration=dur, **extra)
     return summary
 
 

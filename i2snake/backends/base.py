@@ -35,6 +35,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from i2snake.backends._checks import check_joint_command
 from i2snake.errors import I2SnakeError, InvalidInput, NotWithinLimits
 
 log = logging.getLogger(__name__)
@@ -276,27 +277,31 @@ class JointActuators(Backend):
             raise InvalidInput(
                 f"{self.name}: expected {self.dof} positions {self.joint_names}, got shape {q.shape}"
             )
-        if not np.isfinite(q).all():
+        # one compiled pass: finite, within the limits, and — each set-point is reached within
+        # one period, whatever time has passed since the previous one — a step per command
+        # that the velocity limit bounds
+        last = self._last_command
+        code, i = check_joint_command(
+            q,
+            self._lower_tol,
+            self._upper_tol,
+            q if last is None else last,
+            last is not None,
+            self._step_max,
+        )
+        if code == 1:
             raise InvalidInput(f"{self.name}: command must be finite, got {q.tolist()}")
-        # the common case (all fine) costs two vector comparisons; the loops below only run
-        # to name the offending joint
-        if ((q < self._lower_tol) | (q > self._upper_tol)).any():
-            i = int(np.flatnonzero((q < self._lower_tol) | (q > self._upper_tol))[0])
+        if code == 2:
             raise NotWithinLimits(
                 self.joint_names[i], float(q[i]), float(self.lower[i]), float(self.upper[i])
             )
-        if self._last_command is not None:
-            # each set-point is reached within one period, whatever time has passed since
-            # the previous one, so the step per command is what the velocity limit bounds
-            step = np.abs(q - self._last_command)
-            if (step > self._step_max).any():
-                i = int(np.flatnonzero(step > self._step_max)[0])
-                raise NotWithinLimits(
-                    f"{self.joint_names[i]} velocity",
-                    float(step[i] / self.command_period),
-                    -float(self.velocity_limit[i]),
-                    float(self.velocity_limit[i]),
-                )
+        if code == 3:
+            raise NotWithinLimits(
+                f"{self.joint_names[i]} velocity",
+                float(abs(q[i] - last[i]) / self.command_period),
+                -float(self.velocity_limit[i]),
+                float(self.velocity_limit[i]),
+            )
         return q
 
     def command(self, position: np.ndarray) -> None:

@@ -46,6 +46,7 @@ from i2snake.errors import I2SnakeError
 from i2snake.model.chain import homogeneous, rpy_matrix
 from i2snake.model.instrument import InstrumentModel
 from i2snake.model.urdf import instrument_prefixes
+from i2snake.runtime._kernels import limit_step, se3_translation_limit
 from i2snake.teleop.config import TeleopSettings
 from i2snake.teleop.mapping import ClutchedMapping
 from i2snake.teleop.modes import Mode, ModeMachine
@@ -130,15 +131,9 @@ def _se3_step_limit(
     T_from: np.ndarray, T_to: np.ndarray, max_dp: float, max_dr: float
 ) -> np.ndarray:
     """``T_to``, pulled back towards ``T_from`` so the step is ≤ max_dp [m] and ≤ max_dr [rad]."""
-    if np.array_equal(T_from, T_to):
-        return T_to.copy()
-    dp = T_to[:3, 3] - T_from[:3, 3]
-    n = math.sqrt(float(dp @ dp))
-    out = T_to.copy()
-    if n > max_dp:
-        out[:3, 3] = T_from[:3, 3] + dp * (max_dp / n)
-    R = T_to[:3, :3] @ T_from[:3, :3].T
-    if 0.5 * (np.trace(R) - 1.0) < math.cos(max_dr):  # turning faster than allowed
+    out = np.empty((4, 4))
+    if se3_translation_limit(T_from, T_to, max_dp, math.cos(max_dr), out) == 2:
+        R = T_to[:3, :3] @ T_from[:3, :3].T  # turning faster than allowed
         w = pin.log3(R)
         out[:3, :3] = pin.exp3(w * (max_dr / float(np.linalg.norm(w)))) @ T_from[:3, :3]
     return out
@@ -631,12 +626,10 @@ class TeleopRuntime:
     def _limit(self, q_new, q_old, lo, hi, vmax, dt) -> np.ndarray:
         """``q_new`` within [lo, hi] (a clip counts as a limit violation) and at most
         ``vmax·dt`` from ``q_old``."""
-        q = np.asarray(q_new, dtype=float)
-        clipped = np.minimum(np.maximum(q, lo), hi)
-        if (np.abs(clipped - q) > 1e-9).any():
+        out = np.empty(len(q_old))
+        if limit_step(np.asarray(q_new, dtype=float), q_old, lo, hi, vmax, dt, out):
             self.summary.limit_violations += 1
-        dq = vmax * dt
-        return q_old + np.minimum(np.maximum(clipped - q_old, -dq), dq)
+        return out
 
     # -- evaluation -----------------------------------------------------------------------------
     def _evaluate(self, t: float, mode: Mode) -> None:
