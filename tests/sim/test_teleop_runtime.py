@@ -303,3 +303,46 @@ def test_ideal_transmission_lookback_tracks_the_command():
     assert summary.rcm_error_max_m < 0.1e-3
     assert summary.tip_tracking_error_max_m < 1.5e-3
     assert summary.limit_violations == 0
+
+
+def test_replayed_tracker_poses_go_through_the_master_registration(tmp_path):
+    """A script of tracker poses (a replayed EM master) with a calibration file: its master
+    registration (tracker turned 90° about the monitor's z) maps tracker −y to image right."""
+    from i2snake.calibration.files import Calibration, MasterSection, save_calibration
+
+    T = np.eye(4)
+    T[:3, :3] = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+    calib = tmp_path / "calib.yaml"
+    save_calibration(
+        calib,
+        Calibration(
+            devices={"master": "trakstar-1"},
+            master=MasterSection(
+                date="2026-12-13T10:00:00Z", T_monitor_tracker=tuple(map(tuple, T))
+            ),
+        ),
+    )
+    sc = _scenario(
+        tmp_path,
+        [
+            "0,0,0,0,0,0,0,1,0,none",
+            "0.1,0,0,0,0,0,0,1,0,teleop",
+            "1.1,0,-0.02,0,0,0,0,1,0,teleop",
+            "1.5,0,-0.02,0,0,0,0,1,0,teleop",
+        ],
+        1.5,
+    )
+    rec = tmp_path / "r.mcap"
+    run_scenario(sc, record=rec, calibration=calib)
+    tip = read_recording(rec).topic("/tip")
+    p0, p1 = np.array(tip[5].data["actual_m"]), np.array(tip[-1].data["actual_m"])
+    from i2snake.config.placement import load_placement
+    from i2snake.config.platform import load_platform
+    from i2snake.model.snake import SnakeModel
+
+    T_base = load_placement("ent").rcm.frame()
+    T_base[:3, 3] += -0.20 * T_base[:3, 2]
+    R_cam = (T_base @ SnakeModel(load_platform().snake).frame_pose(np.zeros(7), "camera"))[:3, :3]
+    d_cam = R_cam.T @ (p1 - p0)
+    assert d_cam[0] == pytest.approx(0.5 * 0.02, abs=0.5e-3)  # to the image's right
+    assert abs(d_cam[1]) < 0.5e-3 and abs(d_cam[2]) < 0.5e-3
