@@ -294,6 +294,12 @@ def teleop(
             _print_summary(summary)
         return
     if gui:
+        if calibration is not None:
+            raise I2SnakeError(
+                "--calibration is not used with --gui: the keyboard master moves in the "
+                "monitor's axes already (no registration), and the GUI has no tendon "
+                "compensation yet; use --headless or --master igtl://"
+            )
         from i2snake.runtime.gui_session import run_gui
 
         summary = run_gui(scene, master_spec, wrench, record, duration)

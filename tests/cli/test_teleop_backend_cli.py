@@ -37,3 +37,22 @@ def test_real_backend_has_no_gui_and_names_a_missing_hardware_file(tmp_path):
     assert r.exit_code != 0
     lines = [ln for ln in r.output.splitlines() if ln.strip()]
     assert len(lines) == 1 and "nope.yaml" in lines[0], r.output
+
+
+def test_teleop_calibration_option(tmp_path):
+    assert "--calibration" in CliRunner().invoke(main, ["teleop", "--help"]).output
+    calib = tmp_path / "c.yaml"
+    calib.write_text("calibration: {version: 1}\n")
+    r = CliRunner().invoke(main, ["teleop", "--gui", "--calibration", str(calib)])
+    assert r.exit_code == 1
+    lines = [ln for ln in r.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "--calibration is not used with --gui" in lines[0]
+    # a file made on another snake is refused in one line before anything runs
+    calib.write_text(
+        "calibration:\n  version: 1\n  devices: {snake: other-snake}\n  homing:\n"
+        "    date: '2026-12-13T10:00:00Z'\n    offsets: {roll: 0.0}\n"
+    )
+    r = CliRunner().invoke(main, ["teleop", "--headless", "--calibration", str(calib)])
+    assert r.exit_code == 1
+    lines = [ln for ln in r.output.splitlines() if ln.strip()]
+    assert "calibrated on snake 'other-snake'" in lines[-1] and "Traceback" not in r.output
