@@ -288,11 +288,8 @@ def test_ideal_transmission_lookback_tracks_the_command():
     shaft within 0.1 mm of the RCM.
 
     ``tip_tracking_error_fk_max_m`` is the tip of the measured arm joints and snake motors —
-    what the runtime controls (and sees on hardware).  The simulated tip adds the snake
-    joints' own lag behind the motors: the sim's joint servo damps the absolute joint
-    velocity (overdamped, ζ = 2), ≈ 15 ms or ≈ 0.8–1.2 mm at 5 cm/s even with no tendon play;
-    with the servo damping the velocity relative to the moving tendon target (a change to
-    ``i2snake/sim/world.py``, measured 0.16 mm) the true tip meets 0.5 mm too.
+    what the runtime controls (and sees on hardware); ``tip_tracking_error_max_m`` the
+    simulated tip itself (measured 0.16 mm: its joints move with their tendons).
     """
     sc = dataclasses.replace(
         load_scenario(scenarios_dir() / "lookback_free.yaml"), ideal_transmission=True
@@ -301,7 +298,7 @@ def test_ideal_transmission_lookback_tracks_the_command():
     assert summary.tip_bend_max_rad > 1.92  # it did look back
     assert summary.tip_tracking_error_fk_max_m < 0.5e-3
     assert summary.rcm_error_max_m < 0.1e-3
-    assert summary.tip_tracking_error_max_m < 1.5e-3
+    assert summary.tip_tracking_error_max_m < 0.5e-3
     assert summary.limit_violations == 0
 
 
