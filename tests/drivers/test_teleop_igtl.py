@@ -108,7 +108,7 @@ def _registration_file(path, master_id: str):
     return path
 
 
-def _rotated_tracker_run(tmp_path, calibration):
+def _rotated_tracker_run(tmp_path, registered: bool):
     """Hand 20 mm along monitor-right, seen by a tracker turned by R_MONITOR_TRACKER; returns
     the tip's displacement in the camera frame at the pedal press."""
     import dataclasses
@@ -140,10 +140,14 @@ def _rotated_tracker_run(tmp_path, calibration):
 
     th = threading.Thread(target=hand, daemon=True)
     th.start()
-    rec = tmp_path / f"r{calibration is not None}.mcap"
+    rec = tmp_path / f"r{registered}.mcap"
     try:
         cfg = dataclasses.replace(load_hardware().master, port=emu.port)
         master = IgtlMaster("OpenIGTLink master", cfg, connect_timeout=2.0)
+        # the registration made on this master (its id names the stream it was made on)
+        calibration = (
+            _registration_file(tmp_path / "calib.yaml", master.device_id) if registered else None
+        )
         run_live_master(
             ideal(load_scene("ent"), phantom=False),  # no tendon play: the tip follows
             master,
@@ -166,9 +170,8 @@ def _rotated_tracker_run(tmp_path, calibration):
 
 
 def test_master_registration_turns_hand_right_into_image_right(tmp_path):
-    calib = _registration_file(tmp_path / "calib.yaml", "OpenIGTLink master")
-    d_reg = _rotated_tracker_run(tmp_path, calib)
-    d_raw = _rotated_tracker_run(tmp_path, None)
+    d_reg = _rotated_tracker_run(tmp_path, True)
+    d_raw = _rotated_tracker_run(tmp_path, False)
     # with the registration: to the image's right (camera +x), up to the 6 mm of scale 0.3
     # (paced to the wall clock, the run may end before the tip has quite caught up)
     assert 3e-3 < d_reg[0] < 6.5e-3
