@@ -37,13 +37,13 @@ class Physics:
     contact_erp: float = param(0.2, gt=0.0, le=1.0, doc="contact error reduction")
     friction: float = param(0.3, ge=0.0, doc="snake/instrument–phantom friction coefficient")
     contact_distance: float = param(
-        0.02,
+        0.01,
         unit="m",
         gt=0.0,
         le=0.1,
         doc="distance below which contacts are tracked (Bullet's contact breaking threshold); "
-        "smaller is cheaper, but below about 5 mm the snake sinks into the wall and below "
-        "2 mm the contact can blow up",
+        "smaller is cheaper (1 cm: 35 µs a step less than Bullet's 2 cm, the same contact), "
+        "but below about 3 mm the snake sinks into the wall and below 2 mm it can blow up",
     )
 
 

@@ -91,7 +91,8 @@ def stable_pd(
 
 class ServoBlock:
     """One block of joints under stable PD: indices into the full joint vector, gains, limits
-    and the work arrays of :func:`stable_pd` (allocated once)."""
+    and the work arrays of :func:`stable_pd` (allocated once; ``acc`` holds the accelerations
+    of the last step)."""
 
     def __init__(
         self,
@@ -116,40 +117,123 @@ class ServoBlock:
         self.tau = np.zeros(n)
         self.acc = np.zeros(n)
 
-    def factor(self, M_full: np.ndarray) -> None:
-        """Take this block's inertia from the full (symmetric) joint-space inertia."""
-        self.M[:] = M_full[self.ix]
-        servo_factor(self.M, self.implicit, self.work, self.L)
 
-    def torques(
-        self,
-        h: np.ndarray,
-        f: np.ndarray,
-        q: np.ndarray,
-        v: np.ndarray,
-        q_target: np.ndarray,
-        v_target: np.ndarray,
-    ) -> np.ndarray:
-        """The block's torques (full-vector arguments except ``f``, the block's coupling force;
-        the result is the block's, reused; ``self.acc`` holds the accelerations)."""
-        i = self.idx
+@njit(cache=True)
+def servo_refresh(
+    M_full, body, arm, implicit, M_body, A, L, M_body_arm, M_arm_arm
+):  # pragma: no cover - compiled
+    """From pinocchio's joint-space inertia (upper triangle filled): the body block, its
+    factor ``L Lᵀ = M_body + diag(implicit)``, and the arm's blocks.  Returns the factor's
+    smallest pivot."""
+    nb, na = body.shape[0], arm.shape[0]
+    for i in range(nb):
+        for j in range(nb):
+            r, c = body[i], body[j]
+            M_body[i, j] = M_full[r, c] if r <= c else M_full[c, r]
+        for j in range(na):
+            r, c = body[i], arm[j]
+            M_body_arm[i, j] = M_full[r, c] if r <= c else M_full[c, r]
+    for i in range(na):
+        for j in range(na):
+            r, c = arm[i], arm[j]
+            M_arm_arm[i, j] = M_full[r, c] if r <= c else M_full[c, r]
+    return servo_factor(M_body, implicit, A, L)
+
+
+@njit(cache=True)
+def platform_servo(
+    h,
+    q,
+    v,
+    body,
+    arm,
+    q_target,
+    v_target,
+    M_body,
+    L,
+    M_body_arm,
+    M_arm_arm,
+    kp,
+    kd,
+    implicit,
+    tau_max_body,
+    q_end,
+    v_ref,
+    tau_max_arm,
+    position_gain,
+    dt,
+    A,
+    L_sat,
+    tau_body,
+    acc,
+    tau,
+):  # pragma: no cover - compiled
+    """The whole platform's joint torques for one step (see ``World._servo``).
+
+    The arm (indices ``arm``) gets the acceleration that lands it on ``q_end`` with
+    ``v_ref`` (closing ``position_gain`` of any gap), within ``tau_max_arm``; the body
+    (``body``: snake and instruments) gets the stable PD of :func:`stable_pd`, with the
+    arm's acceleration as a known coupling force.  ``tau`` (full) receives the torques.
+    """
+    nb, na = body.shape[0], arm.shape[0]
+    hb, qb, vb, qtb, vtb = np.empty(nb), np.empty(nb), np.empty(nb), np.empty(nb), np.empty(nb)
+    for i in range(nb):
+        k = body[i]
+        hb[i], qb[i], vb[i], qtb[i], vtb[i] = h[k], q[k], v[k], q_target[k], v_target[k]
+    a_arm = np.empty(na)
+    for j in range(na):
+        k = arm[j]
+        e = q_end[j] - q[k] - v_ref[j] * dt
+        a_arm[j] = (v_ref[j] + position_gain * e / dt - v[k]) / dt
+    f = np.empty(nb)
+    inertial = np.empty(na)
+    for _ in range(3):
+        for i in range(nb):
+            s = 0.0
+            for j in range(na):
+                s += M_body_arm[i, j] * a_arm[j]
+            f[i] = s
         stable_pd(
-            self.M,
-            self.L,
-            h[i],
+            M_body,
+            L,
+            hb,
             f,
-            q[i],
-            v[i],
-            q_target[i],
-            v_target[i],
-            self.kp,
-            self.kd,
-            self.implicit,
-            self.tau_max,
-            self.dt,
-            self.work,
-            self.L_sat,
-            self.tau,
-            self.acc,
+            qb,
+            vb,
+            qtb,
+            vtb,
+            kp,
+            kd,
+            implicit,
+            tau_max_body,
+            dt,
+            A,
+            L_sat,
+            tau_body,
+            acc,
         )
-        return self.tau
+        fits = True
+        for j in range(na):
+            s = 0.0
+            for i in range(na):
+                s += M_arm_arm[j, i] * a_arm[i]
+            for i in range(nb):
+                s += M_body_arm[i, j] * acc[i]
+            inertial[j] = s
+            if abs(h[arm[j]] + s) > tau_max_arm[j]:
+                fits = False
+        if fits:
+            break
+        # beyond its torque limits (a set-point stream that starts, stops or jumps): the arm
+        # accelerates as hard as its motors allow
+        scale = np.inf
+        for j in range(na):
+            room = max(tau_max_arm[j] - abs(h[arm[j]]), 0.0)
+            scale = min(scale, room / max(abs(inertial[j]), 1e-12))
+        for j in range(na):
+            a_arm[j] *= 0.99 * scale
+    for i in range(nb):
+        tau[body[i]] = tau_body[i]
+    for j in range(na):
+        t = h[arm[j]] + inertial[j]
+        tau[arm[j]] = min(max(t, -tau_max_arm[j]), tau_max_arm[j])

@@ -46,7 +46,7 @@ from i2snake.model.chain import matrix_to_rpy, rpy_matrix
 from i2snake.model.iiwa import ARM_JOINTS
 from i2snake.model.snake import SnakeModel
 from i2snake.sim._pybullet import pb, stdout_to_stderr
-from i2snake.sim._servo import ServoBlock
+from i2snake.sim._servo import ServoBlock, platform_servo, servo_refresh
 from i2snake.sim.assembly import INSTRUMENT_JOINTS, cache_dir, instrument_names, write_platform_urdf
 from i2snake.sim.camera import TipCamera, render_view
 from i2snake.sim.phantom import PhantomGeometry, build_geometry, write_obj
@@ -503,16 +503,15 @@ class World:
         M0 = pin.crba(m, self._pin_data, q0)
         inertia = np.maximum(np.diag(M0), 1e-9)
         self._kp, self._tau_max = kp, tau_max
-        iu = np.triu_indices(n, 1)
-        self._iu_upper, self._iu_lower = iu, (iu[1], iu[0])
         zeta = np.full(n, SERVO_DAMPING_RATIO)
         self._kd = 2.0 * zeta * np.sqrt(kp * inertia)
         # the snake and instruments: stable PD on their own (coupled) block; the arm: PyBullet's
         # position motors plus the model's gravity/Coriolis feed-forward (``h``)
         body = np.setdiff1d(np.arange(n), self._arm_in_all)
         self._servo_blocks = [ServoBlock(body, kp[body], self._kd[body], tau_max[body], self.dt)]
-        self._body_arm_ix = np.ix_(body, self._arm_in_all)
-        self._arm_arm_ix = np.ix_(self._arm_in_all, self._arm_in_all)
+        self._M_body_arm = np.zeros((len(body), len(self._arm_in_all)))
+        self._M_arm_arm = np.zeros((len(self._arm_in_all), len(self._arm_in_all)))
+        self._tau_max_arm = np.ascontiguousarray(tau_max[self._arm_in_all])
         self._q_target = q0.copy()
         self._v_target = np.zeros(n)
         self._tau = np.zeros(n)
@@ -581,43 +580,52 @@ class World:
         about 55 µs a step).
         """
         m, d = self._pin_model, self._pin_data
+        blk = self._servo_blocks[0]
         if self._servo_stale or self._steps % SERVO_MASS_MATRIX_PERIOD == 0:
             # the joint-space inertia changes little in a few ms: refreshed every few steps
-            M = pin.crba(m, d, q)  # upper triangle only
-            M[self._iu_lower] = M[self._iu_upper]
-            for blk in self._servo_blocks:
-                blk.factor(M)
-            self._M_body_arm = M[self._body_arm_ix]
-            self._M_arm_arm = M[self._arm_arm_ix]
-            self._servo_stale = False
-        h = pin.nonLinearEffects(m, d, q, v)
-        # the arm: the acceleration that puts it on its set-point trajectory at the end of the
-        # step (semi-implicit Euler: q' = q + v·dt + a·dt²); the set-point is reached one step
-        # after it is sent and extrapolated with its velocity
-        arm = self._arm_in_all
-        dt = self.dt
-        v_ref = self._arm_command_v
-        q_end = self._arm_command + v_ref * (self.t - self._arm_command_t)
-        body = self._servo_blocks[0]
-        tau = self._tau_out
-        tau_max_arm = self._tau_max[arm]
-        # on its set-point trajectory the arm stays on it exactly (q' = q + v'·dt = q_end); off
-        # it (a set-point stream that starts, stops or jumps) it closes 30 % of the gap per
-        # step, like a stiff position servo, within its torque limits
-        e = q_end - q[arm] - v_ref * dt
-        a_arm = (v_ref + ARM_POSITION_GAIN * e / dt - v[arm]) / dt
-        for _ in range(3):
-            tau[body.idx] = body.torques(
-                h, self._M_body_arm @ a_arm, q, v, self._q_target, self._v_target
+            servo_refresh(
+                pin.crba(m, d, q),  # (its upper triangle)
+                blk.idx,
+                self._arm_in_all,
+                blk.implicit,
+                blk.M,
+                blk.work,
+                blk.L,
+                self._M_body_arm,
+                self._M_arm_arm,
             )
-            # the arm's torques realise a_arm given the snake's own accelerations
-            inertial = self._M_arm_arm @ a_arm + self._M_body_arm.T @ body.acc
-            tau[arm] = h[arm] + inertial
-            if np.all(np.abs(tau[arm]) <= tau_max_arm):
-                break
-            room = np.maximum(tau_max_arm - np.abs(h[arm]), 0.0)
-            a_arm = a_arm * 0.99 * float(np.min(room / np.maximum(np.abs(inertial), 1e-12)))
-        return np.clip(tau, -self._tau_max, self._tau_max, out=tau)
+            self._servo_stale = False
+        # the arm's set-point trajectory: reached one step after it is sent, then extrapolated
+        # with its velocity
+        q_end = self._arm_command + self._arm_command_v * (self.t - self._arm_command_t)
+        platform_servo(
+            pin.nonLinearEffects(m, d, q, v),
+            q,
+            v,
+            blk.idx,
+            self._arm_in_all,
+            self._q_target,
+            self._v_target,
+            blk.M,
+            blk.L,
+            self._M_body_arm,
+            self._M_arm_arm,
+            blk.kp,
+            blk.kd,
+            blk.implicit,
+            blk.tau_max,
+            q_end,
+            self._arm_command_v,
+            self._tau_max_arm,
+            ARM_POSITION_GAIN,
+            self.dt,
+            blk.work,
+            blk.L_sat,
+            blk.tau,
+            blk.acc,
+            self._tau_out,
+        )
+        return self._tau_out
 
     def set_motor_command(self, phi: np.ndarray) -> None:
         """Snake motor set-points [rad] (the sim snake device calls this; checked there)."""
