@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from itertools import product
 
 import numpy as np
+from numba import njit
 
 from i2snake.config.platform import Snake
 from i2snake.config.scene import Transmission
@@ -44,6 +45,7 @@ class CapstanMap:
     motors_from_sections: SectionMap
     sections_from_motors: SectionMap
     sections_jacobian: Callable[[np.ndarray], np.ndarray] | None = None
+    ratio: np.ndarray | None = None  # set when the map is the diagonal φ = ratio ⊙ q
 
 
 def diagonal_ratio(snake: Snake) -> np.ndarray:
@@ -62,6 +64,7 @@ def diagonal_map(snake: Snake) -> CapstanMap:
         lambda q: np.asarray(q, dtype=float) * k,
         lambda phi: np.asarray(phi, dtype=float) / k,
         lambda phi: J,
+        ratio=k,
     )
 
 
@@ -77,6 +80,19 @@ def motor_limits(
         ]
     )
     return corners.min(axis=0), corners.max(axis=0)
+
+
+@njit(cache=True)
+def _diagonal_step(
+    x, tau_q, move, half, ratio, R, compliance, alpha, y, motor_torque, q_out
+):  # pragma: no cover - compiled
+    """One step of the 7 transmissions for a diagonal capstan map (``move``: the tendons'
+    play is updated from the capstan displacements ``x``, else only the load)."""
+    for i in range(7):
+        if move:
+            y[i] = min(max(y[i], x[i] - half[i]), x[i] + half[i])
+        motor_torque[i] += alpha * (tau_q[i] / ratio[i] - motor_torque[i])
+        q_out[i] = (y[i] - compliance[i] * motor_torque[i] / R) / R / ratio[i]
 
 
 class TendonTransmission:
@@ -107,8 +123,17 @@ class TendonTransmission:
         phi0 = np.zeros(7) if phi0 is None else np.asarray(phi0, dtype=float)
         self._x = self.capstan_radius * phi0  # capstan-side tendon displacement [m]
         self._y = self._x.copy()  # joint-side (after the play) [m]
-        self._tension = np.zeros(7)  # filtered tension difference [N]
         self._motor_torque = np.zeros(7)
+        self._half_play = 0.5 * self.ground_truth_play
+        self._ratio = (
+            None if self.cmap.ratio is None else np.ascontiguousarray(self.cmap.ratio, dtype=float)
+        )
+        self._q = np.zeros(7)
+
+    @property
+    def _tension(self) -> np.ndarray:
+        """Filtered tension difference of each antagonistic pair [N]."""
+        return self._motor_torque / self.capstan_radius
 
     # -- stepping ------------------------------------------------------------------------
     def update(
@@ -117,24 +142,47 @@ class TendonTransmission:
         """Advance by ``dt`` [s] with motor angles ``phi_motor`` [rad] and the section torques
         ``joint_torque`` (7) [N·m] the joints apply now; return the section-angle targets."""
         self._x = self.capstan_radius * np.asarray(phi_motor, dtype=float)
-        half = 0.5 * self.ground_truth_play
+        if self._ratio is not None and joint_torque is not None:
+            self._diagonal(joint_torque, dt, move=True)
+            return self._q.copy()
+        half = self._half_play
         self._y = np.clip(self._y, self._x - half, self._x + half)
         if joint_torque is not None:
             self.load(joint_torque, dt)
         y_eff = self._y - self.ground_truth_compliance * self._tension
         return self.cmap.sections_from_motors(y_eff / self.capstan_radius)
 
+    def _diagonal(self, joint_torque: np.ndarray, dt: float, move: bool) -> None:
+        """The diagonal map's step in one compiled call (the same arithmetic)."""
+        _diagonal_step(
+            self._x,
+            np.asarray(joint_torque, dtype=float),
+            move,
+            self._half_play,
+            self._ratio,
+            self.capstan_radius,
+            self.ground_truth_compliance,
+            min(1.0, dt / self.tension_filter),
+            self._y,
+            self._motor_torque,
+            self._q,
+        )
+
     def kinematic_sections(self) -> np.ndarray:
         """Section angles the tendons' positions alone give (after the play, before the
         stretch): their rate is how fast the motors drive the joints."""
+        if self._ratio is not None:
+            return self._y / self.capstan_radius / self._ratio
         return self.cmap.sections_from_motors(self._y / self.capstan_radius)
 
     def load(self, joint_torque: np.ndarray, dt: float) -> None:
         """Update the (filtered) tendon tension from the section torques [N·m] over ``dt``."""
+        if self._ratio is not None:
+            self._diagonal(joint_torque, dt, move=False)
+            return
         tau_m = self.motor_torque_from_section_torque(joint_torque)
         alpha = min(1.0, dt / self.tension_filter)
         self._motor_torque += alpha * (tau_m - self._motor_torque)
-        self._tension = self._motor_torque / self.capstan_radius
 
     def motor_torque_from_section_torque(self, tau_q: np.ndarray) -> np.ndarray:
         """``τ_motor = (∂q/∂φ)ᵀ τ_q`` at the current effective motor angle [N·m]."""

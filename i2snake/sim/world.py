@@ -452,6 +452,8 @@ class World:
         self.motor_velocity_limit = self.snake_model.velocity_limit * np.maximum(k, 1e-9)
         self._motor_position = self.capstan_map.motors_from_sections(q_snake)
         self._motor_command = self._motor_position.copy()
+        self._motors_settled = True
+        self._motor_step_max = self.motor_velocity_limit * self.dt
         self._section_target = q_snake.copy()
         self._tendons_stretch = bool(np.any(self.transmission.ground_truth_compliance > 0))
         self._setup_servo(urdf_text)
@@ -630,6 +632,7 @@ class World:
     def set_motor_command(self, phi: np.ndarray) -> None:
         """Snake motor set-points [rad] (the sim snake device calls this; checked there)."""
         self._motor_command = np.asarray(phi, dtype=float).copy()
+        self._motors_settled = bool(np.all(self._motor_position == self._motor_command))
 
     def set_arm_command(self, q: np.ndarray) -> None:
         """iiwa joint position set-points [rad] (the sim arm device calls this).
@@ -688,14 +691,17 @@ class World:
                 self._arm_command_v_on = False
                 self._apply_arm_targets()
             # motors slew towards their set-points at their velocity limit
-            dmax = self.motor_velocity_limit * self.dt
-            err = self._motor_command - self._motor_position
-            moving = bool(np.any(err != 0.0))
+            moving = not self._motors_settled
             if moving:
-                self._motor_position = self._motor_position + np.clip(err, -dmax, dmax)
+                err = self._motor_command - self._motor_position
+                self._motor_position = self._motor_position + np.clip(
+                    err, -self._motor_step_max, self._motor_step_max
+                )
+                self._motors_settled = bool(np.all(self._motor_position == self._motor_command))
             states = pb.getJointStates(self.robot, self._all_idx, physicsClientId=c)
-            q = np.array([s[0] for s in states])
-            v = np.array([s[1] for s in states])
+            qv = list(zip(*states, strict=True))
+            q = np.array(qv[0])
+            v = np.array(qv[1])
             self._q_last = q
             # section torques from the joint servos (virtual work: τ_q = Cᵀ τ_half) load the
             # tendons; the tendon state only needs stepping when the motors move or stretch acts
@@ -753,6 +759,7 @@ class World:
             )
             self._motor_position = phi.copy()
             self._motor_command = phi.copy()
+            self._motors_settled = True
             self._apply_snake_targets(q_snake)
             if self._devices is not None:
                 self._devices.snake.reset_command_history()
