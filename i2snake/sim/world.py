@@ -454,6 +454,8 @@ class World:
         self._motor_command = self._motor_position.copy()
         self._motors_settled = True
         self._motor_step_max = self.motor_velocity_limit * self.dt
+        self._section_lower, self._section_upper = self.snake_model.lower, self.snake_model.upper
+        self._snake_targets_moving = False
         self._section_target = q_snake.copy()
         self._tendons_stretch = bool(np.any(self.transmission.ground_truth_compliance > 0))
         self._setup_servo(urdf_text)
@@ -526,7 +528,7 @@ class World:
             self.robot, self._all_idx, pb.VELOCITY_CONTROL, forces=[0.0] * n, physicsClientId=c
         )
 
-    def _apply_snake_targets(self, q: np.ndarray, moving: bool = False) -> None:
+    def _apply_snake_targets(self, q: np.ndarray, moving: bool = False, reset: bool = True) -> None:
         """Set the section targets: every half joint is driven to a quarter of its section.
 
         ``moving``: the motors are driving the tendons, and the targets' rate of change is
@@ -534,19 +536,20 @@ class World:
         behind it); otherwise (a reset, or only the tendons' stretch changing) the targets
         are at rest.
         """
-        self._section_target = np.clip(q, self.snake_model.lower, self.snake_model.upper)
+        lo, hi = self._section_lower, self._section_upper
+        self._section_target = np.minimum(np.maximum(q, lo), hi)
         idx = self._snake_in_all
         self._q_target[idx] = self.Cb @ self._section_target
-        # the rate comes from the tendons' positions only: the stretch depends on the servo's
-        # own torque, and feeding its rate back would close a loop inside the step
-        q_kin = np.clip(
-            self.transmission.kinematic_sections(), self.snake_model.lower, self.snake_model.upper
-        )
-        if moving:
-            self._v_target[idx] = self.Cb @ ((q_kin - self._q_kinematic) / self.dt)
-        else:
-            self._v_target[idx] = 0.0
-        self._q_kinematic = q_kin
+        if moving or reset or self._snake_targets_moving:
+            # the rate comes from the tendons' positions only (they change only while the
+            # motors move): the stretch depends on the servo's own torque, and feeding its
+            # rate back would close a loop inside the step
+            q_kin = np.minimum(np.maximum(self.transmission.kinematic_sections(), lo), hi)
+            if moving:
+                self._v_target[idx] = self.Cb @ ((q_kin - self._q_kinematic) / self.dt)
+            else:
+                self._v_target[idx] = 0.0
+            self._q_kinematic = q_kin
         self._snake_targets_moving = moving
 
     def _apply_arm_targets(self) -> None:
@@ -708,7 +711,9 @@ class World:
             tau_q = self.Cb.T @ self._tau[self._snake_in_all]
             if moving or self._tendons_stretch:
                 self._apply_snake_targets(
-                    self.transmission.update(self._motor_position, tau_q, self.dt), moving=moving
+                    self.transmission.update(self._motor_position, tau_q, self.dt),
+                    moving=moving,
+                    reset=False,
                 )
             else:
                 self.transmission.load(tau_q, self.dt)
