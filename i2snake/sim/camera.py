@@ -95,10 +95,48 @@ class TipCamera:
         self.width, self.height = cfg.width, cfg.height
         self.latest: tuple[float, np.ndarray, np.ndarray] | None = None
         self.frames = 0
+        self._room_shown = True
+        self._room_rgba: dict[int, tuple[float, ...]] | None = None
 
     def pose(self) -> np.ndarray:
         """``T_world_camera`` (OpenCV axes) [4×4]."""
         return self.world.link_frame("snake_camera").T
+
+    def room_out_of_sight(self, eye: np.ndarray) -> bool:
+        """True when nothing outside the phantom can be in the picture: the camera is inside
+        the lumen (a tube closed at its far end) and the mouth, its only opening, is farther
+        than the far clip plane.  Then the room (floor, table, head) need not be rendered:
+        the frame is the same without it, and the renderer is ~25 % faster."""
+        g = self.world.phantom_geometry
+        if g is None or not self.world.room_bodies:
+            return False
+        T = self.world.T_world_rcm
+        p = T[:3, :3].T @ (np.asarray(eye, dtype=float) - T[:3, 3])
+        if np.linalg.norm(p - g.centre[0]) - max(g.half_width[0], g.half_height[0]) <= self.cfg.far:
+            return False
+        i = int(np.argmin(np.linalg.norm(g.centre - p, axis=1)))
+        d = p - g.centre[i]
+        u, v = d @ g.lateral[i] / g.half_width[i], d @ g.anterior[i] / g.half_height[i]
+        return u * u + v * v < 0.8**2
+
+    def show_room(self, show: bool) -> None:
+        """Draw the room's bodies (or leave them out of the renders: alpha 0)."""
+        if show == self._room_shown:
+            return
+        c = self.world.client
+        for body, rgba in self._room_colours().items():
+            colour = rgba if show else (*rgba[:3], 0.0)  # alpha 0: the renderer skips it
+            pb.changeVisualShape(body, -1, rgbaColor=list(colour), physicsClientId=c)
+        self._room_shown = show
+
+    def _room_colours(self) -> dict[int, tuple[float, ...]]:
+        if self._room_rgba is None:
+            c = self.world.client
+            self._room_rgba = {
+                b: tuple(pb.getVisualShapeData(b, physicsClientId=c)[0][7])
+                for b in self.world.room_bodies.values()
+            }
+        return self._room_rgba
 
     def render(self) -> tuple[np.ndarray, np.ndarray]:
         """Render now: (rgb with the light applied, metric depth [m])."""
@@ -107,6 +145,8 @@ class TipCamera:
         c = self.cfg
         k = self.settings.render_scale
         w, h = max(1, round(c.width * k)), max(1, round(c.height * k))
+        # (headless only: in the GUI the room would flicker in the overview)
+        self.show_room(self.world.gui or not self.room_out_of_sight(eye))
         rgb, depth = render_view(
             self.world.client, eye, eye + z, -y, c.fov_y, w, h, c.near, c.far, light_direction=-z
         )

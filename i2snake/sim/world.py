@@ -867,6 +867,7 @@ class World:
     def render_overview(self) -> np.ndarray:
         """Render the room camera of the scene (rgb uint8)."""
         o = self.scene.camera.overview
+        self.tip_camera.show_room(True)  # (the tip camera may have left it out)
         rgb, _ = render_view(
             self._client,
             np.array(o.eye),

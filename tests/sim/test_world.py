@@ -187,3 +187,27 @@ def test_reset_state_teleports_consistently(ent):
         )
         w.run(0.3)  # and it stays there: motors, tendons and servos agree with the new state
         assert np.abs(w.ground_truth_section_angles() - q).max() < 1e-3
+
+
+def test_tip_camera_leaves_out_the_room_only_where_it_cannot_be_seen(ent):
+    import pybullet as pb
+
+    with World(ent) as w:
+        cam = w.tip_camera
+        assert cam.room_out_of_sight(cam.pose()[:3, 3])  # 33 cm down the closed lumen
+        culled, _ = w.render_tip()
+        cam.room_out_of_sight = lambda eye: False  # the same frame with the room drawn
+        full, _ = w.render_tip()
+        assert np.array_equal(culled, full)
+        del cam.room_out_of_sight
+        # just inside the mouth, and outside it, the room may be in the picture
+        rcm = w.T_world_rcm
+        assert not cam.room_out_of_sight(rcm[:3, 3] + 0.05 * rcm[:3, 2])
+        assert not cam.room_out_of_sight(rcm[:3, 3] - 0.05 * rcm[:3, 2])
+        # deep but through the wall (outside the lumen): not culled either
+        assert not cam.room_out_of_sight(rcm[:3, 3] + 0.3 * rcm[:3, 2] + 0.05 * rcm[:3, 0])
+        # the overview, rendered after a culled tip frame, draws the room again
+        w.render_tip()
+        w.render_overview()
+        for body in w.room_bodies.values():
+            assert pb.getVisualShapeData(body, physicsClientId=w.client)[0][7][3] > 0.0
