@@ -62,6 +62,9 @@ _NO_FEEDBACK = -1
 WATCHDOG_PERIOD = 0.005  #: heartbeat-consumer check period [s]
 SILENCE_FACTOR = 1.5  #: no frame at all for this × the consumer time: every node is lost
 STATE_TIMEOUT = 1.0  #: wait for a CiA 402 transition [s]
+#: SDO answer timeout [s] (canopen's 0.3 s default is missed when the host is loaded: the
+#: configuration SDOs at start-up are the only ones; a drive that is absent still fails in 2 s)
+SDO_TIMEOUT = 1.0
 QUICK_STOP_DECELERATION = 100_000  #: [rpm/s]
 
 
@@ -166,6 +169,7 @@ class Epos2Axes(JointActuators):
             self.nodes = {}
             for nid in self._ids:
                 node = self.network.add_node(nid, build_object_dictionary(nid))
+                node.sdo.RESPONSE_TIMEOUT = SDO_TIMEOUT
                 self.nodes[nid] = node
                 # canopen's own EMCY and heartbeat consumers raise on malformed frames (and then
                 # the later callbacks of that frame are skipped): this driver decodes them itself
