@@ -4,16 +4,19 @@ Keys (held):
 
 =====================  ======================================================================
 ``1`` / ``2`` / ``3``  pedals: global positioning / teleoperation / collision prevention
-arrows, PgUp/PgDn      master translation along the monitor's x (right), y (down), z (in)
+arrows, ``r``/``f``    master translation along the monitor's x (right), y (down), z (in)
+                       (PgUp/PgDn too where the window system passes them on)
 ``w``/``s``            master pitch (about the monitor's x);  ``a``/``d`` yaw;  ``q``/``e`` roll
-``i``/``k`` ``j``/``l`` ``u``/``o``   push the handle along the F/T sensor's x, y, z (±10 N)
+``i``/``k`` ``j``/``l`` ``u``/``o``   push the handle along the F/T sensor's x, y, z (±3 N)
 ``g`` / ``h``          grip closes / opens
 ``+`` / ``-``          motion scale up / down (re-anchored: no jump)
 ``t``                  switch the master: snake → left instrument → right instrument → snake
 =====================  ======================================================================
 
-The HUD shows the mode, the clutch, the scale, the loop rates and contact warnings; the tip
-camera is shown on the monitor beside the table.
+The HUD shows the mode and what the master drives, the clutch, the scale, the measured
+physics rate (and the real-time factor) and contact warnings; the tip camera is shown on the
+monitor beside the table.  The master's keys act in wall-clock time (a hand's speed), so they
+stay usable when the simulation runs slower than real time.
 """
 
 from __future__ import annotations
@@ -98,10 +101,9 @@ def run_gui(
                 face.rendering(False)
             if k % poll_every == 0:
                 face.rendering(True)
-                face.poll_keys()
-                keys = pb.getKeyboardEvents(physicsClientId=world.client)
+                keys = face.poll_keys()
                 held = {c for c, st in keys.items() if st & pb.KEY_IS_DOWN}
-                dt_poll = poll_every * world.dt
+                dt_poll = face.last_poll_dt  # wall time: a hand's speed
                 for ch, (axis, sign) in ROT_KEYS.items():
                     if ord(ch) in held:
                         rpy[axis] += sign * ROT_RATE * dt_poll
@@ -112,7 +114,7 @@ def run_gui(
                     grip = max(0.0, grip - GRIP_RATE * dt_poll)
                 if ord("h") in held:
                     grip = min(1.0, grip + GRIP_RATE * dt_poll)
-                for ch, factor in (("=", 1.02), ("+", 1.02), ("-", 1 / 1.02)):
+                for ch, factor in (("=", 1.02), ("+", 1.02), ("-", 1 / 1.02)):  # per poll
                     if ord(ch) in held and rt.master_T is not None:
                         new = min(2.0, max(0.05, rt.mapping.scale * factor))
                         rt.mapping.set_scale(
@@ -126,15 +128,20 @@ def run_gui(
                     devices.master.manual = MasterPoint(
                         t=world.t, xyz=pt.xyz, rpy=tuple(rpy), grip=grip
                     )
+                wall = time.perf_counter() - wall0
+                rtf = world.t / wall if wall > 0 else 0.0
                 face.hud(
-                    mode=f"{rt.modes.mode.value} → {rt.target}",
+                    mode="idle (no pedal)"
+                    if rt.modes.mode.value == "none"
+                    else rt.modes.mode.value,
+                    target=rt.target,
                     clutch=not rt.mapping.engaged,
                     scale=rt.mapping.scale,
                     rates={
-                        "physics": 1.0 / world.dt,
-                        "IK": settings.rates.ik,
-                        "master": settings.rates.master,
-                        "snake": settings.rates.snake,
+                        f"physics (x{rtf:.2f} real time)": k / wall if wall > 0 else 0.0,
+                        "IK": rtf * settings.rates.ik,
+                        "master": rtf * settings.rates.master,
+                        "snake": rtf * settings.rates.snake,
                     },
                 )
                 pacer.wait_until(world.t)

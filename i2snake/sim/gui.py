@@ -1,8 +1,10 @@
 """The PyBullet GUI face: HUD, keyboard devices, the camera monitor, wall-clock pacing.
 
 Keys (held): ``i``/``k``, ``j``/``l``, ``u``/``o`` push the handle along the F/T sensor's
-x, y, z (±10 N); ``1``/``2``/``3`` hold the global-positioning, teleoperation and null-space
-pedals; arrow keys move the master in its tracker x/y, ``page up``/``page down`` in z.
+x, y, z (±3 N); ``1``/``2``/``3`` hold the global-positioning, teleoperation and null-space
+pedals; arrow keys move the master in its tracker x/y, ``r``/``f`` (or page up/down, where the
+window system passes them on) in z.  The master moves at a hand's speed in wall-clock time,
+so it stays usable when the simulation runs slower than real time.
 """
 
 from __future__ import annotations
@@ -19,14 +21,29 @@ from i2snake.sim._pybullet import pb
 if TYPE_CHECKING:
     from i2snake.sim.world import World
 
+PUSH = 3.0  # [N] a key's push on the handle (the admittance then moves at ≈ 0.36 m/s)
 FORCE_KEYS = {
-    ord("i"): (0, 10.0),
-    ord("k"): (0, -10.0),
-    ord("j"): (1, 10.0),
-    ord("l"): (1, -10.0),
-    ord("u"): (2, 10.0),
-    ord("o"): (2, -10.0),
+    ord("i"): (0, PUSH),
+    ord("k"): (0, -PUSH),
+    ord("j"): (1, PUSH),
+    ord("l"): (1, -PUSH),
+    ord("u"): (2, PUSH),
+    ord("o"): (2, -PUSH),
 }
+MASTER_SPEED = 0.02  # [m/s] of wall time: the keyboard master's hand speed
+# master translation keys: (key, axis, sign); PyBullet on X11 reports page up/down as -1,
+# hence r/f as well
+MASTER_KEYS = (
+    (pb.B3G_UP_ARROW, 0, 1),
+    (pb.B3G_DOWN_ARROW, 0, -1),
+    (pb.B3G_LEFT_ARROW, 1, 1),
+    (pb.B3G_RIGHT_ARROW, 1, -1),
+    (pb.B3G_PAGE_UP, 2, 1),
+    (pb.B3G_PAGE_DOWN, 2, -1),
+    (ord("r"), 2, 1),
+    (ord("f"), 2, -1),
+)
+HUD_PERIOD = 0.25  # [s] of wall time between HUD refreshes
 PEDAL_KEYS = {ord("1"): Pedal.GLOBAL, ord("2"): Pedal.TELEOP, ord("3"): Pedal.NULLSPACE}
 CONTACT_WARNING = 0.5  # [N] total contact force above which the HUD warns
 
@@ -46,7 +63,10 @@ class Gui:
         pb.resetDebugVisualizerCamera(dist, yaw, pitch, target.tolist(), physicsClientId=c)
         pb.configureDebugVisualizer(pb.COV_ENABLE_RGB_BUFFER_PREVIEW, 1, physicsClientId=c)
         self._texts: dict[str, int] = {}
+        self._shown: dict[str, str] = {}
+        self._hud_wall = -np.inf
         self._master_xyz = np.zeros(3)
+        self._poll_wall: float | None = None
         self.monitor_size = monitor_size
         self._monitor_tex = -1
         self._make_monitor()
@@ -98,18 +118,41 @@ class Gui:
     def text(
         self, key: str, line: int, msg: str, colour: tuple[float, float, float] = (0.1, 0.1, 0.1)
     ) -> None:
-        """Show (or replace) one HUD line, anchored near the mouth."""
+        """Show (or replace) one HUD line, anchored near the mouth; unchanged lines are not
+        sent again (re-adding debug text at a high rate can stall PyBullet's GUI thread)."""
+        if self._shown.get(key) == msg:
+            return
         rcm = np.array(self.world.scene.placement.rcm.point)
-        pos = (rcm + np.array([0.0, -0.75, 0.60 - 0.05 * line])).tolist()
+        pos = (rcm + np.array([0.0, -0.75, 0.85 - 0.05 * line])).tolist()  # above the monitor
         kw = {"replaceItemUniqueId": self._texts[key]} if key in self._texts else {}
         self._texts[key] = pb.addUserDebugText(
             msg, pos, colour, textSize=1.3, physicsClientId=self.client, **kw
         )
+        self._shown[key] = msg
 
-    def hud(self, *, mode: str, clutch: bool, scale: float | None, rates: dict[str, float]) -> None:
-        """Refresh the HUD: mode, clutch, motion scale, loop rates, contact warnings."""
-        self.text("mode", 0, f"mode: {mode}")
-        self.text("clutch", 1, f"clutch: {'engaged (master decoupled)' if clutch else 'released'}")
+    def hud(
+        self,
+        *,
+        mode: str,
+        clutch: bool,
+        scale: float | None,
+        rates: dict[str, float],
+        target: str | None = None,
+    ) -> None:
+        """Refresh the HUD (at most every ``HUD_PERIOD`` of wall time): mode and master target,
+        clutch, motion scale, loop rates, contact warnings."""
+        now = time.perf_counter()
+        if now - self._hud_wall < HUD_PERIOD:
+            return
+        self._hud_wall = now
+        self.text("mode", 0, f"mode: {mode}" + (f"   master drives: {target}" if target else ""))
+        self.text(
+            "clutch",
+            1,
+            "clutch: open - the master is decoupled"
+            if clutch
+            else "clutch: closed - master coupled",
+        )
         self.text("scale", 2, f"motion scale: {'-' if scale is None else f'{scale:.2f}'}")
         self.text("rates", 3, "rates: " + "  ".join(f"{k} {v:.0f} Hz" for k, v in rates.items()))
         contacts = self.world.contacts()
@@ -120,8 +163,9 @@ class Gui:
         else:
             self.text("contact", 4, f"contacts: {len(contacts)} ({force:.2f} N)")
 
-    def poll_keys(self) -> None:
-        """Map held keys to the F/T sensor, the pedals and the master."""
+    def poll_keys(self) -> dict[int, int]:
+        """Map held keys to the F/T sensor, the pedals and the master; return the keyboard
+        events read (PyBullet clears "was triggered" on reading: read them only here)."""
         keys = pb.getKeyboardEvents(physicsClientId=self.client)
         devices = self.world.backends()
         held = {k for k, s in keys.items() if s & pb.KEY_IS_DOWN}
@@ -132,18 +176,15 @@ class Gui:
         devices.force_sensor.set_manual(w if np.any(w) else None)  # type: ignore[attr-defined]
         pedals = frozenset(p for k, p in PEDAL_KEYS.items() if k in held)
         devices.pedals.manual = pedals if pedals else None  # type: ignore[attr-defined]
-        step = 0.0005
-        for k, axis, sign in (
-            (pb.B3G_UP_ARROW, 0, 1),
-            (pb.B3G_DOWN_ARROW, 0, -1),
-            (pb.B3G_LEFT_ARROW, 1, 1),
-            (pb.B3G_RIGHT_ARROW, 1, -1),
-            (pb.B3G_PAGE_UP, 2, 1),
-            (pb.B3G_PAGE_DOWN, 2, -1),
-        ):
+        now = time.perf_counter()
+        dt = 0.0 if self._poll_wall is None else min(now - self._poll_wall, 0.1)
+        self._poll_wall = now
+        for k, axis, sign in MASTER_KEYS:
             if k in held:
-                self._master_xyz[axis] += sign * step
+                self._master_xyz[axis] += sign * MASTER_SPEED * dt
         devices.master.manual = MasterPoint(t=self.world.t, xyz=tuple(self._master_xyz))  # type: ignore[attr-defined]
+        self.last_poll_dt = dt
+        return keys
 
 
 class WallClock:
