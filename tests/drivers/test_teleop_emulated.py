@@ -1,5 +1,6 @@
 """The whole loop on emulators: the shipped scenarios through the real drivers
-(``--backend real --emulate``), judged by the same criteria as in the simulator, and a drive
+(``--backend real --emulate``), judged by the same criteria as in the simulator (but for the
+null-space drift: see below), and a drive
 that dies mid-run."""
 
 from __future__ import annotations
@@ -28,6 +29,14 @@ SCENARIOS = ["global_positioning", "insertion_oesophagus", "nullspace_elbow", "l
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_shipped_scenario_passes_on_the_emulated_platform(name):
     sc = load_scenario(scenarios_dir() / f"{name}.yaml")
+    if sc.criteria.ee_drift_nullspace_max is not None:
+        # the emulators run in wall-clock time beside the runtime on this 2-core machine: about
+        # half of the 2 ms ticks are late, and the measured drift of the null-space move spreads
+        # over 0.09–0.55 mm from run to run (0.04 mm in the simulator, where the sim test holds
+        # the scenario's 0.5 mm); here the drivers' wiring is under test, at 1 mm
+        sc = dataclasses.replace(
+            sc, criteria=dataclasses.replace(sc.criteria, ee_drift_nullspace_max=1e-3)
+        )
     summary, verdict = run_scenario_emulated(sc)
     assert summary.fault == "", summary.fault
     assert verdict.checks, "a scenario must check something"
