@@ -195,5 +195,14 @@ class WrenchScript:
         return cls(num[:, 0], num[:, 1:], str(path), text)
 
     def at(self, t: float) -> np.ndarray:
-        """The wrench at time ``t`` [s] (linear interpolation)."""
-        return np.array([np.interp(t, self.t, self.wrench[:, k]) for k in range(6)])
+        """The wrench at time ``t`` [s] (linear interpolation; held before the first and after
+        the last row, as ``np.interp`` does)."""
+        ts = self.t
+        if t <= ts[0]:
+            return self.wrench[0].copy()
+        if t >= ts[-1]:
+            return self.wrench[-1].copy()
+        i = int(np.searchsorted(ts, t, side="right")) - 1
+        t0, t1 = ts[i], ts[i + 1]  # t0 ≤ t < t1 (times increase: checked on loading)
+        a = (t - t0) / (t1 - t0)
+        return self.wrench[i] + a * (self.wrench[i + 1] - self.wrench[i])

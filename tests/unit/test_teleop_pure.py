@@ -174,3 +174,16 @@ def test_wrench_script(tmp_path):
     p.write_text("t,fx,fy,fz,tx,ty,tz\n0,0,0,0,nan,0,0\n")
     with pytest.raises(ScriptError, match="line 2: column 'tx': expected a finite number"):
         WrenchScript.load(p)
+
+
+def test_wrench_script_interpolates_as_numpy_does(tmp_path):
+    # before, between, on and after the rows
+    p = tmp_path / "w.csv"
+    p.write_text(
+        "t,fx,fy,fz,tx,ty,tz\n0,0,1,0,0,0,0\n1,2,1,0,0,0,0.2\n1.5,5,0,0,0,0,0\n3,-1,0,4,0,0.1,0\n"
+    )
+    w = WrenchScript.load(p)
+    rng = np.random.default_rng(3)
+    for t in [*rng.uniform(-1.0, 4.0, 300), 0.0, 1.0, 1.5, 3.0]:
+        expected = [np.interp(t, w.t, w.wrench[:, k]) for k in range(6)]
+        np.testing.assert_allclose(w.at(t), expected, rtol=0, atol=1e-12)
