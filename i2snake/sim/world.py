@@ -512,7 +512,7 @@ class World:
         # the snake and instruments: stable PD on their own (coupled) block; the arm: PyBullet's
         # position motors plus the model's gravity/Coriolis feed-forward (``h``)
         body = np.setdiff1d(np.arange(n), self._arm_in_all)
-        self._servo_blocks = [ServoBlock(body, kp[body], self._kd[body], tau_max[body], self.dt)]
+        self._body_servo = ServoBlock(body, kp[body], self._kd[body], tau_max[body], self.dt)
         self._M_body_arm = np.zeros((len(body), len(self._arm_in_all)))
         self._M_arm_arm = np.zeros((len(self._arm_in_all), len(self._arm_in_all)))
         self._tau_max_arm = np.ascontiguousarray(tau_max[self._arm_in_all])
@@ -585,7 +585,7 @@ class World:
         about 55 µs a step).
         """
         m, d = self._pin_model, self._pin_data
-        blk = self._servo_blocks[0]
+        blk = self._body_servo
         if self._servo_stale or self._steps % SERVO_MASS_MATRIX_PERIOD == 0:
             # the joint-space inertia changes little in a few ms: refreshed every few steps
             servo_refresh(
