@@ -31,6 +31,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+import operator
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -57,6 +58,7 @@ log = logging.getLogger(__name__)
 # collision groups (bit masks): the arm and the room have no collision shapes at all (nothing
 # touches them); snake and instruments collide with the phantom and its obstacles only.
 GROUP_ARM, GROUP_SNAKE, GROUP_ROOM, GROUP_PHANTOM = 1, 2, 4, 8
+_POSITION, _VELOCITY = operator.itemgetter(0), operator.itemgetter(1)  # of getJointStates rows
 # joint servo stiffness [N·m/rad]: a half joint of the snake at 100 N·m/rad
 # gives the tip a lateral stiffness of the order of 100 N/m (tendon-driven snakes: 10²–10³ N/m)
 SNAKE_HALF_JOINT_STIFFNESS = 100.0
@@ -685,6 +687,7 @@ class World:
     def step(self, n: int = 1) -> None:
         """Advance ``n`` physics steps of ``1/rate`` seconds."""
         c = self._client
+        n_joints = len(self._all_idx)
         for _ in range(int(n)):
             for fn in self._step_hooks:
                 fn(self)
@@ -702,9 +705,8 @@ class World:
                 )
                 self._motors_settled = bool(np.all(self._motor_position == self._motor_command))
             states = pb.getJointStates(self.robot, self._all_idx, physicsClientId=c)
-            qv = list(zip(*states, strict=True))
-            q = np.array(qv[0])
-            v = np.array(qv[1])
+            q = np.fromiter(map(_POSITION, states), float, n_joints)
+            v = np.fromiter(map(_VELOCITY, states), float, n_joints)
             self._q_last = q
             # section torques from the joint servos (virtual work: τ_q = Cᵀ τ_half) load the
             # tendons; the tendon state only needs stepping when the motors move or stretch acts
