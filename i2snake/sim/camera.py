@@ -106,7 +106,8 @@ class TipCamera:
         """True when nothing outside the phantom can be in the picture: the camera is inside
         the lumen (a tube closed at its far end) and the mouth, its only opening, is farther
         than the far clip plane.  Then the room (floor, table, head) need not be rendered:
-        the frame is the same without it, and the renderer is ~25 % faster."""
+        the frame is the same without it (nor the arm, see :meth:`show_room`), and the
+        renderer is about a third faster."""
         g = self.world.phantom_geometry
         if g is None or not self.world.room_bodies:
             return False
@@ -120,22 +121,39 @@ class TipCamera:
         return u * u + v * v < 0.8**2
 
     def show_room(self, show: bool) -> None:
-        """Draw the room's bodies (or leave them out of the renders: alpha 0)."""
+        """Draw the room's bodies and the arm (or leave them out of the renders: alpha 0).
+
+        The arm, its flange, the F/T sensor, the handle and the snake mount are outside the
+        mouth too (the snake passes through the RCM at the mouth), so whenever the room cannot
+        be seen neither can they: about 14 000 of the scene's triangles.
+        """
         if show == self._room_shown:
             return
         c = self.world.client
-        for body, rgba in self._room_colours().items():
+        for (body, link, shape), rgba in self._room_colours().items():
             colour = rgba if show else (*rgba[:3], 0.0)  # alpha 0: the renderer skips it
-            pb.changeVisualShape(body, -1, rgbaColor=list(colour), physicsClientId=c)
+            pb.changeVisualShape(
+                body, link, shapeIndex=shape, rgbaColor=list(colour), physicsClientId=c
+            )
         self._room_shown = show
 
-    def _room_colours(self) -> dict[int, tuple[float, ...]]:
+    def _room_colours(self) -> dict[tuple[int, int, int], tuple[float, ...]]:
+        """The colour of every visual shape that is outside the mouth, keyed by (body, link,
+        shape index)."""
         if self._room_rgba is None:
-            c = self.world.client
+            w, c = self.world, self.world.client
             self._room_rgba = {
-                b: tuple(pb.getVisualShapeData(b, physicsClientId=c)[0][7])
-                for b in self.world.room_bodies.values()
+                (b, -1, -1): tuple(pb.getVisualShapeData(b, physicsClientId=c)[0][7])
+                for b in w.room_bodies.values()
             }
+            outside = set(w.links_outside_mouth())
+            per_link: dict[int, int] = {}
+            for vs in pb.getVisualShapeData(w.robot, physicsClientId=c):
+                link = vs[1]
+                if link in outside:
+                    k = per_link.get(link, 0)
+                    per_link[link] = k + 1
+                    self._room_rgba[(w.robot, link, k)] = tuple(vs[7])
         return self._room_rgba
 
     def render(self) -> tuple[np.ndarray, np.ndarray]:
@@ -155,7 +173,9 @@ class TipCamera:
         if (w, h) != (c.width, c.height):
             rows = (np.arange(c.height) * h) // c.height
             cols = (np.arange(c.width) * w) // c.width
-            rgb, depth = rgb[rows][:, cols], depth[rows][:, cols]
+            # (take: 2 ms for both images where fancy indexing took 7.5 ms)
+            rgb = rgb.take(rows, axis=0).take(cols, axis=1)
+            depth = depth.take(rows, axis=0).take(cols, axis=1)
         return np.ascontiguousarray(rgb), np.ascontiguousarray(depth)
 
     def capture(self) -> None:

@@ -809,6 +809,13 @@ class World:
             pos, quat = ls[4], ls[5]
         return LinkFrame(np.array(pos), matrix_from_quat_xyzw(quat))
 
+    def links_outside_mouth(self) -> list[int]:
+        """PyBullet link indices of the arm and what it carries up to the snake's mount (−1 is
+        the arm's base): with the snake passing through the RCM at the mouth, they stay
+        outside the patient."""
+        inside = ("snake_", *(f"{n}_" for n in self.instrument_names))
+        return [li for name, li in self.joints.link.items() if not name.startswith(inside)]
+
     # -- ground truth (simulator only; controllers never read these) ----------------------
     def ground_truth_half_joint_angles(self) -> np.ndarray:
         """The 25 snake joint angles (roll + 24 half joints, URDF order) [rad]."""

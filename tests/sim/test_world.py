@@ -193,6 +193,7 @@ def test_tip_camera_leaves_out_the_room_only_where_it_cannot_be_seen(ent):
     import pybullet as pb
 
     with World(ent) as w:
+        colours = [vs[7] for vs in pb.getVisualShapeData(w.robot, physicsClientId=w.client)]
         cam = w.tip_camera
         assert cam.room_out_of_sight(cam.pose()[:3, 3])  # 33 cm down the closed lumen
         culled, _ = w.render_tip()
@@ -206,8 +207,17 @@ def test_tip_camera_leaves_out_the_room_only_where_it_cannot_be_seen(ent):
         assert not cam.room_out_of_sight(rcm[:3, 3] - 0.05 * rcm[:3, 2])
         # deep but through the wall (outside the lumen): not culled either
         assert not cam.room_out_of_sight(rcm[:3, 3] + 0.3 * rcm[:3, 2] + 0.05 * rcm[:3, 0])
-        # the overview, rendered after a culled tip frame, draws the room again
+        # the arm is left out with the room (it is outside the mouth), the snake is not
         w.render_tip()
+        outside = set(w.links_outside_mouth())
+        assert w.joints.link_index("handle") in outside and -1 in outside
+        assert w.joints.link_index("snake_vertebra_12") not in outside
+        alpha = {vs[1]: vs[7][3] for vs in pb.getVisualShapeData(w.robot, physicsClientId=w.client)}
+        assert all(alpha[li] == 0.0 for li in outside if li in alpha)
+        assert all(a > 0.0 for li, a in alpha.items() if li not in outside)
+        # the overview, rendered after a culled tip frame, draws the room and the arm again
         w.render_overview()
         for body in w.room_bodies.values():
             assert pb.getVisualShapeData(body, physicsClientId=w.client)[0][7][3] > 0.0
+        restored = [vs[7] for vs in pb.getVisualShapeData(w.robot, physicsClientId=w.client)]
+        assert np.allclose(restored, colours)
