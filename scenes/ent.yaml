@@ -32,7 +32,7 @@ physics:
   gravity: [0.0, 0.0, -9.81]
   contact_erp: 0.2
   friction: 0.3               # wet mucosa on steel is slippery [chosen]
-  contact_distance: 0.01      # [m] contacts tracked within 1 cm: 35 µs a step cheaper than Bullet's 2 cm, same contact (below 3 mm it softens, below 2 mm it can blow up)
+  contact_distance: 0.01      # [m] contacts tracked within 1 cm: 0.1 mm penetration in the wall-push test (Bullet's 2 cm: 0.3 mm)
 
 floor: {enabled: true, size: 6.0}
 table:

@@ -42,8 +42,9 @@ class Physics:
         gt=0.0,
         le=0.1,
         doc="distance below which contacts are tracked (Bullet's contact breaking threshold); "
-        "smaller is cheaper (1 cm: 35 µs a step less than Bullet's 2 cm, the same contact), "
-        "but below about 3 mm the snake sinks into the wall and below 2 mm it can blow up",
+        "in the wall-push test 1 cm keeps the penetration at 0.1 mm (Bullet's 2 cm: 0.3 mm) "
+        "and at 2 mm the contact force no longer settles; the step's cost does not depend on "
+        "it measurably",
     )
 
 
