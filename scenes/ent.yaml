@@ -70,7 +70,7 @@ phantom:
   segments_around: 24
   ring_spacing: 0.008         # [m] visual mesh (coarser renders faster)
   collision_segments_around: 16   # coarser collision mesh: contacts cost less
-  collision_ring_spacing: 0.02    # [m]
+  collision_ring_spacing: 0.08    # [m] longest ring gap where the lumen is straight (denser at section changes and bends)
   rgba: [0.86, 0.50, 0.48, 1.0]
   obstacles:                  # a polyp on the posterior wall, 3 cm ahead of the tip at home
     - {s: 0.37, angle: -1.5707963267948966, radius: 0.004}

@@ -137,7 +137,14 @@ class Phantom:
     collision_segments_around: int = param(
         16, ge=8, le=256, doc="collision mesh (coarser: faster contacts)"
     )
-    collision_ring_spacing: float = param(0.02, unit="m", gt=0.0)
+    collision_ring_spacing: float = param(
+        0.08,
+        unit="m",
+        gt=0.0,
+        doc="collision mesh: the longest distance between rings, where the lumen is straight "
+        "and of constant section (denser at section changes and bends, see "
+        "i2snake.sim.phantom.collision_rings)",
+    )
     rgba: tuple[float, float, float, float] = param((0.86, 0.50, 0.48, 1.0), ge=0.0, le=1.0)
     obstacles: list[Obstacle] = field(default_factory=list)
     targets: list[Target] = field(default_factory=list)

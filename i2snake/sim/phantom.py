@@ -15,6 +15,7 @@ static concave triangle mesh.
 from __future__ import annotations
 
 import hashlib
+import itertools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -86,17 +87,71 @@ def _smoothstep(x: np.ndarray) -> np.ndarray:
     return x * x * (3 - 2 * x)
 
 
-def build_geometry(ph: Phantom) -> PhantomGeometry:
-    """Sample the centre line and build the tube mesh of ``ph``."""
-    secs = ph.sections
-    ends = np.cumsum([s.length for s in secs])
-    starts = ends - np.array([s.length for s in secs])
+BLEND = 0.01
+"""[m] The diameters blend smoothly over ±BLEND around each section boundary."""
+
+CURVE_TOLERANCE = 0.0002
+"""[m] How far the collision mesh's centre line (chords between rings) may depart from the
+curved centre line, and its diameters from the smooth blends."""
+
+
+def _section_bounds(ph: Phantom) -> tuple[np.ndarray, np.ndarray]:
+    lengths = np.array([s.length for s in ph.sections])
+    ends = np.cumsum(lengths)
+    return ends - lengths, ends
+
+
+def collision_rings(ph: Phantom) -> np.ndarray:
+    """Arc lengths of the collision mesh's rings: dense only where the lumen changes.
+
+    Inside the ±:data:`BLEND` zone of a section boundary the rings are ``BLEND/4`` apart (the
+    smoothstep is then followed within 0.1 mm); where the centre line curves they are close
+    enough that a chord of the outer wall departs from its arc by at most
+    :data:`CURVE_TOLERANCE` (``h ≤ √(8·tol / (κ·(1 + r·κ)))``); along a straight lumen of constant section, where a longer
+    triangle is exact, at most ``collision_ring_spacing`` apart.  Fewer triangles near the
+    snake mean fewer of Bullet's capsule–triangle tests per step.
+    """
+    starts, ends = _section_bounds(ph)
     total = float(ends[-1])
-    n_rings = max(2, math.ceil(total / ph.ring_spacing) + 1)
-    s = np.linspace(0.0, total, n_rings)
+    bend_start, bend_end = starts[1], ends[2]
+    knots = {0.0, total, float(bend_start), float(bend_end), float(starts[3])}
+    for b in starts[1:]:
+        knots |= {float(b - BLEND), float(b + BLEND)}
+    knots = np.array(sorted(k for k in knots if 0.0 <= k <= total))
+    bend_kappa = abs(ph.pharynx_bend) / (bend_end - bend_start)
+    r_max = 0.5 * max(max(sec.width, sec.height) for sec in ph.sections)
+    out = [0.0]
+    for a, b in itertools.pairwise(knots):
+        if b - a <= 1e-12:
+            continue
+        mid = 0.5 * (a + b)
+        h = ph.collision_ring_spacing
+        if any(abs(mid - x) < BLEND for x in starts[1:]):
+            h = min(h, BLEND / 4)
+        kappa = (bend_kappa if bend_start <= mid <= bend_end else 0.0) + (
+            abs(ph.oesophagus_curvature) if mid >= starts[3] else 0.0
+        )
+        if kappa > 0.0:  # the outer wall, r_max off the centre line, curves the most
+            h = min(h, math.sqrt(8.0 * CURVE_TOLERANCE / (kappa * (1.0 + r_max * kappa))))
+        n = max(1, math.ceil((b - a) / h - 1e-9))
+        out.extend(np.linspace(a, b, n + 1)[1:].tolist())
+    return np.array(out)
+
+
+def build_geometry(ph: Phantom, s: np.ndarray | None = None) -> PhantomGeometry:
+    """Sample the centre line and build the tube mesh of ``ph``: rings every
+    ``ring_spacing``, or at the arc lengths ``s`` (from 0 to the phantom's length, increasing;
+    see :func:`collision_rings`)."""
+    secs = ph.sections
+    starts, ends = _section_bounds(ph)
+    total = float(ends[-1])
+    if s is None:
+        s = np.linspace(0.0, total, max(2, math.ceil(total / ph.ring_spacing) + 1))
+    s = np.asarray(s, dtype=float)
+    n_rings = len(s)
 
     # diameters: constant inside a section, smooth blend over ±blend around each boundary
-    blend = 0.01
+    blend = BLEND
     width = np.full(n_rings, secs[0].width)
     height = np.full(n_rings, secs[0].height)
     for k in range(1, len(secs)):
@@ -106,15 +161,26 @@ def build_geometry(ph: Phantom) -> PhantomGeometry:
 
     # curvature about the RCM x axis: the bend spread over oro- and hypopharynx
     bend_start, bend_end = starts[1], ends[2]
-    ds = np.diff(s)
-    # heading angle (exact at every ring): the bend grows linearly over the pharynx, then the
-    # oesophagus' constant curvature
-    heading = ph.pharynx_bend * np.clip((s - bend_start) / (bend_end - bend_start), 0.0, 1.0)
-    heading = heading + ph.oesophagus_curvature * np.maximum(0.0, s - starts[3])
-    # heading rotates z towards +y (anterior) about +x... positive bend = anterior
-    tangent = np.stack([np.zeros(n_rings), np.sin(heading), np.cos(heading)], axis=1)
-    centre = np.zeros((n_rings, 3))
-    centre[1:] = np.cumsum(0.5 * (tangent[1:] + tangent[:-1]) * ds[:, None], axis=0)
+
+    def heading_at(x: np.ndarray) -> np.ndarray:
+        # heading angle: the bend grows linearly over the pharynx, then the oesophagus'
+        # constant curvature
+        h = ph.pharynx_bend * np.clip((x - bend_start) / (bend_end - bend_start), 0.0, 1.0)
+        return h + ph.oesophagus_curvature * np.maximum(0.0, x - starts[3])
+
+    def tangent_at(x: np.ndarray) -> np.ndarray:
+        # heading rotates z towards +y (anterior) about +x... positive bend = anterior
+        h = heading_at(x)
+        return np.stack([np.zeros(len(x)), np.sin(h), np.cos(h)], axis=1)
+
+    tangent = tangent_at(s)
+    # the centre line integrated on a 0.5 mm grid whatever the rings' spacing (so that coarse
+    # rings still lie on the curve), then read at the rings
+    x = np.union1d(np.linspace(0.0, total, max(2, math.ceil(total / 0.0005) + 1)), s)
+    tx = tangent_at(x)
+    cx = np.zeros((len(x), 3))
+    cx[1:] = np.cumsum(0.5 * (tx[1:] + tx[:-1]) * np.diff(x)[:, None], axis=0)
+    centre = np.stack([np.interp(s, x, cx[:, k]) for k in range(3)], axis=1)
     lateral = np.tile([1.0, 0.0, 0.0], (n_rings, 1))
     anterior = np.cross(tangent, lateral)
 

@@ -50,7 +50,7 @@ from i2snake.sim._pybullet import pb, stdout_to_stderr
 from i2snake.sim._servo import ServoBlock, platform_servo, servo_refresh
 from i2snake.sim.assembly import INSTRUMENT_JOINTS, cache_dir, instrument_names, write_platform_urdf
 from i2snake.sim.camera import TipCamera, render_view
-from i2snake.sim.phantom import PhantomGeometry, build_geometry, write_obj
+from i2snake.sim.phantom import PhantomGeometry, build_geometry, collision_rings, write_obj
 from i2snake.sim.transmission import CapstanMap, TendonTransmission, diagonal_map, motor_limits
 
 log = logging.getLogger(__name__)
@@ -312,7 +312,7 @@ class World:
                 segments_around=ph.collision_segments_around,
                 ring_spacing=ph.collision_ring_spacing,
             )
-            col_path = write_obj(build_geometry(coarse), cache_dir())
+            col_path = write_obj(build_geometry(coarse, collision_rings(ph)), cache_dir())
         col = pb.createCollisionShape(
             pb.GEOM_MESH,
             fileName=str(col_path),

@@ -10,7 +10,7 @@ import pytest
 
 from i2snake.config.platform import load_platform
 from i2snake.config.scene import list_scenes, load_scene
-from i2snake.sim.phantom import build_geometry, obj_text
+from i2snake.sim.phantom import CURVE_TOLERANCE, build_geometry, collision_rings, obj_text
 from i2snake.sim.png import png_bytes
 from i2snake.sim.transmission import (
     CapstanMap,
@@ -138,6 +138,35 @@ def test_phantom_bend_turns_the_centre_line():
     c, _, _, _, _, b = g.frame_at(0.3)
     assert np.linalg.norm(p - c) == pytest.approx(b)
     assert n @ (c - p) > 0
+
+
+@pytest.mark.parametrize(
+    "changes",
+    [{}, {"pharynx_bend": math.radians(35), "oesophagus_curvature": 4.0}],
+    ids=["straight", "bent"],
+)
+def test_collision_rings_follow_the_lumen_within_tolerance(changes):
+    import dataclasses
+
+    ph = dataclasses.replace(load_scene("ent").phantom, **changes)
+    s = collision_rings(ph)
+    assert s[0] == 0.0 and s[-1] == pytest.approx(ph.length)
+    assert np.all(np.diff(s) > 0) and np.diff(s).max() <= ph.collision_ring_spacing + 1e-12
+    coarse = build_geometry(ph, s)
+    # the reference: the same rings around, every 0.5 mm along the lumen
+    fine = build_geometry(dataclasses.replace(ph, ring_spacing=0.0005))
+    m = ph.segments_around
+    ring = lambda g, i: g.vertices[i * m : (i + 1) * m]  # noqa: E731
+    worst = 0.0
+    for i, si in enumerate(fine.s):
+        k = min(int(np.searchsorted(s, si, side="right")) - 1, len(s) - 2)
+        t = (si - s[k]) / (s[k + 1] - s[k])
+        between = (1 - t) * ring(coarse, k) + t * ring(coarse, k + 1)  # the flat triangles
+        worst = max(worst, np.linalg.norm(between - ring(fine, i), axis=1).max())
+    assert worst <= 1.25 * CURVE_TOLERANCE
+    # straight and of constant section, a long triangle is exact: few rings there
+    if not changes:
+        assert len(s) < 0.5 * ph.length / 0.005
 
 
 def test_png_encodes_the_pixels():
