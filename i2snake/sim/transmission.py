@@ -95,6 +95,76 @@ def _diagonal_step(
         q_out[i] = (y[i] - compliance[i] * motor_torque[i] / R) / R / ratio[i]
 
 
+@njit(cache=True)
+def _diagonal_targets_step(
+    update,
+    moving,
+    targets_moving,
+    phi,
+    tau,
+    snake_idx,
+    Cb,
+    x,
+    y,
+    motor_torque,
+    half,
+    ratio,
+    R,
+    compliance,
+    alpha,
+    q_sec,
+    lo,
+    hi,
+    section_target,
+    q_target,
+    v_target,
+    q_kin,
+    dt,
+):  # pragma: no cover - compiled
+    """One physics step of the diagonal transmission and of the snake's joint targets: the
+    arithmetic of :meth:`TendonTransmission.update` (or ``load``) followed by the world's
+    ``_apply_snake_targets``, in one call.  ``Cb`` maps the 7 sections to the half joints
+    ``snake_idx`` of the full joint vectors ``tau``, ``q_target``, ``v_target``; returns
+    whether the targets are moving."""
+    nh, ns = Cb.shape
+    tau_q = np.empty(ns)  # the joints' torques on the sections: τ_q = Cbᵀ τ_half
+    for k in range(ns):
+        acc = 0.0
+        for j in range(nh):
+            acc += Cb[j, k] * tau[snake_idx[j]]
+        tau_q[k] = acc
+    if update:
+        for i in range(ns):
+            x[i] = R * phi[i]
+    _diagonal_step(x, tau_q, update, half, ratio, R, compliance, alpha, y, motor_torque, q_sec)
+    if update:
+        for i in range(ns):
+            section_target[i] = min(max(q_sec[i], lo[i]), hi[i])
+        for j in range(nh):
+            acc = 0.0
+            for k in range(ns):
+                acc += Cb[j, k] * section_target[k]
+            q_target[snake_idx[j]] = acc
+        if moving or targets_moving:
+            rate = np.empty(ns)
+            for i in range(ns):
+                qk = min(max(y[i] / R / ratio[i], lo[i]), hi[i])
+                rate[i] = (qk - q_kin[i]) / dt
+                q_kin[i] = qk
+            for j in range(nh):
+                acc = 0.0
+                if moving:
+                    for k in range(ns):
+                        acc += Cb[j, k] * rate[k]
+                v_target[snake_idx[j]] = acc
+        targets_moving = moving
+    if not moving and targets_moving:  # the motors stopped: the targets are at rest
+        for j in range(nh):
+            v_target[snake_idx[j]] = 0.0
+        targets_moving = False
+    return targets_moving
+
+
 class TendonTransmission:
     """State and update of the 7 tendon transmissions (pure; stepped by the world).
 
@@ -129,6 +199,7 @@ class TendonTransmission:
             None if self.cmap.ratio is None else np.ascontiguousarray(self.cmap.ratio, dtype=float)
         )
         self._q = np.zeros(7)
+        self._stretches = bool(np.any(self.ground_truth_compliance > 0))
 
     @property
     def _tension(self) -> np.ndarray:
@@ -141,7 +212,7 @@ class TendonTransmission:
     ) -> np.ndarray:
         """Advance by ``dt`` [s] with motor angles ``phi_motor`` [rad] and the section torques
         ``joint_torque`` (7) [N·m] the joints apply now; return the section-angle targets."""
-        self._x = self.capstan_radius * np.asarray(phi_motor, dtype=float)
+        np.multiply(self.capstan_radius, np.asarray(phi_motor, dtype=float), out=self._x)
         if self._ratio is not None and joint_torque is not None:
             self._diagonal(joint_torque, dt, move=True)
             return self._q.copy()
@@ -166,6 +237,59 @@ class TendonTransmission:
             self._y,
             self._motor_torque,
             self._q,
+        )
+
+    @property
+    def compiled(self) -> bool:
+        """True for a diagonal map, which :meth:`step_with_targets` steps in one compiled call."""
+        return self._ratio is not None
+
+    def step_with_targets(
+        self,
+        phi_motor: np.ndarray,
+        moving: bool,
+        targets_moving: bool,
+        tau: np.ndarray,
+        snake_idx: np.ndarray,
+        Cb: np.ndarray,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        section_target: np.ndarray,
+        q_target: np.ndarray,
+        v_target: np.ndarray,
+        q_kinematic: np.ndarray,
+        dt: float,
+    ) -> bool:
+        """The world's per-step tendon work for a diagonal map (:attr:`compiled`) in one call:
+        the section torques ``Cbᵀ·tau[snake_idx]`` load the tendons; when the motors move
+        (``moving``) or the tendons stretch, the transmission is stepped and the joint targets
+        (``section_target``, ``q_target``/``v_target`` at ``snake_idx``, ``q_kinematic``) are
+        updated in place.  Returns whether the targets are moving.  The same arithmetic as
+        :meth:`update`/:meth:`load` and ``World._apply_snake_targets`` (tested against them)."""
+        return _diagonal_targets_step(
+            moving or self._stretches,
+            moving,
+            targets_moving,
+            phi_motor,
+            tau,
+            snake_idx,
+            Cb,
+            self._x,
+            self._y,
+            self._motor_torque,
+            self._half_play,
+            self._ratio,
+            self.capstan_radius,
+            self.ground_truth_compliance,
+            min(1.0, dt / self.tension_filter),
+            self._q,
+            lo,
+            hi,
+            section_target,
+            q_target,
+            v_target,
+            q_kinematic,
+            dt,
         )
 
     def kinematic_sections(self) -> np.ndarray:

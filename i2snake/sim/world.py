@@ -460,6 +460,7 @@ class World:
         self._snake_targets_moving = False
         self._section_target = q_snake.copy()
         self._tendons_stretch = bool(np.any(self.transmission.ground_truth_compliance > 0))
+        self._compiled_tendons = True  # (False: the numpy path, which the tests compare with)
         self._setup_servo(urdf_text)
         self._apply_snake_targets(q_snake)
         self._arm_command = q_arm.copy()
@@ -710,18 +711,34 @@ class World:
             self._q_last = q
             # section torques from the joint servos (virtual work: τ_q = Cᵀ τ_half) load the
             # tendons; the tendon state only needs stepping when the motors move or stretch acts
-            tau_q = self.Cb.T @ self._tau[self._snake_in_all]
-            if moving or self._tendons_stretch:
-                self._apply_snake_targets(
-                    self.transmission.update(self._motor_position, tau_q, self.dt),
-                    moving=moving,
-                    reset=False,
+            tr = self.transmission
+            if tr.compiled and self._compiled_tendons:  # the same, in one compiled call
+                self._snake_targets_moving = tr.step_with_targets(
+                    self._motor_position,
+                    moving,
+                    self._snake_targets_moving,
+                    self._tau,
+                    self._snake_in_all,
+                    self.Cb,
+                    self._section_lower,
+                    self._section_upper,
+                    self._section_target,
+                    self._q_target,
+                    self._v_target,
+                    self._q_kinematic,
+                    self.dt,
                 )
             else:
-                self.transmission.load(tau_q, self.dt)
-            if not moving and self._snake_targets_moving:  # the motors stopped: targets at rest
-                self._v_target[self._snake_in_all] = 0.0
-                self._snake_targets_moving = False
+                tau_q = self.Cb.T @ self._tau[self._snake_in_all]
+                if moving or self._tendons_stretch:
+                    self._apply_snake_targets(
+                        tr.update(self._motor_position, tau_q, self.dt), moving=moving, reset=False
+                    )
+                else:
+                    tr.load(tau_q, self.dt)
+                if not moving and self._snake_targets_moving:  # motors stopped: targets at rest
+                    self._v_target[self._snake_in_all] = 0.0
+                    self._snake_targets_moving = False
             self._tau = self._servo(q, v)
             pb.setJointMotorControlArray(
                 self.robot,

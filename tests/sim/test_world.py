@@ -74,6 +74,44 @@ def test_same_scene_and_seed_give_bit_identical_states(ent):
     assert not np.array_equal(a[2], c[2])
 
 
+def test_compiled_tendon_step_matches_the_numpy_one(ent):
+    # the world's one-call tendon step against the transmission's update/load and
+    # _apply_snake_targets, with the scene's backlash and stretch, through motor moves,
+    # a reversal inside the play and a hold
+    worlds = [World(ent), World(ent)]
+    worlds[1]._compiled_tendons = False
+    try:
+        phi0 = worlds[0].motor_position
+        moves = [0.4, -0.05, 0.0, 0.25]  # [rad] on motors 1 and 5
+        for dphi in moves:
+            for w in worlds:
+                cmd = w.motor_position
+                cmd[[1, 5]] += (dphi, -dphi)
+                w.set_motor_command(cmd)
+                w.step(150)
+            a, b = worlds
+            assert np.allclose(
+                a.ground_truth_half_joint_angles(), b.ground_truth_half_joint_angles(), atol=1e-12
+            )
+            assert np.allclose(
+                a.ground_truth_section_targets(), b.ground_truth_section_targets(), atol=1e-14
+            )
+            assert np.allclose(a._v_target, b._v_target, atol=1e-12)
+            assert np.allclose(
+                a.transmission.ground_truth_tension, b.transmission.ground_truth_tension, atol=1e-12
+            )
+            assert np.allclose(
+                a.transmission.ground_truth_play_position,
+                b.transmission.ground_truth_play_position,
+                atol=1e-12,
+            )
+        assert np.abs(worlds[0].motor_position - phi0).max() > 0.5  # they did move
+        assert worlds[0]._snake_targets_moving == worlds[1]._snake_targets_moving
+    finally:
+        for w in worlds:
+            w.close()
+
+
 def test_without_backlash_snake_follows_section_angles_in_free_space(ent):
     q_target = np.array([0.2, 0.35, -0.25, 0.4, 0.3, -0.5, 0.45])
     with World(ideal(ent, phantom=False)) as w:
