@@ -1,5 +1,7 @@
-"""The joint-command check of :class:`~i2snake.backends.base.JointActuators`, compiled with
-numba (``cache=True``): one loop instead of five numpy calls on a 7-vector, every tick."""
+"""The shared checks of :mod:`i2snake.backends.base` that run every tick, compiled with numba
+(``cache=True``): the joint command of ``JointActuators``, the wrench of ``ForceSensor`` and the
+pose of ``Master`` — each one loop instead of a handful of numpy calls on a 6- or 7-vector or a
+4×4 matrix (each a few µs of call overhead at this size)."""
 
 from __future__ import annotations
 
@@ -24,3 +26,34 @@ def check_joint_command(q, lower_tol, upper_tol, last, has_last, step_max):  # p
             if abs(q[i] - last[i]) > step_max[i]:
                 return 3, i
     return 0, -1
+
+
+@njit(cache=True)
+def debias_wrench(force, torque, bias, out):  # pragma: no cover - compiled
+    """``out = (force, torque) − bias`` (6); True if every component is finite."""
+    finite = True
+    for i in range(3):
+        out[i] = force[i] - bias[i]
+        out[3 + i] = torque[i] - bias[3 + i]
+    for i in range(6):
+        if not math.isfinite(out[i]):
+            finite = False
+    return finite
+
+
+@njit(cache=True)
+def check_pose(T, tol):  # pragma: no cover - compiled
+    """A 4×4 pose's problem: 0 none, 1 a non-finite element, 2 a rotation block whose
+    ``|RᵀR − I|`` exceeds ``tol`` somewhere (in that priority)."""
+    for i in range(4):
+        for j in range(4):
+            if not math.isfinite(T[i, j]):
+                return 1
+    for i in range(3):
+        for j in range(3):
+            s = 0.0
+            for k in range(3):
+                s += T[k, i] * T[k, j]
+            if abs(s - (1.0 if i == j else 0.0)) > tol:
+                return 2
+    return 0

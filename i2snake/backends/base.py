@@ -35,7 +35,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from i2snake.backends._checks import check_joint_command
+from i2snake.backends._checks import check_joint_command, check_pose, debias_wrench
 from i2snake.errors import I2SnakeError, InvalidInput, NotWithinLimits
 
 log = logging.getLogger(__name__)
@@ -166,6 +166,11 @@ class CameraFrame:
     t: float
     rgb: np.ndarray
     depth: np.ndarray | None = None
+
+
+def _is_vec3(v: Any) -> bool:
+    """``v`` is a float64 ndarray of shape (3,) (what the compiled checks take as it is)."""
+    return type(v) is np.ndarray and v.shape == (3,) and v.dtype == np.float64
 
 
 # ---------------------------------------------------------------------------------------------
@@ -386,10 +391,14 @@ class ForceSensor(Backend):
         self._ensure_open()
         w = self._read()
         self._check_fresh(w.t)
-        v = w.vector - self.bias
-        if not np.all(np.isfinite(v)):
+        f, tau = w.force, w.torque
+        if not (_is_vec3(f) and _is_vec3(tau)):
+            f = np.asarray(f, dtype=float).reshape(3)
+            tau = np.asarray(tau, dtype=float).reshape(3)
+        v = np.empty(6)
+        if not debias_wrench(f, tau, self.bias, v):
             raise DeviceFault(f"{self.name}: non-finite wrench {v.tolist()}")
-        return Wrench(w.t, v[:3].copy(), v[3:].copy(), w.saturated)
+        return Wrench(w.t, v[:3], v[3:], w.saturated)  # views of this reading's own array
 
     def set_bias(self, bias: np.ndarray) -> None:
         """Set the bias subtracted from every reading [N, N·m]."""
@@ -414,10 +423,10 @@ class Master(Backend):
         s = self._read()
         self._check_fresh(s.t)
         T = np.asarray(s.T_tracker_master, dtype=float)
-        if T.shape != (4, 4) or not np.all(np.isfinite(T)) or not math.isfinite(s.grip):
+        code = check_pose(T, 1e-6) if T.shape == (4, 4) else 1
+        if code == 1 or not math.isfinite(s.grip):
             raise DeviceFault(f"{self.name}: malformed master sample")
-        R = T[:3, :3]
-        if np.abs(R.T @ R - np.eye(3)).max() > 1e-6:
+        if code == 2:
             raise DeviceFault(f"{self.name}: master rotation is not orthonormal")
         return s
 

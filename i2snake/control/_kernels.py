@@ -532,6 +532,18 @@ def admittance_step(wrench, state, coef, T):  # pragma: no cover - compiled
     return c1 + 4 * c2
 
 
+@njit(cache=True)
+def admittance_steps(wrench, state, coef, n):  # pragma: no cover - compiled
+    """``n`` steps of :func:`admittance_step` with the same wrench; the last step's cases
+    (−1, the state untouched, if the wrench is not finite)."""
+    c = 0
+    for _ in range(n):
+        c = admittance_step(wrench, state, coef, coef[8])
+        if c < 0:
+            return c
+    return c
+
+
 # cfg rows of the fixed-size pose kernels
 CFG_LOWER, CFG_UPPER, CFG_DQ_MAX, CFG_WEIGHT = 0, 1, 2, 3
 

@@ -98,18 +98,22 @@ class Admittance:
         self._state[0:3] = T[:3, 3]
         self._state[3:12] = T[:3, :3].reshape(9)
 
-    def step(self, wrench: np.ndarray) -> int:
-        """Advance one ``dt`` with the wrench ``(Fx, Fy, Fz, τx, τy, τz)`` [N, N·m].
+    def step(self, wrench: np.ndarray, n: int = 1) -> int:
+        """Advance ``n`` steps of ``dt`` with the wrench ``(Fx, Fy, Fz, τx, τy, τz)`` [N, N·m]
+        (held over the ``n`` steps: the runtime's 20 per 1 ms tick run in one compiled loop).
 
-        Returns the friction cases ``case_t + 4·case_r`` (0 stick, 1 break-away, 2 sliding,
-        3 stopped by the stick rule).  A non-finite wrench raises :class:`InvalidInput` and
-        leaves the state unchanged (the pose holds).
+        Returns the friction cases ``case_t + 4·case_r`` of the last step (0 stick,
+        1 break-away, 2 sliding, 3 stopped by the stick rule).  A non-finite wrench raises
+        :class:`InvalidInput` and leaves the state unchanged (the pose holds).
         """
         if type(wrench) is not np.ndarray or wrench.shape != (6,) or wrench.dtype != np.float64:
             wrench = np.asarray(wrench, dtype=float)
             if wrench.shape != (6,):
                 raise InvalidInput(f"admittance: expected a wrench of 6 values, got {wrench.shape}")
-        c = K.admittance_step(wrench, self._state, self._coef, self._coef[8])
+        if n == 1:
+            c = K.admittance_step(wrench, self._state, self._coef, self._coef[8])
+        else:
+            c = K.admittance_steps(wrench, self._state, self._coef, int(n))
         if c < 0:
             raise InvalidInput(f"admittance: non-finite wrench {np.asarray(wrench).tolist()}")
         return c

@@ -27,6 +27,7 @@ import pinocchio as pin
 from i2snake.control import _kernels as K
 from i2snake.control.dls import DlsParams, null_space_projector, pose_error
 from i2snake.errors import InvalidInput, NameNotFound
+from i2snake.model._kernels import all_finite
 from i2snake.model.iiwa import ArmModel
 
 _LWA = pin.LOCAL_WORLD_ALIGNED
@@ -221,6 +222,8 @@ class CollisionPrevention:
             raise NameNotFound("arm joint", joint, ik.arm.joint_names)
         self.joint = ik.arm.joint_names.index(joint)
         self.T_fm, self.k, self.corrections = T, float(k), int(corrections)
+        if not (np.isfinite(T).all() and np.isfinite(self.k)):
+            raise InvalidInput(f"Eq. 16 needs a finite map and gain, got {T.tolist()}, {k}")
         self.T_ref: np.ndarray | None = None
 
     def start(self, q: np.ndarray) -> None:
@@ -240,7 +243,18 @@ class CollisionPrevention:
         """One control period ``dt`` [s]: the new arm joint positions [rad]."""
         if self.T_ref is None:
             self.start(q)
-        q = self.ik.step(q, self.T_ref, self.joint_velocity(F_ext) * dt)
+        # Eq. 16 as joint_velocity(F_ext)·dt, the same arithmetic without its per-call
+        # validation of the map and gain (checked once, above): every control tick
+        F = np.asarray(F_ext, dtype=float).reshape(3)
+        if not all_finite(F):
+            raise InvalidInput(f"Eq. 16 needs a finite force (3), got {F.tolist()}")
+        v = self.k * (self.T_fm @ F)
+        if v.shape == (7,):
+            dq0 = v * dt
+        else:
+            dq0 = np.zeros(7)
+            dq0[self.joint] = v[0] * dt
+        q = self.ik.step(q, self.T_ref, dq0)
         for _ in range(self.corrections):
             q = self.ik.step(q, self.T_ref)
         return q

@@ -22,6 +22,7 @@ import pinocchio as pin
 
 from i2snake.config.platform import Arm, Mount, Platform, Pose
 from i2snake.errors import InvalidInput, NameNotFound, NotWithinLimits
+from i2snake.model._kernels import all_finite
 from i2snake.model.chain import Joint, Link, Shape, cylinder_inertia, homogeneous, rpy_matrix
 from i2snake.model.snake import SnakeModel
 
@@ -165,7 +166,7 @@ class ArmModel:
     def check_q(self, q: np.ndarray, *, limits: bool = False) -> np.ndarray:
         """Return ``q`` as 7 floats; raise on a bad shape, NaN or (optionally) a limit."""
         q = np.asarray(q, dtype=float)
-        if q.shape != (7,) or not np.all(np.isfinite(q)):
+        if q.shape != (7,) or not all_finite(q):
             raise InvalidInput(f"expected 7 finite arm joint values [rad], got {q!r}")
         if limits:
             for n, v, lo, hi in zip(ARM_JOINTS, q, self.lower, self.upper, strict=True):
@@ -176,8 +177,10 @@ class ArmModel:
     def frame_pose(self, q: np.ndarray, frame: str = "snake_base") -> np.ndarray:
         """Pose (4×4) of a frame in the arm base (``lbr_iiwa_link_0``) frame."""
         fid = self.frame_id(frame)
-        pin.framesForwardKinematics(self.model, self.data, self.check_q(q))
-        return self.data.oMf[fid].homogeneous.copy()
+        # the joints' placements, then this one frame's (not every frame of the model: this
+        # runs a few times per control tick); ``homogeneous`` is a new array, the caller's own
+        pin.forwardKinematics(self.model, self.data, self.check_q(q))
+        return pin.updateFramePlacement(self.model, self.data, fid).homogeneous
 
     def jacobian(
         self, q: np.ndarray, frame: str = "snake_base", reference: str = "world"
@@ -192,7 +195,7 @@ class ArmModel:
 
     def elbow_position(self, q: np.ndarray) -> np.ndarray:
         """Position of the 'elbow' (the base of joint 5, as in Fig. 8d of the paper) [m]."""
-        pin.framesForwardKinematics(self.model, self.data, self.check_q(q))
+        pin.forwardKinematics(self.model, self.data, self.check_q(q))  # joints only: no frames
         return self.data.oMi[5].translation.copy()
 
 

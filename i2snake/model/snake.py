@@ -39,6 +39,7 @@ import pinocchio as pin
 
 from i2snake.config.platform import PLANES, SECTION_NAMES, Snake
 from i2snake.errors import InvalidInput, NameNotFound, NotWithinLimits
+from i2snake.model._kernels import all_finite
 from i2snake.model.chain import Chain, Joint, Link, Shape, cylinder_inertia
 
 ACTUATED: tuple[str, ...] = ("roll", *(f"{s}_{p}" for s in SECTION_NAMES for p in PLANES))
@@ -262,7 +263,7 @@ class SnakeModel:
         q = np.asarray(q, dtype=float)
         if q.shape != (7,):
             raise InvalidInput(f"expected 7 snake coordinates {ACTUATED}, got shape {q.shape}")
-        if not np.all(np.isfinite(q)):
+        if not all_finite(q):
             raise InvalidInput(f"snake coordinates must be finite, got {q.tolist()}")
         if limits:
             for name, v, lo, hi in zip(ACTUATED, q, self.lower, self.upper, strict=True):
@@ -300,8 +301,9 @@ class SnakeModel:
     def frame_pose(self, q: np.ndarray, frame: str = "tip") -> np.ndarray:
         """Pose (4×4) of one frame in the snake base frame."""
         fid = self.frame_id(frame)
-        pin.framesForwardKinematics(self.model, self.data, self.full_configuration(q))
-        return self.data.oMf[fid].homogeneous.copy()
+        # the joints, then this one frame (of the snake's many); ``homogeneous`` is a new array
+        pin.forwardKinematics(self.model, self.data, self.full_configuration(q))
+        return pin.updateFramePlacement(self.model, self.data, fid).homogeneous
 
     def jacobian(self, q: np.ndarray, frame: str = "tip", reference: str = "world") -> np.ndarray:
         """Geometric Jacobian 6×7 of ``frame`` with respect to the actuated ``q``.

@@ -66,3 +66,12 @@ def se3_translation_limit(T_from, T_to, max_dp, cos_max_dr, out):  # pragma: no 
         for k in range(3):
             tr += T_to[i, k] * T_from[i, k]
     return 2 if 0.5 * (tr - 1.0) < cos_max_dr else 1
+
+
+@njit(cache=True)
+def beyond_range(force, torque, force_range, torque_range):  # pragma: no cover - compiled
+    """True if a force [N] or torque [N·m] component is at or beyond its range (3 each)."""
+    for i in range(3):
+        if abs(force[i]) >= force_range[i] or abs(torque[i]) >= torque_range[i]:
+            return True
+    return False

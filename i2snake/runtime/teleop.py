@@ -46,7 +46,7 @@ from i2snake.errors import I2SnakeError
 from i2snake.model.chain import homogeneous, rpy_matrix
 from i2snake.model.instrument import InstrumentModel
 from i2snake.model.urdf import instrument_prefixes
-from i2snake.runtime._kernels import limit_step, se3_translation_limit
+from i2snake.runtime._kernels import beyond_range, limit_step, se3_translation_limit
 from i2snake.teleop.config import TeleopSettings
 from i2snake.teleop.mapping import ClutchedMapping
 from i2snake.teleop.modes import Mode, ModeMachine
@@ -258,6 +258,7 @@ class TeleopRuntime:
         self._arm_refused = False
         self._ft_stale = False
         self._ft_saturated = False
+        self._ft_range: tuple[Any, np.ndarray, np.ndarray] = (None, np.zeros(3), np.zeros(3))
         self._predict_snake: Callable[[float], np.ndarray] | None = None
 
     # -- helpers -----------------------------------------------------------------------------
@@ -455,8 +456,7 @@ class TeleopRuntime:
             pass  # hold: a stale or saturated reading is never integrated
         elif mode is Mode.GLOBAL:
             w = np.concatenate([f_world, tau_world])
-            for _ in range(self._adm_steps):
-                self.admittance.step(w)
+            self.admittance.step(w, self._adm_steps)
             T_des = self.T_base_world @ self.admittance.pose
             new_arm = self.handle_ik.step(self.q_arm_cmd, T_des)
         elif (
@@ -592,10 +592,14 @@ class TeleopRuntime:
         component at or beyond the sensing range.  Entering and leaving is an event; entering
         stops the hands-on mode where it is (the admittance restarts at rest from there)."""
         s = self.settings.safety
-        sat = bool(
-            wrench.saturated
-            or (np.abs(wrench.force) >= s.ft_force_range).any()
-            or (np.abs(wrench.torque) >= s.ft_torque_range).any()
+        if self._ft_range[0] is not s:  # the ranges as arrays, once per safety settings
+            self._ft_range = (
+                s,
+                np.array(s.ft_force_range, dtype=float),
+                np.array(s.ft_torque_range, dtype=float),
+            )
+        sat = bool(wrench.saturated) or beyond_range(
+            wrench.force, wrench.torque, self._ft_range[1], self._ft_range[2]
         )
         if sat and not self._ft_saturated:
             self._event(

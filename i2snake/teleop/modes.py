@@ -65,12 +65,16 @@ class ModeMachine:
         self.since = 0.0
         self.seconds = {m: 0.0 for m in Mode}
         self._last_t: float | None = None
+        self._last_held: frozenset[Pedal] | None = None
 
     def update(self, t: float, held: Iterable[Pedal]) -> ModeChange | None:
         """Feed the pedals held at time ``t`` [s]."""
         if self._last_t is not None and t > self._last_t:
             self.seconds[self.mode] += t - self._last_t
         self._last_t = t
+        if held is self._last_held:  # the same (immutable) set as last time: the same mode
+            return None
+        self._last_held = held if isinstance(held, frozenset) else None
         new = mode_for(held)
         if new is self.mode:
             return None

@@ -20,6 +20,7 @@ import csv
 import io
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -156,10 +157,14 @@ class MasterScript:
         i, j, a = self._bracket(t)
         T = np.eye(4)
         T[:3, 3] = (1 - a) * self.position[i] + a * self.position[j]
-        qi = pin.Quaternion(self.quat_xyzw[i][3], *self.quat_xyzw[i][:3])
-        qj = pin.Quaternion(self.quat_xyzw[j][3], *self.quat_xyzw[j][:3])
-        T[:3, :3] = qi.slerp(a, qj).toRotationMatrix()
+        quats = self._quaternions
+        T[:3, :3] = quats[i].slerp(a, quats[j]).toRotationMatrix()
         return T
+
+    @cached_property
+    def _quaternions(self) -> list[pin.Quaternion]:
+        """The rows' orientations as pinocchio quaternions (built once, not per sample)."""
+        return [pin.Quaternion(q[3], *q[:3]) for q in self.quat_xyzw]
 
     def grip_at(self, t: float) -> float:
         """Grip [rad] at time ``t``."""

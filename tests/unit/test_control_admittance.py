@@ -114,3 +114,18 @@ def test_rotation_stays_orthonormal() -> None:
     R = adm.pose[:3, :3]
     assert np.abs(R @ R.T - np.eye(3)).max() < 1e-12
     assert np.linalg.det(R) == pytest.approx(1.0, abs=1e-12)
+
+
+def test_n_steps_at_once_are_n_single_steps_bit_for_bit() -> None:
+    rng = np.random.default_rng(9)
+    a, b = Admittance(AdmittanceParams()), Admittance(AdmittanceParams())
+    for _ in range(30):
+        w = rng.normal(0, 2.0, 6) * rng.choice([0.0, 0.01, 1.0])
+        for _ in range(20):
+            c_one = a.step(w)
+        assert b.step(w, 20) == c_one
+        assert np.array_equal(a.pose, b.pose) and np.array_equal(a.velocity, b.velocity)
+    T = b.pose
+    with pytest.raises(InvalidInput):
+        b.step(np.array([np.nan, 0, 0, 0, 0, 0]), 20)
+    assert np.array_equal(b.pose, T)

@@ -147,3 +147,27 @@ def test_non_finite_input_is_refused(arm: ArmModel, q_home: np.ndarray) -> None:
         ik.step(q_home, T)
     with pytest.raises(InvalidInput):
         ik.step(q_home[:6], T)
+
+
+@pytest.mark.parametrize("general", [False, True])
+def test_collision_prevention_step_is_eq16_times_dt_bit_for_bit(
+    arm: ArmModel, q_home: np.ndarray, general: bool
+) -> None:
+    """The step computes ``joint_velocity(F)·dt`` inline (the map and gain checked once): the
+    same joint positions as the iteration written out, and a non-finite force still raises."""
+    ik = ArmIK(arm, dt=1e-3)
+    T_fm = elbow_force_map(ik, q_home)
+    if general:
+        T_fm = np.vstack([T_fm] * 7) * np.linspace(0.1, 1.0, 7)[:, None]
+    cp = CollisionPrevention(ik, T_fm, k=0.2)
+    cp.start(q_home)
+    q_a = q_b = q_home.copy()
+    F = 2.5 * np.array([0.3, -0.8, 0.5])
+    for _ in range(50):
+        q_a = cp.step(q_a, F, 1e-3)
+        q_b = ik.step(ik.step(q_b, cp.T_ref, cp.joint_velocity(F) * 1e-3), cp.T_ref)
+        assert np.array_equal(q_a, q_b)
+    with pytest.raises(InvalidInput):
+        cp.step(q_a, [np.nan, 0.0, 0.0], 1e-3)
+    with pytest.raises(InvalidInput):
+        CollisionPrevention(ik, np.array([[np.nan, 0.0, 0.0]]), 1.0)

@@ -106,3 +106,58 @@ def test_joint_command_within_limits_and_speed_passes():
     axes.command(np.array([0.0, 0.0]))
     axes.command(np.array([0.01, 0.02]))  # exactly the velocity limit × period
     assert np.array_equal(axes._last_command, [0.01, 0.02])
+
+
+def test_finite_check_is_numpys():
+    from i2snake.model._kernels import all_finite
+
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        v = rng.normal(0, 1e3, 7)
+        v[rng.integers(7)] = rng.choice([np.nan, np.inf, -np.inf, 1.0])
+        assert all_finite(v) == bool(np.all(np.isfinite(v)))
+    assert all_finite(np.full(7, 1e308))  # large is finite (a sum of squares would overflow)
+
+
+def test_debiased_wrench_is_the_numpy_subtraction_bit_for_bit():
+    from i2snake.backends._checks import debias_wrench
+
+    rng = np.random.default_rng(6)
+    for _ in range(50):
+        f, tau, bias = rng.normal(0, 10, 3), rng.normal(0, 1, 3), rng.normal(0, 1, 6)
+        out = np.empty(6)
+        assert debias_wrench(f, tau, bias, out)
+        assert np.array_equal(out, np.concatenate([f, tau]) - bias)
+    f[1] = np.nan
+    assert not debias_wrench(f, tau, bias, np.empty(6))
+
+
+def test_pose_check_is_the_numpy_one():
+    from i2snake.backends._checks import check_pose
+
+    def numpy_code(T):
+        if not np.all(np.isfinite(T)):
+            return 1
+        R = T[:3, :3]
+        return 2 if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 else 0
+
+    rng = np.random.default_rng(7)
+    for scale in (0.0, 1e-8, 1e-5, 1e-3):
+        for _ in range(30):
+            T = pin.SE3.Random().homogeneous
+            T[:3, :3] += rng.normal(0, scale, (3, 3))
+            assert check_pose(T, 1e-6) == numpy_code(T)
+    T[2, 1] = np.nan
+    assert check_pose(T, 1e-6) == numpy_code(T) == 1
+
+
+def test_range_check_is_the_numpy_one():
+    from i2snake.runtime._kernels import beyond_range
+
+    rng = np.random.default_rng(8)
+    fr, tr = np.array([80.0, 80.0, 240.0]), np.array([4.0, 4.0, 4.0])
+    for _ in range(300):
+        f, tau = rng.normal(0, 60, 3), rng.normal(0, 3, 3)
+        want = bool((np.abs(f) >= fr).any() or (np.abs(tau) >= tr).any())
+        assert beyond_range(f, tau, fr, tr) == want
+    assert beyond_range(np.array([-80.0, 0, 0]), np.zeros(3), fr, tr)  # at the range counts

@@ -187,3 +187,16 @@ def test_wrench_script_interpolates_as_numpy_does(tmp_path):
     for t in [*rng.uniform(-1.0, 4.0, 300), 0.0, 1.0, 1.5, 3.0]:
         expected = [np.interp(t, w.t, w.wrench[:, k]) for k in range(6)]
         np.testing.assert_allclose(w.at(t), expected, rtol=0, atol=1e-12)
+
+
+def test_mode_machine_sees_the_same_pedal_set_as_the_same_mode():
+    """A pedal source that hands back the same frozenset every tick is answered without
+    re-deciding; a new set (equal or not) is decided again."""
+    mm = ModeMachine()
+    held = frozenset({Pedal.TELEOP})
+    assert mm.update(0.0, held).current is Mode.TELEOP
+    assert mm.update(0.001, held) is None and mm.mode is Mode.TELEOP
+    assert mm.update(0.002, frozenset({Pedal.TELEOP})) is None
+    assert mm.update(0.003, [Pedal.TELEOP, Pedal.GLOBAL]).current is Mode.NONE
+    assert mm.update(0.004, held).current is Mode.TELEOP
+    assert mm.seconds[Mode.TELEOP] == pytest.approx(0.003)
