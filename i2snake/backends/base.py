@@ -227,6 +227,8 @@ class Backend(abc.ABC):
         """Current time on this backend's clock [s]."""
 
     def _check_fresh(self, t: float) -> None:
+        if self.max_age == math.inf:  # no age is beyond it: the clock need not be read
+            return
         age = self.now() - t
         if age > self.max_age:
             raise StaleData(self.name, age, self.max_age)

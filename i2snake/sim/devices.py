@@ -202,11 +202,15 @@ class SimForceSensor(ForceSensor):
     def set_manual(self, wrench: np.ndarray | None) -> None:
         """GUI: override the script with a wrench (None: back to the script)."""
         self.manual = None if wrench is None else np.asarray(wrench, dtype=float).reshape(6)
-        self.world.set_handle_wrench(self.applied(self.world.t))
+        # the world keeps its own copy (set_handle_wrench copies): no copy of ours on the way
+        self.world.set_handle_wrench(
+            self.manual if self.manual is not None else self.applied(self.world.t)
+        )
 
     def _read(self) -> Wrench:
         t = math.floor(self.world.t * self.rate + 1e-9) / self.rate
-        w = self.applied(t)
+        # (the base class's read subtracts the bias into a new array: no copy needed here)
+        w = self.manual if self.manual is not None else self.applied(t)
         if self.noise > 0:
             w = w + self.world.rng.normal(0.0, 1.0, 6) * np.array(
                 [self.noise] * 3 + [0.01 * self.noise] * 3

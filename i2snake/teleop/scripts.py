@@ -16,6 +16,7 @@ last row the last.  A malformed file gets one line naming the file, the line and
 
 from __future__ import annotations
 
+import bisect
 import csv
 import io
 import math
@@ -143,14 +144,20 @@ class MasterScript:
         return float(self.t[-1])
 
     def _bracket(self, t: float) -> tuple[int, int, float]:
-        if t <= self.t[0]:
+        ts = self._times
+        if t <= ts[0]:
             return 0, 0, 0.0
-        if t >= self.t[-1]:
-            n = len(self.t) - 1
+        if t >= ts[-1]:
+            n = len(ts) - 1
             return n, n, 0.0
-        j = int(np.searchsorted(self.t, t, side="right"))
+        j = bisect.bisect_right(ts, t)
         i = j - 1
-        return i, j, (t - self.t[i]) / (self.t[j] - self.t[i])
+        return i, j, (t - ts[i]) / (ts[j] - ts[i])
+
+    @cached_property
+    def _times(self) -> list[float]:
+        """The rows' times as floats (bisected without numpy, every master sample)."""
+        return [float(x) for x in self.t]
 
     def pose(self, t: float) -> np.ndarray:
         """``T_tracker_master`` at time ``t`` [s] (4×4)."""
@@ -202,12 +209,20 @@ class WrenchScript:
     def at(self, t: float) -> np.ndarray:
         """The wrench at time ``t`` [s] (linear interpolation; held before the first and after
         the last row, as ``np.interp`` does)."""
-        ts = self.t
+        ts, rows = self._segments
         if t <= ts[0]:
             return self.wrench[0].copy()
         if t >= ts[-1]:
             return self.wrench[-1].copy()
-        i = int(np.searchsorted(ts, t, side="right")) - 1
+        i = bisect.bisect_right(ts, t) - 1
         t0, t1 = ts[i], ts[i + 1]  # t0 ≤ t < t1 (times increase: checked on loading)
         a = (t - t0) / (t1 - t0)
-        return self.wrench[i] + a * (self.wrench[i + 1] - self.wrench[i])
+        w0, dw = rows[i]
+        return w0 + a * dw
+
+    @cached_property
+    def _segments(self) -> tuple[list[float], list[tuple[np.ndarray, np.ndarray]]]:
+        """The times as floats (bisected without numpy: this runs every physics step) and each
+        segment's start row and increment ``wrench[i + 1] − wrench[i]``."""
+        w = self.wrench
+        return [float(x) for x in self.t], [(w[i], w[i + 1] - w[i]) for i in range(len(w) - 1)]
