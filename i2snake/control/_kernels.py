@@ -544,6 +544,29 @@ def admittance_steps(wrench, state, coef, n):  # pragma: no cover - compiled
     return c
 
 
+@njit(cache=True)
+def eq16_increment(T_fm, F, k, dt, joint, dq0):  # pragma: no cover - compiled
+    """Eq. 16 over one period: ``dq0 = k·(T_fm·F)·dt`` for a 7×3 map; for a 1×3 map the
+    ``joint`` only, the others 0.  False (``dq0`` unset) if the force is not finite."""
+    for j in range(3):
+        if not math.isfinite(F[j]):
+            return False
+    if T_fm.shape[0] == 1:
+        for i in range(dq0.shape[0]):
+            dq0[i] = 0.0
+        s = 0.0
+        for j in range(3):
+            s += T_fm[0, j] * F[j]
+        dq0[joint] = k * s * dt
+    else:
+        for i in range(T_fm.shape[0]):
+            s = 0.0
+            for j in range(3):
+                s += T_fm[i, j] * F[j]
+            dq0[i] = k * s * dt
+    return True
+
+
 # cfg rows of the fixed-size pose kernels
 CFG_LOWER, CFG_UPPER, CFG_DQ_MAX, CFG_WEIGHT = 0, 1, 2, 3
 

@@ -27,7 +27,6 @@ import pinocchio as pin
 from i2snake.control import _kernels as K
 from i2snake.control.dls import DlsParams, null_space_projector, pose_error
 from i2snake.errors import InvalidInput, NameNotFound
-from i2snake.model._kernels import all_finite
 from i2snake.model.iiwa import ArmModel
 
 _LWA = pin.LOCAL_WORLD_ALIGNED
@@ -243,17 +242,12 @@ class CollisionPrevention:
         """One control period ``dt`` [s]: the new arm joint positions [rad]."""
         if self.T_ref is None:
             self.start(q)
-        # Eq. 16 as joint_velocity(F_ext)·dt, the same arithmetic without its per-call
-        # validation of the map and gain (checked once, above): every control tick
+        # Eq. 16 as joint_velocity(F_ext)·dt in one compiled pass (the map and the gain were
+        # checked once, in __init__): this runs every control tick
         F = np.asarray(F_ext, dtype=float).reshape(3)
-        if not all_finite(F):
+        dq0 = np.empty(7)
+        if not K.eq16_increment(self.T_fm, F, self.k, float(dt), self.joint, dq0):
             raise InvalidInput(f"Eq. 16 needs a finite force (3), got {F.tolist()}")
-        v = self.k * (self.T_fm @ F)
-        if v.shape == (7,):
-            dq0 = v * dt
-        else:
-            dq0 = np.zeros(7)
-            dq0[self.joint] = v[0] * dt
         q = self.ik.step(q, self.T_ref, dq0)
         for _ in range(self.corrections):
             q = self.ik.step(q, self.T_ref)

@@ -182,6 +182,12 @@ class ArmModel:
         pin.forwardKinematics(self.model, self.data, self.check_q(q))
         return pin.updateFramePlacement(self.model, self.data, fid).homogeneous
 
+    def frame_poses(self, q: np.ndarray, frames: tuple[str, ...]) -> list[np.ndarray]:
+        """Poses (4×4, arm base frame) of several frames at one ``q``: one forward kinematics."""
+        fids = [self.frame_id(f) for f in frames]
+        pin.forwardKinematics(self.model, self.data, self.check_q(q))
+        return [pin.updateFramePlacement(self.model, self.data, fid).homogeneous for fid in fids]
+
     def jacobian(
         self, q: np.ndarray, frame: str = "snake_base", reference: str = "world"
     ) -> np.ndarray:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
 
@@ -75,3 +76,79 @@ def beyond_range(force, torque, force_range, torque_range):  # pragma: no cover 
         if abs(force[i]) >= force_range[i] or abs(torque[i]) >= torque_range[i]:
             return True
     return False
+
+
+@njit(cache=True)
+def handle_wrench(
+    T_world_base, T_base_ft, T_base_world, force, torque, w_world, f_base
+):  # pragma: no cover
+    """The handle's wrench, measured in the F/T frame, in world and arm-base axes.
+
+    ``w_world = (R_world_ft·force, R_world_ft·torque)`` (6) with ``R_world_ft`` the rotation of
+    ``T_world_base·T_base_ft``, and ``f_base = R_base_world·(R_world_ft·force)`` (3): the
+    admittance's input and the null-space mode's, without six small numpy products per tick.
+    """
+    R = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            s = 0.0
+            for k in range(3):
+                s += T_world_base[i, k] * T_base_ft[k, j]
+            R[i, j] = s
+    for i in range(3):
+        sf = 0.0
+        st = 0.0
+        for k in range(3):
+            sf += R[i, k] * force[k]
+            st += R[i, k] * torque[k]
+        w_world[i] = sf
+        w_world[3 + i] = st
+    for i in range(3):
+        s = 0.0
+        for k in range(3):
+            s += T_base_world[i, k] * w_world[k]
+        f_base[i] = s
+
+
+@njit(cache=True)
+def clip_rate_range(x, prev, vmax, period, lo, hi, out):  # pragma: no cover - compiled
+    """``out = clip(clip(x, prev − vmax·period, prev + vmax·period), lo, hi)`` elementwise,
+    the same operations as numpy's (NaN propagates)."""
+    for i in range(x.shape[0]):
+        d = vmax[i] * period
+        v = x[i]
+        if v == v:
+            v = max(v, prev[i] - d)
+            v = min(v, prev[i] + d)
+            v = max(v, lo[i])
+            v = min(v, hi[i])
+        out[i] = v
+
+
+@njit(cache=True)
+def append_clipped(q, g, lo, hi, out):  # pragma: no cover - compiled
+    """``out = clip(append(q, g), lo, hi)`` (``len(q) + 1`` values; NaN propagates)."""
+    n = q.shape[0]
+    for i in range(n + 1):
+        v = q[i] if i < n else g
+        if v == v:
+            v = min(max(v, lo[i]), hi[i])
+        out[i] = v
+
+
+@njit(cache=True)
+def distance3(a, b):  # pragma: no cover - compiled
+    """``|a − b|`` of two 3-vectors [m] (the evaluation's distances, without numpy's norm)."""
+    d0, d1, d2 = a[0] - b[0], a[1] - b[1], a[2] - b[2]
+    return math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+
+
+@njit(cache=True)
+def world_distance(T, p, p0):  # pragma: no cover - compiled
+    """``|T·p − p0|``: the point ``p`` (3) moved by the pose ``T`` (4×4), its distance to
+    ``p0`` (3)."""
+    s = 0.0
+    for i in range(3):
+        x = T[i, 0] * p[0] + T[i, 1] * p[1] + T[i, 2] * p[2] + T[i, 3] - p0[i]
+        s += x * x
+    return math.sqrt(s)

@@ -42,11 +42,20 @@ from i2snake.control import (
 )
 from i2snake.control.nullspace import elbow_force_map
 from i2snake.control.rcm import rcm_distance
-from i2snake.errors import I2SnakeError
+from i2snake.errors import I2SnakeError, InvalidInput
 from i2snake.model.chain import homogeneous, rpy_matrix
 from i2snake.model.instrument import InstrumentModel
 from i2snake.model.urdf import instrument_prefixes
-from i2snake.runtime._kernels import beyond_range, limit_step, se3_translation_limit
+from i2snake.runtime._kernels import (
+    append_clipped,
+    beyond_range,
+    clip_rate_range,
+    distance3,
+    handle_wrench,
+    limit_step,
+    se3_translation_limit,
+    world_distance,
+)
 from i2snake.teleop.config import TeleopSettings
 from i2snake.teleop.mapping import ClutchedMapping
 from i2snake.teleop.modes import Mode, ModeMachine
@@ -176,7 +185,7 @@ class TeleopRuntime:
         self.motor_map = motor_map
         self.observer = observer
         self.recorder = recorder
-        self.targets = targets or {}
+        self.targets = {k: np.asarray(v, dtype=float) for k, v in (targets or {}).items()}
         self.motor_compensation = motor_compensation
         self.dt = clock.tick
         rates = s.rates
@@ -438,11 +447,17 @@ class TeleopRuntime:
                     },
                 )
         if mode is Mode.GLOBAL or mode is Mode.NULLSPACE:
-            R_world_ft = (self.T_world_base @ self.arm.frame_pose(self.q_arm_cmd, "ft_sensor"))[
-                :3, :3
-            ]
-            f_world = R_world_ft @ wrench.force
-            tau_world = R_world_ft @ wrench.torque
+            # the handle wrench in world axes (admittance) and its force in arm-base axes (Eq. 16)
+            w_world, f_base = np.empty(6), np.empty(3)
+            handle_wrench(
+                self.T_world_base,
+                self.arm.frame_pose(self.q_arm_cmd, "ft_sensor"),
+                self.T_base_world,
+                wrench.force,
+                wrench.torque,
+                w_world,
+                f_base,
+            )
 
         new_arm = self.q_arm_cmd
         new_snake = self.q_snake_cmd
@@ -455,8 +470,7 @@ class TeleopRuntime:
         ):
             pass  # hold: a stale or saturated reading is never integrated
         elif mode is Mode.GLOBAL:
-            w = np.concatenate([f_world, tau_world])
-            self.admittance.step(w, self._adm_steps)
+            self.admittance.step(w_world, self._adm_steps)
             T_des = self.T_base_world @ self.admittance.pose
             new_arm = self.handle_ik.step(self.q_arm_cmd, T_des)
         elif (
@@ -496,7 +510,6 @@ class TeleopRuntime:
                         self._grip, self.platform.instrument.grasper_limits
                     )
         elif mode is Mode.NULLSPACE and self.nullspace is not None:
-            f_base = self.T_base_world[:3, :3] @ f_world
             new_arm = self.nullspace.step(self.q_arm_cmd, f_base, self.dt)
 
         # safety: positions and speeds within limits (the backend would refuse otherwise)
@@ -555,14 +568,23 @@ class TeleopRuntime:
             if self.motor_compensation is not None:  # calibrated backlash/gain (issue 7)
                 phi = self.motor_compensation(phi, self.dt * self._snake_every)
             sm = self.dev.snake
-            phi = np.clip(
+            # at most the motors' speed from the last set-point, and within their range
+            phi = np.asarray(phi, dtype=float)
+            if phi.shape != self.phi_cmd.shape:
+                raise InvalidInput(f"snake motor set-points: expected {sm.dof}, got {phi.shape}")
+            phi_send = np.empty(sm.dof)
+            clip_rate_range(
                 phi,
-                self.phi_cmd - sm.velocity_limit * sm.command_period,
-                self.phi_cmd + sm.velocity_limit * sm.command_period,
+                self.phi_cmd,
+                sm.velocity_limit,
+                sm.command_period,
+                sm.lower,
+                sm.upper,
+                phi_send,
             )
             try:
-                sm.command(np.clip(phi, sm.lower, sm.upper))
-                self.phi_cmd = np.clip(phi, sm.lower, sm.upper)
+                sm.command(phi_send)
+                self.phi_cmd = phi_send
                 if self._pending_master_t is not None and mode is Mode.TELEOP:
                     # on the master's own clock (a driver stamps samples with host time)
                     lat = self.dev.master.now() - self._pending_master_t
@@ -576,9 +598,12 @@ class TeleopRuntime:
                 self.summary.limit_violations += 1
                 self._event("limit", f"snake motors refused: {exc}")
             for name, dev in zip(self.instrument_names, self.dev.instruments, strict=True):
-                cmd = np.clip(
-                    np.append(self.q_instr_cmd[name], self.grasp_cmd[name]), dev.lower, dev.upper
-                )
+                q_i = self.q_instr_cmd[name]  # the hinges and the grasper, within the range
+                if len(q_i) + 1 == dev.dof:
+                    cmd = np.empty(dev.dof)
+                    append_clipped(q_i, self.grasp_cmd[name], dev.lower, dev.upper, cmd)
+                else:  # (the device refuses the wrong number of axes)
+                    cmd = np.append(q_i, self.grasp_cmd[name])
                 try:
                     dev.command(cmd)
                 except I2SnakeError as exc:
@@ -649,31 +674,30 @@ class TeleopRuntime:
                 if self.target == "snake"
                 else self._observed_link(f"{self.target}_tip")[:3, 3]
             )
-            e = float(np.linalg.norm(p_target - self.T_tip_des[:3, 3]))
+            e = distance3(p_target, self.T_tip_des[:3, 3])
             sm.tip_tracking_error_max_m = max(sm.tip_tracking_error_max_m, e)
             if self.target == "snake":
                 p_fk = self._measured_tip_fk()[:3, 3] if self.observer is not None else p_target
                 sm.tip_tracking_error_fk_max_m = max(
-                    sm.tip_tracking_error_fk_max_m,
-                    float(np.linalg.norm(p_fk - self.T_tip_des[:3, 3])),
+                    sm.tip_tracking_error_fk_max_m, distance3(p_fk, self.T_tip_des[:3, 3])
                 )
             self._err_sum += e
             self._err_n += 1
         if mode is Mode.NULLSPACE and self._tip_ref is not None:
             sm.ee_drift_nullspace_max_m = max(
-                sm.ee_drift_nullspace_max_m, float(np.linalg.norm(T_tip[:3, 3] - self._tip_ref))
+                sm.ee_drift_nullspace_max_m, distance3(T_tip[:3, 3], self._tip_ref)
             )
         z_base = self.T_world_rcm[:3, 2]
         bend = math.acos(max(-1.0, min(1.0, float(T_tip[:3, 2] @ z_base))))
         sm.tip_bend_max_rad = max(sm.tip_bend_max_rad, bend)
-        sm.elbow_travel_m = max(
-            sm.elbow_travel_m, float(np.linalg.norm(self._elbow() - self._elbow0))
-        )
-        sm.arm_travel_m = max(
-            sm.arm_travel_m, float(np.linalg.norm(self._snake_base_pose_cmd()[:3, 3] - self._base0))
-        )
+        # the commanded elbow and snake base (arm base frame), from one forward kinematics
+        T_elbow, T_sb = self.arm.frame_poses(self.q_arm_cmd, ("lbr_iiwa_link_5", "snake_base"))
+        Tw = self.T_world_base
+        sm.elbow_travel_m = max(sm.elbow_travel_m, world_distance(Tw, T_elbow[:3, 3], self._elbow0))
+        sm.arm_travel_m = max(sm.arm_travel_m, world_distance(Tw, T_sb[:3, 3], self._base0))
+        p_tip = T_tip[:3, 3]
         for name, p in self.targets.items():
-            d = float(np.linalg.norm(T_tip[:3, 3] - p))
+            d = distance3(p_tip, p)
             sm.target_distance_min_m[name] = min(sm.target_distance_min_m.get(name, math.inf), d)
         if self.observer is not None:
             f, contacts = self.observer.contact_force()

@@ -161,3 +161,63 @@ def test_range_check_is_the_numpy_one():
         want = bool((np.abs(f) >= fr).any() or (np.abs(tau) >= tr).any())
         assert beyond_range(f, tau, fr, tr) == want
     assert beyond_range(np.array([-80.0, 0, 0]), np.zeros(3), fr, tr)  # at the range counts
+
+
+def test_handle_wrench_is_the_matrix_products():
+    from i2snake.runtime._kernels import handle_wrench
+
+    rng = np.random.default_rng(10)
+    for _ in range(50):
+        T_wb, T_bft = pin.SE3.Random().homogeneous, pin.SE3.Random().homogeneous
+        f, tau = rng.normal(0, 5, 3), rng.normal(0, 0.5, 3)
+        w, fb = np.empty(6), np.empty(3)
+        handle_wrench(T_wb, T_bft, np.linalg.inv(T_wb), f, tau, w, fb)
+        R = (T_wb @ T_bft)[:3, :3]
+        np.testing.assert_allclose(w, np.concatenate([R @ f, R @ tau]), rtol=0, atol=1e-13)
+        np.testing.assert_allclose(fb, T_bft[:3, :3] @ f, rtol=0, atol=1e-13)
+
+
+def test_clips_are_numpys_bit_for_bit():
+    from i2snake.runtime._kernels import append_clipped, clip_rate_range
+
+    rng = np.random.default_rng(11)
+    lo, hi, vmax = -np.ones(7), np.ones(7), np.linspace(1.0, 3.0, 7)
+    for _ in range(200):
+        prev = rng.uniform(-1, 1, 7)
+        x = prev + rng.normal(0, 0.05, 7) * rng.choice([0.1, 1.0, 30.0])
+        out = np.empty(7)
+        clip_rate_range(x, prev, vmax, 0.01, lo, hi, out)
+        want = np.clip(np.clip(x, prev - vmax * 0.01, prev + vmax * 0.01), lo, hi)
+        assert np.array_equal(out, want)
+        g = float(rng.normal(0, 2))
+        out = np.empty(7)
+        append_clipped(x[:6], g, lo, hi, out)
+        assert np.array_equal(out, np.clip(np.append(x[:6], g), lo, hi))
+    x[2] = np.nan
+    clip_rate_range(x, prev, vmax, 0.01, lo, hi, out)
+    assert np.isnan(out[2])
+
+
+def test_distances_are_numpys_norms():
+    from i2snake.runtime._kernels import distance3, world_distance
+
+    rng = np.random.default_rng(12)
+    for _ in range(100):
+        a, b = rng.normal(0, 1, 3), rng.normal(0, 1, 3)
+        assert distance3(a, b) == pytest.approx(float(np.linalg.norm(a - b)), rel=1e-15)
+        T = pin.SE3.Random().homogeneous
+        want = float(np.linalg.norm((T @ np.append(a, 1.0))[:3] - b))
+        assert world_distance(T, a, b) == pytest.approx(want, rel=1e-14)
+
+
+def test_frame_poses_share_one_forward_kinematics():
+    from i2snake.config.platform import load_platform
+    from i2snake.model.iiwa import ArmModel
+
+    arm = ArmModel(load_platform())
+    rng = np.random.default_rng(13)
+    for _ in range(20):
+        q = rng.uniform(arm.lower, arm.upper)
+        T5, T_sb = arm.frame_poses(q, ("lbr_iiwa_link_5", "snake_base"))
+        assert np.array_equal(T5[:3, 3], arm.elbow_position(q))  # the elbow: joint 5's origin
+        assert np.array_equal(T_sb, arm.frame_pose(q, "snake_base"))
