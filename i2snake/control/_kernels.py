@@ -676,3 +676,56 @@ def virtual_base_pose(T_root_virb, qb, out):  # pragma: no cover - compiled
     out[3, 1] = 0.0
     out[3, 2] = 0.0
     out[3, 3] = 1.0
+
+
+@njit(cache=True)
+def dual_step_prepare(
+    T_base_world, T_world_des, q_base, q_snake, C, T_des, qv, q_full
+):  # pragma: no cover
+    """The dual-step IK's inputs: ``T_des = T_base_world·T_world_des`` (4×4), ``qv =
+    [q_base; q_snake]`` (11) and the virtual chain's pinocchio configuration ``C·qv``."""
+    for i in range(4):
+        for j in range(4):
+            s = 0.0
+            for k in range(4):
+                s += T_base_world[i, k] * T_world_des[k, j]
+            T_des[i, j] = s
+    nb = q_base.shape[0]
+    for i in range(nb):
+        qv[i] = q_base[i]
+    for i in range(q_snake.shape[0]):
+        qv[nb + i] = q_snake[i]
+    for r in range(C.shape[0]):
+        s = 0.0
+        for c in range(C.shape[1]):
+            s += C[r, c] * qv[c]
+        q_full[r] = s
+
+
+@njit(cache=True)
+def dual_step_snake(
+    J, Csel, cols, T_cur, T_des, qv, cfg, mask, jlm, params, T_root_virb, T_vir_p
+):  # pragma: no cover
+    """Step (i) of the dual-step IK on the virtual chain: the JLM pose step of the enabled
+    coordinates ``cols`` of ``qv`` (in place), with ``J·Csel`` their Jacobian, then Eq. 6's
+    ``T_vir,p`` from the new virtual base joints ``qv[:4]``.  Returns the manipulability, or
+    NaN (``qv`` and ``T_vir_p`` untouched) on non-finite input."""
+    n = cols.shape[0]
+    Js = np.empty((6, n))
+    for i in range(6):
+        for j in range(n):
+            s = 0.0
+            for k in range(J.shape[1]):
+                s += J[i, k] * Csel[k, j]
+            Js[i, j] = s
+    x = np.empty(n)
+    for j in range(n):
+        x[j] = qv[cols[j]]
+    out = np.empty(n)
+    mu = jlm_pose_step(Js, T_cur, T_des, x, cfg, mask, jlm, params, out)
+    if mu != mu:
+        return mu
+    for j in range(n):
+        qv[cols[j]] = out[j]
+    virtual_base_pose(T_root_virb, qv[:4], T_vir_p)
+    return mu

@@ -145,37 +145,47 @@ class DualStepIK:
 
         ``dq0_arm`` is an optional null-space increment for the arm (7) [rad].
         """
-        T_des = np.asarray(T_world_tip_desired, dtype=float)
-        if T_des.shape != (4, 4):
-            raise InvalidInput(f"expected a 4×4 desired tip pose, got shape {T_des.shape}")
-        T_des = self.T_base_world @ T_des
-        qv = np.concatenate([state.q_base, state.q_snake])
-        if qv.shape != (11,) or np.shape(state.q_arm) != (7,):
+        T_world_des = np.asarray(T_world_tip_desired, dtype=float)
+        if T_world_des.shape != (4, 4):
+            raise InvalidInput(f"expected a 4×4 desired tip pose, got shape {T_world_des.shape}")
+        q_base = np.asarray(state.q_base, dtype=float)
+        q_snake = np.asarray(state.q_snake, dtype=float)
+        if q_base.shape != (4,) or q_snake.shape != (7,) or np.shape(state.q_arm) != (7,):
             raise InvalidInput(
                 "DualStepIK.step: expected a state of 7 arm, 4 virtual, 7 snake values"
             )
         vc = self.vchain
-        J = pin.computeFrameJacobian(
-            vc.model, vc.data, vc.C @ qv, vc.fid_tip, pin.LOCAL_WORLD_ALIGNED
+        # compiled: T_des in the arm base, qv = [q_base; q_snake], the chain's C·qv — then
+        # (after pinocchio's Jacobian) J·C_sel, the JLM step of the enabled coordinates and
+        # Eq. 6; the same steps as the numpy expressions, without their per-call overhead
+        T_des, qv, q_full = np.empty((4, 4)), np.empty(11), np.empty(vc.C.shape[0])
+        K.dual_step_prepare(
+            self.T_base_world,
+            T_world_des,
+            q_base,
+            q_snake,
+            vc.C,
+            T_des,
+            qv,
+            q_full,
         )
-        J = J @ self._Csel
-        x = qv[self.cols]
-        out = np.empty(len(self.cols))
-        mu = K.jlm_pose_step(
+        J = pin.computeFrameJacobian(vc.model, vc.data, q_full, vc.fid_tip, pin.LOCAL_WORLD_ALIGNED)
+        mu = K.dual_step_snake(
             J,
+            self._Csel,
+            self.cols,
             vc.data.oMf[vc.fid_tip].homogeneous,
             T_des,
-            x,
+            qv,
             self._cfg,
             self._mask,
             self._jlm,
             self._pv,
-            out,
+            vc.T_root_virb,
+            self._T_vir_p,
         )
         if mu != mu:
             raise InvalidInput("DualStepIK.step: non-finite state or desired pose")
-        qv[self.cols] = out
-        K.virtual_base_pose(vc.T_root_virb, qv[:4], self._T_vir_p)  # Eq. 6
         self.last_T_vir_p = self._T_vir_p.copy()
         q_arm = self.arm_ik.step(state.q_arm, self._T_vir_p, dq0_arm)  # Eq. 7
         for _ in range(self.params.arm_iterations - 1):  # step (ii): solve the iiwa to T_vir,p

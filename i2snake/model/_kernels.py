@@ -11,8 +11,8 @@ from numba import njit
 
 @njit(cache=True)
 def all_finite(v):  # pragma: no cover - compiled
-    """True if every element of the 1-D array ``v`` is finite (no NaN, no ±inf)."""
-    for i in range(v.shape[0]):
-        if not math.isfinite(v[i]):
+    """True if every element of the array ``v`` (any shape) is finite (no NaN, no ±inf)."""
+    for x in v.flat:
+        if not math.isfinite(x):
             return False
     return True

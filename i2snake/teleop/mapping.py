@@ -23,11 +23,12 @@ import numpy as np
 import pinocchio as pin
 
 from i2snake.errors import InvalidInput
+from i2snake.model._kernels import all_finite
 
 
 def _check_pose(T: np.ndarray, what: str) -> np.ndarray:
     T = np.asarray(T, dtype=float)
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+    if T.shape != (4, 4) or not all_finite(T):
         raise InvalidInput(f"{what}: expected a finite 4×4 pose")
     return T
 
@@ -46,6 +47,7 @@ class ClutchedMapping:
     rotation_scale: float = 1.0
     R_monitor_tracker: np.ndarray = field(default_factory=lambda: np.eye(3))
     _anchor: tuple[np.ndarray, np.ndarray, np.ndarray] | None = field(default=None, repr=False)
+    _A: np.ndarray = field(default_factory=lambda: np.eye(3), repr=False)
 
     def __post_init__(self) -> None:
         self._check_scale(self.scale)
@@ -73,6 +75,7 @@ class ClutchedMapping:
             _check_pose(T_world_cam, "camera pose").copy(),
             _check_pose(T_world_target, "target pose").copy(),
         )
+        self._A = self._anchor[1][:3, :3] @ self.R_monitor_tracker  # fixed while engaged
 
     def release(self) -> None:
         """Clutch out: the hand can move freely; the target stays where it is."""
@@ -82,10 +85,9 @@ class ClutchedMapping:
         """The target pose in world (4×4) for the master's current pose."""
         if self._anchor is None:
             raise InvalidInput("the mapping is not engaged (clutched out)")
-        M0, C0, X0 = self._anchor
+        M0, _, X0 = self._anchor
         M = _check_pose(T_tracker_master, "master pose")
-        R_wc = C0[:3, :3]
-        A = R_wc @ self.R_monitor_tracker  # tracker axes → world, through the frozen camera
+        A = self._A  # tracker axes → world, through the frozen camera
         out = np.eye(4)
         out[:3, 3] = X0[:3, 3] + self.scale * A @ (M[:3, 3] - M0[:3, 3])
         dR_tracker = M[:3, :3] @ M0[:3, :3].T  # the hand's rotation, in tracker axes

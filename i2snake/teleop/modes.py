@@ -63,14 +63,22 @@ class ModeMachine:
     def __init__(self) -> None:
         self.mode = Mode.NONE
         self.since = 0.0
-        self.seconds = {m: 0.0 for m in Mode}
+        self._seconds = {m: 0.0 for m in Mode}
+        self._current = 0.0  # the current mode's seconds (kept out of the dict: every tick)
         self._last_t: float | None = None
         self._last_held: frozenset[Pedal] | None = None
+
+    @property
+    def seconds(self) -> dict[Mode, float]:
+        """Time spent in each mode so far [s]."""
+        out = dict(self._seconds)
+        out[self.mode] = self._current
+        return out
 
     def update(self, t: float, held: Iterable[Pedal]) -> ModeChange | None:
         """Feed the pedals held at time ``t`` [s]."""
         if self._last_t is not None and t > self._last_t:
-            self.seconds[self.mode] += t - self._last_t
+            self._current += t - self._last_t
         self._last_t = t
         if held is self._last_held:  # the same (immutable) set as last time: the same mode
             return None
@@ -79,5 +87,6 @@ class ModeMachine:
         if new is self.mode:
             return None
         change = ModeChange(t, self.mode, new)
-        self.mode, self.since = new, t
+        self._seconds[self.mode] = self._current
+        self.mode, self.since, self._current = new, t, self._seconds[new]
         return change

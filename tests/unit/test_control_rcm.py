@@ -214,3 +214,45 @@ def test_task_priority_keeps_the_rcm_where_the_extended_task_gives_way(world) ->
         rcm[method] = bl.rcm_error(q)
     assert rcm["rcm_2d_orth_pri_cart_sec"] < 1e-3
     assert rcm["rcm_2d_orth_cart"] > 100 * rcm["rcm_2d_orth_pri_cart_sec"]
+
+
+def _dual_step_numpy(ik, state, T_world_des):
+    """Step (i) as the numpy expressions the compiled kernels replaced."""
+    from i2snake.control import _kernels as K
+
+    T_des = ik.T_base_world @ T_world_des
+    qv = np.concatenate([state.q_base, state.q_snake])
+    vc = ik.vchain
+    J = pin.computeFrameJacobian(vc.model, vc.data, vc.C @ qv, vc.fid_tip, pin.LOCAL_WORLD_ALIGNED)
+    J = J @ ik._Csel
+    out = np.empty(len(ik.cols))
+    T_cur = vc.data.oMf[vc.fid_tip].homogeneous
+    K.jlm_pose_step(J, T_cur, T_des, qv[ik.cols], ik._cfg, ik._mask, ik._jlm, ik._pv, out)
+    qv[ik.cols] = out
+    T_vir_p = np.empty((4, 4))
+    K.virtual_base_pose(vc.T_root_virb, qv[:4], T_vir_p)
+    return qv, T_vir_p
+
+
+@pytest.mark.parametrize("joints", [("insertion",), BASE_JOINTS])
+def test_dual_step_kernels_are_the_numpy_steps(world, joints) -> None:
+    ik = DualStepIK(
+        world["platform"],
+        world["T_wb"],
+        world["T_wr"],
+        DualStepParams(virtual_joints=joints, dt=1e-3),
+        world["arm"],
+        world["snake"],
+    )
+    st = ik.initial_state(np.array(world["placement"].arm_home), np.zeros(7))
+    rng = np.random.default_rng(14)
+    T0 = ik.tip_pose(st)
+    for _ in range(30):
+        T_goal = T0.copy()
+        T_goal[:3, 3] += rng.normal(0, 0.01, 3)
+        T_goal[:3, :3] = pin.exp3(rng.normal(0, 0.1, 3)) @ T0[:3, :3]
+        qv, T_vir_p = _dual_step_numpy(ik, st, T_goal)
+        st1 = ik.step(st, T_goal)
+        np.testing.assert_allclose(np.concatenate([st1.q_base, st1.q_snake]), qv, atol=1e-14)
+        np.testing.assert_allclose(ik.last_T_vir_p, T_vir_p, atol=1e-14)
+        st = st1
