@@ -314,6 +314,10 @@ class JointActuators(Backend):
     def command(self, position: np.ndarray) -> None:
         """Send a position set-point [rad] for every axis (checked first)."""
         self._ensure_open()
+        self._send_checked(position)
+
+    def _send_checked(self, position: np.ndarray) -> None:
+        """The command path after the open check: validate, send, remember."""
         q = self.check_command(position)
         self._command(q)
         self._last_command = q.copy()
@@ -359,7 +363,7 @@ class Arm(JointActuators):
                 f"{self.name}: cannot command in session {session.value} with quality {quality.name}"
             )
         self._check_fresh(t)
-        super().command(position)
+        self._send_checked(position)  # (open: checked above)
 
     def _link_state(self) -> tuple[float, ArmSession, LinkQuality]:
         """Hook: (time of the newest data [s], session, quality); by default from ``_read()``;

@@ -729,3 +729,12 @@ def dual_step_snake(
         qv[cols[j]] = out[j]
     virtual_base_pose(T_root_virb, qv[:4], T_vir_p)
     return mu
+
+
+@njit(cache=True)
+def line_distance(T, p):  # pragma: no cover - compiled
+    """Distance from the point ``p`` (3) to the line through ``T``'s origin along its z axis."""
+    r0, r1, r2 = p[0] - T[0, 3], p[1] - T[1, 3], p[2] - T[2, 3]
+    d = T[0, 2] * r0 + T[1, 2] * r1 + T[2, 2] * r2
+    e0, e1, e2 = r0 - T[0, 2] * d, r1 - T[1, 2] * d, r2 - T[2, 2] * d
+    return math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)

@@ -145,6 +145,24 @@ class DualStepIK:
 
         ``dq0_arm`` is an optional null-space increment for the arm (7) [rad].
         """
+        qv = self._virtual_step(state, T_world_tip_desired)
+        q_arm = self.arm_ik.step(state.q_arm, self._T_vir_p, dq0_arm)  # Eq. 7
+        for _ in range(self.params.arm_iterations - 1):  # step (ii): solve the iiwa to T_vir,p
+            q_new = self.arm_ik.step(q_arm, self._T_vir_p)
+            small = np.abs(q_new - q_arm).max() <= self.params.arm_tolerance
+            q_arm = q_new
+            if small:
+                break
+        return DualStepState(q_arm, qv[:4], qv[4:])
+
+    def snake_step(self, state: DualStepState, T_world_tip_desired: np.ndarray) -> np.ndarray:
+        """The snake's coordinates (7) after one :meth:`step` towards the desired tip pose:
+        step (i) alone (the arm's step (ii) does not change them)."""
+        return self._virtual_step(state, T_world_tip_desired)[4:]
+
+    def _virtual_step(self, state: DualStepState, T_world_tip_desired: np.ndarray) -> np.ndarray:
+        """Step (i) (Eqs. 3–6): the virtual chain's new ``qv = [q_base; q_snake]`` (11), with
+        ``T_vir,p`` left in ``self._T_vir_p`` (and a copy in ``last_T_vir_p``)."""
         T_world_des = np.asarray(T_world_tip_desired, dtype=float)
         if T_world_des.shape != (4, 4):
             raise InvalidInput(f"expected a 4×4 desired tip pose, got shape {T_world_des.shape}")
@@ -187,14 +205,7 @@ class DualStepIK:
         if mu != mu:
             raise InvalidInput("DualStepIK.step: non-finite state or desired pose")
         self.last_T_vir_p = self._T_vir_p.copy()
-        q_arm = self.arm_ik.step(state.q_arm, self._T_vir_p, dq0_arm)  # Eq. 7
-        for _ in range(self.params.arm_iterations - 1):  # step (ii): solve the iiwa to T_vir,p
-            q_new = self.arm_ik.step(q_arm, self._T_vir_p)
-            small = np.abs(q_new - q_arm).max() <= self.params.arm_tolerance
-            q_arm = q_new
-            if small:
-                break
-        return DualStepState(q_arm, qv[:4], qv[4:])
+        return qv
 
     def solve(
         self,

@@ -97,7 +97,9 @@ class ArmIK:
 
         Non-finite input raises :class:`InvalidInput`.
         """
-        q = self._q(q)
+        q = np.asarray(q, dtype=float)
+        if q.shape != (7,):
+            raise InvalidInput(f"expected 7 arm joint values [rad], got shape {q.shape}")
         T_target = np.asarray(T_target, dtype=float)
         if T_target.shape != (4, 4):
             raise InvalidInput(f"expected a 4×4 target pose, got shape {T_target.shape}")

@@ -36,9 +36,11 @@ def rcm_distance(T_snake_base: np.ndarray, p_rcm: np.ndarray) -> float:
 
     Both in the same frame.  This is the RCM error of a configuration.
     """
-    z = T_snake_base[:3, 2]
-    r = np.asarray(p_rcm, dtype=float) - T_snake_base[:3, 3]
-    return float(np.linalg.norm(r - z * (z @ r)))
+    T = np.asarray(T_snake_base, dtype=float)
+    p = np.asarray(p_rcm, dtype=float)
+    if T.ndim != 2 or T.shape[0] < 3 or T.shape[1] != 4 or p.shape != (3,):
+        raise InvalidInput(f"rcm_distance: expected a pose and a point, got {T.shape}, {p.shape}")
+    return float(K.line_distance(T, p))  # |r − z(z·r)|, r = p − origin (compiled: every tick)
 
 
 def shaft_plane_intersection(

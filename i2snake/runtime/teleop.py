@@ -648,7 +648,7 @@ class TeleopRuntime:
 
         def predict(horizon: float) -> np.ndarray:
             T_ahead = _se3_step_limit(T_now, goal, s.tip_speed_max * horizon, 2.0 * horizon)
-            return self.ik.step(st, T_ahead).q_snake
+            return self.ik.snake_step(st, T_ahead)  # step (i): the arm's step is not needed
 
         return predict
 

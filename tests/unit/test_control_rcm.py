@@ -256,3 +256,27 @@ def test_dual_step_kernels_are_the_numpy_steps(world, joints) -> None:
         np.testing.assert_allclose(np.concatenate([st1.q_base, st1.q_snake]), qv, atol=1e-14)
         np.testing.assert_allclose(ik.last_T_vir_p, T_vir_p, atol=1e-14)
         st = st1
+
+
+def test_snake_step_is_the_full_steps_snake(world) -> None:
+    ik = DualStepIK(
+        world["platform"], world["T_wb"], world["T_wr"], arm=world["arm"], snake=world["snake"]
+    )
+    st = ik.initial_state(np.array(world["placement"].arm_home), np.zeros(7))
+    T = ik.tip_pose(st)
+    T[:3, 3] += np.array([0.004, -0.003, 0.01])
+    q_snake = ik.snake_step(st, T)
+    assert np.array_equal(q_snake, ik.step(st, T).q_snake)
+
+
+def test_rcm_distance_is_the_projection_formula() -> None:
+    rng = np.random.default_rng(15)
+    for _ in range(100):
+        T = pin.SE3.Random().homogeneous
+        p = rng.normal(0, 1, 3)
+        z, r = T[:3, 2], p - T[:3, 3]
+        assert rcm_distance(T, p) == pytest.approx(
+            float(np.linalg.norm(r - z * (z @ r))), abs=1e-15
+        )
+    with pytest.raises(InvalidInput):
+        rcm_distance(np.eye(4), np.zeros(2))
