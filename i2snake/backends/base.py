@@ -168,11 +168,6 @@ class CameraFrame:
     depth: np.ndarray | None = None
 
 
-def _is_vec3(v: Any) -> bool:
-    """``v`` is a float64 ndarray of shape (3,) (what the compiled checks take as it is)."""
-    return type(v) is np.ndarray and v.shape == (3,) and v.dtype == np.float64
-
-
 # ---------------------------------------------------------------------------------------------
 # base classes
 
@@ -398,7 +393,12 @@ class ForceSensor(Backend):
         w = self._read()
         self._check_fresh(w.t)
         f, tau = w.force, w.torque
-        if not (_is_vec3(f) and _is_vec3(tau)):
+        if not (
+            type(f) is np.ndarray
+            and f.shape == (3,)
+            and type(tau) is np.ndarray
+            and tau.shape == (3,)
+        ):  # (the compiled pass takes any 3-arrays as they are)
             f = np.asarray(f, dtype=float).reshape(3)
             tau = np.asarray(tau, dtype=float).reshape(3)
         v = np.empty(6)
