@@ -66,6 +66,7 @@ class ArmIK:
         self.arm = arm
         self.model = arm.model
         self.data = arm.model.createData()
+        self._oMf = self.data.oMf  # (a view of the data's frame placements, fetched once)
         self.frame = frame
         self.fid = arm.frame_id(frame)
         self.params = params or DlsParams()
@@ -112,7 +113,7 @@ class ArmIK:
         J = pin.computeFrameJacobian(self.model, self.data, q, self.fid, _LWA)
         out = np.empty(7)
         mu = K.arm_pose_step(
-            J, self.data.oMf[self.fid].homogeneous, T_target, q, dq0, self._cfg, self._p, out
+            J, self._oMf[self.fid].homogeneous, T_target, q, dq0, self._cfg, self._p, out
         )
         if mu != mu:
             raise InvalidInput(
