@@ -35,7 +35,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from i2snake.backends._checks import check_joint_command
+from i2snake.backends._checks import check_joint_command, check_pose, debias_wrench
 from i2snake.errors import I2SnakeError, InvalidInput, NotWithinLimits
 
 log = logging.getLogger(__name__)
@@ -222,6 +222,8 @@ class Backend(abc.ABC):
         """Current time on this backend's clock [s]."""
 
     def _check_fresh(self, t: float) -> None:
+        if self.max_age == math.inf:  # no age is beyond it: the clock need not be read
+            return
         age = self.now() - t
         if age > self.max_age:
             raise StaleData(self.name, age, self.max_age)
@@ -307,6 +309,10 @@ class JointActuators(Backend):
     def command(self, position: np.ndarray) -> None:
         """Send a position set-point [rad] for every axis (checked first)."""
         self._ensure_open()
+        self._send_checked(position)
+
+    def _send_checked(self, position: np.ndarray) -> None:
+        """The command path after the open check: validate, send, remember."""
         q = self.check_command(position)
         self._command(q)
         self._last_command = q.copy()
@@ -352,7 +358,7 @@ class Arm(JointActuators):
                 f"{self.name}: cannot command in session {session.value} with quality {quality.name}"
             )
         self._check_fresh(t)
-        super().command(position)
+        self._send_checked(position)  # (open: checked above)
 
     def _link_state(self) -> tuple[float, ArmSession, LinkQuality]:
         """Hook: (time of the newest data [s], session, quality); by default from ``_read()``;
@@ -386,10 +392,19 @@ class ForceSensor(Backend):
         self._ensure_open()
         w = self._read()
         self._check_fresh(w.t)
-        v = w.vector - self.bias
-        if not np.all(np.isfinite(v)):
+        f, tau = w.force, w.torque
+        if not (
+            type(f) is np.ndarray
+            and f.shape == (3,)
+            and type(tau) is np.ndarray
+            and tau.shape == (3,)
+        ):  # (the compiled pass takes any 3-arrays as they are)
+            f = np.asarray(f, dtype=float).reshape(3)
+            tau = np.asarray(tau, dtype=float).reshape(3)
+        v = np.empty(6)
+        if not debias_wrench(f, tau, self.bias, v):
             raise DeviceFault(f"{self.name}: non-finite wrench {v.tolist()}")
-        return Wrench(w.t, v[:3].copy(), v[3:].copy(), w.saturated)
+        return Wrench(w.t, v[:3], v[3:], w.saturated)  # views of this reading's own array
 
     def set_bias(self, bias: np.ndarray) -> None:
         """Set the bias subtracted from every reading [N, N·m]."""
@@ -414,10 +429,10 @@ class Master(Backend):
         s = self._read()
         self._check_fresh(s.t)
         T = np.asarray(s.T_tracker_master, dtype=float)
-        if T.shape != (4, 4) or not np.all(np.isfinite(T)) or not math.isfinite(s.grip):
+        code = check_pose(T, 1e-6) if T.shape == (4, 4) else 1
+        if code == 1 or not math.isfinite(s.grip):
             raise DeviceFault(f"{self.name}: malformed master sample")
-        R = T[:3, :3]
-        if np.abs(R.T @ R - np.eye(3)).max() > 1e-6:
+        if code == 2:
             raise DeviceFault(f"{self.name}: master rotation is not orthonormal")
         return s
 

@@ -532,6 +532,41 @@ def admittance_step(wrench, state, coef, T):  # pragma: no cover - compiled
     return c1 + 4 * c2
 
 
+@njit(cache=True)
+def admittance_steps(wrench, state, coef, n):  # pragma: no cover - compiled
+    """``n`` steps of :func:`admittance_step` with the same wrench; the last step's cases
+    (−1, the state untouched, if the wrench is not finite)."""
+    c = 0
+    for _ in range(n):
+        c = admittance_step(wrench, state, coef, coef[8])
+        if c < 0:
+            return c
+    return c
+
+
+@njit(cache=True)
+def eq16_increment(T_fm, F, k, dt, joint, dq0):  # pragma: no cover - compiled
+    """Eq. 16 over one period: ``dq0 = k·(T_fm·F)·dt`` for a 7×3 map; for a 1×3 map the
+    ``joint`` only, the others 0.  False (``dq0`` unset) if the force is not finite."""
+    for j in range(3):
+        if not math.isfinite(F[j]):
+            return False
+    if T_fm.shape[0] == 1:
+        for i in range(dq0.shape[0]):
+            dq0[i] = 0.0
+        s = 0.0
+        for j in range(3):
+            s += T_fm[0, j] * F[j]
+        dq0[joint] = k * s * dt
+    else:
+        for i in range(T_fm.shape[0]):
+            s = 0.0
+            for j in range(3):
+                s += T_fm[i, j] * F[j]
+            dq0[i] = k * s * dt
+    return True
+
+
 # cfg rows of the fixed-size pose kernels
 CFG_LOWER, CFG_UPPER, CFG_DQ_MAX, CFG_WEIGHT = 0, 1, 2, 3
 
@@ -641,3 +676,65 @@ def virtual_base_pose(T_root_virb, qb, out):  # pragma: no cover - compiled
     out[3, 1] = 0.0
     out[3, 2] = 0.0
     out[3, 3] = 1.0
+
+
+@njit(cache=True)
+def dual_step_prepare(
+    T_base_world, T_world_des, q_base, q_snake, C, T_des, qv, q_full
+):  # pragma: no cover
+    """The dual-step IK's inputs: ``T_des = T_base_world·T_world_des`` (4×4), ``qv =
+    [q_base; q_snake]`` (11) and the virtual chain's pinocchio configuration ``C·qv``."""
+    for i in range(4):
+        for j in range(4):
+            s = 0.0
+            for k in range(4):
+                s += T_base_world[i, k] * T_world_des[k, j]
+            T_des[i, j] = s
+    nb = q_base.shape[0]
+    for i in range(nb):
+        qv[i] = q_base[i]
+    for i in range(q_snake.shape[0]):
+        qv[nb + i] = q_snake[i]
+    for r in range(C.shape[0]):
+        s = 0.0
+        for c in range(C.shape[1]):
+            s += C[r, c] * qv[c]
+        q_full[r] = s
+
+
+@njit(cache=True)
+def dual_step_snake(
+    J, Csel, cols, T_cur, T_des, qv, cfg, mask, jlm, params, T_root_virb, T_vir_p
+):  # pragma: no cover
+    """Step (i) of the dual-step IK on the virtual chain: the JLM pose step of the enabled
+    coordinates ``cols`` of ``qv`` (in place), with ``J·Csel`` their Jacobian, then Eq. 6's
+    ``T_vir,p`` from the new virtual base joints ``qv[:4]``.  Returns the manipulability, or
+    NaN (``qv`` and ``T_vir_p`` untouched) on non-finite input."""
+    n = cols.shape[0]
+    Js = np.empty((6, n))
+    for i in range(6):
+        for j in range(n):
+            s = 0.0
+            for k in range(J.shape[1]):
+                s += J[i, k] * Csel[k, j]
+            Js[i, j] = s
+    x = np.empty(n)
+    for j in range(n):
+        x[j] = qv[cols[j]]
+    out = np.empty(n)
+    mu = jlm_pose_step(Js, T_cur, T_des, x, cfg, mask, jlm, params, out)
+    if mu != mu:
+        return mu
+    for j in range(n):
+        qv[cols[j]] = out[j]
+    virtual_base_pose(T_root_virb, qv[:4], T_vir_p)
+    return mu
+
+
+@njit(cache=True)
+def line_distance(T, p):  # pragma: no cover - compiled
+    """Distance from the point ``p`` (3) to the line through ``T``'s origin along its z axis."""
+    r0, r1, r2 = p[0] - T[0, 3], p[1] - T[1, 3], p[2] - T[2, 3]
+    d = T[0, 2] * r0 + T[1, 2] * r1 + T[2, 2] * r2
+    e0, e1, e2 = r0 - T[0, 2] * d, r1 - T[1, 2] * d, r2 - T[2, 2] * d
+    return math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)

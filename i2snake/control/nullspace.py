@@ -66,6 +66,7 @@ class ArmIK:
         self.arm = arm
         self.model = arm.model
         self.data = arm.model.createData()
+        self._oMf = self.data.oMf  # (a view of the data's frame placements, fetched once)
         self.frame = frame
         self.fid = arm.frame_id(frame)
         self.params = params or DlsParams()
@@ -97,7 +98,9 @@ class ArmIK:
 
         Non-finite input raises :class:`InvalidInput`.
         """
-        q = self._q(q)
+        q = np.asarray(q, dtype=float)
+        if q.shape != (7,):
+            raise InvalidInput(f"expected 7 arm joint values [rad], got shape {q.shape}")
         T_target = np.asarray(T_target, dtype=float)
         if T_target.shape != (4, 4):
             raise InvalidInput(f"expected a 4×4 target pose, got shape {T_target.shape}")
@@ -110,7 +113,7 @@ class ArmIK:
         J = pin.computeFrameJacobian(self.model, self.data, q, self.fid, _LWA)
         out = np.empty(7)
         mu = K.arm_pose_step(
-            J, self.data.oMf[self.fid].homogeneous, T_target, q, dq0, self._cfg, self._p, out
+            J, self._oMf[self.fid].homogeneous, T_target, q, dq0, self._cfg, self._p, out
         )
         if mu != mu:
             raise InvalidInput(
@@ -221,6 +224,8 @@ class CollisionPrevention:
             raise NameNotFound("arm joint", joint, ik.arm.joint_names)
         self.joint = ik.arm.joint_names.index(joint)
         self.T_fm, self.k, self.corrections = T, float(k), int(corrections)
+        if not (np.isfinite(T).all() and np.isfinite(self.k)):
+            raise InvalidInput(f"Eq. 16 needs a finite map and gain, got {T.tolist()}, {k}")
         self.T_ref: np.ndarray | None = None
 
     def start(self, q: np.ndarray) -> None:
@@ -240,7 +245,13 @@ class CollisionPrevention:
         """One control period ``dt`` [s]: the new arm joint positions [rad]."""
         if self.T_ref is None:
             self.start(q)
-        q = self.ik.step(q, self.T_ref, self.joint_velocity(F_ext) * dt)
+        # Eq. 16 as joint_velocity(F_ext)·dt in one compiled pass (the map and the gain were
+        # checked once, in __init__): this runs every control tick
+        F = np.asarray(F_ext, dtype=float).reshape(3)
+        dq0 = np.empty(7)
+        if not K.eq16_increment(self.T_fm, F, self.k, float(dt), self.joint, dq0):
+            raise InvalidInput(f"Eq. 16 needs a finite force (3), got {F.tolist()}")
+        q = self.ik.step(q, self.T_ref, dq0)
         for _ in range(self.corrections):
             q = self.ik.step(q, self.T_ref)
         return q
