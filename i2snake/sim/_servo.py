@@ -89,6 +89,21 @@ def stable_pd(
     return nsat
 
 
+@njit(cache=True)
+def arm_set_point(q, q_prev, dt, v, q_target, arm_idx):  # pragma: no cover - compiled
+    """A new iiwa set-point ``q``: its rate since the previous one ``q_prev`` (``dt`` earlier;
+    none when ``dt`` ≤ 0) into ``v``, then ``q`` into ``q_prev`` and into the servo targets
+    ``q_target[arm_idx]``.  Returns whether the set-point moves."""
+    moving = False
+    for i in range(q.shape[0]):
+        v[i] = (q[i] - q_prev[i]) / dt if dt > 0.0 else 0.0
+        if v[i] != 0.0:
+            moving = True
+        q_prev[i] = q[i]
+        q_target[arm_idx[i]] = q[i]
+    return moving
+
+
 class ServoBlock:
     """One block of joints under stable PD: indices into the full joint vector, gains, limits
     and the work arrays of :func:`stable_pd` (allocated once; ``acc`` holds the accelerations

@@ -47,7 +47,7 @@ from i2snake.model.chain import matrix_to_rpy, rpy_matrix
 from i2snake.model.iiwa import ARM_JOINTS
 from i2snake.model.snake import SnakeModel
 from i2snake.sim._pybullet import pb, stdout_to_stderr
-from i2snake.sim._servo import ServoBlock, platform_servo, servo_refresh
+from i2snake.sim._servo import ServoBlock, arm_set_point, platform_servo, servo_refresh
 from i2snake.sim.assembly import INSTRUMENT_JOINTS, cache_dir, instrument_names, write_platform_urdf
 from i2snake.sim.camera import TipCamera, render_view
 from i2snake.sim.phantom import PhantomGeometry, build_geometry, collision_rings, write_obj
@@ -647,12 +647,16 @@ class World:
         the set-point's rate of change since the previous command (one period earlier) is its
         velocity feed-forward, so a moving command is tracked without a steady lag.
         """
-        q = np.asarray(q, dtype=float).copy()
-        dt = self.t - self._arm_command_t
-        self._arm_command_v = (q - self._arm_command) / dt if dt > 0 else np.zeros(7)
-        self._arm_command_v_on = bool(np.any(self._arm_command_v != 0.0))
-        self._arm_command, self._arm_command_t = q, self.t
-        self._apply_arm_targets()
+        t = self.t
+        self._arm_command_v_on = arm_set_point(
+            np.ascontiguousarray(q, dtype=float).reshape(7),
+            self._arm_command,
+            t - self._arm_command_t,
+            self._arm_command_v,
+            self._q_target,
+            self._arm_in_all,
+        )
+        self._arm_command_t = t
 
     def set_instrument_command(self, name: str, q: np.ndarray) -> None:
         """Instrument joint set-points [rad] (5 hinges + grasper)."""
@@ -694,7 +698,7 @@ class World:
                 fn(self)
             if self._arm_command_v_on and self.t - self._arm_command_t > 1.5 * self.dt:
                 # no new set-point this period: the trajectory has stopped, hold it still
-                self._arm_command_v = np.zeros(7)
+                self._arm_command_v[:] = 0.0
                 self._arm_command_v_on = False
                 self._apply_arm_targets()
             # motors slew towards their set-points at their velocity limit
@@ -820,9 +824,9 @@ class World:
         if li == -1:
             pos, quat = pb.getBasePositionAndOrientation(self.robot, physicsClientId=self._client)
         else:
-            ls = pb.getLinkState(
-                self.robot, li, computeForwardKinematics=True, physicsClientId=self._client
-            )
+            # PyBullet keeps the link frames current (stepSimulation and resetJointState both
+            # update them; tested): recomputing the whole body's kinematics is not needed
+            ls = pb.getLinkState(self.robot, li, physicsClientId=self._client)
             pos, quat = ls[4], ls[5]
         return LinkFrame(np.array(pos), matrix_from_quat_xyzw(quat))
 

@@ -8,6 +8,7 @@ import pytest
 from i2snake.config.scene import list_scenes
 from i2snake.sim import World
 from i2snake.sim.transmission import diagonal_ratio
+from i2snake.sim.world import matrix_from_quat_xyzw
 from sim.helpers import drive_motors, ideal
 
 pytestmark = pytest.mark.sim
@@ -225,6 +226,43 @@ def test_reset_state_teleports_consistently(ent):
         )
         w.run(0.3)  # and it stays there: motors, tendons and servos agree with the new state
         assert np.abs(w.ground_truth_section_angles() - q).max() < 1e-3
+
+
+def test_link_frames_follow_steps_and_teleports(ent):
+    import pybullet as pb
+
+    from i2snake.model.chain import homogeneous, rpy_matrix
+    from i2snake.model.iiwa import PlatformModel
+
+    def fk(w):  # PyBullet's forward kinematics, recomputed now
+        st = pb.getLinkState(
+            w.robot,
+            w.joints.link_index("snake_tip"),
+            computeForwardKinematics=True,
+            physicsClientId=w.client,
+        )
+        return np.array(st[4]), np.array(st[5])
+
+    with World(ideal(ent, phantom=False)) as w:
+        pm = PlatformModel(w.platform)
+        base = w.scene.placement.arm_base
+        T_world_base = homogeneous(rpy_matrix(base.rpy), base.xyz)
+        q_snake = np.array([0.3, -0.2, 0.2, 0.1, -0.1, 0.25, 0.0])
+        w.step(10)
+        w.reset_state(q_snake=q_snake)  # a teleport: the frames are those of the new state
+        q = np.concatenate([w.arm_state()[0], w.ground_truth_section_angles()])
+        T = T_world_base @ pm.frame_pose(q, "snake_tip")
+        assert np.allclose(w.link_frame("snake_tip").T, T, atol=1e-6)
+        cmd = w.motor_position
+        cmd[2] += 0.3
+        w.set_motor_command(cmd)
+        for _ in range(5):  # while it moves, each step's frame is PyBullet's own
+            w.step(20)
+            p, quat = fk(w)
+            frame = w.link_frame("snake_tip")
+            assert np.allclose(frame.position, p, atol=1e-12)
+            assert np.allclose(frame.rotation, matrix_from_quat_xyzw(quat), atol=1e-12)
+        assert np.linalg.norm(frame.position - T[:3, 3]) > 1e-4  # (it did move)
 
 
 def test_tip_camera_leaves_out_the_room_only_where_it_cannot_be_seen(ent):
