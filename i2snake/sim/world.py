@@ -132,6 +132,7 @@ class JointMap:
         self.joint: dict[str, int] = {}
         self.link: dict[str, int] = {}
         self.kind: dict[str, int] = {}
+        self._link_names: dict[int, str] | None = None
         base = pb.getBodyInfo(body, physicsClientId=client)[0].decode()
         self.link[base] = -1
         for i in range(pb.getNumJoints(body, physicsClientId=client)):
@@ -139,6 +140,13 @@ class JointMap:
             self.joint[info[1].decode()] = i
             self.kind[info[1].decode()] = info[2]
             self.link[info[12].decode()] = i
+
+    @property
+    def link_names(self) -> dict[int, str]:
+        """Link index → name (−1: the base)."""
+        if self._link_names is None:
+            self._link_names = {i: n for n, i in self.link.items()}
+        return self._link_names
 
     def joints(self, names: tuple[str, ...] | list[str]) -> list[int]:
         """Indices of joints by name."""
@@ -859,7 +867,7 @@ class World:
     # -- contacts -------------------------------------------------------------------------
     def contacts(self) -> list[Contact]:
         """Current contacts of the snake and instruments with the phantom and obstacles."""
-        names = {i: n for n, i in self.joints.link.items()}
+        names = self.joints.link_names
         out = []
         bodies = [(self.phantom_body, "phantom")] + [
             (b, f"obstacle_{i}") for i, b in enumerate(self.obstacle_bodies)
