@@ -199,7 +199,7 @@ class TendonTransmission:
             None if self.cmap.ratio is None else np.ascontiguousarray(self.cmap.ratio, dtype=float)
         )
         self._q = np.zeros(7)
-        self._stretches = bool(np.any(self.ground_truth_compliance > 0))
+        self.stretches = bool(np.any(self.ground_truth_compliance > 0))  # load moves the joints
 
     @property
     def _tension(self) -> np.ndarray:
@@ -267,7 +267,7 @@ class TendonTransmission:
         updated in place.  Returns whether the targets are moving.  The same arithmetic as
         :meth:`update`/:meth:`load` and ``World._apply_snake_targets`` (tested against them)."""
         return _diagonal_targets_step(
-            moving or self._stretches,
+            moving or self.stretches,
             moving,
             targets_moving,
             phi_motor,

@@ -467,7 +467,6 @@ class World:
         self._section_lower, self._section_upper = self.snake_model.lower, self.snake_model.upper
         self._snake_targets_moving = False
         self._section_target = q_snake.copy()
-        self._tendons_stretch = bool(np.any(self.transmission.ground_truth_compliance > 0))
         self._compiled_tendons = True  # (False: the numpy path, which the tests compare with)
         self._setup_servo(urdf_text)
         self._apply_snake_targets(q_snake)
@@ -742,7 +741,7 @@ class World:
                 )
             else:
                 tau_q = self.Cb.T @ self._tau[self._snake_in_all]
-                if moving or self._tendons_stretch:
+                if moving or tr.stretches:
                     self._apply_snake_targets(
                         tr.update(self._motor_position, tau_q, self.dt), moving=moving, reset=False
                     )
