@@ -33,6 +33,7 @@ physics:
   contact_erp: 0.2
   friction: 0.3               # wet mucosa on steel is slippery [chosen]
   contact_distance: 0.01      # [m] contacts tracked within 1 cm: 0.1 mm penetration in the wall-push test (Bullet's 2 cm: 0.3 mm)
+  proximity_reach: 0.001      # [m] colliders farther from the wall skip its contact tests (0: never skip)
 
 floor: {enabled: true, size: 6.0}
 table:

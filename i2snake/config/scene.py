@@ -46,6 +46,15 @@ class Physics:
         "and at 2 mm the contact force no longer settles; the step's cost does not depend on "
         "it measurably",
     )
+    proximity_reach: float = param(
+        0.001,
+        unit="m",
+        ge=0.0,
+        le=0.05,
+        doc="snake and instrument colliders farther than this (plus twice their motion between "
+        "two checks) from the phantom skip its contact tests (i2snake.sim.proximity); 0: every "
+        "collider is tested every step",
+    )
 
 
 @dataclass(frozen=True, kw_only=True)

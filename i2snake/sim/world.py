@@ -34,6 +34,7 @@ import math
 import operator
 import re
 from dataclasses import dataclass
+from itertools import chain
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -46,11 +47,13 @@ from i2snake.errors import InvalidInput, NameNotFound
 from i2snake.model.chain import matrix_to_rpy, rpy_matrix
 from i2snake.model.iiwa import ARM_JOINTS
 from i2snake.model.snake import SnakeModel
-from i2snake.sim._pybullet import pb, stdout_to_stderr
+from i2snake.sim._pybullet import pb, set_broadphase_margin, stdout_to_stderr
 from i2snake.sim._servo import ServoBlock, arm_set_point, platform_servo, servo_refresh
 from i2snake.sim.assembly import INSTRUMENT_JOINTS, cache_dir, instrument_names, write_platform_urdf
 from i2snake.sim.camera import TipCamera, render_view
 from i2snake.sim.phantom import PhantomGeometry, build_geometry, collision_rings, write_obj
+from i2snake.sim.proximity import PERIOD as PROXIMITY_PERIOD
+from i2snake.sim.proximity import ProximityFilter
 from i2snake.sim.transmission import CapstanMap, TendonTransmission, diagonal_map, motor_limits
 
 log = logging.getLogger(__name__)
@@ -230,13 +233,17 @@ class World:
             contactBreakingThreshold=ph.contact_distance,
             physicsClientId=c,
         )
+        if not set_broadphase_margin():  # PyBullet zeroes Bullet's margin in every new world
+            log.debug("Bullet's broadphase margin could not be restored: each step is slower")
         self._build_room()
         self.phantom_geometry: PhantomGeometry | None = None
         self.phantom_body = -1
         self.obstacle_bodies: list[int] = []
         self.target_positions: dict[str, np.ndarray] = {}
+        self._collision_geometry: PhantomGeometry | None = None
         self._build_phantom()
         self._build_robot(capstan_map)
+        self._build_proximity()
 
     def _static_box(
         self,
@@ -320,7 +327,8 @@ class World:
                 segments_around=ph.collision_segments_around,
                 ring_spacing=ph.collision_ring_spacing,
             )
-            col_path = write_obj(build_geometry(coarse, collision_rings(ph)), cache_dir())
+            self._collision_geometry = build_geometry(coarse, collision_rings(ph))
+            col_path = write_obj(self._collision_geometry, cache_dir())
         col = pb.createCollisionShape(
             pb.GEOM_MESH,
             fileName=str(col_path),
@@ -368,6 +376,76 @@ class World:
             pb.createMultiBody(0.0, -1, vs, basePosition=pw.tolist(), physicsClientId=c)
             self.target_positions[tg.name] = pw
 
+    def _build_proximity(self) -> None:
+        """The phantom's contact tests only for the colliders near its wall
+        (:mod:`i2snake.sim.proximity`): off for a user's mesh (its triangles are PyBullet's)
+        or when ``physics.proximity_reach`` is 0."""
+        self.proximity: ProximityFilter | None = None
+        self._proximity_due = 0
+        reach = self.scene.physics.proximity_reach
+        geo = self._collision_geometry
+        if geo is None or reach <= 0.0:
+            return
+        c = self._client
+        links, half, radius, offset, axis = [], [], [], [], []
+        for li in self._contact_links:
+            for shape in pb.getCollisionShapeData(self.robot, li, physicsClientId=c):
+                kind, dims, pos, orn = shape[2], shape[3], shape[5], shape[6]
+                R = np.array(pb.getMatrixFromQuaternion(orn), dtype=float).reshape(3, 3)
+                if kind == pb.GEOM_CAPSULE:
+                    h, r, ax = dims[0] / 2, dims[1], R[:, 2]
+                elif kind == pb.GEOM_SPHERE:
+                    h, r, ax = 0.0, dims[0], R[:, 2]
+                elif kind == pb.GEOM_BOX:  # the capsule along its longest side that holds it
+                    k = int(np.argmax(dims))
+                    rest = [dims[i] for i in range(3) if i != k]
+                    h, r, ax = dims[k] / 2, 0.5 * math.hypot(*rest), R[:, k]
+                else:  # a shape we cannot bound: the filter stays off
+                    return
+                links.append(li)
+                half.append(h)
+                radius.append(r)
+                offset.append(pos)
+                axis.append(ax)
+        if not links:
+            return
+        T = self.T_world_rcm
+        V = geo.vertices @ T[:3, :3].T + T[:3, 3]
+        spheres = []
+        for b in self.obstacle_bodies:
+            (shape,) = pb.getCollisionShapeData(b, -1, physicsClientId=c)
+            p, _ = pb.getBasePositionAndOrientation(b, physicsClientId=c)
+            spheres.append((*p, shape[3][0]))
+        margin = float(pb.getDynamicsInfo(self.phantom_body, -1, physicsClientId=c)[11])
+        self.proximity = ProximityFilter(
+            V,
+            geo.faces,
+            np.array(spheres, dtype=float).reshape(-1, 4),
+            np.array(half),
+            np.array(radius),
+            np.array(offset),
+            np.array(axis),
+            reach=reach,
+            margin=max(margin, 0.0),
+        )
+        self._proximity_links = links
+        self._proximity_on = np.ones(len(links), dtype=bool)
+
+    def _update_proximity(self) -> None:
+        """Check which colliders are near the phantom; switch their contact tests on or off."""
+        prox, c = self.proximity, self._client
+        states = pb.getLinkStates(
+            self.robot, self._proximity_links, computeForwardKinematics=True, physicsClientId=c
+        )
+        on = prox.update(np.fromiter(chain.from_iterable(s[0] + s[1] for s in states), float))
+        for k in np.flatnonzero(on != self._proximity_on):
+            group, mask = (GROUP_SNAKE, GROUP_PHANTOM) if on[k] else (0, 0)
+            pb.setCollisionFilterGroupMask(
+                self.robot, self._proximity_links[k], group, mask, physicsClientId=c
+            )
+        self._proximity_on = on.copy()
+        self._proximity_due = self._steps + PROXIMITY_PERIOD
+
     def _build_robot(self, capstan_map: CapstanMap | None) -> None:
         c = self._client
         sc, pf = self.scene, self.platform
@@ -399,8 +477,10 @@ class World:
 
         # collision groups: arm/mount links collide with nothing; snake + instruments with phantom
         snake_prefixes = ("snake_", *(f"{n}_" for n in self.instrument_names))
+        self._contact_links: list[int] = []
         for name, li in jm.link.items():
             if name.startswith(snake_prefixes):
+                self._contact_links.append(li)
                 pb.setCollisionFilterGroupMask(
                     self.robot, li, GROUP_SNAKE, GROUP_PHANTOM, physicsClientId=c
                 )
@@ -751,6 +831,8 @@ class World:
                     self._v_target[self._snake_in_all] = 0.0
                     self._snake_targets_moving = False
             self._tau = self._servo(q, v)
+            if self.proximity is not None and self._steps >= self._proximity_due:
+                self._update_proximity()
             pb.setJointMotorControlArray(
                 self.robot,
                 self._all_idx,
@@ -777,6 +859,9 @@ class World:
         joints at rest, motors, transmission and commands consistent with it."""
         c = self._client
         self._servo_stale = True  # the configuration jumps: refresh the servo inertia
+        if self.proximity is not None:  # and the colliders' motion is unknown
+            self.proximity.invalidate()
+            self._proximity_due = self._steps
         if q_arm is not None:
             q_arm = np.asarray(q_arm, dtype=float)
             for i, v in zip(self.arm_idx, q_arm, strict=True):
