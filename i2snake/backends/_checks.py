@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
 
@@ -57,3 +58,12 @@ def check_pose(T, tol):  # pragma: no cover - compiled
             if abs(s - (1.0 if i == j else 0.0)) > tol:
                 return 2
     return 0
+
+
+def warm_up() -> None:
+    """Load the checks' compiled code (numba loads it from its cache at the first call, a few
+    ms each): a controller calls this before its loop, not in its first tick."""
+    z3, z7 = np.zeros(3), np.zeros(7)
+    check_joint_command(z7, z7 - 1.0, z7 + 1.0, z7, True, z7 + 1.0)
+    debias_wrench(z3, z3, np.zeros(6), np.empty(6))
+    check_pose(np.eye(4), 1e-6)

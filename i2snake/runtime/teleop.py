@@ -28,6 +28,7 @@ from typing import Any, Protocol
 import numpy as np
 import pinocchio as pin
 
+from i2snake.backends._checks import warm_up as warm_up_checks
 from i2snake.backends.base import BackendError, BackendSet, StaleData, Wrench
 from i2snake.config.placement import Placement
 from i2snake.config.platform import Platform
@@ -269,6 +270,64 @@ class TeleopRuntime:
         self._ft_saturated = False
         self._ft_range: tuple[Any, np.ndarray, np.ndarray] = (None, np.zeros(3), np.zeros(3))
         self._predict_snake: Callable[[float], np.ndarray] | None = None
+        self.warm_up()
+
+    def warm_up(self) -> None:
+        """Run, once and on copies, what each mode computes, so that no tick pays for loading
+        the compiled kernels (numba loads each from its cache at its first call: 20–50 ms at
+        the first tick of a mode, dozens of missed 1 kHz deadlines on the robot).  No device is
+        read or commanded, and the runtime's state is left as it was."""
+        import copy
+
+        q_arm, q_snake, z3 = self.q_arm_cmd.copy(), self.q_snake_cmd.copy(), np.zeros(3)
+        # global positioning: the handle wrench, admittance, the handle IK
+        w_world, f_base = np.empty(6), np.empty(3)
+        T_ft = self.arm.frame_pose(q_arm, "ft_sensor")
+        handle_wrench(self.T_world_base, T_ft, self.T_base_world, z3, z3, w_world, f_base)
+        adm = copy.deepcopy(self.admittance)
+        adm.reset(self.T_world_base @ self.arm.frame_pose(q_arm, "handle"))
+        adm.step(np.zeros(6), self._adm_steps)
+        self.handle_ik.step(q_arm, self.T_base_world @ adm.pose)
+        # teleoperation: clutch and mapping, the dual-step IK and its snake predictor, the
+        # instruments' IK
+        st = self.ik.initial_state(q_arm, q_snake)
+        T_tip = self.T_world_base @ self.arm.frame_pose(q_arm, "snake_base")
+        T_tip = T_tip @ self.snake.frame_pose(q_snake, "tip")
+        mapping = copy.deepcopy(self.mapping)
+        mapping.engage(np.eye(4), self._camera_pose_cmd(), T_tip)
+        goal = mapping.target(np.eye(4))
+        T_step = _se3_step_limit(T_tip, goal, 1e-4, 1e-3)
+        st = self.ik.step(st, T_step)
+        self.ik.rcm_error(st)
+        self.ik.snake_step(st, T_step)
+        for name, ik in self.instrument_ik.items():
+            T_exit = np.linalg.inv(self._exit_pose_cmd(name)) @ T_tip
+            ik.step(self.q_instr_cmd[name].copy(), T_exit[:3, 3], T_exit[:3, 2])
+            grasper_command(0.0, self.platform.instrument.grasper_limits)
+        # collision prevention: Eq. 16's map and one null-space step
+        T_fm = elbow_force_map(self.hold_ik, q_arm, 2)
+        ns = CollisionPrevention(self.hold_ik, T_fm, self.settings.nullspace_gain)
+        ns.start(q_arm)
+        ns.step(q_arm, z3, self.dt)
+        a = self.arm
+        limit_step(q_arm, q_arm, a.lower, a.upper, a.velocity_limit, 1.0, np.empty(len(q_arm)))
+        # the motor and instrument set-points, the F/T range check, the evaluation's distances
+        sm = self.dev.snake
+        phi = self.phi_cmd.copy()
+        clip_rate_range(
+            phi, phi, sm.velocity_limit, sm.command_period, sm.lower, sm.upper, np.empty(sm.dof)
+        )
+        for name, dev in zip(self.instrument_names, self.dev.instruments, strict=True):
+            q_i = self.q_instr_cmd[name]
+            if len(q_i) + 1 == dev.dof:
+                append_clipped(q_i, 0.0, dev.lower, dev.upper, np.empty(dev.dof))
+        beyond_range(z3, z3, np.ones(3), np.ones(3))
+        T_elbow, T_sb = self.arm.frame_poses(q_arm, ("lbr_iiwa_link_5", "snake_base"))
+        world_distance(self.T_world_base, T_elbow[:3, 3], self._elbow0)
+        world_distance(self.T_world_base, T_sb[:3, 3], self._base0)
+        distance3(T_tip[:3, 3], T_tip[:3, 3].copy())
+        distance3(T_tip[:3, 3], T_step[:3, 3])
+        warm_up_checks()  # the backends' shared checks
 
     # -- helpers -----------------------------------------------------------------------------
     def _event(self, kind: str, text: str) -> None:

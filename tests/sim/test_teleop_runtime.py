@@ -343,3 +343,56 @@ def test_replayed_tracker_poses_go_through_the_master_registration(tmp_path):
     d_cam = R_cam.T @ (p1 - p0)
     assert d_cam[0] == pytest.approx(0.5 * 0.02, abs=0.5e-3)  # to the image's right
     assert abs(d_cam[1]) < 0.5e-3 and abs(d_cam[2]) < 0.5e-3
+
+
+_COUNT_LOADS = """
+import numba.core.dispatcher as D
+from i2snake.resources import scenarios_dir
+from i2snake.runtime import teleop as T
+from i2snake.runtime.session import run_scenario
+from i2snake.teleop.config import load_scenario
+
+loads, in_tick = [], [False]
+compile_for_args = D.Dispatcher._compile_for_args
+def counted(self, *a, **k):
+    if in_tick[0]:
+        loads.append(self.py_func.__name__)
+    return compile_for_args(self, *a, **k)
+D.Dispatcher._compile_for_args = counted
+tick = T.TeleopRuntime.tick
+def timed_tick(self):
+    in_tick[0] = True
+    try:
+        tick(self)
+    finally:
+        in_tick[0] = False
+T.TeleopRuntime.tick = timed_tick
+if WARM_UP is False:
+    T.TeleopRuntime.warm_up = lambda self: None
+run_scenario(load_scenario(scenarios_dir() / "demo.yaml"))
+print(len(loads), sorted(set(loads)))
+"""
+
+
+@pytest.mark.parametrize("warm_up", [True, False])
+def test_no_tick_loads_compiled_code(warm_up):
+    """The first tick of each mode used to load its numba kernels from the cache (20–50 ms: a
+    run of missed deadlines on the robot at the first pedal press); the runtime loads them
+    before its loop.  A fresh interpreter, the demo through all three modes: no tick may
+    load compiled code (and without the warm-up some do, so the count can fail)."""
+    import subprocess
+    import sys
+
+    code = _COUNT_LOADS.replace("WARM_UP", repr(warm_up))
+    out = (
+        subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True
+        )
+        .stdout.strip()
+        .splitlines()[-1]
+    )
+    count = int(out.split()[0])
+    if warm_up:
+        assert count == 0, out
+    else:
+        assert count > 0, out
