@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import sys
 from pathlib import Path
 
@@ -107,9 +108,12 @@ def sim(scene_name: str, gui: bool, duration: float, as_json: bool) -> None:
       i2snake sim --scene ent --gui            # keys: i/k j/l u/o push the handle, 1/2/3 pedals
     """
     from i2snake.sim import World
+    from i2snake.sim._pybullet import stdout_to_stderr
     from i2snake.sim.run import run_hold
 
-    with World(scene_name, gui=gui) as w:
+    # the GUI's threads print to stdout while they start and stop: keep stdout for --json
+    quiet = stdout_to_stderr() if gui else contextlib.nullcontext()
+    with quiet, World(scene_name, gui=gui) as w:
         summary = run_hold(w, duration, gui=gui)
     if as_json:
         echo_json(summary.as_dict())

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import logging
 import math
+import signal
 import time
 from pathlib import Path
 
@@ -50,18 +51,33 @@ def run_gui(
     *,
     start_insertion: float = -0.33,
 ) -> Summary:
-    """Run the GUI until the window is closed or ``duration`` [s] has passed."""
-    from i2snake.config.scene import MasterPoint
-    from i2snake.sim import World
-    from i2snake.sim._pybullet import pb
-    from i2snake.sim.gui import Gui, WallClock
+    """Run the GUI until the window is closed, ``duration`` [s] has passed, or Ctrl-C (or
+    SIGTERM) ends it; each way returns the summary of what ran."""
+    from i2snake.sim._pybullet import stdout_to_stderr
 
     if master_spec != "keyboard":
         raise I2SnakeError(
             f"--gui takes the keyboard master; got {master_spec!r} (use --headless for replay)"
         )
+    # the GUI's threads print to stdout while they start and stop: keep stdout for --json
+    with stdout_to_stderr():
+        return _run_gui(scene, record, duration, start_insertion)
+
+
+def _run_gui(
+    scene: str, record: Path | None, duration: float | None, start_insertion: float
+) -> Summary:
+    from i2snake.config.scene import MasterPoint
+    from i2snake.sim import World
+    from i2snake.sim._pybullet import pb
+    from i2snake.sim.gui import Gui, WallClock, stop_requests
+
     world = World(scene, gui=True)
     recorder = None
+    # PyBullet's GUI takes over Ctrl-C: the run ends cleanly on Ctrl-C or SIGTERM instead
+    # (summary, closed recording)
+    stopping = stop_requests()
+    stop = stopping.__enter__()
     try:
         q_arm = start_configuration(
             world.platform, world.scene.placement, start_insertion, np.zeros(7)
@@ -96,7 +112,7 @@ def run_gui(
         # draw at 30 Hz only: rendering is on for one physics step in every poll period (a GUI
         # that redraws on every step runs the world at a fraction of real time in software)
         face.rendering(False)
-        while k < n and pb.isConnected(world.client):
+        while k < n and not stop and pb.isConnected(world.client):
             if k % poll_every == 1:
                 face.rendering(False)
             if k % poll_every == 0:
@@ -151,8 +167,13 @@ def run_gui(
             rt.tick()
             clock.wait_next()
             k += 1
+        if stop:
+            log.warning(
+                "stopped (%s) after %.1f s of simulated time", signal.Signals(stop[0]).name, world.t
+            )
         return rt.finish(time.perf_counter() - wall0)
     finally:
+        stopping.__exit__(None, None, None)
         if recorder is not None:
             recorder.close()
         world.close()

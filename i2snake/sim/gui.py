@@ -9,7 +9,10 @@ so it stays usable when the simulation runs slower than real time.
 
 from __future__ import annotations
 
+import contextlib
+import signal
 import time
+from collections.abc import Iterator
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -200,3 +203,20 @@ class WallClock:
         if slack > 0:
             time.sleep(slack)
         return slack
+
+
+@contextlib.contextmanager
+def stop_requests() -> Iterator[list[int]]:
+    """While open, Ctrl-C and SIGTERM only record a request to stop (in the yielded list) —
+    the GUI loop checks it and ends its run cleanly; PyBullet's GUI otherwise takes Ctrl-C over
+    and the process can only be killed mid-step.  The previous handlers are restored."""
+    stop: list[int] = []
+    handlers = {
+        sig: signal.signal(sig, lambda signum, _frame: stop.append(signum))
+        for sig in (signal.SIGINT, signal.SIGTERM)
+    }
+    try:
+        yield stop
+    finally:
+        for sig, handler in handlers.items():
+            signal.signal(sig, handler)

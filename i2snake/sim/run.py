@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import time
 from dataclasses import dataclass
@@ -57,10 +58,13 @@ def run_hold(world: World, duration: float, *, gui: bool = False) -> RunSummary:
     hud_every = max(1, round(world.rate / 10))
     face = None
     clock = None
+    stop: list[int] = []
+    stopping = contextlib.nullcontext(stop)
     if gui:
-        from i2snake.sim.gui import Gui, WallClock
+        from i2snake.sim.gui import Gui, WallClock, stop_requests
 
         face, clock = Gui(world), WallClock()
+        stopping = stop_requests()  # Ctrl-C / SIGTERM end the run (PyBullet's GUI takes Ctrl-C)
     n = round(duration * world.rate)
     t0 = time.perf_counter()
     max_force = 0.0
@@ -70,34 +74,40 @@ def run_hold(world: World, duration: float, *, gui: bool = False) -> RunSummary:
     draw_every = max(1, round(world.rate / 30))  # GUI redraws at 30 Hz, not per physics step
     if face is not None:
         face.rendering(False)
-    for k in range(n):
-        if face is not None and k % draw_every == 0:
-            face.rendering(True)
-            face.rendering(False)
-        if k % arm_every == 0:
-            dev.arm.command(arm_hold)
-        if k % snake_every == 0:
-            dev.snake.command(snake_hold)
-        world.step()
-        if face is not None and clock is not None:
-            if k % frame_every == 0:
-                face.show_frame(dev.camera.read().rgb)  # type: ignore[union-attr]
-                frames += 1
-            if k % hud_every == 0:
-                face.poll_keys()
-                now = time.perf_counter()
-                dt_wall = max(now - last_hud_wall, 1e-9)
-                rates = {
-                    "physics": (world.steps - last_hud_step) / dt_wall,
-                    "camera": (frames - last_frames) / dt_wall,
-                    "arm": world.rate / arm_every,
-                    "snake": world.rate / snake_every,
-                }
-                last_hud_wall, last_hud_step, last_frames = now, world.steps, frames
-                held = dev.pedals.read().held
-                face.hud(mode=_mode(held), clutch=Pedal.TELEOP not in held, scale=None, rates=rates)
-                max_force = max(max_force, sum(c.force for c in world.contacts()))
-                clock.wait_until(world.t)
+    with stopping as stop:
+        for k in range(n):
+            if stop:  # Ctrl-C or SIGTERM in the GUI: end here, with the summary
+                n = k
+                break
+            if face is not None and k % draw_every == 0:
+                face.rendering(True)
+                face.rendering(False)
+            if k % arm_every == 0:
+                dev.arm.command(arm_hold)
+            if k % snake_every == 0:
+                dev.snake.command(snake_hold)
+            world.step()
+            if face is not None and clock is not None:
+                if k % frame_every == 0:
+                    face.show_frame(dev.camera.read().rgb)  # type: ignore[union-attr]
+                    frames += 1
+                if k % hud_every == 0:
+                    face.poll_keys()
+                    now = time.perf_counter()
+                    dt_wall = max(now - last_hud_wall, 1e-9)
+                    rates = {
+                        "physics": (world.steps - last_hud_step) / dt_wall,
+                        "camera": (frames - last_frames) / dt_wall,
+                        "arm": world.rate / arm_every,
+                        "snake": world.rate / snake_every,
+                    }
+                    last_hud_wall, last_hud_step, last_frames = now, world.steps, frames
+                    held = dev.pedals.read().held
+                    face.hud(
+                        mode=_mode(held), clutch=Pedal.TELEOP not in held, scale=None, rates=rates
+                    )
+                    max_force = max(max_force, sum(c.force for c in world.contacts()))
+                    clock.wait_until(world.t)
     if face is not None:
         face.rendering(True)
     wall = time.perf_counter() - t0

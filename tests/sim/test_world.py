@@ -297,3 +297,20 @@ def test_tip_camera_leaves_out_the_room_only_where_it_cannot_be_seen(ent):
             assert pb.getVisualShapeData(body, physicsClientId=w.client)[0][7][3] > 0.0
         restored = [vs[7] for vs in pb.getVisualShapeData(w.robot, physicsClientId=w.client)]
         assert np.allclose(restored, colours)
+
+
+def test_gui_runs_take_ctrl_c_and_sigterm_as_a_request_to_stop():
+    import os
+    import signal
+
+    from i2snake.sim.gui import stop_requests
+
+    before = signal.getsignal(signal.SIGINT)
+    with stop_requests() as stop:
+        os.kill(os.getpid(), signal.SIGINT)  # no KeyboardInterrupt: recorded
+        os.kill(os.getpid(), signal.SIGTERM)  # no termination: recorded
+        for _ in range(100):  # (handlers run between bytecodes)
+            if len(stop) == 2:
+                break
+        assert stop == [signal.SIGINT, signal.SIGTERM]
+    assert signal.getsignal(signal.SIGINT) is before  # restored
