@@ -153,8 +153,9 @@ def _run_gui(
                     target=rt.target,
                     clutch=not rt.mapping.engaged,
                     scale=rt.mapping.scale,
+                    realtime=rtf,
                     rates={
-                        f"physics (x{rtf:.2f} real time)": k / wall if wall > 0 else 0.0,
+                        "physics": k / wall if wall > 0 else 0.0,
                         "IK": rtf * settings.rates.ik,
                         "master": rtf * settings.rates.master,
                         "snake": rtf * settings.rates.snake,

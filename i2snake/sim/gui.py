@@ -141,9 +141,11 @@ class Gui:
         scale: float | None,
         rates: dict[str, float],
         target: str | None = None,
+        realtime: float | None = None,
     ) -> None:
         """Refresh the HUD (at most every ``HUD_PERIOD`` of wall time): mode and master target,
-        clutch, motion scale, loop rates, contact warnings."""
+        clutch, motion scale (and how fast the simulation runs against the wall clock), loop
+        rates, contact warnings."""
         now = time.perf_counter()
         if now - self._hud_wall < HUD_PERIOD:
             return
@@ -156,8 +158,11 @@ class Gui:
             if clutch
             else "clutch: closed - master coupled",
         )
-        self.text("scale", 2, f"motion scale: {'-' if scale is None else f'{scale:.2f}'}")
-        self.text("rates", 3, "rates: " + "  ".join(f"{k} {v:.0f} Hz" for k, v in rates.items()))
+        line = f"motion scale: {'-' if scale is None else f'{scale:.2f}'}"
+        if realtime is not None:
+            line += f"    simulation: x{realtime:.2f} real time"
+        self.text("scale", 2, line)
+        self.text("rates", 3, "rates [Hz]: " + "  ".join(f"{k} {v:.0f}" for k, v in rates.items()))
         contacts = self.world.contacts()
         force = sum(ct.force for ct in contacts)
         if force > CONTACT_WARNING:

@@ -104,7 +104,11 @@ def run_hold(world: World, duration: float, *, gui: bool = False) -> RunSummary:
                     last_hud_wall, last_hud_step, last_frames = now, world.steps, frames
                     held = dev.pedals.read().held
                     face.hud(
-                        mode=_mode(held), clutch=Pedal.TELEOP not in held, scale=None, rates=rates
+                        mode=_mode(held),
+                        clutch=Pedal.TELEOP not in held,
+                        scale=None,
+                        rates=rates,
+                        realtime=(k + 1) / world.rate / max(now - t0, 1e-9),
                     )
                     max_force = max(max_force, sum(c.force for c in world.contacts()))
                     clock.wait_until(world.t)

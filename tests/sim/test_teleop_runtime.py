@@ -375,7 +375,7 @@ print(len(loads), sorted(set(loads)))
 
 
 @pytest.mark.parametrize("warm_up", [True, False])
-def test_no_tick_loads_compiled_code(warm_up):
+def test_no_tick_loads_compiled_code(warm_up, tmp_path):
     """The first tick of each mode used to load its numba kernels from the cache (20–50 ms: a
     run of missed deadlines on the robot at the first pedal press); the runtime loads them
     before its loop.  A fresh interpreter, the demo through all three modes: no tick may
@@ -386,7 +386,12 @@ def test_no_tick_loads_compiled_code(warm_up):
     code = _COUNT_LOADS.replace("WARM_UP", repr(warm_up))
     out = (
         subprocess.run(
-            [sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True
+            [sys.executable, "-c", code],
+            capture_output=True,
+            text=True,
+            timeout=300,
+            check=True,
+            cwd=tmp_path,  # (not a checkout: its i2snake/ would shadow the installed package)
         )
         .stdout.strip()
         .splitlines()[-1]
