@@ -30,7 +30,7 @@ from numba import njit
 DEFAULT_REACH = 0.001
 """[m] A collider closer than this to the wall (plus its motion allowance) collides."""
 
-PERIOD = 10
+PERIOD = 20
 """Physics steps between two checks."""
 
 MOTION_FLOOR = 0.0002
