@@ -428,8 +428,10 @@ class World:
             reach=reach,
             margin=max(margin, 0.0),
         )
-        self._proximity_links = links
-        self._proximity_on = np.ones(len(links), dtype=bool)
+        self._proximity_links = links  # one entry per collision shape (a link may carry several)
+        self._proximity_link_ids = sorted(set(links))
+        self._proximity_owner = np.array([self._proximity_link_ids.index(li) for li in links])
+        self._proximity_on = np.ones(len(self._proximity_link_ids), dtype=bool)
 
     def _update_proximity(self) -> None:
         """Check which colliders are near the phantom; switch their contact tests on or off."""
@@ -438,12 +440,15 @@ class World:
             self.robot, self._proximity_links, computeForwardKinematics=True, physicsClientId=c
         )
         on = prox.update(np.fromiter(chain.from_iterable(s[0] + s[1] for s in states), float))
-        for k in np.flatnonzero(on != self._proximity_on):
-            group, mask = (GROUP_SNAKE, GROUP_PHANTOM) if on[k] else (0, 0)
+        # a link collides while any of its shapes is near
+        link_on = np.zeros(len(self._proximity_link_ids), dtype=bool)
+        np.logical_or.at(link_on, self._proximity_owner, on)
+        for k in np.flatnonzero(link_on != self._proximity_on):
+            group, mask = (GROUP_SNAKE, GROUP_PHANTOM) if link_on[k] else (0, 0)
             pb.setCollisionFilterGroupMask(
-                self.robot, self._proximity_links[k], group, mask, physicsClientId=c
+                self.robot, self._proximity_link_ids[k], group, mask, physicsClientId=c
             )
-        self._proximity_on = on.copy()
+        self._proximity_on = link_on
         self._proximity_due = self._steps + PROXIMITY_PERIOD
 
     def _build_robot(self, capstan_map: CapstanMap | None) -> None:
