@@ -40,6 +40,7 @@ import numpy as np
 from i2snake import __version__
 from i2snake.config.schema import to_dict
 from i2snake.errors import InvalidInput
+from i2snake.model.urdf import instrument_prefixes
 from i2snake.runtime.clock import WallClock
 from i2snake.runtime.session import Verdict, check_criteria, scene_for, start_configuration
 from i2snake.runtime.teleop import Summary, TeleopRuntime
@@ -256,6 +257,15 @@ def run_scenario_emulated(
         )
     recorder = None
     stop: Callable[[], None] | None = None
+    # the compiled kernels are loaded before the drivers and emulators start (see preload)
+    TeleopRuntime.preload(
+        platform,
+        placement,
+        scenario.teleop,
+        JointSpaceMap(),
+        hw.arm.send_period,
+        instruments=len(instrument_prefixes(platform)) if instruments else 0,
+    )
     try:
         devices, stop = start_emulated_platform(
             platform,

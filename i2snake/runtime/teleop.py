@@ -272,6 +272,41 @@ class TeleopRuntime:
         self._predict_snake: Callable[[float], np.ndarray] | None = None
         self.warm_up()
 
+    @classmethod
+    def preload(
+        cls,
+        platform: Platform,
+        placement: Placement,
+        settings: TeleopSettings,
+        motor_map: MotorMap,
+        tick: float,
+        instruments: int = 2,
+    ) -> None:
+        """Load the compiled kernels (:meth:`warm_up`) before any device is opened: a runtime
+        on stand-in devices at the home configuration, used once and dropped.  Where numba's
+        cache is cold (the first run after installing) this compiles for seconds, holding the
+        interpreter: done while drivers run, their threads would miss their deadlines (a lost
+        CANopen heartbeat stops the drives)."""
+        from types import SimpleNamespace
+
+        def joints(q: np.ndarray, dof: int, period: float = 0.01) -> Any:
+            return SimpleNamespace(
+                read=lambda: SimpleNamespace(position=q.copy()),
+                dof=dof,
+                lower=np.full(dof, -10.0),
+                upper=np.full(dof, 10.0),
+                velocity_limit=np.full(dof, 10.0),
+                command_period=period,
+            )
+
+        phi = np.asarray(motor_map.motors_from_sections(np.zeros(7)), dtype=float)
+        stand_ins = SimpleNamespace(
+            arm=joints(np.array(placement.arm_home, dtype=float), 7),
+            snake=joints(phi, len(phi)),
+            instruments=[joints(np.zeros(6), 6) for _ in range(instruments)],
+        )
+        cls(platform, placement, stand_ins, SimpleNamespace(tick=tick), settings, motor_map)
+
     def warm_up(self) -> None:
         """Run, once and on copies, what each mode computes, so that no tick pays for loading
         the compiled kernels (numba loads each from its cache at its first call: 20–50 ms at
