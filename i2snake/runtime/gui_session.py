@@ -54,30 +54,33 @@ def run_gui(
     """Run the GUI until the window is closed, ``duration`` [s] has passed, or Ctrl-C (or
     SIGTERM) ends it; each way returns the summary of what ran."""
     from i2snake.sim._pybullet import stdout_to_stderr
+    from i2snake.sim.gui import stop_requests
 
     if master_spec != "keyboard":
         raise I2SnakeError(
             f"--gui takes the keyboard master; got {master_spec!r} (use --headless for replay)"
         )
-    # the GUI's threads print to stdout while they start and stop: keep stdout for --json
-    with stdout_to_stderr():
-        return _run_gui(scene, record, duration, start_insertion)
+    # the GUI's threads print to stdout while they start and stop: keep stdout for --json;
+    # PyBullet's GUI takes Ctrl-C over: the run ends cleanly on Ctrl-C or SIGTERM instead
+    # (summary, closed recording)
+    with stdout_to_stderr(), stop_requests() as stop:
+        return _run_gui(scene, record, duration, start_insertion, stop)
 
 
 def _run_gui(
-    scene: str, record: Path | None, duration: float | None, start_insertion: float
+    scene: str,
+    record: Path | None,
+    duration: float | None,
+    start_insertion: float,
+    stop: list[int],
 ) -> Summary:
     from i2snake.config.scene import MasterPoint
     from i2snake.sim import World
     from i2snake.sim._pybullet import pb
-    from i2snake.sim.gui import Gui, WallClock, stop_requests
+    from i2snake.sim.gui import Gui, WallClock
 
     world = World(scene, gui=True)
     recorder = None
-    # PyBullet's GUI takes over Ctrl-C: the run ends cleanly on Ctrl-C or SIGTERM instead
-    # (summary, closed recording)
-    stopping = stop_requests()
-    stop = stopping.__enter__()
     try:
         q_arm = start_configuration(
             world.platform, world.scene.placement, start_insertion, np.zeros(7)
@@ -174,7 +177,6 @@ def _run_gui(
             )
         return rt.finish(time.perf_counter() - wall0)
     finally:
-        stopping.__exit__(None, None, None)
         if recorder is not None:
             recorder.close()
         world.close()
