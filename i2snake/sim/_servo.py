@@ -182,6 +182,8 @@ def platform_servo(
     tau_body,
     acc,
     tau,
+    stop_lower,
+    stop_upper,
 ):  # pragma: no cover - compiled
     """The whole platform's joint torques for one step (see ``World._servo``).
 
@@ -189,7 +191,13 @@ def platform_servo(
     ``v_ref`` (closing ``position_gain`` of any gap), within ``tau_max_arm``; the body
     (``body``: snake and instruments) gets the stable PD of :func:`stable_pd`, with the
     arm's acceleration as a known coupling force.  ``tau`` (full) receives the torques.
+    Returns how many joints are outside ``[stop_lower, stop_upper]`` (the joint stops the
+    world has not added yet, see ``World._add_joint_stops``).
     """
+    beyond = 0
+    for k in range(q.shape[0]):
+        if q[k] < stop_lower[k] or q[k] > stop_upper[k]:
+            beyond += 1
     nb, na = body.shape[0], arm.shape[0]
     hb, qb, vb, qtb, vtb = np.empty(nb), np.empty(nb), np.empty(nb), np.empty(nb), np.empty(nb)
     for i in range(nb):
@@ -252,3 +260,4 @@ def platform_servo(
     for j in range(na):
         t = h[arm[j]] + inertial[j]
         tau[arm[j]] = min(max(t, -tau_max_arm[j]), tau_max_arm[j])
+    return beyond

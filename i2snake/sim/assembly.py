@@ -262,9 +262,28 @@ def _add_inertial(mt: re.Match) -> str:
     return head + _TINY_INERTIAL + rest
 
 
-def write_platform_urdf(platform: Platform) -> Path:
-    """Write :func:`platform_urdf` into the cache directory (content-hashed name)."""
+def without_joint_stops(text: str) -> str:
+    """The URDF without its joints' position limits (``lower``/``upper`` of every ``<limit>``;
+    effort and velocity stay).
+
+    PyBullet turns each limited joint into a joint-limit constraint that the solver visits on
+    every step, at or away from the limit: for the platform's 44 joints that is about 13 µs
+    of a 60 µs step (Bullet's own profile).  The world loads this variant and adds a joint's
+    stop only when the joint first reaches it (:meth:`~i2snake.sim.world.World.step`).
+    """
+    return re.sub(
+        r"<limit\b[^>]*>",
+        lambda mt: re.sub(r'\s(?:lower|upper)="[^"]*"', "", mt.group(0)),
+        text,
+    )
+
+
+def write_platform_urdf(platform: Platform, joint_stops: bool = True) -> Path:
+    """Write :func:`platform_urdf` into the cache directory (content-hashed name);
+    ``joint_stops=False``: the variant of :func:`without_joint_stops`."""
     text = platform_urdf(platform)
+    if not joint_stops:
+        text = without_joint_stops(text)
     digest = hashlib.sha1(text.encode()).hexdigest()[:16]
     path = cache_dir() / f"platform_{digest}.urdf"
     if not path.is_file():

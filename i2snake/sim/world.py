@@ -62,6 +62,10 @@ log = logging.getLogger(__name__)
 # touches them); snake and instruments collide with the phantom and its obstacles only.
 GROUP_ARM, GROUP_SNAKE, GROUP_ROOM, GROUP_PHANTOM = 1, 2, 4, 8
 _POSITION, _VELOCITY = operator.itemgetter(0), operator.itemgetter(1)  # of getJointStates rows
+# [rad] how far past a position limit a joint may go before the world adds its stop (see
+# World._add_joint_stops): the servos hold a target at a limit (a closed grasper) within
+# 2e-6 rad while the body settles, so a target at its limit adds no stop
+JOINT_STOP_TOLERANCE = 1e-4
 # joint servo stiffness [N·m/rad]: a half joint of the snake at 100 N·m/rad
 # gives the tip a lateral stiffness of the order of 100 N/m (tendon-driven snakes: 10²–10³ N/m)
 SNAKE_HALF_JOINT_STIFFNESS = 100.0
@@ -454,8 +458,8 @@ class World:
     def _build_robot(self, capstan_map: CapstanMap | None) -> None:
         c = self._client
         sc, pf = self.scene, self.platform
-        urdf = write_platform_urdf(pf)
-        urdf_text = urdf.read_text(encoding="utf-8")
+        urdf_text = write_platform_urdf(pf).read_text(encoding="utf-8")  # (the servo's model)
+        urdf = write_platform_urdf(pf, joint_stops=False)  # stops added on reaching them
         base = sc.placement.arm_base
         with stdout_to_stderr():
             self.robot = pb.loadURDF(
@@ -618,6 +622,10 @@ class World:
         self._servo_stale = True
         self._q_last = q0.copy()
         self._ft_frame = m.getFrameId("ft_sensor")
+        # the joints' stops (PyBullet loaded none): added one by one as joints reach them
+        self._stop_lower = np.array(m.lowerPositionLimit, dtype=float) - JOINT_STOP_TOLERANCE
+        self._stop_upper = np.array(m.upperPositionLimit, dtype=float) + JOINT_STOP_TOLERANCE
+        self.joint_stops: list[str] = []
         # the default velocity motors would fight the torque servo: switch them off
         pb.setJointMotorControlArray(
             self.robot, self._all_idx, pb.VELOCITY_CONTROL, forces=[0.0] * n, physicsClientId=c
@@ -698,7 +706,7 @@ class World:
         # the arm's set-point trajectory: reached one step after it is sent, then extrapolated
         # with its velocity
         q_end = self._arm_command + self._arm_command_v * (self.t - self._arm_command_t)
-        platform_servo(
+        beyond = platform_servo(
             pin.nonLinearEffects(m, d, q, v),
             q,
             v,
@@ -724,8 +732,40 @@ class World:
             blk.tau,
             blk.acc,
             self._tau_out,
+            self._stop_lower,
+            self._stop_upper,
         )
+        if beyond:
+            self._add_joint_stops(q)
         return self._tau_out
+
+    def _add_joint_stops(self, q: np.ndarray) -> None:
+        """Give the joints that have reached a position limit their stop (a PyBullet
+        joint-limit constraint, from then on).
+
+        The world loads the platform without them (:func:`~i2snake.sim.assembly.
+        without_joint_stops`): Bullet visits every limit constraint on every step, and 44 of
+        them cost 13 µs of a 60 µs step, while a stop acts only on a joint at its limit —
+        Bullet makes a limit's row only when the joint is at or past it at the start of a
+        step.  Added the first step a joint is past its limit by more than
+        ``JOINT_STOP_TOLERANCE``, the stop then acts as the always-present one would have
+        (that joint overshoots by the tolerance more: 0.1 mrad).  The servos keep their
+        targets within the limits, so in free space no stop is ever added; a joint pushed
+        past its limit (contact, a saturated servo) adds its own.
+        """
+        m, c = self._pin_model, self._client
+        beyond = np.flatnonzero((q < self._stop_lower) | (q > self._stop_upper))
+        for k in beyond:
+            pb.changeDynamics(
+                self.robot,
+                self._all_idx[k],
+                jointLowerLimit=float(m.lowerPositionLimit[k]),
+                jointUpperLimit=float(m.upperPositionLimit[k]),
+                physicsClientId=c,
+            )
+            self._stop_lower[k], self._stop_upper[k] = -np.inf, np.inf
+            self.joint_stops.append(m.names[int(k) + 1])
+            log.debug("joint %s reached its limit: its stop is added", m.names[int(k) + 1])
 
     def set_motor_command(self, phi: np.ndarray) -> None:
         """Snake motor set-points [rad] (the sim snake device calls this; checked there)."""

@@ -28,6 +28,8 @@ def test_every_scene_loads_and_steps_one_second(name):
             np.abs(w.ground_truth_section_angles() - np.array(w.scene.placement.snake_home)).max()
             < 2e-2
         )
+        # holding still, no joint reaches a limit: the world added no joint stop
+        assert w.joint_stops == []
 
 
 def _scripted_run(scene, seed):
@@ -157,6 +159,26 @@ def test_backlash_shows_a_deadband_on_direction_reversal(ent):
         back[1] -= 0.6 * band
         drive_motors(w, back)
         assert q_up - w.ground_truth_section_angles()[1] == pytest.approx(0.6 * band / k, abs=2e-4)
+
+
+def test_a_joint_driven_past_its_limit_meets_its_stop(ent):
+    """PyBullet has no joint stops until a joint reaches one (World._add_joint_stops): the
+    iiwa's joint 7, commanded 20 mrad past its limit, stops at the limit."""
+    with World(ent) as w:
+        m = w._pin_model
+        hi = m.upperPositionLimit[w._arm_in_all[6]]
+        q = np.array(w.scene.placement.arm_home, dtype=float)
+        q[6] = hi - 0.02
+        w.reset_state(q_arm=q)
+        assert w.joint_stops == []
+        for _ in range(80):  # 0.5 rad/s, from 20 mrad inside the limit to 20 mrad past it
+            q[6] += 0.0005
+            w.set_arm_command(q)
+            w.step(1)
+        w.step(100)
+        assert w.joint_stops == ["lbr_iiwa_joint_7"]
+        # held at the limit, not at the command (the servo alone would land on it)
+        assert abs(w.arm_state()[0][6] - hi) < 1e-6
 
 
 def test_pushed_into_the_oesophagus_wall_the_snake_feels_deflects_and_barely_penetrates(ent):
