@@ -46,6 +46,17 @@ class Physics:
         "and at 2 mm the contact force no longer settles; the step's cost does not depend on "
         "it measurably",
     )
+    snake_inertia_scale: float = param(
+        30.0,
+        ge=1.0,
+        le=1000.0,
+        doc="the snake links' rotational inertia in the simulation, as a multiple of the "
+        "model's (masses and centres of mass unchanged, so gravity loads and statics are "
+        "exact): numerical regularisation.  With the model's 1e-7 kg·m² links, saturated joint "
+        "motors (1 N·m) pressing a section into the oesophagus wall blow up the contact: over "
+        "36 presses (each section, six bends) 24 ended with sections spinning at PyBullet's "
+        "100 rad/s cap and up to 8 mm inside the wall; ×10: 35 of 36 held, ×30 and ×100: all",
+    )
     proximity_reach: float = param(
         0.001,
         unit="m",
@@ -209,6 +220,17 @@ class Transmission:
         1.0, unit="N·m", gt=0.0, doc="force cap of each half-joint motor"
     )
     roll_max_torque: float = param(2.0, unit="N·m", gt=0.0)
+    joint_damping: float = param(
+        0.02,
+        unit="N·m·s/rad",
+        ge=0.0,
+        doc="viscous friction of each snake joint and its tendons, acting also while its motor "
+        "is saturated (implicit, like the servo's gains).  A section pressed into the wall by "
+        "saturated motors has no other damping: over 36 presses (each section, six bends) "
+        "with 0 the body kept swinging 175 mrad peak to peak (median; up to 785), with 0.02 "
+        "it settles within 13 mrad (median; up to 73).  In free space it costs a tracking lag "
+        "of damping × speed / stiffness: 0.2 mrad at 1 rad/s",
+    )
     motor_torque_constant: float = param(
         0.0036, unit="N·m/A", gt=0.0, doc="capstan torque per ampere (EC 13 class motor + gearhead)"
     )

@@ -27,46 +27,57 @@ def servo_factor(M, implicit, A, L):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def stable_pd(
-    M, L, h, f, q, v, q_target, v_target, kp, kd, implicit, tau_max, dt, A, L_sat, tau, a
+    M, L, h, f, q, v, q_target, v_target, kp, kd, c, implicit, tau_max, dt, A, L_sat, tau, a
 ):  # pragma: no cover - compiled
     """Stable-PD torques of one block of joints, saturated consistently (see ``World._servo``).
 
-    ``M`` is the block's inertia, ``L`` the Cholesky factor of ``M + diag(implicit)``; ``h``
-    the block's bias forces; ``f`` the known coupling force of the rest of the body on the
-    block (``M_ba·a_a`` for a prescribed acceleration ``a_a`` of the joints outside it);
-    ``v_target`` the set-point's velocity (its feed-forward).  ``A`` and ``L_sat`` are n×n work arrays; ``tau`` receives the
-    torques and ``a`` the accelerations they will cause.  Returns the number of saturated
-    joints.
+    ``M`` is the block's inertia, ``L`` the Cholesky factor of ``M + diag(implicit)`` with
+    ``implicit = (kd + c)·dt + kp·dt²``; ``h`` the block's bias forces; ``f`` the known
+    coupling force of the rest of the body on the block (``M_ba·a_a`` for a prescribed
+    acceleration ``a_a`` of the joints outside it); ``v_target`` the set-point's velocity (its
+    feed-forward); ``c`` the joints' own viscous damping (friction of the joint and its
+    tendons), implicit like the gains: ``−c·(v + a·dt)``, never clipped, so a joint whose
+    motor is saturated is still damped.  Only the motor's part is saturated at ``tau_max``.
+    ``A`` and ``L_sat`` are n×n work arrays; ``tau`` receives the torques (motor + damping,
+    what the joint gets) and ``a`` the accelerations they will cause.  Returns the number of
+    saturated joints.
     """
     n = h.shape[0]
     p = np.empty(n)
     rhs = np.empty(n)
     hf = np.empty(n)
+    tm = np.empty(n)  # the motors' torques
     for i in range(n):
         # the coupling moves to the right-hand side: (M + implicit)·a = p − f, τ = h + p − implicit·a
-        p[i] = -kp[i] * (q[i] + v[i] * dt - q_target[i]) - kd[i] * (v[i] - v_target[i]) - f[i]
+        p[i] = (
+            -kp[i] * (q[i] + v[i] * dt - q_target[i])
+            - kd[i] * (v[i] - v_target[i])
+            - c[i] * v[i]
+            - f[i]
+        )
         hf[i] = h[i] + f[i]
     h = hf
     chol_solve(L, p, a)
     sat = np.zeros(n, dtype=np.bool_)
     nsat = 0
     for i in range(n):
-        tau[i] = h[i] + p[i] - implicit[i] * a[i]
-        if abs(tau[i]) > tau_max[i]:
+        tm[i] = h[i] + p[i] - implicit[i] * a[i] + c[i] * (v[i] + a[i] * dt)
+        if abs(tm[i]) > tau_max[i]:
             sat[i] = True
             nsat += 1
     for _ in range(4):
         if nsat == 0:
             break
-        # saturated joints apply their limit; the others are re-solved knowing that, so the
-        # prediction stays consistent (a naive clip destabilises the chain)
+        # saturated joints apply their limit (and their damping); the others are re-solved
+        # knowing that, so the prediction stays consistent (a naive clip destabilises the chain)
         for i in range(n):
             for j in range(n):
                 A[i, j] = M[i, j]
             if sat[i]:
-                t = min(max(tau[i], -tau_max[i]), tau_max[i])
-                rhs[i] = t - h[i]
-                tau[i] = t
+                t = min(max(tm[i], -tau_max[i]), tau_max[i])
+                tm[i] = t
+                A[i, i] += c[i] * dt
+                rhs[i] = t - h[i] - c[i] * v[i]
             else:
                 A[i, i] += implicit[i]
                 rhs[i] = p[i]
@@ -75,17 +86,17 @@ def stable_pd(
         grown = 0
         for i in range(n):
             if not sat[i]:
-                tau[i] = h[i] + p[i] - implicit[i] * a[i]
-                if abs(tau[i]) > tau_max[i]:
+                tm[i] = h[i] + p[i] - implicit[i] * a[i] + c[i] * (v[i] + a[i] * dt)
+                if abs(tm[i]) > tau_max[i]:
                     grown += 1
         if grown == 0:
             break
         for i in range(n):
-            if abs(tau[i]) > tau_max[i]:
+            if abs(tm[i]) > tau_max[i]:
                 sat[i] = True
         nsat += grown
     for i in range(n):
-        tau[i] = min(max(tau[i], -tau_max[i]), tau_max[i])
+        tau[i] = min(max(tm[i], -tau_max[i]), tau_max[i]) - c[i] * (v[i] + a[i] * dt)
     return nsat
 
 
@@ -105,9 +116,9 @@ def arm_set_point(q, q_prev, dt, v, q_target, arm_idx):  # pragma: no cover - co
 
 
 class ServoBlock:
-    """One block of joints under stable PD: indices into the full joint vector, gains, limits
-    and the work arrays of :func:`stable_pd` (allocated once; ``acc`` holds the accelerations
-    of the last step)."""
+    """One block of joints under stable PD: indices into the full joint vector, gains, the
+    joints' own damping, limits and the work arrays of :func:`stable_pd` (allocated once;
+    ``acc`` holds the accelerations of the last step)."""
 
     def __init__(
         self,
@@ -116,6 +127,7 @@ class ServoBlock:
         kd: np.ndarray,
         tau_max: np.ndarray,
         dt: float,
+        damping: np.ndarray | None = None,
     ) -> None:
         n = len(idx)
         self.idx = np.asarray(idx)
@@ -123,7 +135,8 @@ class ServoBlock:
         self.kp = np.ascontiguousarray(kp, dtype=float)
         self.kd = np.ascontiguousarray(kd, dtype=float)
         self.tau_max = np.ascontiguousarray(tau_max, dtype=float)
-        self.implicit = self.kd * dt + self.kp * dt**2
+        self.damping = np.zeros(n) if damping is None else np.ascontiguousarray(damping, float)
+        self.implicit = (self.kd + self.damping) * dt + self.kp * dt**2
         self.dt = float(dt)
         self.M = np.zeros((n, n))
         self.L = np.zeros((n, n))
@@ -170,6 +183,7 @@ def platform_servo(
     M_arm_arm,
     kp,
     kd,
+    damping,
     implicit,
     tau_max_body,
     q_end,
@@ -227,6 +241,7 @@ def platform_servo(
             vtb,
             kp,
             kd,
+            damping,
             implicit,
             tau_max_body,
             dt,

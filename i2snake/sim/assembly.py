@@ -137,42 +137,48 @@ def instrument_names(platform: Platform) -> list[str]:
     return [c.name for c in chans]
 
 
-def _sim_mass_split(links: tuple[Link, ...], platform: Platform) -> list[Link]:
-    """Split each vertebra's mass with the massless link between its two half joints.
+def _sim_mass_split(
+    links: tuple[Link, ...], platform: Platform, inertia_scale: float = 1.0
+) -> list[Link]:
+    """Split each vertebra's mass with the massless link between its two half joints, and
+    scale the snake links' rotational inertia by ``inertia_scale``.
 
     The kinematic model puts 1e-6 kg between the two half joints of a rolling joint; two
     position motors in series around such a link make PyBullet's iterative solver drift
     (one half joint holds, its partner wanders).  The simulator gives that link half of the
     following vertebra's mass (the total stays the same) and a matching inertia.
+
+    ``inertia_scale`` (the scene's ``physics.snake_inertia_scale``) is numerical
+    regularisation, not anatomy or hardware: see :class:`~i2snake.config.scene.Physics`.
+    Masses and centres of mass are unchanged, so gravity loads and statics are exact.
     """
     cfg = platform.snake
     m_half = cfg.vertebra_mass / 2
     r = cfg.outer_diameter / 2
+    k = float(inertia_scale)
     out = []
     for link in links:
         if link.name.startswith("snake_rj"):
+            inertia = cylinder_inertia(m_half, r, 2 * cfg.rolling_radius)
             out.append(
                 dataclasses.replace(
-                    link,
-                    mass=m_half,
-                    com=(0.0, 0.0, 0.0),
-                    inertia=cylinder_inertia(m_half, r, 2 * cfg.rolling_radius),
+                    link, mass=m_half, com=(0.0, 0.0, 0.0), inertia=tuple(i * k for i in inertia)
                 )
             )
-        elif link.name.startswith("snake_vertebra_") and link.name != "snake_vertebra_00":
-            scale = m_half / link.mass
+        elif link.name.startswith("snake_vertebra_"):
+            scale = (m_half / link.mass if link.name != "snake_vertebra_00" else 1.0) * k
+            mass = m_half if link.name != "snake_vertebra_00" else link.mass
             out.append(
-                dataclasses.replace(
-                    link, mass=m_half, inertia=tuple(i * scale for i in link.inertia)
-                )
+                dataclasses.replace(link, mass=mass, inertia=tuple(i * scale for i in link.inertia))
             )
         else:
             out.append(link)
     return out
 
 
-def platform_urdf(platform: Platform) -> str:
-    """The whole mounted platform as one URDF document (mesh paths absolute, checked)."""
+def platform_urdf(platform: Platform, snake_inertia_scale: float = 1.0) -> str:
+    """The whole mounted platform as one URDF document (mesh paths absolute, checked);
+    ``snake_inertia_scale``: see :func:`_sim_mass_split`."""
     arm = ArmModel(platform)
     snake = SnakeModel(platform.snake)
     arm_text = arm.urdf
@@ -189,7 +195,9 @@ def platform_urdf(platform: Platform) -> str:
     arm_text = re.sub(r'filename="([^"]+)"', absolute, arm_text)
     body = arm_text[arm_text.index(">", arm_text.index("<robot")) + 1 : arm_text.rindex("</robot>")]
     parts = [body]
-    parts += [link.xml() for link in _sim_mass_split(snake.chain.links, platform)]
+    parts += [
+        link.xml() for link in _sim_mass_split(snake.chain.links, platform, snake_inertia_scale)
+    ]
     parts += [j.xml() for j in snake.chain.joints]
     parts.append(Joint("snake_base_joint", "fixed", "snake_mount", snake.chain.links[0].name).xml())
     for ch in platform.snake.channel("instrument")[: platform.instrument.count]:
@@ -278,10 +286,12 @@ def without_joint_stops(text: str) -> str:
     )
 
 
-def write_platform_urdf(platform: Platform, joint_stops: bool = True) -> Path:
+def write_platform_urdf(
+    platform: Platform, joint_stops: bool = True, snake_inertia_scale: float = 1.0
+) -> Path:
     """Write :func:`platform_urdf` into the cache directory (content-hashed name);
     ``joint_stops=False``: the variant of :func:`without_joint_stops`."""
-    text = platform_urdf(platform)
+    text = platform_urdf(platform, snake_inertia_scale)
     if not joint_stops:
         text = without_joint_stops(text)
     digest = hashlib.sha1(text.encode()).hexdigest()[:16]

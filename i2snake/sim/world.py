@@ -24,6 +24,12 @@ PyBullet's POSITION_CONTROL motors on this 25-deep chain of 5 g links did not co
 of 0.02–0.3 rad at 10–150 solver iterations, whatever the force limit) and cost about 8 µs
 per motor row.  Every half joint still gets a quarter of its section's target from the
 tendons, and still saturates at ``transmission.joint_max_torque``, so contact deflects the body.
+
+Contact.  A section pressed into the wall is held by saturated motors, which neither stiffen
+nor damp it: two scene settings keep it at rest there, the joints' own damping
+(``transmission.joint_damping``, implicit in the servo and never saturated) and a larger
+rotational inertia of the snake's links (``physics.snake_inertia_scale``; masses unchanged).
+Without them most such presses blew up (``tests/sim/test_world.py``).
 """
 
 from __future__ import annotations
@@ -458,8 +464,11 @@ class World:
     def _build_robot(self, capstan_map: CapstanMap | None) -> None:
         c = self._client
         sc, pf = self.scene, self.platform
-        urdf_text = write_platform_urdf(pf).read_text(encoding="utf-8")  # (the servo's model)
-        urdf = write_platform_urdf(pf, joint_stops=False)  # stops added on reaching them
+        k = sc.physics.snake_inertia_scale
+        # the servo's model, and PyBullet's body: the same but for its joint stops (added as
+        # joints reach them, see _add_joint_stops)
+        urdf_text = write_platform_urdf(pf, snake_inertia_scale=k).read_text(encoding="utf-8")
+        urdf = write_platform_urdf(pf, joint_stops=False, snake_inertia_scale=k)
         base = sc.placement.arm_base
         with stdout_to_stderr():
             self.robot = pb.loadURDF(
@@ -611,7 +620,11 @@ class World:
         # the snake and instruments: stable PD on their own (coupled) block; the arm: PyBullet's
         # position motors plus the model's gravity/Coriolis feed-forward (``h``)
         body = np.setdiff1d(np.arange(n), self._arm_in_all)
-        self._body_servo = ServoBlock(body, kp[body], self._kd[body], tau_max[body], self.dt)
+        damping = np.zeros(n)
+        damping[self._snake_in_all] = tr.joint_damping
+        self._body_servo = ServoBlock(
+            body, kp[body], self._kd[body], tau_max[body], self.dt, damping[body]
+        )
         self._M_body_arm = np.zeros((len(body), len(self._arm_in_all)))
         self._M_arm_arm = np.zeros((len(self._arm_in_all), len(self._arm_in_all)))
         self._tau_max_arm = np.ascontiguousarray(tau_max[self._arm_in_all])
@@ -720,6 +733,7 @@ class World:
             self._M_arm_arm,
             blk.kp,
             blk.kd,
+            blk.damping,
             blk.implicit,
             blk.tau_max,
             q_end,

@@ -199,6 +199,32 @@ def test_pushed_into_the_oesophagus_wall_the_snake_feels_deflects_and_barely_pen
         assert np.abs(w.backends().snake.read().effort).max() > 0.0
 
 
+@pytest.mark.parametrize(("section", "bend"), [(1, -0.7), (3, 0.8), (4, 1.1), (6, -1.0)])
+def test_a_section_pressed_into_the_wall_settles(ent, section, bend):
+    """Any section bent into the oesophagus wall by saturated motors comes to rest against it.
+
+    These presses blew up with the links' model inertia and no joint damping (sections spinning
+    at PyBullet's 100 rad/s cap, up to 8 mm inside the wall; see physics.snake_inertia_scale
+    and transmission.joint_damping in the scene).
+    """
+    q_cmd = np.zeros(7)
+    q_cmd[section] = bend
+    with World(ideal(ent, phantom=True)) as w:
+        drive_motors(w, w.capstan_map.motors_from_sections(q_cmd))
+        w.run(0.3)
+        q = []
+        for _ in range(100):
+            w.step(1)
+            q.append(w.ground_truth_half_joint_angles())
+        q = np.array(q)
+        contacts = w.contacts()
+        assert sum(c.force for c in contacts) > 0.05, "it presses on the wall"
+        assert max(c.penetration for c in contacts) < 1e-3
+        # at rest against the wall: no joint swings by more than 0.1 rad over 100 ms
+        assert (q.max(axis=0) - q.min(axis=0)).max() < 0.1
+        assert np.abs(w.ground_truth_section_angles()).max() < 1.6
+
+
 def test_tip_camera_inside_the_oesophagus(ent):
     with World(ent) as w:
         cam = w.backends().camera
