@@ -34,6 +34,7 @@ physics:
   friction: 0.3               # wet mucosa on steel is slippery [chosen]
   contact_distance: 0.01      # [m] contacts tracked within 1 cm: 0.1 mm penetration in the wall-push test (Bullet's 2 cm: 0.3 mm)
   snake_inertia_scale: 30.0   # the snake links' rotational inertia ×30 (masses unchanged): at ×1 a section pressed into the wall blows up
+  instrument_inertia_scale: 30.0   # the same for the instruments' links
   proximity_reach: 0.001      # [m] colliders farther from the wall skip its contact tests (0: never skip)
 
 floor: {enabled: true, size: 6.0}
@@ -90,6 +91,7 @@ transmission:
   joint_damping: 0.02         # [N·m·s/rad] joint + tendon friction, also while a motor is saturated: without it a section pressed into the wall never settles
   motor_torque_constant: 0.0036   # [N·m/A] capstan torque per ampere [chosen]
   instrument_max_torque: 0.05     # [N·m]
+  instrument_damping: 0.002       # [N·m·s/rad] the same, for each instrument joint
 
 camera:
   fps: 15.0                   # [Hz] tip camera stream

@@ -57,6 +57,12 @@ class Physics:
         "36 presses (each section, six bends) 24 ended with sections spinning at PyBullet's "
         "100 rad/s cap and up to 8 mm inside the wall; ×10: 35 of 36 held, ×30 and ×100: all",
     )
+    instrument_inertia_scale: float = param(
+        30.0,
+        ge=1.0,
+        le=1000.0,
+        doc="the same for the instruments' links (model: 1e-9 kg·m²)",
+    )
     proximity_reach: float = param(
         0.001,
         unit="m",
@@ -235,6 +241,13 @@ class Transmission:
         0.0036, unit="N·m/A", gt=0.0, doc="capstan torque per ampere (EC 13 class motor + gearhead)"
     )
     instrument_max_torque: float = param(0.05, unit="N·m", gt=0.0)
+    instrument_damping: float = param(
+        0.002,
+        unit="N·m·s/rad",
+        ge=0.0,
+        doc="the same as joint_damping, for each instrument joint (lag in free space: 4 mrad "
+        "at 1 rad/s against the instrument servo's 0.5 N·m/rad)",
+    )
 
     def _problems(self) -> list[tuple[str, str]]:
         out = []

@@ -176,9 +176,12 @@ def _sim_mass_split(
     return out
 
 
-def platform_urdf(platform: Platform, snake_inertia_scale: float = 1.0) -> str:
+def platform_urdf(
+    platform: Platform, snake_inertia_scale: float = 1.0, instrument_inertia_scale: float = 1.0
+) -> str:
     """The whole mounted platform as one URDF document (mesh paths absolute, checked);
-    ``snake_inertia_scale``: see :func:`_sim_mass_split`."""
+    ``snake_inertia_scale`` and ``instrument_inertia_scale`` multiply the rotational inertia
+    of the snake's and the instruments' links (see :func:`_sim_mass_split`)."""
     arm = ArmModel(platform)
     snake = SnakeModel(platform.snake)
     arm_text = arm.urdf
@@ -204,7 +207,13 @@ def platform_urdf(platform: Platform, snake_inertia_scale: float = 1.0) -> str:
         links, joints = instrument_chain(
             platform.instrument, ch, f"snake_channel_{ch.name}", f"{ch.name}_"
         )
-        parts += [link.xml() for link in links] + [j.xml() for j in joints]
+        parts += [
+            dataclasses.replace(
+                link, inertia=tuple(i * instrument_inertia_scale for i in link.inertia)
+            ).xml()
+            for link in links
+        ]
+        parts += [j.xml() for j in joints]
     text = _capsules("\n".join(parts))
     # only the snake and the instruments touch anything (the phantom): the arm's and the
     # mount's collision shapes would only cost the broadphase an update per link per step
@@ -287,11 +296,14 @@ def without_joint_stops(text: str) -> str:
 
 
 def write_platform_urdf(
-    platform: Platform, joint_stops: bool = True, snake_inertia_scale: float = 1.0
+    platform: Platform,
+    joint_stops: bool = True,
+    snake_inertia_scale: float = 1.0,
+    instrument_inertia_scale: float = 1.0,
 ) -> Path:
     """Write :func:`platform_urdf` into the cache directory (content-hashed name);
     ``joint_stops=False``: the variant of :func:`without_joint_stops`."""
-    text = platform_urdf(platform, snake_inertia_scale)
+    text = platform_urdf(platform, snake_inertia_scale, instrument_inertia_scale)
     if not joint_stops:
         text = without_joint_stops(text)
     digest = hashlib.sha1(text.encode()).hexdigest()[:16]

@@ -464,11 +464,14 @@ class World:
     def _build_robot(self, capstan_map: CapstanMap | None) -> None:
         c = self._client
         sc, pf = self.scene, self.platform
-        k = sc.physics.snake_inertia_scale
+        scale = {
+            "snake_inertia_scale": sc.physics.snake_inertia_scale,
+            "instrument_inertia_scale": sc.physics.instrument_inertia_scale,
+        }
         # the servo's model, and PyBullet's body: the same but for its joint stops (added as
         # joints reach them, see _add_joint_stops)
-        urdf_text = write_platform_urdf(pf, snake_inertia_scale=k).read_text(encoding="utf-8")
-        urdf = write_platform_urdf(pf, joint_stops=False, snake_inertia_scale=k)
+        urdf_text = write_platform_urdf(pf, **scale).read_text(encoding="utf-8")
+        urdf = write_platform_urdf(pf, joint_stops=False, **scale)
         base = sc.placement.arm_base
         with stdout_to_stderr():
             self.robot = pb.loadURDF(
@@ -622,6 +625,8 @@ class World:
         body = np.setdiff1d(np.arange(n), self._arm_in_all)
         damping = np.zeros(n)
         damping[self._snake_in_all] = tr.joint_damping
+        for idx in self._instrument_in_all.values():
+            damping[idx] = tr.instrument_damping
         self._body_servo = ServoBlock(
             body, kp[body], self._kd[body], tau_max[body], self.dt, damping[body]
         )

@@ -225,6 +225,32 @@ def test_a_section_pressed_into_the_wall_settles(ent, section, bend):
         assert np.abs(w.ground_truth_section_angles()).max() < 1.6
 
 
+@pytest.mark.parametrize(("hinge", "angle"), [(0, -0.7), (2, -0.7)])
+def test_an_instrument_pressed_into_the_wall_settles(ent, hinge, angle):
+    """The same for an instrument bent into the wall from the bent tip (these two swung by
+    0.45 rad peak to peak with the links' model inertia and no joint damping)."""
+    q_cmd = np.zeros(7)
+    q_cmd[5] = -0.6
+    with World(ideal(ent, phantom=True)) as w:
+        drive_motors(w, w.capstan_map.motors_from_sections(q_cmd))
+        w.run(0.2)
+        name, target = w.instrument_names[0], np.zeros(6)
+        for x in np.linspace(0.0, angle, 100):
+            target[hinge] = x
+            w.set_instrument_command(name, target)
+            w.step(3)
+        w.run(0.2)
+        q = []
+        for _ in range(100):
+            w.step(1)
+            q.append(w.instrument_state(name)[0])
+        q = np.array(q)
+        touching = [c for c in w.contacts() if c.link.startswith(name)]
+        assert sum(c.force for c in touching) > 0.05, "it presses on the wall"
+        assert max(c.penetration for c in touching) < 1e-3
+        assert (q.max(axis=0) - q.min(axis=0)).max() < 0.1
+
+
 def test_tip_camera_inside_the_oesophagus(ent):
     with World(ent) as w:
         cam = w.backends().camera
