@@ -49,6 +49,7 @@ def _register() -> None:
     main.add_command(teleop_cmds.replay)
     main.add_command(teleop_cmds.plot)
     bench.bench.add_command(sim_cmds.bench_sim, name="sim")
+    bench.bench.add_command(sim_cmds.bench_contact, name="contact")
     main.add_command(hw_cmds.hw)
 
 

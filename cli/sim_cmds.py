@@ -156,3 +156,43 @@ def bench_sim(scene_name: str, duration: float, as_json: bool) -> None:
     for k, v in res.items():
         click.echo(f"{k:<20} {v:10.2f}   {targets.get(k, '')}")
     sys.stdout.flush()
+
+
+@click.command("contact")
+@click.option(
+    "--scene", "scene_name", default="ent", show_default=True, help="Scene name or YAML path."
+)
+@click.option("--json", "as_json", is_flag=True, help="Print JSON alone on stdout.")
+@run_guarded
+def bench_contact(scene_name: str, as_json: bool) -> None:
+    """Contact quality: press each snake section into the oesophagus wall and see it settle.
+
+    Each of the six section coordinates is bent by its motors to six angles (ideal
+    transmission), well past where the wall lets it go, held, then watched for 0.1 s.  A press
+    settles when the body is less than 1 mm inside the wall and no joint swings by 0.1 rad or
+    more.  About a minute.
+
+    \b
+    Example:
+      i2snake bench contact --json
+    """
+    from i2snake.sim.run import bench_contact as run_bench
+
+    def progress(i: int, n: int) -> None:
+        click.echo(f"press {i + 1}/{n}…", err=True)
+
+    res = run_bench(scene_name, progress=progress)
+    if as_json:
+        echo_json(res)
+        return
+    for c in res["cases"]:
+        click.echo(
+            f"section {c['section']}  bend {c['bend_rad']:+.2f} rad  swing "
+            f"{c['swing_rad'] * 1e3:7.1f} mrad  penetration {c['penetration_m'] * 1e3:5.2f} mm  "
+            f"force {c['force_n']:6.1f} N  {'settled' if c['settled'] else 'NOT SETTLED'}"
+        )
+    click.echo(
+        f"{res['settled']}/{res['presses']} settled; swing median "
+        f"{res['swing_median_rad'] * 1e3:.1f} mrad, 90 % {res['swing_p90_rad'] * 1e3:.1f}, max "
+        f"{res['swing_max_rad'] * 1e3:.1f}; penetration max {res['penetration_max_m'] * 1e3:.2f} mm"
+    )

@@ -151,3 +151,88 @@ def bench_sim(scene: str = "ent", duration: float = 2.0, frames: int = 10) -> di
         out["camera_fps"] = w.scene.camera.fps
         out["step_us_no_camera"] = 1e6 / (out["rtf_no_camera"] * w.rate)
     return out
+
+
+CONTACT_SECTIONS = (1, 2, 3, 4, 5, 6)
+"""The section coordinates pressed by :func:`bench_contact` (the roll, 0, is not pressed)."""
+CONTACT_BENDS = (-1.0, -0.7, -0.4, 0.5, 0.8, 1.1)
+"""The bends [rad] commanded to each, clipped to the section's limits."""
+
+
+def bench_contact(
+    scene: str = "ent",
+    sections: tuple[int, ...] = CONTACT_SECTIONS,
+    bends: tuple[float, ...] = CONTACT_BENDS,
+    progress: Any = None,
+) -> dict[str, Any]:
+    """Contact quality: each section is bent into the oesophagus wall by its motors (ideal
+    transmission) well beyond where the wall lets it go, held 0.3 s, then watched for 0.1 s.
+
+    A press *settles* when the body penetrates the wall by less than 1 mm and no snake joint
+    swings by 0.1 rad or more over the last 0.1 s.  Reports, over all presses, the count that
+    settled, the joints' swing (peak to peak) and the penetration, and each press.
+    ``progress(i, n)`` is called before each press.
+    """
+    import dataclasses
+
+    from i2snake.config.scene import load_scene
+
+    sc = load_scene(scene)
+    tr = dataclasses.replace(
+        sc.transmission,
+        ground_truth_backlash=(0.0,) * 7,
+        ground_truth_elongation=(0.0,) * 7,
+        ground_truth_compliance=(0.0,) * 7,
+    )
+    sc = dataclasses.replace(
+        sc, transmission=tr, phantom=dataclasses.replace(sc.phantom, enabled=True)
+    )
+    cases = []
+    jobs = [(s, b) for s in sections for b in bends]
+    for i, (section, bend) in enumerate(jobs):
+        if progress is not None:
+            progress(i, len(jobs))
+        with World(sc) as w:
+            snake = w.backends().snake
+            lo, hi = w._section_lower[section], w._section_upper[section]
+            q_cmd = np.zeros(7)
+            q_cmd[section] = min(max(bend, lo), hi)
+            target = w.capstan_map.motors_from_sections(q_cmd)
+            target = np.clip(target, w.motor_lower, w.motor_upper)
+            per = round(snake.command_period * w.rate)
+            phi = snake.read().position.copy()
+            step = snake.velocity_limit * snake.command_period * 0.99
+            while np.any(phi != target):
+                phi = phi + np.clip(target - phi, -step, step)
+                snake.command(phi)
+                w.step(per)
+            w.run(0.6)
+            q = np.empty((100, len(w.snake_idx)))
+            for k in range(100):
+                w.step(1)
+                q[k] = w.ground_truth_half_joint_angles()
+            contacts = w.contacts()
+            swing = float((q.max(axis=0) - q.min(axis=0)).max())
+            pen = max((c.penetration for c in contacts), default=0.0)
+            cases.append(
+                {
+                    "section": section,
+                    "bend_rad": float(q_cmd[section]),
+                    "swing_rad": swing,
+                    "penetration_m": pen,
+                    "force_n": float(sum(c.force for c in contacts)),
+                    "settled": bool(pen < 1e-3 and swing < 0.1),
+                }
+            )
+    swings = np.array([c["swing_rad"] for c in cases])
+    pens = np.array([c["penetration_m"] for c in cases])
+    return {
+        "presses": len(cases),
+        "settled": int(sum(c["settled"] for c in cases)),
+        "swing_median_rad": float(np.median(swings)),
+        "swing_p90_rad": float(np.percentile(swings, 90)),
+        "swing_max_rad": float(swings.max()),
+        "penetration_max_m": float(pens.max()),
+        "force_median_n": float(np.median([c["force_n"] for c in cases])),
+        "cases": cases,
+    }

@@ -251,6 +251,20 @@ def test_an_instrument_pressed_into_the_wall_settles(ent, hinge, angle):
         assert (q.max(axis=0) - q.min(axis=0)).max() < 0.1
 
 
+def test_the_contact_benchmark_reports_each_press():
+    from i2snake.sim.run import bench_contact
+
+    calls = []
+    res = bench_contact(
+        "ent", sections=(3,), bends=(0.8, -5.0), progress=lambda i, n: calls.append(i)
+    )
+    assert calls == [0, 1] and res["presses"] == 2 and len(res["cases"]) == 2
+    assert res["cases"][1]["bend_rad"] > -5.0  # clipped to the section's limit
+    assert res["settled"] == 2
+    assert res["swing_max_rad"] == max(c["swing_rad"] for c in res["cases"]) < 0.1
+    assert 0.0 < res["penetration_max_m"] < 1e-3 and res["force_median_n"] > 0.05
+
+
 def test_tip_camera_inside_the_oesophagus(ent):
     with World(ent) as w:
         cam = w.backends().camera
