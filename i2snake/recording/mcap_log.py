@@ -200,7 +200,10 @@ def read_recording(path: str | Path) -> Recording:
                     meta = {k: json.loads(v) for k, v in rec.metadata.items()}
         except Exception as exc:  # a torn or corrupt file must never crash the reader
             truncated = True
-            log.warning("%s: recording ends early (%s); read %d messages", path, exc, len(out))
+            why = str(exc) or type(exc).__name__
+            log.warning(
+                "%s: recording ends early (%s); read %d messages before it", path, why, len(out)
+            )
     if not out and truncated:
         raise RecordingError(f"{path}: truncated before its first message")
     return Recording(out, meta, truncated, str(path))
