@@ -762,9 +762,10 @@ class World:
         """Give the joints that have reached a position limit their stop (a PyBullet
         joint-limit constraint, from then on).
 
-        The world loads the platform without them (:func:`~i2snake.sim.assembly.
-        without_joint_stops`): Bullet visits every limit constraint on every step, and 44 of
-        them cost 13 µs of a 60 µs step, while a stop acts only on a joint at its limit —
+        The world loads the platform without them
+        (:func:`~i2snake.sim.assembly.without_joint_stops`): Bullet visits every limit
+        constraint on every step, and 44 of them cost 13 µs of a 60 µs step, while a stop acts
+        only on a joint at its limit —
         Bullet makes a limit's row only when the joint is at or past it at the start of a
         step.  Added the first step a joint is past its limit by more than
         ``JOINT_STOP_TOLERANCE``, the stop then acts as the always-present one would have
