@@ -51,6 +51,26 @@ PEDAL_KEYS = {ord("1"): Pedal.GLOBAL, ord("2"): Pedal.TELEOP, ord("3"): Pedal.NU
 CONTACT_WARNING = 0.5  # [N] total contact force above which the HUD warns
 
 
+# the monitor: a 64 × 48 cm screen in the y–z plane, facing +x, texture coordinates over the
+# whole image (v up); the back face shows it too
+_MONITOR_OBJ = """\
+v 0 -0.32 -0.24
+v 0 0.32 -0.24
+v 0 0.32 0.24
+v 0 -0.32 0.24
+vt 0 0
+vt 1 0
+vt 1 1
+vt 0 1
+vn 1 0 0
+vn -1 0 0
+f 1/1/1 2/2/1 3/3/1
+f 1/1/1 3/3/1 4/4/1
+f 3/3/2 2/2/2 1/1/2
+f 4/4/2 3/3/2 1/1/2
+"""
+
+
 class Gui:
     """HUD text, keyboard input and a monitor showing the tip camera, for a GUI world."""
 
@@ -91,7 +111,11 @@ class Gui:
         path = write_png(cache_dir() / "monitor.png", np.full((h, w, 3), 40, dtype=np.uint8))
         self._monitor_tex = pb.loadTexture(str(path), physicsClientId=c)
         rcm = np.array(self.world.scene.placement.rcm.point)
-        vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[0.005, 0.32, 0.24], physicsClientId=c)
+        # a quad with the whole image on it: PyBullet's box scales its texture coordinates by
+        # its size, so a 64 × 48 cm box face showed a magnified corner of the frame
+        quad = cache_dir() / "monitor_quad.obj"
+        quad.write_text(_MONITOR_OBJ, encoding="utf-8")
+        vis = pb.createVisualShape(pb.GEOM_MESH, fileName=str(quad), physicsClientId=c)
         self._monitor = pb.createMultiBody(
             0.0,
             -1,
