@@ -163,8 +163,15 @@ def bench_sim(scene_name: str, duration: float, as_json: bool) -> None:
     "--scene", "scene_name", default="ent", show_default=True, help="Scene name or YAML path."
 )
 @click.option("--json", "as_json", is_flag=True, help="Print JSON alone on stdout.")
+@click.option(
+    "--plot",
+    "plot_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Write contact.png (swing and penetration of each press) into this directory.",
+)
 @run_guarded
-def bench_contact(scene_name: str, as_json: bool) -> None:
+def bench_contact(scene_name: str, as_json: bool, plot_dir: Path | None) -> None:
     """Contact quality: press each snake section into the oesophagus wall and see it settle.
 
     Each of the six section coordinates is bent by its motors to six angles (ideal
@@ -173,8 +180,9 @@ def bench_contact(scene_name: str, as_json: bool) -> None:
     more.  About a minute.
 
     \b
-    Example:
-      i2snake bench contact --json
+    Examples:
+      i2snake bench contact
+      i2snake bench contact --json --plot /tmp/bench_plots
     """
     from i2snake.sim.run import bench_contact as run_bench
 
@@ -182,6 +190,8 @@ def bench_contact(scene_name: str, as_json: bool) -> None:
         click.echo(f"press {i + 1}/{n}…", err=True)
 
     res = run_bench(scene_name, progress=progress)
+    if plot_dir is not None:
+        res["plots"] = [_plot_contact(plot_dir, res)]
     if as_json:
         echo_json(res)
         return
@@ -196,3 +206,37 @@ def bench_contact(scene_name: str, as_json: bool) -> None:
         f"{res['swing_median_rad'] * 1e3:.1f} mrad, 90 % {res['swing_p90_rad'] * 1e3:.1f}, max "
         f"{res['swing_max_rad'] * 1e3:.1f}; penetration max {res['penetration_max_m'] * 1e3:.2f} mm"
     )
+
+
+def _plot_contact(plot_dir: Path, res: dict) -> str:
+    """Swing and penetration of each press, bars coloured by whether it settled."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    plot_dir.mkdir(parents=True, exist_ok=True)
+    cases = res["cases"]
+    x = range(len(cases))
+    colours = ["tab:green" if c["settled"] else "tab:red" for c in cases]
+    labels = [f"s{c['section']} {c['bend_rad']:+.1f}" for c in cases]
+    fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    axes[0].bar(x, [c["swing_rad"] * 1e3 for c in cases], color=colours)
+    axes[0].axhline(100.0, color="k", lw=0.8, ls="--", label="settled below 100 mrad")
+    axes[0].set_ylabel("joint swing, peak to peak [mrad]")
+    axes[0].legend(fontsize=8)
+    axes[0].set_title(
+        f"a section pressed into the oesophagus wall: {res['settled']}/{res['presses']} settled"
+    )
+    axes[1].bar(x, [c["penetration_m"] * 1e3 for c in cases], color=colours)
+    axes[1].axhline(1.0, color="k", lw=0.8, ls="--", label="1 mm")
+    axes[1].set_ylabel("penetration [mm]")
+    axes[1].legend(fontsize=8)
+    axes[1].set_xticks(list(x))
+    axes[1].set_xticklabels(labels, rotation=90, fontsize=7)
+    axes[1].set_xlabel("section coordinate and commanded bend [rad]")
+    fig.tight_layout()
+    path = plot_dir / "contact.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return str(path)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -251,7 +253,9 @@ def test_an_instrument_pressed_into_the_wall_settles(ent, hinge, angle):
         assert (q.max(axis=0) - q.min(axis=0)).max() < 0.1
 
 
-def test_the_contact_benchmark_reports_each_press():
+def test_the_contact_benchmark_reports_each_press(tmp_path):
+    from i2snake.cli.sim_cmds import _plot_contact
+
     from i2snake.sim.run import bench_contact
 
     calls = []
@@ -263,6 +267,8 @@ def test_the_contact_benchmark_reports_each_press():
     assert res["settled"] == 2
     assert res["swing_max_rad"] == max(c["swing_rad"] for c in res["cases"]) < 0.1
     assert 0.0 < res["penetration_max_m"] < 1e-3 and res["force_median_n"] > 0.05
+    png = _plot_contact(tmp_path / "plots", res)
+    assert Path(png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_tip_camera_inside_the_oesophagus(ent):
