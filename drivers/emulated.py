@@ -146,7 +146,8 @@ def start_emulated_platform(
         timing_margin: Heartbeat consumer times (``heartbeat_timeout``, ``master_timeout``) and
             the staleness limits (``max_age``) of the arm, F/T sensor, master and EPOS2
             feedback, and the FRI emulator's allowance for answers in flight when it measures
-            the link quality (``latency_slack``, 20 cycles) are multiplied by this.  Every emulator and driver runs in this one Python process, whose
+            the link quality (``latency_slack``, 20 cycles) and the cycles it averages over
+            (``window``, 200) are multiplied by this.  Every emulator and driver runs in this one Python process, whose
             ~30 threads share one interpreter lock: on a loaded machine a thread can be late by
             tens of ms, which real drives are not.  The heartbeat-fault tests use the configured
             times on one bus (``tests/drivers/test_epos2.py``); 1.0 here keeps them exactly.
@@ -248,8 +249,11 @@ def start_emulated_platform(
             send_period=hw.arm.send_period,
             loss=fri_loss,
             seed=seed,
-            # answers still in flight when the quality is measured: 20 cycles, × the margin
+            # answers still in flight when the quality is measured: 20 cycles, and the cycles
+            # it is averaged over: 200 (0.2 s), both × the margin (a burst of late answers
+            # while the interpreter is busy is diluted over 0.8 s instead of 0.2 s)
             latency_slack=round(20 * timing_margin),
+            window=round(200 * timing_margin),
         )
 
         nf = hw.force_sensor.netft
