@@ -153,6 +153,20 @@ def bench_sim(scene: str = "ent", duration: float = 2.0, frames: int = 10) -> di
     return out
 
 
+def drive_motors(world: World, target: np.ndarray, settle: int = 300) -> None:
+    """Command the snake motors to ``target`` [rad] through the snake backend, at its command
+    rate and within its velocity limit, then step ``settle`` more steps."""
+    snake = world.backends().snake
+    per = round(snake.command_period * world.rate)
+    phi = snake.read().position.copy()
+    step = snake.velocity_limit * snake.command_period * 0.99
+    while np.any(phi != target):
+        phi = phi + np.clip(target - phi, -step, step)
+        snake.command(phi)
+        world.step(per)
+    world.step(settle)
+
+
 CONTACT_SECTIONS = (1, 2, 3, 4, 5, 6)
 """The section coordinates pressed by :func:`bench_contact` (the roll, 0, is not pressed)."""
 CONTACT_BENDS = (-1.0, -0.7, -0.4, 0.5, 0.8, 1.1)
@@ -193,20 +207,12 @@ def bench_contact(
         if progress is not None:
             progress(i, len(jobs))
         with World(sc) as w:
-            snake = w.backends().snake
             lo, hi = w._section_lower[section], w._section_upper[section]
             q_cmd = np.zeros(7)
             q_cmd[section] = min(max(bend, lo), hi)
             target = w.capstan_map.motors_from_sections(q_cmd)
-            target = np.clip(target, w.motor_lower, w.motor_upper)
-            per = round(snake.command_period * w.rate)
-            phi = snake.read().position.copy()
-            step = snake.velocity_limit * snake.command_period * 0.99
-            while np.any(phi != target):
-                phi = phi + np.clip(target - phi, -step, step)
-                snake.command(phi)
-                w.step(per)
-            w.run(0.6)
+            drive_motors(w, np.clip(target, w.motor_lower, w.motor_upper))
+            w.run(0.3)
             q = np.empty((100, len(w.snake_idx)))
             for k in range(100):
                 w.step(1)

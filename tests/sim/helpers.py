@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import dataclasses
 
-import numpy as np
-
 from i2snake.config.scene import Scene
+from i2snake.sim.run import drive_motors
+
+__all__ = ["drive_motors", "ideal"]
 
 
 def ideal(scene: Scene, *, phantom: bool = True, backlash: tuple[float, ...] = (0.0,) * 7) -> Scene:
@@ -20,17 +21,3 @@ def ideal(scene: Scene, *, phantom: bool = True, backlash: tuple[float, ...] = (
     return dataclasses.replace(
         scene, transmission=tr, phantom=dataclasses.replace(scene.phantom, enabled=phantom)
     )
-
-
-def drive_motors(world, target: np.ndarray) -> None:
-    """Command the snake motors to ``target`` [rad] through the backend, at its command rate
-    and within its velocity limit, then let the joints settle."""
-    snake = world.backends().snake
-    per = round(snake.command_period * world.rate)
-    phi = snake.read().position.copy()
-    step = snake.velocity_limit * snake.command_period * 0.99
-    while np.any(phi != target):
-        phi = phi + np.clip(target - phi, -step, step)
-        snake.command(phi)
-        world.step(per)
-    world.step(300)
