@@ -207,7 +207,7 @@ def bench_contact(
         if progress is not None:
             progress(i, len(jobs))
         with World(sc) as w:
-            lo, hi = w._section_lower[section], w._section_upper[section]
+            lo, hi = w.snake_model.lower[section], w.snake_model.upper[section]
             q_cmd = np.zeros(7)
             q_cmd[section] = min(max(bend, lo), hi)
             target = w.capstan_map.motors_from_sections(q_cmd)
