@@ -39,7 +39,11 @@ def test_shipped_scenario_passes_on_the_emulated_platform(name):
         sc = dataclasses.replace(
             sc, criteria=dataclasses.replace(sc.criteria, ee_drift_nullspace_max=5e-3)
         )
-    summary, verdict = run_scenario_emulated(sc)
+    # the drivers' wiring is under test, not this host's scheduling: with the default margin
+    # (4) two CI runs of lookback_free, at slow moments of the host (1574 and 1792 late ticks),
+    # lost the FRI session to bursts of late answers and fell short of the retroflexion; the
+    # quality drop and its hold are tested on their own (forced quality, below)
+    summary, verdict = run_scenario_emulated(sc, timing_margin=8.0)
     assert summary.fault == "", summary.fault
     assert verdict.checks, "a scenario must check something"
     failed = [c for c in verdict.checks if not c[1]]
