@@ -7,6 +7,7 @@ whether time is simulated or real, so the control code cannot tell them apart.
 
 from __future__ import annotations
 
+import gc
 import math
 import time
 from collections.abc import Callable
@@ -123,3 +124,55 @@ class PacedSimClock(SimClock):
             time.sleep(ahead)
         elif ahead < -self.tick:
             self.deadline_misses += 1
+
+
+class GcPauses:
+    """The heap frozen for a control loop, and the garbage collector's pauses measured.
+
+    A full (generation-2) collection stops every Python thread — the drivers' receive and
+    watchdog threads too — for as long as it takes to traverse every tracked object: 25–30 ms
+    for the ~66,000 objects of the imported runtime on this 2-core machine, 130–220 ms for the
+    ~200,000 of a long test session.  That is longer than the EPOS2 heartbeat-consumer time
+    (50 ms) and the FRI latency budget.  Entering the context collects once (``collect``) and
+    freezes (:func:`gc.freeze`) everything built so far — models, backends, the world:
+    long-lived by construction — so later collections traverse only what is allocated after.
+    Contexts nest: an inner one freezes what was built since the outer one; the outermost
+    unfreezes the heap when it ends.
+
+    Args:
+        collect: Collect the garbage before freezing (the outermost context only).
+
+    Attributes:
+        collections: Collections that ran inside the context.
+        max_pause: The longest of them [s].
+    """
+
+    _depth = 0
+
+    def __init__(self, collect: bool = True) -> None:
+        self.collect = collect
+        self.collections = 0
+        self.max_pause = 0.0
+        self._started = 0.0
+
+    def _on_gc(self, phase: str, info: dict) -> None:
+        if phase == "start":
+            self._started = time.perf_counter()
+        elif self._started:
+            self.collections += 1
+            self.max_pause = max(self.max_pause, time.perf_counter() - self._started)
+            self._started = 0.0
+
+    def __enter__(self) -> GcPauses:
+        if GcPauses._depth == 0 and self.collect:
+            gc.collect()
+        gc.freeze()
+        GcPauses._depth += 1
+        gc.callbacks.append(self._on_gc)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        gc.callbacks.remove(self._on_gc)
+        GcPauses._depth -= 1
+        if GcPauses._depth == 0:
+            gc.unfreeze()

@@ -57,6 +57,7 @@ from i2snake.runtime._kernels import (
     se3_translation_limit,
     world_distance,
 )
+from i2snake.runtime.clock import GcPauses
 from i2snake.teleop.config import TeleopSettings
 from i2snake.teleop.mapping import ClutchedMapping
 from i2snake.teleop.modes import Mode, ModeMachine
@@ -129,6 +130,10 @@ class Summary:
     #: tip tracking error); the true tip adds the joints' own lag behind the motors
     tip_tracking_error_fk_max_m: float = 0.0
     fault: str = ""  #: why a device fault ended the run early ("" if it ran to the end)
+    #: the garbage collector inside the loop (the heap built before it is frozen): how many
+    #: collections ran and the longest stop of every thread [s]
+    gc_collections: int = 0
+    gc_pause_max_s: float = 0.0
 
     def contract(self) -> dict:
         """The JSON document of the CLI contract (plus the extras)."""
@@ -875,23 +880,26 @@ class TeleopRuntime:
 
         n = round(duration / self.dt)
         wall0 = time.perf_counter()
-        for i in range(n):
-            try:
-                self.tick()
-            except BackendError as exc:
-                # a device failed (drive fault, lost heartbeat, stale feedback): hold — no
-                # further command — and end the run; the caller closes the devices (safe stop)
-                self.summary.fault = str(exc)
-                self._event("fault", f"{exc}; holding and stopping the run")
-                break
-            self.clock.wait_next()
-            if progress is not None and i % 100 == 0:
-                progress(self.clock.now())
-        return self.finish(time.perf_counter() - wall0)
+        with GcPauses() as pauses:
+            for i in range(n):
+                try:
+                    self.tick()
+                except BackendError as exc:
+                    # a device failed (drive fault, lost heartbeat, stale feedback): hold — no
+                    # further command — and end the run; the caller closes the devices (safe stop)
+                    self.summary.fault = str(exc)
+                    self._event("fault", f"{exc}; holding and stopping the run")
+                    break
+                self.clock.wait_next()
+                if progress is not None and i % 100 == 0:
+                    progress(self.clock.now())
+        return self.finish(time.perf_counter() - wall0, pauses)
 
-    def finish(self, wall_seconds: float) -> Summary:
+    def finish(self, wall_seconds: float, pauses: GcPauses | None = None) -> Summary:
         """Close the books: the summary of everything run so far."""
         sm = self.summary
+        if pauses is not None:
+            sm.gc_collections, sm.gc_pause_max_s = pauses.collections, pauses.max_pause
         sm.duration_s = self.clock.now()
         sm.wall_seconds = wall_seconds
         sm.tip_tracking_error_mean_m = self._err_sum / self._err_n if self._err_n else 0.0

@@ -9,6 +9,8 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 
+from i2snake.runtime.clock import GcPauses
+
 pytest.importorskip("can", reason="python-can is in the test extra")
 
 
@@ -30,3 +32,17 @@ def channel() -> str:
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(1234)
+
+
+@pytest.fixture(autouse=True)
+def frozen_heap():
+    """Each driver test runs on a frozen heap, as the runtime runs its control loop.
+
+    By the drivers' tests this session's heap holds ~200,000 objects; a full collection of
+    them stopped every thread for 130–220 ms here (and 280 ms on CI, where an EPOS2 heartbeat
+    consumer of 50 ms then tripped during a fixture's start-up).  Freezing is not a way round
+    the drivers' timing: the drivers and emulators still see every pause the test's own
+    allocations cause.
+    """
+    with GcPauses(collect=False):
+        yield

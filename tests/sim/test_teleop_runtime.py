@@ -4,6 +4,7 @@ jump, the camera-frame mapping, the stale-master hold, latency and replay determ
 from __future__ import annotations
 
 import dataclasses
+import gc
 import json
 from pathlib import Path
 
@@ -57,7 +58,14 @@ def test_engaging_teleop_with_a_still_hand_moves_nothing(tmp_path):
         1.0,
     )
     rec = tmp_path / "r.mcap"
-    summary, _ = run_scenario(sc, record=rec)
+    frozen = []
+    summary, _ = run_scenario(
+        sc, record=rec, progress=lambda t: frozen.append(gc.get_freeze_count())
+    )
+    # the loop runs on a frozen heap (the world and models built before it are not traversed
+    # by the collector: a full collection of them stopped the drivers' threads for 130–280 ms)
+    assert frozen and min(frozen) > 10_000
+    assert summary.gc_collections > 0 and gc.get_freeze_count() == 0
     cmds = np.array(
         [m.data["arm_rad"] + m.data["snake_rad"] for m in read_recording(rec).topic("/command")]
     )
