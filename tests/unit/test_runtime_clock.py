@@ -11,7 +11,8 @@ from i2snake.runtime.clock import GcPauses
 
 
 class Cycle:
-    """An object in a reference cycle: only the collector frees it."""
+    """An object in a reference cycle: only the collector frees it (found by ``type(o) is``:
+    ``isinstance`` on every tracked object trips objects that refuse attribute access)."""
 
     def __init__(self) -> None:
         self.me = self
@@ -40,7 +41,7 @@ def test_garbage_made_before_is_collected_not_frozen():
     Cycle()  # unreachable at once, freed only by a collection
     counts = []
     with GcPauses():
-        counts.append(sum(isinstance(o, Cycle) for o in gc.get_objects()))
+        counts.append(sum(type(o) is Cycle for o in gc.get_objects()))
     assert counts == [0]
 
 
@@ -49,7 +50,7 @@ def test_without_collect_the_garbage_is_frozen_too():
     with GcPauses(collect=False):
         assert gc.get_freeze_count() > 0
     gc.collect()
-    assert not any(isinstance(o, Cycle) for o in gc.get_objects())
+    assert not any(type(o) is Cycle for o in gc.get_objects())
 
 
 def test_collections_inside_are_counted_with_their_pause():
