@@ -14,11 +14,22 @@ import hashlib
 import os
 import re
 import tempfile
+import xml.etree.ElementTree as ET
 from pathlib import Path
+
+import numpy as np
 
 from i2snake.config.platform import Channel, Instrument, Platform
 from i2snake.errors import ConfigError
-from i2snake.model.chain import Joint, Link, Shape, cylinder_inertia
+from i2snake.model.chain import (
+    Joint,
+    Link,
+    Shape,
+    cylinder_inertia,
+    homogeneous,
+    matrix_to_rpy,
+    rpy_matrix,
+)
 from i2snake.model.iiwa import ArmModel
 from i2snake.model.snake import SnakeModel
 
@@ -295,6 +306,94 @@ def without_joint_stops(text: str) -> str:
     )
 
 
+FRAME_MASS = 1e-5
+"""A link on a fixed joint with no geometry and at most this mass [kg] is a named frame
+(``snake_tip``, ``snake_camera``, a channel exit …), not a body."""
+
+
+def _origin(el: ET.Element) -> np.ndarray:
+    o = el.find("origin")
+    if o is None:
+        return np.eye(4)
+    xyz = [float(x) for x in o.get("xyz", "0 0 0").split()]
+    rpy = [float(x) for x in o.get("rpy", "0 0 0").split()]
+    return homogeneous(rpy_matrix(rpy), xyz)
+
+
+def _set_origin(el: ET.Element, T: np.ndarray) -> None:
+    o = el.find("origin")
+    if o is None:
+        o = ET.SubElement(el, "origin")
+    o.set("xyz", " ".join(repr(float(x)) for x in T[:3, 3]))
+    o.set("rpy", " ".join(repr(float(x)) for x in matrix_to_rpy(T[:3, :3])))
+
+
+def _is_frame(link: ET.Element) -> bool:
+    if link.find("collision") is not None or link.find("visual") is not None:
+        return False
+    mass = link.find("inertial/mass")
+    return mass is None or float(mass.get("value", "0")) <= FRAME_MASS
+
+
+def fold_frame_links(text: str) -> tuple[str, dict[str, tuple[str, np.ndarray]]]:
+    """The URDF with its named frames folded into the bodies that carry them.
+
+    Each link that is only a frame (:data:`FRAME_MASS`: fixed joint, no geometry, no mass to
+    speak of) is removed; the joints it parented are re-attached to its parent with the
+    composed origin.  Bullet runs its articulated-body algorithm twice a step over every link,
+    fixed or not: the platform's 61 links cost 53–69 µs a step, its 50 bodies without the 11
+    frames 37–43 µs (stepping alone, this machine).  The frames' 1e-6 kg are dropped; use
+    :func:`massless_frames` on the text given to a model that must match (the servo's).
+
+    Returns:
+        The folded URDF, and frame name → (the link now carrying it, 4×4 pose of the frame in
+        that link's frame).
+    """
+    root = ET.fromstring(text)
+    links = {el.get("name"): el for el in root.findall("link")}
+    frames: dict[str, tuple[str, np.ndarray]] = {}
+    for j in list(root.findall("joint")):
+        child = j.find("child").get("link")
+        if j.get("type") != "fixed" or not _is_frame(links[child]):
+            continue
+        parent, T = j.find("parent").get("link"), _origin(j)
+        for k in root.findall("joint"):
+            if k.find("parent").get("link") == child:
+                k.find("parent").set("link", parent)
+                _set_origin(k, T @ _origin(k))
+        for name, (carrier, T_c) in frames.items():
+            if carrier == child:
+                frames[name] = (parent, T @ T_c)
+        frames[child] = (parent, T)
+        root.remove(j)
+        root.remove(links[child])
+    return ET.tostring(root, encoding="unicode"), frames
+
+
+def massless_frames(text: str, names: set[str] | list[str]) -> str:
+    """The URDF with the ``<inertial>`` of the named links removed (the frames
+    :func:`fold_frame_links` folds: a model of the unfolded URDF then weighs what Bullet's
+    body weighs)."""
+    root = ET.fromstring(text)
+    wanted = set(names)
+    for link in root.findall("link"):
+        if link.get("name") in wanted:
+            for el in link.findall("inertial"):
+                link.remove(el)
+    return ET.tostring(root, encoding="unicode")
+
+
+def write_urdf(text: str, stem: str = "platform") -> Path:
+    """Write a URDF text into the cache directory under a content-hashed name."""
+    digest = hashlib.sha1(text.encode()).hexdigest()[:16]
+    path = cache_dir() / f"{stem}_{digest}.urdf"
+    if not path.is_file():
+        tmp = path.with_suffix(f".tmp{os.getpid()}")
+        tmp.write_text(text, encoding="utf-8")
+        tmp.replace(path)
+    return path
+
+
 def write_platform_urdf(
     platform: Platform,
     joint_stops: bool = True,
@@ -306,10 +405,4 @@ def write_platform_urdf(
     text = platform_urdf(platform, snake_inertia_scale, instrument_inertia_scale)
     if not joint_stops:
         text = without_joint_stops(text)
-    digest = hashlib.sha1(text.encode()).hexdigest()[:16]
-    path = cache_dir() / f"platform_{digest}.urdf"
-    if not path.is_file():
-        tmp = path.with_suffix(f".tmp{os.getpid()}")
-        tmp.write_text(text, encoding="utf-8")
-        tmp.replace(path)
-    return path
+    return write_urdf(text)

@@ -55,7 +55,16 @@ from i2snake.model.iiwa import ARM_JOINTS
 from i2snake.model.snake import SnakeModel
 from i2snake.sim._pybullet import pb, set_broadphase_margin, stdout_to_stderr
 from i2snake.sim._servo import ServoBlock, arm_set_point, platform_servo, servo_refresh
-from i2snake.sim.assembly import INSTRUMENT_JOINTS, cache_dir, instrument_names, write_platform_urdf
+from i2snake.sim.assembly import (
+    INSTRUMENT_JOINTS,
+    cache_dir,
+    fold_frame_links,
+    instrument_names,
+    massless_frames,
+    platform_urdf,
+    without_joint_stops,
+    write_urdf,
+)
 from i2snake.sim.camera import TipCamera, render_view
 from i2snake.sim.phantom import PhantomGeometry, build_geometry, collision_rings, write_obj
 from i2snake.sim.proximity import PERIOD as PROXIMITY_PERIOD
@@ -141,10 +150,18 @@ class Contact:
 class JointMap:
     """Name → PyBullet joint/link index of one multibody, built once at load."""
 
-    def __init__(self, client: int, body: int) -> None:
+    def __init__(
+        self,
+        client: int,
+        body: int,
+        frames: dict[str, tuple[str, np.ndarray]] | None = None,
+    ) -> None:
         self.joint: dict[str, int] = {}
-        self.link: dict[str, int] = {}
+        self.link: dict[str, int] = {}  #: Bullet's links (name → index)
         self.kind: dict[str, int] = {}
+        #: the URDF's named frames folded into a link (name → (that link's index, 4×4 pose of
+        #: the frame in the link's frame)); see :func:`~i2snake.sim.assembly.fold_frame_links`
+        self.frame: dict[str, tuple[int, np.ndarray]] = {}
         self._link_names: dict[int, str] | None = None
         base = pb.getBodyInfo(body, physicsClientId=client)[0].decode()
         self.link[base] = -1
@@ -153,6 +170,8 @@ class JointMap:
             self.joint[info[1].decode()] = i
             self.kind[info[1].decode()] = info[2]
             self.link[info[12].decode()] = i
+        for name, (carrier, T) in (frames or {}).items():
+            self.frame[name] = (self.link[carrier], T)
 
     @property
     def link_names(self) -> dict[int, str]:
@@ -169,9 +188,11 @@ class JointMap:
             raise NameNotFound("joint", str(exc.args[0]), self.joint) from None
 
     def link_index(self, name: str) -> int:
-        """Index of a link by name (−1 = base)."""
+        """Index of a link by name (−1 = base); of a folded frame, the link that carries it."""
+        if name in self.frame:
+            return self.frame[name][0]
         if name not in self.link:
-            raise NameNotFound("link", name, self.link)
+            raise NameNotFound("link", name, {**self.link, **self.frame})
         return self.link[name]
 
 
@@ -469,9 +490,12 @@ class World:
             "instrument_inertia_scale": sc.physics.instrument_inertia_scale,
         }
         # the servo's model, and PyBullet's body: the same but for its joint stops (added as
-        # joints reach them, see _add_joint_stops)
-        urdf_text = write_platform_urdf(pf, **scale).read_text(encoding="utf-8")
-        urdf = write_platform_urdf(pf, joint_stops=False, **scale)
+        # joints reach them, see _add_joint_stops) and its named frames (folded into the
+        # links that carry them: fold_frame_links)
+        full = platform_urdf(pf, **scale)
+        body, frames = fold_frame_links(without_joint_stops(full))
+        urdf = write_urdf(body)
+        urdf_text = massless_frames(full, frames)
         base = sc.placement.arm_base
         with stdout_to_stderr():
             self.robot = pb.loadURDF(
@@ -482,7 +506,7 @@ class World:
                 flags=pb.URDF_USE_INERTIA_FROM_FILE,
                 physicsClientId=c,
             )
-        jm = self.joints = JointMap(c, self.robot)
+        jm = self.joints = JointMap(c, self.robot, frames)
         self.snake_model = SnakeModel(pf.snake)
         self.arm_idx = jm.joints(ARM_JOINTS)
         self.snake_joint_names = self.snake_model.urdf_joint_names
@@ -985,7 +1009,12 @@ class World:
             # update them; tested): recomputing the whole body's kinematics is not needed
             ls = pb.getLinkState(self.robot, li, physicsClientId=self._client)
             pos, quat = ls[4], ls[5]
-        return LinkFrame(np.array(pos), matrix_from_quat_xyzw(quat))
+        R = matrix_from_quat_xyzw(quat)
+        folded = self.joints.frame.get(name)
+        if folded is None:
+            return LinkFrame(np.array(pos), R)
+        T = folded[1]  # a named frame: its fixed pose on the link that carries it
+        return LinkFrame(np.array(pos) + R @ T[:3, 3], R @ T[:3, :3])
 
     def links_outside_mouth(self) -> list[int]:
         """PyBullet link indices of the arm and what it carries up to the snake's mount (−1 is

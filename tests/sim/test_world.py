@@ -328,14 +328,11 @@ def test_link_frames_follow_steps_and_teleports(ent):
     from i2snake.model.chain import homogeneous, rpy_matrix
     from i2snake.model.iiwa import PlatformModel
 
-    def fk(w):  # PyBullet's forward kinematics, recomputed now
-        st = pb.getLinkState(
-            w.robot,
-            w.joints.link_index("snake_tip"),
-            computeForwardKinematics=True,
-            physicsClientId=w.client,
-        )
-        return np.array(st[4]), np.array(st[5])
+    def fk(w):  # PyBullet's forward kinematics, recomputed now, of the link carrying the tip
+        li, T = w.joints.frame["snake_tip"]  # (a frame folded into the last vertebra)
+        st = pb.getLinkState(w.robot, li, computeForwardKinematics=True, physicsClientId=w.client)
+        R = matrix_from_quat_xyzw(st[5])
+        return np.array(st[4]) + R @ T[:3, 3], R @ T[:3, :3]
 
     with World(ideal(ent, phantom=False)) as w:
         pm = PlatformModel(w.platform)
@@ -352,10 +349,10 @@ def test_link_frames_follow_steps_and_teleports(ent):
         w.set_motor_command(cmd)
         for _ in range(5):  # while it moves, each step's frame is PyBullet's own
             w.step(20)
-            p, quat = fk(w)
+            p, R = fk(w)
             frame = w.link_frame("snake_tip")
             assert np.allclose(frame.position, p, atol=1e-12)
-            assert np.allclose(frame.rotation, matrix_from_quat_xyzw(quat), atol=1e-12)
+            assert np.allclose(frame.rotation, R, atol=1e-12)
         assert np.linalg.norm(frame.position - T[:3, 3]) > 1e-4  # (it did move)
 
 
