@@ -186,7 +186,8 @@ def platform_servo(
     damping,
     implicit,
     tau_max_body,
-    q_end,
+    q_cmd,
+    elapsed,
     v_ref,
     tau_max_arm,
     position_gain,
@@ -201,8 +202,10 @@ def platform_servo(
 ):  # pragma: no cover - compiled
     """The whole platform's joint torques for one step (see ``World._servo``).
 
-    The arm (indices ``arm``) gets the acceleration that lands it on ``q_end`` with
-    ``v_ref`` (closing ``position_gain`` of any gap), within ``tau_max_arm``; the body
+    The arm (indices ``arm``) gets the acceleration that lands it on its set-point
+    trajectory, ``q_cmd + v_ref·elapsed`` (the command sent ``elapsed`` seconds ago, moving
+    at ``v_ref``), with ``v_ref`` (closing ``position_gain`` of any gap), within
+    ``tau_max_arm``; the body
     (``body``: snake and instruments) gets the stable PD of :func:`stable_pd`, with the
     arm's acceleration as a known coupling force.  ``tau`` (full) receives the torques.
     Returns how many joints are outside ``[stop_lower, stop_upper]`` (the joint stops the
@@ -220,7 +223,7 @@ def platform_servo(
     a_arm = np.empty(na)
     for j in range(na):
         k = arm[j]
-        e = q_end[j] - q[k] - v_ref[j] * dt
+        e = q_cmd[j] + v_ref[j] * elapsed - q[k] - v_ref[j] * dt
         a_arm[j] = (v_ref[j] + position_gain * e / dt - v[k]) / dt
     f = np.empty(nb)
     inertial = np.empty(na)

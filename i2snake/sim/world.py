@@ -746,8 +746,7 @@ class World:
             )
             self._servo_stale = False
         # the arm's set-point trajectory: reached one step after it is sent, then extrapolated
-        # with its velocity
-        q_end = self._arm_command + self._arm_command_v * (self.t - self._arm_command_t)
+        # with its velocity (q_cmd + v·elapsed, evaluated in the compiled call)
         beyond = platform_servo(
             pin.nonLinearEffects(m, d, q, v),
             q,
@@ -765,7 +764,8 @@ class World:
             blk.damping,
             blk.implicit,
             blk.tau_max,
-            q_end,
+            self._arm_command,
+            self._steps / self.rate - self._arm_command_t,
             self._arm_command_v,
             self._tau_max_arm,
             ARM_POSITION_GAIN,
