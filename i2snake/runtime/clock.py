@@ -133,14 +133,16 @@ class GcPauses:
     watchdog threads too — for as long as it takes to traverse every tracked object: 25–30 ms
     for the ~66,000 objects of the imported runtime on this 2-core machine, 130–220 ms for the
     ~200,000 of a long test session.  That is longer than the EPOS2 heartbeat-consumer time
-    (50 ms) and the FRI latency budget.  Entering the context collects once (``collect``) and
-    freezes (:func:`gc.freeze`) everything built so far — models, backends, the world:
-    long-lived by construction — so later collections traverse only what is allocated after.
-    Contexts nest: an inner one freezes what was built since the outer one; the outermost
-    unfreezes the heap when it ends.
+    (50 ms) and the FRI latency budget.  Entering the context freezes (:func:`gc.freeze`)
+    everything built so far — models, backends, the world: long-lived by construction — so
+    later collections traverse only what is allocated after.  Contexts nest: an inner one
+    freezes what was built since the outer one; the outermost unfreezes the heap when it ends.
 
     Args:
-        collect: Collect the garbage before freezing (the outermost context only).
+        collect: Collect the garbage first (the outermost context only).  Not while devices
+            stream: the collection is itself the pause this avoids (here, 100 ms before the
+            first tick, and the arm's feedback was stale).  Without it, garbage made before
+            the loop is frozen with the rest until the context ends.
 
     Attributes:
         collections: Collections that ran inside the context.
@@ -149,7 +151,7 @@ class GcPauses:
 
     _depth = 0
 
-    def __init__(self, collect: bool = True) -> None:
+    def __init__(self, collect: bool = False) -> None:
         self.collect = collect
         self.collections = 0
         self.max_pause = 0.0

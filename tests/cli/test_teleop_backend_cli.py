@@ -56,3 +56,18 @@ def test_teleop_calibration_option(tmp_path):
     assert r.exit_code == 1
     lines = [ln for ln in r.output.splitlines() if ln.strip()]
     assert "calibrated on snake 'other-snake'" in lines[-1] and "Traceback" not in r.output
+
+
+def test_emulated_real_backend_runs_its_loop_without_a_device_fault():
+    """The real drivers against the emulators, as a user starts them, run to the end."""
+    import json
+
+    r = CliRunner().invoke(
+        main,
+        ["teleop", "--backend", "real", "--emulate", "--headless", "--duration", "1", "--json"],
+    )
+    assert r.exit_code == 0, r.output
+    summary = json.loads(r.output[r.output.index("{") : r.output.rindex("}") + 1])
+    assert summary["fault"] == ""
+    assert summary["duration_s"] == pytest.approx(1.0)
+    assert summary["gc_collections"] >= 0 and summary["gc_pause_max_s"] < 1.0

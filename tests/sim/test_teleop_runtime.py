@@ -46,7 +46,7 @@ def _scenario(tmp_path, rows, duration, **kw):
     return load_scenario(yml)
 
 
-def test_engaging_teleop_with_a_still_hand_moves_nothing(tmp_path):
+def test_engaging_teleop_with_a_still_hand_moves_nothing(tmp_path, monkeypatch):
     sc = _scenario(
         tmp_path,
         [
@@ -58,13 +58,18 @@ def test_engaging_teleop_with_a_still_hand_moves_nothing(tmp_path):
         1.0,
     )
     rec = tmp_path / "r.mcap"
-    frozen = []
+    frozen, collects = [], []
+    real_collect = gc.collect
+    monkeypatch.setattr(gc, "collect", lambda *a: collects.append(a) or real_collect(*a))
     summary, _ = run_scenario(
         sc, record=rec, progress=lambda t: frozen.append(gc.get_freeze_count())
     )
     # the loop runs on a frozen heap (the world and models built before it are not traversed
     # by the collector: a full collection of them stopped the drivers' threads for 130–280 ms)
     assert frozen and min(frozen) > 10_000
+    # and no full collection before it: with devices streaming, that is the very pause (on
+    # the emulated platform, 100 ms before the first tick: the arm's feedback was stale)
+    assert collects == []
     assert summary.gc_collections > 0 and gc.get_freeze_count() == 0
     cmds = np.array(
         [m.data["arm_rad"] + m.data["snake_rad"] for m in read_recording(rec).topic("/command")]
