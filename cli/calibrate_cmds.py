@@ -110,8 +110,34 @@ def _now() -> str:
     return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
 
 
+def _check_out(out: Path) -> None:
+    """Refuse an ``--out`` that could not be written *before* any device moves: a file there
+    must be a calibration file (it is merged into), and its directory must take a new file."""
+    import os
+    import tempfile
+
+    from i2snake.calibration.files import load_calibration
+
+    if out.exists():
+        load_calibration(out)  # ConfigError (one line) if it is not a calibration file
+    parent = out.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent  # save_calibration creates the missing directories
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".check", dir=parent)
+    except OSError as exc:
+        raise click.ClickException(
+            f"--out {out}: cannot write in {parent} ({exc.strerror or exc})"
+        ) from None
+    os.close(fd)
+    os.unlink(tmp)
+
+
 @contextlib.contextmanager
-def _rig(backend: str, scene: str, command: str, **opts: Any) -> Iterator[CalibrationRig]:
+def _rig(
+    backend: str, scene: str, command: str, out: Path, **opts: Any
+) -> Iterator[CalibrationRig]:
+    _check_out(out)
     opts = {k: v for k, v in opts.items() if v not in (None, False, ())}
     rig = _make_backends(backend, scene, command, **opts)
     try:
@@ -149,10 +175,23 @@ def _need(rig: CalibrationRig, *names: str) -> None:
 
 
 def _save(out: Path, rig: CalibrationRig, date: str, **sections: Any) -> Path:
-    from i2snake.calibration.files import update_calibration
+    from i2snake.calibration.files import SECTION_DEVICE, dumps, update_calibration
     from i2snake.calibration.procedures import calibration_update
+    from i2snake.errors import I2SnakeError
 
-    update_calibration(out, calibration_update(date, rig.devices(), **sections))
+    # only the devices this command measured: a section made on another device of a role
+    # this command did not use (the snake, for `calibrate ft`) is kept
+    roles = {SECTION_DEVICE[s] for s in sections}
+    devices = {r: i for r, i in rig.devices().items() if r in roles}
+    update = calibration_update(date, devices, **sections)
+    try:
+        update_calibration(out, update)
+    except (I2SnakeError, OSError) as exc:  # checked before the run; the file changed since
+        why = str(exc) if isinstance(exc, I2SnakeError) else f"{exc.strerror or exc}"
+        raise click.ClickException(
+            f"{out}: not saved ({why}); the new result, to paste into a calibration file:\n"
+            + dumps(update)
+        ) from None
     return out
 
 
@@ -269,6 +308,7 @@ def tendons(
         backend,
         scene,
         "tendons",
+        out,
         sweep=sweep,
         jam=tuple(sim_jam),
         emulate=emulate,
@@ -382,7 +422,9 @@ def ft_cmd(
     """
     from i2snake.calibration.ft import AXES, UNITS
 
-    with _rig(backend, scene, "ft", emulate=emulate, hardware=hardware, cal_file=cal_file) as rig:
+    with _rig(
+        backend, scene, "ft", out, emulate=emulate, hardware=hardware, cal_file=cal_file
+    ) as rig:
         doc = run_ft(rig, out, plot_dir)
     if as_json:
         echo_json(doc)
@@ -461,7 +503,7 @@ def run_master(rig: CalibrationRig, out: Path, plot_dir: Path | None, scale: flo
     type=float,
     default=0.3,
     show_default=True,
-    help="Motion scaling hand → target to store (within the limits 0.05–1).",
+    help="Motion scaling hand → target to store (within 0.05–1); `teleop --calibration` uses it.",
 )
 @run_guarded
 def master(
@@ -490,7 +532,7 @@ def master(
     JSON: {"T_monitor_tracker", "rms_m", "max_m", "rms_rad", "max_rad", "scale",
            "scale_limits", "file"}  (+ the truth and errors in sim and with --emulate)
     """
-    with _rig(backend, scene, "master", emulate=emulate, hardware=hardware) as rig:
+    with _rig(backend, scene, "master", out, emulate=emulate, hardware=hardware) as rig:
         doc = run_master(rig, out, plot_dir, scale)
     if as_json:
         echo_json(doc)
@@ -578,7 +620,7 @@ def home(
     JSON: {"axes": [{"name", "offset_rad", "offset_true_rad"}], "file"}
           (_true only in sim and with --emulate)
     """
-    with _rig(backend, scene, "home", emulate=emulate, hardware=hardware) as rig:
+    with _rig(backend, scene, "home", out, emulate=emulate, hardware=hardware) as rig:
         doc = run_home(rig, out, plot_dir)
     if as_json:
         echo_json(doc)

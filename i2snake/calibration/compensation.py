@@ -40,18 +40,24 @@ def _configured(devices: Any) -> dict[str, str]:
     )
 
 
-def load_master_registration(path: str | Path | None, devices: Any) -> np.ndarray | None:
-    """``R_monitor_tracker`` (3×3) of a calibration file's ``master`` section, or ``None``
-    without a file or without that section (the mapping then uses identity).
+def load_master_registration(
+    path: str | Path | None, devices: Any
+) -> tuple[np.ndarray, float] | None:
+    """``(R_monitor_tracker, scale)`` of a calibration file's ``master`` section — the 3×3
+    rotation and the motion scale stored with it (``calibrate master --scale``) — or ``None``
+    without a file or without that section (the mapping then keeps its own).
 
     ``devices`` as for :func:`load_motor_compensation`; a file made on other devices is
     refused with :class:`DeviceMismatch` (one line, names the command to re-run).  Only the
-    rotation is used: the mapping is incremental (clutched), so the translation cancels.
+    rotation of the registration is used: the mapping is incremental (clutched), so the
+    translation cancels.
     """
     if path is None or str(path) == "":
         return None
     calib = load_for_devices(path, _configured(devices))
-    return None if calib.master is None else calib.master.T[:3, :3].copy()
+    if calib.master is None:
+        return None
+    return calib.master.T[:3, :3].copy(), float(calib.master.scale)
 
 
 def load_motor_compensation(

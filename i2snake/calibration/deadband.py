@@ -48,6 +48,15 @@ import numpy as np
 from i2snake.calibration.errors import CalibrationDidNotConverge
 from i2snake.errors import InvalidInput
 
+#: Plausible tendon gains (joint angle per commanded angle): a fit outside is refused, and so is
+#: a calibration file's value outside (a stuck, slipping or wrongly wired DOF, or a typo).
+GAIN_RANGE: tuple[float, float] = (0.2, 5.0)
+#: Largest plausible play and offset [rad] in a calibration file.  Real plays are hundredths
+#: of a radian (the shipped fit: 0.025–0.042); 0.5 rad is a third of a section's bend range,
+#: so a larger value is a value in degrees or a failed fit, and would saturate the commands.
+MAX_BACKLASH = 0.5
+MAX_OFFSET = 0.5
+
 _GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
 
 
@@ -238,7 +247,7 @@ def fit_deadband(
     theta: np.ndarray,
     *,
     min_motion: float = 1e-3,
-    gain_range: tuple[float, float] = (0.2, 5.0),
+    gain_range: tuple[float, float] = GAIN_RANGE,
     max_relative_residual: float = 0.1,
     grid: int = 200,
 ) -> DeadbandFit:
@@ -344,6 +353,12 @@ def fit_deadband(
             name,
             f"the fit did not converge: backlash {b:.3g} rad is as large as the sweep "
             f"({b_max:.3g} rad); sweep with larger amplitudes",
+        )
+    if b > MAX_BACKLASH or abs(c) > MAX_OFFSET:
+        raise CalibrationDidNotConverge(
+            name,
+            f"the fit did not converge: backlash {b:.3g} rad / offset {c:.3g} rad beyond the "
+            f"plausible {MAX_BACKLASH:g} / ±{MAX_OFFSET:g} rad (a loose or wrongly wired DOF)",
         )
     if rms > max_relative_residual * measured_ptp:
         raise CalibrationDidNotConverge(

@@ -54,6 +54,7 @@ from typing import Literal
 import numpy as np
 import yaml
 
+from i2snake.calibration.deadband import GAIN_RANGE, MAX_BACKLASH, MAX_OFFSET
 from i2snake.calibration.errors import DeviceMismatch
 from i2snake.config.schema import from_dict, load_file, param, to_dict
 
@@ -83,11 +84,13 @@ class DofEntry:
     """Identified deadband and gain of one tendon DOF."""
 
     name: str
-    backlash_rad: float = param(unit="rad", ge=0.0, doc="total play b")
+    backlash_rad: float = param(unit="rad", ge=0.0, le=MAX_BACKLASH, doc="total play b")
     backlash_std_rad: float = param(0.0, unit="rad", ge=0.0)
-    gain: float = param(gt=0.0, doc="joint angle per commanded angle once engaged")
+    gain: float = param(
+        ge=GAIN_RANGE[0], le=GAIN_RANGE[1], doc="joint angle per commanded angle once engaged"
+    )
     gain_std: float = param(0.0, ge=0.0)
-    offset_rad: float = param(0.0, unit="rad")
+    offset_rad: float = param(0.0, unit="rad", ge=-MAX_OFFSET, le=MAX_OFFSET)
     rms_residual_rad: float = param(0.0, unit="rad", ge=0.0)
 
 
@@ -294,6 +297,15 @@ def dumps(calibration: Calibration) -> str:
     return header + yaml.safe_dump({ROOT_KEY: body}, sort_keys=False, width=100)
 
 
+def _mode_for(path: Path) -> int:
+    try:
+        return path.stat().st_mode & 0o7777
+    except FileNotFoundError:
+        umask = os.umask(0)
+        os.umask(umask)
+        return 0o666 & ~umask
+
+
 def save_calibration(path: str | Path, calibration: Calibration) -> Path:
     """Write ``calibration`` to ``path`` atomically (temp file, read back, rename).
 
@@ -306,6 +318,8 @@ def save_calibration(path: str | Path, calibration: Calibration) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        # mkstemp makes the file 0600: give it the old file's mode, or a new file's (umask)
+        os.chmod(tmp, _mode_for(path))
         with os.fdopen(fd, "w", encoding="utf-8") as f:
             f.write(text)
             f.flush()

@@ -40,6 +40,10 @@ MONITOR_AXES: dict[str, np.ndarray] = {
     "+z": np.array([0.0, 0.0, 1.0]),
     "-z": np.array([0.0, 0.0, -1.0]),
 }
+#: Point pairs whose second principal spread is below this fraction of the first are collinear.
+MIN_SPREAD_RATIO = 1e-3
+#: Pivot poses whose design matrix has σ_min/σ_max below this are (nearly) single-axis.
+MIN_PIVOT_RATIO = 0.02
 #: What the surgeon is asked to do for each motion.
 MOTION_PROMPTS: dict[str, str] = {
     "origin": "hold the master still at the start point",
@@ -145,6 +149,14 @@ def fit_point_pairs(
     P = np.asarray(p_tracker, dtype=float)
     if P.ndim != 2 or P.shape[0] < 3:
         raise CalibrationError(f"registration needs at least 3 point pairs, got {len(P)}")
+    # a rotation about the line through (nearly) collinear points is not determined: Kabsch
+    # would return an arbitrary one with a near-zero residual
+    sv = np.linalg.svd(P - P.mean(axis=0), compute_uv=False)
+    if sv[0] == 0.0 or sv[1] < MIN_SPREAD_RATIO * sv[0]:
+        raise CalibrationError(
+            "registration: the points are (nearly) collinear or coincident; "
+            "spread them over a plane or a volume"
+        )
     R, t, s = kabsch(P, p_monitor, with_scale=with_scale)
     r = np.linalg.norm(np.asarray(p_monitor) - (s * P @ R.T + t), axis=1)
     T = _pose(R, t)
@@ -165,8 +177,9 @@ def fit_axis_motions(
 
     Args:
         motions: Motion name (``"+x"``, ``"-y"`` … see :data:`MONITOR_AXES`) → tracker
-            positions of the master during that motion (N × 3) [m], in time order, starting
-            at the origin.  At least two non-parallel axes.
+            positions of the master during that motion (N × 3) [m], in time order.  Each
+            direction is measured from its own stroke's start, so a stroke may start where
+            the previous one ended.  At least two non-parallel axes.
         origin: Tracker positions held at the origin (M × 3) [m]; default: the motions'
             first samples.
         min_length: Shortest motion accepted [m].
@@ -183,7 +196,6 @@ def fit_axis_motions(
         raise InvalidInput(
             f"unknown guided motion {unknown[0]!r}; valid: {', '.join(MONITOR_AXES)}"
         )
-    o_mean = None if origin is None else np.asarray(origin, dtype=float).reshape(-1, 3).mean(axis=0)
     dirs, axes, line_res, starts = [], [], [], []
     for n in names:
         P = np.asarray(motions[n], dtype=float)
@@ -201,7 +213,9 @@ def fit_axis_motions(
         # direction: the chord from the start to the held end point (robust to a bowed
         # stroke); the straightness check uses the principal axis
         dist = np.linalg.norm(P - P[0], axis=1)
-        start = P[dist <= 0.05 * length].mean(axis=0) if origin is None else o_mean
+        # from the stroke's own start, not the origin: a surgeon follows the prompts one after
+        # another and starts each stroke where the last one ended
+        start = P[dist <= 0.05 * length].mean(axis=0)
         end = P[dist >= 0.95 * length].mean(axis=0)
         d = (end - start) / np.linalg.norm(end - start)
         c = P.mean(axis=0)
@@ -284,8 +298,14 @@ def pivot_calibration(T_tracker_marker: Sequence[np.ndarray]) -> Pivot:
         raise CalibrationError(f"pivot calibration needs at least 4 poses, got {len(Ts)}")
     A = np.vstack([np.hstack([T[:3, :3], -np.eye(3)]) for T in Ts])
     b = -np.concatenate([T[:3, 3] for T in Ts])
+    sv = np.linalg.svd(A, compute_uv=False)
+    # the smallest singular value over the largest is about half the poses' RMS tilt [rad]
+    # about their least-turned axis: below ~2°, noise decides the tip (0.1 mm → 10s of mm)
+    if sv[-1] < MIN_PIVOT_RATIO * sv[0]:
+        raise CalibrationError(
+            "pivot calibration: the poses do not rotate about two axes (tilt the tool "
+            "at least ±10° in two directions about its tip)"
+        )
     x, *_ = np.linalg.lstsq(A, b, rcond=None)
-    if np.linalg.matrix_rank(A) < 6:
-        raise CalibrationError("pivot calibration: the poses do not rotate about two axes")
     r = np.linalg.norm((A @ x - b).reshape(-1, 3), axis=1)
     return Pivot(x[:3], x[3:], float(np.sqrt((r**2).mean())), float(r.max()))

@@ -65,8 +65,14 @@ def load_yaml(path: str | Path) -> Any:
         raise ConfigError(str(path), "", "file not found") from None
     except OSError as exc:
         raise ConfigError(str(path), "", f"cannot be read ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            str(path), "", f"cannot be read: not UTF-8 text (byte {exc.start})"
+        ) from None
     try:
         return yaml.safe_load(text)
+    except RecursionError:
+        raise ConfigError(str(path), "", "invalid YAML: nested too deeply") from None
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark
         where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "?"
@@ -151,6 +157,13 @@ def _describe(value: Any) -> str:
     return repr(value)
 
 
+def _as_float(value: int | float, source: str, key: str) -> float:
+    try:
+        return float(value)
+    except OverflowError:  # an integer of hundreds of digits
+        raise ConfigError(source, key, "expected a number, got an integer too large") from None
+
+
 def _check_range(value: float, meta: dict[str, Any], source: str, key: str) -> None:
     unit = f" {meta['unit']}" if meta.get("unit") else ""
     if not math.isfinite(value):
@@ -186,13 +199,13 @@ def _convert(tp: Any, value: Any, source: str, key: str, meta: dict[str, Any] | 
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(source, key, f"expected a number, got {_describe(value)}")
-        value = float(value)
+        value = _as_float(value, source, key)
         _check_range(value, meta, source, key)
         return value
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(source, key, f"expected an integer, got {_describe(value)}")
-        _check_range(float(value), meta, source, key)
+        _check_range(_as_float(value, source, key), meta, source, key)
         return value
     if tp is bool:
         if not isinstance(value, bool):

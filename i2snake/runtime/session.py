@@ -270,17 +270,21 @@ def run_scenario(
 
 
 def _with_registration(settings: Any, calibration: str | Path | None, devices: Any) -> Any:
-    """``settings`` with ``R_monitor_tracker`` from the calibration's master registration
-    (``i2snake calibrate master``), if it has one; refused if made on other devices."""
+    """``settings`` with ``R_monitor_tracker`` and the motion ``scale`` from the calibration's
+    master section (``i2snake calibrate master``), if it has one; refused if made on other
+    devices."""
     import dataclasses
 
     from i2snake.calibration.compensation import load_master_registration
 
-    R = load_master_registration(calibration, devices)
-    if R is None:
+    found = load_master_registration(calibration, devices)
+    if found is None:
         return settings
-    log.info("master registration from %s", calibration)
-    return dataclasses.replace(settings, R_monitor_tracker=tuple(tuple(map(float, r)) for r in R))
+    R, scale = found
+    log.info("master registration and motion scale %.3g from %s", scale, calibration)
+    return dataclasses.replace(
+        settings, R_monitor_tracker=tuple(tuple(map(float, r)) for r in R), scale=scale
+    )
 
 
 class HeldPedals(Pedals):

@@ -186,3 +186,56 @@ def test_tables_for_people(run, fake_backends, tmp_path):
     fake_backends("master")
     res = run("calibrate", "master", "--out", str(tmp_path / "c.yaml"), "--scale", "3")
     assert res.exit_code == 1 and "motion scale" in res.output
+
+
+def test_an_out_file_that_cannot_be_written_is_refused_before_anything_moves(
+    run, monkeypatch, tmp_path
+):
+    def must_not_run(*a, **k):
+        raise AssertionError("the devices were started for an --out that cannot be written")
+
+    monkeypatch.setattr(calibrate_cmds, "_make_backends", must_not_run)
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("calibration: {devices: {snake: s}, homing: {date: d, offsets: {roll: x}}}")
+    blocked = tmp_path / "file"
+    blocked.write_text("")
+    for out, words in (
+        (bad, "calibration.homing.offsets.roll: expected a number"),
+        (blocked / "c.yaml", "cannot write in"),
+    ):
+        for cmd in ("tendons", "ft", "master", "home"):
+            res = run("calibrate", cmd, "--out", str(out))
+            assert res.exit_code == 1 and words in res.output, (cmd, res.output)
+            assert "Traceback" not in res.output
+
+
+def test_a_result_that_cannot_be_saved_is_printed_not_lost(
+    run, fake_backends, monkeypatch, tmp_path
+):
+    from i2snake.calibration import files
+
+    def disk_full(*a, **k):
+        raise OSError(28, "No space left on device")
+
+    fake_backends("ft")
+    monkeypatch.setattr(files, "update_calibration", disk_full)
+    res = run("calibrate", "ft", "--out", str(tmp_path / "c.yaml"))
+    assert res.exit_code == 1 and "not saved (No space left on device)" in res.output
+    printed = res.output[res.output.index("# i2snake calibration file") :]
+    p = tmp_path / "pasted.yaml"
+    p.write_text(printed)
+    assert load_calibration(p).ft.bias  # the whole new section, loadable as it is
+
+
+def test_ft_keeps_a_tendon_section_made_on_another_snake(run, fake_backends, tmp_path):
+    """`calibrate ft` measures no snake: a snake section in the file is not its to drop."""
+    out = tmp_path / "calib.yaml"
+    fake_backends("tendons")
+    assert run("calibrate", "tendons", "--out", str(out)).exit_code == 0
+    text = out.read_text().replace("snake: fake-snake", "snake: EPOS2-snake-0042")
+    out.write_text(text)
+    fake_backends("ft")
+    assert run("calibrate", "ft", "--out", str(out)).exit_code == 0
+    calib = load_calibration(out)
+    assert calib.tendons is not None and calib.ft is not None
+    assert calib.devices["snake"] == "EPOS2-snake-0042"

@@ -135,3 +135,9 @@ def test_compensate_formula_and_checks():
         compensate(0.0, 0.0, 0.1, 0.0)
     with pytest.raises(InvalidInput):
         DeadbandCompensator([0.1], [1.0], v0=0.0)
+
+
+def test_a_play_or_offset_no_file_may_hold_is_refused_by_the_fit():
+    u, th = _sweep_data(0.05, 0.93, 0.0, 1e-3, seed=3)
+    with pytest.raises(CalibrationDidNotConverge, match=r"DOF 'roll'.*offset 0\.8"):
+        fit_deadband("roll", u, th + 0.8)  # a joint 46° off where the encoder says

@@ -6,6 +6,7 @@ import os
 
 import numpy as np
 import pytest
+import yaml
 
 from i2snake.calibration import files
 from i2snake.calibration.errors import DeviceMismatch
@@ -133,3 +134,50 @@ def test_the_shipped_example_file_loads():
     calib = files.load_calibration(assets_dir() / "config" / "calibration.example.yaml")
     assert calib.sections() == ["tendons", "ft", "master", "homing"]
     assert len(calib.tendons.dofs) == 7
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "words"),
+    [
+        ("backlash_rad", 2.4, "expected a number <= 0.5 rad"),  # a value in degrees
+        ("gain", 1e-6, "expected a number >= 0.2"),
+        ("gain", 50.0, "expected a number <= 5"),
+        ("offset_rad", 100.0, "expected a number <= 0.5 rad"),
+        ("offset_rad", -0.6, "expected a number >= -0.5 rad"),
+    ],
+)
+def test_implausible_tendon_values_are_refused_naming_the_key(tmp_path, field, value, words):
+    """Values the fit itself would refuse: teleop would saturate the motors with them."""
+    entry = {"name": "roll", "backlash_rad": 0.04, "gain": 0.97, field: value}
+    doc = {"calibration": {"devices": {"snake": "s"}, "tendons": {"date": "d", "dofs": [entry]}}}
+    p = tmp_path / "bad.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    with pytest.raises(ConfigError) as exc:
+        files.load_calibration(p)
+    assert f"calibration.tendons.dofs[0].{field}: {words}" in str(exc.value)
+
+
+def test_saving_keeps_the_files_mode_and_a_new_file_follows_the_umask(tmp_path):
+    p = files.save_calibration(tmp_path / "c.yaml", _full())
+    old = os.umask(0o022)
+    try:
+        q = files.save_calibration(tmp_path / "new.yaml", _full())
+    finally:
+        os.umask(old)
+    assert q.stat().st_mode & 0o777 == 0o644  # not mkstemp's 0600
+    os.chmod(p, 0o640)
+    files.update_calibration(p, Calibration(devices={"snake": "snake-7"}, homing=_full().homing))
+    assert p.stat().st_mode & 0o777 == 0o640
+
+
+def test_teleop_takes_the_registration_and_the_motion_scale_of_the_master_section(tmp_path):
+    import dataclasses
+
+    from i2snake.runtime.session import _with_registration
+    from i2snake.teleop.config import TeleopSettings
+
+    calib = dataclasses.replace(_full(), master=dataclasses.replace(_full().master, scale=0.1))
+    p = files.save_calibration(tmp_path / "c.yaml", calib)
+    s = _with_registration(TeleopSettings(), p, {"master": "trakstar-1"})
+    assert s.scale == 0.1 and TeleopSettings().scale != 0.1
+    np.testing.assert_array_equal(s.R_monitor_tracker, calib.master.T[:3, :3])

@@ -139,3 +139,52 @@ def test_stall_detection_and_offsets():
         0.2 - 0.005, abs=6e-3
     )
     np.testing.assert_allclose(homing.apply_offsets([1.0, 2.0], [0.1, -0.1]), [0.9, 2.1])
+
+
+def test_collinear_or_coincident_points_are_refused_not_fitted():
+    rng = np.random.default_rng(5)
+    R, t = _rot(rng), rng.normal(size=3)
+    for P in (np.outer(np.linspace(0, 0.2, 6), [1.0, 2.0, 3.0]), np.ones((4, 3))):
+        with pytest.raises(CalibrationError, match="collinear or coincident"):
+            registration.fit_point_pairs(P, P @ R.T + t)
+    P = rng.uniform(-0.1, 0.1, (6, 3))
+    P[:, 2] = 0.0  # coplanar points determine the rotation
+    reg = registration.fit_point_pairs(P, P @ R.T + t)
+    np.testing.assert_allclose(reg.R_monitor_tracker, R, atol=1e-9)
+
+
+def _about(axis, angle):
+    k = np.asarray(axis, float) / np.linalg.norm(axis)
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + math.sin(angle) * K + (1 - math.cos(angle)) * K @ K
+
+
+def test_pivot_about_nearly_one_axis_is_refused():
+    """Turning about one axis leaves the tip undetermined along it: 0.1 mm of noise would
+    put the tip tens of centimetres off with a sub-millimetre residual."""
+    rng = np.random.default_rng(6)
+    tip, pivot = np.array([0.01, -0.02, 0.15]), np.array([0.3, 0.1, -0.2])
+    Ts = []
+    for a in np.linspace(-0.5, 0.5, 20):
+        R = _about([0, 0, 1], a) @ _about([1, 0, 0], 1e-4 * rng.normal())
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R, pivot - R @ tip + rng.normal(0, 1e-4, 3)
+        Ts.append(T)
+    with pytest.raises(CalibrationError, match="do not rotate about two axes"):
+        registration.pivot_calibration(Ts)
+
+
+def test_strokes_may_start_where_the_last_one_ended():
+    """A surgeon following the prompts does not return to the start point between motions."""
+    rng = np.random.default_rng(7)
+    R = _rot(rng)  # tracker → monitor
+    s = np.linspace(0.0, 0.08, 40)[:, None]
+    here, motions = np.array([0.1, 0.2, 0.3]), {}
+    origin = here + rng.normal(0, 1e-4, (20, 3))
+    for name in ("+x", "+y", "+z"):
+        path = here + s * (R.T @ registration.MONITOR_AXES[name])
+        motions[name] = path + rng.normal(0, 1e-4, path.shape)
+        here = path[-1]
+    reg = registration.fit_axis_motions(motions, origin)
+    dR = reg.R_monitor_tracker @ R.T
+    assert math.degrees(math.acos(min(1.0, (np.trace(dR) - 1) / 2))) < 0.3

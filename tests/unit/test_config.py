@@ -103,3 +103,20 @@ def test_missing_file(tmp_path):
 def test_a_valid_edit_is_taken(tmp_path):
     path = _write(tmp_path, lambda d: d["snake"].update(tip_length=0.030))
     assert load_platform(path).snake.straight_length == pytest.approx(0.374)
+
+
+@pytest.mark.parametrize(
+    ("content", "words"),
+    [
+        (b"\xff\xfe\x00garbage\x80", "not UTF-8 text"),
+        (("a: " + "[" * 3000 + "]" * 3000).encode(), "nested too deeply"),
+        (b"snake:\n  vertebrae: " + b"1" * 401 + b"\n", "too large"),
+    ],
+)
+def test_binary_deep_or_huge_files_give_one_line_errors(tmp_path, content, words):
+    p = tmp_path / "bad.yaml"
+    p.write_bytes(content)
+    with pytest.raises(ConfigError) as err:
+        load_platform(p)
+    msg = str(err.value)
+    assert "\n" not in msg and msg.startswith(f"{p}: ") and words in msg
