@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 import click
 import numpy as np
-from i2snake.cli._common import echo_json, run_guarded
+from i2snake.cli._common import check_writable, echo_json, run_guarded
 
 if TYPE_CHECKING:  # pragma: no cover - imported lazily: `i2snake --help` stays fast
     from i2snake.calibration.procedures import CalibrationRig
@@ -113,24 +113,11 @@ def _now() -> str:
 def _check_out(out: Path) -> None:
     """Refuse an ``--out`` that could not be written *before* any device moves: a file there
     must be a calibration file (it is merged into), and its directory must take a new file."""
-    import os
-    import tempfile
-
     from i2snake.calibration.files import load_calibration
 
     if out.exists():
         load_calibration(out)  # ConfigError (one line) if it is not a calibration file
-    parent = out.parent
-    while not parent.exists() and parent != parent.parent:
-        parent = parent.parent  # save_calibration creates the missing directories
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".check", dir=parent)
-    except OSError as exc:
-        raise click.ClickException(
-            f"--out {out}: cannot write in {parent} ({exc.strerror or exc})"
-        ) from None
-    os.close(fd)
-    os.unlink(tmp)
+    check_writable(out, "--out")
 
 
 @contextlib.contextmanager
@@ -503,7 +490,7 @@ def run_master(rig: CalibrationRig, out: Path, plot_dir: Path | None, scale: flo
     type=float,
     default=0.3,
     show_default=True,
-    help="Motion scaling hand → target to store (within 0.05–1); `teleop --calibration` uses it.",
+    help="Motion scaling hand → target to store (within 0.05–1); a live master (`teleop --master igtl://… --calibration`) starts with it.",
 )
 @run_guarded
 def master(

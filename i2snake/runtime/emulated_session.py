@@ -307,7 +307,12 @@ def run_scenario_emulated(
             targets={"mouth": np.array(placement.rcm.point, dtype=float)},
         )
         clock.restart()  # time 0 = the first tick (building the runtime took a while)
-        summary = rt.run(duration if duration is not None else scenario.duration, progress)
+        from i2snake.sim.gui import stop_requests
+
+        with stop_requests() as stop_signals:  # Ctrl-C / SIGTERM: hold, then the safe stop
+            summary = rt.run(
+                duration if duration is not None else scenario.duration, progress, stop_signals
+            )
     finally:
         if stop is not None:
             stop()  # drivers first (motors disabled, FRI session ended), then the emulators

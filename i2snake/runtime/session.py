@@ -17,7 +17,7 @@ import numpy as np
 from i2snake import __version__
 from i2snake.backends.base import BackendSet, Pedal, Pedals, PedalState
 from i2snake.config.schema import to_dict
-from i2snake.errors import I2SnakeError
+from i2snake.errors import ConfigError, I2SnakeError
 from i2snake.model.chain import homogeneous, rpy_matrix
 from i2snake.runtime.clock import SimClock
 from i2snake.runtime.teleop import Summary, TeleopRuntime
@@ -63,18 +63,33 @@ def check_criteria(summary: Summary, c: Criteria) -> Verdict:
     """Compare a run's summary with a scenario's criteria."""
     v = Verdict()
 
-    def at_most(name: str, measured: float, limit: float | None) -> None:
-        if limit is not None:
-            v.checks.append((name, measured <= limit, measured, limit))
+    def at_most(name: str, measured: float, limit: float | None, mode: str = "") -> None:
+        if limit is None:
+            return
+        if mode and not summary.mode_seconds.get(mode, 0.0) > 0.0:
+            # measured only while that mode runs: a run without it has not met the criterion
+            v.checks.append((f"{name} (not measured: no {mode} mode)", False, math.nan, limit))
+            return
+        v.checks.append((name, measured <= limit, measured, limit))
 
     def at_least(name: str, measured: float, limit: float | None) -> None:
         if limit is not None:
             v.checks.append((name, measured >= limit, measured, limit))
 
-    at_most("tip_tracking_error_max_m", summary.tip_tracking_error_max_m, c.tip_tracking_error_max)
+    at_most(
+        "tip_tracking_error_max_m",
+        summary.tip_tracking_error_max_m,
+        c.tip_tracking_error_max,
+        "teleop",
+    )
     at_most("rcm_error_max_m", summary.rcm_error_max_m, c.rcm_error_max)
     at_most("contact_force_max_n", summary.contact_force_max_n, c.contact_force_max)
-    at_most("ee_drift_nullspace_max_m", summary.ee_drift_nullspace_max_m, c.ee_drift_nullspace_max)
+    at_most(
+        "ee_drift_nullspace_max_m",
+        summary.ee_drift_nullspace_max_m,
+        c.ee_drift_nullspace_max,
+        "nullspace",
+    )
     at_least("elbow_travel_m", summary.elbow_travel_m, c.elbow_travel_min)
     at_least("tip_bend_max_rad", summary.tip_bend_max_rad, c.tip_bend_min)
     at_least("arm_travel_m", summary.arm_travel_m, c.arm_travel_min)
@@ -97,6 +112,8 @@ def check_criteria(summary: Summary, c: Criteria) -> Verdict:
                 c.reach_target.tolerance,
             )
         )
+    if summary.fault:  # a device fault or a stop: whatever was measured, the run did not pass
+        v.checks.append(("ran to the end without a fault", False, 1.0, 0.0))
     return v
 
 
@@ -154,7 +171,7 @@ def scenario_start(
     """``(q_arm, q_snake)`` of the scenario's ``start``: its snake shape, refused beyond the
     snake's limits (it had run, the devices clamping it), and the iiwa joints that put the
     snake base at its insertion (:func:`start_configuration`)."""
-    from i2snake.errors import ConfigError, NotWithinLimits
+    from i2snake.errors import NotWithinLimits
     from i2snake.model.snake import SnakeModel
 
     q_snake = np.array(scenario.start.snake, dtype=float)
@@ -188,6 +205,7 @@ def run_scenario(
     from i2snake.calibration.compensation import _configured, load_motor_compensation
     from i2snake.calibration.files import load_calibration
     from i2snake.sim import World
+    from i2snake.sim.gui import stop_requests
 
     if master is None:
         master = MasterScript.load(scenario.path_of(scenario.master))
@@ -219,21 +237,6 @@ def run_scenario(
         if wrench is not None:
             ft = sim.force_sensor
             world.add_step_hook(lambda w: ft.set_manual(wrench.at(w.t)))
-        if record is not None:
-            from i2snake.recording.mcap_log import Recorder
-
-            recorder = Recorder(
-                record,
-                metadata={
-                    "version": __version__,
-                    "scenario": to_dict(scenario),
-                    "scenario_file": scenario.source,
-                    "master_csv": master.text,
-                    "wrench_csv": wrench.text if wrench is not None else "",
-                    "platform": to_dict(world.platform),
-                    "scene": to_dict(world.scene),
-                },
-            )
         if calibration is None:
             calibration = scenario.path_of(scenario.calibration) if scenario.calibration else ""
         # a script is not a device: it stands in for the master the calibration was made on
@@ -247,6 +250,13 @@ def run_scenario(
         settings = _with_registration(scenario.teleop, calibration, configured)
         targets = dict(getattr(world, "target_positions", {}))
         targets["mouth"] = np.array(placement.rcm.point, dtype=float)
+        reach = scenario.criteria.reach_target
+        if reach is not None and reach.name not in targets:  # now, not as a failure at the end
+            raise ConfigError(
+                scenario.source,
+                "scenario.criteria.reach_target.name",
+                f"unknown target {reach.name!r}; the scene has: {', '.join(sorted(targets))}",
+            )
         rt = TeleopRuntime(
             world.platform,
             placement,
@@ -255,13 +265,35 @@ def run_scenario(
             settings,
             world.capstan_map,
             observer=WorldObserver(world),
-            recorder=recorder,
             targets=targets,
             motor_compensation=compensation,
         )
+        # opened only now that every input has been checked: a run that cannot start leaves
+        # an existing recording at that path as it was
+        if record is not None:
+            from i2snake.recording.mcap_log import Recorder
+
+            recorder = rt.recorder = Recorder(
+                record,
+                metadata={
+                    "version": __version__,
+                    "scenario": to_dict(scenario),
+                    "scenario_file": scenario.source,
+                    "master_csv": master.text,
+                    "wrench_csv": wrench.text if wrench is not None else "",
+                    "platform": to_dict(world.platform),
+                    "scene": to_dict(world.scene),
+                    "calibration_yaml": Path(calibration).read_text(encoding="utf-8")
+                    if calibration
+                    else "",
+                },
+            )
         if scenario.target != "snake":
             rt.set_target(scenario.target)
-        summary = rt.run(duration if duration is not None else scenario.duration, progress)
+        with stop_requests() as stop:
+            summary = rt.run(
+                duration if duration is not None else scenario.duration, progress, stop
+            )
     finally:
         if recorder is not None:
             recorder.close()
@@ -269,10 +301,15 @@ def run_scenario(
     return summary, check_criteria(summary, scenario.criteria)
 
 
-def _with_registration(settings: Any, calibration: str | Path | None, devices: Any) -> Any:
-    """``settings`` with ``R_monitor_tracker`` and the motion ``scale`` from the calibration's
-    master section (``i2snake calibrate master``), if it has one; refused if made on other
-    devices."""
+def _with_registration(
+    settings: Any, calibration: str | Path | None, devices: Any, *, take_scale: bool = False
+) -> Any:
+    """``settings`` with ``R_monitor_tracker`` from the calibration's master registration
+    (``i2snake calibrate master``), if it has one; refused if made on other devices.
+
+    ``take_scale``: also the motion scale stored with it (``calibrate master --scale``) — for
+    a live master, whose settings are the defaults; a scripted scenario keeps its own scale,
+    part of what its criteria were written for."""
     import dataclasses
 
     from i2snake.calibration.compensation import load_master_registration
@@ -281,10 +318,12 @@ def _with_registration(settings: Any, calibration: str | Path | None, devices: A
     if found is None:
         return settings
     R, scale = found
-    log.info("master registration and motion scale %.3g from %s", scale, calibration)
-    return dataclasses.replace(
-        settings, R_monitor_tracker=tuple(tuple(map(float, r)) for r in R), scale=scale
-    )
+    log.info("master registration from %s", calibration)
+    changes: dict[str, Any] = {"R_monitor_tracker": tuple(tuple(map(float, r)) for r in R)}
+    if take_scale:
+        log.info("motion scale %.3g from %s", scale, calibration)
+        changes["scale"] = scale
+    return dataclasses.replace(settings, **changes)
 
 
 class HeldPedals(Pedals):
@@ -323,12 +362,15 @@ def run_live_master(
     from i2snake.calibration.procedures import device_ids
 
     try:
-        settings = _with_registration(TeleopSettings(), calibration, device_ids(master=master))
+        settings = _with_registration(
+            TeleopSettings(), calibration, device_ids(master=master), take_scale=True
+        )
     except BaseException:
         master.close()
         raise
     from i2snake.runtime.clock import PacedSimClock
     from i2snake.sim import World
+    from i2snake.sim.gui import stop_requests
 
     world = World(scene)
     recorder = None
@@ -367,7 +409,8 @@ def run_live_master(
             observer=WorldObserver(world),
             recorder=recorder,
         )
-        return rt.run(duration, progress)
+        with stop_requests() as stop:
+            return rt.run(duration, progress, stop)
     finally:
         if recorder is not None:
             recorder.close()

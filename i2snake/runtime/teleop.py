@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -174,7 +174,8 @@ def _check_rates(rates: Any, tick: float) -> None:
             raise ConfigError(
                 "teleop settings",
                 f"rates.{key}",
-                f"{value:g} does not fit the {tick * 1e3:g} ms tick ({want})",
+                f"{value:g} does not fit the {tick * 1e3:g} ms tick of the clock (a scene's "
+                f"physics.rate of {1.0 / tick:g} Hz) ({want})",
             )
 
 
@@ -942,14 +943,31 @@ class TeleopRuntime:
                 )
 
     # -- the loop ----------------------------------------------------------------------------
-    def run(self, duration: float, progress: Callable[[float], None] | None = None) -> Summary:
-        """Run for ``duration`` seconds of clock time; return the summary."""
+    def run(
+        self,
+        duration: float,
+        progress: Callable[[float], None] | None = None,
+        stop: Sequence[int] = (),
+    ) -> Summary:
+        """Run for ``duration`` seconds of clock time; return the summary.
+
+        ``stop``: checked every tick; once it holds a signal number (``stop_requests`` of
+        :mod:`i2snake.sim.gui`: Ctrl-C, SIGTERM) the run holds and ends, with the stop as the
+        summary's ``fault`` (a stopped run is not a pass)."""
+        import signal
         import time
 
         n = round(duration / self.dt)
         wall0 = time.perf_counter()
         with GcPauses() as pauses:
             for i in range(n):
+                if stop:
+                    name = signal.Signals(stop[0]).name
+                    self.summary.fault = (
+                        f"stopped by {name} after {self.clock.now():.2f} s of {duration:g} s"
+                    )
+                    self._event("fault", f"{self.summary.fault}; holding")
+                    break
                 try:
                     self.tick()
                 except BackendError as exc:

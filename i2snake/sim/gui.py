@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import signal
+import threading
 import time
 from collections.abc import Iterator
 from typing import TYPE_CHECKING
@@ -237,13 +238,22 @@ class WallClock:
 @contextlib.contextmanager
 def stop_requests() -> Iterator[list[int]]:
     """While open, Ctrl-C and SIGTERM only record a request to stop (in the yielded list) —
-    the GUI loop checks it and ends its run cleanly; PyBullet's GUI otherwise takes Ctrl-C over
-    and the process can only be killed mid-step.  The previous handlers are restored."""
+    the run loop checks it and ends its run cleanly (summary printed, recording closed, devices
+    stopped); PyBullet's GUI otherwise takes Ctrl-C over and the process can only be killed
+    mid-step.  A second signal interrupts at once (``KeyboardInterrupt``), for a loop that no
+    longer checks.  The previous handlers are restored.  Outside the main thread (where Python
+    cannot install handlers) the list stays empty and the signals keep their handlers."""
     stop: list[int] = []
-    handlers = {
-        sig: signal.signal(sig, lambda signum, _frame: stop.append(signum))
-        for sig in (signal.SIGINT, signal.SIGTERM)
-    }
+
+    def request(signum: int, _frame: object) -> None:
+        if stop:
+            raise KeyboardInterrupt
+        stop.append(signum)
+
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+    handlers = {sig: signal.signal(sig, request) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         yield stop
     finally:

@@ -123,7 +123,7 @@ class Scenario:
 
     name: str
     description: str = ""
-    scene: str = "ent"
+    scene: str = param("ent", doc="scene name, or a scene YAML relative to the scenario file")
     master: str = param(doc="master CSV, relative to the scenario file")
     wrench: str = param("", doc="handle-wrench CSV (empty: no force on the handle)")
     duration: float = param(unit="s", gt=0.0, le=3600.0)
@@ -151,6 +151,10 @@ def load_scenario(path: str | Path) -> Scenario:
     """Load and validate a scenario file; script files must exist."""
     path = Path(path)
     out = dataclasses.replace(load_file(Scenario, path, root_key="scenario"), source=str(path))
+    scene = Path(out.scene)
+    if scene.suffix in (".yaml", ".yml") and not scene.is_absolute():
+        # a scene file, like the scripts, is relative to the scenario file
+        out = dataclasses.replace(out, scene=str(out.path_of(out.scene)))
     for key in ("master", "wrench", "calibration"):
         rel = getattr(out, key)
         if rel and not out.path_of(rel).is_file():

@@ -397,11 +397,37 @@ def test_gui_runs_take_ctrl_c_and_sigterm_as_a_request_to_stop():
     from i2snake.sim.gui import stop_requests
 
     before = signal.getsignal(signal.SIGINT)
-    with stop_requests() as stop:
-        os.kill(os.getpid(), signal.SIGINT)  # no KeyboardInterrupt: recorded
-        os.kill(os.getpid(), signal.SIGTERM)  # no termination: recorded
-        for _ in range(100):  # (handlers run between bytecodes)
-            if len(stop) == 2:
-                break
-        assert stop == [signal.SIGINT, signal.SIGTERM]
-    assert signal.getsignal(signal.SIGINT) is before  # restored
+    for first in (signal.SIGINT, signal.SIGTERM):
+        with stop_requests() as stop:
+            os.kill(os.getpid(), first)  # no KeyboardInterrupt, no termination: recorded
+            for _ in range(100):  # (handlers run between bytecodes)
+                if stop:
+                    break
+            assert stop == [first]
+            with pytest.raises(KeyboardInterrupt):  # a second one: a loop that stopped checking
+                os.kill(os.getpid(), signal.SIGTERM)
+                for _ in range(100):
+                    pass
+        assert signal.getsignal(signal.SIGINT) is before  # restored
+
+
+def test_sim_reports_the_largest_contact_force_and_arm_error_of_the_whole_run(tmp_path):
+    """A lumen far narrower than the snake: the start is a hard collision that then eases.
+    The run's maxima cannot shrink as it runs longer (they were the last step's values)."""
+    import yaml
+
+    from i2snake.resources import scenes_dir
+    from i2snake.sim.run import run_hold
+
+    data = yaml.safe_load((scenes_dir() / "ent.yaml").read_text())
+    data["phantom"]["oral_cavity"].update(width=0.001, height=0.001)
+    data["phantom"]["oesophagus"]["width"] = 0.001
+    (tmp_path / "tight.yaml").write_text(yaml.safe_dump(data))
+    runs = []
+    for duration in (0.002, 0.05):
+        with World(tmp_path / "tight.yaml") as w:
+            runs.append(run_hold(w, duration))
+    short, long = runs
+    assert short.max_contact_force > 10.0  # the collision is there from the first steps
+    assert long.max_contact_force >= short.max_contact_force
+    assert long.max_arm_error >= short.max_arm_error

@@ -170,7 +170,7 @@ def test_saving_keeps_the_files_mode_and_a_new_file_follows_the_umask(tmp_path):
     assert p.stat().st_mode & 0o777 == 0o640
 
 
-def test_teleop_takes_the_registration_and_the_motion_scale_of_the_master_section(tmp_path):
+def test_a_live_master_takes_the_registration_and_the_motion_scale_of_the_master_section(tmp_path):
     import dataclasses
 
     from i2snake.runtime.session import _with_registration
@@ -178,6 +178,8 @@ def test_teleop_takes_the_registration_and_the_motion_scale_of_the_master_sectio
 
     calib = dataclasses.replace(_full(), master=dataclasses.replace(_full().master, scale=0.1))
     p = files.save_calibration(tmp_path / "c.yaml", calib)
-    s = _with_registration(TeleopSettings(), p, {"master": "trakstar-1"})
-    assert s.scale == 0.1 and TeleopSettings().scale != 0.1
+    s = _with_registration(TeleopSettings(), p, {"master": "trakstar-1"}, take_scale=True)
+    assert s.scale == 0.1 and TeleopSettings().scale != 0.1  # a live master: the stored scale
     np.testing.assert_array_equal(s.R_monitor_tracker, calib.master.T[:3, :3])
+    scripted = TeleopSettings(scale=0.5)  # a scenario's own scale is part of the scenario
+    assert _with_registration(scripted, p, {"master": "trakstar-1"}).scale == 0.5

@@ -1,0 +1,99 @@
+"""What a scenario run checks before it starts and how it judges what ran: criteria of a mode
+that never ran, faults and stops, a recording that a run which cannot start must not touch."""
+
+from __future__ import annotations
+
+import os
+import signal
+
+import pytest
+
+from i2snake.config.schema import load_yaml
+from i2snake.errors import ConfigError
+from i2snake.recording.mcap_log import read_recording
+from i2snake.runtime.session import check_criteria, run_scenario
+from i2snake.runtime.teleop import Summary
+from i2snake.teleop.config import Criteria, load_scenario
+
+
+def test_a_criterion_of_a_mode_that_never_ran_is_not_a_pass():
+    c = Criteria(tip_tracking_error_max=0.004, ee_drift_nullspace_max=5e-4)
+    idle = Summary(mode_seconds={"none": 2.0, "global": 0.0, "teleop": 0.0, "nullspace": 0.0})
+    v = check_criteria(idle, c)
+    assert not v.passed
+    names = [n for n, ok, _, _ in v.checks if not ok]
+    assert names == [
+        "tip_tracking_error_max_m (not measured: no teleop mode)",
+        "ee_drift_nullspace_max_m (not measured: no nullspace mode)",
+    ]
+    ran = Summary(mode_seconds={"teleop": 1.0, "nullspace": 1.0}, tip_tracking_error_max_m=1e-3)
+    assert check_criteria(ran, c).passed
+
+
+def test_a_fault_or_a_stop_fails_the_verdict_whatever_was_measured():
+    ran = Summary(mode_seconds={"teleop": 1.0})
+    assert check_criteria(ran, Criteria()).passed
+    ran.fault = "stopped by SIGTERM after 1.00 s of 10 s"
+    v = check_criteria(ran, Criteria())
+    assert not v.passed and v.checks[-1][0] == "ran to the end without a fault"
+
+
+def _scenario(tmp_path, extra=""):
+    (tmp_path / "m.csv").write_text(
+        "t,x,y,z,qx,qy,qz,qw,grip,pedal\n0,0,0,0,0,0,0,1,0,none\n0.1,0,0,0,0,0,0,1,0,teleop\n"
+        "2,0,0.02,0,0,0,0,1,0,teleop\n"
+    )
+    (tmp_path / "s.yaml").write_text(
+        "scenario:\n  name: t\n  master: m.csv\n  phantom: false\n  ideal_transmission: true\n"
+        "  duration: 2.0\n  start: {insertion: -0.2}\n" + extra
+    )
+    return load_scenario(tmp_path / "s.yaml")
+
+
+def test_sigterm_ends_a_headless_run_with_its_summary_and_a_whole_recording(tmp_path):
+    """As in the GUI: the run holds and ends, the recording is closed (not torn), the
+    summary says why — and a stopped run is not a pass."""
+    sc = _scenario(tmp_path)
+    rec = tmp_path / "r.mcap"
+    sent = []
+    handler = signal.getsignal(signal.SIGTERM)
+
+    def progress(t):
+        if t >= 0.5 and not sent:
+            sent.append(t)
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    summary, verdict = run_scenario(sc, record=rec, progress=progress)
+    assert summary.fault.startswith("stopped by SIGTERM after 0.")
+    assert 0.5 <= summary.duration_s < 1.0
+    assert not verdict.passed
+    r = read_recording(rec)
+    assert not r.truncated
+    assert r.topic("/tip")[-1].t == pytest.approx(summary.duration_s, abs=0.02)
+    assert signal.getsignal(signal.SIGTERM) is handler  # the handler is put back
+
+
+def test_a_run_that_cannot_start_leaves_an_existing_recording_as_it_was(tmp_path):
+    rec = tmp_path / "keep.mcap"
+    rec.write_bytes(b"\x89MCAP0\r\n the user's earlier run")
+    before = rec.read_bytes()
+    bad_calibration = tmp_path / "c.yaml"
+    bad_calibration.write_text("foo: [\n")
+    with pytest.raises(ConfigError, match="invalid YAML"):
+        run_scenario(_scenario(tmp_path), record=rec, calibration=bad_calibration)
+    with pytest.raises(ConfigError, match="unknown target 'nowhere'"):
+        sc = _scenario(tmp_path, "  criteria: {reach_target: {name: nowhere, tolerance: 0.01}}\n")
+        run_scenario(sc, record=rec)
+    assert rec.read_bytes() == before
+
+
+def test_a_scene_file_is_relative_to_the_scenario_like_the_scripts(tmp_path, monkeypatch):
+    from i2snake.resources import scenes_dir
+
+    sub = tmp_path / "study"
+    sub.mkdir()
+    (sub / "myscene.yaml").write_text((scenes_dir() / "ent.yaml").read_text())
+    sc = _scenario(sub, "  scene: myscene.yaml\n")
+    monkeypatch.chdir(tmp_path)  # not where the scenario is
+    assert sc.scene == str(sub / "myscene.yaml")
+    assert load_yaml(sc.scene)["kind"] == "simulator"
