@@ -6,6 +6,7 @@ import functools
 import json
 import math
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, TypeVar
 
 import click
@@ -44,6 +45,25 @@ def run_guarded(fn: F) -> F:
     return wrapper  # type: ignore[return-value]
 
 
+def check_writable(path: Path, option: str) -> None:
+    """Refuse, before a long run, an output file that could not be written at its end: its
+    folder (or the nearest existing one, for folders still to be made) must take a new file."""
+    import os
+    import tempfile
+
+    parent = Path(path).parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{Path(path).name}.", suffix=".check", dir=parent)
+    except OSError as exc:
+        raise click.ClickException(
+            f"{option} {path}: cannot write in {parent} ({exc.strerror or exc})"
+        ) from None
+    os.close(fd)
+    os.unlink(tmp)
+
+
 def _plain(obj: Any) -> Any:
     if isinstance(obj, dict):
         return {str(k): _plain(v) for k, v in obj.items()}
@@ -66,8 +86,15 @@ def echo_json(obj: Any) -> None:
 
 def parse_floats(text: str, n: int | None, what: str) -> list[float]:
     """Parse ``"1,2,3"``; raise a ``click.BadParameter`` naming ``what`` on failure."""
+    parts = text.split(",")
+    if any(v.strip() == "" for v in parts):
+        k = next(i for i, v in enumerate(parts) if v.strip() == "")
+        raise click.BadParameter(
+            f"value {k + 1} of {text!r} is empty (a missing value would shift the rest)",
+            param_hint=what,
+        )
     try:
-        vals = [float(v) for v in text.split(",") if v.strip() != ""]
+        vals = [float(v) for v in parts]
     except ValueError:
         raise click.BadParameter(
             f"expected comma-separated numbers, got {text!r}", param_hint=what

@@ -218,7 +218,7 @@ def export_urdf(out_dir: Path, config_path: Path | None, as_json: bool) -> None:
     type=click.IntRange(1, 1_000_000),
     help="Random configurations within the limits.",
 )
-@click.option("--seed", default=0, show_default=True, type=int)
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0))
 @CONFIG_OPTION
 @click.option("--json", "as_json", is_flag=True, help="Print JSON alone on stdout.")
 @run_guarded

@@ -59,7 +59,7 @@ def scene_list(as_json: bool) -> None:
 )
 @click.option(
     "--settle",
-    type=float,
+    type=FiniteFloatRange(min=0.0, max=600.0),
     default=0.1,
     show_default=True,
     help="Simulated seconds before the shot.",

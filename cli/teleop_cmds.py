@@ -9,7 +9,7 @@ from pathlib import Path
 from xml.sax.saxutils import escape, quoteattr
 
 import click
-from i2snake.cli._common import FiniteFloatRange, echo_json, run_guarded
+from i2snake.cli._common import FiniteFloatRange, check_writable, echo_json, run_guarded
 
 from i2snake.resources import scenarios_dir
 
@@ -38,7 +38,7 @@ def _progress(duration: float, label: str):
 
 def _resolve_scenario(name_or_path: str) -> Path:
     p = Path(name_or_path)
-    if p.suffix in (".yaml", ".yml") or p.exists():
+    if p.suffix in (".yaml", ".yml") or p.is_file():  # not a folder that happens to share the name
         return p
     return scenarios_dir() / f"{name_or_path}.yaml"
 
@@ -183,14 +183,14 @@ def simulate(
         run_scenario = _real_runner(emulate, hardware)
 
     sc = load_scenario(_resolve_scenario(scenario_path))
+    if junit is not None:
+        check_writable(junit, "--junit")  # now, not after the run
     prog, cb = _progress(sc.duration, sc.name)
     if prog is not None:
         with prog:
             summary, verdict = run_scenario(sc, record=record, progress=cb)
     else:
         summary, verdict = run_scenario(sc, record=record)
-    if junit is not None:
-        _junit(junit, sc.name, verdict, summary)
     if as_json:
         echo_json(
             {
@@ -205,6 +205,8 @@ def simulate(
         )
     else:
         _print_summary(summary, verdict)
+    if junit is not None:  # after the summary: a report that cannot be written loses nothing
+        _junit(junit, sc.name, verdict, summary)
     if not verdict.passed:
         sys.exit(1)
 

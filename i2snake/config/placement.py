@@ -73,9 +73,10 @@ class Placement:
 
 
 def scene_path(name_or_path: str | Path) -> Path:
-    """``ent`` → ``scenes/ent.yaml``; a path is returned as it is."""
+    """``ent`` → ``scenes/ent.yaml``; a path (a ``.yaml``/``.yml`` name, or a file) is returned
+    as it is — a folder called ``ent`` in the working directory is not a scene."""
     p = Path(name_or_path)
-    if p.suffix in (".yaml", ".yml") or p.exists():
+    if p.suffix in (".yaml", ".yml") or p.is_file():
         return p
     return scenes_dir() / f"{name_or_path}.yaml"
 

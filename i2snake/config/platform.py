@@ -82,7 +82,9 @@ class Snake:
     vertebrae: int = param(13, ge=2)
     outer_diameter: float = param(0.016, unit="m", gt=0.0)
     base_length: float = param(unit="m", gt=0.0, doc="roll axis origin → 1st rolling centre")
-    vertebra_pitch: float = param(unit="m", gt=0.0, doc="distance between rolling joints")
+    vertebra_pitch: float = param(
+        unit="m", gt=0.0, le=0.1, doc="distance between rolling joints (i²Snake: millimetres)"
+    )
     rolling_radius: float = param(unit="m", gt=0.0)
     tip_length: float = param(unit="m", ge=0.0, doc="last rolling centre → tip face")
     roll_limits: tuple[float, float] = param(unit="rad")
@@ -191,6 +193,8 @@ class Instrument:
 
     def _problems(self) -> list[tuple[str, str]]:
         out = []
+        if self.hinges != 5:  # the kinematics and the simulator are built for the paper's 5
+            out.append(("hinges", f"only 5 hinges are supported, got {self.hinges}"))
         for name in ("hinge_limits", "grasper_limits"):
             lo, hi = getattr(self, name)
             if lo >= hi:
@@ -294,3 +298,15 @@ class _PlatformFile:
     instrument: Instrument
     arm: Arm
     mount: Mount = field(default_factory=Mount)
+
+    def _problems(self) -> list[tuple[str, str]]:
+        channels = len(self.snake.channel("instrument"))
+        if self.instrument.count > channels:
+            return [
+                (
+                    "instrument.count",
+                    f"expected at most {channels} (the snake's instrument channels), "
+                    f"got {self.instrument.count}",
+                )
+            ]
+        return []

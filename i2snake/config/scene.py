@@ -159,14 +159,16 @@ class Phantom:
     oesophagus_curvature: float = param(0.0, unit="1/m", ge=-10.0, le=10.0)
     wall_thickness: float = param(0.004, unit="m", gt=0.0, doc="drawn wall thickness (visual)")
     segments_around: int = param(32, ge=8, le=256, doc="visual mesh: vertices per ring")
-    ring_spacing: float = param(0.004, unit="m", gt=0.0, doc="visual mesh: distance between rings")
+    ring_spacing: float = param(
+        0.004, unit="m", ge=0.0005, doc="visual mesh: distance between rings"
+    )
     collision_segments_around: int = param(
         16, ge=8, le=256, doc="collision mesh (coarser: faster contacts)"
     )
     collision_ring_spacing: float = param(
         0.08,
         unit="m",
-        gt=0.0,
+        ge=0.001,
         doc="collision mesh: the longest distance between rings, where the lumen is straight "
         "and of constant section (denser at section changes and bends, see "
         "i2snake.sim.phantom.collision_rings)",
@@ -275,8 +277,8 @@ class OverviewCamera:
     eye: tuple[float, float, float] = param((0.6, -1.4, 1.6), unit="m")
     target: tuple[float, float, float] = param((-0.35, 0.0, 0.85), unit="m")
     fov_y: float = param(math.radians(45.0), unit="rad", gt=0.0, lt=math.pi)
-    width: int = param(640, gt=0)
-    height: int = param(480, gt=0)
+    width: int = param(640, gt=0, le=4096)
+    height: int = param(480, gt=0, le=4096)
 
 
 @dataclass(frozen=True, kw_only=True)

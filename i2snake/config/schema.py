@@ -56,6 +56,26 @@ def param(
     return dataclasses.field(default=default, metadata=meta)
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that refuses a mapping with a key twice (plain YAML keeps the last
+    one without a word, so an edit further down silently wins)."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
+        seen: set = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            try:
+                dup = key in seen
+            except TypeError:  # an unhashable key: the base class reports it
+                break
+            if dup:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"key {key!r} appears twice in one mapping", key_node.start_mark
+                )
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
 def load_yaml(path: str | Path) -> Any:
     """Read a YAML file, turning every failure into a one-line :class:`ConfigError`."""
     path = Path(path)
@@ -70,7 +90,7 @@ def load_yaml(path: str | Path) -> Any:
             str(path), "", f"cannot be read: not UTF-8 text (byte {exc.start})"
         ) from None
     try:
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=_UniqueKeyLoader)  # a SafeLoader subclass
     except RecursionError:
         raise ConfigError(str(path), "", "invalid YAML: nested too deeply") from None
     except yaml.MarkedYAMLError as exc:

@@ -18,7 +18,9 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class RunSummary:
-    """What a run did: simulated and wall time [s], the real-time factor and contacts."""
+    """What a run did: simulated and wall time [s], the real-time factor, and over every step
+    the largest single contact force [N] (as a scenario's ``contact_force_max``) and the
+    largest arm joint error from the held pose [rad]."""
 
     sim_time: float
     wall_time: float
@@ -87,6 +89,9 @@ def run_hold(world: World, duration: float, *, gui: bool = False) -> RunSummary:
             if k % snake_every == 0:
                 dev.snake.command(snake_hold)
             world.step()
+            # the largest single contact force and arm error over the run, every step
+            max_force = max(max_force, max((c.force for c in world.contacts()), default=0.0))
+            max_err = max(max_err, float(np.abs(dev.arm.read().position - arm_hold).max()))
             if face is not None and clock is not None:
                 if k % frame_every == 0:
                     face.show_frame(dev.camera.read().rgb)  # type: ignore[union-attr]
@@ -110,13 +115,10 @@ def run_hold(world: World, duration: float, *, gui: bool = False) -> RunSummary:
                         rates=rates,
                         realtime=(k + 1) / world.rate / max(now - t0, 1e-9),
                     )
-                    max_force = max(max_force, sum(c.force for c in world.contacts()))
                     clock.wait_until(world.t)
     if face is not None:
         face.rendering(True)
     wall = time.perf_counter() - t0
-    max_err = float(np.abs(dev.arm.read().position - arm_hold).max())
-    max_force = max(max_force, sum(c.force for c in world.contacts()))
     return RunSummary(
         sim_time=n / world.rate,
         wall_time=wall,

@@ -102,6 +102,22 @@ ARM_CATCH_UP_BANDWIDTHS = (
 )  # [steps] refresh of the servo's inertia matrix
 
 
+def _display_available() -> bool:
+    """Whether PyBullet's GUI can open a window: on Linux an X display (``$DISPLAY``; a local
+    one, ``:N``, must have its socket); elsewhere the window system is always there."""
+    import os
+    import re
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return True
+    display = os.environ.get("DISPLAY", "")
+    if not display:
+        return False
+    local = re.fullmatch(r"(?:unix)?:(\d+)(?:\.\d+)?", display)
+    return local is None or os.path.exists(f"/tmp/.X11-unix/X{local.group(1)}")
+
+
 def quat_xyzw_from_matrix(R: np.ndarray) -> tuple[float, float, float, float]:
     """PyBullet quaternion (x, y, z, w) of a rotation matrix."""
     return tuple(pb.getQuaternionFromEuler(matrix_to_rpy(R)))  # type: ignore[return-value]
@@ -224,6 +240,9 @@ class World:
         self.dt = 1.0 / self.rate
         self._steps = 0
         self.gui = gui
+        if gui and not _display_available():
+            # PyBullet's GUI exits the whole process when it finds no X server
+            raise InvalidInput("--gui needs a display: none found ($DISPLAY unset or not open)")
         with stdout_to_stderr():
             self._client = pb.connect(pb.GUI if gui else pb.DIRECT)
         if self._client < 0:
@@ -360,15 +379,18 @@ class World:
             )
             self._collision_geometry = build_geometry(coarse, collision_rings(ph))
             col_path = write_obj(self._collision_geometry, cache_dir())
-        col = pb.createCollisionShape(
-            pb.GEOM_MESH,
-            fileName=str(col_path),
-            flags=pb.GEOM_FORCE_CONCAVE_TRIMESH,
-            physicsClientId=c,
-        )
-        vis = pb.createVisualShape(
-            pb.GEOM_MESH, fileName=str(path), rgbaColor=ph.rgba, physicsClientId=c
-        )
+        try:  # PyBullet raises on a mesh it cannot parse (and returns -1 on others)
+            col = pb.createCollisionShape(
+                pb.GEOM_MESH,
+                fileName=str(col_path),
+                flags=pb.GEOM_FORCE_CONCAVE_TRIMESH,
+                physicsClientId=c,
+            )
+            vis = pb.createVisualShape(
+                pb.GEOM_MESH, fileName=str(path), rgbaColor=ph.rgba, physicsClientId=c
+            )
+        except pb.error:
+            col = vis = -1
         if col < 0 or vis < 0:
             raise InvalidInput(f"{self.scene.source}: phantom.mesh: PyBullet could not load {path}")
         self.phantom_body = pb.createMultiBody(

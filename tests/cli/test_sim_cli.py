@@ -72,6 +72,11 @@ def test_bad_scene_is_one_line(tmp_path):
         (["teleop", "--master", "igtl://localhost:99999"], "Port out of range"),
         (["teleop", "--master", "igtl://localhost:abc"], "expected igtl://HOST:PORT"),
         (["teleop", "--master", "igtl://[::1:5"], "expected igtl://HOST:PORT"),
+        (["scene", "show", "ent", "--out", "x.png", "--settle", "inf"], "0.0<=x<=600.0"),
+        (["scene", "show", "ent", "--out", "x.png", "--settle", "-5"], "0.0<=x<=600.0"),
+        (["tendons", "--samples", "5", "--seed", "-1"], "-1 is not in the range x>=0"),
+        (["fk", "--q", "0,,0,0,0,0,0,0"], "value 2 of '0,,0,0,0,0,0,0' is empty"),
+        (["fk", "--q", "0,0,0,0,0,0,0,"], "value 8 of '0,0,0,0,0,0,0,' is empty"),
     ],
 )
 def test_bad_option_values_are_one_line_errors(args, words):
@@ -88,6 +93,11 @@ def test_bad_option_values_are_one_line_errors(args, words):
         ("  start: {snake: [9, 0, 0, 0, 0, 0, 0]}\n", "scenario.start.snake: joint 'roll' = 9"),
         ("  teleop: {rates: {admittance_dt: 0.01}}\n", "rates.admittance_dt: 0.01 does not fit"),
         ("  teleop: {rates: {master: 300}}\n", "rates.master: 300 does not fit the 1 ms tick"),
+        (
+            "  criteria: {reach_target: {name: nowhere, tolerance: 0.03}}\n",
+            "unknown target 'nowhere'; the scene has: lesion, mouth",
+        ),
+        ("  duration: 0.05\n", "key 'duration' appears twice"),
     ],
 )
 def test_scenario_values_that_cannot_run_as_written_are_refused(tmp_path, extra, words):
@@ -131,3 +141,37 @@ def test_a_headless_run_with_duration_and_calibration_replays_whole(tmp_path):
     assert r.exit_code == 0, r.output
     doc = json.loads(r.stdout)
     assert doc["samples"] == 150 and doc["tip_deviation_max_m"] == 0.0 and not doc["truncated"]
+
+
+def _one_row_scenario(tmp_path, extra=""):
+    (tmp_path / "m.csv").write_text("t,x,y,z,qx,qy,qz,qw,grip,pedal\n0,0,0,0,0,0,0,1,0,none\n")
+    (tmp_path / "s.yaml").write_text(
+        "scenario:\n  name: t\n  master: m.csv\n  duration: 0.05\n" + extra
+    )
+    return tmp_path / "s.yaml"
+
+
+def test_a_junit_report_that_cannot_be_written_is_refused_before_the_run(tmp_path, monkeypatch):
+    from i2snake.runtime import session
+
+    def must_not_run(*a, **k):
+        raise AssertionError("ran a scenario whose report could not be written")
+
+    monkeypatch.setattr(session, "run_scenario", must_not_run)
+    sc = _one_row_scenario(tmp_path)
+    (tmp_path / "file").write_text("")
+    r = CliRunner().invoke(main, ["simulate", str(sc), "--junit", str(tmp_path / "file" / "r.xml")])
+    assert r.exit_code == 1 and "--junit" in r.output and "cannot write in" in r.output, r.output
+    assert r.exception is None or isinstance(r.exception, SystemExit)
+
+
+def test_a_folder_named_like_a_shipped_scene_or_scenario_is_not_taken_for_it(tmp_path, monkeypatch):
+    from i2snake.config.placement import scene_path
+    from i2snake.resources import scenes_dir
+
+    for name in ("ent", "nullspace_elbow"):
+        (tmp_path / name).mkdir()
+    monkeypatch.chdir(tmp_path)
+    assert scene_path("ent") == scenes_dir() / "ent.yaml"
+    r = CliRunner().invoke(main, ["simulate", "nullspace_elbow", "--junit", "/proc/x/r.xml"])
+    assert "cannot write in" in r.output, r.output  # found the shipped scenario, then the check

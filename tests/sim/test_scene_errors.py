@@ -99,3 +99,58 @@ def test_unknown_scene_name():
     with pytest.raises(NameNotFound) as e:
         load_scene("no_such_scene")
     assert "ent" in str(e.value)
+
+
+def test_duplicate_keys_are_refused_not_overridden(tmp_path):
+    text = (scenes_dir() / "ent.yaml").read_text() + "\nseed: 3\n"
+    p = _write(tmp_path, text)
+    assert text.count("\nseed:") == 2  # ent.yaml has one
+    with pytest.raises(ConfigError) as exc:
+        load_scene(p)
+    assert "key 'seed' appears twice" in _one_line(exc.value)
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "words"),
+    [
+        (("phantom", "ring_spacing"), 1e-6, "phantom.ring_spacing: expected a number >= 0.0005"),
+        (("camera", "overview", "width"), 1000000, "camera.overview.width: expected a number <="),
+    ],
+)
+def test_values_that_would_hang_the_build_are_refused(tmp_path, path, value, words):
+    data = _ent()
+    node = data
+    for k in path[:-1]:
+        node = node[k]
+    node[path[-1]] = value
+    with pytest.raises(ConfigError) as exc:
+        load_scene(_write(tmp_path, data))
+    assert words in _one_line(exc.value)
+
+
+def test_a_phantom_mesh_pybullet_cannot_parse_is_one_line(tmp_path):
+    from i2snake.errors import InvalidInput
+    from i2snake.sim import World
+
+    obj = tmp_path / "bad.obj"
+    obj.write_text("v 0 0 0\ngarbage\n")
+    data = _ent()
+    data["phantom"]["mesh"] = str(obj)
+    with pytest.raises(InvalidInput) as exc:
+        World(_write(tmp_path, data))
+    assert "phantom.mesh: PyBullet could not load" in _one_line(exc.value)
+
+
+def test_gui_without_a_display_is_refused_before_pybullet_exits_the_process(monkeypatch):
+    import sys
+
+    from i2snake.errors import InvalidInput
+    from i2snake.sim import World, world
+
+    monkeypatch.setattr(sys, "platform", "linux")  # the X display check (other systems: none)
+    monkeypatch.delenv("DISPLAY", raising=False)
+    assert not world._display_available()
+    monkeypatch.setenv("DISPLAY", ":987")  # no such server
+    assert not world._display_available()
+    with pytest.raises(InvalidInput, match="--gui needs a display"):
+        World("ent", gui=True)

@@ -75,6 +75,10 @@ def _write(tmp_path: Path, mutate) -> Path:
         ),
         (lambda d: d["snake"].update(vertebrae=True), "snake.vertebrae", "expected an integer"),
         (lambda d: d["arm"].update(velocity_limits=[1.0] * 6), "arm.velocity_limits", "7 values"),
+        # these built a platform the simulator then failed on, deep inside (or cut silently)
+        (lambda d: d["instrument"].update(hinges=8), "instrument.hinges", "only 5 hinges"),
+        (lambda d: d["instrument"].update(count=3), "instrument.count", "at most 2"),
+        (lambda d: d["snake"].update(vertebra_pitch=1e6), "snake.vertebra_pitch", "<= 0.1 m"),
     ],
 )
 def test_bad_values_give_one_line_errors_naming_file_and_key(tmp_path, mutate, key, words):
