@@ -143,12 +143,17 @@ class Message:
 
 @dataclass
 class Recording:
-    """All messages of a file, with what the reader could tell about its integrity."""
+    """All messages of a file, with what the reader could tell about its integrity.
+
+    ``truncated`` is set when the reader stopped before the end of the file (a torn end, or a
+    corrupt record such as a chunk whose CRC does not match); ``reason`` then says why.
+    """
 
     messages: list[Message]
     metadata: dict[str, Any]
     truncated: bool
     path: str
+    reason: str = ""
 
     def topic(self, name: str) -> list[Message]:
         """The messages of one topic, in time order."""
@@ -168,7 +173,7 @@ def read_recording(path: str | Path) -> Recording:
     """
     from mcap.records import Channel, Metadata
     from mcap.records import Message as McapMessage
-    from mcap.stream_reader import StreamReader
+    from mcap.stream_reader import CRCValidationError, StreamReader
 
     path = Path(path)
     try:
@@ -179,13 +184,15 @@ def read_recording(path: str | Path) -> Recording:
     out: list[Message] = []
     meta: dict[str, Any] = {}
     truncated = False
+    reason = ""
     with f:
         head = f.read(8)
         if head != b"\x89MCAP0\r\n":
             raise RecordingError(f"{path}: not an MCAP file")
         f.seek(0)
         try:
-            for rec in _records(StreamReader(f)):
+            # CRCs on: a bit-flip in a chunk is reported, not read back as altered messages
+            for rec in _records(StreamReader(f, validate_crcs=True)):
                 if isinstance(rec, Channel):
                     channels[rec.id] = rec.topic
                 elif isinstance(rec, McapMessage):
@@ -201,12 +208,12 @@ def read_recording(path: str | Path) -> Recording:
         except Exception as exc:  # a torn or corrupt file must never crash the reader
             truncated = True
             why = str(exc) or type(exc).__name__
-            log.warning(
-                "%s: recording ends early (%s); read %d messages before it", path, why, len(out)
-            )
+            what = "is corrupt" if isinstance(exc, CRCValidationError) else "ends early"
+            reason = f"recording {what} ({why})"
+            log.warning("%s: %s; read %d messages before it", path, reason, len(out))
     if not out and truncated:
-        raise RecordingError(f"{path}: truncated before its first message")
-    return Recording(out, meta, truncated, str(path))
+        raise RecordingError(f"{path}: {reason} before its first message")
+    return Recording(out, meta, truncated, str(path), reason)
 
 
 def _records(reader: Any) -> Iterator[Any]:

@@ -78,3 +78,44 @@ def test_not_an_mcap_file(tmp_path):
         read_recording(p)
     with pytest.raises(RecordingError, match="file not found"):
         read_recording(tmp_path / "none.mcap")
+
+
+def test_a_bit_flip_in_a_chunk_is_reported_not_read_as_data(tmp_path, caplog):
+    import io
+
+    import zstandard
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    path = tmp_path / "run.mcap"
+    with Recorder(path, flush_period=0.1) as rec:  # a chunk per 0.1 s: 30 chunks
+        for i in range(3000):
+            rec.write("/tip", i * 0.001, {"i": i, "x": [i * 0.5, 1.0, 2.0]})
+    original = [(m.t, m.data) for m in read_recording(path).messages]
+    data = path.read_bytes()
+    records = StreamReader(io.BytesIO(data), emit_chunks=True).records
+    chunk = [r for r in records if isinstance(r, Chunk)][20]
+    start = data.index(chunk.data)
+    plain = zstandard.decompress(chunk.data, chunk.uncompressed_size)
+
+    def flipped(off: int) -> bytes:
+        b = bytearray(chunk.data)
+        b[off] ^= 0x10
+        return bytes(b)
+
+    def decodes_to_other_data(off: int) -> bool:
+        try:
+            return zstandard.decompress(flipped(off), chunk.uncompressed_size) != plain
+        except zstandard.ZstdError:
+            return False
+
+    # a flip that zstd decompresses without complaint: only the chunk's CRC can tell
+    off = next(o for o in range(len(chunk.data) // 3, len(chunk.data)) if decodes_to_other_data(o))
+    bad = tmp_path / "flipped.mcap"
+    bad.write_bytes(data[:start] + flipped(off) + data[start + len(chunk.data) :])
+    with caplog.at_level("WARNING"):
+        r = read_recording(bad)
+    assert r.truncated and "crc validation failed" in r.reason
+    assert "crc validation failed" in caplog.text
+    got = [(m.t, m.data) for m in r.messages]
+    assert 0 < len(got) < len(original) and got == original[: len(got)]
