@@ -231,9 +231,9 @@ def jpeg_message(
 
     buf = io.BytesIO()
     Image.fromarray(np.asarray(rgb, dtype=np.uint8)).save(buf, format="JPEG", quality=quality)
-    sec = math.floor(t)
+    sec, nsec = divmod(round(t * 1e9), 10**9)  # nsec < 1e9 even when t is a hair below 3.0
     return {
-        "timestamp": {"sec": sec, "nsec": round((t - sec) * 1e9)},
+        "timestamp": {"sec": sec, "nsec": nsec},
         "frame_id": frame_id,
         "format": "jpeg",
         "data": base64.b64encode(buf.getvalue()).decode("ascii"),

@@ -119,3 +119,11 @@ def test_a_bit_flip_in_a_chunk_is_reported_not_read_as_data(tmp_path, caplog):
     assert "crc validation failed" in caplog.text
     got = [(m.t, m.data) for m in r.messages]
     assert 0 < len(got) < len(original) and got == original[: len(got)]
+
+
+def test_jpeg_timestamp_nanoseconds_stay_below_a_second():
+    from i2snake.recording.mcap_log import jpeg_message
+
+    rgb = np.zeros((4, 4, 3), dtype=np.uint8)
+    assert jpeg_message(2.9999999999999996, rgb)["timestamp"] == {"sec": 3, "nsec": 0}
+    assert jpeg_message(1.25, rgb)["timestamp"] == {"sec": 1, "nsec": 250_000_000}
