@@ -45,15 +45,22 @@ def _plain(obj: Any) -> Any:
 
 
 def _schema_of(sample: Any) -> dict:
-    """A JSON Schema describing ``sample``'s shape (objects, arrays, numbers, strings)."""
+    """A JSON Schema describing ``sample``'s shape (objects, arrays, numbers, strings).
+
+    The schema comes from a channel's first message, so what that message cannot show stays
+    open: a ``None`` (a field not set yet, e.g. no tip target before teleop engages) and the
+    items of an empty list get ``{}``, which any later value satisfies.
+    """
+    if sample is None:
+        return {}
     if isinstance(sample, dict):
         return {"type": "object", "properties": {k: _schema_of(v) for k, v in sample.items()}}
     if isinstance(sample, list):
         return {"type": "array", "items": _schema_of(sample[0]) if sample else {}}
     if isinstance(sample, bool):
         return {"type": "boolean"}
-    if isinstance(sample, int | float) or sample is None:
-        return {"type": ["number", "null"]}
+    if isinstance(sample, int | float):
+        return {"type": ["number", "null"]}  # null: a NaN or infinity is written as null
     return {"type": "string"}
 
 

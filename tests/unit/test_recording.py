@@ -127,3 +127,44 @@ def test_jpeg_timestamp_nanoseconds_stay_below_a_second():
     rgb = np.zeros((4, 4, 3), dtype=np.uint8)
     assert jpeg_message(2.9999999999999996, rgb)["timestamp"] == {"sec": 3, "nsec": 0}
     assert jpeg_message(1.25, rgb)["timestamp"] == {"sec": 1, "nsec": 250_000_000}
+
+
+def _conforms(value, schema: dict) -> bool:
+    """``value`` satisfies ``schema`` (the keywords Recorder writes: type, properties, items)."""
+    kinds = {
+        "object": lambda v: isinstance(v, dict),
+        "array": lambda v: isinstance(v, list),
+        "boolean": lambda v: isinstance(v, bool),
+        "number": lambda v: isinstance(v, int | float) and not isinstance(v, bool),
+        "null": lambda v: v is None,
+        "string": lambda v: isinstance(v, str),
+    }
+    t = schema.get("type")
+    if t is not None and not any(kinds[k](value) for k in ([t] if isinstance(t, str) else t)):
+        return False
+    if isinstance(value, dict):
+        props = schema.get("properties", {})
+        return all(_conforms(v, props[k]) for k, v in value.items() if k in props)
+    if isinstance(value, list) and "items" in schema:
+        return all(_conforms(v, schema["items"]) for v in value)
+    return True
+
+
+def test_a_channel_schema_does_not_pin_what_its_first_message_leaves_open(tmp_path):
+    import json
+
+    from mcap.reader import make_reader
+
+    path = tmp_path / "run.mcap"
+    first = {"desired_m": None, "contacts": [], "rcm_error_m": 0.001}
+    later = {"desired_m": [0.1, 0.2, 0.3], "contacts": [{"link": "tip", "force_n": 1.5}]}
+    with Recorder(path) as rec:
+        rec.write("/tip", 0.0, first)
+        rec.write("/tip", 0.1, later)
+        rec.write("/tip", 0.2, {"desired_m": None, "contacts": [], "rcm_error_m": None})
+    with path.open("rb") as f:
+        (schema,) = make_reader(f).get_summary().schemas.values()
+    doc = json.loads(schema.data)
+    assert _conforms(later, doc) and _conforms(first, doc)
+    assert all(_conforms(m.data, doc) for m in read_recording(path).topic("/tip"))
+    assert not _conforms({"rcm_error_m": "x"}, doc)  # the checker does check
