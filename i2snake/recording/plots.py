@@ -67,7 +67,8 @@ def plot_recording(path: str | Path, out_dir: str | Path) -> list[Path]:
     ax.set_xlabel("time [s]")
     ax.set_ylabel("force [N]")
     ax.set_title("Handle wrench and contact forces")
-    ax.legend(loc="best")
+    if w or c:  # neither recorded (e.g. no observer, stale F/T): no legend to draw
+        ax.legend(loc="best")
     files.append(_save(fig, out / "forces.png"))
 
     fig, ax = plt.subplots(figsize=(8, 2.5))

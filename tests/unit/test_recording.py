@@ -168,3 +168,14 @@ def test_a_channel_schema_does_not_pin_what_its_first_message_leaves_open(tmp_pa
     assert _conforms(later, doc) and _conforms(first, doc)
     assert all(_conforms(m.data, doc) for m in read_recording(path).topic("/tip"))
     assert not _conforms({"rcm_error_m": "x"}, doc)  # the checker does check
+
+
+def test_a_recording_without_forces_plots_without_a_legend_warning(tmp_path):
+    from i2snake.recording.plots import plot_recording
+
+    path = tmp_path / "run.mcap"
+    with Recorder(path) as rec:  # no /wrench, no /contacts: nothing for the forces legend
+        rec.write("/tip", 0.0, {"actual_m": [0, 0, 0], "desired_m": None, "rcm_error_m": 0.0})
+        rec.write("/mode", 0.0, {"mode": "none"})
+    files = plot_recording(path, tmp_path / "plots")  # warnings are errors in the test suite
+    assert [p.name for p in files] == ["tip.png", "rcm_error.png", "forces.png", "modes.png"]
