@@ -171,6 +171,67 @@ class Recording:
         """The topics present."""
         return sorted({m.topic for m in self.messages})
 
+    def field(
+        self, topic: str, name: str, width: int | None = None, *, nullable: bool = False
+    ) -> np.ndarray:
+        """Field ``name`` of every ``topic`` message as floats, in time order.
+
+        Args:
+            width: Length of the field's list: the result is ``(n, width)``; ``None``: the
+                field is one number and the result is ``(n,)``.
+            nullable: The whole field may be ``null`` (e.g. no target yet): a row of NaN.
+                A ``null`` in a list is always NaN (that is how a NaN is written).
+
+        Raises:
+            RecordingError: naming the file, topic, field and time of the first message whose
+                field is missing or of another shape (a foreign or damaged file).
+        """
+        msgs = self.topic(topic)
+        out = np.empty((len(msgs),) if width is None else (len(msgs), width))
+        for i, m in enumerate(msgs):
+            row = _numbers(m.data, name, width, nullable)
+            if isinstance(row, str):
+                raise RecordingError(
+                    f"{self.path}: {topic} message at t={m.t:.3f} s: field {name!r}: {row}"
+                )
+            out[i] = row
+        return out
+
+
+def _number(v: Any) -> float | None:
+    """``v`` as a float (``null`` → NaN), or None if it is not a number."""
+    if v is None:
+        return math.nan
+    if isinstance(v, int | float) and not isinstance(v, bool):
+        try:
+            return float(v)
+        except OverflowError:  # a JSON integer beyond float range
+            return None
+    return None
+
+
+def _numbers(data: Any, name: str, width: int | None, nullable: bool) -> Any:
+    """The floats of field ``name`` of ``data``, or a string saying what is wrong with it."""
+    if not isinstance(data, dict):
+        return f"the message is not a JSON object (got {_brief(data)})"
+    if name not in data:
+        return "missing"
+    v = data[name]
+    if v is None and nullable:
+        return math.nan
+    if width is None:
+        x = None if v is None else _number(v)
+        return f"expected a number, got {_brief(v)}" if x is None else x
+    row = [_number(x) for x in v] if isinstance(v, list) and len(v) == width else None
+    if row is None or any(x is None for x in row):
+        return f"expected a list of {width} numbers, got {_brief(v)}"
+    return row
+
+
+def _brief(v: Any) -> str:
+    text = json.dumps(v)
+    return text if len(text) <= 60 else text[:57] + "..."
+
 
 def read_recording(path: str | Path) -> Recording:
     """Read every message of an MCAP file, tolerating a cut-off end.

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from i2snake.recording.mcap_log import RecordingError, read_recording
+from i2snake.recording.mcap_log import Message, RecordingError, read_recording
 
 MODES = ("none", "global", "teleop", "nullspace")
 
@@ -22,6 +22,18 @@ def plot_recording(path: str | Path, out_dir: str | Path) -> list[Path]:
     tip = rec.topic("/tip")
     if not tip:
         raise RecordingError(f"{path}: no /tip messages to plot")
+    # every field is checked before anything is drawn: a foreign file gives one line
+    t = np.array([m.t for m in tip])
+    actual = rec.field("/tip", "actual_m", 3)
+    desired = rec.field("/tip", "desired_m", 3, nullable=True)  # null until teleop engages
+    rcm_error = rec.field("/tip", "rcm_error_m", nullable=True)
+    w = rec.topic("/wrench")
+    tw = np.array([m.t for m in w])
+    force = rec.field("/wrench", "force_n", 3)
+    c = rec.topic("/contacts")
+    contact_max = rec.field("/contacts", "force_max_n", nullable=True)
+    md = rec.topic("/mode")
+    mode_index = [_mode_index(path, m) for m in md]
     out = Path(out_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -29,12 +41,6 @@ def plot_recording(path: str | Path, out_dir: str | Path) -> list[Path]:
         raise RecordingError(
             f"{out}: cannot create the output directory ({exc.strerror})"
         ) from None
-    t = np.array([m.t for m in tip])
-    actual = np.array([m.data["actual_m"] for m in tip])
-    desired = np.array(
-        [m.data["desired_m"] if m.data["desired_m"] is not None else [np.nan] * 3 for m in tip],
-        dtype=float,
-    )
     files = []
 
     fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 7))
@@ -48,22 +54,18 @@ def plot_recording(path: str | Path, out_dir: str | Path) -> list[Path]:
     files.append(_save(fig, out / "tip.png"))
 
     fig, ax = plt.subplots(figsize=(8, 3.5))
-    ax.plot(t, np.array([m.data["rcm_error_m"] for m in tip]) * 1e3)
+    ax.plot(t, rcm_error * 1e3)
     ax.set_xlabel("time [s]")
     ax.set_ylabel("RCM error [mm]")
     ax.set_title("Distance of the snake base axis from the RCM")
     files.append(_save(fig, out / "rcm_error.png"))
 
     fig, ax = plt.subplots(figsize=(8, 3.5))
-    w = rec.topic("/wrench")
     if w:
-        tw = np.array([m.t for m in w])
-        f = np.array([m.data["force_n"] for m in w])
         for k in range(3):
-            ax.plot(tw, f[:, k], label=f"handle f{'xyz'[k]}")
-    c = rec.topic("/contacts")
+            ax.plot(tw, force[:, k], label=f"handle f{'xyz'[k]}")
     if c:
-        ax.plot([m.t for m in c], [m.data["force_max_n"] for m in c], "k", label="contact (max)")
+        ax.plot([m.t for m in c], contact_max, "k", label="contact (max)")
     ax.set_xlabel("time [s]")
     ax.set_ylabel("force [N]")
     ax.set_title("Handle wrench and contact forces")
@@ -72,13 +74,22 @@ def plot_recording(path: str | Path, out_dir: str | Path) -> list[Path]:
     files.append(_save(fig, out / "forces.png"))
 
     fig, ax = plt.subplots(figsize=(8, 2.5))
-    md = rec.topic("/mode")
-    ax.step([m.t for m in md], [MODES.index(m.data["mode"]) for m in md], where="post")
+    ax.step([m.t for m in md], mode_index, where="post")
     ax.set_yticks(range(len(MODES)), MODES)
     ax.set_xlabel("time [s]")
     ax.set_title("Pedal mode")
     files.append(_save(fig, out / "modes.png"))
     return files
+
+
+def _mode_index(path: str | Path, m: Message) -> int:
+    where = f"{path}: /mode message at t={m.t:.3f} s"
+    if not isinstance(m.data, dict) or "mode" not in m.data:
+        raise RecordingError(f"{where}: field 'mode': missing")
+    mode = m.data["mode"]
+    if not isinstance(mode, str) or mode not in MODES:
+        raise RecordingError(f"{where}: unknown mode {mode!r} (valid: {', '.join(MODES)})")
+    return MODES.index(mode)
 
 
 def _save(fig, path: Path) -> Path:

@@ -29,6 +29,16 @@ def replay_recording(path: str | Path) -> dict:
             raise RecordingError(
                 f"{path}: no {key!r} in the recording's metadata (not recorded by i2snake?)"
             )
+    if not isinstance(meta["scenario"], dict):
+        raise RecordingError(
+            f"{path}: metadata 'scenario' is not a mapping (got {type(meta['scenario']).__name__})"
+        )
+    for key, required in (("master_csv", True), ("wrench_csv", False), ("scenario_file", False)):
+        value = meta.get(key)
+        if not (isinstance(value, str) or (value is None and not required)):
+            raise RecordingError(
+                f"{path}: metadata {key!r} is not text (got {type(value).__name__})"
+            )
     data = dict(meta["scenario"])
     data.pop("source", None)
     scenario = from_dict(Scenario, data, source=f"{path} (metadata)")
@@ -43,18 +53,23 @@ def replay_recording(path: str | Path) -> dict:
     old = rec.topic("/tip")
     if not old:
         raise RecordingError(f"{path}: holds no /tip messages to compare with")
+    old_tip = rec.field("/tip", "actual_m", 3)  # checked before the (long) re-run
     duration = old[-1].t + 1e-3 if rec.truncated else scenario.duration
     with tempfile.TemporaryDirectory() as tmp:
         new_path = Path(tmp) / "replay.mcap"
         summary, _ = run_scenario(
             scenario, record=new_path, master=master, wrench=wrench, duration=duration
         )
-        new = {round(m.t, 6): m.data["actual_m"] for m in read_recording(new_path).topic("/tip")}
+        rerun = read_recording(new_path)
+        new = {
+            round(m.t, 6): p
+            for m, p in zip(rerun.topic("/tip"), rerun.field("/tip", "actual_m", 3), strict=True)
+        }
     dev = []
-    for m in old:
+    for m, p_old in zip(old, old_tip, strict=True):
         p_new = new.get(round(m.t, 6))
         if p_new is not None:
-            dev.append(float(np.linalg.norm(np.asarray(m.data["actual_m"]) - np.asarray(p_new))))
+            dev.append(float(np.linalg.norm(p_old - p_new)))
     if not dev:
         raise RecordingError(f"{path}: no common time stamps between the recording and the re-run")
     return {

@@ -1,0 +1,198 @@
+"""Recordings that i2snake did not write, or not in the shape plot and replay expect: each is
+a one-line RecordingError naming what is wrong, never a traceback."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+
+from i2snake.config.schema import to_dict
+from i2snake.recording.mcap_log import Recorder, RecordingError, read_recording
+from i2snake.recording.plots import plot_recording
+from i2snake.runtime.replay import replay_recording
+from i2snake.teleop.config import load_scenario
+
+MASTER_CSV = "t,x,y,z,qx,qy,qz,qw,grip,pedal\n0,0,0,0,0,0,0,1,0,none\n0.5,0,0,0,0,0,0,1,0,teleop\n"
+
+
+def _tip(t: float, actual=(0.1, 0.2, 0.3), desired=None, rcm=0.001) -> dict:
+    return {"actual_m": list(actual), "desired_m": desired, "rcm_error_m": rcm}
+
+
+WRENCH = ((0.0, {"force_n": [0.0, 1.0, 2.0]}),)
+
+
+def _write(path, tips=(), modes=(), wrenches=WRENCH, metadata=None):
+    """A recording of (t, message) pairs on /tip, /mode and /wrench."""
+    with Recorder(path, metadata=metadata) as rec:
+        for t, m in tips:
+            rec.write("/tip", t, m)
+        for t, m in modes:
+            rec.write("/mode", t, m)
+        for t, m in wrenches:
+            rec.write("/wrench", t, m)
+    return path
+
+
+# --- plot ---------------------------------------------------------------------------------
+
+
+def test_a_good_recording_plots_with_unset_targets_and_nan(tmp_path):
+    path = _write(
+        tmp_path / "r.mcap",
+        tips=[
+            (0.0, _tip(0.0)),  # desired_m null: no target before teleop engages
+            (0.1, _tip(0.1, desired=[0.1, 0.2, 0.3], rcm=float("nan"))),
+            (0.2, _tip(0.2, actual=(0.1, float("nan"), 0.3), desired=[0.1, 0.2, 0.3])),
+        ],
+        modes=[(0.0, {"mode": "none"}), (0.1, {"mode": "teleop"})],
+    )
+    files = plot_recording(path, tmp_path / "plots")
+    assert [p.name for p in files] == ["tip.png", "rcm_error.png", "forces.png", "modes.png"]
+    assert all(p.stat().st_size > 0 for p in files)
+
+
+def test_the_field_helper_gives_nan_where_null_is_allowed(tmp_path):
+    path = _write(
+        tmp_path / "r.mcap",
+        tips=[(0.0, _tip(0.0)), (0.1, _tip(0.1, actual=(1, None, 3), desired=[4, 5, 6]))],
+    )
+    rec = read_recording(path)
+    desired = rec.field("/tip", "desired_m", 3, nullable=True)
+    assert desired.shape == (2, 3) and np.isnan(desired[0]).all()
+    assert desired[1].tolist() == [4, 5, 6]
+    actual = rec.field("/tip", "actual_m", 3)
+    assert actual[1, 0] == 1 and np.isnan(actual[1, 1])
+    assert rec.field("/tip", "rcm_error_m").tolist() == [0.001, 0.001]
+    with pytest.raises(RecordingError, match=r"t=0\.000 s: field 'desired_m': expected a list"):
+        rec.field("/tip", "desired_m", 3)  # null is refused unless the caller allows it
+
+
+@pytest.mark.parametrize(
+    ("message", "words"),
+    [
+        ({"position": [1, 2, 3]}, "field 'actual_m': missing"),  # a foreign /tip topic
+        (_tip(0, actual=(0.1, 0.2)), "field 'actual_m': expected a list of 3 numbers, got [0.1"),
+        ({**_tip(0), "actual_m": [[1, 2, 3]] * 3}, "expected a list of 3 numbers, got [[1"),
+        ({**_tip(0), "actual_m": "here"}, 'expected a list of 3 numbers, got "here"'),
+        ({**_tip(0), "actual_m": [1, True, 3]}, "expected a list of 3 numbers"),
+        ({**_tip(0), "rcm_error_m": [0.1]}, "field 'rcm_error_m': expected a number, got [0.1]"),
+        ({**_tip(0), "desired_m": [1, 2]}, "field 'desired_m': expected a list of 3 numbers"),
+    ],
+)
+def test_a_tip_field_of_another_shape_is_one_line(tmp_path, message, words):
+    path = _write(tmp_path / "r.mcap", tips=[(0.0, _tip(0.0)), (0.25, message)])
+    with pytest.raises(RecordingError) as err:
+        plot_recording(path, tmp_path / "plots")
+    text = str(err.value)
+    assert text.startswith(f"{path}: /tip message at t=0.250 s: ") and words in text, text
+    assert "\n" not in text
+    assert not (tmp_path / "plots").exists()  # checked before anything is written
+
+
+def test_a_foreign_message_that_is_not_an_object_is_one_line(tmp_path):
+    with Recorder(tmp_path / "list.mcap") as rec:
+        rec.write("/tip", 0.0, _tip(0.0))
+        rec._writer.add_message(  # a JSON array where i2snake writes an object
+            channel_id=rec._channels["/tip"], log_time=10**8, publish_time=10**8, data=b"[1, 2]"
+        )
+    with pytest.raises(RecordingError, match=r"t=0\.100 s: .*not a JSON object \(got \[1, 2\]\)"):
+        plot_recording(tmp_path / "list.mcap", tmp_path / "plots")
+
+
+def test_a_wrench_of_another_shape_is_one_line(tmp_path):
+    path = _write(
+        tmp_path / "r.mcap", tips=[(0.0, _tip(0.0))], wrenches=[(0.5, {"force_n": [1.0, 2.0]})]
+    )
+    with pytest.raises(RecordingError, match=r"/wrench message at t=0\.500 s: field 'force_n'"):
+        plot_recording(path, tmp_path / "plots")
+
+
+@pytest.mark.parametrize(
+    ("mode", "words"),
+    [
+        ({"mode": "turbo"}, "unknown mode 'turbo' (valid: none, global, teleop, nullspace)"),
+        ({"mode": ["teleop"]}, "unknown mode ['teleop']"),
+        ({"pedal": "teleop"}, "field 'mode': missing"),
+    ],
+)
+def test_an_unknown_mode_is_named(tmp_path, mode, words):
+    path = _write(
+        tmp_path / "r.mcap",
+        tips=[(0.0, _tip(0.0))],
+        modes=[(0.0, {"mode": "none"}), (1.5, mode)],
+    )
+    with pytest.raises(RecordingError) as err:
+        plot_recording(path, tmp_path / "plots")
+    assert f"{path}: /mode message at t=1.500 s: " in str(err.value) and words in str(err.value)
+
+
+# --- replay (every check here runs before the simulation) -----------------------------------
+
+
+@pytest.fixture
+def scripted_meta(tmp_path) -> dict:
+    """The metadata ``i2snake simulate --record`` writes (session.run_scenario)."""
+    (tmp_path / "m.csv").write_text(MASTER_CSV)
+    (tmp_path / "s.yaml").write_text(
+        "scenario:\n  name: t\n  master: m.csv\n  phantom: false\n  duration: 1.0\n"
+    )
+    sc = load_scenario(tmp_path / "s.yaml")
+    return {
+        "version": "0.1.0",
+        "scenario": to_dict(sc),
+        "scenario_file": sc.source,
+        "master_csv": MASTER_CSV,
+        "wrench_csv": "",
+    }
+
+
+@pytest.fixture
+def no_rerun(monkeypatch):
+    """Fail the test if replay gets as far as running the simulation."""
+    import i2snake.runtime.session as session
+
+    def run_scenario(*a, **kw):
+        raise AssertionError("replay ran the simulation on a recording it should refuse")
+
+    monkeypatch.setattr(session, "run_scenario", run_scenario)
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "words"),
+    [
+        ("scenario", ["name", "t"], "metadata 'scenario' is not a mapping (got list)"),
+        ("scenario", "t", "metadata 'scenario' is not a mapping (got str)"),
+        ("master_csv", ["t,x"], "metadata 'master_csv' is not text (got list)"),
+        ("master_csv", None, "metadata 'master_csv' is not text (got NoneType)"),
+        ("wrench_csv", {"t": 0}, "metadata 'wrench_csv' is not text (got dict)"),
+        ("scenario_file", 3, "metadata 'scenario_file' is not text (got int)"),
+    ],
+)
+def test_replay_refuses_malformed_metadata(tmp_path, scripted_meta, no_rerun, key, value, words):
+    path = _write(
+        tmp_path / "r.mcap", tips=[(0.0, _tip(0.0))], metadata={**scripted_meta, key: value}
+    )
+    with pytest.raises(RecordingError, match=re.escape(f"{path}: {words}")):
+        replay_recording(path)
+
+
+@pytest.mark.parametrize(
+    ("message", "words"),
+    [
+        (_tip(0, actual=(0.1, 0.2)), "field 'actual_m': expected a list of 3 numbers"),
+        ({"position": [1, 2, 3]}, "field 'actual_m': missing"),
+    ],
+)
+def test_replay_checks_the_recorded_tip_before_the_rerun(
+    tmp_path, scripted_meta, no_rerun, message, words
+):
+    path = _write(
+        tmp_path / "r.mcap", tips=[(0.0, _tip(0.0)), (0.5, message)], metadata=scripted_meta
+    )
+    with pytest.raises(RecordingError, match=re.escape(f"{path}: /tip message at t=0.500 s: ")):
+        replay_recording(path)
+    with pytest.raises(RecordingError, match=re.escape(words)):
+        replay_recording(path)
