@@ -24,6 +24,17 @@ def replay_recording(path: str | Path) -> dict:
 
     rec = read_recording(path)
     meta = rec.metadata
+    # teleop with a live master or in the GUI records no script: there is nothing to re-run
+    if "live_master" in meta or meta.get("gui"):
+        source = (
+            f"a live master ({meta['live_master']})"
+            if "live_master" in meta
+            else "the GUI's keyboard master (teleop --gui)"
+        )
+        raise RecordingError(
+            f"{path}: recorded from {source}: only scripted runs (i2snake simulate, teleop "
+            "--headless on a script) can be replayed; plot it with i2snake plot"
+        )
     for key in ("scenario", "master_csv"):
         if key not in meta:
             raise RecordingError(

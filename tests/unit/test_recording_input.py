@@ -196,3 +196,24 @@ def test_replay_checks_the_recorded_tip_before_the_rerun(
         replay_recording(path)
     with pytest.raises(RecordingError, match=re.escape(words)):
         replay_recording(path)
+
+
+@pytest.mark.parametrize(
+    ("metadata", "source"),
+    [
+        # what session.run_live_master writes (teleop --record with an OpenIGTLink master)
+        ({"version": "0.1.0", "scene": "ent", "live_master": "igtl"}, "a live master (igtl)"),
+        # what gui_session.run_gui writes
+        ({"scene": "ent", "gui": True}, "the GUI's keyboard master (teleop --gui)"),
+    ],
+)
+def test_replay_of_a_live_teleop_recording_says_why_not(tmp_path, no_rerun, metadata, source):
+    path = _write(tmp_path / "r.mcap", tips=[(0.0, _tip(0.0))], metadata=metadata)
+    with pytest.raises(RecordingError) as err:
+        replay_recording(path)
+    assert str(err.value) == (
+        f"{path}: recorded from {source}: only scripted runs (i2snake simulate, teleop "
+        "--headless on a script) can be replayed; plot it with i2snake plot"
+    )
+    assert "not recorded by i2snake" not in str(err.value)
+    assert len(plot_recording(path, tmp_path / "plots")) == 4  # what the message offers works
