@@ -17,8 +17,9 @@ def replay_recording(path: str | Path) -> dict:
     """Re-run ``path`` (recorded by ``i2snake teleop/simulate --record``) and compare tips.
 
     Returns:
-        ``{"recording", "samples", "tip_deviation_max_m", "tip_deviation_mean_m",
-        "truncated", "summary"}``.
+        ``{"recording", "backend", "samples", "tip_deviation_max_m",
+        "tip_deviation_mean_m", "truncated", "summary"}``, and ``"note"`` when the recording
+        was made on another backend than the simulator (``backend``: the recorded one).
     """
     from i2snake.runtime.session import run_scenario
 
@@ -44,7 +45,13 @@ def replay_recording(path: str | Path) -> dict:
         raise RecordingError(
             f"{path}: metadata 'scenario' is not a mapping (got {type(meta['scenario']).__name__})"
         )
-    for key, required in (("master_csv", True), ("wrench_csv", False), ("scenario_file", False)):
+    text_keys = (
+        ("master_csv", True),
+        ("wrench_csv", False),
+        ("scenario_file", False),
+        ("backend", False),
+    )
+    for key, required in text_keys:
         value = meta.get(key)
         if not (isinstance(value, str) or (value is None and not required)):
             raise RecordingError(
@@ -83,11 +90,22 @@ def replay_recording(path: str | Path) -> dict:
             dev.append(float(np.linalg.norm(p_old - p_new)))
     if not dev:
         raise RecordingError(f"{path}: no common time stamps between the recording and the re-run")
-    return {
+    # the re-run is always in the simulator; a run on another backend (e.g. the emulated
+    # devices, with their own arm period) differs from it by more than the controller does
+    backend = meta.get("backend") or "sim"
+    report = {
         "recording": str(path),
+        "backend": backend,
         "samples": len(dev),
         "tip_deviation_max_m": max(dev),
         "tip_deviation_mean_m": float(np.mean(dev)),
         "truncated": rec.truncated,
         "summary": summary.contract(),
     }
+    if backend != "sim":
+        report["note"] = (
+            f"recorded on the {backend} backend but re-run in the simulator: the deviations "
+            "include the difference between the two (timing, arm period, device models), "
+            "not only the controller's"
+        )
+    return report

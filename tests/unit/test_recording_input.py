@@ -217,3 +217,36 @@ def test_replay_of_a_live_teleop_recording_says_why_not(tmp_path, no_rerun, meta
     )
     assert "not recorded by i2snake" not in str(err.value)
     assert len(plot_recording(path, tmp_path / "plots")) == 4  # what the message offers works
+
+
+@pytest.mark.parametrize(
+    ("backend", "reported"),
+    [
+        ({"backend": "real (emulated devices)"}, "real (emulated devices)"),  # emulated_session
+        ({}, "sim"),  # session.run_scenario writes no 'backend'
+    ],
+)
+def test_replay_reports_the_recorded_backend(
+    tmp_path, scripted_meta, monkeypatch, backend, reported
+):
+    import i2snake.runtime.session as session
+
+    tips = [(k * 0.1, _tip(k * 0.1, actual=(0.1, 0.2, 0.3 + 0.001 * k))) for k in range(5)]
+    path = _write(tmp_path / "r.mcap", tips=tips, metadata={**scripted_meta, **backend})
+    runs = []
+
+    def run_scenario(scenario, *, record, master, wrench, duration):
+        """The re-run, 1 mm off in z at the last sample, without a simulation."""
+        runs.append(duration)
+        _write(record, tips=[*tips[:-1], (0.4, _tip(0.4, actual=(0.1, 0.2, 0.305)))])
+        return type("Summary", (), {"contract": lambda self: {"ticks": 5}})(), None
+
+    monkeypatch.setattr(session, "run_scenario", run_scenario)
+    report = replay_recording(path)
+    assert runs == [1.0] and report["samples"] == 5
+    assert report["tip_deviation_max_m"] == pytest.approx(0.001)
+    assert report["backend"] == reported
+    if reported == "sim":
+        assert "note" not in report
+    else:
+        assert "re-run in the simulator" in report["note"] and reported in report["note"]
