@@ -45,15 +45,22 @@ def _plain(obj: Any) -> Any:
 
 
 def _schema_of(sample: Any) -> dict:
-    """A JSON Schema describing ``sample``'s shape (objects, arrays, numbers, strings)."""
+    """A JSON Schema describing ``sample``'s shape (objects, arrays, numbers, strings).
+
+    The schema comes from a channel's first message, so what that message cannot show stays
+    open: a ``None`` (a field not set yet, e.g. no tip target before teleop engages) and the
+    items of an empty list get ``{}``, which any later value satisfies.
+    """
+    if sample is None:
+        return {}
     if isinstance(sample, dict):
         return {"type": "object", "properties": {k: _schema_of(v) for k, v in sample.items()}}
     if isinstance(sample, list):
         return {"type": "array", "items": _schema_of(sample[0]) if sample else {}}
     if isinstance(sample, bool):
         return {"type": "boolean"}
-    if isinstance(sample, int | float) or sample is None:
-        return {"type": ["number", "null"]}
+    if isinstance(sample, int | float):
+        return {"type": ["number", "null"]}  # null: a NaN or infinity is written as null
     return {"type": "string"}
 
 
@@ -143,12 +150,17 @@ class Message:
 
 @dataclass
 class Recording:
-    """All messages of a file, with what the reader could tell about its integrity."""
+    """All messages of a file, with what the reader could tell about its integrity.
+
+    ``truncated`` is set when the reader stopped before the end of the file (a torn end, or a
+    corrupt record such as a chunk whose CRC does not match); ``reason`` then says why.
+    """
 
     messages: list[Message]
     metadata: dict[str, Any]
     truncated: bool
     path: str
+    reason: str = ""
 
     def topic(self, name: str) -> list[Message]:
         """The messages of one topic, in time order."""
@@ -159,6 +171,67 @@ class Recording:
         """The topics present."""
         return sorted({m.topic for m in self.messages})
 
+    def field(
+        self, topic: str, name: str, width: int | None = None, *, nullable: bool = False
+    ) -> np.ndarray:
+        """Field ``name`` of every ``topic`` message as floats, in time order.
+
+        Args:
+            width: Length of the field's list: the result is ``(n, width)``; ``None``: the
+                field is one number and the result is ``(n,)``.
+            nullable: The whole field may be ``null`` (e.g. no target yet): a row of NaN.
+                A ``null`` in a list is always NaN (that is how a NaN is written).
+
+        Raises:
+            RecordingError: naming the file, topic, field and time of the first message whose
+                field is missing or of another shape (a foreign or damaged file).
+        """
+        msgs = self.topic(topic)
+        out = np.empty((len(msgs),) if width is None else (len(msgs), width))
+        for i, m in enumerate(msgs):
+            row = _numbers(m.data, name, width, nullable)
+            if isinstance(row, str):
+                raise RecordingError(
+                    f"{self.path}: {topic} message at t={m.t:.3f} s: field {name!r}: {row}"
+                )
+            out[i] = row
+        return out
+
+
+def _number(v: Any) -> float | None:
+    """``v`` as a float (``null`` → NaN), or None if it is not a number."""
+    if v is None:
+        return math.nan
+    if isinstance(v, int | float) and not isinstance(v, bool):
+        try:
+            return float(v)
+        except OverflowError:  # a JSON integer beyond float range
+            return None
+    return None
+
+
+def _numbers(data: Any, name: str, width: int | None, nullable: bool) -> Any:
+    """The floats of field ``name`` of ``data``, or a string saying what is wrong with it."""
+    if not isinstance(data, dict):
+        return f"the message is not a JSON object (got {_brief(data)})"
+    if name not in data:
+        return "missing"
+    v = data[name]
+    if v is None and nullable:
+        return math.nan
+    if width is None:
+        x = None if v is None else _number(v)
+        return f"expected a number, got {_brief(v)}" if x is None else x
+    row = [_number(x) for x in v] if isinstance(v, list) and len(v) == width else None
+    if row is None or any(x is None for x in row):
+        return f"expected a list of {width} numbers, got {_brief(v)}"
+    return row
+
+
+def _brief(v: Any) -> str:
+    text = json.dumps(v)
+    return text if len(text) <= 60 else text[:57] + "..."
+
 
 def read_recording(path: str | Path) -> Recording:
     """Read every message of an MCAP file, tolerating a cut-off end.
@@ -168,7 +241,7 @@ def read_recording(path: str | Path) -> Recording:
     """
     from mcap.records import Channel, Metadata
     from mcap.records import Message as McapMessage
-    from mcap.stream_reader import StreamReader
+    from mcap.stream_reader import CRCValidationError, StreamReader
 
     path = Path(path)
     try:
@@ -179,13 +252,15 @@ def read_recording(path: str | Path) -> Recording:
     out: list[Message] = []
     meta: dict[str, Any] = {}
     truncated = False
+    reason = ""
     with f:
         head = f.read(8)
         if head != b"\x89MCAP0\r\n":
             raise RecordingError(f"{path}: not an MCAP file")
         f.seek(0)
         try:
-            for rec in _records(StreamReader(f)):
+            # CRCs on: a bit-flip in a chunk is reported, not read back as altered messages
+            for rec in _records(StreamReader(f, validate_crcs=True)):
                 if isinstance(rec, Channel):
                     channels[rec.id] = rec.topic
                 elif isinstance(rec, McapMessage):
@@ -201,12 +276,12 @@ def read_recording(path: str | Path) -> Recording:
         except Exception as exc:  # a torn or corrupt file must never crash the reader
             truncated = True
             why = str(exc) or type(exc).__name__
-            log.warning(
-                "%s: recording ends early (%s); read %d messages before it", path, why, len(out)
-            )
+            what = "is corrupt" if isinstance(exc, CRCValidationError) else "ends early"
+            reason = f"recording {what} ({why})"
+            log.warning("%s: %s; read %d messages before it", path, reason, len(out))
     if not out and truncated:
-        raise RecordingError(f"{path}: truncated before its first message")
-    return Recording(out, meta, truncated, str(path))
+        raise RecordingError(f"{path}: {reason} before its first message")
+    return Recording(out, meta, truncated, str(path), reason)
 
 
 def _records(reader: Any) -> Iterator[Any]:
@@ -224,9 +299,9 @@ def jpeg_message(
 
     buf = io.BytesIO()
     Image.fromarray(np.asarray(rgb, dtype=np.uint8)).save(buf, format="JPEG", quality=quality)
-    sec = math.floor(t)
+    sec, nsec = divmod(round(t * 1e9), 10**9)  # nsec < 1e9 even when t is a hair below 3.0
     return {
-        "timestamp": {"sec": sec, "nsec": round((t - sec) * 1e9)},
+        "timestamp": {"sec": sec, "nsec": nsec},
         "frame_id": frame_id,
         "format": "jpeg",
         "data": base64.b64encode(buf.getvalue()).decode("ascii"),

@@ -78,3 +78,104 @@ def test_not_an_mcap_file(tmp_path):
         read_recording(p)
     with pytest.raises(RecordingError, match="file not found"):
         read_recording(tmp_path / "none.mcap")
+
+
+def test_a_bit_flip_in_a_chunk_is_reported_not_read_as_data(tmp_path, caplog):
+    import io
+
+    import zstandard
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    path = tmp_path / "run.mcap"
+    with Recorder(path, flush_period=0.1) as rec:  # a chunk per 0.1 s: 30 chunks
+        for i in range(3000):
+            rec.write("/tip", i * 0.001, {"i": i, "x": [i * 0.5, 1.0, 2.0]})
+    original = [(m.t, m.data) for m in read_recording(path).messages]
+    data = path.read_bytes()
+    records = StreamReader(io.BytesIO(data), emit_chunks=True).records
+    chunk = [r for r in records if isinstance(r, Chunk)][20]
+    start = data.index(chunk.data)
+    plain = zstandard.decompress(chunk.data, chunk.uncompressed_size)
+
+    def flipped(off: int) -> bytes:
+        b = bytearray(chunk.data)
+        b[off] ^= 0x10
+        return bytes(b)
+
+    def decodes_to_other_data(off: int) -> bool:
+        try:
+            return zstandard.decompress(flipped(off), chunk.uncompressed_size) != plain
+        except zstandard.ZstdError:
+            return False
+
+    # a flip that zstd decompresses without complaint: only the chunk's CRC can tell
+    off = next(o for o in range(len(chunk.data) // 3, len(chunk.data)) if decodes_to_other_data(o))
+    bad = tmp_path / "flipped.mcap"
+    bad.write_bytes(data[:start] + flipped(off) + data[start + len(chunk.data) :])
+    with caplog.at_level("WARNING"):
+        r = read_recording(bad)
+    assert r.truncated and "crc validation failed" in r.reason
+    assert "crc validation failed" in caplog.text
+    got = [(m.t, m.data) for m in r.messages]
+    assert 0 < len(got) < len(original) and got == original[: len(got)]
+
+
+def test_jpeg_timestamp_nanoseconds_stay_below_a_second():
+    from i2snake.recording.mcap_log import jpeg_message
+
+    rgb = np.zeros((4, 4, 3), dtype=np.uint8)
+    assert jpeg_message(2.9999999999999996, rgb)["timestamp"] == {"sec": 3, "nsec": 0}
+    assert jpeg_message(1.25, rgb)["timestamp"] == {"sec": 1, "nsec": 250_000_000}
+
+
+def _conforms(value, schema: dict) -> bool:
+    """``value`` satisfies ``schema`` (the keywords Recorder writes: type, properties, items)."""
+    kinds = {
+        "object": lambda v: isinstance(v, dict),
+        "array": lambda v: isinstance(v, list),
+        "boolean": lambda v: isinstance(v, bool),
+        "number": lambda v: isinstance(v, int | float) and not isinstance(v, bool),
+        "null": lambda v: v is None,
+        "string": lambda v: isinstance(v, str),
+    }
+    t = schema.get("type")
+    if t is not None and not any(kinds[k](value) for k in ([t] if isinstance(t, str) else t)):
+        return False
+    if isinstance(value, dict):
+        props = schema.get("properties", {})
+        return all(_conforms(v, props[k]) for k, v in value.items() if k in props)
+    if isinstance(value, list) and "items" in schema:
+        return all(_conforms(v, schema["items"]) for v in value)
+    return True
+
+
+def test_a_channel_schema_does_not_pin_what_its_first_message_leaves_open(tmp_path):
+    import json
+
+    from mcap.reader import make_reader
+
+    path = tmp_path / "run.mcap"
+    first = {"desired_m": None, "contacts": [], "rcm_error_m": 0.001}
+    later = {"desired_m": [0.1, 0.2, 0.3], "contacts": [{"link": "tip", "force_n": 1.5}]}
+    with Recorder(path) as rec:
+        rec.write("/tip", 0.0, first)
+        rec.write("/tip", 0.1, later)
+        rec.write("/tip", 0.2, {"desired_m": None, "contacts": [], "rcm_error_m": None})
+    with path.open("rb") as f:
+        (schema,) = make_reader(f).get_summary().schemas.values()
+    doc = json.loads(schema.data)
+    assert _conforms(later, doc) and _conforms(first, doc)
+    assert all(_conforms(m.data, doc) for m in read_recording(path).topic("/tip"))
+    assert not _conforms({"rcm_error_m": "x"}, doc)  # the checker does check
+
+
+def test_a_recording_without_forces_plots_without_a_legend_warning(tmp_path):
+    from i2snake.recording.plots import plot_recording
+
+    path = tmp_path / "run.mcap"
+    with Recorder(path) as rec:  # no /wrench, no /contacts: nothing for the forces legend
+        rec.write("/tip", 0.0, {"actual_m": [0, 0, 0], "desired_m": None, "rcm_error_m": 0.0})
+        rec.write("/mode", 0.0, {"mode": "none"})
+    files = plot_recording(path, tmp_path / "plots")  # warnings are errors in the test suite
+    assert [p.name for p in files] == ["tip.png", "rcm_error.png", "forces.png", "modes.png"]
