@@ -411,8 +411,10 @@ def _headless(
 def replay(recording: Path, as_json: bool) -> None:
     """Re-run a recording in simulation and report how far the new run is from it.
 
-    The recording carries its scenario and scripts; the re-run uses the same scene, seed and
-    inputs, so a deterministic simulator reproduces it (deviation 0).
+    The recording carries its scenario, scripts, scene, platform and calibration; the re-run
+    uses those copies (not the files as they are now: a note says when those have changed)
+    with the same seed and inputs, so a deterministic simulator reproduces it (deviation 0).
+    Recordings from a live master or the GUI have no script to re-run: plot them.
     """
     from i2snake.runtime.replay import replay_recording
 
@@ -426,6 +428,8 @@ def replay(recording: Path, as_json: bool) -> None:
         f"mean {report['tip_deviation_mean_m'] * 1e3:.6f} mm"
         + (" (recording was cut off; compared what it holds)" if report["truncated"] else "")
     )
+    if "note" in report:
+        click.echo(f"note: {report['note']}")
 
 
 @click.command()

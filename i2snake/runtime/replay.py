@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import tempfile
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from i2snake.config.schema import from_dict
+from i2snake.config.schema import from_dict, to_dict
 from i2snake.recording.mcap_log import RecordingError, read_recording
 from i2snake.teleop.config import Scenario
 from i2snake.teleop.scripts import MasterScript, WrenchScript
@@ -73,10 +75,32 @@ def replay_recording(path: str | Path) -> dict:
         raise RecordingError(f"{path}: holds no /tip messages to compare with")
     old_tip = rec.field("/tip", "actual_m", 3)  # checked before the (long) re-run
     duration = old[-1].t + 1e-3 if rec.truncated else scenario.duration
+    scene, platform = _recorded_scene(path, meta)
+    notes = []
+    if scene is not None:
+        changed = _changed_since(scenario, scene, platform)
+        if changed:
+            notes.append(
+                f"the scene or platform file has changed since the recording ({changed}): the "
+                "replay uses the recording's own copy"
+            )
     with tempfile.TemporaryDirectory() as tmp:
+        calibration = None  # a recording without the key: the scenario's file, as it is now
+        if isinstance(meta.get("calibration_yaml"), str):
+            calibration = ""
+            if meta["calibration_yaml"]:
+                calibration = Path(tmp) / "calibration.yaml"  # the recording's own copy
+                calibration.write_text(meta["calibration_yaml"], encoding="utf-8")
         new_path = Path(tmp) / "replay.mcap"
         summary, _ = run_scenario(
-            scenario, record=new_path, master=master, wrench=wrench, duration=duration
+            scenario,
+            record=new_path,
+            master=master,
+            wrench=wrench,
+            duration=duration,
+            calibration=calibration,
+            scene=scene,
+            platform=platform,
         )
         rerun = read_recording(new_path)
         new = {
@@ -103,9 +127,51 @@ def replay_recording(path: str | Path) -> dict:
         "summary": summary.contract(),
     }
     if backend != "sim":
-        report["note"] = (
+        notes.append(
             f"recorded on the {backend} backend but re-run in the simulator: the deviations "
             "include the difference between the two (timing, arm period, device models), "
             "not only the controller's"
         )
+    if notes:
+        report["note"] = "; ".join(notes)
     return report
+
+
+def _recorded_scene(path: str | Path, meta: dict) -> tuple[Any, Any]:
+    """The scene (the scenario's overrides applied) and the platform the recording ran on, as
+    it stored them — ``(None, None)`` for a recording without them (older files)."""
+    from i2snake.config.platform import platform_from_dict
+    from i2snake.config.scene import Scene
+
+    sd, pd = meta.get("scene"), meta.get("platform")
+    if not isinstance(sd, dict) or not isinstance(pd, dict):
+        return None, None
+    internal = {f.name for f in dataclasses.fields(Scene) if f.metadata.get("internal")}
+    data = {k: v for k, v in sd.items() if k not in internal}
+    data["platform"] = ""  # the recorded platform below, not the file it was read from
+    where = f"{path} (the recorded scene)"
+    scene = dataclasses.replace(
+        from_dict(Scene, data, source=where), name=str(sd.get("name", "")), source=where
+    )
+    platform = platform_from_dict(
+        {k: v for k, v in pd.items() if k != "source"}, source=f"{path} (the recorded platform)"
+    )
+    return scene, platform
+
+
+def _changed_since(scenario: Scenario, scene: Any, platform: Any) -> str:
+    """Which top-level sections of the scene (or the platform) on disk now differ from the
+    recorded ones ("" if none, or if the files no longer load)."""
+    from i2snake.errors import I2SnakeError
+    from i2snake.runtime.session import scene_for
+
+    try:
+        now = scene_for(scenario)
+        now_platform = now.load_platform()
+    except I2SnakeError:
+        return ""
+    a, b = to_dict(now), to_dict(scene)
+    keys = [k for k in a if k not in ("name", "source", "platform") and a[k] != b.get(k)]
+    if to_dict(now_platform) | {"source": ""} != to_dict(platform) | {"source": ""}:
+        keys.append("platform")
+    return ", ".join(keys)

@@ -194,13 +194,17 @@ def run_scenario(
     master: MasterScript | None = None,
     wrench: WrenchScript | None = None,
     calibration: str | Path | None = None,
+    scene: Any = None,
+    platform: Any = None,
 ) -> tuple[Summary, Verdict]:
     """Run a scenario headless in the simulator; return the summary and the verdict.
 
     ``master``/``wrench`` override the scenario's script files (replay of a recording).
     ``calibration`` overrides the scenario's ``calibration`` file (``""``: run without one);
     its tendon section becomes the runtime's ``motor_compensation`` (refused, with a one-line
-    error, if it was made on other devices).
+    error, if it was made on other devices).  ``scene`` (a :class:`~i2snake.config.scene.Scene`,
+    the scenario's overrides already applied) and ``platform`` override the scene the
+    scenario names and its platform (a recording's copies).
     """
     from i2snake.calibration.compensation import _configured, load_motor_compensation
     from i2snake.calibration.files import load_calibration
@@ -211,7 +215,12 @@ def run_scenario(
         master = MasterScript.load(scenario.path_of(scenario.master))
     if wrench is None and scenario.wrench:
         wrench = WrenchScript.load(scenario.path_of(scenario.wrench))
-    world = World(scene_for(scenario), gui=gui, seed=scenario.seed)
+    world = World(
+        scene if scene is not None else scene_for(scenario),
+        gui=gui,
+        seed=scenario.seed,
+        platform=platform,
+    )
     recorder = None
     try:
         placement = world.scene.placement

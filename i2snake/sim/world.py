@@ -221,6 +221,7 @@ class World:
         seed: Overrides the scene's seed (sensor noise).
         capstan_map: The motor ↔ section-angle map (default: the diagonal capstan ratios).
         camera_stream: Render the tip camera at the scene's fps while stepping.
+        platform: The platform, instead of the one the scene names (a recording's copy).
     """
 
     def __init__(
@@ -231,9 +232,10 @@ class World:
         seed: int | None = None,
         capstan_map: CapstanMap | None = None,
         camera_stream: bool = False,
+        platform: Platform | None = None,
     ) -> None:
         self.scene = scene if isinstance(scene, Scene) else load_scene(scene)
-        self.platform: Platform = self.scene.load_platform()
+        self.platform: Platform = platform if platform is not None else self.scene.load_platform()
         self.seed = self.scene.seed if seed is None else int(seed)
         self.rng = np.random.default_rng(self.seed)
         self.rate = self.scene.physics.rate

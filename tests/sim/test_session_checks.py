@@ -97,3 +97,30 @@ def test_a_scene_file_is_relative_to_the_scenario_like_the_scripts(tmp_path, mon
     monkeypatch.chdir(tmp_path)  # not where the scenario is
     assert sc.scene == str(sub / "myscene.yaml")
     assert load_yaml(sc.scene)["kind"] == "simulator"
+
+
+def test_a_recording_replays_on_its_own_copies_of_scene_and_calibration(tmp_path, monkeypatch):
+    """The scene file edited and the calibration file gone after the recording: the replay
+    uses what the recording holds (deviation 0) and says the scene file has changed."""
+    import shutil
+    from pathlib import Path
+
+    import yaml
+
+    from i2snake.resources import scenes_dir
+    from i2snake.runtime.replay import replay_recording
+
+    shipped = Path(__file__).resolve().parents[2] / "scenarios" / "calibrations"
+    shutil.copy(shipped / "insertion_calibrated.yaml", tmp_path / "cal.yaml")
+    scene = yaml.safe_load((scenes_dir() / "ent.yaml").read_text())
+    (tmp_path / "myscene.yaml").write_text(yaml.safe_dump(scene))
+    sc = _scenario(tmp_path, "  scene: myscene.yaml\n  calibration: cal.yaml\n")
+    rec = tmp_path / "r.mcap"
+    run_scenario(sc, record=rec, duration=0.6)
+    scene["physics"]["gravity"] = [0.0, 0.0, -30.0]
+    (tmp_path / "myscene.yaml").write_text(yaml.safe_dump(scene))
+    (tmp_path / "cal.yaml").unlink()
+    monkeypatch.chdir("/")
+    report = replay_recording(rec)
+    assert report["samples"] >= 50 and report["tip_deviation_max_m"] == 0.0
+    assert "scene or platform file has changed since the recording (physics)" in report["note"]

@@ -235,7 +235,7 @@ def test_replay_reports_the_recorded_backend(
     path = _write(tmp_path / "r.mcap", tips=tips, metadata={**scripted_meta, **backend})
     runs = []
 
-    def run_scenario(scenario, *, record, master, wrench, duration):
+    def run_scenario(scenario, *, record, master, wrench, duration, **copies):
         """The re-run, 1 mm off in z at the last sample, without a simulation."""
         runs.append(duration)
         _write(record, tips=[*tips[:-1], (0.4, _tip(0.4, actual=(0.1, 0.2, 0.305)))])
