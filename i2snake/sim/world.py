@@ -102,6 +102,45 @@ ARM_CATCH_UP_BANDWIDTHS = (
 )  # [steps] refresh of the servo's inertia matrix
 
 
+HOME_POSITION_TOLERANCE = 1e-4  # [m] snake base from where the placement puts it
+HOME_ANGLE_TOLERANCE = 1e-3  # [rad]
+
+
+def _check_home(scene: Scene, platform: Platform) -> None:
+    """``placement.arm_home`` must be within the iiwa's limits and hold the snake base where
+    the placement says — on the RCM axis, ``insertion_home`` along it, aligned with the RCM
+    frame — or the world would start elsewhere than the scene (and every controller) assumes:
+    an edited ``rcm`` or ``insertion_home`` is refused with the ``arm_home`` that fits it."""
+    from i2snake.control import ArmIK
+    from i2snake.control.dls import pose_error
+    from i2snake.model.chain import homogeneous
+    from i2snake.model.iiwa import ArmModel
+
+    pl = scene.placement
+    where = f"{scene.source}: placement.arm_home"
+    q = np.array(pl.arm_home, dtype=float)
+    for (lo, hi), v, name in zip(platform.arm.joint_limits, q, ARM_JOINTS, strict=True):
+        if not lo <= v <= hi:
+            raise InvalidInput(f"{where}: joint {name!r} = {v:g} is outside [{lo:g}, {hi:g}] rad")
+    arm = ArmModel(platform)
+    T_base = homogeneous(rpy_matrix(pl.arm_base.rpy), np.array(pl.arm_base.xyz, dtype=float))
+    T_goal = np.linalg.inv(T_base) @ pl.rcm.frame() @ homogeneous(p=(0.0, 0.0, pl.insertion_home))
+    e = pose_error(arm.frame_pose(q, "snake_base"), T_goal)
+    dp, dr = float(np.linalg.norm(e[:3])), float(np.linalg.norm(e[3:]))
+    if dp <= HOME_POSITION_TOLERANCE and dr <= HOME_ANGLE_TOLERANCE:
+        return
+    res = ArmIK(arm, "snake_base").solve(q, T_goal, tol=1e-12, max_iterations=200)
+    fit = (
+        f"; for this rcm and insertion_home: [{', '.join(repr(float(v)) for v in res.q)}]"
+        if res.converged
+        else "; the iiwa cannot reach that pose from it"
+    )
+    raise InvalidInput(
+        f"{where} puts the snake base {dp * 1e3:.2f} mm and {math.degrees(dr):.2f}° from the "
+        f"placement's home (on the RCM axis, insertion_home {pl.insertion_home:g} m){fit}"
+    )
+
+
 def _display_available() -> bool:
     """Whether PyBullet's GUI can open a window: on Linux an X display (``$DISPLAY``; a local
     one, ``:N``, must have its socket); elsewhere the window system is always there."""
@@ -569,6 +608,7 @@ class World:
             )
 
         # initial state (before any dynamics): arm home, snake home, instruments straight
+        _check_home(sc, pf)
         q_arm = np.array(sc.placement.arm_home, dtype=float)
         q_snake = np.array(sc.placement.snake_home, dtype=float)
         for i, v in zip(self.arm_idx, q_arm, strict=True):

@@ -154,3 +154,30 @@ def test_gui_without_a_display_is_refused_before_pybullet_exits_the_process(monk
     assert not world._display_available()
     with pytest.raises(InvalidInput, match="--gui needs a display"):
         World("ent", gui=True)
+
+
+def test_an_arm_home_that_does_not_hold_the_snake_where_the_placement_says_is_refused(tmp_path):
+    """An edited insertion_home (or rcm) left the world starting at the old arm_home: the
+    error gives the arm_home that fits, and with it the world starts where it should."""
+    import re
+
+    import numpy as np
+
+    from i2snake.errors import InvalidInput
+    from i2snake.sim import World
+
+    data = _ent()
+    data["placement"]["insertion_home"] = -0.25
+    with pytest.raises(InvalidInput) as exc:
+        World(_write(tmp_path, data))
+    msg = _one_line(exc.value)
+    assert "placement.arm_home puts the snake base 220.00 mm and 0.00° from" in msg
+    data["placement"]["arm_home"] = [float(v) for v in re.findall(r"-?\d\.\d+", msg.split("[")[1])]
+    with World(_write(tmp_path, data)) as w:  # PyBullet's own link frame
+        base = w.link_frame("snake_base").position
+    rcm = np.array(data["placement"]["rcm"]["point"])
+    normal = np.array(data["placement"]["rcm"]["normal"])
+    np.testing.assert_allclose(base, rcm - 0.25 * normal, atol=1e-6)
+    data["placement"]["arm_home"][0] = 5.0
+    with pytest.raises(InvalidInput, match=r"arm_home: joint 'lbr_iiwa_joint_1' = 5 is outside"):
+        World(_write(tmp_path, data))
