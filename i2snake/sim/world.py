@@ -102,6 +102,7 @@ ARM_CATCH_UP_BANDWIDTHS = (
 )  # [steps] refresh of the servo's inertia matrix
 
 
+START_PENETRATION_WARN = 1e-3  # [m] deeper than this into the phantom at home: a warning
 HOME_POSITION_TOLERANCE = 1e-4  # [m] snake base from where the placement puts it
 HOME_ANGLE_TOLERANCE = 1e-3  # [rad]
 
@@ -335,6 +336,28 @@ class World:
         self._build_phantom()
         self._build_robot(capstan_map)
         self._build_proximity()
+        self._warn_if_home_is_inside()
+
+    def _warn_if_home_is_inside(self) -> None:
+        """A phantom or obstacle that the robot's home pose cuts into (an edited bend,
+        curvature, obstacle radius) throws the robot about on the first step: say so."""
+        c = self._client
+        deepest, points = 0.0, 0
+        for b in [self.phantom_body, *self.obstacle_bodies]:
+            if b < 0:
+                continue
+            for cp in pb.getClosestPoints(self.robot, b, 0.0, physicsClientId=c):
+                if -float(cp[8]) > START_PENETRATION_WARN:
+                    points += 1
+                    deepest = max(deepest, -float(cp[8]))
+        if points:
+            log.warning(
+                "%s: at its home pose the robot cuts %.1f mm into the phantom or an obstacle "
+                "(%d contact points): check the phantom's shape and placement.arm_home",
+                self.scene.source,
+                deepest * 1e3,
+                points,
+            )
 
     def _static_box(
         self,

@@ -181,3 +181,16 @@ def test_an_arm_home_that_does_not_hold_the_snake_where_the_placement_says_is_re
     data["placement"]["arm_home"][0] = 5.0
     with pytest.raises(InvalidInput, match=r"arm_home: joint 'lbr_iiwa_joint_1' = 5 is outside"):
         World(_write(tmp_path, data))
+
+
+def test_a_phantom_the_home_pose_cuts_into_is_warned_about(tmp_path, caplog):
+    from i2snake.sim import World
+
+    with caplog.at_level("WARNING", logger="i2snake.sim.world"), World("ent"):
+        pass
+    assert "cuts" not in caplog.text  # the shipped scene starts clear
+    data = _ent()
+    data["phantom"]["oesophagus_curvature"] = 10.0  # within its range; the snake is straight
+    with caplog.at_level("WARNING", logger="i2snake.sim.world"), World(_write(tmp_path, data)):
+        pass
+    assert "at its home pose the robot cuts" in caplog.text and "into the phantom" in caplog.text
