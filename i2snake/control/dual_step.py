@@ -107,14 +107,9 @@ class DualStepIK:
         self.snake = snake or SnakeModel(platform.snake)
         self.T_world_arm_base = np.array(T_world_arm_base, dtype=float)
         self.T_base_world = np.linalg.inv(self.T_world_arm_base)
-        self.T_world_rcm = np.array(T_world_rcm, dtype=float)
-        self.T_base_rcm = self.T_base_world @ self.T_world_rcm
-        self.vchain = VirtualRcmChain(self.snake, self.T_base_rcm)
-        # [R | p] of the virtual chain's tip, live in its data (None: the 4×4 every call)
-        self._tip_pose = frame_pose_view(self.vchain.data, self.vchain.fid_tip)
         self.arm_ik = ArmIK(self.arm, "snake_base", p.arm, p.dt)
         self.cols = VirtualRcmChain.columns(tuple(p.virtual_joints))
-        self._Csel = np.ascontiguousarray(self.vchain.C[:, self.cols])
+        self.set_rcm(T_world_rcm)
         n = len(self.cols)
         self._cfg = np.empty((4, n))
         self._cfg[K.CFG_LOWER] = self.vchain.lower[self.cols]
@@ -127,6 +122,20 @@ class DualStepIK:
         self._pv = p.virtual.vector()
         self._T_vir_p = np.empty((4, 4))
         self.last_T_vir_p = np.eye(4)
+
+    def set_rcm(self, T_world_rcm: np.ndarray) -> None:
+        """Put the RCM frame (world, 4×4; z = insertion direction) elsewhere: the virtual
+        chain is rebuilt on it (a state made for the old one must be re-made with
+        :meth:`initial_state`)."""
+        T = np.array(T_world_rcm, dtype=float)
+        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+            raise InvalidInput(f"expected a finite 4×4 RCM frame, got shape {T.shape}")
+        self.T_world_rcm = T
+        self.T_base_rcm = self.T_base_world @ self.T_world_rcm
+        self.vchain = VirtualRcmChain(self.snake, self.T_base_rcm)
+        # [R | p] of the virtual chain's tip, live in its data (None: the 4×4 every call)
+        self._tip_pose = frame_pose_view(self.vchain.data, self.vchain.fid_tip)
+        self._Csel = np.ascontiguousarray(self.vchain.C[:, self.cols])
 
     def __getstate__(self) -> dict:
         # the view aliases the virtual chain's pinocchio data: a copy gets a view of its own

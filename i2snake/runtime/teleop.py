@@ -154,6 +154,10 @@ def _se3_step_limit(
     return out
 
 
+#: a snake axis farther than this from the RCM when teleoperation starts moves the RCM onto it
+RCM_RESET_TOLERANCE = 1e-6  # [m]; teleoperation itself keeps the axis within nanometres
+
+
 def _check_rates(rates: Any, tick: float) -> None:
     """Each loop's period a whole number of ticks (and the admittance's step a whole fraction
     of one): rounded instead, an admittance step of 10 ms in 1 ms ticks ran 10× faster than
@@ -231,6 +235,7 @@ class TeleopRuntime:
         self.T_world_base = homogeneous(rpy_matrix(pb.rpy), np.array(pb.xyz))
         self.T_base_world = np.linalg.inv(self.T_world_base)
         self.T_world_rcm = placement.rcm.frame()
+        self._rcm_home = self.T_world_rcm[:3, 3].copy()  # the scene's RCM (the mouth)
         # one iiwa iteration per IK call: from the previous tick's solution Gauss–Newton leaves a
         # residual second order in the step (nanometres at these speeds; see the RCM errors)
         self.ik = DualStepIK(
@@ -460,6 +465,7 @@ class TeleopRuntime:
             T_handle = self.T_world_base @ self.arm.frame_pose(self.q_arm_cmd, "handle")
             self.admittance.reset(T_handle)
         elif current is Mode.TELEOP:
+            self._rcm_on_the_shaft()
             self.state = self.ik.initial_state(self.q_arm_cmd, self.q_snake_cmd)
             self.T_tip_des = self._target_pose_cmd()
             if self.master_T is not None and not self.master_stale:
@@ -469,6 +475,29 @@ class TeleopRuntime:
             self.nullspace = CollisionPrevention(self.hold_ik, T_fm, self.settings.nullspace_gain)
             self.nullspace.start(self.q_arm_cmd)
             self._tip_ref = self._observed_tip()[:3, 3]
+
+    def _rcm_on_the_shaft(self) -> None:
+        """Teleoperation pivots about a point on the snake's axis: after a global positioning
+        that moved the axis off the RCM (the surgeon placed the snake, its orientation sets
+        the insertion direction), the RCM moves to the axis point nearest to it.  Otherwise
+        the dual-step IK would slide the whole platform sideways back onto the old line."""
+        T_sb = self.T_world_base @ self.arm.frame_pose(self.q_arm_cmd, "snake_base")
+        p_rcm = self.T_world_rcm[:3, 3]
+        if rcm_distance(T_sb, p_rcm) <= RCM_RESET_TOLERANCE:  # on it (teleop kept it there)
+            return
+        z, o = T_sb[:3, 2], T_sb[:3, 3]
+        p_new = o + z * float((p_rcm - o) @ z)
+        moved = distance3(p_new, p_rcm)
+        T = self.T_world_rcm.copy()
+        T[:3, 3] = p_new
+        self.T_world_rcm = T
+        self.ik.set_rcm(T)
+        mouth = distance3(p_new, self._rcm_home)
+        self._event(
+            "rcm",
+            f"the RCM moves {moved * 1e3:.1f} mm onto the snake's axis "
+            f"({mouth * 1e3:.1f} mm from the scene's RCM)",
+        )
 
     def _observed_tip(self) -> np.ndarray:
         if self.observer is not None:
@@ -619,7 +648,7 @@ class TeleopRuntime:
                 st = self.state
                 for _ in range(self._ik_per_tick):
                     st = self.ik.step(st, self.T_tip_des)
-                why = self._ik_hold_reason(st) if k % self._master_every == 0 else None
+                why = self._ik_hold_reason(st)  # every tick: a state not checked is not taken
                 if why is not None:  # the IK's state is not taken: the platform holds
                     self._event("hold", why)
                     self.mapping.release()  # re-engages from the commanded pose

@@ -124,3 +124,33 @@ def test_a_recording_replays_on_its_own_copies_of_scene_and_calibration(tmp_path
     report = replay_recording(rec)
     assert report["samples"] >= 50 and report["tip_deviation_max_m"] == 0.0
     assert "scene or platform file has changed since the recording (physics)" in report["note"]
+
+
+def test_teleop_after_an_off_axis_global_positioning_pivots_where_the_snake_is(tmp_path):
+    """The handle pushes the platform off the insertion axis; teleoperation then starts with
+    a still hand.  The RCM moves onto the snake's axis (an event says how far) instead of the
+    dual-step IK sliding the platform back onto the old line (72 mm at 0.3 m/s, while the
+    hold check, run on one tick in ten, let the other nine through)."""
+    import numpy as np
+
+    (tmp_path / "m.csv").write_text(
+        "t,x,y,z,qx,qy,qz,qw,grip,pedal\n0,0,0,0,0,0,0,1,0,none\n0.2,0,0,0,0,0,0,1,0,global\n"
+        "2.0,0,0,0,0,0,0,1,0,global\n2.2,0,0,0,0,0,0,1,0,none\n2.4,0,0,0,0,0,0,1,0,teleop\n"
+        "3.2,0,0,0,0,0,0,1,0,teleop\n"
+    )
+    (tmp_path / "w.csv").write_text(
+        "t,fx,fy,fz,tx,ty,tz\n0,0,0,0,0,0,0\n0.3,0,0,0,0,0,0\n0.35,1.5,0,1.5,0,0,0\n"
+        "0.9,1.5,0,1.5,0,0,0\n0.95,0,0,0,0,0,0\n3.2,0,0,0,0,0,0\n"
+    )
+    (tmp_path / "s.yaml").write_text(
+        "scenario:\n  name: gp_then_teleop\n  master: m.csv\n  wrench: w.csv\n"
+        "  duration: 3.2\n  start: {insertion: -0.45}\n"
+    )
+    rec = tmp_path / "r.mcap"
+    summary, _ = run_scenario(load_scenario(tmp_path / "s.yaml"), record=rec)
+    events = {e["kind"]: e["text"] for e in summary.events}
+    assert "onto the snake's axis" in events.get("rcm", ""), summary.events
+    assert summary.holds == 0 and summary.rcm_error_max_m < 1e-6
+    tip = [m for m in read_recording(rec).topic("/tip") if m.t >= 2.4]
+    p = np.array([m.data["actual_m"] for m in tip])
+    assert np.linalg.norm(p - p[0], axis=1).max() < 1e-3  # a still hand: the tip stays

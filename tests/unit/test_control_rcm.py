@@ -280,3 +280,23 @@ def test_rcm_distance_is_the_projection_formula() -> None:
         )
     with pytest.raises(InvalidInput):
         rcm_distance(np.eye(4), np.zeros(2))
+
+
+def test_a_moved_rcm_is_the_one_the_virtual_chain_pivots_about(world) -> None:
+    """set_rcm (teleoperation after a global positioning): the chain is rebuilt on the new
+    frame, so the solved shaft passes through the new point, not the old one."""
+    ik = DualStepIK(world["platform"], world["T_wb"], world["T_wr"])
+    q_arm = np.array(world["placement"].arm_home)
+    T_sb = ik.snake_base_pose(ik.initial_state(q_arm, np.zeros(7)))
+    T_new = world["T_wr"].copy()
+    T_new[:3, 3] = T_sb[:3, 3] + 0.05 * T_sb[:3, 2] + np.array([0.0, 0.004, 0.0])
+    ik.set_rcm(T_new)
+    st0 = ik.initial_state(q_arm, np.zeros(7))
+    T_goal = ik.tip_pose(st0)
+    T_goal[:3, 3] += np.array([0.0, 0.01, 0.0])
+    st, ok, _ = ik.solve(st0, T_goal, tol=1e-10)
+    assert ok
+    assert rcm_distance(ik.snake_base_pose(st), T_new[:3, 3]) < 1e-9
+    assert rcm_distance(ik.snake_base_pose(st), world["T_wr"][:3, 3]) > 1e-3
+    with pytest.raises(InvalidInput, match="finite 4×4 RCM frame"):
+        ik.set_rcm(np.full((4, 4), np.nan))
