@@ -1,4 +1,8 @@
-"""The KUKA LBR iiwa 14 R820 and the chain it carries: flange → F/T sensor → handle → snake.
+"""The KUKA LBR iiwa 14 R820 and the frames it carries: flange → F/T sensor → handle → snake.
+
+The frames are chained so (the snake base is given relative to the handle), but not the load:
+as in the paper the snake is carried by the flange-side mount, so the sensor measures the hand
+on the handle and not the snake's weight (the simulated sensor reports the hand's wrench).
 
 The arm comes from the vendored ``assets/iiwa14/model.urdf`` (pybullet_data's description:
 link offsets 0.36 / 0.42 / 0.40 m), with KUKA's joint, velocity and torque limits taken from the

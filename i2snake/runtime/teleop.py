@@ -3,7 +3,7 @@
 One tick is one arm period (1 ms).  Every tick, in this order::
 
     read pedals → mode machine (a change holds and clutches)
-    read the F/T sensor (a block of samples) → admittance (20 steps of 50 µs)   [global]
+    read the F/T sensor (its newest sample) → admittance (20 steps of 50 µs)    [global]
     every master period (10 ms): read the master → clutched, scaled camera-frame target
     IK: one dual-step iteration [teleop] / iiwa DLS [global] / Eq. 16 null space [nullspace]
     safety: limits, speed, RCM, stale master → hold, with an event

@@ -26,7 +26,6 @@ class Rates:
     ik: float = param(1000.0, unit="Hz", gt=0.0, doc="dual-step IK iterations (paper: > 1 kHz)")
     master: float = param(100.0, unit="Hz", gt=0.0)
     snake: float = param(100.0, unit="Hz", gt=0.0, doc="snake and instrument motors")
-    ft: float = param(8000.0, unit="Hz", gt=0.0, doc="F/T samples, processed in blocks")
     admittance_dt: float = param(50e-6, unit="s", gt=0.0, doc="admittance integration step")
 
 
