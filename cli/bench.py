@@ -30,6 +30,9 @@ PLATFORM = click.option(
     help="Platform YAML (default: the shipped assets/config/platform.yaml).",
 )
 JSON = click.option("--json", "as_json", is_flag=True, help="Print JSON alone on stdout.")
+LOST_TIP_ERROR = 0.01  # [m] a method this far from its trajectory did not follow it
+MAX_SAMPLES = 1_000_000  # a million IK iterations per method: minutes; more is a typo
+
 PLOT = click.option(
     "--plot",
     "plot_dir",
@@ -49,6 +52,19 @@ def _load(config_path: Path | None, platform_path: Path | None, **rcm):
 
     cfg = B.load_bench_config(config_path)
     return cfg, B.make_setup(cfg, load_platform(platform_path), **rcm)
+
+
+def _make_plot_dir(plot_dir: Path | None) -> None:
+    """Create ``--plot DIR`` before the work, not after it (a path that cannot be made fails in
+    one line, at once)."""
+    if plot_dir is None:
+        return
+    try:
+        plot_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise click.ClickException(
+            f"--plot {plot_dir}: cannot create it ({exc.strerror or exc})"
+        ) from None
 
 
 def _pyplot():
@@ -85,7 +101,7 @@ def bench() -> None:
 @bench.command()
 @click.option(
     "--samples",
-    type=click.IntRange(min=1),
+    type=click.IntRange(min=1, max=MAX_SAMPLES),
     default=None,
     help="Samples per trajectory (default: the YAML's list, 100 and 6000).",
 )
@@ -164,6 +180,12 @@ def ik(
     """
     from i2snake.control import benchmarks as B
 
+    if (rcm_text is not None or normal_text is not None) and traj_file is None:
+        raise click.UsageError(
+            "--rcm and --normal go with --trajectory (the built-in trajectories are defined "
+            "about the scene's RCM: change it in a --config scene)"
+        )
+    _make_plot_dir(plot_dir)
     rcm = {}
     if rcm_text is not None:
         rcm["rcm_point"] = tuple(parse_floats(rcm_text, 3, "--rcm"))
@@ -202,9 +224,11 @@ def ik(
 
     if traj_file is not None:
         poses = B.read_trajectory_csv(traj_file)
+        B.check_reach(poses, setup, str(traj_file))
         if samples is not None:
             poses = B.resample(poses, samples)
-        runs = [(traj_file.stem, poses)]
+        # the file's name, not its stem: a user's near_limit.csv is not the built-in one
+        runs = [(traj_file.name, poses)]
     else:
         runs = []
         for n in [samples] if samples else list(cfg.ik.samples):
@@ -215,6 +239,10 @@ def ik(
         for m in B.methods_for(name, methods):
             _err(f"bench ik: {name}, {len(poses) - 1} samples, {m} …")
             cases.append(B.run_ik_case(setup, cfg.ik, name, poses, m, time.perf_counter))
+    if not cases:
+        raise click.UsageError(
+            f"no case to run: the near-limit trajectory runs only {', '.join(B.JLM_METHODS)}"
+        )
     doc = {
         "cases": [c.summary() for c in cases],
         "tip_axis_turn_rad": {name: B.tip_axis_turn(p, setup.T_world_rcm) for name, p in runs},
@@ -226,6 +254,18 @@ def ik(
     jlm = B.jlm_comparison(cases)
     if jlm:
         doc["jlm_comparison"] = jlm
+    # a method that lost the trajectory (poses it cannot reach about this RCM) is a finding,
+    # not a benchmark number: say so beside the table
+    lost = [
+        f"{c['trajectory']} / {c['method']}: tip up to {c['tip_error_max_m'] * 1e3:.1f} mm "
+        "from the trajectory"
+        for c in doc["cases"]
+        if c["tip_error_max_m"] > LOST_TIP_ERROR
+    ]
+    if lost:
+        doc["warnings"] = [
+            f"{w} (poses out of reach about this RCM, or too few samples?)" for w in lost
+        ]
     if plot_dir is not None:
         doc["plots"] = _plot_ik(plot_dir, runs, cases, setup)
     if as_json:
@@ -281,6 +321,8 @@ def ik(
             f"({d['snake_limit_clamped_samples']} clamped); tip max "
             f"{j['tip_error_max_m'] * 1e6:.3g} vs {d['tip_error_max_m'] * 1e6:.3g} µm"
         )
+    for w in doc.get("warnings", []):
+        click.echo(f"warning: {w}", err=True)
     for p in doc.get("plots", []):
         click.echo(f"wrote {p}")
 
@@ -410,6 +452,7 @@ def nullspace(config_path, platform_path, as_json, plot_dir) -> None:
     """
     from i2snake.control import benchmarks as B
 
+    _make_plot_dir(plot_dir)
     cfg, setup = _load(config_path, platform_path)
     _err("bench nullspace: running …")
     res = B.run_nullspace(setup, cfg.nullspace)
@@ -475,6 +518,7 @@ def admittance(config_path, as_json, plot_dir) -> None:
     """
     from i2snake.control import benchmarks as B
 
+    _make_plot_dir(plot_dir)
     cfg = B.load_bench_config(config_path)
     res = B.run_admittance(cfg.admittance)
     doc = dict(res["summary"])
@@ -541,6 +585,8 @@ def rates(iterations, config_path, platform_path, as_json, plot_dir) -> None:
       i2snake bench rates --json --plot /tmp/bench_plots
     """
     import dataclasses
+
+    _make_plot_dir(plot_dir)
 
     from i2snake.control import benchmarks as B
 

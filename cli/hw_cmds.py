@@ -71,9 +71,9 @@ def busload_report(
 @click.option(
     "--instrument-axes",
     type=click.IntRange(0, 127),
-    default=10,
+    default=12,
     show_default=True,
-    help="2 × 5 hinges (use 12 to count the graspers too).",
+    help="2 × (5 hinges + grasper), as in the shipped hardware.yaml (10: hinges only).",
 )
 @click.option(
     "--rate",
@@ -135,10 +135,16 @@ def busload(snake_axes, instrument_axes, rate, bitrate, heartbeat_period, as_jso
             f"{b['cycle_time'] * 1e3:.2f} ms",
             f"{b['max_rate']:.0f} Hz",
         )
-    c = Console()
+    c = Console(width=None if sys.stdout.isatty() else 200)  # piped: never cut the columns
     c.print(t)
     c.print("frame bits: " + ", ".join(f"{k} = {v}" for k, v in fb.items()))
     c.print(f"total over the per-subsystem buses: {r['total_bits_per_s'] / 1e3:.1f} kbit/s")
+    over = [b["name"] for b in [*r["buses"], r["single_bus"]] if b["load"] > 1.0]
+    if over:
+        raise click.ClickException(
+            f"overloaded (load > 100 %): {', '.join(over)}; lower --rate or the heartbeats, "
+            "or split the axes over more buses"
+        )
 
 
 @hw.command()
@@ -175,6 +181,12 @@ def emulate(hardware_path, duration, fri_loss, as_json) -> None:
     emus = bs.extra["emulators"]
     start = time.monotonic()
     last = (start, emus.arm.cycles, {g.name: g.stats.feedback for g in [bs.snake, *bs.instruments]})
+    # the final rates count from here: what arrived while the links started is not a rate
+    base = (
+        bs.arm.stats.received,
+        bs.force_sensor.stats.records,
+        {g.name: g.stats.feedback for g in [bs.snake, *bs.instruments]},
+    )
     try:
         click.echo(
             f"emulating: CAN {emus.channels}, FRI client {bs.arm.address}, "
@@ -213,10 +225,12 @@ def emulate(hardware_path, duration, fri_loss, as_json) -> None:
         }
         elapsed = max(time.monotonic() - start, 1e-9)
         stats["rates_hz"] = {
-            "fri_client_received": bs.arm.stats.received / elapsed,
-            "netft_records": bs.force_sensor.stats.records / elapsed,
+            "fri_client_received": (bs.arm.stats.received - base[0]) / elapsed,
+            "netft_records": (bs.force_sensor.stats.records - base[1]) / elapsed,
             **{
-                f"epos2_{g.name}_feedback_per_axis": g.stats.feedback / elapsed / g.dof
+                f"epos2_{g.name}_feedback_per_axis": (g.stats.feedback - base[2][g.name])
+                / elapsed
+                / g.dof
                 for g in [bs.snake, *bs.instruments]
             },
         }

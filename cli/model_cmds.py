@@ -104,9 +104,10 @@ def info(config_path: Path | None, as_json: bool) -> None:
         "",
         f"{s['tendons']} tendons, {s['motors']} motors; camera {s['camera_resolution'][0]}×{s['camera_resolution'][1]}",
     )
+    bend = math.degrees(s["max_bend_one_plane_rad"])
     t.add_row(
         "",
-        f"bend per plane up to {math.degrees(s['max_bend_one_plane_rad']):.0f}° (retroflexion ≥ 180°)",
+        f"bend per plane up to {bend:.0f}°" + (" (retroflexion ≥ 180°)" if bend >= 180.0 else ""),
     )
     for name, (lo, hi) in zip(s["actuated"], s["joint_limits_rad"], strict=True):
         t.add_row("", f"  {name:<11} [{math.degrees(lo):7.1f}°, {math.degrees(hi):6.1f}°]")
@@ -150,12 +151,20 @@ def fk(q_text: str, deg: bool, config_path: Path | None, as_json: bool) -> None:
       i2snake fk --q 0,60,0,60,0,60,0 --deg      # retroflexed: the tip looks back
       i2snake fk --q 0,50,0,-50,0,50,0 --deg     # an S-shape
     """
-    from i2snake.model.snake import SnakeModel
+    from i2snake.model.snake import ACTUATED, SnakeModel
 
     q = np.array(parse_floats(q_text, 7, "--q"))
     if deg:
         q = np.radians(q)
     snake = SnakeModel(_platform(config_path).snake)
+    if deg:  # the limits in the user's unit
+        lo, hi = np.degrees(snake.lower), np.degrees(snake.upper)
+        for name, v, a, b in zip(ACTUATED, np.degrees(q), lo, hi, strict=True):
+            if not a <= v <= b:
+                raise click.BadParameter(
+                    f"joint {name!r} = {v:g}° is outside its limits [{a:g}°, {b:g}°]",
+                    param_hint="--q",
+                )
     snake.check_q(q, limits=True)
     frames = snake.forward(q)
     doc = {

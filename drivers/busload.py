@@ -99,5 +99,5 @@ def bus_load(
         heartbeat_bits_per_s=hb,
         load=load,
         cycle_time=per_cycle / bitrate,
-        max_rate=(bitrate - hb) / per_cycle,
+        max_rate=max(0.0, (bitrate - hb) / per_cycle),  # 0: the heartbeats alone fill it
     )

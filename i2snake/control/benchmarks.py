@@ -49,6 +49,7 @@ from i2snake.control.dls import DlsParams
 from i2snake.control.dual_step import DualStepIK, DualStepParams
 from i2snake.control.jlm import JlmParams, limit_margin
 from i2snake.control.nullspace import ArmIK, CollisionPrevention, elbow_force_map, immobile_joints
+from i2snake.control.rcm import INSERTION_MAX
 from i2snake.errors import ConfigError, InvalidInput, NameNotFound
 from i2snake.model.iiwa import ArmModel, PlatformModel, pose_matrix
 from i2snake.model.snake import SnakeModel
@@ -237,10 +238,17 @@ def make_setup(
     placement = load_placement(cfg.scene)
     rcm = placement.rcm
     if rcm_point is not None or rcm_normal is not None:
+        normal = np.array(rcm_normal if rcm_normal is not None else rcm.normal, dtype=float)
+        up = np.array(rcm.up, dtype=float)
+        n_len = float(np.linalg.norm(normal))
+        if n_len > 0 and abs(up @ normal) > 0.99 * n_len * float(np.linalg.norm(up)):
+            # the scene's 'up' along the given normal (a vertical insertion): the RCM frame's
+            # roll about the normal does not matter to the benchmark, any other axis will do
+            up = np.eye(3)[int(np.argmin(np.abs(normal)))]
         data = {
             "point": list(rcm_point if rcm_point is not None else rcm.point),
-            "normal": list(rcm_normal if rcm_normal is not None else rcm.normal),
-            "up": list(rcm.up),
+            "normal": normal.tolist(),
+            "up": up.tolist(),
         }
         rcm = from_dict(Rcm, data, source="--rcm/--normal")
     arm = ArmModel(platform)
@@ -365,9 +373,13 @@ def read_trajectory_csv(path: str | Path) -> np.ndarray:
     """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # a byte-order mark (Excel's UTF-8 CSV)
     except OSError as exc:
         raise ConfigError(str(path), "", f"cannot be read ({exc.strerror or exc})") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            str(path), "", f"cannot be read: not UTF-8 text (byte {exc.start})"
+        ) from None
     rows = list(csv.reader(text.splitlines()))
     if not rows or tuple(c.strip() for c in rows[0]) != CSV_HEADER:
         raise ConfigError(str(path), "line 1", f"expected the header {','.join(CSV_HEADER)}")
@@ -386,8 +398,10 @@ def read_trajectory_csv(path: str | Path) -> np.ndarray:
                 str(path), f"line {no}", "expected 7 finite numbers x,y,z,qx,qy,qz,qw"
             )
         qn = math.sqrt(sum(x * x for x in v[3:]))
-        if qn < 1e-9:
-            raise ConfigError(str(path), f"line {no}", "expected a non-zero quaternion")
+        if abs(qn - 1.0) > 1e-3:  # as the master scripts: a scaled one is a wrong column
+            raise ConfigError(
+                str(path), f"line {no}", f"expected a unit quaternion, got one of norm {qn:.6g}"
+            )
         qx, qy, qz, qw = (x / qn for x in v[3:])
         T = np.eye(4)
         T[:3, :3] = pin.Quaternion(qw, qx, qy, qz).toRotationMatrix()
@@ -401,7 +415,7 @@ def read_trajectory_csv(path: str | Path) -> np.ndarray:
 def write_trajectory_csv(path: str | Path, poses: np.ndarray) -> None:
     """Write poses as ``x,y,z,qx,qy,qz,qw`` rows (full precision)."""
     with open(path, "w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh)
+        w = csv.writer(fh, lineterminator="\n")
         w.writerow(CSV_HEADER)
         for T in poses:
             q = pin.Quaternion(T[:3, :3]).coeffs()  # x, y, z, w
@@ -472,8 +486,25 @@ def start_state(setup: BenchSetup, cfg: IkBench, T_first: np.ndarray):
     st = ik.initial_state(setup.q_arm_home, setup.q_snake_home)
     st, ok, _ = ik.solve(st, T_first, tol=1e-12, max_iterations=500)
     if not ok:
-        raise InvalidInput("the trajectory's first pose cannot be reached from the home pose")
+        p = ", ".join(f"{v:.3f}" for v in setup.T_world_rcm[:3, 3])
+        raise InvalidInput(
+            "the trajectory's first pose cannot be reached from the home pose with the RCM "
+            f"at ({p}) m"
+        )
     return st
+
+
+def check_reach(poses: np.ndarray, setup: BenchSetup, source: str) -> None:
+    """Refuse a trajectory with a pose no configuration can reach: farther from the RCM than
+    the snake's length plus the virtual insertion's reach (a typo, a unit in mm)."""
+    reach = setup.snake.cfg.straight_length + INSERTION_MAX
+    d = np.linalg.norm(poses[:, :3, 3] - setup.T_world_rcm[:3, 3], axis=1)
+    k = int(np.argmax(d))
+    if d[k] > reach:
+        raise InvalidInput(
+            f"{source}: pose {k + 1} is {d[k]:.3f} m from the RCM, beyond the snake's reach "
+            f"({reach:.3f} m)"
+        )
 
 
 def run_ik_case(

@@ -28,6 +28,7 @@ from i2snake.errors import InvalidInput, NameNotFound
 from i2snake.model.snake import SnakeModel
 
 BASE_JOINTS: tuple[str, ...] = ("ball_x", "ball_y", "ball_z", "insertion")
+INSERTION_MAX = 0.4  # [m] deepest the virtual prismatic joint takes the snake base past the RCM
 """The 4 virtual base joints, in chain order."""
 
 
@@ -113,7 +114,7 @@ class VirtualRcmChain:
         T_root_rcm: np.ndarray,
         T_vir_init: np.ndarray | None = None,
         base_lower: tuple[float, ...] | None = None,
-        base_upper: tuple[float, ...] = (1.2, 1.2, math.pi, 0.4),
+        base_upper: tuple[float, ...] = (1.2, 1.2, math.pi, INSERTION_MAX),
     ) -> None:
         if base_lower is None:
             # the snake base may start a whole snake length (and 5 cm) outside the mouth, so

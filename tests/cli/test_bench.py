@@ -93,7 +93,7 @@ def test_ik_export_then_run_own_trajectory(small, tmp_path) -> None:
     ]
     doc = _json(CliRunner().invoke(main, args))
     assert [(c["trajectory"], c["samples"], c["method"]) for c in doc["cases"]] == [
-        ("screw", 3, "dual_step")
+        ("screw.csv", 3, "dual_step")
     ]
 
 
@@ -193,3 +193,82 @@ def test_ik_near_limit_compares_jlm_with_plain_dls(tmp_path) -> None:
     # the table form names the comparison too
     r = CliRunner().invoke(main, ["bench", "ik", "--config", str(path), "--samples", "3"])
     assert r.exit_code == 0 and "near_limit, 3 samples: JLM keeps" in r.output
+
+
+def _own(tmp_path, small, *rows, bom=False, name="t.csv"):
+    """A trajectory CSV from the exported screw with ``rows`` appended."""
+    out = tmp_path / "traj"
+    CliRunner().invoke(main, ["bench", "ik", "--config", small, "--export", str(out)])
+    text = (out / "screw.csv").read_text() + "".join(r + "\n" for r in rows)
+    p = tmp_path / name
+    p.write_bytes((b"\xef\xbb\xbf" if bom else b"") + text.encode())
+    return p, json.loads((out / "rcm.json").read_text())
+
+
+@pytest.mark.parametrize(
+    ("row", "words"),
+    [
+        ("5.3,0,0.9,0,0,0,1", "pose 6 is 5.400 m from the RCM, beyond the snake's reach"),
+        ("-0.1,0,0.9,0,0,0,2", "line 7: expected a unit quaternion, got one of norm 2"),
+    ],
+)
+def test_a_pose_no_configuration_reaches_is_refused_before_the_run(small, tmp_path, row, words):
+    p, _ = _own(tmp_path, small, row)
+    r = CliRunner().invoke(
+        main, ["bench", "ik", "--config", small, "--trajectory", str(p), "--method", "dual_step"]
+    )
+    assert r.exit_code == 1 and words in r.output, r.output
+    assert "bench ik:" not in r.output  # nothing ran
+
+
+def test_trajectory_files_from_other_tools_and_names_of_built_in_ones(small, tmp_path) -> None:
+    """A byte-order mark (Excel) is read; a user's near_limit.csv runs every method asked for
+    (it was taken for the built-in near-limit screw and ran none of the baselines)."""
+    p, rcm = _own(tmp_path, small, bom=True, name="near_limit.csv")
+    args = ["bench", "ik", "--config", small, "--trajectory", str(p), "--samples", "3"]
+    doc = _json(CliRunner().invoke(main, [*args, "--method", "rcm_2d_orth_cart", "--json"]))
+    assert [(c["trajectory"], c["method"]) for c in doc["cases"]] == [
+        ("near_limit.csv", "rcm_2d_orth_cart")
+    ]
+    (tmp_path / "latin1.csv").write_bytes(b"x,y,z,qx,qy,qz,qw\n\xff,0,0,0,0,0,1\n")
+    r = CliRunner().invoke(main, ["bench", "ik", "--trajectory", str(tmp_path / "latin1.csv")])
+    assert r.exit_code == 1 and "not UTF-8 text" in r.output and "Traceback" not in r.output
+
+
+def test_a_vertical_normal_needs_no_up_and_a_lost_trajectory_is_flagged(tmp_path) -> None:
+    """The shipped screw about an RCM 20 cm to the side, inserting vertically: it runs (the
+    scene's 'up' is along that normal: any other roll of the RCM frame will do), and the
+    36 mm by which the dual step misses the trajectory is flagged beside the numbers."""
+    out = tmp_path / "traj"
+    CliRunner().invoke(main, ["bench", "ik", "--export", str(out), "--samples", "20"])
+    rcm = json.loads((out / "rcm.json").read_text())
+    point = ",".join(str(v + 0.2 * (i == 1)) for i, v in enumerate(rcm["point"]))
+    args = ["bench", "ik", "--trajectory", str(out / "screw.csv"), "--method", "dual_step"]
+    doc = _json(CliRunner().invoke(main, [*args, "--rcm", point, "--json"]))
+    assert doc["warnings"] and "dual_step: tip up to" in doc["warnings"][0]
+    assert "warnings" not in _json(CliRunner().invoke(main, [*args, "--json"]))
+    vertical = [*args, "--samples", "3", "--normal", "0,0,-1", "--json"]
+    assert _json(CliRunner().invoke(main, vertical))["rcm"]["normal"] == [0.0, 0.0, -1.0]
+
+
+def test_options_that_cannot_work_are_refused_before_any_work(small, tmp_path, monkeypatch):
+    from i2snake.control import benchmarks as B
+
+    def must_not_run(*a, **k):
+        raise AssertionError("ran a benchmark whose options could not work")
+
+    monkeypatch.setattr(B, "run_ik_case", must_not_run)
+    monkeypatch.setattr(B, "run_nullspace", must_not_run)
+    monkeypatch.setattr(B, "run_admittance", must_not_run)
+    (tmp_path / "file").write_text("")
+    under_a_file = str(tmp_path / "file" / "plots")
+    for args, words in (
+        (["ik", "--samples", "1000000000000"], "1<=x<=1000000"),
+        (["ik", "--rcm", "0,0,1"], "--rcm and --normal go with --trajectory"),
+        (["ik", "--plot", under_a_file], "cannot create it"),
+        (["nullspace", "--plot", under_a_file], "cannot create it"),
+        (["admittance", "--plot", under_a_file], "cannot create it"),
+    ):
+        r = CliRunner().invoke(main, ["bench", *args, "--config", small])
+        assert r.exit_code in (1, 2) and words in r.output, (args, r.output)
+        assert r.exception is None or isinstance(r.exception, SystemExit)

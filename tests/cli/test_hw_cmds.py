@@ -20,10 +20,10 @@ def test_busload_json_matches_the_frame_arithmetic():
     assert r.exit_code == 0, r.output
     d = json.loads(r.stdout)
     snake, inst = d["buses"]
-    assert (snake["axes"], inst["axes"]) == (7, 10)
+    assert (snake["axes"], inst["axes"]) == (7, 12)  # the shipped hardware.yaml's layout
     assert snake["bits_per_cycle"] == 55 + 7 * (115 + 135)
-    assert inst["load"] == pytest.approx((55 + 10 * 250) * 100 / 1e6)
-    assert d["single_bus"]["bits_per_cycle"] == 55 + 17 * 250
+    assert inst["load"] == pytest.approx((55 + 12 * 250) * 100 / 1e6)
+    assert d["single_bus"]["bits_per_cycle"] == 55 + 19 * 250
     assert d["frame_bits_worst_case"] == {
         "sync_0B": 55,
         "heartbeat_1B": 65,
@@ -33,8 +33,16 @@ def test_busload_json_matches_the_frame_arithmetic():
 
 
 def test_busload_table():
-    r = CliRunner().invoke(main, ["hw", "busload"])
+    r = CliRunner().invoke(main, ["hw", "busload"])  # not a terminal: no column cut short
     assert r.exit_code == 0 and "snake" in r.output and "%" in r.output
+    assert "frames/cycle" in r.output and "single bus (all axes)" in r.output
+
+
+def test_an_overloaded_bus_is_an_error_and_its_rate_never_negative():
+    r = CliRunner().invoke(main, ["hw", "busload", "--heartbeat-period", "0.0001", "--json"])
+    assert all(b["max_rate"] == 0.0 for b in json.loads(r.stdout)["buses"])  # was -2327 Hz
+    r = CliRunner().invoke(main, ["hw", "busload", "--rate", "1000"])
+    assert r.exit_code == 1 and "overloaded (load > 100 %)" in r.output
 
 
 def test_emulate_runs_and_stops_safely():
