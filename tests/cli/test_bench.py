@@ -224,7 +224,7 @@ def test_a_pose_no_configuration_reaches_is_refused_before_the_run(small, tmp_pa
 def test_trajectory_files_from_other_tools_and_names_of_built_in_ones(small, tmp_path) -> None:
     """A byte-order mark (Excel) is read; a user's near_limit.csv runs every method asked for
     (it was taken for the built-in near-limit screw and ran none of the baselines)."""
-    p, rcm = _own(tmp_path, small, bom=True, name="near_limit.csv")
+    p, _ = _own(tmp_path, small, bom=True, name="near_limit.csv")
     args = ["bench", "ik", "--config", small, "--trajectory", str(p), "--samples", "3"]
     doc = _json(CliRunner().invoke(main, [*args, "--method", "rcm_2d_orth_cart", "--json"]))
     assert [(c["trajectory"], c["method"]) for c in doc["cases"]] == [
