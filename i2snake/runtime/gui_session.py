@@ -40,6 +40,8 @@ log = logging.getLogger(__name__)
 ROT_KEYS = {"w": (0, 1), "s": (0, -1), "a": (1, 1), "d": (1, -1), "q": (2, 1), "e": (2, -1)}
 ROT_RATE = 0.5  # [rad/s] of the keyboard master's rotation
 GRIP_RATE = 0.5  # [rad/s]
+SCALE_RATE = math.log(1.8)  # the motion scale grows (shrinks) ×1.8 per second of + (-) held
+POLL_PERIOD = 1.0 / 30.0  # [s] of wall time between keyboard reads, at the most
 
 
 def run_gui(
@@ -115,11 +117,16 @@ def _run_gui(
         # draw at 30 Hz only: rendering is on for one physics step in every poll period (a GUI
         # that redraws on every step runs the world at a fraction of real time in software)
         face.rendering(False)
+        last_poll = -math.inf
         while k < n and not stop and pb.isConnected(world.client):
             if k % poll_every == 1:
                 face.rendering(False)
             if k % poll_every == 0:
                 face.rendering(True)
+            # keys at 30 Hz of simulated time, and of wall time when the simulation runs slower
+            # than real time (software OpenGL): a hand's speed, and a tap is not missed
+            if k % poll_every == 0 or time.perf_counter() - last_poll >= POLL_PERIOD:
+                last_poll = time.perf_counter()
                 keys = face.poll_keys()
                 held = {c for c, st in keys.items() if st & pb.KEY_IS_DOWN}
                 dt_poll = face.last_poll_dt  # wall time: a hand's speed
@@ -133,8 +140,9 @@ def _run_gui(
                     grip = max(0.0, grip - GRIP_RATE * dt_poll)
                 if ord("h") in held:
                     grip = min(1.0, grip + GRIP_RATE * dt_poll)
-                for ch, factor in (("=", 1.02), ("+", 1.02), ("-", 1 / 1.02)):  # per poll
+                for ch, sign in (("=", 1), ("+", 1), ("-", -1)):  # ×1.8 per second held
                     if ord(ch) in held and rt.master_T is not None:
+                        factor = math.exp(sign * SCALE_RATE * dt_poll)
                         new = min(2.0, max(0.05, rt.mapping.scale * factor))
                         rt.mapping.set_scale(
                             new,

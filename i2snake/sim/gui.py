@@ -35,13 +35,15 @@ FORCE_KEYS = {
     ord("o"): (2, -PUSH),
 }
 MASTER_SPEED = 0.02  # [m/s] of wall time: the keyboard master's hand speed
+MAX_POLL_GAP = 0.5  # [s] longest wall time between two key reads that counts as held
 # master translation keys: (key, axis, sign); PyBullet on X11 reports page up/down as -1,
 # hence r/f as well
+# (the monitor frame: x to the right, y down, z into the screen)
 MASTER_KEYS = (
-    (pb.B3G_UP_ARROW, 0, 1),
-    (pb.B3G_DOWN_ARROW, 0, -1),
-    (pb.B3G_LEFT_ARROW, 1, 1),
-    (pb.B3G_RIGHT_ARROW, 1, -1),
+    (pb.B3G_RIGHT_ARROW, 0, 1),
+    (pb.B3G_LEFT_ARROW, 0, -1),
+    (pb.B3G_DOWN_ARROW, 1, 1),
+    (pb.B3G_UP_ARROW, 1, -1),
     (pb.B3G_PAGE_UP, 2, 1),
     (pb.B3G_PAGE_DOWN, 2, -1),
     (ord("r"), 2, 1),
@@ -210,7 +212,8 @@ class Gui:
         pedals = frozenset(p for k, p in PEDAL_KEYS.items() if k in held)
         devices.pedals.manual = pedals if pedals else None  # type: ignore[attr-defined]
         now = time.perf_counter()
-        dt = 0.0 if self._poll_wall is None else min(now - self._poll_wall, 0.1)
+        # wall time since the last read (a hand's speed), but a stall is not a hand motion
+        dt = 0.0 if self._poll_wall is None else min(now - self._poll_wall, MAX_POLL_GAP)
         self._poll_wall = now
         for k, axis, sign in MASTER_KEYS:
             if k in held:

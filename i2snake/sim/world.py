@@ -312,6 +312,9 @@ class World:
         if self.gui:
             pb.configureDebugVisualizer(pb.COV_ENABLE_GUI, 0, physicsClientId=c)
             pb.configureDebugVisualizer(pb.COV_ENABLE_SHADOWS, 0, physicsClientId=c)
+            # the keys are the keyboard master's: PyBullet's own (w wireframe, g panels, a
+            # boxes …) would toggle its views as the master turns or grips
+            pb.configureDebugVisualizer(pb.COV_ENABLE_KEYBOARD_SHORTCUTS, 0, physicsClientId=c)
         pb.resetSimulation(physicsClientId=c)
         pb.setTimeStep(self.dt, physicsClientId=c)
         pb.setGravity(*ph.gravity, physicsClientId=c)

@@ -431,3 +431,25 @@ def test_sim_reports_the_largest_contact_force_and_arm_error_of_the_whole_run(tm
     assert short.max_contact_force > 10.0  # the collision is there from the first steps
     assert long.max_contact_force >= short.max_contact_force
     assert long.max_arm_error >= short.max_arm_error
+
+
+def test_the_keyboard_master_moves_along_the_monitor_axes(ent, monkeypatch):
+    """Right → +x (image right), Down → +y (image down), r → +z (into the screen), at a hand's
+    speed in wall time; the arrows were turned 90° (Right moved the master up)."""
+    import types
+
+    from i2snake.sim import gui
+    from i2snake.sim._pybullet import pb
+
+    world = World(ent)
+    face = gui.Gui(world)
+    clock = iter([10.0, 10.1])
+    monkeypatch.setattr(gui, "time", types.SimpleNamespace(perf_counter=lambda: next(clock)))
+    held = {pb.B3G_RIGHT_ARROW: pb.KEY_IS_DOWN, pb.B3G_DOWN_ARROW: pb.KEY_IS_DOWN}
+    held[ord("r")] = pb.KEY_IS_DOWN
+    monkeypatch.setattr(pb, "getKeyboardEvents", lambda physicsClientId=0: held)
+    face.poll_keys()
+    face.poll_keys()
+    step = gui.MASTER_SPEED * 0.1
+    np.testing.assert_allclose(world.backends().master.manual.xyz, [step, step, step], atol=1e-12)
+    world.close()
