@@ -69,6 +69,21 @@ def run_gui(
         return _run_gui(scene, record, duration, start_insertion, stop)
 
 
+def key_press(state: int, was_down: bool) -> tuple[bool, bool]:
+    """``(pressed, down)`` of one key from a PyBullet keyboard-event ``state`` and whether it
+    was down at the previous read: pressed once per press, including a tap between two reads
+    (PyBullet's key-up overwrites "was triggered", so such a tap shows only as released)."""
+    from i2snake.sim._pybullet import pb
+
+    pressed = bool(state & pb.KEY_WAS_TRIGGERED) or (
+        bool(state & pb.KEY_WAS_RELEASED) and not was_down
+    )
+    down = bool(state & (pb.KEY_IS_DOWN | pb.KEY_WAS_TRIGGERED)) and not (
+        state & pb.KEY_WAS_RELEASED
+    )
+    return pressed, down
+
+
 def _run_gui(
     scene: str,
     record: Path | None,
@@ -118,6 +133,7 @@ def _run_gui(
         # that redraws on every step runs the world at a fraction of real time in software)
         face.rendering(False)
         last_poll = -math.inf
+        t_down = False  # the target key seen held at the last read
         while k < n and not stop and pb.isConnected(world.client):
             if k % poll_every == 1:
                 face.rendering(False)
@@ -133,7 +149,8 @@ def _run_gui(
                 for ch, (axis, sign) in ROT_KEYS.items():
                     if ord(ch) in held:
                         rpy[axis] += sign * ROT_RATE * dt_poll
-                if ord("t") in keys and keys[ord("t")] & pb.KEY_WAS_TRIGGERED:
+                switch, t_down = key_press(keys.get(ord("t"), 0), t_down)
+                if switch:
                     order = ["snake", *rt.instrument_names]
                     rt.set_target(order[(order.index(rt.target) + 1) % len(order)])
                 if ord("g") in held:

@@ -453,3 +453,16 @@ def test_the_keyboard_master_moves_along_the_monitor_axes(ent, monkeypatch):
     step = gui.MASTER_SPEED * 0.1
     np.testing.assert_allclose(world.backends().master.manual.xyz, [step, step, step], atol=1e-12)
     world.close()
+
+
+def test_a_tap_of_a_key_between_two_reads_counts_once():
+    """PyBullet reports a key pressed and released between two reads only as released."""
+    from i2snake.runtime.gui_session import key_press
+    from i2snake.sim._pybullet import pb
+
+    down, trig, rel = pb.KEY_IS_DOWN, pb.KEY_WAS_TRIGGERED, pb.KEY_WAS_RELEASED
+    presses, was = 0, False
+    for state in (trig | down, down, down, rel, 0, rel, 0, trig | rel, 0):  # hold, tap, tap
+        pressed, was = key_press(state, was)
+        presses += pressed
+    assert presses == 3
