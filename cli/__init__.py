@@ -27,6 +27,11 @@ def main(verbose: int) -> None:
     KUKA LBR iiwa 14 and teleoperated from an EM-tracked master and three foot pedals.
     Every command prints a table for people; --json prints JSON alone on stdout for programs.
     """
+    from i2snake.runtime.clock import CLEAN_STOPS
+
+    # a headless run started from here ends cleanly on Ctrl-C/SIGTERM (summary, recording)
+    CLEAN_STOPS[0] = True
+    click.get_current_context().call_on_close(lambda: CLEAN_STOPS.__setitem__(0, False))
     level = logging.WARNING - 10 * min(verbose, 2)
     logging.basicConfig(
         level=level, stream=sys.stderr, format="%(levelname)s %(name)s: %(message)s"

@@ -105,8 +105,12 @@ def busload(snake_axes, instrument_axes, rate, bitrate, heartbeat_period, as_jso
     (statusword + position + current, 8 B), with worst-case bit stuffing; plus heartbeats.
     """
     r = busload_report(snake_axes, instrument_axes, rate, bitrate, heartbeat_period)
+    # the layout's own buses (the single-bus row is a what-if)
+    over = [b["name"] for b in r["buses"] if b["load"] > 1.0]
     if as_json:
         echo_json(r)
+        if over:
+            raise click.ClickException(f"overloaded (load > 100 %): {', '.join(over)}")
         return
     from rich.console import Console
     from rich.table import Table
@@ -139,11 +143,10 @@ def busload(snake_axes, instrument_axes, rate, bitrate, heartbeat_period, as_jso
     c.print(t)
     c.print("frame bits: " + ", ".join(f"{k} = {v}" for k, v in fb.items()))
     c.print(f"total over the per-subsystem buses: {r['total_bits_per_s'] / 1e3:.1f} kbit/s")
-    over = [b["name"] for b in [*r["buses"], r["single_bus"]] if b["load"] > 1.0]
     if over:
         raise click.ClickException(
-            f"overloaded (load > 100 %): {', '.join(over)}; lower --rate or the heartbeats, "
-            "or split the axes over more buses"
+            f"overloaded (load > 100 %): {', '.join(over)}; lower --rate or the heartbeat "
+            "rate, or raise --bitrate"
         )
 
 

@@ -265,7 +265,8 @@ def teleop(
 
     \b
     Pedals (held): global positioning (hands-on admittance from the handle's wrench),
-    teleoperation (master → snake tip through the dual-step IK with the RCM at the mouth),
+    teleoperation (master → snake tip through the dual-step IK with the RCM at the mouth, or on
+    the snake's axis within 1 cm of it after a global positioning),
     collision prevention (handle force → iiwa elbow in the null space; the tip stays still).
     Releasing a pedal holds the platform and clutches the master.
 
@@ -285,7 +286,9 @@ def teleop(
             raise I2SnakeError("--backend real --emulate runs headless (no --gui)")
         gui = False
     if gui is None:
-        gui = bool(os.environ.get("DISPLAY")) and sys.stdin.isatty()
+        from i2snake.sim.world import _display_available
+
+        gui = bool(os.environ.get("DISPLAY")) and _display_available() and sys.stdin.isatty()
     if master_spec is None:
         master_spec = "keyboard" if gui else "demo"
     if master_spec.startswith("igtl://"):
@@ -294,6 +297,8 @@ def teleop(
             echo_json(summary.contract())
         else:
             _print_summary(summary)
+        if summary.fault:  # a device fault or Ctrl-C/SIGTERM ended it early
+            sys.exit(1)
         return
     if gui:
         if calibration is not None:
@@ -311,6 +316,8 @@ def teleop(
         echo_json(summary.contract())
     else:
         _print_summary(summary)
+    if summary.fault:  # a device fault or Ctrl-C/SIGTERM ended it early
+        sys.exit(1)
 
 
 def _igtl(

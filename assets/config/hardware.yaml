@@ -4,8 +4,8 @@
 # emulator of every device on loopback / python-can's virtual bus.
 
 can_buses:
-  # One bus per subsystem: the 7 snake drives alone use ~20 % of 1 Mbit/s at 100 Hz, the
-  # 12 instrument drives ~30 %; all 19 on one bus would be ~50 % (see `i2snake hw busload`).
+  # One bus per subsystem: the 7 snake drives alone use ~23 % of 1 Mbit/s at 100 Hz, the
+  # 12 instrument drives ~40 %; all 19 on one bus would be ~62 % (see `i2snake hw busload`).
   snake: {interface: socketcan, channel: can0, bitrate: 1000000}
   instruments: {interface: socketcan, channel: can1, bitrate: 1000000}
 

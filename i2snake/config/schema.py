@@ -63,6 +63,8 @@ class _UniqueKeyLoader(yaml.SafeLoader):
     def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
         seen: set = set()
         for key_node, _ in node.value:
+            if key_node.tag == "tag:yaml.org,2002:merge":  # `<<: *base`: merged keys may be
+                continue  # overridden by the mapping's own (YAML's merge rule)
             key = self.construct_object(key_node, deep=True)
             try:
                 dup = key in seen

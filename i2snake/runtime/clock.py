@@ -15,6 +15,11 @@ from dataclasses import dataclass, field
 
 from i2snake.errors import InvalidInput
 
+#: Whether a headless run ends cleanly on Ctrl-C/SIGTERM (hold, summary, closed recording):
+#: the ``i2snake`` command line sets it for the length of a command.  A library caller keeps
+#: Python's own handling (a ``KeyboardInterrupt`` ends its loop).
+CLEAN_STOPS = [False]
+
 
 @dataclass
 class Rate:

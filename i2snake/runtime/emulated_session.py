@@ -309,7 +309,9 @@ def run_scenario_emulated(
         clock.restart()  # time 0 = the first tick (building the runtime took a while)
         from i2snake.sim.gui import stop_requests
 
-        with stop_requests() as stop_signals:  # Ctrl-C / SIGTERM: hold, then the safe stop
+        with stop_requests(
+            headless=True
+        ) as stop_signals:  # Ctrl-C / SIGTERM: hold, then the safe stop
             summary = rt.run(
                 duration if duration is not None else scenario.duration, progress, stop_signals
             )

@@ -102,6 +102,8 @@ def replay_recording(path: str | Path) -> dict:
             scene=scene,
             platform=platform,
         )
+        if summary.fault:  # stopped (Ctrl-C/SIGTERM) or faulted: the comparison is not whole
+            raise RecordingError(f"{path}: the re-run did not finish ({summary.fault})")
         rerun = read_recording(new_path)
         new = {
             round(m.t, 6): p

@@ -299,7 +299,7 @@ def run_scenario(
             )
         if scenario.target != "snake":
             rt.set_target(scenario.target)
-        with stop_requests() as stop:
+        with stop_requests(headless=True) as stop:
             summary = rt.run(
                 duration if duration is not None else scenario.duration, progress, stop
             )
@@ -418,7 +418,7 @@ def run_live_master(
             observer=WorldObserver(world),
             recorder=recorder,
         )
-        with stop_requests() as stop:
+        with stop_requests(headless=True) as stop:
             return rt.run(duration, progress, stop)
     finally:
         if recorder is not None:

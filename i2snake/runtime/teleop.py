@@ -236,6 +236,7 @@ class TeleopRuntime:
         self.T_base_world = np.linalg.inv(self.T_world_base)
         self.T_world_rcm = placement.rcm.frame()
         self._rcm_home = self.T_world_rcm[:3, 3].copy()  # the scene's RCM (the mouth)
+        self._teleop_refused: str | None = None  # why teleoperation did not start
         # one iiwa iteration per IK call: from the previous tick's solution Gauss–Newton leaves a
         # residual second order in the step (nanometres at these speeds; see the RCM errors)
         self.ik = DualStepIK(
@@ -459,16 +460,19 @@ class TeleopRuntime:
         self._goal = None
         self.T_tip_des = None
         self.nullspace = None
+        self._teleop_refused = None
         self._tip_ref = None
         self._event("mode", f"{previous.value} → {current.value}")
         if current is Mode.GLOBAL:
             T_handle = self.T_world_base @ self.arm.frame_pose(self.q_arm_cmd, "handle")
             self.admittance.reset(T_handle)
         elif current is Mode.TELEOP:
-            self._rcm_on_the_shaft()
+            self._teleop_refused = self._rcm_on_the_shaft()
             self.state = self.ik.initial_state(self.q_arm_cmd, self.q_snake_cmd)
             self.T_tip_des = self._target_pose_cmd()
-            if self.master_T is not None and not self.master_stale:
+            if self._teleop_refused is not None:
+                self._event("hold", self._teleop_refused)
+            elif self.master_T is not None and not self.master_stale:
                 self.mapping.engage(self.master_T, self._camera_pose_cmd(), self.T_tip_des)
         elif current is Mode.NULLSPACE:
             T_fm = elbow_force_map(self.hold_ik, self.q_arm_cmd, 2)
@@ -476,17 +480,27 @@ class TeleopRuntime:
             self.nullspace.start(self.q_arm_cmd)
             self._tip_ref = self._observed_tip()[:3, 3]
 
-    def _rcm_on_the_shaft(self) -> None:
+    def _rcm_on_the_shaft(self) -> str | None:
         """Teleoperation pivots about a point on the snake's axis: after a global positioning
         that moved the axis off the RCM (the surgeon placed the snake, its orientation sets
-        the insertion direction), the RCM moves to the axis point nearest to it.  Otherwise
-        the dual-step IK would slide the whole platform sideways back onto the old line."""
+        the insertion direction), the RCM moves to the axis point nearest to the scene's RCM
+        (the mouth) — if that is within ``safety.rcm_shift_max`` of it; otherwise teleoperation
+        does not start (the reason is returned).  Without this the dual-step IK slid the whole
+        platform sideways back onto the old line."""
         T_sb = self.T_world_base @ self.arm.frame_pose(self.q_arm_cmd, "snake_base")
         p_rcm = self.T_world_rcm[:3, 3]
         if rcm_distance(T_sb, p_rcm) <= RCM_RESET_TOLERANCE:  # on it (teleop kept it there)
-            return
+            return None
         z, o = T_sb[:3, 2], T_sb[:3, 3]
-        p_new = o + z * float((p_rcm - o) @ z)
+        home = self._rcm_home
+        p_new = o + z * float((home - o) @ z)
+        mouth = distance3(p_new, home)
+        limit = self.settings.safety.rcm_shift_max
+        if mouth > limit:
+            return (
+                f"the snake's axis passes {mouth * 1e3:.1f} mm from the scene's RCM (limit "
+                f"{limit * 1e3:.1f} mm): bring it to the mouth in global positioning"
+            )
         moved = distance3(p_new, p_rcm)
         T = self.T_world_rcm.copy()
         T[:3, 3] = p_new
@@ -498,6 +512,7 @@ class TeleopRuntime:
             f"the RCM moves {moved * 1e3:.1f} mm onto the snake's axis "
             f"({mouth * 1e3:.1f} mm from the scene's RCM)",
         )
+        return None
 
     def _observed_tip(self) -> np.ndarray:
         if self.observer is not None:
@@ -572,6 +587,7 @@ class TeleopRuntime:
             and not self.master_stale
             and not self.mapping.engaged
             and self.master_T is not None
+            and self._teleop_refused is None
         ):
             self.T_tip_des = self._target_pose_cmd()
             self.state = self.ik.initial_state(self.q_arm_cmd, self.q_snake_cmd)

@@ -239,13 +239,18 @@ class WallClock:
 
 
 @contextlib.contextmanager
-def stop_requests() -> Iterator[list[int]]:
+def stop_requests(headless: bool = False) -> Iterator[list[int]]:
     """While open, Ctrl-C and SIGTERM only record a request to stop (in the yielded list) —
     the run loop checks it and ends its run cleanly (summary printed, recording closed, devices
     stopped); PyBullet's GUI otherwise takes Ctrl-C over and the process can only be killed
     mid-step.  A second signal interrupts at once (``KeyboardInterrupt``), for a loop that no
     longer checks.  The previous handlers are restored.  Outside the main thread (where Python
-    cannot install handlers) the list stays empty and the signals keep their handlers."""
+    cannot install handlers) the list stays empty and the signals keep their handlers.
+
+    ``headless``: only under the ``i2snake`` command line (:data:`i2snake.runtime.clock.
+    CLEAN_STOPS`); a library caller's loop keeps Python's ``KeyboardInterrupt``."""
+    from i2snake.runtime.clock import CLEAN_STOPS
+
     stop: list[int] = []
 
     def request(signum: int, _frame: object) -> None:
@@ -253,7 +258,9 @@ def stop_requests() -> Iterator[list[int]]:
             raise KeyboardInterrupt
         stop.append(signum)
 
-    if threading.current_thread() is not threading.main_thread():
+    if threading.current_thread() is not threading.main_thread() or (
+        headless and not CLEAN_STOPS[0]
+    ):
         yield stop
         return
     handlers = {sig: signal.signal(sig, request) for sig in (signal.SIGINT, signal.SIGTERM)}
@@ -261,4 +268,5 @@ def stop_requests() -> Iterator[list[int]]:
         yield stop
     finally:
         for sig, handler in handlers.items():
-            signal.signal(sig, handler)
+            # (None: a handler not installed from Python, e.g. by an embedding program)
+            signal.signal(sig, handler if handler is not None else signal.SIG_DFL)

@@ -26,6 +26,12 @@ class Rates:
     ik: float = param(1000.0, unit="Hz", gt=0.0, doc="dual-step IK iterations (paper: > 1 kHz)")
     master: float = param(100.0, unit="Hz", gt=0.0)
     snake: float = param(100.0, unit="Hz", gt=0.0, doc="snake and instrument motors")
+    ft: float = param(
+        8000.0,
+        unit="Hz",
+        gt=0.0,
+        doc="the paper's F/T rate; the loop itself reads the sensor's newest sample each tick",
+    )
     admittance_dt: float = param(50e-6, unit="s", gt=0.0, doc="admittance integration step")
 
 
@@ -36,6 +42,13 @@ class Safety:
     master_max_age: float = param(0.05, unit="s", gt=0.0, doc="older master data → hold")
     tip_speed_max: float = param(0.05, unit="m/s", gt=0.0, doc="largest commanded tip speed")
     rcm_error_max: float = param(0.002, unit="m", gt=0.0, doc="shaft farther from the RCM → hold")
+    rcm_shift_max: float = param(
+        0.01,
+        unit="m",
+        ge=0.0,
+        doc="teleoperation pivots on the snake's axis if it passes this close to the scene's "
+        "RCM (the mouth); farther, it does not start",
+    )
     tip_error_max: float = param(
         0.002, unit="m", gt=0.0, doc="IK tip farther from its command (out of reach) → hold"
     )

@@ -42,7 +42,11 @@ def test_an_overloaded_bus_is_an_error_and_its_rate_never_negative():
     r = CliRunner().invoke(main, ["hw", "busload", "--heartbeat-period", "0.0001", "--json"])
     assert all(b["max_rate"] == 0.0 for b in json.loads(r.stdout)["buses"])  # was -2327 Hz
     r = CliRunner().invoke(main, ["hw", "busload", "--rate", "1000"])
-    assert r.exit_code == 1 and "overloaded (load > 100 %)" in r.output
+    assert r.exit_code == 1 and "overloaded (load > 100 %): snake, instruments" in r.output
+    r = CliRunner().invoke(main, ["hw", "busload", "--rate", "1000", "--json"])
+    assert r.exit_code == 1 and json.loads(r.stdout)["buses"]  # the numbers, then the error
+    r = CliRunner().invoke(main, ["hw", "busload", "--rate", "200"])  # only the what-if row
+    assert r.exit_code == 0, r.output
 
 
 def test_emulate_runs_and_stops_safely():

@@ -50,9 +50,12 @@ def _scenario(tmp_path, extra=""):
     return load_scenario(tmp_path / "s.yaml")
 
 
-def test_sigterm_ends_a_headless_run_with_its_summary_and_a_whole_recording(tmp_path):
-    """As in the GUI: the run holds and ends, the recording is closed (not torn), the
-    summary says why — and a stopped run is not a pass."""
+def test_sigterm_ends_a_headless_run_with_its_summary_and_a_whole_recording(tmp_path, monkeypatch):
+    """Under the command line, as in the GUI: the run holds and ends, the recording is closed
+    (not torn), the summary says why — and a stopped run is not a pass."""
+    from i2snake.runtime import clock
+
+    monkeypatch.setattr(clock, "CLEAN_STOPS", [True])  # what `i2snake …` sets for its command
     sc = _scenario(tmp_path)
     rec = tmp_path / "r.mcap"
     sent = []
@@ -71,6 +74,23 @@ def test_sigterm_ends_a_headless_run_with_its_summary_and_a_whole_recording(tmp_
     assert not r.truncated
     assert r.topic("/tip")[-1].t == pytest.approx(summary.duration_s, abs=0.02)
     assert signal.getsignal(signal.SIGTERM) is handler  # the handler is put back
+
+
+def test_a_library_callers_loop_keeps_its_keyboard_interrupt(tmp_path):
+    """Outside the command line a Ctrl-C is Python's: it ends the caller's loop of runs (the
+    recording is still closed), instead of one run ending and the next one starting."""
+    rec = tmp_path / "r.mcap"
+    sent = []
+
+    def progress(t):
+        if t >= 0.3 and not sent:
+            sent.append(t)
+            os.kill(os.getpid(), signal.SIGINT)
+
+    with pytest.raises(KeyboardInterrupt):
+        for _ in range(3):
+            run_scenario(_scenario(tmp_path), record=rec, progress=progress)
+    assert len(sent) == 1 and read_recording(rec).topic("/tip")
 
 
 def test_a_run_that_cannot_start_leaves_an_existing_recording_as_it_was(tmp_path):
@@ -126,11 +146,14 @@ def test_a_recording_replays_on_its_own_copies_of_scene_and_calibration(tmp_path
     assert "scene or platform file has changed since the recording (physics)" in report["note"]
 
 
-def test_teleop_after_an_off_axis_global_positioning_pivots_where_the_snake_is(tmp_path):
+@pytest.mark.parametrize(("push_end", "moves"), [(0.36, True), (0.90, False)])
+def test_teleop_after_an_off_axis_global_positioning(tmp_path, push_end, moves):
     """The handle pushes the platform off the insertion axis; teleoperation then starts with
-    a still hand.  The RCM moves onto the snake's axis (an event says how far) instead of the
-    dual-step IK sliding the platform back onto the old line (72 mm at 0.3 m/s, while the
-    hold check, run on one tick in ten, let the other nine through)."""
+    a still hand.  A few millimetres: the RCM moves onto the snake's axis (an event says how
+    far); 10 cm: teleoperation does not start (a hold says why).  Either way the platform
+    stays where the surgeon put it — the dual-step IK used to slide it back onto the old line
+    (72 mm at 0.3 m/s, while the hold check, run on one tick in ten, let the other nine
+    through)."""
     import numpy as np
 
     (tmp_path / "m.csv").write_text(
@@ -140,7 +163,7 @@ def test_teleop_after_an_off_axis_global_positioning_pivots_where_the_snake_is(t
     )
     (tmp_path / "w.csv").write_text(
         "t,fx,fy,fz,tx,ty,tz\n0,0,0,0,0,0,0\n0.3,0,0,0,0,0,0\n0.35,1.5,0,1.5,0,0,0\n"
-        "0.9,1.5,0,1.5,0,0,0\n0.95,0,0,0,0,0,0\n3.2,0,0,0,0,0,0\n"
+        f"{push_end},1.5,0,1.5,0,0,0\n{push_end + 0.05},0,0,0,0,0,0\n3.2,0,0,0,0,0,0\n"
     )
     (tmp_path / "s.yaml").write_text(
         "scenario:\n  name: gp_then_teleop\n  master: m.csv\n  wrench: w.csv\n"
@@ -148,9 +171,14 @@ def test_teleop_after_an_off_axis_global_positioning_pivots_where_the_snake_is(t
     )
     rec = tmp_path / "r.mcap"
     summary, _ = run_scenario(load_scenario(tmp_path / "s.yaml"), record=rec)
-    events = {e["kind"]: e["text"] for e in summary.events}
-    assert "onto the snake's axis" in events.get("rcm", ""), summary.events
-    assert summary.holds == 0 and summary.rcm_error_max_m < 1e-6
+    kinds = [e["kind"] for e in summary.events]
+    texts = " ".join(e["text"] for e in summary.events)
+    if moves:
+        assert "onto the snake's axis" in texts and summary.holds == 0, summary.events
+        assert summary.rcm_error_max_m < 1e-6
+    else:
+        assert "rcm" not in kinds and "bring it to the mouth in global positioning" in texts
+        assert summary.holds == 1
     tip = [m for m in read_recording(rec).topic("/tip") if m.t >= 2.4]
     p = np.array([m.data["actual_m"] for m in tip])
     assert np.linalg.norm(p - p[0], axis=1).max() < 1e-3  # a still hand: the tip stays

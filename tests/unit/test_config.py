@@ -124,3 +124,25 @@ def test_binary_deep_or_huge_files_give_one_line_errors(tmp_path, content, words
         load_platform(p)
     msg = str(err.value)
     assert "\n" not in msg and msg.startswith(f"{p}: ") and words in msg
+
+
+def test_yaml_merge_keys_still_load_and_may_be_overridden(tmp_path):
+    from i2snake.config.schema import load_yaml
+
+    p = tmp_path / "m.yaml"
+    p.write_text("base: &b {x: 1, z: 0}\na: {<<: *b, x: 3, y: 2}\n")
+    assert load_yaml(p)["a"] == {"x": 3, "y": 2, "z": 0}
+
+
+def test_scenarios_of_earlier_versions_still_load():
+    """Recordings carry their scenario: one written before the loop's F/T rate became
+    documentation only (rates.ft) must still replay."""
+    from i2snake.config.schema import from_dict
+    from i2snake.teleop.config import Scenario
+
+    sc = from_dict(
+        Scenario,
+        {"name": "old", "master": "m.csv", "duration": 1.0, "teleop": {"rates": {"ft": 8000.0}}},
+        source="old recording",
+    )
+    assert sc.teleop.rates.ft == 8000.0

@@ -239,7 +239,7 @@ def test_replay_reports_the_recorded_backend(
         """The re-run, 1 mm off in z at the last sample, without a simulation."""
         runs.append(duration)
         _write(record, tips=[*tips[:-1], (0.4, _tip(0.4, actual=(0.1, 0.2, 0.305)))])
-        return type("Summary", (), {"contract": lambda self: {"ticks": 5}})(), None
+        return type("Summary", (), {"contract": lambda self: {"ticks": 5}, "fault": ""})(), None
 
     monkeypatch.setattr(session, "run_scenario", run_scenario)
     report = replay_recording(path)
