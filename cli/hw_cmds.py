@@ -175,11 +175,21 @@ def emulate(hardware_path, duration, fri_loss, as_json) -> None:
     The CAN buses are python-can ``virtual`` buses, which live inside this process: the
     command exercises the real drivers against the emulators (a soak test / demo).
     """
-    from i2snake.drivers.emulated import start_emulated_platform
 
     from i2snake.config.hardware import load_hardware
+    from i2snake.runtime.clock import GcPauses
 
     hwcfg = load_hardware(hardware_path)
+    # a full garbage collection stops the drivers' heartbeat threads for as long as it takes
+    # (130–220 ms on a long test session's heap: a lost heartbeat, all axes stopped); the heap
+    # built so far is frozen for the run, as in the teleoperation loop
+    with GcPauses():
+        _emulate(hwcfg, duration, fri_loss, as_json)
+
+
+def _emulate(hwcfg, duration: float, fri_loss: float, as_json: bool) -> None:
+    from i2snake.drivers.emulated import start_emulated_platform
+
     bs, stop = start_emulated_platform(hardware=hwcfg, fri_loss=fri_loss)
     emus = bs.extra["emulators"]
     start = time.monotonic()
