@@ -174,9 +174,10 @@ def test_an_emulated_recording_replays_in_the_simulator(tmp_path):
     assert report["samples"] >= round(sc.duration * 100) - 1
     # same admittance, same scripts: the tips differ by the backends' servo lags only.  In wall
     # time on this 2-core host the emulated run has 300-500 late ticks, and the deviation
-    # measured 5.7-15.5 mm over 12 runs (10 mm failed about one run in three); the tip moves
-    # 8 cm in 2.2 s, so a recording off by a second would deviate by several centimetres
-    assert report["tip_deviation_max_m"] < 0.02
+    # measured 5.7-15.5 mm over 12 runs (10 mm failed about one run in three), and 25 mm once
+    # inside a loaded CI run; the tip moves 8 cm in 2.2 s (up to 0.1 m/s), so a recording off
+    # by a second would deviate by 4-10 cm
+    assert report["tip_deviation_max_m"] < 0.035
 
 
 def test_a_silent_force_sensor_holds_the_hands_on_mode_without_ending_the_run():
