@@ -286,9 +286,9 @@ def teleop(
             raise I2SnakeError("--backend real --emulate runs headless (no --gui)")
         gui = False
     if gui is None:
-        from i2snake.sim.world import _display_available
+        from i2snake.sim.world import display_available
 
-        gui = bool(os.environ.get("DISPLAY")) and _display_available() and sys.stdin.isatty()
+        gui = bool(os.environ.get("DISPLAY")) and display_available() and sys.stdin.isatty()
     if master_spec is None:
         master_spec = "keyboard" if gui else "demo"
     if master_spec.startswith("igtl://"):

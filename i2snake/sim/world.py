@@ -142,7 +142,7 @@ def _check_home(scene: Scene, platform: Platform) -> None:
     )
 
 
-def _display_available() -> bool:
+def display_available() -> bool:
     """Whether PyBullet's GUI can open a window: on Linux an X display (``$DISPLAY``; a local
     one, ``:N``, must have its socket); elsewhere the window system is always there."""
     import os
@@ -282,7 +282,7 @@ class World:
         self.dt = 1.0 / self.rate
         self._steps = 0
         self.gui = gui
-        if gui and not _display_available():
+        if gui and not display_available():
             # PyBullet's GUI exits the whole process when it finds no X server
             raise InvalidInput("--gui needs a display: none found ($DISPLAY unset or not open)")
         with stdout_to_stderr():

@@ -149,9 +149,9 @@ def test_gui_without_a_display_is_refused_before_pybullet_exits_the_process(monk
 
     monkeypatch.setattr(sys, "platform", "linux")  # the X display check (other systems: none)
     monkeypatch.delenv("DISPLAY", raising=False)
-    assert not world._display_available()
+    assert not world.display_available()
     monkeypatch.setenv("DISPLAY", ":987")  # no such server
-    assert not world._display_available()
+    assert not world.display_available()
     with pytest.raises(InvalidInput, match="--gui needs a display"):
         World("ent", gui=True)
 
