@@ -40,6 +40,7 @@ from i2snake.backends.base import (
     Pedals,
     PedalState,
     Wrench,
+    WrenchBlock,
 )
 from i2snake.errors import InvalidInput, NotWithinLimits
 
@@ -93,6 +94,7 @@ def check_backend(
             "force and torque must have 3 values each",
         )
         _require(np.all(np.isfinite(w.vector)), backend, "wrench must be finite")
+        _check_blocks(backend, advance)
         bias = w.vector.copy()
         backend.set_bias(bias + backend.bias)
         w2 = backend.read()
@@ -142,6 +144,38 @@ def check_backend(
             raise ContractViolation(
                 f"{backend.name}: read() after close() did not raise BackendClosed"
             )
+
+
+def _check_blocks(b: ForceSensor, advance: Callable[[], None]) -> None:
+    """``read_block``: the samples since the previous block read, oldest first, bounded."""
+    newest = -math.inf
+    for _ in range(2):
+        blk = b.read_block(16)
+        _require(isinstance(blk, WrenchBlock), b, "read_block() must return a WrenchBlock")
+        n = len(blk)
+        _require(
+            blk.t.shape == (n,) and blk.wrench.shape == (n, 6) and blk.saturated.shape == (n,),
+            b,
+            f"a block of {n} samples needs times (n,), wrenches (n, 6) and flags (n,)",
+        )
+        _require(n <= 16, b, f"read_block(16) returned {n} samples")
+        _require(np.all(np.isfinite(blk.wrench)), b, "block samples must be finite")
+        if n:
+            _require(
+                bool(np.all(np.diff(blk.t) > 0)) and blk.t[0] > newest,
+                b,
+                f"block times must increase and follow the previous block's ({blk.t.tolist()})",
+            )
+            _check_time(b, float(blk.t[-1]))
+            newest = float(blk.t[-1])
+        _require(blk.dropped >= 0 and blk.lost >= 0, b, "dropped and lost must be >= 0")
+        advance()
+    try:
+        b.read_block(0)
+    except InvalidInput:
+        pass
+    else:
+        raise ContractViolation(f"{b.name}: read_block(0) was accepted")
 
 
 def _check_actuators(b: JointActuators, advance: Callable[[], None]) -> None:

@@ -1,7 +1,7 @@
 """The shared checks of :mod:`i2snake.backends.base` that run every tick, compiled with numba
-(``cache=True``): the joint command of ``JointActuators``, the wrench of ``ForceSensor`` and the
-pose of ``Master`` — each one loop instead of a handful of numpy calls on a 6- or 7-vector or a
-4×4 matrix (each a few µs of call overhead at this size)."""
+(``cache=True``): the joint command of ``JointActuators``, the wrench (and the block of wrench
+samples) of ``ForceSensor`` and the pose of ``Master`` — each one loop instead of a handful of
+numpy calls on a 6- or 7-vector or a 4×4 matrix (each a few µs of call overhead at this size)."""
 
 from __future__ import annotations
 
@@ -43,6 +43,33 @@ def debias_wrench(force, torque, bias, out):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
+def newer_than(t, last):  # pragma: no cover - compiled
+    """Index of the first sample of the times ``t`` (n) after ``last`` [s] (n if none), or −1
+    if the times are not finite and strictly increasing."""
+    n = t.shape[0]
+    for i in range(n):
+        if not math.isfinite(t[i]) or (i > 0 and t[i] <= t[i - 1]):
+            return -1
+    for i in range(n):
+        if t[i] > last:
+            return i
+    return n
+
+
+@njit(cache=True)
+def debias_block(raw, bias, out):  # pragma: no cover - compiled
+    """``out = raw − bias`` row by row (n×6); the first row with a non-finite component, or −1."""
+    bad = -1
+    for k in range(raw.shape[0]):
+        for i in range(6):
+            v = raw[k, i] - bias[i]
+            out[k, i] = v
+            if bad < 0 and not math.isfinite(v):
+                bad = k
+    return bad
+
+
+@njit(cache=True)
 def check_pose(T, tol):  # pragma: no cover - compiled
     """A 4×4 pose's problem: 0 none, 1 a non-finite element, 2 a rotation block whose
     ``|RᵀR − I|`` exceeds ``tol`` somewhere (in that priority)."""
@@ -66,4 +93,6 @@ def warm_up() -> None:
     z3, z7 = np.zeros(3), np.zeros(7)
     check_joint_command(z7, z7 - 1.0, z7 + 1.0, z7, True, z7 + 1.0)
     debias_wrench(z3, z3, np.zeros(6), np.empty(6))
+    newer_than(np.zeros(2) + np.arange(2.0), -1.0)
+    debias_block(np.zeros((2, 6)), np.zeros(6), np.empty((2, 6)))
     check_pose(np.eye(4), 1e-6)

@@ -13,7 +13,9 @@ Roles (units SI, frames named):
                      7 snake motors (capstan angles [rad], currents [A]), the instrument motors
                      (2 × (5 + grasper)), and, through ``Arm``, the iiwa ([rad], [N·m]).
 ``Arm``              the iiwa: 1 kHz joint position command plus the FRI-like session state.
-``ForceSensor``      the wrench at the handle, in the sensor frame [N], [N·m].
+``ForceSensor``      the wrench at the handle, in the sensor frame [N], [N·m]: the newest sample
+                     (``read``) or every sample since the previous block read
+                     (``read_block``, the 8 kHz stream the admittance integrates).
 ``Master``           the hand-held master's 6-DOF pose in the tracker frame [m] and grip [rad].
 ``Pedals``           the three foot pedals (held or not).
 ``Camera``           RGB frames from the tip camera.
@@ -35,7 +37,13 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from i2snake.backends._checks import check_joint_command, check_pose, debias_wrench
+from i2snake.backends._checks import (
+    check_joint_command,
+    check_pose,
+    debias_block,
+    debias_wrench,
+    newer_than,
+)
 from i2snake.errors import I2SnakeError, InvalidInput, NotWithinLimits
 
 log = logging.getLogger(__name__)
@@ -54,9 +62,8 @@ class StaleData(BackendError):
 
     def __init__(self, device: str, age: float, max_age: float) -> None:
         self.device, self.age, self.max_age = device, age, max_age
-        super().__init__(
-            f"{device}: newest data is {age * 1e3:.1f} ms old (limit {max_age * 1e3:.1f} ms)"
-        )
+        what = "no data yet" if age == math.inf else f"newest data is {age * 1e3:.1f} ms old"
+        super().__init__(f"{device}: {what} (limit {max_age * 1e3:.1f} ms)")
 
 
 class DeviceFault(BackendError):
@@ -124,6 +131,48 @@ class Wrench:
     def vector(self) -> np.ndarray:
         """``(fx, fy, fz, tx, ty, tz)``."""
         return np.concatenate([self.force, self.torque])
+
+
+@dataclass(frozen=True)
+class WrenchBlock:
+    """The F/T samples of one block read, oldest first (:meth:`ForceSensor.read_block`).
+
+    Attributes:
+        t: Sample times on the backend clock [s], shape (n,), strictly increasing.
+        wrench: ``(fx, fy, fz, tx, ty, tz)`` per sample [N, N·m], shape (n, 6), sensor frame,
+            bias removed (a backend's ``_read_block`` hook returns it before the bias).
+        saturated: Per sample, shape (n,): the sensor or driver flagged it.
+        t_read: When the block was read, on the backend clock [s].
+        dropped: Samples received since the previous block read but not in this block: the
+            oldest, beyond the bound (``max_samples``) or the driver's queue.
+        lost: Samples the transport lost since the previous block read (gaps in a sequence
+            counter); 0 where the backend cannot tell.
+        complete: True if the block holds every sample the backend took since the previous
+            block read (a streaming backend).  False from a backend that knows only its
+            newest sample (the default hook): what came between is unknown, and the runtime
+            holds that sample over the whole tick, as it did before blocks.
+    """
+
+    t: np.ndarray
+    wrench: np.ndarray
+    saturated: np.ndarray
+    t_read: float = math.nan
+    dropped: int = 0
+    lost: int = 0
+    complete: bool = True
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+    def sample(self, i: int) -> Wrench:
+        """Sample ``i`` (negative counts from the newest) as a :class:`Wrench`."""
+        w = self.wrench[i]
+        return Wrench(float(self.t[i]), w[:3], w[3:], bool(self.saturated[i]))
+
+    @property
+    def newest(self) -> Wrench | None:
+        """The newest sample, or None for an empty block."""
+        return self.sample(-1) if len(self) else None
 
 
 @dataclass(frozen=True)
@@ -377,7 +426,13 @@ class Arm(JointActuators):
 
 
 class ForceSensor(Backend):
-    """A 6-axis force/torque sensor at the handle."""
+    """A 6-axis force/torque sensor at the handle.
+
+    Two reads: :meth:`read`, the newest sample; :meth:`read_block`, every sample since the
+    previous block read (the sensor's own rate: 8 kHz in the paper), oldest first and bounded.
+    Both remove the bias, refuse a non-finite sample (:class:`DeviceFault`) and raise
+    :class:`StaleData` when the newest sample is older than ``max_age``.
+    """
 
     role = "force_sensor"
 
@@ -386,6 +441,7 @@ class ForceSensor(Backend):
     ) -> None:
         super().__init__(name, max_age=max_age)
         self.bias = np.zeros(6) if bias is None else np.asarray(bias, dtype=float).reshape(6)
+        self._block_newest = -math.inf  # time of the newest sample a block read returned [s]
 
     def read(self) -> Wrench:
         """The newest wrench, bias removed (raises :class:`StaleData` if too old)."""
@@ -406,6 +462,56 @@ class ForceSensor(Backend):
             raise DeviceFault(f"{self.name}: non-finite wrench {v.tolist()}")
         return Wrench(w.t, v[:3], v[3:], w.saturated)  # views of this reading's own array
 
+    def read_block(self, max_samples: int) -> WrenchBlock:
+        """Every sample since the previous block read, oldest first, bias removed.
+
+        Args:
+            max_samples: The bound: of more samples, the oldest are dropped (and counted in
+                the block's ``dropped``).
+
+        The newest sample — this block's, or the previous block's when nothing new came —
+        must be fresh (:class:`StaleData` otherwise); a non-finite sample, or times that do
+        not increase, raise :class:`DeviceFault`.  Samples no newer than the previous block's
+        newest are not returned again.  :meth:`read` does not consume samples.
+        """
+        self._ensure_open()
+        if not (isinstance(max_samples, int | np.integer) and max_samples >= 1):
+            raise InvalidInput(
+                f"{self.name}: max_samples must be an integer >= 1, got {max_samples!r}"
+            )
+        raw = self._read_block(int(max_samples))
+        t_read = self.now()
+        t = np.array(raw.t, dtype=float)  # (copies: the block is the caller's to keep)
+        w = np.asarray(raw.wrench, dtype=float)
+        sat = np.array(raw.saturated, dtype=bool)
+        n = t.shape[0] if t.ndim == 1 else -1
+        if n < 0 or w.shape != (n, 6) or sat.shape != (n,):
+            raise DeviceFault(
+                f"{self.name}: malformed block (times {t.shape}, wrenches {w.shape}, "
+                f"flags {sat.shape}; expected (n,), (n, 6), (n,))"
+            )
+        first = newer_than(t, self._block_newest)
+        if first < 0:
+            raise DeviceFault(f"{self.name}: sample times are not finite and increasing")
+        dropped = int(raw.dropped)
+        start = max(first, n - int(max_samples))
+        dropped += start - first  # beyond the bound: the oldest go
+        t, w, sat = t[start:], w[start:], sat[start:]
+        newest = t[-1] if t.shape[0] else self._block_newest
+        if newest == -math.inf:  # nothing yet: stale where data must be fresh
+            if self.max_age < math.inf:
+                raise StaleData(self.name, math.inf, self.max_age)
+        else:
+            self._check_fresh(float(newest))
+        out = np.empty_like(w)
+        bad = debias_block(w, self.bias, out)
+        if bad >= 0:
+            raise DeviceFault(
+                f"{self.name}: non-finite wrench {out[bad].tolist()} at t = {t[bad]:.6f} s"
+            )
+        self._block_newest = float(newest)
+        return WrenchBlock(t, out, sat, float(t_read), dropped, int(raw.lost), bool(raw.complete))
+
     def set_bias(self, bias: np.ndarray) -> None:
         """Set the bias subtracted from every reading [N, N·m]."""
         b = np.asarray(bias, dtype=float)
@@ -416,6 +522,19 @@ class ForceSensor(Backend):
     @abc.abstractmethod
     def _read(self) -> Wrench:
         """Hook: the raw wrench (before bias)."""
+
+    def _read_block(self, max_samples: int) -> WrenchBlock:
+        """Hook: the raw samples (before bias) since the previous block read, oldest first;
+        at most ``max_samples`` of them need be returned (the others count as ``dropped``).
+
+        This default, for a backend that cannot do better, is its newest sample from
+        :meth:`_read` (``complete=False``); the public method leaves it out when it is the
+        one the previous block already returned."""
+        w = self._read()
+        v = np.empty((1, 6))
+        v[0, :3] = w.force
+        v[0, 3:] = w.torque
+        return WrenchBlock(np.array([float(w.t)]), v, np.array([bool(w.saturated)]), complete=False)
 
 
 class Master(Backend):
