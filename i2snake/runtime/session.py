@@ -243,9 +243,8 @@ def run_scenario(
             instruments=sim.instruments,
             camera=sim.camera,
         )
-        if wrench is not None:
-            ft = sim.force_sensor
-            world.add_step_hook(lambda w: ft.set_manual(wrench.at(w.t)))
+        if wrench is not None:  # sampled by the sensor at each of its sample times (8 kHz)
+            sim.force_sensor.set_source(wrench.at_times)
         if calibration is None:
             calibration = scenario.path_of(scenario.calibration) if scenario.calibration else ""
         # a script is not a device: it stands in for the master the calibration was made on

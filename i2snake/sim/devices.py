@@ -9,7 +9,8 @@ controller cannot tell these from the real devices.  Their clock is the world's 
 * :class:`SimInstrument` — one instrument's 5 hinges + grasper [rad], torques [N·m].
 * :class:`SimArm` — the iiwa at 1 kHz, measured positions and torques; the session is
   ``COMMANDING_ACTIVE`` with quality ``EXCELLENT``.
-* :class:`SimForceSensor` — the wrench applied to the handle (scripted, or keys in the GUI).
+* :class:`SimForceSensor` — the wrench applied to the handle (scripted, or keys in the GUI),
+  sampled at the scene's F/T rate (8 kHz) inside each physics step.
 * :class:`SimMaster`, :class:`SimPedals` — scripted or replayed (keyboard in the GUI).
 * :class:`SimCamera` — tip camera frames at the scene's fps.
 """
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -39,6 +41,7 @@ from i2snake.backends.base import (
     Pedals,
     PedalState,
     Wrench,
+    WrenchBlock,
 )
 from i2snake.config.scene import MasterPoint, PedalPoint, WrenchPoint
 from i2snake.model.chain import rpy_matrix
@@ -169,11 +172,24 @@ def _hold(points: list, t: float):
     return out
 
 
+#: samples the simulated F/T sensor keeps between block reads (32 ms at 8 kHz); older ones
+#: are dropped (and counted) as a driver's queue would drop them
+SIM_FT_QUEUE = 256
+
+
 class SimForceSensor(ForceSensor):
     """The wrench applied to the handle (sensor frame), from a script or the GUI keys.
 
-    The same wrench is applied to the handle body in the simulation.  Gaussian noise of the
-    scene's ``noise`` (force; torque ×0.01 m) is drawn from the world's seeded RNG.
+    The sensor samples at ``rate`` (the scene's 8 kHz): the samples of a physics step are at
+    the sub-step times ``k/rate`` inside it, each the applied wrench at its own time — the
+    GUI's manual wrench if one is set, else a time function (:meth:`set_source`, e.g. a
+    scenario's wrench CSV, interpolated), else the scene's key points (held) — plus Gaussian
+    noise of the scene's ``noise`` (force; torque ×0.01 m) from the world's seeded
+    RNG.  :meth:`read` is the newest sample; :meth:`read_block` every sample since the
+    previous block read (up to :data:`SIM_FT_QUEUE`).  Samples are made when a read asks for
+    them, for every sub-step time since the last one made, so they are the same whenever and
+    however often the sensor is read (a manual change first makes the samples up to now with
+    the old wrench).  The handle body gets the applied wrench at the start of each step.
     """
 
     def __init__(self, world: World, script: list[WrenchPoint], noise: float, rate: float) -> None:
@@ -183,39 +199,116 @@ class SimForceSensor(ForceSensor):
         self.noise = float(noise)
         self.rate = float(rate)
         self.manual: np.ndarray | None = None  # set by the GUI keys
+        self._source: Callable[[np.ndarray], np.ndarray] | None = None
+        self._script_t = np.array([p.t for p in self.script], dtype=float)
+        self._script_w = np.array([p.force + p.torque for p in self.script], dtype=float)
+        self._noise_scale = np.array([self.noise] * 3 + [0.01 * self.noise] * 3)
+        # the samples made so far: a ring of the newest SIM_FT_QUEUE, how many of them the
+        # next block read returns, and how many it has to report as dropped
+        self._next_k = self._index(world.t)  # sample index k (time k/rate) to make next
+        self._ring_t = np.empty(SIM_FT_QUEUE)
+        self._ring_w = np.empty((SIM_FT_QUEUE, 6))
+        self._head = 0  # next ring slot written
+        self._made = 0  # samples made in all
+        self._pending = 0
+        self._dropped = 0
+        self._hooked = False
         if self.script:
-            world.add_step_hook(self._apply)
+            self._hook()
 
     def now(self) -> float:
         return self.world.t
 
+    def _index(self, t: float) -> int:
+        """Index of the newest sample at or before ``t`` [s]."""
+        return math.floor(t * self.rate + 1e-9)
+
+    def _hook(self) -> None:
+        if not self._hooked:
+            self.world.add_step_hook(self._apply)
+            self._hooked = True
+
     def applied(self, t: float) -> np.ndarray:
         """The wrench applied at time ``t`` [N, N·m] (sensor frame)."""
+        return self._applied(np.array([t]))[0]
+
+    def _applied(self, times: np.ndarray) -> np.ndarray:
+        """The applied wrench at each of ``times`` (n, 6)."""
+        n = times.shape[0]
         if self.manual is not None:
-            return self.manual.copy()
-        p = _hold(self.script, t)
-        return np.zeros(6) if p is None else np.array(p.force + p.torque, dtype=float)
+            return np.tile(self.manual, (n, 1))
+        if self._source is not None:
+            return np.asarray(self._source(times), dtype=float).reshape(n, 6)
+        if not self.script:
+            return np.zeros((n, 6))
+        i = np.searchsorted(self._script_t, times + 1e-12, side="right") - 1
+        out = self._script_w[np.maximum(i, 0)]
+        out[i < 0] = 0.0  # before the first key point: no load
+        return out
 
     def _apply(self, world: World) -> None:
         world.set_handle_wrench(self.applied(world.t))
 
     def set_manual(self, wrench: np.ndarray | None) -> None:
         """GUI: override the script with a wrench (None: back to the script)."""
+        self._make()  # the samples up to now carry the wrench they were taken under
         self.manual = None if wrench is None else np.asarray(wrench, dtype=float).reshape(6)
         # the world keeps its own copy (set_handle_wrench copies): no copy of ours on the way
         self.world.set_handle_wrench(
             self.manual if self.manual is not None else self.applied(self.world.t)
         )
 
-    def _read(self) -> Wrench:
-        t = math.floor(self.world.t * self.rate + 1e-9) / self.rate
-        # (the base class's read subtracts the bias into a new array: no copy needed here)
-        w = self.manual if self.manual is not None else self.applied(t)
+    def set_source(self, wrench_at: Callable[[np.ndarray], np.ndarray] | None) -> None:
+        """Apply ``wrench_at(times) -> (n, 6)`` [N, N·m] instead of the scene's key points
+        (None: back to them): each sample takes its value at its own time."""
+        self._make()
+        self._source = wrench_at
+        if wrench_at is not None:
+            self._hook()
+
+    def _make(self) -> None:
+        """Make the samples at every sub-step time up to the world's time."""
+        k_now = self._index(self.world.t)
+        n = k_now - self._next_k + 1
+        if n <= 0:
+            return
+        Q = SIM_FT_QUEUE
+        if n > Q:  # (not read for a while) only the newest fit; the rest were never kept
+            skip = n - Q
+            self._dropped += skip
+            self._next_k += skip
+            n = Q
+        times = (self._next_k + np.arange(n)) / self.rate
+        w = self._applied(times)
         if self.noise > 0:
-            w = w + self.world.rng.normal(0.0, 1.0, 6) * np.array(
-                [self.noise] * 3 + [0.01 * self.noise] * 3
-            )
-        return Wrench(t, w[:3], w[3:])
+            w = w + self.world.rng.normal(0.0, 1.0, (n, 6)) * self._noise_scale
+        slots = (self._head + np.arange(n)) % Q
+        self._ring_t[slots] = times
+        self._ring_w[slots] = w
+        self._head = (self._head + n) % Q
+        self._made += n
+        self._next_k += n
+        over = self._pending + n - Q
+        if over > 0:
+            self._dropped += over
+        self._pending = min(self._pending + n, Q)
+
+    def _read(self) -> Wrench:
+        self._make()
+        i = (self._head - 1) % SIM_FT_QUEUE
+        w = self._ring_w[i].copy()
+        # (the base class's read subtracts the bias into a new array)
+        return Wrench(float(self._ring_t[i]), w[:3], w[3:])
+
+    def _read_block(self, max_samples: int) -> WrenchBlock:
+        self._make()
+        n = min(self._pending, max_samples)
+        slots = (self._head - n + np.arange(n)) % SIM_FT_QUEUE
+        dropped = self._dropped + self._pending - n
+        self._pending = self._dropped = 0
+        return WrenchBlock(
+            self._ring_t[slots], self._ring_w[slots], np.zeros(n, dtype=bool), dropped=dropped
+        )
 
 
 class SimMaster(Master):

@@ -75,6 +75,88 @@ def test_scripted_devices_follow_their_scripts(world):
     assert dev.pedals.read().held == frozenset({Pedal.TELEOP})
 
 
+def _ft_world(ent, script=(), noise=0.0):
+    dev = dataclasses.replace(
+        ent.devices,
+        force_sensor=dataclasses.replace(
+            ent.devices.force_sensor, script=list(script), noise=noise
+        ),
+    )
+    return World(dataclasses.replace(ent, devices=dev), seed=5)
+
+
+def test_the_sim_f_t_sensor_gives_8_samples_per_step_at_the_sub_step_times(ent):
+    """A key point at 10.5 ms, inside the step from 10 to 11 ms: the samples of that step
+    before 10.5 ms carry the old wrench, from 10.5 ms on the new one."""
+    script = [WrenchPoint(t=0.0, force=(1.0, 0.0, 0.0)), WrenchPoint(t=0.0105, force=(3.0, 0, 0))]
+    with _ft_world(ent, script) as w:
+        ft = w.backends().force_sensor
+        assert ft.rate == 8000.0
+        w.step(10)
+        ft.read_block(64)  # up to 10 ms
+        w.step()
+        b = ft.read_block(64)
+        assert len(b) == 8 and b.complete and b.dropped == 0 and b.t_read == pytest.approx(0.011)
+        np.testing.assert_allclose(b.t, 0.010 + np.arange(1, 9) / 8000, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(b.wrench[:, 0], [1, 1, 1, 3, 3, 3, 3, 3])
+        assert ft.read().t == b.t[-1] and ft.read().force[0] == 3.0  # read(): the newest
+        for _ in range(5):  # every step, 8 more, contiguous
+            w.step()
+            nxt = ft.read_block(64)
+            assert len(nxt) == 8 and nxt.t[0] == pytest.approx(b.t[-1] + 1 / 8000, abs=1e-12)
+            b = nxt
+
+
+def test_a_time_source_is_sampled_at_each_sample_time_and_noise_is_per_sample(ent):
+    from i2snake.teleop.scripts import WrenchScript
+
+    ramp = WrenchScript.load(
+        "ramp.csv", "t,fx,fy,fz,tx,ty,tz\n0,0,0,0,0,0,0\n1,1000,0,0,0,0,0\n"
+    )  # 1 N per ms
+    with _ft_world(ent) as w:
+        ft = w.backends().force_sensor
+        ft.set_source(ramp.at_times)
+        w.step(3)
+        b = ft.read_block(64)
+        np.testing.assert_allclose(b.wrench[:, 0], b.t * 1000.0, atol=1e-9)
+        assert len(b) == 24 + 1  # the sample at 0 s and 8 per step
+    with _ft_world(ent, noise=0.5) as w:
+        ft = w.backends().force_sensor
+        w.step(200)
+        b = ft.read_block(256)
+        assert b.wrench[:, :3].std() == pytest.approx(0.5, rel=0.1)
+        assert b.wrench[:, 3:].std() == pytest.approx(0.005, rel=0.1)
+        assert len(np.unique(b.wrench[:, 0])) == len(b)  # each sample its own noise
+
+
+def test_samples_beyond_the_sim_sensor_queue_are_dropped_and_counted(ent):
+    from i2snake.sim.devices import SIM_FT_QUEUE
+
+    with _ft_world(ent) as w:
+        ft = w.backends().force_sensor
+        ft.read_block(8)
+        w.step(100)  # 800 samples, not read
+        b = ft.read_block(16)
+        assert len(b) == 16 and b.dropped == 800 - 16
+        assert b.t[-1] == pytest.approx(0.1) and np.all(np.diff(b.t) > 0)
+        w.step(1)
+        assert ft.read_block(4).dropped == 4  # the bound: the oldest 4 of 8
+        w.step(40)  # 320 > the queue
+        b = ft.read_block(SIM_FT_QUEUE)
+        assert len(b) == SIM_FT_QUEUE and b.dropped == 320 - SIM_FT_QUEUE
+        assert b.t[-1] == pytest.approx(0.141)
+
+
+def test_a_manual_wrench_applies_from_the_next_sample_on(ent):
+    with _ft_world(ent) as w:
+        ft = w.backends().force_sensor
+        w.step(2)
+        ft.set_manual(np.array([0, 0, 5.0, 0, 0, 0]))
+        w.step(1)
+        b = ft.read_block(64)
+        np.testing.assert_array_equal(b.wrench[:, 2], [0.0] * 17 + [5.0] * 8)
+
+
 def test_arm_session_and_limits(ent):
     from i2snake.backends.base import ArmSession, LinkQuality
     from i2snake.errors import NotWithinLimits
