@@ -554,6 +554,42 @@ def admittance_steps(wrench, state, coef, n):  # pragma: no cover - compiled
     return c
 
 
+#: a sample counts as taken at a step's time up to this much after it [s] (the sample and step
+#: grids meet exactly in theory; in floating point k/8000 and t − j·50e-6 differ by ~1e-19)
+ZOH_TOLERANCE = 1e-9
+
+
+@njit(cache=True)
+def zoh_indices(t_samples, t_end, dt, idx):  # pragma: no cover - compiled
+    """Zero-order hold of a sampled input over ``n = len(idx)`` steps of ``dt`` ending at
+    ``t_end``: ``idx[j]`` is the newest sample at or before the step time
+    ``t_end − (n − 1 − j)·dt`` (increasing times ``t_samples``; sample 0 is held before its
+    own time)."""
+    n = idx.shape[0]
+    m = t_samples.shape[0]
+    i = 0
+    for j in range(n):
+        tau = t_end - (n - 1 - j) * dt + ZOH_TOLERANCE
+        while i + 1 < m and t_samples[i + 1] <= tau:
+            i += 1
+        idx[j] = i
+
+
+@njit(cache=True)
+def admittance_steps_held(wrenches, idx, state, coef):  # pragma: no cover - compiled
+    """``len(idx)`` steps of :func:`admittance_step`, step ``j`` with ``wrenches[idx[j]]``; the
+    last step's cases, or −1 with the state untouched if a wrench it would use is not finite."""
+    n = idx.shape[0]
+    for j in range(n):
+        for i in range(6):
+            if not math.isfinite(wrenches[idx[j], i]):
+                return -1
+    c = 0
+    for j in range(n):
+        c = admittance_step(wrenches[idx[j]], state, coef, coef[8])
+    return c
+
+
 @njit(cache=True)
 def eq16_increment(T_fm, F, k, dt, joint, dq0):  # pragma: no cover - compiled
     """Eq. 16 over one period: ``dq0 = k·(T_fm·F)·dt`` for a 7×3 map; for a 1×3 map the

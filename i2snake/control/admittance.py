@@ -32,10 +32,15 @@ Rotation is the same law with inertia ``I``, rotational damping ``f_r`` and Coul
 exponential map, ``R_k = Exp(dt/2 (ω_k + ω_{k−1})) R_{k−1}`` (the trapezoid on SO(3)).
 The paper gives no rotational values; the defaults below are chosen to give the same 62.5 ms
 time constant as the translation and 1.25 rad/s per N·m.
+
+The wrench is sampled (the paper reads the sensor at 8 kHz, 2.5 steps per sample):
+:meth:`Admittance.step_samples` holds each sample from its own time until the next one's
+(zero-order hold), so a force that changes inside a 1 ms tick acts from when it was measured.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -75,6 +80,14 @@ class AdmittanceParams:
         return np.array(
             [a_t, b_t, self.coulomb, self.eps_v, a_r, b_r, self.coulomb_torque, self.eps_w, self.dt]
         )
+
+
+def zoh_indices(t_samples: np.ndarray, t_end: float, dt: float, n: int) -> np.ndarray:
+    """For each of ``n`` steps of ``dt`` [s] ending at ``t_end`` [s], the index of the newest of
+    the increasing ``t_samples`` [s] at or before it (0 before the first: sample 0 is held)."""
+    idx = np.empty(int(n), dtype=np.int64)
+    K.zoh_indices(np.asarray(t_samples, dtype=float), float(t_end), float(dt), idx)
+    return idx
 
 
 class Admittance:
@@ -121,6 +134,40 @@ class Admittance:
             c = K.admittance_steps(wrench, self._state, self._coef, int(n))
         if c < 0:
             raise InvalidInput(f"admittance: non-finite wrench {np.asarray(wrench).tolist()}")
+        return c
+
+    def step_samples(
+        self, t_samples: np.ndarray, wrenches: np.ndarray, t_end: float, n: int
+    ) -> int:
+        """Advance ``n`` steps of ``dt`` ending at ``t_end`` [s] with a sampled wrench: the step
+        at ``t_end − (n − 1 − j)·dt`` takes the newest sample at or before it (zero-order hold).
+
+        Args:
+            t_samples: Sample times [s], increasing, on the clock of ``t_end`` (m,).
+            wrenches: The samples ``(Fx, Fy, Fz, τx, τy, τz)`` [N, N·m] (m, 6).  Sample 0 is
+                also held before its own time (pass the previous tick's newest there).
+            t_end: Time of the last step [s].
+            n: Steps.
+
+        Returns the friction cases of the last step (as :meth:`step`).  A non-finite sample
+        that a step would use raises :class:`InvalidInput` and leaves the state unchanged.
+        """
+        if not (isinstance(n, int | np.integer) and n >= 1):
+            raise InvalidInput(f"admittance: expected a number of steps >= 1, got {n!r}")
+        t = np.asarray(t_samples, dtype=float)
+        w = np.asarray(wrenches, dtype=float)
+        m = t.shape[0] if t.ndim == 1 else 0
+        if m < 1 or w.shape != (m, 6):
+            raise InvalidInput(
+                f"admittance: expected m >= 1 sample times and m×6 wrenches, got {t.shape} "
+                f"and {w.shape}"
+            )
+        if not (np.all(np.isfinite(t)) and np.all(np.diff(t) > 0) and math.isfinite(t_end)):
+            raise InvalidInput(f"admittance: sample times must be finite and increasing: {t}")
+        idx = zoh_indices(t, t_end, self.params.dt, int(n))
+        c = K.admittance_steps_held(w, idx, self._state, self._coef)
+        if c < 0:
+            raise InvalidInput(f"admittance: non-finite wrench among {w.tolist()}")
         return c
 
     @property

@@ -163,3 +163,92 @@ def test_n_steps_at_once_are_n_single_steps_bit_for_bit() -> None:
     with pytest.raises(InvalidInput):
         b.step(np.array([np.nan, 0, 0, 0, 0, 0]), 20)
     assert np.array_equal(b.pose, T)
+
+
+# --- the sampled wrench: zero-order hold of the 8 kHz F/T samples over the 50 µs steps --------
+
+
+def test_each_8_khz_sample_holds_from_its_time_for_2_or_3_steps_of_a_tick() -> None:
+    from i2snake.control.admittance import zoh_indices
+
+    held = 0.0  # the previous tick's newest, at the tick's start
+    t = np.r_[held, np.arange(1, 9) / 8000]  # the tick's 8 samples, 0.125 … 1 ms
+    idx = zoh_indices(t, 1e-3, 50e-6, 20)  # steps at 0.05 … 1 ms
+    np.testing.assert_array_equal(idx, [0, 0, 1, 1, 2, 2, 2, 3, 3, 4, 4, 4, 5, 5, 6, 6, 6, 7, 7, 8])
+    # samples 1–7 span 2 or 3 steps; the newest the last step here and the next tick's first two
+    assert set(np.bincount(idx)[1:8]) == {2, 3} and np.bincount(idx)[8] == 1
+    assert np.all(zoh_indices(np.array([5e-4]), 1e-3, 50e-6, 20) == 0)  # one sample: held
+
+
+def _ticks_with_a_step(adm: Admittance, F: float, t_step: float, ticks: int, *, newest: bool):
+    """1 ms ticks of 20 steps fed the tick's 8 samples (and the previous newest) of a force
+    ``F`` along x from ``t_step`` on; or, ``newest``, only the tick's newest sample."""
+    x = np.empty(ticks)
+    held_t, held_w = 0.0, np.zeros(6)
+    for k in range(ticks):
+        t = np.arange(8 * k + 1, 8 * k + 9) / 8000
+        w = np.zeros((8, 6))
+        w[t >= t_step - 1e-12, 0] = F
+        if newest:
+            adm.step(w[-1], 20)
+        else:
+            adm.step_samples(np.r_[held_t, t], np.vstack([held_w, w]), (k + 1) * 1e-3, 20)
+        held_t, held_w = t[-1], w[-1]
+        x[k] = adm.position[0]
+    return x
+
+
+def test_a_force_step_inside_a_tick_moves_the_handle_as_eq_11_says_for_a_step_then() -> None:
+    """2 N from 0.5 ms, inside the first 1 ms tick.  Eq. 11 (with the paper's Coulomb
+    friction: 1.9 N net once sliding) gives x(t) = F_eff/f·(s − τ(1 − e^(−s/τ))), s = t − t₀,
+    τ = m/f.  Tustin's trapezoid averages a sample with the one before it, so a step taken at
+    the 0.5 ms step acts from half a step (25 µs) earlier: the result is Eq. 11's for
+    t₀ = 0.475 ms to 2 nm, and between t₀ = 0.5 ms and one step earlier.  Fed only the
+    tick's newest sample (the loop before blocks) the force acts over the whole first tick:
+    0.5 ms too early, 1.3 µm too far after 1 ms and 70 µm after 60 ms."""
+    p = AdmittanceParams()
+    F, t0, ticks = 2.0, 0.5e-3, 60
+    t = np.arange(1, ticks + 1) * 1e-3
+    tau = p.mass / p.damping
+
+    def eq11(t_start):
+        s = np.maximum(t - t_start, 0.0)
+        return (F - p.coulomb) / p.damping * (s - tau * (1 - np.exp(-s / tau)))
+
+    x = _ticks_with_a_step(Admittance(p), F, t0, ticks, newest=False)
+    assert np.abs(x - eq11(t0 - p.dt / 2)).max() < 2e-9
+    assert np.all(x >= eq11(t0)) and np.all(x <= eq11(t0 - p.dt))
+    assert np.all(np.abs(x - eq11(t0)) <= 0.11 * eq11(t0))
+    x_newest = _ticks_with_a_step(Admittance(p), F, t0, ticks, newest=True)
+    assert x_newest[0] - eq11(t0)[0] > 1e-6  # 1.3 µm after the first tick (ref 0.47 µm)
+    assert np.abs(x_newest - eq11(t0 - p.dt / 2)).max() > 5e-5  # 70 µm at 60 ms
+
+
+def test_held_samples_one_per_tick_are_the_old_held_wrench_bit_for_bit() -> None:
+    rng = np.random.default_rng(4)
+    a, b = Admittance(), Admittance()
+    for k in range(50):
+        w = rng.normal(0, 2.0, 6)
+        a.step(w, 20)
+        b.step_samples(np.array([k * 1e-3]), w[None], (k + 1) * 1e-3, 20)
+        assert np.array_equal(a.pose, b.pose) and np.array_equal(a.velocity, b.velocity)
+
+
+@pytest.mark.parametrize(
+    ("times", "wrenches", "n"),
+    [
+        (np.zeros(0), np.zeros((0, 6)), 20),
+        (np.array([0.0, 1e-4]), np.zeros((3, 6)), 20),
+        (np.array([1e-4, 0.0]), np.zeros((2, 6)), 20),
+        (np.array([np.nan]), np.zeros((1, 6)), 20),
+        (np.array([0.0]), np.zeros((1, 6)), 0),
+        (np.array([0.0, 1e-4]), np.array([[0.0] * 6, [np.nan] + [0.0] * 5]), 20),
+    ],
+)
+def test_bad_samples_are_refused_and_the_state_holds(times, wrenches, n) -> None:
+    adm = Admittance()
+    adm.step(np.array([1.0, 0, 0, 0, 0, 0]), 20)
+    T, v = adm.pose, adm.velocity
+    with pytest.raises(InvalidInput):
+        adm.step_samples(times, wrenches, 1e-3, n)
+    assert np.array_equal(adm.pose, T) and np.array_equal(adm.velocity, v)
