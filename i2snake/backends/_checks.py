@@ -43,30 +43,31 @@ def debias_wrench(force, torque, bias, out):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def newer_than(t, last):  # pragma: no cover - compiled
-    """Index of the first sample of the times ``t`` (n) after ``last`` [s] (n if none), or −1
-    if the times are not finite and strictly increasing."""
+def check_block(t, raw, bias, last, max_samples):  # pragma: no cover - compiled
+    """The shared checks of a block of F/T samples (times ``t`` n, wrenches ``raw`` n×6):
+    ``(code, first, start, out)``.  ``first``: the first sample after ``last`` [s]; ``start``:
+    the first returned (the newest ``max_samples`` of those); ``out``: rows ``start…`` minus
+    ``bias``.  ``code`` 0 ok, −1 times not finite and increasing, else 1 + the row (of
+    ``out``) with a non-finite component."""
     n = t.shape[0]
     for i in range(n):
         if not math.isfinite(t[i]) or (i > 0 and t[i] <= t[i - 1]):
-            return -1
+            return -1, 0, 0, np.empty((0, 6))
+    first = n
     for i in range(n):
         if t[i] > last:
-            return i
-    return n
-
-
-@njit(cache=True)
-def debias_block(raw, bias, out):  # pragma: no cover - compiled
-    """``out = raw − bias`` row by row (n×6); the first row with a non-finite component, or −1."""
-    bad = -1
-    for k in range(raw.shape[0]):
+            first = i
+            break
+    start = max(first, n - max_samples)
+    out = np.empty((n - start, 6))
+    code = 0
+    for k in range(n - start):
         for i in range(6):
-            v = raw[k, i] - bias[i]
+            v = raw[start + k, i] - bias[i]
             out[k, i] = v
-            if bad < 0 and not math.isfinite(v):
-                bad = k
-    return bad
+            if code == 0 and not math.isfinite(v):
+                code = 1 + k
+    return code, first, start, out
 
 
 @njit(cache=True)
@@ -93,6 +94,5 @@ def warm_up() -> None:
     z3, z7 = np.zeros(3), np.zeros(7)
     check_joint_command(z7, z7 - 1.0, z7 + 1.0, z7, True, z7 + 1.0)
     debias_wrench(z3, z3, np.zeros(6), np.empty(6))
-    newer_than(np.zeros(2) + np.arange(2.0), -1.0)
-    debias_block(np.zeros((2, 6)), np.zeros(6), np.empty((2, 6)))
+    check_block(np.arange(2.0), np.zeros((2, 6)), np.zeros(6), -1.0, 8)
     check_pose(np.eye(4), 1e-6)

@@ -37,13 +37,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from i2snake.backends._checks import (
-    check_joint_command,
-    check_pose,
-    debias_block,
-    debias_wrench,
-    newer_than,
-)
+from i2snake.backends._checks import check_block, check_joint_command, check_pose, debias_wrench
 from i2snake.errors import I2SnakeError, InvalidInput, NotWithinLimits
 
 log = logging.getLogger(__name__)
@@ -472,45 +466,52 @@ class ForceSensor(Backend):
         The newest sample — this block's, or the previous block's when nothing new came —
         must be fresh (:class:`StaleData` otherwise); a non-finite sample, or times that do
         not increase, raise :class:`DeviceFault`.  Samples no newer than the previous block's
-        newest are not returned again.  :meth:`read` does not consume samples.
+        newest are not returned again.  :meth:`read` does not consume samples.  The block's
+        arrays are the hook's own (a hook returns arrays it does not reuse).
         """
         self._ensure_open()
         if not (isinstance(max_samples, int | np.integer) and max_samples >= 1):
             raise InvalidInput(
                 f"{self.name}: max_samples must be an integer >= 1, got {max_samples!r}"
             )
-        raw = self._read_block(int(max_samples))
+        max_samples = int(max_samples)
+        raw = self._read_block(max_samples)
         t_read = self.now()
-        t = np.array(raw.t, dtype=float)  # (copies: the block is the caller's to keep)
-        w = np.asarray(raw.wrench, dtype=float)
-        sat = np.array(raw.saturated, dtype=bool)
+        t, w, sat = raw.t, raw.wrench, raw.saturated
+        if not (
+            type(t) is np.ndarray
+            and t.dtype == np.float64
+            and type(w) is np.ndarray
+            and w.dtype == np.float64
+            and type(sat) is np.ndarray
+            and sat.dtype == np.bool_
+        ):
+            t = np.asarray(t, dtype=float)
+            w = np.asarray(w, dtype=float)
+            sat = np.asarray(sat, dtype=bool)
         n = t.shape[0] if t.ndim == 1 else -1
         if n < 0 or w.shape != (n, 6) or sat.shape != (n,):
             raise DeviceFault(
                 f"{self.name}: malformed block (times {t.shape}, wrenches {w.shape}, "
                 f"flags {sat.shape}; expected (n,), (n, 6), (n,))"
             )
-        first = newer_than(t, self._block_newest)
-        if first < 0:
+        code, first, start, out = check_block(t, w, self.bias, self._block_newest, max_samples)
+        if code < 0:
             raise DeviceFault(f"{self.name}: sample times are not finite and increasing")
-        dropped = int(raw.dropped)
-        start = max(first, n - int(max_samples))
-        dropped += start - first  # beyond the bound: the oldest go
-        t, w, sat = t[start:], w[start:], sat[start:]
-        newest = t[-1] if t.shape[0] else self._block_newest
-        if newest == -math.inf:  # nothing yet: stale where data must be fresh
-            if self.max_age < math.inf:
-                raise StaleData(self.name, math.inf, self.max_age)
+        if start < n:
+            t, sat, newest = t[start:], sat[start:], float(t[-1])
         else:
-            self._check_fresh(float(newest))
-        out = np.empty_like(w)
-        bad = debias_block(w, self.bias, out)
-        if bad >= 0:
+            t, sat, newest = t[n:], sat[n:], self._block_newest
+        if self.max_age < math.inf and t_read - newest > self.max_age:  # (-inf: nothing yet)
+            raise StaleData(self.name, t_read - newest, self.max_age)
+        if code > 0:
+            bad = code - 1
             raise DeviceFault(
                 f"{self.name}: non-finite wrench {out[bad].tolist()} at t = {t[bad]:.6f} s"
             )
-        self._block_newest = float(newest)
-        return WrenchBlock(t, out, sat, float(t_read), dropped, int(raw.lost), bool(raw.complete))
+        self._block_newest = newest
+        dropped = int(raw.dropped) + start - first  # beyond the bound: the oldest go
+        return WrenchBlock(t, out, sat, t_read, dropped, int(raw.lost), bool(raw.complete))
 
     def set_bias(self, bias: np.ndarray) -> None:
         """Set the bias subtracted from every reading [N, N·m]."""

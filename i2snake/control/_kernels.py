@@ -576,10 +576,18 @@ def zoh_indices(t_samples, t_end, dt, idx):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def admittance_steps_held(wrenches, idx, state, coef):  # pragma: no cover - compiled
-    """``len(idx)`` steps of :func:`admittance_step`, step ``j`` with ``wrenches[idx[j]]``; the
-    last step's cases, or −1 with the state untouched if a wrench it would use is not finite."""
-    n = idx.shape[0]
+def admittance_steps_sampled(t_samples, wrenches, t_end, n, state, coef):  # pragma: no cover
+    """``n`` steps of :func:`admittance_step` ending at ``t_end``, step ``j`` with the sample
+    :func:`zoh_indices` picks.  The last step's cases; −2 if the sample times are not finite
+    and increasing, −1 if a sample a step would use is not finite (the state untouched)."""
+    m = t_samples.shape[0]
+    if not math.isfinite(t_end):
+        return -2
+    for i in range(m):
+        if not math.isfinite(t_samples[i]) or (i > 0 and t_samples[i] <= t_samples[i - 1]):
+            return -2
+    idx = np.empty(n, dtype=np.int64)
+    zoh_indices(t_samples, t_end, coef[8], idx)
     for j in range(n):
         for i in range(6):
             if not math.isfinite(wrenches[idx[j], i]):

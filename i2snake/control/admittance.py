@@ -36,11 +36,12 @@ time constant as the translation and 1.25 rad/s per N·m.
 The wrench is sampled (the paper reads the sensor at 8 kHz, 2.5 steps per sample):
 :meth:`Admittance.step_samples` holds each sample from its own time until the next one's
 (zero-order hold), so a force that changes inside a 1 ms tick acts from when it was measured.
+The first sample is held before its own time: the caller passes the previous tick's newest
+there.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -154,18 +155,24 @@ class Admittance:
         """
         if not (isinstance(n, int | np.integer) and n >= 1):
             raise InvalidInput(f"admittance: expected a number of steps >= 1, got {n!r}")
-        t = np.asarray(t_samples, dtype=float)
-        w = np.asarray(wrenches, dtype=float)
+        t, w = t_samples, wrenches
+        if not (
+            type(t) is np.ndarray
+            and t.dtype == np.float64
+            and type(w) is np.ndarray
+            and w.dtype == np.float64
+        ):
+            t = np.asarray(t, dtype=float)
+            w = np.asarray(w, dtype=float)
         m = t.shape[0] if t.ndim == 1 else 0
         if m < 1 or w.shape != (m, 6):
             raise InvalidInput(
                 f"admittance: expected m >= 1 sample times and m×6 wrenches, got {t.shape} "
                 f"and {w.shape}"
             )
-        if not (np.all(np.isfinite(t)) and np.all(np.diff(t) > 0) and math.isfinite(t_end)):
+        c = K.admittance_steps_sampled(t, w, float(t_end), int(n), self._state, self._coef)
+        if c == -2:
             raise InvalidInput(f"admittance: sample times must be finite and increasing: {t}")
-        idx = zoh_indices(t, t_end, self.params.dt, int(n))
-        c = K.admittance_steps_held(w, idx, self._state, self._coef)
         if c < 0:
             raise InvalidInput(f"admittance: non-finite wrench among {w.tolist()}")
         return c

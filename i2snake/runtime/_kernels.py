@@ -13,6 +13,8 @@ import math
 import numpy as np
 from numba import njit
 
+from i2snake.control._kernels import zoh_indices
+
 
 @njit(cache=True)
 def limit_step(q_new, q_old, lo, hi, vmax, dt, out):  # pragma: no cover - compiled
@@ -70,24 +72,14 @@ def se3_translation_limit(T_from, T_to, max_dp, cos_max_dr, out):  # pragma: no 
 
 
 @njit(cache=True)
-def beyond_range(force, torque, force_range, torque_range):  # pragma: no cover - compiled
-    """True if a force [N] or torque [N·m] component is at or beyond its range (3 each)."""
-    for i in range(3):
-        if abs(force[i]) >= force_range[i] or abs(torque[i]) >= torque_range[i]:
-            return True
-    return False
-
-
-@njit(cache=True)
-def handle_wrench(
-    T_world_base, T_base_ft, T_base_world, force, torque, w_world, f_base
+def handle_wrenches(
+    T_world_base, T_base_ft, T_base_world, w_ft, m, w_world, f_base
 ):  # pragma: no cover
-    """The handle's wrench, measured in the F/T frame, in world and arm-base axes.
-
-    ``w_world = (R_world_ft·force, R_world_ft·torque)`` (6) with ``R_world_ft`` the rotation of
-    ``T_world_base·T_base_ft``, and ``f_base = R_base_world·(R_world_ft·force)`` (3): the
-    admittance's input and the null-space mode's, without six small numpy products per tick.
-    """
+    """The handle's wrench samples, measured in the F/T frame (the first ``m`` rows of
+    ``w_ft``, k×6), in world and arm-base axes: rows of ``w_world = (R_world_ft·force,
+    R_world_ft·torque)`` (k×6) with ``R_world_ft`` the rotation of ``T_world_base·T_base_ft``,
+    and of ``f_base = R_base_world·(R_world_ft·force)`` (k×3) — the admittance's input and the
+    null-space mode's, a tick's F/T samples rotated in one call."""
     R = np.empty((3, 3))
     for i in range(3):
         for j in range(3):
@@ -95,19 +87,50 @@ def handle_wrench(
             for k in range(3):
                 s += T_world_base[i, k] * T_base_ft[k, j]
             R[i, j] = s
-    for i in range(3):
-        sf = 0.0
-        st = 0.0
-        for k in range(3):
-            sf += R[i, k] * force[k]
-            st += R[i, k] * torque[k]
-        w_world[i] = sf
-        w_world[3 + i] = st
-    for i in range(3):
-        s = 0.0
-        for k in range(3):
-            s += T_base_world[i, k] * w_world[k]
-        f_base[i] = s
+    for r in range(m):
+        for i in range(3):
+            sf = 0.0
+            st = 0.0
+            for k in range(3):
+                sf += R[i, k] * w_ft[r, k]
+                st += R[i, k] * w_ft[r, 3 + k]
+            w_world[r, i] = sf
+            w_world[r, 3 + i] = st
+        for i in range(3):
+            s = 0.0
+            for k in range(3):
+                s += T_base_world[i, k] * w_world[r, k]
+            f_base[r, i] = s
+
+
+@njit(cache=True)
+def first_beyond_range(w, a, b, flags, force_range, torque_range):  # pragma: no cover
+    """The first of rows ``a…b−1`` of ``w`` (k×6) whose sample is flagged (``flags[r − a]``)
+    or has a force [N] or torque [N·m] component at or beyond its range, or −1."""
+    for r in range(a, b):
+        if flags[r - a]:
+            return r
+        for i in range(3):
+            if abs(w[r, i]) >= force_range[i] or abs(w[r, 3 + i]) >= torque_range[i]:
+                return r
+    return -1
+
+
+@njit(cache=True)
+def held_mean(t_samples, m, t_end, dt, n, x, out):  # pragma: no cover - compiled
+    """The mean over ``n`` steps of ``dt`` ending at ``t_end`` of the zero-order-held samples
+    ``x`` (first ``m`` rows; k×c, times ``t_samples``): the tick's input integral over its
+    length, as the admittance's steps see it (sample 0 held before its own time)."""
+    c = x.shape[1]
+    idx = np.empty(n, dtype=np.int64)
+    zoh_indices(t_samples[:m], t_end, dt, idx)
+    for q in range(c):
+        out[q] = 0.0
+    for j in range(n):
+        for q in range(c):
+            out[q] += x[idx[j], q]
+    for q in range(c):
+        out[q] /= n
 
 
 @njit(cache=True)

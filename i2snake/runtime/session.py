@@ -244,7 +244,7 @@ def run_scenario(
             camera=sim.camera,
         )
         if wrench is not None:  # sampled by the sensor at each of its sample times (8 kHz)
-            sim.force_sensor.set_source(wrench.at_times)
+            sim.force_sensor.set_source(wrench)
         if calibration is None:
             calibration = scenario.path_of(scenario.calibration) if scenario.calibration else ""
         # a script is not a device: it stands in for the master the calibration was made on

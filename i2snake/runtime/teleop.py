@@ -3,7 +3,9 @@
 One tick is one arm period (1 ms).  Every tick, in this order::
 
     read pedals → mode machine (a change holds and clutches)
-    read the F/T sensor (its newest sample) → admittance (20 steps of 50 µs)    [global]
+    read the F/T sensor's block (every sample since the last tick: 8 at 8 kHz)
+      → admittance, 20 steps of 50 µs, each taking the newest sample at or before it [global]
+      → Eq. 16 with the tick's held-sample mean force                           [nullspace]
     every master period (10 ms): read the master → clutched, scaled camera-frame target
     IK: one dual-step iteration [teleop] / iiwa DLS [global] / Eq. 16 null space [nullspace]
     safety: limits, speed, RCM, stale master → hold, with an event
@@ -29,7 +31,7 @@ import numpy as np
 import pinocchio as pin
 
 from i2snake.backends._checks import warm_up as warm_up_checks
-from i2snake.backends.base import BackendError, BackendSet, StaleData, Wrench
+from i2snake.backends.base import BackendError, BackendSet, StaleData, WrenchBlock
 from i2snake.config.placement import Placement
 from i2snake.config.platform import Platform
 from i2snake.control import (
@@ -49,10 +51,11 @@ from i2snake.model.instrument import InstrumentModel
 from i2snake.model.urdf import instrument_prefixes
 from i2snake.runtime._kernels import (
     append_clipped,
-    beyond_range,
     clip_rate_range,
     distance3,
-    handle_wrench,
+    first_beyond_range,
+    handle_wrenches,
+    held_mean,
     limit_step,
     se3_translation_limit,
     world_distance,
@@ -134,6 +137,12 @@ class Summary:
     #: collections ran and the longest stop of every thread [s]
     gc_collections: int = 0
     gc_pause_max_s: float = 0.0
+    #: the F/T stream: samples the loop took (8 per 1 ms tick at 8 kHz), samples dropped
+    #: before it could (the oldest beyond a block's bound or the driver's queue) and samples
+    #: the transport lost (sequence gaps)
+    ft_samples: int = 0
+    ft_samples_dropped: int = 0
+    ft_samples_lost: int = 0
 
     def contract(self) -> dict:
         """The JSON document of the CLI contract (plus the extras)."""
@@ -229,6 +238,15 @@ class TeleopRuntime:
         self._snake_every = max(1, round(1.0 / (rates.snake * self.dt)))
         self._ik_per_tick = max(1, round(rates.ik * self.dt))
         self._adm_steps = max(1, round(self.dt / rates.admittance_dt))
+        # the F/T block bound: two master periods' worth of samples at rates.ft (the longest
+        # between reads is one; a late tick's backlog older than the tick is not integrated
+        # anyway), and room for the held one before it
+        per_tick = math.ceil(rates.ft * self.dt - 1e-9)
+        self._ft_max = max(16, 2 * self._master_every * per_tick)
+        self._ft_t = np.empty(self._ft_max + 1)
+        self._ft_w = np.empty((self._ft_max + 1, 6))  # F/T frame
+        self._ft_world = np.empty((self._ft_max + 1, 6))  # world axes
+        self._ft_base = np.empty((self._ft_max + 1, 3))  # force, arm-base axes
         self._camera_every = max(1, round(0.2 / self.dt))  # tip camera into the recording at 5 Hz
 
         pb = placement.arm_base
@@ -305,6 +323,11 @@ class TeleopRuntime:
         self._arm_refused = False
         self._ft_stale = False
         self._ft_saturated = False
+        # the newest sample before this tick's block, held until the block's first (t, F/T
+        # frame), and the newest of all
+        self._ft_held: tuple[float, np.ndarray, bool] | None = None
+        self._ft_last: tuple[float, np.ndarray, bool] | None = None
+        self._ft_since_record = [0, 0, 0]  # samples, dropped, lost since the last /wrench
         self._ft_range: tuple[Any, np.ndarray, np.ndarray] = (None, np.zeros(3), np.zeros(3))
         self._predict_snake: Callable[[float], np.ndarray] | None = None
         self.warm_up()
@@ -353,12 +376,16 @@ class TeleopRuntime:
 
         q_arm, q_snake, z3 = self.q_arm_cmd.copy(), self.q_snake_cmd.copy(), np.zeros(3)
         # global positioning: the handle wrench, admittance, the handle IK
-        w_world, f_base = np.empty(6), np.empty(3)
         T_ft = self.arm.frame_pose(q_arm, "ft_sensor")
-        handle_wrench(self.T_world_base, T_ft, self.T_base_world, z3, z3, w_world, f_base)
+        w6, w6_world, f3 = np.zeros((2, 6)), np.empty((2, 6)), np.empty((2, 3))
+        handle_wrenches(self.T_world_base, T_ft, self.T_base_world, w6, 2, w6_world, f3)
+        t2 = np.array([0.0, 1e-4])
+        held_mean(t2, 2, 1e-3, self.settings.rates.admittance_dt, self._adm_steps, f3, z3.copy())
+        first_beyond_range(w6, 0, 2, np.zeros(2, dtype=bool), np.ones(3), np.ones(3))
         adm = copy.deepcopy(self.admittance)
         adm.reset(self.T_world_base @ self.arm.frame_pose(q_arm, "handle"))
         adm.step(np.zeros(6), self._adm_steps)
+        adm.step_samples(t2, w6, 1e-3, self._adm_steps)
         self.handle_ik.step(q_arm, self.T_base_world @ adm.pose)
         # teleoperation: clutch and mapping, the dual-step IK and its snake predictor, the
         # instruments' IK
@@ -393,7 +420,6 @@ class TeleopRuntime:
             q_i = self.q_instr_cmd[name]
             if len(q_i) + 1 == dev.dof:
                 append_clipped(q_i, 0.0, dev.lower, dev.upper, np.empty(dev.dof))
-        beyond_range(z3, z3, np.ones(3), np.ones(3))
         T_elbow, T_sb = self.arm.frame_poses(q_arm, ("lbr_iiwa_link_5", "snake_base"))
         world_distance(self.T_world_base, T_elbow[:3, 3], self._elbow0)
         world_distance(self.T_world_base, T_sb[:3, 3], self._base0)
@@ -594,58 +620,63 @@ class TeleopRuntime:
             self.mapping.engage(self.master_T, self._camera_pose_cmd(), self.T_tip_des)
             self._goal = None
 
-        # the handle's wrench matters to the hands-on modes; otherwise it is only recorded
+        # the handle's wrench: every F/T sample since the last read — every tick in the
+        # hands-on modes, which integrate them, and every master period in the others (which
+        # only record the newest; a period's samples are within the block's bound)
         needs_ft = mode is Mode.GLOBAL or mode is Mode.NULLSPACE
-        if needs_ft or (self.recorder is not None and k % self._master_every == 0):
-            try:
-                wrench = self.dev.force_sensor.read()
-                if self._ft_stale:
-                    self._ft_stale = False
-                    self._event("force", "F/T data fresh again")
-            except StaleData as exc:  # no fresh handle force: the hands-on modes hold
-                if not self._ft_stale:
-                    self._event("hold", f"stale F/T: {exc}")
-                    if mode is Mode.GLOBAL:  # at rest: no velocity carried over the gap
-                        self._reset_admittance(self.q_arm_cmd)
-                self._ft_stale = True
-                wrench = Wrench(t, np.zeros(3), np.zeros(3))
-            if self.recorder is not None and k % self._master_every == 0 and not self._ft_stale:
-                self.recorder.write(
-                    "/wrench",
-                    t,
-                    {
-                        "force_n": wrench.force,
-                        "torque_nm": wrench.torque,
-                        "saturated": wrench.saturated,
-                    },
-                )
-        if mode is Mode.GLOBAL or mode is Mode.NULLSPACE:
-            # the handle wrench in world axes (admittance) and its force in arm-base axes (Eq. 16)
-            w_world, f_base = np.empty(6), np.empty(3)
-            handle_wrench(
+        block = None
+        if needs_ft or k % self._master_every == 0:
+            block = self._read_ft(mode)
+        if self.recorder is not None and k % self._master_every == 0 and block is not None:
+            n_rec, dropped, lost = self._ft_since_record
+            self._ft_since_record = [0, 0, 0]
+            _, w_newest, sat_newest = self._ft_last or (0.0, np.zeros(6), False)
+            self.recorder.write(
+                "/wrench",
+                t,
+                {
+                    "force_n": w_newest[:3],
+                    "torque_nm": w_newest[3:],
+                    "saturated": bool(sat_newest),
+                    # the stream since the previous /wrench message (10 ms: 80 at 8 kHz)
+                    "samples": n_rec,
+                    "dropped": dropped,
+                    "lost": lost,
+                },
+            )
+        m = 0  # rows of this tick's samples (the held one first), in the F/T frame
+        if needs_ft and block is not None:
+            m = self._stack_ft(block)
+            # the samples in world axes (admittance) and their force in arm-base axes (Eq. 16)
+            handle_wrenches(
                 self.T_world_base,
                 self.arm.frame_pose(self.q_arm_cmd, "ft_sensor"),
                 self.T_base_world,
-                wrench.force,
-                wrench.torque,
-                w_world,
-                f_base,
+                self._ft_w,
+                m,
+                self._ft_world,
+                self._ft_base,
             )
 
         new_arm = self.q_arm_cmd
         new_snake = self.q_snake_cmd
         s = self.settings.safety
         self._predict_snake = None
-        if needs_ft and not self._ft_stale:
-            self._check_saturation(wrench, mode)
+        if needs_ft and block is not None:
+            self._check_saturation(block, m, mode)
         if (mode is Mode.GLOBAL or mode is Mode.NULLSPACE) and (
-            self._ft_stale or self._ft_saturated
+            block is None or self._ft_saturated or m == 0
         ):
-            pass  # hold: a stale or saturated reading is never integrated
+            pass  # hold: a stale or saturated reading is never integrated (nor no reading)
         elif mode is Mode.GLOBAL and self._arm_refused:
             self._reset_admittance(self.q_arm_cmd)  # held: nothing integrates until it accepts
         elif mode is Mode.GLOBAL:
-            self.admittance.step(w_world, self._adm_steps)
+            if block.complete:  # each 50 µs step takes the newest sample at or before it
+                self.admittance.step_samples(
+                    self._ft_t[:m], self._ft_world[:m], block.t_read, self._adm_steps
+                )
+            else:  # a sensor that knows only its newest sample: held over the tick
+                self.admittance.step(self._ft_world[m - 1], self._adm_steps)
             T_des = self.T_base_world @ self.admittance.pose
             new_arm = self.handle_ik.step(self.q_arm_cmd, T_des)
         elif (
@@ -684,6 +715,20 @@ class TeleopRuntime:
                         self._grip, self.platform.instrument.grasper_limits
                     )
         elif mode is Mode.NULLSPACE and self.nullspace is not None:
+            # Eq. 16 over the tick: the mean of the held samples over its admittance steps
+            f_base = np.empty(3)
+            if block.complete:
+                held_mean(
+                    self._ft_t,
+                    m,
+                    block.t_read,
+                    self.settings.rates.admittance_dt,
+                    self._adm_steps,
+                    self._ft_base,
+                    f_base,
+                )
+            else:
+                f_base[:] = self._ft_base[m - 1]
             new_arm = self.nullspace.step(self.q_arm_cmd, f_base, self.dt)
 
         # safety: positions and speeds within limits (the backend would refuse otherwise)
@@ -827,10 +872,56 @@ class TeleopRuntime:
             )
         return None
 
-    def _check_saturation(self, wrench: Wrench, mode: Mode) -> None:
-        """Flag a reading the sensor cannot resolve: the driver's (or simulator's) flag, or a
-        component at or beyond the sensing range.  Entering and leaving is an event; entering
-        stops the hands-on mode where it is (the admittance restarts at rest from there)."""
+    def _read_ft(self, mode: Mode) -> WrenchBlock | None:
+        """The F/T samples since the last tick (None if stale: the hands-on modes hold), and
+        the stream's counts."""
+        try:
+            block = self.dev.force_sensor.read_block(self._ft_max)
+        except StaleData as exc:  # no fresh handle force: the hands-on modes hold
+            if not self._ft_stale:
+                self._event("hold", f"stale F/T: {exc}")
+                if mode is Mode.GLOBAL:  # at rest: no velocity carried over the gap
+                    self._reset_admittance(self.q_arm_cmd)
+            self._ft_stale = True
+            self._ft_held = self._ft_last = None  # nothing from before the gap is held on
+            return None
+        if self._ft_stale:
+            self._ft_stale = False
+            self._event("force", "F/T data fresh again")
+        n = len(block)
+        sm = self.summary
+        sm.ft_samples += n
+        sm.ft_samples_dropped += block.dropped
+        sm.ft_samples_lost += block.lost
+        c = self._ft_since_record
+        c[0] += n
+        c[1] += block.dropped
+        c[2] += block.lost
+        self._ft_held = self._ft_last  # the newest before this block
+        if n:
+            self._ft_last = (float(block.t[-1]), block.wrench[-1].copy(), block.saturated[-1])
+        return block
+
+    def _stack_ft(self, block: WrenchBlock) -> int:
+        """Rows ``[held, block…]`` of ``_ft_t``/``_ft_w`` (F/T frame): the newest sample of the
+        previous ticks first (held until the block's first sample), then the block; returns
+        their number (0 if there has never been a sample)."""
+        n = len(block)
+        m = 0
+        if self._ft_held is not None:
+            self._ft_t[0], self._ft_w[0], _ = self._ft_held
+            m = 1
+        if n:
+            self._ft_t[m : m + n] = block.t
+            self._ft_w[m : m + n] = block.wrench
+            m += n
+        return m
+
+    def _check_saturation(self, block: WrenchBlock, m: int, mode: Mode) -> None:
+        """Flag samples the sensor cannot resolve: the driver's (or simulator's) flag, or a
+        component at or beyond the sensing range, in any of the tick's new samples (with none
+        new, the held one).  Entering and leaving is an event; entering stops the hands-on
+        mode where it is (the admittance restarts at rest from there)."""
         s = self.settings.safety
         if self._ft_range[0] is not s:  # the ranges as arrays, once per safety settings
             self._ft_range = (
@@ -838,14 +929,23 @@ class TeleopRuntime:
                 np.array(s.ft_force_range, dtype=float),
                 np.array(s.ft_torque_range, dtype=float),
             )
-        sat = bool(wrench.saturated) or beyond_range(
-            wrench.force, wrench.torque, self._ft_range[1], self._ft_range[2]
-        )
+        n = len(block)
+        if n:
+            over = first_beyond_range(
+                self._ft_w, m - n, m, block.saturated, self._ft_range[1], self._ft_range[2]
+            )
+            sat = over >= 0
+            worst = self._ft_w[over]
+        elif m:  # nothing new: the held sample stands
+            sat = self._ft_saturated
+            worst = self._ft_w[0]
+        else:
+            return
         if sat and not self._ft_saturated:
             self._event(
                 "hold",
-                f"F/T saturated (|F| {float(np.linalg.norm(wrench.force)):.1f} N, "
-                f"|τ| {float(np.linalg.norm(wrench.torque)):.2f} N·m): {mode.value} mode holds",
+                f"F/T saturated (|F| {float(np.linalg.norm(worst[:3])):.1f} N, "
+                f"|τ| {float(np.linalg.norm(worst[3:])):.2f} N·m): {mode.value} mode holds",
             )
             if mode is Mode.GLOBAL:  # at rest where the handle is commanded now
                 self._reset_admittance(self.q_arm_cmd)

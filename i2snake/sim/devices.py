@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -47,10 +46,12 @@ from i2snake.config.scene import MasterPoint, PedalPoint, WrenchPoint
 from i2snake.model.chain import rpy_matrix
 from i2snake.model.iiwa import ARM_JOINTS
 from i2snake.model.snake import ACTUATED
+from i2snake.sim._ft import make_samples, sample_keys
 from i2snake.sim.assembly import INSTRUMENT_JOINTS
 
 if TYPE_CHECKING:
     from i2snake.sim.world import World
+    from i2snake.teleop.scripts import WrenchScript
 
 
 class SimSnakeMotors(JointActuators):
@@ -175,6 +176,7 @@ def _hold(points: list, t: float):
 #: samples the simulated F/T sensor keeps between block reads (32 ms at 8 kHz); older ones
 #: are dropped (and counted) as a driver's queue would drop them
 SIM_FT_QUEUE = 256
+_NO_NOISE = np.zeros((0, 6))
 
 
 class SimForceSensor(ForceSensor):
@@ -182,14 +184,14 @@ class SimForceSensor(ForceSensor):
 
     The sensor samples at ``rate`` (the scene's 8 kHz): the samples of a physics step are at
     the sub-step times ``k/rate`` inside it, each the applied wrench at its own time — the
-    GUI's manual wrench if one is set, else a time function (:meth:`set_source`, e.g. a
-    scenario's wrench CSV, interpolated), else the scene's key points (held) — plus Gaussian
-    noise of the scene's ``noise`` (force; torque ×0.01 m) from the world's seeded
-    RNG.  :meth:`read` is the newest sample; :meth:`read_block` every sample since the
-    previous block read (up to :data:`SIM_FT_QUEUE`).  Samples are made when a read asks for
-    them, for every sub-step time since the last one made, so they are the same whenever and
-    however often the sensor is read (a manual change first makes the samples up to now with
-    the old wrench).  The handle body gets the applied wrench at the start of each step.
+    GUI's manual wrench if one is set, else a wrench CSV's key points (:meth:`set_source`,
+    interpolated), else the scene's key points (held) — plus Gaussian noise of the scene's
+    ``noise`` (force; torque ×0.01 m) from the world's seeded RNG.  :meth:`read` is the newest
+    sample; :meth:`read_block` every sample since the previous block read (up to
+    :data:`SIM_FT_QUEUE`).  Samples are made when a read asks for them, for every sub-step
+    time since the last one made, so they are the same whenever and however often the sensor
+    is read (a manual change first makes the samples up to now with the old wrench).  The
+    handle body gets the applied wrench at the start of each step.
     """
 
     def __init__(self, world: World, script: list[WrenchPoint], noise: float, rate: float) -> None:
@@ -199,22 +201,29 @@ class SimForceSensor(ForceSensor):
         self.noise = float(noise)
         self.rate = float(rate)
         self.manual: np.ndarray | None = None  # set by the GUI keys
-        self._source: Callable[[np.ndarray], np.ndarray] | None = None
-        self._script_t = np.array([p.t for p in self.script], dtype=float)
-        self._script_w = np.array([p.force + p.torque for p in self.script], dtype=float)
+        self._keys = (
+            np.array([p.t for p in self.script], dtype=float),
+            np.array([p.force + p.torque for p in self.script], dtype=float).reshape(-1, 6),
+            False,  # held
+        )
         self._noise_scale = np.array([self.noise] * 3 + [0.01 * self.noise] * 3)
-        # the samples made so far: a ring of the newest SIM_FT_QUEUE, how many of them the
-        # next block read returns, and how many it has to report as dropped
+        # the samples made: the newest up to 2 × SIM_FT_QUEUE in a buffer (the newest queue's
+        # worth moved to its front when it fills), how many the next block read returns, and
+        # how many it reports as dropped
         self._next_k = self._index(world.t)  # sample index k (time k/rate) to make next
-        self._ring_t = np.empty(SIM_FT_QUEUE)
-        self._ring_w = np.empty((SIM_FT_QUEUE, 6))
-        self._head = 0  # next ring slot written
-        self._made = 0  # samples made in all
+        self._buf_t = np.empty(2 * SIM_FT_QUEUE)
+        self._buf_w = np.empty((2 * SIM_FT_QUEUE, 6))
+        self._end = 0
         self._pending = 0
         self._dropped = 0
         self._hooked = False
         if self.script:
             self._hook()
+        # load the compiled sampling now, not in a control tick (numba's cache: a few ms)
+        key_t, key_w, _ = self._keys
+        make_samples(0, 1.0, False, np.zeros(6), key_t, key_w, False, _NO_NOISE, *self._warm)
+
+    _warm = (np.empty(1), np.empty((1, 6)))
 
     def now(self) -> float:
         return self.world.t
@@ -230,21 +239,12 @@ class SimForceSensor(ForceSensor):
 
     def applied(self, t: float) -> np.ndarray:
         """The wrench applied at time ``t`` [N, N·m] (sensor frame)."""
-        return self._applied(np.array([t]))[0]
-
-    def _applied(self, times: np.ndarray) -> np.ndarray:
-        """The applied wrench at each of ``times`` (n, 6)."""
-        n = times.shape[0]
         if self.manual is not None:
-            return np.tile(self.manual, (n, 1))
-        if self._source is not None:
-            return np.asarray(self._source(times), dtype=float).reshape(n, 6)
-        if not self.script:
-            return np.zeros((n, 6))
-        i = np.searchsorted(self._script_t, times + 1e-12, side="right") - 1
-        out = self._script_w[np.maximum(i, 0)]
-        out[i < 0] = 0.0  # before the first key point: no load
-        return out
+            return self.manual.copy()
+        out = np.empty((1, 6))
+        key_t, key_w, interpolate = self._keys
+        sample_keys(np.array([float(t)]), key_t, key_w, interpolate, out)
+        return out[0]
 
     def _apply(self, world: World) -> None:
         world.set_handle_wrench(self.applied(world.t))
@@ -252,41 +252,65 @@ class SimForceSensor(ForceSensor):
     def set_manual(self, wrench: np.ndarray | None) -> None:
         """GUI: override the script with a wrench (None: back to the script)."""
         self._make()  # the samples up to now carry the wrench they were taken under
-        self.manual = None if wrench is None else np.asarray(wrench, dtype=float).reshape(6)
+        self.manual = None if wrench is None else np.array(wrench, dtype=float).reshape(6)
         # the world keeps its own copy (set_handle_wrench copies): no copy of ours on the way
         self.world.set_handle_wrench(
             self.manual if self.manual is not None else self.applied(self.world.t)
         )
 
-    def set_source(self, wrench_at: Callable[[np.ndarray], np.ndarray] | None) -> None:
-        """Apply ``wrench_at(times) -> (n, 6)`` [N, N·m] instead of the scene's key points
-        (None: back to them): each sample takes its value at its own time."""
+    def set_source(self, script: WrenchScript | None) -> None:
+        """Apply a wrench CSV's key points (``script.t`` [s], ``script.wrench`` n×6 [N, N·m];
+        linear between them, held outside, as :meth:`WrenchScript.at`) instead of the scene's
+        (None: back to them); each sample takes its value at its own time."""
         self._make()
-        self._source = wrench_at
-        if wrench_at is not None:
-            self._hook()
+        if script is None:
+            p = self.script
+            self._keys = (
+                np.array([q.t for q in p], dtype=float),
+                np.array([q.force + q.torque for q in p], dtype=float).reshape(-1, 6),
+                False,
+            )
+            return
+        # (contiguous copies: one compiled signature for every source)
+        t = np.ascontiguousarray(script.t, dtype=float).reshape(-1)
+        w = np.ascontiguousarray(script.wrench, dtype=float).reshape(t.shape[0], 6)
+        self._keys = (t, w, True)
+        self._hook()
 
     def _make(self) -> None:
         """Make the samples at every sub-step time up to the world's time."""
-        k_now = self._index(self.world.t)
-        n = k_now - self._next_k + 1
+        n = self._index(self.world.t) - self._next_k + 1
         if n <= 0:
             return
         Q = SIM_FT_QUEUE
         if n > Q:  # (not read for a while) only the newest fit; the rest were never kept
-            skip = n - Q
-            self._dropped += skip
-            self._next_k += skip
+            self._dropped += n - Q
+            self._next_k += n - Q
             n = Q
-        times = (self._next_k + np.arange(n)) / self.rate
-        w = self._applied(times)
+        if self._end + n > 2 * Q:  # keep the newest queue's worth, at the front
+            keep = min(self._end, Q)
+            self._buf_t[:keep] = self._buf_t[self._end - keep : self._end]
+            self._buf_w[:keep] = self._buf_w[self._end - keep : self._end]
+            self._end = keep
+        e = self._end
+        noise = _NO_NOISE
         if self.noise > 0:
-            w = w + self.world.rng.normal(0.0, 1.0, (n, 6)) * self._noise_scale
-        slots = (self._head + np.arange(n)) % Q
-        self._ring_t[slots] = times
-        self._ring_w[slots] = w
-        self._head = (self._head + n) % Q
-        self._made += n
+            noise = self.world.rng.normal(0.0, 1.0, (n, 6)) * self._noise_scale
+        manual = self.manual
+        key_t, key_w, interpolate = self._keys
+        make_samples(
+            self._next_k,
+            self.rate,
+            manual is not None,
+            manual if manual is not None else self._noise_scale,
+            key_t,
+            key_w,
+            interpolate,
+            noise,
+            self._buf_t[e : e + n],
+            self._buf_w[e : e + n],
+        )
+        self._end = e + n
         self._next_k += n
         over = self._pending + n - Q
         if over > 0:
@@ -295,19 +319,18 @@ class SimForceSensor(ForceSensor):
 
     def _read(self) -> Wrench:
         self._make()
-        i = (self._head - 1) % SIM_FT_QUEUE
-        w = self._ring_w[i].copy()
+        w = self._buf_w[self._end - 1].copy()
         # (the base class's read subtracts the bias into a new array)
-        return Wrench(float(self._ring_t[i]), w[:3], w[3:])
+        return Wrench(float(self._buf_t[self._end - 1]), w[:3], w[3:])
 
     def _read_block(self, max_samples: int) -> WrenchBlock:
         self._make()
         n = min(self._pending, max_samples)
-        slots = (self._head - n + np.arange(n)) % SIM_FT_QUEUE
+        a, b = self._end - n, self._end
         dropped = self._dropped + self._pending - n
         self._pending = self._dropped = 0
-        return WrenchBlock(
-            self._ring_t[slots], self._ring_w[slots], np.zeros(n, dtype=bool), dropped=dropped
+        return WrenchBlock(  # (copies: the buffer is reused)
+            self._buf_t[a:b].copy(), self._buf_w[a:b].copy(), np.zeros(n, bool), dropped=dropped
         )
 
 

@@ -30,7 +30,9 @@ class Rates:
         8000.0,
         unit="Hz",
         gt=0.0,
-        doc="the paper's F/T rate; the loop itself reads the sensor's newest sample each tick",
+        doc="the F/T sensor's sample rate (paper: 8 kHz): in the hands-on modes each tick takes "
+        "every sample since the last (8 per 1 ms tick), held over the admittance steps from its "
+        "own time; a block is bounded at two master periods' worth",
     )
     admittance_dt: float = param(50e-6, unit="s", gt=0.0, doc="admittance integration step")
 

@@ -220,17 +220,6 @@ class WrenchScript:
         w0, dw = rows[i]
         return w0 + a * dw
 
-    def at_times(self, times: np.ndarray) -> np.ndarray:
-        """The wrench at each of ``times`` [s], shape (n, 6): :meth:`at`, vectorised (the
-        simulated F/T sensor takes 8 samples per physics step)."""
-        times = np.asarray(times, dtype=float).reshape(-1)
-        ts, w = self.t, self.wrench
-        if len(ts) == 1:
-            return np.tile(w[0], (times.shape[0], 1))
-        i = np.clip(np.searchsorted(ts, times, side="right") - 1, 0, len(ts) - 2)
-        a = np.clip((times - ts[i]) / (ts[i + 1] - ts[i]), 0.0, 1.0)
-        return w[i] + a[:, None] * (w[i + 1] - w[i])
-
     @cached_property
     def _segments(self) -> tuple[list[float], list[tuple[np.ndarray, np.ndarray]]]:
         """The times as floats (bisected without numpy: this runs every physics step) and each

@@ -115,7 +115,7 @@ def test_a_time_source_is_sampled_at_each_sample_time_and_noise_is_per_sample(en
     )  # 1 N per ms
     with _ft_world(ent) as w:
         ft = w.backends().force_sensor
-        ft.set_source(ramp.at_times)
+        ft.set_source(ramp)
         w.step(3)
         b = ft.read_block(64)
         np.testing.assert_allclose(b.wrench[:, 0], b.t * 1000.0, atol=1e-9)

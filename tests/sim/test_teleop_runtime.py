@@ -191,14 +191,14 @@ def test_a_hold_in_global_positioning_restarts_the_admittance_at_rest(tmp_path, 
     from i2snake.backends.base import ArmSession, LinkQuality, StaleData
 
     if gap == "stale F/T":
-        read = D.SimForceSensor.read
+        read_block = D.SimForceSensor.read_block
 
-        def stale_read(self):
+        def stale_read(self, max_samples):
             if 0.6 <= self.world.t < 0.9:
                 raise StaleData("sim F/T", 0.2, 0.1)
-            return read(self)
+            return read_block(self, max_samples)
 
-        monkeypatch.setattr(D.SimForceSensor, "read", stale_read)
+        monkeypatch.setattr(D.SimForceSensor, "read_block", stale_read)
     else:
 
         def link(self):

@@ -152,29 +152,52 @@ def test_pose_check_is_the_numpy_one():
 
 
 def test_range_check_is_the_numpy_one():
-    from i2snake.runtime._kernels import beyond_range
+    from i2snake.runtime._kernels import first_beyond_range
 
     rng = np.random.default_rng(8)
     fr, tr = np.array([80.0, 80.0, 240.0]), np.array([4.0, 4.0, 4.0])
-    for _ in range(300):
-        f, tau = rng.normal(0, 60, 3), rng.normal(0, 3, 3)
-        want = bool((np.abs(f) >= fr).any() or (np.abs(tau) >= tr).any())
-        assert beyond_range(f, tau, fr, tr) == want
-    assert beyond_range(np.array([-80.0, 0, 0]), np.zeros(3), fr, tr)  # at the range counts
+    for _ in range(100):
+        w = np.hstack([rng.normal(0, 40, (9, 3)), rng.normal(0, 1.5, (9, 3))])
+        flags = rng.random(8) < 0.05  # for rows 1…8
+        over = (np.abs(w[:, :3]) >= fr).any(axis=1) | (np.abs(w[:, 3:]) >= tr).any(axis=1)
+        over[1:] |= flags
+        for b in (1, 4, 9):
+            want = 1 + int(np.argmax(over[1:b])) if over[1:b].any() else -1
+            assert first_beyond_range(w, 1, b, flags, fr, tr) == want
+    at = np.zeros((1, 6))
+    at[0, 0] = -80.0
+    assert first_beyond_range(at, 0, 1, np.zeros(1, bool), fr, tr) == 0  # at the range counts
+    ok = np.zeros((2, 6))
+    assert first_beyond_range(ok, 0, 2, np.array([False, True]), fr, tr) == 1  # a flag counts
 
 
-def test_handle_wrench_is_the_matrix_products():
-    from i2snake.runtime._kernels import handle_wrench
+def test_handle_wrenches_are_the_matrix_products():
+    from i2snake.runtime._kernels import handle_wrenches
 
     rng = np.random.default_rng(10)
     for _ in range(50):
         T_wb, T_bft = pin.SE3.Random().homogeneous, pin.SE3.Random().homogeneous
-        f, tau = rng.normal(0, 5, 3), rng.normal(0, 0.5, 3)
-        w, fb = np.empty(6), np.empty(3)
-        handle_wrench(T_wb, T_bft, np.linalg.inv(T_wb), f, tau, w, fb)
+        w_ft = np.hstack([rng.normal(0, 5, (9, 3)), rng.normal(0, 0.5, (9, 3))])
+        w, fb = np.full((9, 6), 7.0), np.full((9, 3), 7.0)
+        handle_wrenches(T_wb, T_bft, np.linalg.inv(T_wb), w_ft, 8, w, fb)
         R = (T_wb @ T_bft)[:3, :3]
-        np.testing.assert_allclose(w, np.concatenate([R @ f, R @ tau]), rtol=0, atol=1e-13)
-        np.testing.assert_allclose(fb, T_bft[:3, :3] @ f, rtol=0, atol=1e-13)
+        np.testing.assert_allclose(w[:8, :3], w_ft[:8, :3] @ R.T, rtol=0, atol=1e-13)
+        np.testing.assert_allclose(w[:8, 3:], w_ft[:8, 3:] @ R.T, rtol=0, atol=1e-13)
+        np.testing.assert_allclose(fb[:8], w_ft[:8, :3] @ T_bft[:3, :3].T, rtol=0, atol=1e-13)
+        assert np.all(w[8] == 7.0) and np.all(fb[8] == 7.0)  # only the first m rows
+
+
+def test_held_mean_is_the_mean_of_the_zero_order_hold_over_the_steps():
+    from i2snake.runtime._kernels import held_mean
+
+    t = np.r_[0.0, np.arange(1, 9) / 8000, 99.0]  # held, the tick's 8, one row beyond m
+    x = np.arange(10.0)[:, None] * np.array([1.0, -1.0, 2.0])
+    out = np.empty(3)
+    held_mean(t, 9, 1e-3, 50e-6, 20, x, out)
+    idx = [0, 0, 1, 1, 2, 2, 2, 3, 3, 4, 4, 4, 5, 5, 6, 6, 6, 7, 7, 8]
+    np.testing.assert_allclose(out, x[idx].mean(axis=0), rtol=0, atol=1e-15)
+    held_mean(t, 1, 1e-3, 50e-6, 20, x, out)  # the held sample only
+    np.testing.assert_array_equal(out, x[0])
 
 
 def test_clips_are_numpys_bit_for_bit():
