@@ -320,6 +320,9 @@ def make_real_rig(
         )
     if emulate:
         hw = _relaxed(hw, timing_margin)
+    from i2snake.backends._checks import warm_up
+
+    warm_up()  # the drivers' shared checks, before their threads start (loading them stalls)
     rng = np.random.default_rng(seed + 11)
     # close order: the OpenIGTLink emulators (so no send races a client's close), the drivers
     # (motors: safe stop), the other emulators
@@ -484,6 +487,8 @@ def _ft(rig, hw, emulate, cal_file, seed, rng, closers, emulators) -> None:
         emu = NetFtEmulator(
             counts_per_force=nf.counts_per_force,
             counts_per_torque=nf.counts_per_torque,
+            rate=nf.rdt_rate,
+            buffer=nf.rdt_buffer,
             seed=seed,
             noise=EMULATED_FT_NOISE,
         )

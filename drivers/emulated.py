@@ -164,6 +164,12 @@ def start_emulated_platform(
     from i2snake.drivers.igtl import IgtlMaster, IgtlMasterEmulator
     from i2snake.drivers.pedals import EvdevPedals, QueueEventSource
 
+    from i2snake.backends._checks import warm_up
+
+    # the drivers' shared checks (numba) load before any thread starts: loading them in a first
+    # read() held every thread of this process for up to a second (the F/T records, which
+    # carry their own times, were then stale)
+    warm_up()
     platform = platform or load_platform()
     hw = hardware or load_hardware()
     if timing_margin != 1.0:
@@ -258,7 +264,11 @@ def start_emulated_platform(
 
         nf = hw.force_sensor.netft
         emus.force_sensor = NetFtEmulator(
-            counts_per_force=nf.counts_per_force, counts_per_torque=nf.counts_per_torque, seed=seed
+            counts_per_force=nf.counts_per_force,
+            counts_per_torque=nf.counts_per_torque,
+            rate=nf.rdt_rate,
+            buffer=nf.rdt_buffer,
+            seed=seed,
         )
         host, port = emus.force_sensor.address
         ft = NetFtSensor(

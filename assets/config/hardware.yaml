@@ -78,6 +78,9 @@ force_sensor:
     rated_force: [80.0, 80.0, 240.0]   # ATI Mini40 SI-80-4
     rated_torque: [4.0, 4.0, 4.0]
     max_age: 0.010
+    rdt_rate: 7000.0              # comrdtrate: records/s (the Net F/T's most); the loop takes them all
+    rdt_buffer: 7                 # comrdtbsiz: 7 records per datagram, 1 kHz of datagrams for the
+                                  # 1 kHz loop (buffered RDT; 1: a datagram per record, real-time)
     calibration: ""               # path of the transducer's FTxxxxx.cal (serial, rated range)
   daq:                            # [paper] Mini40 through an NI USB-6009
     channels: Dev1/ai0:5

@@ -1,20 +1,38 @@
 """The ATI Net F/T box as a ``ForceSensor`` (RDT over UDP).
 
-A receive thread keeps the newest record.  Sequence gaps (``rdt_sequence`` jumps) and
-out-of-order records are counted; malformed datagrams are dropped and counted.  A repeated or
-older record, or a jump of more than ``MAX_GAP``, is dropped — until ``RESYNC_AFTER`` records
-in a row say the box's counter really restarted, and the thread follows the new sequence (one
-bogus record ahead must not make it drop every real one after it).  A record is
-``saturated`` when the box reports a non-zero status (the status word latches errors, gauge
-saturation among them) or when any component reaches the sensor's rated range — the admittance
-controller switches off on it.  :meth:`NetFtSensor.device_bias` sends RDT command 0x0042 (the
-box's software bias); :meth:`~i2snake.backends.base.ForceSensor.set_bias` is the host-side bias.
+A receive thread keeps every valid record since the last block read in a bounded queue
+(:data:`QUEUE_RECORDS`; beyond it the oldest are dropped and counted): ``read_block`` hands
+them out, ``read`` the newest.  Real-time streaming (RDT 0x0002) carries one record per
+datagram, buffered streaming (0x0003, ``rdt_buffer`` > 1) several back to back.
+
+Sequence gaps (``rdt_sequence`` jumps) are lost records, counted; a repeated or older record,
+or a jump of more than ``MAX_GAP``, is dropped — until ``RESYNC_AFTER`` records in a row say
+the box's counter really restarted, and the thread follows the new sequence (one bogus record
+ahead must not make it drop every real one after it).  Malformed datagrams are dropped and
+counted.
+
+Record times: the box stamps nothing, but its records come at ``rdt_rate`` (ATI: elapsed time
+= RDT sequence / RDT rate), so record ``n`` of the stream was taken at ``t₀ + n/rdt_rate``.
+``t₀`` is the earliest any record could have been taken: the lowest ``t_recv − n/rate`` seen
+(the record that met the least delay), allowed to creep later by :data:`CLOCK_DRIFT` (the two
+clocks' drift).  So the records of a datagram, or of a burst the thread took late (the
+interpreter lock, a stalled network), keep their times and spacing instead of sharing one
+receive time — late records are old records, and a block of them is stale.  Only if every
+record for :data:`LAG_WINDOW` comes more than ``max_age / 2`` behind its time (``rdt_rate``
+is not the box's) are the times re-anchored on the receive times (``clock_resets``; logged).
+
+A record is ``saturated`` when the box reports a non-zero status (the status word latches
+errors, gauge saturation among them) or when any component reaches the sensor's rated range —
+the admittance controller switches off on it.  :meth:`NetFtSensor.device_bias` sends RDT
+command 0x0042 (the box's software bias); :meth:`~i2snake.backends.base.ForceSensor.set_bias`
+is the host-side bias.
 """
 
 from __future__ import annotations
 
 import logging
 import socket
+import struct
 import threading
 import time
 from dataclasses import dataclass
@@ -23,7 +41,7 @@ import numpy as np
 from i2snake.drivers._net import SequenceFollower, resolve_udp
 from i2snake.drivers.ati import rdt
 
-from i2snake.backends.base import DeviceFault, ForceSensor, Wrench
+from i2snake.backends.base import DeviceFault, ForceSensor, Wrench, WrenchBlock
 from i2snake.config.hardware import NetFt
 
 log = logging.getLogger(__name__)
@@ -32,6 +50,10 @@ RECEIVE_TIMEOUT = 0.1  #: [s]
 START_RETRIES = 10  #: UDP may drop the start request (as the ROS driver does)
 MAX_GAP = 1 << 16  #: [records] a larger jump of rdt_sequence (9 s at 7 kHz) is not believed...
 RESYNC_AFTER = 8  #: ...until this many records in a row confirm it (the box restarted)
+QUEUE_RECORDS = 1024  #: records kept between block reads (0.15 s at 7 kHz)
+CLOCK_DRIFT = 1e-3  #: [s/s] the box's clock may run this much slower than the host's
+LAG_WINDOW = 0.5  #: [s] records late for this long (all of them) mean a wrong rdt_rate
+_RECORD = struct.Struct(">III6i")
 
 
 @dataclass
@@ -46,6 +68,8 @@ class NetFtStats:
     status_errors: int = 0
     saturated: int = 0
     resyncs: int = 0  #: times the sequence was re-joined after RESYNC_AFTER rejected records
+    dropped: int = 0  #: records no block read returned (the queue overflowed, or the bound)
+    clock_resets: int = 0  #: record times re-anchored on receive times (rdt_rate wrong?)
 
 
 class NetFtSensor(ForceSensor):
@@ -53,7 +77,8 @@ class NetFtSensor(ForceSensor):
 
     Args:
         name: Device name.
-        cfg: Address, counts per unit, rated range, staleness limit.
+        cfg: Address, counts per unit, rated range, staleness limit, record rate and records
+            per datagram.
         sock: An already bound UDP socket (injected transport).
         start_timeout: Wait this long for the first record [s].
     """
@@ -78,9 +103,26 @@ class NetFtSensor(ForceSensor):
             self.device_id = f"ATI {self.calibration.serial or cfg.calibration}"
         self.scale = rdt.Scale(cfg.counts_per_force, cfg.counts_per_torque)
         self.rated = np.concatenate([cfg.rated_force, cfg.rated_torque])
+        self._per_unit = np.array([cfg.counts_per_force] * 3 + [cfg.counts_per_torque] * 3)
         self.stats = NetFtStats()
         self._lock = threading.Lock()
-        self._latest: tuple[float, rdt.Record] | None = None
+        # the queue: a ring of the last QUEUE_RECORDS records (time [s], counts, status)
+        self._q_t = np.empty(QUEUE_RECORDS)
+        self._q_counts = np.empty((QUEUE_RECORDS, 6))
+        self._q_status = np.zeros(QUEUE_RECORDS, dtype=np.int64)
+        self._written = 0  # records written in all (the ring's head)
+        self._pending = 0  # of them, not yet handed out by a block read
+        self._overflow = 0  # pending records the ring overwrote since the last block read
+        self._lost_seen = 0  # stats.lost at the last block read
+        # record times: t = offset + n / rdt_rate, n counted from the stream's first record
+        self._period = 1.0 / cfg.rdt_rate
+        self._n = -1  # the newest accepted record's n (-1: no stream yet)
+        self._n_stored = 0  # the newest stored record's n
+        self._offset: float | None = None  # None: a new stream, anchored by its first datagram
+        self._t_last = -np.inf
+        self._max_lag = cfg.max_age / 2
+        self._lag_since = -np.inf  # receive time the current lag window began [s]
+        self._lag_min = np.inf  # the least lag in it [s]
         self._got = threading.Event()
         self.device = resolve_udp(name, cfg.host, cfg.port)  # datagrams come from an address
         self.sock = sock or socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -94,8 +136,9 @@ class NetFtSensor(ForceSensor):
         self._running = True
         self._thread = threading.Thread(target=self._run, name=f"{name}-rdt", daemon=True)
         self._thread.start()
+        start = rdt.CMD_START_BUFFERED if cfg.rdt_buffer > 1 else rdt.CMD_START_REALTIME
         for _ in range(START_RETRIES):
-            self._send(rdt.Request(rdt.CMD_START_REALTIME, 0))
+            self._send(rdt.Request(start, 0))
             if self._got.wait(start_timeout / START_RETRIES):
                 break
         else:
@@ -117,14 +160,33 @@ class NetFtSensor(ForceSensor):
     def _send(self, r: rdt.Request) -> None:
         self.sock.sendto(rdt.encode_request(r), self.device)
 
+    def _saturated(self, wrench: np.ndarray, status: np.ndarray) -> np.ndarray:
+        """Per record: a non-zero status word or a component at or beyond the rated range."""
+        return (status != 0) | np.any(np.abs(wrench) >= self.rated, axis=-1)
+
     def _read(self) -> Wrench:
         with self._lock:
-            if self._latest is None:
+            if self._written == 0:
                 raise DeviceFault(f"{self.name}: no record yet")
-            t, rec = self._latest
-        force, torque = self.scale.to_wrench(rec.counts)
-        over = np.any(np.abs(np.concatenate([force, torque])) >= self.rated)
-        return Wrench(t, force, torque, saturated=bool(rec.status != 0 or over))
+            i = (self._written - 1) % QUEUE_RECORDS
+            t, w, status = (
+                float(self._q_t[i]),
+                self._q_counts[i] / self._per_unit,
+                self._q_status[i],
+            )
+        return Wrench(t, w[:3], w[3:], saturated=bool(self._saturated(w, status)))
+
+    def _read_block(self, max_samples: int) -> WrenchBlock:
+        with self._lock:
+            n = min(self._pending, max_samples)
+            i = (self._written - n + np.arange(n)) % QUEUE_RECORDS
+            t, counts, status = self._q_t[i], self._q_counts[i], self._q_status[i]
+            dropped = self._overflow + self._pending - n
+            self.stats.dropped += dropped
+            self._pending = self._overflow = 0
+            lost, self._lost_seen = self.stats.lost - self._lost_seen, self.stats.lost
+        w = counts / self._per_unit
+        return WrenchBlock(t, w, self._saturated(w, status), dropped=dropped, lost=lost)
 
     def _close(self) -> None:
         try:
@@ -139,27 +201,80 @@ class NetFtSensor(ForceSensor):
         sequence = SequenceFollower(self.stats, MAX_GAP, RESYNC_AFTER)
         while self._running:
             try:
-                data, addr = self.sock.recvfrom(2048)
+                data, addr = self.sock.recvfrom(65536)
             except TimeoutError:
                 continue
             except OSError:
                 return
+            t_recv = time.monotonic()
             if addr != self.device:
                 self.stats.foreign += 1
                 continue
-            try:
-                records = rdt.decode_records(data)
-            except rdt.MalformedPacket as exc:
+            if not data or len(data) % rdt.RECORD_SIZE:
                 self.stats.malformed += 1
-                log.debug("%s: %s", self.name, exc)
+                log.debug("%s: a datagram of %d bytes is not RDT records", self.name, len(data))
                 continue
-            now = time.monotonic()
-            for rec in records:
-                if not sequence.accept(rec.rdt_sequence):
+            accepted = []
+            for seq, _ft_seq, status, *counts in _RECORD.iter_unpack(data):
+                resyncs = self.stats.resyncs
+                gap = sequence.accept(seq)
+                if not gap:
                     continue
+                if self._n < 0 or self.stats.resyncs != resyncs:  # a new stream: a new origin
+                    if accepted:
+                        self._store(accepted, t_recv)
+                        accepted = []
+                    self._n, self._offset = 0, None
+                else:
+                    self._n += gap
+                accepted.append((self._n, status, counts))
+            if accepted:
+                self._store(accepted, t_recv)
+                self._got.set()
+
+    def _store(self, accepted: list, t_recv: float) -> None:
+        """Time and queue a datagram's accepted records ``(n, status, counts)``."""
+        T = self._period
+        n_newest = accepted[-1][0]
+        earliest = t_recv - n_newest * T  # the offset if the newest met no delay
+        if self._offset is None:
+            self._offset = earliest
+            self._lag_since, self._lag_min = t_recv, np.inf
+        else:  # the lowest seen, creeping by the clocks' drift since the last datagram
+            creep = CLOCK_DRIFT * max(n_newest - self._n_stored, 0) * T
+            self._offset = min(self._offset + creep, earliest)
+            self._lag_min = min(self._lag_min, earliest - self._offset)
+            if t_recv - self._lag_since >= LAG_WINDOW:
+                if self._lag_min > self._max_lag:  # every record late: re-anchor
+                    self._offset = earliest
+                    self.stats.clock_resets += 1
+                    if self.stats.clock_resets == 1:
+                        log.warning(
+                            "%s: every RDT record for %g s came %.1f ms or more behind its "
+                            "sequence time: is netft.rdt_rate (%g Hz) the box's comrdtrate? "
+                            "(times re-anchored)",
+                            self.name,
+                            LAG_WINDOW,
+                            self._lag_min * 1e3,
+                            self.cfg.rdt_rate,
+                        )
+                self._lag_since, self._lag_min = t_recv, np.inf
+        self._n_stored = n_newest
+        with self._lock:
+            for n, status, counts in accepted:
+                t = self._offset + n * T  # (≤ t_recv: the offset is at most `earliest`)
+                if t <= self._t_last:  # the offset fell (a less delayed record): stay in order
+                    t = float(np.nextafter(self._t_last, np.inf))
+                self._t_last = t
+                i = self._written % QUEUE_RECORDS
+                self._q_t[i] = t
+                self._q_counts[i] = counts
+                self._q_status[i] = status
+                self._written += 1
+                if self._pending == QUEUE_RECORDS:
+                    self._overflow += 1
+                else:
+                    self._pending += 1
                 self.stats.records += 1
-                if rec.status:
+                if status:
                     self.stats.status_errors += 1
-                with self._lock:
-                    self._latest = (now, rec)
-            self._got.set()

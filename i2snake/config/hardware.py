@@ -147,6 +147,21 @@ class NetFt:
     calibration: str = param(
         "", doc="path of the transducer's ATI .cal file (XML): serial and rated range; empty: none"
     )
+    rdt_rate: float = param(
+        7000.0,
+        unit="Hz",
+        gt=0.0,
+        le=100_000.0,
+        doc="comrdtrate: the box's RDT record rate (the Net F/T: up to 7000); each record's "
+        "time is derived from its sequence number at this rate",
+    )
+    rdt_buffer: int = param(
+        1,
+        ge=1,
+        le=40,
+        doc="comrdtbsiz: records per datagram; above 1 the driver asks for buffered streaming "
+        "(RDT 0x0003; set the box's comrdtbsiz to the same)",
+    )
 
 
 @dataclass(frozen=True, kw_only=True)

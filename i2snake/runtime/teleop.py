@@ -163,6 +163,10 @@ def _se3_step_limit(
     return out
 
 
+#: the F/T samples one block read may return [s of samples at rates.ft]: a tick that comes this
+#: late drops the oldest (and counts them)
+FT_BLOCK_SECONDS = 0.1
+
 #: a snake axis farther than this from the RCM when teleoperation starts moves the RCM onto it
 RCM_RESET_TOLERANCE = 1e-6  # [m]; teleoperation itself keeps the axis within nanometres
 
@@ -238,11 +242,10 @@ class TeleopRuntime:
         self._snake_every = max(1, round(1.0 / (rates.snake * self.dt)))
         self._ik_per_tick = max(1, round(rates.ik * self.dt))
         self._adm_steps = max(1, round(self.dt / rates.admittance_dt))
-        # the F/T block bound: two master periods' worth of samples at rates.ft (the longest
-        # between reads is one; a late tick's backlog older than the tick is not integrated
-        # anyway), and room for the held one before it
-        per_tick = math.ceil(rates.ft * self.dt - 1e-9)
-        self._ft_max = max(16, 2 * self._master_every * per_tick)
+        # the F/T block bound: FT_BLOCK_SECONDS of samples at rates.ft (reads are at most a
+        # master period apart; after a late tick the saturation check still sees every sample,
+        # and the admittance integrates the tick's own), and room for the held one before it
+        self._ft_max = max(16, math.ceil(FT_BLOCK_SECONDS * rates.ft), 2 * self._master_every)
         self._ft_t = np.empty(self._ft_max + 1)
         self._ft_w = np.empty((self._ft_max + 1, 6))  # F/T frame
         self._ft_world = np.empty((self._ft_max + 1, 6))  # world axes
@@ -331,6 +334,7 @@ class TeleopRuntime:
         self._ft_range: tuple[Any, np.ndarray, np.ndarray] = (None, np.zeros(3), np.zeros(3))
         self._predict_snake: Callable[[float], np.ndarray] | None = None
         self.warm_up()
+        self._drain_ft()
 
     @classmethod
     def preload(
@@ -364,6 +368,9 @@ class TeleopRuntime:
             arm=joints(np.array(placement.arm_home, dtype=float), 7),
             snake=joints(phi, len(phi)),
             instruments=[joints(np.zeros(6), 6) for _ in range(instruments)],
+            force_sensor=SimpleNamespace(
+                read_block=lambda n: WrenchBlock(np.zeros(0), np.zeros((0, 6)), np.zeros(0, bool))
+            ),
         )
         cls(platform, placement, stand_ins, SimpleNamespace(tick=tick), settings, motor_map)
 
@@ -901,6 +908,16 @@ class TeleopRuntime:
         if n:
             self._ft_last = (float(block.t[-1]), block.wrench[-1].copy(), block.saturated[-1])
         return block
+
+    def _drain_ft(self) -> None:
+        """Take what the F/T sensor queued before the loop (a driver streams from when it is
+        opened): not counted, its newest held into the first tick."""
+        try:
+            block = self.dev.force_sensor.read_block(self._ft_max)
+        except BackendError:
+            return  # (the first tick says what is wrong)
+        if len(block):
+            self._ft_last = (float(block.t[-1]), block.wrench[-1].copy(), block.saturated[-1])
 
     def _stack_ft(self, block: WrenchBlock) -> int:
         """Rows ``[held, block…]`` of ``_ft_t``/``_ft_w`` (F/T frame): the newest sample of the

@@ -173,9 +173,9 @@ def _hold(points: list, t: float):
     return out
 
 
-#: samples the simulated F/T sensor keeps between block reads (32 ms at 8 kHz); older ones
+#: samples the simulated F/T sensor keeps between block reads (128 ms at 8 kHz); older ones
 #: are dropped (and counted) as a driver's queue would drop them
-SIM_FT_QUEUE = 256
+SIM_FT_QUEUE = 1024
 _NO_NOISE = np.zeros((0, 6))
 
 

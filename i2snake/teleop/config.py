@@ -32,7 +32,7 @@ class Rates:
         gt=0.0,
         doc="the F/T sensor's sample rate (paper: 8 kHz): in the hands-on modes each tick takes "
         "every sample since the last (8 per 1 ms tick), held over the admittance steps from its "
-        "own time; a block is bounded at two master periods' worth",
+        "own time; a block is bounded at 0.1 s of samples",
     )
     admittance_dt: float = param(50e-6, unit="s", gt=0.0, doc="admittance integration step")
 

@@ -179,6 +179,171 @@ def test_a_host_name_is_resolved_to_the_address_datagrams_come_from(box):
         NetFtSensor("ft", NetFt(host="no-such-host.invalid", port=port, bind_host="127.0.0.1"))
 
 
+# --- the 8 kHz stream: every record, in order, timed by its sequence number ----------------------
+
+
+def _stream(rate, buffer, **cfg):
+    from i2snake.backends._checks import warm_up
+
+    warm_up()  # (as the runtime does before its devices start: loading it holds every thread)
+    box = NetFtEmulator(counts_per_force=CPF, counts_per_torque=CPT, rate=rate, buffer=buffer)
+    host, port = box.address
+    kw = dict(max_age=0.5) | cfg
+    nf = NetFt(
+        host=host,
+        port=port,
+        bind_host="127.0.0.1",
+        counts_per_force=CPF,
+        counts_per_torque=CPT,
+        rdt_rate=rate,
+        rdt_buffer=buffer,
+        **kw,
+    )
+    return box, NetFtSensor("ft", nf)
+
+
+def _collect(sensor, box, records, timeout=20.0):
+    """Block reads every ~1 ms (a control loop's) until the box has sent ``records`` more;
+    the first block is what came before."""
+    blocks = [sensor.read_block(4096)]
+    sent0 = box.sent
+    end = time.monotonic() + timeout
+    while box.sent - sent0 < records:
+        assert time.monotonic() < end, f"the box sent {box.sent - sent0} records in {timeout} s"
+        blocks.append(sensor.read_block(4096))
+        time.sleep(0.001)
+    time.sleep(0.05)  # the last ones in flight
+    blocks.append(sensor.read_block(4096))
+    return blocks
+
+
+@pytest.mark.parametrize(
+    ("buffer", "mode"), [(1, "real-time: a datagram per record"), (8, "buffered: 8 per datagram")]
+)
+def test_every_record_of_an_8_khz_stream_reaches_the_block_reads_in_order(buffer, mode):
+    """About 0.5 s at 8 kHz over a real loopback socket (4000 records): the block reads get at
+    least 95 % of the records the box sent (the rest counted as lost on the way, by the
+    sequence numbers, or dropped from the queue), each once, in order, a whole number of
+    record periods apart."""
+    box, sensor = _stream(8000.0, buffer)
+    try:
+        sensor.read_block(4096)
+        sent0 = box.sent
+        blocks = _collect(sensor, box, 4000)[1:]
+        sent = box.sent - sent0
+    finally:
+        sensor.close()
+        box.close()
+    t = np.concatenate([b.t for b in blocks])
+    periods = np.diff(t) * 8000.0  # record periods from each record received to the next
+    assert np.all(periods > 0), "a record twice or out of order"
+    whole = np.abs(periods - np.round(periods)) < 0.05  # (the times' anchor moves by µs)
+    assert whole.mean() > 0.98, "records are not timed by their sequence numbers"
+    got = len(t)
+    lost, dropped = sum(b.lost for b in blocks), sum(b.dropped for b in blocks)
+    assert got >= 0.95 * (got + lost + dropped), (
+        f"{mode}: {got} got, {lost} lost, {dropped} dropped"
+    )
+    assert got >= 0.95 * sent, f"{mode}: {got} of {sent} sent ({box.skipped} skipped)"
+    assert sensor.stats.out_of_order == 0
+    print(f"{mode}: {got} of {sent} records sent, {lost} lost, {dropped} dropped")
+
+
+def test_records_that_arrive_together_keep_the_spacing_of_their_sequence():
+    """Buffered streaming delivers 8 records at a time, 1 ms apart: stamped with their
+    receive time they would share one time; stamped by sequence they are 125 µs apart."""
+    box, sensor = _stream(8000.0, 8)
+    try:
+        blocks = _collect(sensor, box, 800)[1:]
+    finally:
+        sensor.close()
+        box.close()
+    dt = np.diff(np.concatenate([b.t for b in blocks]))
+    exact = np.abs(dt - 1 / 8000) < 1e-9
+    assert exact.mean() >= 0.85, np.round(dt * 1e6, 1)  # 7 of 8 exactly (within a datagram)
+    assert np.all(dt > 0) and np.mean(np.abs(dt - 1 / 8000) < 6e-6) > 0.98
+
+
+def test_lost_records_are_counted_in_the_block_and_leave_a_gap_in_time():
+    box, sensor = _stream(2000.0, 1)
+    try:
+        wait_until(lambda: sensor.stats.records > 100, what="records")
+        before = sensor.read_block(4096)
+        box.drop(7)
+        wait_until(lambda: sensor.stats.lost >= 7, what="the gap")
+        time.sleep(0.01)
+        b = sensor.read_block(4096)
+    finally:
+        sensor.close()
+        box.close()
+    assert b.lost == 7 and b.dropped == 0 and before.lost == 0
+    periods = np.diff(np.r_[before.t[-1], b.t]) * 2000.0
+    assert np.sum(np.abs(periods - 8.0) < 0.01) == 1  # the 7 lost: one gap of 8 periods
+
+
+def test_the_queue_drops_the_oldest_beyond_its_bound_and_counts_them():
+    from i2snake.drivers.ati.netft import QUEUE_RECORDS
+
+    box, sensor = _stream(8000.0, 8)
+    try:
+        sensor.read_block(4096)
+        n0 = sensor.stats.records
+        wait_until(lambda: sensor.stats.records - n0 > QUEUE_RECORDS + 200, what="a full queue")
+        b = sensor.read_block(4096)
+        small = sensor.read_block(4)
+    finally:
+        sensor.close()
+        box.close()
+    assert len(b) == QUEUE_RECORDS and b.dropped >= 200
+    assert np.all(np.diff(b.t) > 0) and b.t[-1] <= time.monotonic()
+    assert len(small) <= 4 and sensor.stats.dropped == b.dropped + small.dropped
+
+
+def test_records_that_arrive_late_keep_their_times_and_a_long_stall_is_stale():
+    """The box (or the network) stalls for 30 ms, then the backlog comes at once: the
+    records keep their sequence times — old ones — and the stream goes on from them; a
+    stall longer than max_age makes the block read stale, as it should."""
+    # (buffered: a burst of 240 one-record datagrams can overflow the socket's receive buffer)
+    box, sensor = _stream(8000.0, 8, max_age=0.02)
+    try:
+        blocks = _collect(sensor, box, 200)
+        box.stall(0.03)
+        time.sleep(0.025)
+        from i2snake.backends.base import StaleData
+
+        with pytest.raises(StaleData):
+            sensor.read_block(4096)  # nothing for 25 ms: stale
+        time.sleep(0.015)  # the stall is over: the backlog has come
+        blocks += _collect(sensor, box, 800)
+    finally:
+        sensor.close()
+        box.close()
+    t = np.concatenate([b.t for b in blocks])
+    periods = np.diff(t) * 8000.0
+    assert np.all(periods > 0) and np.mean(np.abs(periods - np.round(periods)) < 0.05) > 0.98
+    assert sensor.stats.clock_resets == 0 and sensor.stats.lost == 0
+
+
+def test_a_wrong_rdt_rate_re_anchors_the_record_times_and_says_so(caplog):
+    """The box streams at 1 kHz, the driver is told 8 kHz: sequence times fall behind real
+    time by 7/8 s per second; once every record of LAG_WINDOW came late, the times are
+    re-anchored on the receive times and a warning names netft.rdt_rate."""
+    from i2snake.drivers.ati.netft import LAG_WINDOW
+
+    box = NetFtEmulator(counts_per_force=CPF, counts_per_torque=CPT, rate=1000.0)
+    host, port = box.address
+    nf = NetFt(host=host, port=port, bind_host="127.0.0.1", max_age=0.05, rdt_rate=8000.0)
+    sensor = NetFtSensor("ft", nf)
+    try:
+        wait_until(lambda: sensor.stats.clock_resets >= 1, timeout=10 * LAG_WINDOW)
+        b = sensor.read_block(4096)  # just re-anchored: fresh
+        assert len(b) and b.t[-1] <= time.monotonic() and np.all(np.diff(b.t) > 0)
+    finally:
+        sensor.close()
+        box.close()
+    assert any("netft.rdt_rate (8000 Hz)" in r.message for r in caplog.records)
+
+
 # --- the .cal file and the DAQ path --------------------------------------------------------------
 def test_calibration_file_parses_user_axis_rows():
     cal = load_calibration(CAL)

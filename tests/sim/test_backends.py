@@ -141,10 +141,11 @@ def test_samples_beyond_the_sim_sensor_queue_are_dropped_and_counted(ent):
         assert b.t[-1] == pytest.approx(0.1) and np.all(np.diff(b.t) > 0)
         w.step(1)
         assert ft.read_block(4).dropped == 4  # the bound: the oldest 4 of 8
-        w.step(40)  # 320 > the queue
+        steps = SIM_FT_QUEUE // 8 + 40  # 320 samples more than the queue
+        w.step(steps)
         b = ft.read_block(SIM_FT_QUEUE)
-        assert len(b) == SIM_FT_QUEUE and b.dropped == 320 - SIM_FT_QUEUE
-        assert b.t[-1] == pytest.approx(0.141)
+        assert len(b) == SIM_FT_QUEUE and b.dropped == 320
+        assert b.t[-1] == pytest.approx(0.101 + steps * 1e-3)
 
 
 def test_a_manual_wrench_applies_from_the_next_sample_on(ent):

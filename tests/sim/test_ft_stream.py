@@ -85,7 +85,7 @@ def _run_global(ent, ticks, *, newest_only=False, script=None):
 def test_eight_samples_per_tick_reach_the_loop(ent):
     _, rt = _run_global(ent, 40)
     sm = rt.summary
-    assert sm.ft_samples == 1 + 8 * 39 and sm.ft_samples_dropped == 0 == sm.ft_samples_lost
+    assert sm.ft_samples == 8 * 39 and sm.ft_samples_dropped == 0 == sm.ft_samples_lost
 
 
 def test_a_push_inside_a_tick_moves_the_handle_as_eq_11_says_for_a_push_then(ent):
@@ -129,9 +129,10 @@ def test_the_recording_counts_the_stream_and_the_summary_adds_it_up(tmp_path):
     msgs = read_recording(rec).topic("/wrench")
     assert len(msgs) == 30
     counts = [m.data["samples"] for m in msgs]
-    assert counts[0] == 1 and counts[1:] == [80] * 29  # 8 kHz: 80 per 10 ms message
+    # (the sample at 0 s was there before the loop: held into its first tick)
+    assert counts[0] == 0 and counts[1:] == [80] * 29  # 8 kHz: 80 per 10 ms message
     assert all(m.data["dropped"] == 0 == m.data["lost"] for m in msgs)
-    assert summary.ft_samples == 1 + 8 * 299 and summary.ft_samples_dropped == 0
+    assert summary.ft_samples == 8 * 299 and summary.ft_samples_dropped == 0
     assert summary.contract()["ft_samples"] == summary.ft_samples
 
 
