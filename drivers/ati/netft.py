@@ -12,14 +12,13 @@ ahead must not make it drop every real one after it).  Malformed datagrams are d
 counted.
 
 Record times: the box stamps nothing, but its records come at ``rdt_rate`` (ATI: elapsed time
-= RDT sequence / RDT rate), so record ``n`` of the stream was taken at ``t₀ + n/rdt_rate``.
-``t₀`` is the earliest any record could have been taken: the lowest ``t_recv − n/rate`` seen
-(the record that met the least delay), allowed to creep later by :data:`CLOCK_DRIFT` (the two
-clocks' drift).  So the records of a datagram, or of a burst the thread took late (the
-interpreter lock, a stalled network), keep their times and spacing instead of sharing one
-receive time — late records are old records, and a block of them is stale.  Only if every
-record for :data:`LAG_WINDOW` comes more than ``max_age / 2`` behind its time (``rdt_rate``
-is not the box's) are the times re-anchored on the receive times (``clock_resets``; logged).
+= RDT sequence / RDT rate), so record ``n`` of the stream was taken at ``t₀ + n/rdt_rate``,
+``t₀`` from the least-delayed arrival (:class:`~i2snake.drivers._net.StreamClock`).  The
+records of a datagram, or of a burst the thread took late (the interpreter lock, a stalled
+network), keep their times and spacing instead of sharing one receive time — late records
+are old records, and a block of them is stale.  Only if every record for 0.5 s comes more
+than ``max_age / 2`` behind its time (``rdt_rate`` is not the box's) are the times
+re-anchored on the receive times (``clock_resets``; logged).
 
 A record is ``saturated`` when the box reports a non-zero status (the status word latches
 errors, gauge saturation among them) or when any component reaches the sensor's rated range —
@@ -38,7 +37,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from i2snake.drivers._net import SequenceFollower, resolve_udp
+from i2snake.drivers._net import SequenceFollower, StreamClock, resolve_udp
 from i2snake.drivers.ati import rdt
 
 from i2snake.backends.base import DeviceFault, ForceSensor, Wrench, WrenchBlock
@@ -51,8 +50,6 @@ START_RETRIES = 10  #: UDP may drop the start request (as the ROS driver does)
 MAX_GAP = 1 << 16  #: [records] a larger jump of rdt_sequence (9 s at 7 kHz) is not believed...
 RESYNC_AFTER = 8  #: ...until this many records in a row confirm it (the box restarted)
 QUEUE_RECORDS = 1024  #: records kept between block reads (0.15 s at 7 kHz)
-CLOCK_DRIFT = 1e-3  #: [s/s] the box's clock may run this much slower than the host's
-LAG_WINDOW = 0.5  #: [s] records late for this long (all of them) mean a wrong rdt_rate
 _RECORD = struct.Struct(">III6i")
 
 
@@ -114,15 +111,9 @@ class NetFtSensor(ForceSensor):
         self._pending = 0  # of them, not yet handed out by a block read
         self._overflow = 0  # pending records the ring overwrote since the last block read
         self._lost_seen = 0  # stats.lost at the last block read
-        # record times: t = offset + n / rdt_rate, n counted from the stream's first record
-        self._period = 1.0 / cfg.rdt_rate
+        # record times: n counted from the stream's first record
+        self._clock = StreamClock(name, cfg.rdt_rate, cfg.max_age / 2, self.stats, "netft.rdt_rate")
         self._n = -1  # the newest accepted record's n (-1: no stream yet)
-        self._n_stored = 0  # the newest stored record's n
-        self._offset: float | None = None  # None: a new stream, anchored by its first datagram
-        self._t_last = -np.inf
-        self._max_lag = cfg.max_age / 2
-        self._lag_since = -np.inf  # receive time the current lag window began [s]
-        self._lag_min = np.inf  # the least lag in it [s]
         self._got = threading.Event()
         self.device = resolve_udp(name, cfg.host, cfg.port)  # datagrams come from an address
         self.sock = sock or socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -224,7 +215,8 @@ class NetFtSensor(ForceSensor):
                     if accepted:
                         self._store(accepted, t_recv)
                         accepted = []
-                    self._n, self._offset = 0, None
+                    self._n = 0
+                    self._clock.restart()
                 else:
                     self._n += gap
                 accepted.append((self._n, status, counts))
@@ -234,40 +226,12 @@ class NetFtSensor(ForceSensor):
 
     def _store(self, accepted: list, t_recv: float) -> None:
         """Time and queue a datagram's accepted records ``(n, status, counts)``."""
-        T = self._period
-        n_newest = accepted[-1][0]
-        earliest = t_recv - n_newest * T  # the offset if the newest met no delay
-        if self._offset is None:
-            self._offset = earliest
-            self._lag_since, self._lag_min = t_recv, np.inf
-        else:  # the lowest seen, creeping by the clocks' drift since the last datagram
-            creep = CLOCK_DRIFT * max(n_newest - self._n_stored, 0) * T
-            self._offset = min(self._offset + creep, earliest)
-            self._lag_min = min(self._lag_min, earliest - self._offset)
-            if t_recv - self._lag_since >= LAG_WINDOW:
-                if self._lag_min > self._max_lag:  # every record late: re-anchor
-                    self._offset = earliest
-                    self.stats.clock_resets += 1
-                    if self.stats.clock_resets == 1:
-                        log.warning(
-                            "%s: every RDT record for %g s came %.1f ms or more behind its "
-                            "sequence time: is netft.rdt_rate (%g Hz) the box's comrdtrate? "
-                            "(times re-anchored)",
-                            self.name,
-                            LAG_WINDOW,
-                            self._lag_min * 1e3,
-                            self.cfg.rdt_rate,
-                        )
-                self._lag_since, self._lag_min = t_recv, np.inf
-        self._n_stored = n_newest
+        clock = self._clock
+        clock.arrival(accepted[-1][0], t_recv)
         with self._lock:
             for n, status, counts in accepted:
-                t = self._offset + n * T  # (≤ t_recv: the offset is at most `earliest`)
-                if t <= self._t_last:  # the offset fell (a less delayed record): stay in order
-                    t = float(np.nextafter(self._t_last, np.inf))
-                self._t_last = t
                 i = self._written % QUEUE_RECORDS
-                self._q_t[i] = t
+                self._q_t[i] = clock.time(n)
                 self._q_counts[i] = counts
                 self._q_status[i] = status
                 self._written += 1

@@ -179,6 +179,48 @@ def test_a_host_name_is_resolved_to_the_address_datagrams_come_from(box):
         NetFtSensor("ft", NetFt(host="no-such-host.invalid", port=port, bind_host="127.0.0.1"))
 
 
+# --- sample times from a stream's counter (no sockets: the arrivals are given) ------------------
+
+
+class _Resets:
+    clock_resets = 0
+
+
+def test_samples_that_arrive_late_or_together_keep_their_own_times():
+    from i2snake.drivers._net import StreamClock
+
+    rng = np.random.default_rng(3)
+    c = StreamClock("dev", 8000.0, 0.005, _Resets(), "x.rate")
+    t0, T = 100.0, 1 / 8000
+    times = []
+    for k in range(0, 4000, 8):  # datagrams of 8, 0.2-5 ms late (one in 20 on time)
+        late = 0.0 if k % 160 == 0 else rng.uniform(2e-4, 5e-3)
+        c.arrival(k + 7, t0 + (k + 7) * T + 1e-4 + late)
+        times += [c.time(n) for n in range(k, k + 8)]
+    t = np.array(times)
+    # each at its true time plus the least delay (0.1 ms), give or take the anchor's creep
+    # (1e-3 s/s) over the 20 ms between two arrivals that were on time
+    err = t - t0 - np.arange(4000) * T - 1e-4
+    assert np.all(err >= -1e-12) and err.max() < 21e-6
+    assert np.all(np.diff(t) > 0)
+
+
+def test_a_stream_at_another_rate_is_re_anchored_and_its_times_never_go_back():
+    from i2snake.drivers._net import StreamClock
+
+    stats = _Resets()
+    c = StreamClock("dev", 8000.0, 0.005, stats, "x.rate")
+    t = []
+    for n in range(3000):  # really 1 kHz, one sample per arrival, no delay
+        c.arrival(n, 10.0 + n * 1e-3)
+        t.append(c.time(n))
+    assert stats.clock_resets >= 2  # every 0.5 s whose samples were all late
+    assert np.all(np.diff(t) > 0)
+    c.restart()  # a new stream: its own origin, the times still increasing
+    c.arrival(0, 13.5)
+    assert t[-1] < c.time(0) <= 13.5
+
+
 # --- the 8 kHz stream: every record, in order, timed by its sequence number ----------------------
 
 
@@ -326,22 +368,20 @@ def test_records_that_arrive_late_keep_their_times_and_a_long_stall_is_stale():
 
 def test_a_wrong_rdt_rate_re_anchors_the_record_times_and_says_so(caplog):
     """The box streams at 1 kHz, the driver is told 8 kHz: sequence times fall behind real
-    time by 7/8 s per second; once every record of LAG_WINDOW came late, the times are
-    re-anchored on the receive times and a warning names netft.rdt_rate."""
-    from i2snake.drivers.ati.netft import LAG_WINDOW
-
+    time by 7/8 s per second; once every record of 0.5 s came late, the times are re-anchored
+    on the receive times and a warning names netft.rdt_rate."""
     box = NetFtEmulator(counts_per_force=CPF, counts_per_torque=CPT, rate=1000.0)
     host, port = box.address
     nf = NetFt(host=host, port=port, bind_host="127.0.0.1", max_age=0.05, rdt_rate=8000.0)
     sensor = NetFtSensor("ft", nf)
     try:
-        wait_until(lambda: sensor.stats.clock_resets >= 1, timeout=10 * LAG_WINDOW)
+        wait_until(lambda: sensor.stats.clock_resets >= 1, timeout=5.0)
         b = sensor.read_block(4096)  # just re-anchored: fresh
         assert len(b) and b.t[-1] <= time.monotonic() and np.all(np.diff(b.t) > 0)
     finally:
         sensor.close()
         box.close()
-    assert any("netft.rdt_rate (8000 Hz)" in r.message for r in caplog.records)
+    assert any("8000 Hz: is netft.rdt_rate" in r.message for r in caplog.records)
 
 
 # --- the .cal file and the DAQ path --------------------------------------------------------------
