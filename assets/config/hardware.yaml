@@ -86,7 +86,8 @@ force_sensor:
     channels: Dev1/ai0:5
     terminal: RSE                 # the 6009 has 4 differential pairs only: 6 gauges need RSE
     calibration: ""               # path of your sensor's FTxxxxx.cal
-    rate: 1000.0
+    rate: 8000.0                  # [paper] 8 kHz per gauge: 6 × 8 kS/s = the 6009's 48 kS/s
+                                  # aggregate (NI's figure, not checked here)
     voltage_range: 10.0
     max_age: 0.010
 

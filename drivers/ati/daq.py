@@ -1,11 +1,12 @@
 """The ATI DAQ transducer through an NI DAQ (NI-DAQmx) as a ``ForceSensor``.
 
 The gauge voltages come from a *voltage source*: :class:`NiDaqVoltageSource` (``nidaqmx``, the
-``daq`` extra, continuous acquisition, newest sample) or anything with ``read() -> (t, volts)``
-— a recording or a synthetic source in tests.  The ATI calibration matrix converts them
-(:mod:`i2snake.drivers.ati.cal`), after subtracting the bias voltages taken unloaded
-(:meth:`DaqForceSensor.bias_gauges`).  ``saturated`` is set when a gauge is within 0.5 % of the
-input range or a component reaches the calibration's rated range.
+``daq`` extra, continuous acquisition at ``daq.rate``: the paper's 8 kHz) or anything with
+``read() -> (t, volts)`` — a recording or a synthetic source in tests — and, for every sample
+since the last call, ``read_block(max_samples) -> (times, volts, dropped)``.  The ATI
+calibration matrix converts them (:mod:`i2snake.drivers.ati.cal`), after subtracting the bias
+voltages taken unloaded (:meth:`DaqForceSensor.bias_gauges`).  ``saturated`` is set when a
+gauge is within 0.5 % of the input range or a component reaches the calibration's rated range.
 """
 
 from __future__ import annotations
@@ -15,23 +16,26 @@ import time
 from typing import Protocol
 
 import numpy as np
+from i2snake.drivers._net import StreamClock
 from i2snake.drivers._optional import require
 from i2snake.drivers.ati.cal import Calibration
 
-from i2snake.backends.base import ForceSensor, Wrench
+from i2snake.backends.base import DeviceFault, ForceSensor, Wrench, WrenchBlock
 from i2snake.config.hardware import NiDaq
 from i2snake.errors import InvalidInput
 
 log = logging.getLogger(__name__)
 
 RAIL_FRACTION = 0.995  #: a gauge this close to the input range is saturated
+QUEUE_SAMPLES = 1024  #: samples the NI source keeps between block reads (0.13 s at 8 kHz)
 
 
 class VoltageSource(Protocol):
-    """Where gauge voltages come from."""
+    """Where gauge voltages come from (a source may also have ``read_block(max_samples) ->
+    (times (n,), volts (n, gauges), dropped)``: every sample since its last call)."""
 
     def read(self) -> tuple[float, np.ndarray]:
-        """(time [s] on ``time.monotonic``, gauge voltages [V])."""
+        """(time [s] on ``time.monotonic``, gauge voltages [V]) of the newest sample."""
         ...
 
     def close(self) -> None:
@@ -41,6 +45,14 @@ class VoltageSource(Protocol):
 
 class NiDaqVoltageSource:
     """Continuous NI-DAQmx acquisition of the gauge channels.
+
+    Each read takes every sample the task has (``READ_ALL_AVAILABLE``) into a queue of the
+    last :data:`QUEUE_SAMPLES`; ``read`` gives the newest, ``read_block`` the ones since its
+    last call.  The task's sample clock runs at ``cfg.rate``, so sample ``n`` was taken at
+    ``t₀ + n/rate`` (:class:`~i2snake.drivers._net.StreamClock`: ``t₀`` from the samples that
+    arrived with the least delay): a chunk of samples keeps its spacing, and when the task
+    delivers nothing new the newest keeps its time, so the sensor's ``max_age`` sees an
+    acquisition that stopped.
 
     Needs ``pip install 'i2snake[daq]'`` and NI's driver.
     """
@@ -58,24 +70,60 @@ class NiDaqVoltageSource:
         )
         self._task.timing.cfg_samp_clk_timing(cfg.rate, sample_mode=AcquisitionType.CONTINUOUS)
         self._task.start()
-        self._last: np.ndarray | None = None
-        self._t_last = 0.0
+        self.clock_resets = 0
+        self._clock = StreamClock("NI-DAQ", cfg.rate, cfg.max_age / 2, self, "daq.rate")
+        self._n = -1  # the newest sample's number
+        self._t = np.empty(QUEUE_SAMPLES)
+        self._v: np.ndarray | None = None  # (QUEUE_SAMPLES, channels), once the first came
+        self._written = 0
+        self._pending = 0
+        self._dropped = 0
 
-    def read(self) -> tuple[float, np.ndarray]:
-        """The newest sample of every channel, stamped when it arrived: when the task delivers
-        nothing new, the previous sample keeps its time, so the sensor's ``max_age`` sees an
-        acquisition that stopped."""
+    def _pull(self) -> None:
+        """Queue every sample the task has."""
         from nidaqmx.constants import READ_ALL_AVAILABLE
 
         data = np.asarray(
             self._task.read(number_of_samples_per_channel=READ_ALL_AVAILABLE), dtype=float
         )
-        if data.ndim == 2 and data.shape[1] > 0:
-            self._last, self._t_last = data[:, -1], time.monotonic()
-        if self._last is None:
+        if (data.ndim != 2 or data.shape[1] == 0) and self._v is None:  # none yet: wait for one
             data = np.asarray(self._task.read(number_of_samples_per_channel=1), dtype=float)
-            self._last, self._t_last = data.reshape(-1), time.monotonic()
-        return self._t_last, self._last.copy()
+            data = data.reshape(-1, 1)
+        if data.ndim != 2 or data.shape[1] == 0:
+            return
+        n = data.shape[1]
+        if self._v is None:
+            self._v = np.empty((QUEUE_SAMPLES, data.shape[0]))
+        self._clock.arrival(self._n + n, time.monotonic())
+        for k in range(n):
+            i = self._written % QUEUE_SAMPLES
+            self._t[i] = self._clock.time(self._n + 1 + k)
+            self._v[i] = data[:, k]
+            self._written += 1
+        self._n += n
+        self._dropped += max(self._pending + n - QUEUE_SAMPLES, 0)
+        self._pending = min(self._pending + n, QUEUE_SAMPLES)
+
+    def read(self) -> tuple[float, np.ndarray]:
+        """The newest sample of every channel (time [s], volts)."""
+        self._pull()
+        if self._v is None:
+            raise DeviceFault("NI-DAQ: no sample yet")
+        i = (self._written - 1) % QUEUE_SAMPLES
+        return float(self._t[i]), self._v[i].copy()
+
+    def read_block(self, max_samples: int) -> tuple[np.ndarray, np.ndarray, int]:
+        """The samples since the last call, oldest first: (times [s] (n,), volts (n, channels),
+        how many were dropped: beyond ``max_samples`` or the queue)."""
+        self._pull()
+        n = min(self._pending, max_samples)
+        if self._v is None or n == 0:
+            dropped, self._dropped, self._pending = self._dropped, 0, 0
+            return np.zeros(0), np.zeros((0, 0 if self._v is None else self._v.shape[1])), dropped
+        i = (self._written - n + np.arange(n)) % QUEUE_SAMPLES
+        dropped = self._dropped + self._pending - n
+        self._pending = self._dropped = 0
+        return self._t[i], self._v[i], dropped
 
     def close(self) -> None:
         """Stop and release the task."""
@@ -130,6 +178,22 @@ class DaqForceSensor(ForceSensor):
         rail = bool(np.any(np.abs(v) >= RAIL_FRACTION * self.voltage_range))
         over = bool(np.any(np.abs(np.concatenate([force, torque])) >= self.calibration.max))
         return Wrench(t, force, torque, saturated=rail or over)
+
+    def _read_block(self, max_samples: int) -> WrenchBlock:
+        read_block = getattr(self.source, "read_block", None)
+        if read_block is None:  # a source of newest samples only
+            return super()._read_block(max_samples)
+        t, volts, dropped = read_block(max_samples)
+        g = self.calibration.gauges
+        v = (
+            np.asarray(volts, dtype=float).reshape(len(t), -1)[:, :g]
+            if len(t)
+            else np.zeros((0, g))
+        )
+        w = (v - self.gauge_bias) @ self.calibration.matrix.T
+        rail = np.any(np.abs(v) >= RAIL_FRACTION * self.voltage_range, axis=1)
+        over = np.any(np.abs(w) >= self.calibration.max, axis=1)
+        return WrenchBlock(np.asarray(t, dtype=float), w, rail | over, dropped=int(dropped))
 
     def _close(self) -> None:
         self.source.close()

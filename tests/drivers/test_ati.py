@@ -480,6 +480,82 @@ def test_daq_sensor_contract_bias_and_saturation(rng):
     assert src.closed
 
 
+def _fake_nidaqmx(monkeypatch, chunks):
+    """A stand-in nidaqmx whose task delivers ``chunks`` (lists of per-channel sample lists),
+    one per read, then nothing."""
+    import sys
+    import types
+
+    class Task:
+        def __init__(self):
+            self.reads = 0
+            self.ai_channels = self.timing = self
+
+        def add_ai_voltage_chan(self, *a, **k):
+            pass
+
+        def cfg_samp_clk_timing(self, *a, **k):
+            pass
+
+        def start(self):
+            pass
+
+        def close(self):
+            pass
+
+        def read(self, number_of_samples_per_channel):
+            self.reads += 1
+            return chunks.pop(0) if chunks else [[] for _ in range(6)]
+
+    constants = types.SimpleNamespace(
+        AcquisitionType=types.SimpleNamespace(CONTINUOUS=1),
+        TerminalConfiguration=types.SimpleNamespace(RSE=1, NRSE=2, DIFF=3),
+        READ_ALL_AVAILABLE=-1,
+    )
+    monkeypatch.setitem(sys.modules, "nidaqmx", types.SimpleNamespace(Task=Task))
+    monkeypatch.setitem(sys.modules, "nidaqmx.constants", constants)
+
+
+def test_daq_blocks_are_every_sample_spaced_by_the_sample_clock(monkeypatch, rng):
+    """The task delivers 8, then 8, then nothing, then 16 samples: the block reads return all
+    32, in order, 1/rate apart (the sample clock), converted with the bias removed."""
+    from i2snake.drivers.ati.daq import NiDaqVoltageSource
+
+    cal = load_calibration(CAL)
+    bias = rng.uniform(-0.2, 0.2, 6)
+    loads = rng.uniform(-1, 1, (32, 6)) * cal.max * 0.3
+    volts = bias + np.linalg.solve(cal.matrix, loads.T).T  # (32, 6) gauge voltages
+    chunks = [volts[a:b].T.tolist() for a, b in ((0, 8), (8, 16), (16, 16), (16, 32))]
+    _fake_nidaqmx(monkeypatch, chunks)
+    import types
+
+    from i2snake.drivers.ati import daq
+
+    # the host clock at each read: a chunk arrives 0.3 ms after its newest sample was taken
+    now = [0.0]
+    monkeypatch.setattr(daq, "time", types.SimpleNamespace(monotonic=lambda: now[0]))
+    cfg = NiDaq(rate=8000.0, max_age=1.0)
+    s = DaqForceSensor("daq", cal, NiDaqVoltageSource(cfg), cfg)
+    s.gauge_bias = bias
+    blocks = []
+    for now[0] in (5.0 + 8 / 8000 + 3e-4, 5.0 + 16 / 8000 + 3e-4, 5.0025, 5.0043):
+        blocks.append(s.read_block(64))
+    assert [len(b) for b in blocks] == [8, 8, 0, 16] and all(b.complete for b in blocks)
+    t = np.concatenate([b.t for b in blocks])  # taken at 5 s + (k + 1)/rate, 0.3 ms delay
+    np.testing.assert_allclose(t, 5.0 + np.arange(1, 33) / 8000 + 3e-4, rtol=0, atol=2e-6)
+    np.testing.assert_allclose(np.diff(t), 1 / 8000, rtol=0, atol=2e-6)
+    np.testing.assert_allclose(np.vstack([b.wrench for b in blocks]), loads, atol=1e-9)
+    assert not any(b.saturated.any() for b in blocks)
+    assert s.read().t == t[-1]  # read(): the newest, not consumed by the blocks
+
+
+def test_daq_without_a_block_source_gives_its_newest_sample(rng):
+    cal = load_calibration(CAL)
+    s = DaqForceSensor("daq", cal, SyntheticVoltages(cal, np.zeros(6)), NiDaq(max_age=1.0))
+    b = s.read_block(64)
+    assert len(b) == 1 and not b.complete
+
+
 def test_daq_acquisition_that_stops_delivering_goes_stale(monkeypatch):
     """A stand-in nidaqmx whose task delivers 5 samples once and then nothing: the NI source
     must keep the last sample's arrival time, not stamp it anew at every read."""
