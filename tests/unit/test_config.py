@@ -135,8 +135,8 @@ def test_yaml_merge_keys_still_load_and_may_be_overridden(tmp_path):
 
 
 def test_scenarios_of_earlier_versions_still_load():
-    """Recordings carry their scenario: one written before the loop's F/T rate became
-    documentation only (rates.ft) must still replay."""
+    """Recordings carry their scenario: one written with rates.ft (documentation only for a
+    while, the F/T block's bound now) must still replay."""
     from i2snake.config.schema import from_dict
     from i2snake.teleop.config import Scenario
 
