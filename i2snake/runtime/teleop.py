@@ -4,7 +4,8 @@ One tick is one arm period (1 ms).  Every tick, in this order::
 
     read pedals → mode machine (a change holds and clutches)
     read the F/T sensor's block (every sample since the last tick: 8 at 8 kHz)
-      → admittance, 20 steps of 50 µs, each taking the newest sample at or before it [global]
+      → admittance, 20 steps of 50 µs ending at the newest sample, each taking the newest
+        sample at or before it                                                   [global]
       → Eq. 16 with the tick's held-sample mean force                           [nullspace]
     every master period (10 ms): read the master → clutched, scaled camera-frame target
     IK: one dual-step iteration [teleop] / iiwa DLS [global] / Eq. 16 null space [nullspace]
@@ -679,8 +680,10 @@ class TeleopRuntime:
             self._reset_admittance(self.q_arm_cmd)  # held: nothing integrates until it accepts
         elif mode is Mode.GLOBAL:
             if block.complete:  # each 50 µs step takes the newest sample at or before it
+                # (the steps end at the newest sample, not at the read: behind a link's
+                # latency, or 7 records to a datagram, the ticks still tile the stream)
                 self.admittance.step_samples(
-                    self._ft_t[:m], self._ft_world[:m], block.t_read, self._adm_steps
+                    self._ft_t[:m], self._ft_world[:m], self._ft_t[m - 1], self._adm_steps
                 )
             else:  # a sensor that knows only its newest sample: held over the tick
                 self.admittance.step(self._ft_world[m - 1], self._adm_steps)
@@ -728,7 +731,7 @@ class TeleopRuntime:
                 held_mean(
                     self._ft_t,
                     m,
-                    block.t_read,
+                    self._ft_t[m - 1],
                     self.settings.rates.admittance_dt,
                     self._adm_steps,
                     self._ft_base,

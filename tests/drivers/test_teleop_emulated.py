@@ -68,6 +68,9 @@ def test_shipped_scenario_passes_on_the_emulated_platform(name):
     assert summary.contact_force_max_n == 0.0
     # the scripted hand really drove the platform through the drivers
     assert max(summary.mode_seconds[m] for m in ("global", "teleop", "nullspace")) > 0.5
+    # the Net F/T stream reached the loop, record by record (7000 per second of wall time,
+    # which is at least the run's tick time; half of it allows for a loaded host's losses)
+    assert summary.ft_samples > 0.5 * 7000 * summary.duration_s, summary.ft_samples
     if summary.mode_seconds["nullspace"] > 0.5:  # and the elbow really moved
         assert summary.elbow_travel_m > 0.1
 
