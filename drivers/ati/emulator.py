@@ -19,7 +19,6 @@ from __future__ import annotations
 import math
 import select
 import socket
-import struct
 import threading
 import time
 
@@ -30,7 +29,6 @@ from i2snake.errors import InvalidInput
 
 MAX_BUFFER = 40  #: records per datagram at most (the box's comrdtbsiz range)
 MAX_BACKLOG = 0.1  #: [s] of records an emulator that fell behind still sends (the rest: skipped)
-_RECORD = struct.Struct(">III6i")
 
 
 class NetFtEmulator:
@@ -181,9 +179,7 @@ class NetFtEmulator:
             self.seq = (self.seq + 1) & 0xFFFFFFFF
             self.ft_seq += 1
             c = rows[i] if rows is not None else counts
-            _RECORD.pack_into(
-                out, i * rdt.RECORD_SIZE, self.seq, self.ft_seq & 0xFFFFFFFF, self.status, *c
-            )
+            rdt.pack_record_into(out, i * rdt.RECORD_SIZE, self.seq, self.ft_seq, self.status, c)
         return bytes(out)
 
     def _send(self, n: int) -> None:

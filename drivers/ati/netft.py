@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import logging
 import socket
-import struct
 import threading
 import time
 from dataclasses import dataclass
@@ -50,7 +49,6 @@ START_RETRIES = 10  #: UDP may drop the start request (as the ROS driver does)
 MAX_GAP = 1 << 16  #: [records] a larger jump of rdt_sequence (9 s at 7 kHz) is not believed...
 RESYNC_AFTER = 8  #: ...until this many records in a row confirm it (the box restarted)
 QUEUE_RECORDS = 1024  #: records kept between block reads (0.15 s at 7 kHz)
-_RECORD = struct.Struct(">III6i")
 
 
 @dataclass
@@ -201,12 +199,14 @@ class NetFtSensor(ForceSensor):
             if addr != self.device:
                 self.stats.foreign += 1
                 continue
-            if not data or len(data) % rdt.RECORD_SIZE:
+            try:
+                records = rdt.iter_records(data)
+            except rdt.MalformedPacket as exc:
                 self.stats.malformed += 1
-                log.debug("%s: a datagram of %d bytes is not RDT records", self.name, len(data))
+                log.debug("%s: %s", self.name, exc)
                 continue
             accepted = []
-            for seq, _ft_seq, status, *counts in _RECORD.iter_unpack(data):
+            for seq, _ft_seq, status, *counts in records:
                 resyncs = self.stats.resyncs
                 gap = sequence.accept(seq)
                 if not gap:

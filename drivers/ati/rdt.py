@@ -83,6 +83,25 @@ def encode_record(r: Record) -> bytes:
     )
 
 
+def pack_record_into(
+    buf: bytearray, offset: int, rdt_sequence: int, ft_sequence: int, status: int, counts: tuple
+) -> None:
+    """Write one record at ``offset`` of ``buf`` (a datagram of several, in buffered mode)."""
+    _RECORD.pack_into(
+        buf, offset, rdt_sequence & 0xFFFFFFFF, ft_sequence & 0xFFFFFFFF, status, *counts
+    )
+
+
+def iter_records(data: bytes):
+    """The records of a datagram as ``(rdt_sequence, ft_sequence, status, fx, …, tz)`` tuples
+    (the receive path: no objects per record); :class:`MalformedPacket` on a wrong size."""
+    if not data or len(data) % RECORD_SIZE:
+        raise MalformedPacket(
+            f"RDT data must be a multiple of {RECORD_SIZE} bytes, got {len(data)}"
+        )
+    return _RECORD.iter_unpack(data)
+
+
 def decode_records(data: bytes) -> list[Record]:
     """One or more back-to-back records (buffered mode); :class:`MalformedPacket` otherwise."""
     if not data or len(data) % RECORD_SIZE:

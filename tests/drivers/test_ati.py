@@ -40,6 +40,18 @@ def test_request_and_record_layout_big_endian():
             rdt.decode_records(bad)
     with pytest.raises(rdt.MalformedPacket):
         rdt.decode_request(bytes.fromhex("4321000200000000"))
+    # the fast paths (a buffered datagram written in place, read as tuples) are the same bytes
+    buf = bytearray(2 * rdt.RECORD_SIZE)
+    rdt.pack_record_into(buf, 0, 1, 2, 0, (1, -1, 2, -2, 3, -3))
+    rdt.pack_record_into(buf, rdt.RECORD_SIZE, 2**32 + 5, 7, 9, (0,) * 6)  # (wraps)
+    assert bytes(buf[: rdt.RECORD_SIZE]) == data
+    assert list(rdt.iter_records(bytes(buf))) == [
+        (1, 2, 0, 1, -1, 2, -2, 3, -3),
+        (5, 7, 9) + (0,) * 6,
+    ]
+    for bad in (b"", data[:-1]):
+        with pytest.raises(rdt.MalformedPacket):
+            rdt.iter_records(bad)
 
 
 def test_counts_to_newtons():
