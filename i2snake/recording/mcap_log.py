@@ -2,8 +2,11 @@
 
 Every channel carries JSON messages with a JSON Schema, so Foxglove opens the files as they
 are.  The writer finishes its chunk and flushes the file at least once per second of log time
-(``flush_period``), so a process that is killed loses at most the last second.  The reader
-reads a file that was cut off (no summary, a torn last record) and says how far it got.
+(``flush_period``), so a process that is killed loses at most the last second.  Every chunk
+starts with the Schema and Channel records of all channels so far, so that any intact chunk
+can be read on its own when others are damaged.  The reader reads every intact chunk of a
+file, past a damaged one (CRC mismatch, garbled lengths, stray bytes) and to a cut-off end, and
+says exactly what it could not read (:mod:`i2snake.recording.mcap_salvage`).
 """
 
 from __future__ import annotations
@@ -11,16 +14,23 @@ from __future__ import annotations
 import json
 import logging
 import math
-from collections.abc import Iterator
-from dataclasses import dataclass
+import zlib
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
 
 import numpy as np
 
 from i2snake.errors import I2SnakeError
+from i2snake.recording.mcap_salvage import Loss
+
+__all__ = ["Loss", "Message", "Recorder", "Recording", "RecordingError", "read_recording"]
 
 log = logging.getLogger(__name__)
+
+# the config metadata's own key holding a CRC32 of each of its other values: MCAP has no CRC
+# for a Metadata record, and a flipped bit in the scenario would replay another run
+_CRC_KEY = "_crc32"
 
 
 class RecordingError(I2SnakeError):
@@ -86,14 +96,15 @@ class Recorder:
         self._writer = Writer(self._file, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library="i2snake")
         self._channels: dict[str, int] = {}
+        self._declarations: list[Any] = []  # the Schema and Channel records, in order
         self._flush_period = flush_period
         self._last_flush = -math.inf
         self.messages = 0
         self._closed = False
         if metadata:
-            self._writer.add_metadata(
-                "config", {k: json.dumps(_plain(v)) for k, v in metadata.items()}
-            )
+            entries = {k: json.dumps(_plain(v)) for k, v in metadata.items()}
+            entries[_CRC_KEY] = json.dumps({k: zlib.crc32(v.encode()) for k, v in entries.items()})
+            self._writer.add_metadata("config", entries)
 
     def write(self, topic: str, t: float, message: dict, schema_name: str | None = None) -> None:
         """Write one message on ``topic`` at log time ``t`` [s].
@@ -104,15 +115,10 @@ class Recorder:
         if self._closed:
             raise RecordingError(f"{self.path}: recorder is closed")
         msg = _plain(message)
+        self._declare_in_new_chunk()
         cid = self._channels.get(topic)
         if cid is None:
-            sid = self._writer.register_schema(
-                name=schema_name or topic.strip("/").replace("/", "_") or "root",
-                encoding="jsonschema",
-                data=json.dumps(_schema_of(msg)).encode(),
-            )
-            cid = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
-            self._channels[topic] = cid
+            cid = self._register(topic, schema_name, msg)
         ns = round(t * 1e9)
         self._writer.add_message(
             channel_id=cid, log_time=ns, publish_time=ns, data=json.dumps(msg).encode()
@@ -121,6 +127,42 @@ class Recorder:
         if t - self._last_flush >= self._flush_period:
             self._writer.flush()
             self._last_flush = t
+
+    def _register(self, topic: str, schema_name: str | None, msg: Any) -> int:
+        from mcap.records import Channel, Schema
+
+        name = schema_name or topic.strip("/").replace("/", "_") or "root"
+        data = json.dumps(_schema_of(msg)).encode()
+        sid = self._writer.register_schema(name=name, encoding="jsonschema", data=data)
+        cid = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+        self._channels[topic] = cid
+        # the same records as the writer's (the spec: records sharing an id must be identical)
+        self._declarations += [
+            Schema(id=sid, name=name, encoding="jsonschema", data=data),
+            Channel(id=cid, topic=topic, message_encoding="json", schema_id=sid, metadata={}),
+        ]
+        return cid
+
+    def _declare_in_new_chunk(self) -> None:
+        """Start a new (empty) chunk with every Schema and Channel record written so far.
+
+        mcap's Writer puts them only into the chunk in progress when they are registered: a
+        reader that loses that chunk to damage would not know the topic of any later message.
+        The spec allows repeats ("any two channel records sharing a common ID must be
+        identical"); they cost about 1 % of a one-second chunk.  The Writer has no public way
+        to add records to its chunk, so this reaches its chunk builder (private in mcap 1.x;
+        tests/unit/test_recording.py fails if that changes).
+        """
+        from mcap.records import Schema
+
+        builder = getattr(self._writer, "_Writer__chunk_builder", None)
+        if builder is None or builder.count or not self._declarations:
+            return
+        for record in self._declarations:
+            if isinstance(record, Schema):
+                builder.add_schema(record)
+            else:
+                builder.add_channel(record)
 
     def close(self) -> None:
         """Finish the file (summary and footer). Idempotent."""
@@ -150,10 +192,17 @@ class Message:
 
 @dataclass
 class Recording:
-    """All messages of a file, with what the reader could tell about its integrity.
+    """All intact messages of a file, with what the reader could tell about its integrity.
 
-    ``truncated`` is set when the reader stopped before the end of the file (a torn end, or a
-    corrupt record such as a chunk whose CRC does not match); ``reason`` then says why.
+    Attributes:
+        truncated: The file ends early (cut off before the end of its data: a killed writer,
+            a partial copy); ``reason`` says where.
+        losses: Each stretch of the file that could not be read (a chunk whose CRC does not
+            match, garbled lengths, stray bytes, the cut-off end when it held a chunk), with
+            the log times it held, in file order.  The messages after a loss are read.
+        lost_messages: How many of the file's messages are not in ``messages``, when the file
+            was closed (its summary counts them); ``None`` if unknown.
+        reason: One line saying all of that ("" for an intact file).
     """
 
     messages: list[Message]
@@ -161,6 +210,8 @@ class Recording:
     truncated: bool
     path: str
     reason: str = ""
+    losses: list[Loss] = field(default_factory=list)
+    lost_messages: int | None = None
 
     def topic(self, name: str) -> list[Message]:
         """The messages of one topic, in time order."""
@@ -234,58 +285,135 @@ def _brief(v: Any) -> str:
 
 
 def read_recording(path: str | Path) -> Recording:
-    """Read every message of an MCAP file, tolerating a cut-off end.
+    """Read every intact message of an MCAP file, past damaged records and a cut-off end.
+
+    A damaged record is skipped up to the next record that proves intact (a chunk whose CRC
+    matches); each stretch skipped is in ``losses``, all of them in ``reason``, and a warning
+    is logged.  A message is never read back altered: a chunk counts only if its CRC matches.
 
     Raises:
-        RecordingError: if the file is missing or is not MCAP at all.
+        RecordingError: if the file is missing, is not MCAP at all, or is damaged or cut off
+            such that none of its messages can be read.
     """
-    from mcap.records import Channel, Metadata
-    from mcap.records import Message as McapMessage
-    from mcap.stream_reader import CRCValidationError, StreamReader
+    from i2snake.recording.mcap_salvage import looks_like_mcap, salvage
 
     path = Path(path)
     try:
-        f = path.open("rb")
+        data = path.read_bytes()
     except FileNotFoundError:
         raise RecordingError(f"{path}: file not found") from None
-    channels: dict[int, str] = {}
+    if not looks_like_mcap(data):
+        raise RecordingError(f"{path}: not an MCAP file")
+    found = salvage(data)
+    losses = list(found.losses)
     out: list[Message] = []
-    meta: dict[str, Any] = {}
-    truncated = False
-    reason = ""
-    with f:
-        head = f.read(8)
-        if head != b"\x89MCAP0\r\n":
-            raise RecordingError(f"{path}: not an MCAP file")
-        f.seek(0)
+    no_topic: dict[int, int] = {}  # channel id -> messages
+    not_json: dict[int, list[float]] = {}  # chunk offset -> log times [s]
+    for cid, t_ns, raw, where in found.messages:
+        topic = found.channels.get(cid)
+        if topic is None:  # its Channel record was lost, and no summary names it
+            no_topic[cid] = no_topic.get(cid, 0) + 1
+            topic = f"?{cid}"
         try:
-            # CRCs on: a bit-flip in a chunk is reported, not read back as altered messages
-            for rec in _records(StreamReader(f, validate_crcs=True)):
-                if isinstance(rec, Channel):
-                    channels[rec.id] = rec.topic
-                elif isinstance(rec, McapMessage):
-                    out.append(
-                        Message(
-                            channels.get(rec.channel_id, "?"),
-                            rec.log_time * 1e-9,
-                            json.loads(rec.data),
-                        )
-                    )
-                elif isinstance(rec, Metadata) and rec.name == "config":
-                    meta = {k: json.loads(v) for k, v in rec.metadata.items()}
-        except Exception as exc:  # a torn or corrupt file must never crash the reader
-            truncated = True
-            why = str(exc) or type(exc).__name__
-            what = "is corrupt" if isinstance(exc, CRCValidationError) else "ends early"
-            reason = f"recording {what} ({why})"
-            log.warning("%s: %s; read %d messages before it", path, reason, len(out))
-    if not out and truncated:
-        raise RecordingError(f"{path}: {reason} before its first message")
-    return Recording(out, meta, truncated, str(path), reason)
+            value = json.loads(raw)
+        except ValueError:
+            not_json.setdefault(where, []).append(t_ns * 1e-9)
+            continue
+        out.append(Message(topic, t_ns * 1e-9, value))
+    for where, ts in not_json.items():
+        losses.append(Loss(where, 0, min(ts), max(ts), True, f"{len(ts)} messages are not JSON"))
+    meta: dict[str, Any] = {}
+    for name, entries, offset, length in found.metadata:
+        # ours by its name, or (the name damaged) by the CRCs only the recorder's config has
+        if name == "config" or _crc_map(entries)[1] is not None:
+            meta, problem = _config(entries)
+            if problem:
+                losses.append(
+                    Loss(offset, length, None, None, True, f"metadata 'config': {problem}")
+                )
+    losses.sort(key=lambda x: x.offset)
+    lost = None if found.message_count is None else max(0, found.message_count - len(out))
+    reason = _reason(found, losses, len(data), lost, no_topic)
+    if reason:
+        log.warning("%s: %s; read %d messages", path, reason, len(out))
+    if not out and (found.truncated or losses) and found.message_count != 0:
+        raise RecordingError(f"{path}: {reason}; none of its messages can be read")
+    return Recording(out, meta, found.truncated, str(path), reason, losses, lost)
 
 
-def _records(reader: Any) -> Iterator[Any]:
-    yield from reader.records
+def _config(entries: dict[str, str]) -> tuple[dict[str, Any], str]:
+    """The ``config`` metadata decoded, and what is wrong with it ("" if nothing).
+
+    A value whose CRC does not match (or, in a file older than the CRCs, that is not JSON)
+    is left out; the others are kept.
+    """
+    crc_key, crcs = _crc_map(entries)
+    out, bad = {}, []
+    for key, text in entries.items():
+        if key == crc_key:
+            continue
+        if crcs is not None and crcs.get(key) != zlib.crc32(text.encode()):
+            bad.append(key)
+            continue
+        try:
+            out[key] = json.loads(text)
+        except ValueError:
+            bad.append(key)
+    problems = []
+    if bad:
+        problems.append(f"{', '.join(map(repr, bad))} damaged: left out")
+    missing = [k for k in crcs or () if k not in entries]
+    if missing:
+        problems.append(f"{', '.join(map(repr, missing))} missing")
+    if crc_key is not None and crcs is None:
+        problems.append("its CRCs are damaged: the values are unverified")
+    return out, "; ".join(problems)
+
+
+def _crc_map(entries: dict[str, str]) -> tuple[str | None, dict | None]:
+    """The key of the CRCs and the CRCs; ``(key, None)`` if they are unreadable, ``(None,
+    None)`` if there are none (a file older than them).  A damaged key name is found by its
+    value: integers for exactly the other keys."""
+    if _CRC_KEY in entries:
+        try:
+            crcs = json.loads(entries[_CRC_KEY])
+        except ValueError:
+            return _CRC_KEY, None
+        return _CRC_KEY, crcs if isinstance(crcs, dict) else None
+    for key, text in entries.items():
+        if not text.startswith("{"):
+            continue
+        try:
+            value = json.loads(text)
+        except ValueError:
+            continue
+        others = entries.keys() - {key}
+        if value.keys() == others and all(type(v) is int for v in value.values()):
+            return key, value
+    return None, None
+
+
+def _reason(found: Any, losses: list[Loss], size: int, lost: int | None, no_topic: dict) -> str:
+    """One line: what was lost, where the file ends early, what has no topic."""
+    tail = [x for x in losses if found.truncated and x.length and x.offset + x.length == size]
+    holes = [x for x in losses if x not in tail]
+    parts = []
+    if holes:
+        listed = "; ".join(x.describe() for x in holes[:3])
+        if len(holes) > 3:
+            listed += f"; and {len(holes) - 3} more"
+        count = "" if lost is None else f"{lost} of {found.message_count} messages, "
+        parts.append(f"recording is corrupt: lost {count}{listed}")
+    if found.truncated:
+        cut = f"; lost {tail[0].span()}" if tail else ""
+        parts.append(f"recording ends early ({found.end}{cut})")
+    if no_topic:
+        ids = ", ".join(f"?{cid}" for cid in sorted(no_topic))
+        parts.append(
+            f"{sum(no_topic.values())} messages have no topic (their Channel records were "
+            f"lost): read as {ids}"
+        )
+    return "; ".join(parts)
 
 
 def jpeg_message(
