@@ -3,6 +3,7 @@ FRI), and the times of samples a device takes at a known rate (Net F/T, NI-DAQ).
 
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 import socket
@@ -71,43 +72,57 @@ class StreamClock:
     sample could have been taken: the lowest ``t_arrival − n/rate`` seen (the sample that met
     the least delay), allowed to creep later by ``drift`` [s/s] (the two clocks' drift).  So
     samples that arrive together, or late (a stalled thread or link), keep their times and
-    spacing — late samples are old samples.  Only if every arrival for ``window`` [s] comes
-    more than ``max_lag`` behind its time (``rate`` is not the device's) is the offset
-    re-anchored on the arrivals (``stats.clock_resets``; logged once, naming ``setting``).
-    Times never decrease: a sample the offset's fall would put before the previous one is
-    put just after it.
+    spacing — late samples are old samples, however long the stall.
+
+    The rate is checked, not trusted: in each ``window`` [s] of arrivals the least-delayed one
+    is noted.  At the device's rate those points lie level, give or take the jitter of the
+    least delay; at another rate they climb (the device is slower) or fall (faster) by the
+    same fraction of the time in every window.  When ``checks`` window-to-window slopes in a
+    row exceed ``tolerance`` [s/s], in one direction and within a factor of 1.5 of each other
+    (a stall moves one point and the next slope back, a drift in the rate moves them all
+    alike), :attr:`fault` says so, with the rate measured and ``setting``: the drivers raise it
+    as a ``DeviceFault`` (the times are wrong, and a slower device's samples look ever older).
+    (Between ``drift`` and ``tolerance`` — 0.1–0.2 % off, ten times a quartz clock's error —
+    a slower device's samples age by up to 1 ms per second without a fault: ``max_age`` stops
+    them.)
+    Times never decrease: a sample the offset's fall would put before the previous one is put
+    just after it.
 
     Args:
         name: Device name (messages).
         rate: The device's sample rate [Hz].
-        max_lag: See above [s].
-        stats: Any object with a ``clock_resets`` counter.
         setting: The configuration key of ``rate`` (messages).
+        drift, window, tolerance, checks: See above.
     """
 
     def __init__(
         self,
         name: str,
         rate: float,
-        max_lag: float,
-        stats: object,
         setting: str,
         *,
         drift: float = 1e-3,
         window: float = 0.5,
+        tolerance: float = 2e-3,
+        checks: int = 3,
     ) -> None:
-        self.name, self.period, self.max_lag, self.stats = name, 1.0 / rate, max_lag, stats
-        self.setting, self.rate, self.drift, self.window = setting, rate, drift, window
+        self.name, self.period, self.setting, self.rate = name, 1.0 / rate, setting, rate
+        self.drift, self.window, self.tolerance, self.checks = drift, window, tolerance, checks
         self.offset: float | None = None  # None: a new stream, anchored by its first arrival
+        self.fault: str | None = None  #: set once the samples prove another rate (see above)
         self._n_last = 0  # the newest sample's n at the last arrival
         self._t_last = -math.inf  # the last time handed out [s]
-        self._lag_since = -math.inf  # arrival time the current lag window began [s]
-        self._lag_min = math.inf  # the least lag in it [s]
-        self._warned = False
+        self._restart_window(-math.inf)
+
+    def _restart_window(self, t_arrival: float) -> None:
+        self._win_since = t_arrival  # arrival time the current window began [s]
+        self._win_best: tuple[float, int, float] | None = None  # its least-delayed (a, n, t)
+        self._points: list[tuple[float, int, float]] = []  # the windows' least-delayed (a, n, t)
 
     def restart(self) -> None:
         """A new stream (the device restarted its counter): a new origin."""
         self.offset = None
+        self._restart_window(-math.inf)
 
     def arrival(self, n_newest: int, t_arrival: float) -> None:
         """Samples up to ``n_newest`` arrived at ``t_arrival`` [s] (host clock)."""
@@ -115,28 +130,40 @@ class StreamClock:
         earliest = t_arrival - n_newest * T  # the offset if the newest met no delay
         if self.offset is None:
             self.offset = earliest
-            self._lag_since, self._lag_min = t_arrival, math.inf
+            self._win_since = t_arrival
         else:  # the lowest seen, creeping by the clocks' drift since the last arrival
             creep = self.drift * max(n_newest - self._n_last, 0) * T
             self.offset = min(self.offset + creep, earliest)
-            self._lag_min = min(self._lag_min, earliest - self.offset)
-            if t_arrival - self._lag_since >= self.window:
-                if self._lag_min > self.max_lag:  # every sample late: re-anchor
-                    self.offset = earliest
-                    self.stats.clock_resets += 1
-                    if not self._warned:
-                        self._warned = True
-                        log.warning(
-                            "%s: every sample for %g s came %.1f ms or more behind its time at "
-                            "%g Hz: is %s the device's rate? (times re-anchored)",
-                            self.name,
-                            self.window,
-                            self._lag_min * 1e3,
-                            self.rate,
-                            self.setting,
-                        )
-                self._lag_since, self._lag_min = t_arrival, math.inf
         self._n_last = n_newest
+        best = self._win_best
+        if best is None or earliest < best[0]:
+            self._win_best = best = (earliest, n_newest, t_arrival)
+        if t_arrival - self._win_since >= self.window:
+            self._win_since, self._win_best = t_arrival, None
+            self._points.append(best)
+            del self._points[: -(self.checks + 1)]
+            if self.fault is None and len(self._points) == self.checks + 1:
+                self._check_rate()
+
+    def _check_rate(self) -> None:
+        p = self._points
+        slopes = [
+            (b[0] - a[0]) / ((b[1] - a[1]) * self.period) if b[1] > a[1] else 0.0
+            for a, b in itertools.pairwise(p)
+        ]
+        mags = [abs(x) for x in slopes]
+        one_way = all(x > 0 for x in slopes) or all(x < 0 for x in slopes)
+        if one_way and min(mags) > self.tolerance and max(mags) <= 1.5 * min(mags):
+            span = p[-1][2] - p[0][2]  # [s] of arrivals
+            measured = (p[-1][1] - p[0][1]) / span
+            behind = (p[-1][0] - p[0][0]) / span  # [s/s] the times fall behind real time
+            self.fault = (
+                f"{self.name}: samples arrive at {measured:.6g} Hz, not the {self.rate:g} Hz "
+                f"of {self.setting} (timed at that rate they would "
+                f"{'fall behind' if behind > 0 else 'run ahead'} by {abs(behind) * 1e3:.3g} ms "
+                f"per second): set {self.setting} to the device's rate"
+            )
+            log.error("%s", self.fault)
 
     def time(self, n: int) -> float:
         """The time of sample ``n`` [s] (after its :meth:`arrival`), increasing."""

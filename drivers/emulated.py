@@ -37,7 +37,7 @@ class Emulators:
     can: dict[str, Any] = field(default_factory=dict)  #: bus name → Epos2Emulator
     channels: dict[str, str] = field(default_factory=dict)  #: bus name → virtual channel
     arm: Any = None  #: FriControllerEmulator
-    force_sensor: Any = None  #: NetFtEmulator
+    force_sensor: Any = None  #: NetFtEmulatorProcess (a NetFtEmulator in a child process)
     master: Any = None  #: IgtlMasterEmulator
     pedals: Any = None  #: QueueEventSource
 
@@ -147,9 +147,11 @@ def start_emulated_platform(
             the staleness limits (``max_age``) of the arm, F/T sensor, master and EPOS2
             feedback, and the FRI emulator's allowance for answers in flight when it measures
             the link quality (``latency_slack``, 20 cycles) and the cycles it averages over
-            (``window``, 200) are multiplied by this.  Every emulator and driver runs in this one Python process, whose
-            ~30 threads share one interpreter lock: on a loaded machine a thread can be late by
-            tens of ms, which real drives are not.  The heartbeat-fault tests use the configured
+            (``window``, 200) are multiplied by this.  Every emulator but the Net F/T box, and
+            every driver, runs in this one Python process, whose ~30 threads share one
+            interpreter lock: on a loaded machine a thread can be late by tens of ms, which
+            real drives are not.  (The Net F/T emulator runs in a child process: its records
+            carry no time stamp, so the driver would take its lateness for old data.)  The heartbeat-fault tests use the configured
             times on one bus (``tests/drivers/test_epos2.py``); 1.0 here keeps them exactly.
 
     Returns:
@@ -157,7 +159,8 @@ def start_emulated_platform(
         :class:`Emulators`) and a function that safely stops the drivers, then the emulators
         (idempotent).
     """
-    from i2snake.drivers.ati import NetFtEmulator, NetFtSensor
+    from i2snake.drivers.ati import NetFtSensor
+    from i2snake.drivers.ati.emulator_process import NetFtEmulatorProcess
     from i2snake.drivers.epos2 import Epos2Emulator, MotorModel
     from i2snake.drivers.epos2.codec import AxisScale
     from i2snake.drivers.fri import FriArm, FriControllerEmulator
@@ -263,7 +266,9 @@ def start_emulated_platform(
         )
 
         nf = hw.force_sensor.netft
-        emus.force_sensor = NetFtEmulator(
+        # in its own process: its records carry no time, so a late one is an old one, and a
+        # thread here is held off by the interpreter lock as no real box is
+        emus.force_sensor = NetFtEmulatorProcess(
             counts_per_force=nf.counts_per_force,
             counts_per_torque=nf.counts_per_torque,
             rate=nf.rdt_rate,

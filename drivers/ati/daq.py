@@ -48,8 +48,9 @@ class NiDaqVoltageSource:
 
     Each read takes every sample the task has (``READ_ALL_AVAILABLE``) into a queue of the
     last :data:`QUEUE_SAMPLES`; ``read`` gives the newest, ``read_block`` the ones since its
-    last call.  The task's sample clock runs at ``cfg.rate``, so sample ``n`` was taken at
-    ``t₀ + n/rate`` (:class:`~i2snake.drivers._net.StreamClock`: ``t₀`` from the samples that
+    last call.  The task's sample clock runs at ``cfg.rate`` as the device can make it
+    (DAQmx coerces the rate to its timebase over an integer; the rate is read back as
+    :attr:`rate`), so sample ``n`` was taken at ``t₀ + n/rate`` (:class:`~i2snake.drivers._net.StreamClock`: ``t₀`` from the samples that
     arrived with the least delay): a chunk of samples keeps its spacing, and when the task
     delivers nothing new the newest keeps its time, so the sensor's ``max_age`` sees an
     acquisition that stopped.
@@ -69,9 +70,12 @@ class NiDaqVoltageSource:
             max_val=cfg.voltage_range,
         )
         self._task.timing.cfg_samp_clk_timing(cfg.rate, sample_mode=AcquisitionType.CONTINUOUS)
+        # the rate the device's clock can make (DAQmx coerces to its timebase over an integer)
+        self.rate = float(self._task.timing.samp_clk_rate)
+        if abs(self.rate - cfg.rate) > 1e-9 * cfg.rate:
+            log.info("NI-DAQ: the sample clock runs at %.9g Hz (daq.rate: %g)", self.rate, cfg.rate)
         self._task.start()
-        self.clock_resets = 0
-        self._clock = StreamClock("NI-DAQ", cfg.rate, cfg.max_age / 2, self, "daq.rate")
+        self._clock = StreamClock("NI-DAQ", self.rate, "daq.rate")
         self._n = -1  # the newest sample's number
         self._t = np.empty(QUEUE_SAMPLES)
         self._v: np.ndarray | None = None  # (QUEUE_SAMPLES, channels), once the first came
@@ -95,6 +99,8 @@ class NiDaqVoltageSource:
         if self._v is None:
             self._v = np.empty((QUEUE_SAMPLES, data.shape[0]))
         self._clock.arrival(self._n + n, time.monotonic())
+        if self._clock.fault is not None:
+            raise DeviceFault(self._clock.fault)
         for k in range(n):
             i = self._written % QUEUE_SAMPLES
             self._t[i] = self._clock.time(self._n + 1 + k)

@@ -16,9 +16,9 @@ Record times: the box stamps nothing, but its records come at ``rdt_rate`` (ATI:
 ``t₀`` from the least-delayed arrival (:class:`~i2snake.drivers._net.StreamClock`).  The
 records of a datagram, or of a burst the thread took late (the interpreter lock, a stalled
 network), keep their times and spacing instead of sharing one receive time — late records
-are old records, and a block of them is stale.  Only if every record for 0.5 s comes more
-than ``max_age / 2`` behind its time (``rdt_rate`` is not the box's) are the times
-re-anchored on the receive times (``clock_resets``; logged).
+are old records, and a block of them is stale.  If the records prove another rate than
+``rdt_rate`` (the least-delayed ones drift steadily away from their times, about 2 s to tell),
+every read raises a ``DeviceFault`` that gives the rate measured.
 
 A record is ``saturated`` when the box reports a non-zero status (the status word latches
 errors, gauge saturation among them) or when any component reaches the sensor's rated range —
@@ -64,7 +64,6 @@ class NetFtStats:
     saturated: int = 0
     resyncs: int = 0  #: times the sequence was re-joined after RESYNC_AFTER rejected records
     dropped: int = 0  #: records no block read returned (the queue overflowed, or the bound)
-    clock_resets: int = 0  #: record times re-anchored on receive times (rdt_rate wrong?)
 
 
 class NetFtSensor(ForceSensor):
@@ -110,7 +109,7 @@ class NetFtSensor(ForceSensor):
         self._overflow = 0  # pending records the ring overwrote since the last block read
         self._lost_seen = 0  # stats.lost at the last block read
         # record times: n counted from the stream's first record
-        self._clock = StreamClock(name, cfg.rdt_rate, cfg.max_age / 2, self.stats, "netft.rdt_rate")
+        self._clock = StreamClock(name, cfg.rdt_rate, "netft.rdt_rate")
         self._n = -1  # the newest accepted record's n (-1: no stream yet)
         self._got = threading.Event()
         self.device = resolve_udp(name, cfg.host, cfg.port)  # datagrams come from an address
@@ -153,7 +152,12 @@ class NetFtSensor(ForceSensor):
         """Per record: a non-zero status word or a component at or beyond the rated range."""
         return (status != 0) | np.any(np.abs(wrench) >= self.rated, axis=-1)
 
+    def _check_clock(self) -> None:
+        if self._clock.fault is not None:
+            raise DeviceFault(self._clock.fault)
+
     def _read(self) -> Wrench:
+        self._check_clock()
         with self._lock:
             if self._written == 0:
                 raise DeviceFault(f"{self.name}: no record yet")
@@ -166,6 +170,7 @@ class NetFtSensor(ForceSensor):
         return Wrench(t, w[:3], w[3:], saturated=bool(self._saturated(w, status)))
 
     def _read_block(self, max_samples: int) -> WrenchBlock:
+        self._check_clock()
         with self._lock:
             n = min(self._pending, max_samples)
             i = (self._written - n + np.arange(n)) % QUEUE_RECORDS

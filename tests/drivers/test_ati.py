@@ -77,6 +77,7 @@ def sensor(box):
         counts_per_force=CPF,
         counts_per_torque=CPT,
         max_age=0.5,
+        rdt_rate=box.rate,  # (the emulator's 1 kHz: a wrong rate is a fault, tested below)
     )
     s = NetFtSensor("ft", cfg)
     yield s
@@ -194,43 +195,83 @@ def test_a_host_name_is_resolved_to_the_address_datagrams_come_from(box):
 # --- sample times from a stream's counter (no sockets: the arrivals are given) ------------------
 
 
-class _Resets:
-    clock_resets = 0
+def _clock_times(c, arrivals):
+    """Feed ``c`` the arrivals ``(n_newest, t)``; the times of all samples, and the arrival
+    after which ``c.fault`` was set (None: never)."""
+    times, faulted, n0 = [], None, 0
+    for i, (n, t) in enumerate(arrivals):
+        c.arrival(n, t)
+        times += [c.time(k) for k in range(n0, n + 1)]
+        n0 = n + 1
+        if faulted is None and c.fault is not None:
+            faulted = i
+    return np.array(times), faulted
 
 
 def test_samples_that_arrive_late_or_together_keep_their_own_times():
     from i2snake.drivers._net import StreamClock
 
     rng = np.random.default_rng(3)
-    c = StreamClock("dev", 8000.0, 0.005, _Resets(), "x.rate")
+    c = StreamClock("dev", 8000.0, "x.rate")
     t0, T = 100.0, 1 / 8000
-    times = []
+    arrivals = []
     for k in range(0, 4000, 8):  # datagrams of 8, 0.2-5 ms late (one in 20 on time)
         late = 0.0 if k % 160 == 0 else rng.uniform(2e-4, 5e-3)
-        c.arrival(k + 7, t0 + (k + 7) * T + 1e-4 + late)
-        times += [c.time(n) for n in range(k, k + 8)]
-    t = np.array(times)
+        arrivals.append((k + 7, t0 + (k + 7) * T + 1e-4 + late))
+    t, faulted = _clock_times(c, arrivals)
     # each at its true time plus the least delay (0.1 ms), give or take the anchor's creep
     # (1e-3 s/s) over the 20 ms between two arrivals that were on time
     err = t - t0 - np.arange(4000) * T - 1e-4
     assert np.all(err >= -1e-12) and err.max() < 21e-6
-    assert np.all(np.diff(t) > 0)
+    assert np.all(np.diff(t) > 0) and faulted is None
 
 
-def test_a_stream_at_another_rate_is_re_anchored_and_its_times_never_go_back():
+def test_a_stall_keeps_the_times_true_and_is_not_taken_for_another_rate():
+    """At the right rate, with jitter, a 100 ppm clock difference and two stalls (0.6 s in
+    which nothing arrives, then everything at once): every sample keeps its true time within
+    the jitter, however late it came, and the rate check stays quiet."""
     from i2snake.drivers._net import StreamClock
 
-    stats = _Resets()
-    c = StreamClock("dev", 8000.0, 0.005, stats, "x.rate")
-    t = []
-    for n in range(3000):  # really 1 kHz, one sample per arrival, no delay
-        c.arrival(n, 10.0 + n * 1e-3)
-        t.append(c.time(n))
-    assert stats.clock_resets >= 2  # every 0.5 s whose samples were all late
+    rng = np.random.default_rng(4)
+    rate = 7000.0
+    c = StreamClock("dev", rate, "x.rate")
+    n = np.arange(6, 7 * 10000, 7)  # the newest sample of each datagram of 7 (10 s)
+    true = 3.0 + n * (1 + 1e-4) / rate  # when the device took it (its clock: 100 ppm slow)
+    t_arr = true + 2e-4 + rng.exponential(3e-4, true.size)
+    for a, b in ((2.0, 2.6), (6.1, 6.7)):  # stalls: held back to their end
+        held = (t_arr > a) & (t_arr < b)
+        t_arr[held] = b + np.linspace(0, 1e-4, held.sum())
+    t, faulted = _clock_times(c, list(zip(n.tolist(), t_arr.tolist(), strict=True)))
+    newest = t[6::7]
+    assert faulted is None
+    assert np.all(np.diff(t) > 0)
+    # never after its arrival, once an arrival with little delay anchored the times (the
+    # first ones may be put just after a time the first arrival's delay made too late)
+    assert np.all(newest[100:] <= t_arr[100:] + 1e-12)
+    assert np.abs(newest - true).max() < 3e-3  # (the late ones: still their own times)
+
+
+@pytest.mark.parametrize("actual", [1000.0, 7950.0, 8050.0, 64000.0])
+def test_a_stream_at_another_rate_is_a_fault_that_names_the_rate(actual):
+    """Told 8 kHz, the device really samples at ``actual`` (slower: its samples look ever
+    older; faster: they crowd): within 2.5 s the clock says so, with the rate measured."""
+    from i2snake.drivers._net import StreamClock
+
+    c = StreamClock("dev", 8000.0, "x.rate")
+    rng = np.random.default_rng(5)
+    n = np.arange(0, int(actual * 3), max(int(actual / 1000), 1))  # ~1 kHz of arrivals
+    t_arr = 10.0 + n / actual + 1e-4 + rng.exponential(2e-4, n.size)
+    t, faulted = _clock_times(c, list(zip(n.tolist(), t_arr.tolist(), strict=True)))
+    assert faulted is not None and t_arr[faulted] - t_arr[0] < 2.5
+    measured = float(c.fault.split(" Hz")[0].rsplit(" ", 1)[1])
+    assert measured == pytest.approx(actual, rel=1e-3)
+    assert "x.rate" in c.fault
+    behind = float(c.fault.split(" by ")[1].split(" ms")[0]) / 1e3 * (1 if actual < 8000 else -1)
+    assert behind == pytest.approx(1 - actual / 8000, rel=0.01)
     assert np.all(np.diff(t) > 0)
     c.restart()  # a new stream: its own origin, the times still increasing
-    c.arrival(0, 13.5)
-    assert t[-1] < c.time(0) <= 13.5
+    c.arrival(0, t_arr[-1] + 0.5)
+    assert t[-1] < c.time(0) <= t_arr[-1] + 0.5
 
 
 # --- the 8 kHz stream: every record, in order, timed by its sequence number ----------------------
@@ -375,25 +416,28 @@ def test_records_that_arrive_late_keep_their_times_and_a_long_stall_is_stale():
     t = np.concatenate([b.t for b in blocks])
     periods = np.diff(t) * 8000.0
     assert np.all(periods > 0) and np.mean(np.abs(periods - np.round(periods)) < 0.05) > 0.98
-    assert sensor.stats.clock_resets == 0 and sensor.stats.lost == 0
+    assert sensor._clock.fault is None and sensor.stats.lost == 0
 
 
-def test_a_wrong_rdt_rate_re_anchors_the_record_times_and_says_so(caplog):
-    """The box streams at 1 kHz, the driver is told 8 kHz: sequence times fall behind real
-    time by 7/8 s per second; once every record of 0.5 s came late, the times are re-anchored
-    on the receive times and a warning names netft.rdt_rate."""
+def test_a_wrong_rdt_rate_is_a_fault_that_names_the_setting():
+    """The box streams at 1 kHz, the driver is told 8 kHz: the record times would fall behind
+    real time by 7/8 s per second; within a few seconds every read raises a fault that gives
+    the rate measured and names netft.rdt_rate."""
     box = NetFtEmulator(counts_per_force=CPF, counts_per_torque=CPT, rate=1000.0)
     host, port = box.address
-    nf = NetFt(host=host, port=port, bind_host="127.0.0.1", max_age=0.05, rdt_rate=8000.0)
+    nf = NetFt(host=host, port=port, bind_host="127.0.0.1", max_age=10.0, rdt_rate=8000.0)
     sensor = NetFtSensor("ft", nf)
     try:
-        wait_until(lambda: sensor.stats.clock_resets >= 1, timeout=5.0)
-        b = sensor.read_block(4096)  # just re-anchored: fresh
-        assert len(b) and b.t[-1] <= time.monotonic() and np.all(np.diff(b.t) > 0)
+        wait_until(lambda: sensor._clock.fault is not None, timeout=10.0, what="the rate fault")
+        for read in (sensor.read, lambda: sensor.read_block(64)):
+            with pytest.raises(DeviceFault, match=r"Hz, not the 8000 Hz of netft.rdt_rate") as e:
+                read()
+            measured = float(str(e.value).split(" Hz")[0].rsplit(" ", 1)[1])
+            assert measured == pytest.approx(1000.0, rel=0.01)
+            assert "fall behind by 8" in str(e.value)  # (7/8 s per second)
     finally:
         sensor.close()
         box.close()
-    assert any("8000 Hz: is netft.rdt_rate" in r.message for r in caplog.records)
 
 
 # --- the .cal file and the DAQ path --------------------------------------------------------------
@@ -506,8 +550,8 @@ def _fake_nidaqmx(monkeypatch, chunks):
         def add_ai_voltage_chan(self, *a, **k):
             pass
 
-        def cfg_samp_clk_timing(self, *a, **k):
-            pass
+        def cfg_samp_clk_timing(self, rate, **k):
+            self.samp_clk_rate = 80e6 / round(80e6 / rate)  # (an 80 MHz timebase's divider)
 
         def start(self):
             pass
@@ -561,6 +605,32 @@ def test_daq_blocks_are_every_sample_spaced_by_the_sample_clock(monkeypatch, rng
     assert s.read().t == t[-1]  # read(): the newest, not consumed by the blocks
 
 
+def test_daq_samples_are_spaced_by_the_rate_the_device_made(monkeypatch):
+    """DAQmx coerces 7 kHz to the 80 MHz timebase over 11429: 6999.74 Hz.  The sample times
+    follow the clock the device runs, not the rate asked for (69 µs apart after 13 000
+    samples, 1.9 s)."""
+    from i2snake.drivers.ati.daq import NiDaqVoltageSource
+
+    chunks = [[[0.0] * 100 for _ in range(6)] for _ in range(130)]
+    _fake_nidaqmx(monkeypatch, chunks)
+    import types
+
+    from i2snake.drivers.ati import daq
+
+    now = [0.0]
+    monkeypatch.setattr(daq, "time", types.SimpleNamespace(monotonic=lambda: now[0]))
+    src = NiDaqVoltageSource(NiDaq(rate=7000.0, max_age=1.0))
+    made = 80e6 / 11429
+    assert src.rate == made != 7000.0
+    t = []
+    for k in range(130):  # each chunk of 100 read 0.2 ms after its newest sample
+        now[0] = 1.0 + (100 * k + 99) / made + 2e-4
+        t.append(src.read_block(1000)[0].copy())
+    t = np.concatenate(t)
+    np.testing.assert_allclose(np.diff(t), 1 / made, rtol=1e-9)
+    assert src._clock.fault is None
+
+
 def test_daq_without_a_block_source_gives_its_newest_sample(rng):
     cal = load_calibration(CAL)
     s = DaqForceSensor("daq", cal, SyntheticVoltages(cal, np.zeros(6)), NiDaq(max_age=1.0))
@@ -586,8 +656,8 @@ def test_daq_acquisition_that_stops_delivering_goes_stale(monkeypatch):
         def add_ai_voltage_chan(self, *a, **k):
             pass
 
-        def cfg_samp_clk_timing(self, *a, **k):
-            pass
+        def cfg_samp_clk_timing(self, rate, **k):
+            self.samp_clk_rate = 80e6 / round(80e6 / rate)  # (an 80 MHz timebase's divider)
 
         def start(self):
             pass
@@ -635,3 +705,54 @@ def test_missing_nidaqmx_names_the_extra():
 
 def test_shipped_calibration_is_marked_synthetic():
     assert "SYNTHETIC" in Path(CAL).read_text()
+
+
+# --- the emulator in its own process (what the emulated platform runs) ---------------------------
+
+
+def test_the_emulator_process_streams_the_load_it_is_given_and_its_faults():
+    from i2snake.drivers.ati.emulator_process import NetFtEmulatorProcess
+
+    from i2snake.backends.base import StaleData
+
+    box = NetFtEmulatorProcess(counts_per_force=CPF, counts_per_torque=CPT, rate=7000.0, buffer=7)
+    host, port = box.address
+    nf = NetFt(
+        host=host,
+        port=port,
+        bind_host="127.0.0.1",
+        counts_per_force=CPF,
+        counts_per_torque=CPT,
+        rdt_rate=7000.0,
+        rdt_buffer=7,
+        max_age=0.05,
+    )
+    sensor = NetFtSensor("ft", nf)
+    try:
+        for f in ([1.0, -2.0, 3.0], [0.5, 0.25, -4.0]):  # each load reaches the records
+            box.set_wrench(f, [0.1, 0.2, -0.3])
+            wait_until(lambda f=f: np.allclose(sensor.read().force, f), what=f"force {f}")
+        np.testing.assert_allclose(sensor.read().torque, [0.1, 0.2, -0.3])
+        box.set_status(0x8000_0000)
+        wait_until(lambda: sensor.read().saturated, what="the status word")
+        box.set_status(0)
+        box.stall(0.5)
+        time.sleep(0.15)
+        with pytest.raises(StaleData):
+            sensor.read()
+        c = box.counters()
+        assert c["requests"] == 1 and c["sent"] > 0 and c["datagrams"] * 7 >= c["sent"] - 7
+    finally:
+        sensor.close()
+        box.close()
+        box.close()  # idempotent
+    assert box._proc.poll() is not None  # the child has exited
+    with pytest.raises(DeviceFault, match="closed"):
+        box.stall(0.1)
+
+
+def test_an_emulator_process_that_cannot_start_says_why():
+    from i2snake.drivers.ati.emulator_process import NetFtEmulatorProcess
+
+    with pytest.raises(DeviceFault, match=r"did not start: InvalidInput: .*rate must be > 0"):
+        NetFtEmulatorProcess(rate=-1.0)
