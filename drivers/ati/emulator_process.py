@@ -132,14 +132,22 @@ class NetFtEmulatorProcess:
         return json.loads(line) if line else None
 
     def set_wrench(self, force: Any, torque: Any) -> None:
-        """The load on the sensor [N], [N·m] (records the child makes after it carry it)."""
+        """The load on the sensor [N], [N·m] (records the child makes after it carry it; after
+        :meth:`close`, none: a load on a box that is off goes nowhere)."""
+        if self._closed:
+            return
         w = np.concatenate([np.asarray(force, float).ravel(), np.asarray(torque, float).ravel()])
         if w.shape != (6,):
             raise ValueError(f"force and torque need 3 components each, got {w.size} in all")
         v = self._version
-        struct.pack_into("<q", self._shared, 0, v + 1)  # odd: writing
-        _LAYOUT.pack_into(self._shared, 0, v + 1, *w.tolist())
-        struct.pack_into("<q", self._shared, 0, v + 2)
+        try:
+            struct.pack_into("<q", self._shared, 0, v + 1)  # odd: writing
+            _LAYOUT.pack_into(self._shared, 0, v + 1, *w.tolist())
+            struct.pack_into("<q", self._shared, 0, v + 2)
+        except (ValueError, TypeError):  # closed meanwhile (another thread)
+            if not self._closed:
+                raise
+            return
         self._version = v + 2
 
     def _send(self, cmd: str, arg: Any) -> None:
