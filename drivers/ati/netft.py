@@ -2,7 +2,8 @@
 
 A receive thread keeps every valid record since the last block read in a bounded queue
 (:data:`QUEUE_RECORDS`; beyond it the oldest are dropped and counted): ``read_block`` hands
-them out, ``read`` the newest.  Real-time streaming (RDT 0x0002) carries one record per
+them out, ``read`` the newest.  Each read first takes what waits in the socket itself (the
+thread may be held off by the interpreter lock while fresh records wait).  Real-time streaming (RDT 0x0002) carries one record per
 datagram, buffered streaming (0x0003, ``rdt_buffer`` > 1) several back to back.
 
 Sequence gaps (``rdt_sequence`` jumps) are lost records, counted; a repeated or older record,
@@ -30,6 +31,7 @@ is the host-side bias.
 from __future__ import annotations
 
 import logging
+import select
 import socket
 import threading
 import time
@@ -120,7 +122,9 @@ class NetFtSensor(ForceSensor):
             except OSError as exc:
                 self.sock.close()
                 raise DeviceFault(f"{name}: cannot bind {cfg.bind_host}: {exc}") from exc
-        self.sock.settimeout(RECEIVE_TIMEOUT)
+        self.sock.setblocking(False)
+        self._rx_lock = threading.Lock()  # one reader of the socket at a time, in order
+        self._sequence = SequenceFollower(self.stats, MAX_GAP, RESYNC_AFTER)
         self._running = True
         self._thread = threading.Thread(target=self._run, name=f"{name}-rdt", daemon=True)
         self._thread.start()
@@ -157,6 +161,7 @@ class NetFtSensor(ForceSensor):
             raise DeviceFault(self._clock.fault)
 
     def _read(self) -> Wrench:
+        self._receive()
         self._check_clock()
         with self._lock:
             if self._written == 0:
@@ -170,6 +175,7 @@ class NetFtSensor(ForceSensor):
         return Wrench(t, w[:3], w[3:], saturated=bool(self._saturated(w, status)))
 
     def _read_block(self, max_samples: int) -> WrenchBlock:
+        self._receive()
         self._check_clock()
         with self._lock:
             n = min(self._pending, max_samples)
@@ -192,42 +198,60 @@ class NetFtSensor(ForceSensor):
         self.sock.close()
 
     def _run(self) -> None:
-        sequence = SequenceFollower(self.stats, MAX_GAP, RESYNC_AFTER)
         while self._running:
             try:
-                data, addr = self.sock.recvfrom(65536)
-            except TimeoutError:
-                continue
-            except OSError:
+                ready, _, _ = select.select([self.sock], [], [], RECEIVE_TIMEOUT)
+            except (OSError, ValueError):
                 return
-            t_recv = time.monotonic()
-            if addr != self.device:
-                self.stats.foreign += 1
+            if ready and not self._receive():
+                return
+
+    def _receive(self) -> bool:
+        """Take every datagram waiting in the socket (False: the socket is closed).
+
+        The receive thread calls it when datagrams wait, and every read does too: a thread
+        the interpreter lock holds off leaves records waiting, fresh ones among them, that
+        the reader takes itself rather than call them stale.
+        """
+        with self._rx_lock:
+            while True:
+                try:
+                    data, addr = self.sock.recvfrom(65536)
+                except (BlockingIOError, InterruptedError):
+                    return True
+                except OSError:
+                    return False
+                self._datagram(data, addr, time.monotonic())
+
+    def _datagram(self, data: bytes, addr: tuple, t_recv: float) -> None:
+        if addr != self.device:
+            self.stats.foreign += 1
+            return
+        try:
+            records = rdt.iter_records(data)
+        except rdt.MalformedPacket as exc:
+            self.stats.malformed += 1
+            log.debug("%s: %s", self.name, exc)
+            return
+        sequence = self._sequence
+        accepted = []
+        for seq, _ft_seq, status, *counts in records:
+            resyncs = self.stats.resyncs
+            gap = sequence.accept(seq)
+            if not gap:
                 continue
-            try:
-                records = rdt.iter_records(data)
-            except rdt.MalformedPacket as exc:
-                self.stats.malformed += 1
-                log.debug("%s: %s", self.name, exc)
-                continue
-            accepted = []
-            for seq, _ft_seq, status, *counts in records:
-                resyncs = self.stats.resyncs
-                gap = sequence.accept(seq)
-                if not gap:
-                    continue
-                if self._n < 0 or self.stats.resyncs != resyncs:  # a new stream: a new origin
-                    if accepted:
-                        self._store(accepted, t_recv)
-                        accepted = []
-                    self._n = 0
-                    self._clock.restart()
-                else:
-                    self._n += gap
-                accepted.append((self._n, status, counts))
-            if accepted:
-                self._store(accepted, t_recv)
-                self._got.set()
+            if self._n < 0 or self.stats.resyncs != resyncs:  # a new stream: a new origin
+                if accepted:
+                    self._store(accepted, t_recv)
+                    accepted = []
+                self._n = 0
+                self._clock.restart()
+            else:
+                self._n += gap
+            accepted.append((self._n, status, counts))
+        if accepted:
+            self._store(accepted, t_recv)
+            self._got.set()
 
     def _store(self, accepted: list, t_recv: float) -> None:
         """Time and queue a datagram's accepted records ``(n, status, counts)``."""
