@@ -1,7 +1,7 @@
 """The shared checks of :mod:`i2snake.backends.base` that run every tick, compiled with numba
-(``cache=True``): the joint command of ``JointActuators``, the wrench of ``ForceSensor`` and the
-pose of ``Master`` — each one loop instead of a handful of numpy calls on a 6- or 7-vector or a
-4×4 matrix (each a few µs of call overhead at this size)."""
+(``cache=True``): the joint command of ``JointActuators``, the wrench (and the block of wrench
+samples) of ``ForceSensor`` and the pose of ``Master`` — each one loop instead of a handful of
+numpy calls on a 6- or 7-vector or a 4×4 matrix (each a few µs of call overhead at this size)."""
 
 from __future__ import annotations
 
@@ -43,6 +43,34 @@ def debias_wrench(force, torque, bias, out):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
+def check_block(t, raw, bias, last, max_samples):  # pragma: no cover - compiled
+    """The shared checks of a block of F/T samples (times ``t`` n, wrenches ``raw`` n×6):
+    ``(code, first, start, out)``.  ``first``: the first sample after ``last`` [s]; ``start``:
+    the first returned (the newest ``max_samples`` of those); ``out``: rows ``start…`` minus
+    ``bias``.  ``code`` 0 ok, −1 times not finite and increasing, else 1 + the row (of
+    ``out``) with a non-finite component."""
+    n = t.shape[0]
+    for i in range(n):
+        if not math.isfinite(t[i]) or (i > 0 and t[i] <= t[i - 1]):
+            return -1, 0, 0, np.empty((0, 6))
+    first = n
+    for i in range(n):
+        if t[i] > last:
+            first = i
+            break
+    start = max(first, n - max_samples)
+    out = np.empty((n - start, 6))
+    code = 0
+    for k in range(n - start):
+        for i in range(6):
+            v = raw[start + k, i] - bias[i]
+            out[k, i] = v
+            if code == 0 and not math.isfinite(v):
+                code = 1 + k
+    return code, first, start, out
+
+
+@njit(cache=True)
 def check_pose(T, tol):  # pragma: no cover - compiled
     """A 4×4 pose's problem: 0 none, 1 a non-finite element, 2 a rotation block whose
     ``|RᵀR − I|`` exceeds ``tol`` somewhere (in that priority)."""
@@ -66,4 +94,5 @@ def warm_up() -> None:
     z3, z7 = np.zeros(3), np.zeros(7)
     check_joint_command(z7, z7 - 1.0, z7 + 1.0, z7, True, z7 + 1.0)
     debias_wrench(z3, z3, np.zeros(6), np.empty(6))
+    check_block(np.arange(2.0), np.zeros((2, 6)), np.zeros(6), -1.0, 8)
     check_pose(np.eye(4), 1e-6)

@@ -9,7 +9,8 @@ controller cannot tell these from the real devices.  Their clock is the world's 
 * :class:`SimInstrument` — one instrument's 5 hinges + grasper [rad], torques [N·m].
 * :class:`SimArm` — the iiwa at 1 kHz, measured positions and torques; the session is
   ``COMMANDING_ACTIVE`` with quality ``EXCELLENT``.
-* :class:`SimForceSensor` — the wrench applied to the handle (scripted, or keys in the GUI).
+* :class:`SimForceSensor` — the wrench applied to the handle (scripted, or keys in the GUI),
+  sampled at the scene's F/T rate (8 kHz) inside each physics step.
 * :class:`SimMaster`, :class:`SimPedals` — scripted or replayed (keyboard in the GUI).
 * :class:`SimCamera` — tip camera frames at the scene's fps.
 """
@@ -39,15 +40,18 @@ from i2snake.backends.base import (
     Pedals,
     PedalState,
     Wrench,
+    WrenchBlock,
 )
 from i2snake.config.scene import MasterPoint, PedalPoint, WrenchPoint
 from i2snake.model.chain import rpy_matrix
 from i2snake.model.iiwa import ARM_JOINTS
 from i2snake.model.snake import ACTUATED
+from i2snake.sim._ft import make_samples, sample_keys
 from i2snake.sim.assembly import INSTRUMENT_JOINTS
 
 if TYPE_CHECKING:
     from i2snake.sim.world import World
+    from i2snake.teleop.scripts import WrenchScript
 
 
 class SimSnakeMotors(JointActuators):
@@ -169,11 +173,25 @@ def _hold(points: list, t: float):
     return out
 
 
+#: samples the simulated F/T sensor keeps between block reads (128 ms at 8 kHz); older ones
+#: are dropped (and counted) as a driver's queue would drop them
+SIM_FT_QUEUE = 1024
+_NO_NOISE = np.zeros((0, 6))
+
+
 class SimForceSensor(ForceSensor):
     """The wrench applied to the handle (sensor frame), from a script or the GUI keys.
 
-    The same wrench is applied to the handle body in the simulation.  Gaussian noise of the
-    scene's ``noise`` (force; torque ×0.01 m) is drawn from the world's seeded RNG.
+    The sensor samples at ``rate`` (the scene's 8 kHz): the samples of a physics step are at
+    the sub-step times ``k/rate`` inside it, each the applied wrench at its own time — the
+    GUI's manual wrench if one is set, else a wrench CSV's key points (:meth:`set_source`,
+    interpolated), else the scene's key points (held) — plus Gaussian noise of the scene's
+    ``noise`` (force; torque ×0.01 m) from the world's seeded RNG.  :meth:`read` is the newest
+    sample; :meth:`read_block` every sample since the previous block read (up to
+    :data:`SIM_FT_QUEUE`).  Samples are made when a read asks for them, for every sub-step
+    time since the last one made, so they are the same whenever and however often the sensor
+    is read (a manual change first makes the samples up to now with the old wrench).  The
+    handle body gets the applied wrench at the start of each step.
     """
 
     def __init__(self, world: World, script: list[WrenchPoint], noise: float, rate: float) -> None:
@@ -183,39 +201,137 @@ class SimForceSensor(ForceSensor):
         self.noise = float(noise)
         self.rate = float(rate)
         self.manual: np.ndarray | None = None  # set by the GUI keys
+        self._keys = (
+            np.array([p.t for p in self.script], dtype=float),
+            np.array([p.force + p.torque for p in self.script], dtype=float).reshape(-1, 6),
+            False,  # held
+        )
+        self._noise_scale = np.array([self.noise] * 3 + [0.01 * self.noise] * 3)
+        # the samples made: the newest up to 2 × SIM_FT_QUEUE in a buffer (the newest queue's
+        # worth moved to its front when it fills), how many the next block read returns, and
+        # how many it reports as dropped
+        self._next_k = self._index(world.t)  # sample index k (time k/rate) to make next
+        self._buf_t = np.empty(2 * SIM_FT_QUEUE)
+        self._buf_w = np.empty((2 * SIM_FT_QUEUE, 6))
+        self._end = 0
+        self._pending = 0
+        self._dropped = 0
+        self._hooked = False
         if self.script:
-            world.add_step_hook(self._apply)
+            self._hook()
+        # load the compiled sampling now, not in a control tick (numba's cache: a few ms)
+        key_t, key_w, _ = self._keys
+        make_samples(0, 1.0, False, np.zeros(6), key_t, key_w, False, _NO_NOISE, *self._warm)
+
+    _warm = (np.empty(1), np.empty((1, 6)))
 
     def now(self) -> float:
         return self.world.t
+
+    def _index(self, t: float) -> int:
+        """Index of the newest sample at or before ``t`` [s]."""
+        return math.floor(t * self.rate + 1e-9)
+
+    def _hook(self) -> None:
+        if not self._hooked:
+            self.world.add_step_hook(self._apply)
+            self._hooked = True
 
     def applied(self, t: float) -> np.ndarray:
         """The wrench applied at time ``t`` [N, N·m] (sensor frame)."""
         if self.manual is not None:
             return self.manual.copy()
-        p = _hold(self.script, t)
-        return np.zeros(6) if p is None else np.array(p.force + p.torque, dtype=float)
+        out = np.empty((1, 6))
+        key_t, key_w, interpolate = self._keys
+        sample_keys(np.array([float(t)]), key_t, key_w, interpolate, out)
+        return out[0]
 
     def _apply(self, world: World) -> None:
         world.set_handle_wrench(self.applied(world.t))
 
     def set_manual(self, wrench: np.ndarray | None) -> None:
         """GUI: override the script with a wrench (None: back to the script)."""
-        self.manual = None if wrench is None else np.asarray(wrench, dtype=float).reshape(6)
+        self._make()  # the samples up to now carry the wrench they were taken under
+        self.manual = None if wrench is None else np.array(wrench, dtype=float).reshape(6)
         # the world keeps its own copy (set_handle_wrench copies): no copy of ours on the way
         self.world.set_handle_wrench(
             self.manual if self.manual is not None else self.applied(self.world.t)
         )
 
-    def _read(self) -> Wrench:
-        t = math.floor(self.world.t * self.rate + 1e-9) / self.rate
-        # (the base class's read subtracts the bias into a new array: no copy needed here)
-        w = self.manual if self.manual is not None else self.applied(t)
-        if self.noise > 0:
-            w = w + self.world.rng.normal(0.0, 1.0, 6) * np.array(
-                [self.noise] * 3 + [0.01 * self.noise] * 3
+    def set_source(self, script: WrenchScript | None) -> None:
+        """Apply a wrench CSV's key points (``script.t`` [s], ``script.wrench`` n×6 [N, N·m];
+        linear between them, held outside, as :meth:`WrenchScript.at`) instead of the scene's
+        (None: back to them); each sample takes its value at its own time."""
+        self._make()
+        if script is None:
+            p = self.script
+            self._keys = (
+                np.array([q.t for q in p], dtype=float),
+                np.array([q.force + q.torque for q in p], dtype=float).reshape(-1, 6),
+                False,
             )
-        return Wrench(t, w[:3], w[3:])
+            return
+        # (contiguous copies: one compiled signature for every source)
+        t = np.ascontiguousarray(script.t, dtype=float).reshape(-1)
+        w = np.ascontiguousarray(script.wrench, dtype=float).reshape(t.shape[0], 6)
+        self._keys = (t, w, True)
+        self._hook()
+
+    def _make(self) -> None:
+        """Make the samples at every sub-step time up to the world's time."""
+        n = self._index(self.world.t) - self._next_k + 1
+        if n <= 0:
+            return
+        Q = SIM_FT_QUEUE
+        if n > Q:  # (not read for a while) only the newest fit; the rest were never kept
+            self._dropped += n - Q
+            self._next_k += n - Q
+            n = Q
+        if self._end + n > 2 * Q:  # keep the newest queue's worth, at the front
+            keep = min(self._end, Q)
+            self._buf_t[:keep] = self._buf_t[self._end - keep : self._end]
+            self._buf_w[:keep] = self._buf_w[self._end - keep : self._end]
+            self._end = keep
+        e = self._end
+        noise = _NO_NOISE
+        if self.noise > 0:
+            noise = self.world.rng.normal(0.0, 1.0, (n, 6)) * self._noise_scale
+        manual = self.manual
+        key_t, key_w, interpolate = self._keys
+        make_samples(
+            self._next_k,
+            self.rate,
+            manual is not None,
+            manual if manual is not None else self._noise_scale,
+            key_t,
+            key_w,
+            interpolate,
+            noise,
+            self._buf_t[e : e + n],
+            self._buf_w[e : e + n],
+        )
+        self._end = e + n
+        self._next_k += n
+        over = self._pending + n - Q
+        if over > 0:
+            self._dropped += over
+        self._pending = min(self._pending + n, Q)
+
+    def _read(self) -> Wrench:
+        self._make()
+        w = self._buf_w[self._end - 1].copy()
+        # (the base class's read subtracts the bias into a new array)
+        return Wrench(float(self._buf_t[self._end - 1]), w[:3], w[3:])
+
+    def _read_block(self, max_samples: int) -> WrenchBlock:
+        self._make()
+        n = min(self._pending, max_samples)
+        a, b = self._end - n, self._end
+        dropped = self._dropped + self._pending - n
+        self._pending = self._dropped = 0
+        return WrenchBlock(  # (copies: the buffer is reused)
+            self._buf_t[a:b].copy(), self._buf_w[a:b].copy(), np.zeros(n, bool), dropped=dropped
+        )
 
 
 class SimMaster(Master):

@@ -40,6 +40,18 @@ def test_request_and_record_layout_big_endian():
             rdt.decode_records(bad)
     with pytest.raises(rdt.MalformedPacket):
         rdt.decode_request(bytes.fromhex("4321000200000000"))
+    # the fast paths (a buffered datagram written in place, read as tuples) are the same bytes
+    buf = bytearray(2 * rdt.RECORD_SIZE)
+    rdt.pack_record_into(buf, 0, 1, 2, 0, (1, -1, 2, -2, 3, -3))
+    rdt.pack_record_into(buf, rdt.RECORD_SIZE, 2**32 + 5, 7, 9, (0,) * 6)  # (wraps)
+    assert bytes(buf[: rdt.RECORD_SIZE]) == data
+    assert list(rdt.iter_records(bytes(buf))) == [
+        (1, 2, 0, 1, -1, 2, -2, 3, -3),
+        (5, 7, 9) + (0,) * 6,
+    ]
+    for bad in (b"", data[:-1]):
+        with pytest.raises(rdt.MalformedPacket):
+            rdt.iter_records(bad)
 
 
 def test_counts_to_newtons():
@@ -65,6 +77,7 @@ def sensor(box):
         counts_per_force=CPF,
         counts_per_torque=CPT,
         max_age=0.5,
+        rdt_rate=box.rate,  # (the emulator's 1 kHz: a wrong rate is a fault, tested below)
     )
     s = NetFtSensor("ft", cfg)
     yield s
@@ -179,6 +192,254 @@ def test_a_host_name_is_resolved_to_the_address_datagrams_come_from(box):
         NetFtSensor("ft", NetFt(host="no-such-host.invalid", port=port, bind_host="127.0.0.1"))
 
 
+# --- sample times from a stream's counter (no sockets: the arrivals are given) ------------------
+
+
+def _clock_times(c, arrivals):
+    """Feed ``c`` the arrivals ``(n_newest, t)``; the times of all samples, and the arrival
+    after which ``c.fault`` was set (None: never)."""
+    times, faulted, n0 = [], None, 0
+    for i, (n, t) in enumerate(arrivals):
+        c.arrival(n, t)
+        times += [c.time(k) for k in range(n0, n + 1)]
+        n0 = n + 1
+        if faulted is None and c.fault is not None:
+            faulted = i
+    return np.array(times), faulted
+
+
+def test_samples_that_arrive_late_or_together_keep_their_own_times():
+    from i2snake.drivers._net import StreamClock
+
+    rng = np.random.default_rng(3)
+    c = StreamClock("dev", 8000.0, "x.rate")
+    t0, T = 100.0, 1 / 8000
+    arrivals = []
+    for k in range(0, 4000, 8):  # datagrams of 8, 0.2-5 ms late (one in 20 on time)
+        late = 0.0 if k % 160 == 0 else rng.uniform(2e-4, 5e-3)
+        arrivals.append((k + 7, t0 + (k + 7) * T + 1e-4 + late))
+    t, faulted = _clock_times(c, arrivals)
+    # each at its true time plus the least delay (0.1 ms), give or take the anchor's creep
+    # (1e-3 s/s) over the 20 ms between two arrivals that were on time
+    err = t - t0 - np.arange(4000) * T - 1e-4
+    assert np.all(err >= -1e-12) and err.max() < 21e-6
+    assert np.all(np.diff(t) > 0) and faulted is None
+
+
+def test_a_stall_keeps_the_times_true_and_is_not_taken_for_another_rate():
+    """At the right rate, with jitter, a 100 ppm clock difference and two stalls (0.6 s in
+    which nothing arrives, then everything at once): every sample keeps its true time within
+    the jitter, however late it came, and the rate check stays quiet."""
+    from i2snake.drivers._net import StreamClock
+
+    rng = np.random.default_rng(4)
+    rate = 7000.0
+    c = StreamClock("dev", rate, "x.rate")
+    n = np.arange(6, 7 * 10000, 7)  # the newest sample of each datagram of 7 (10 s)
+    true = 3.0 + n * (1 + 1e-4) / rate  # when the device took it (its clock: 100 ppm slow)
+    t_arr = true + 2e-4 + rng.exponential(3e-4, true.size)
+    for a, b in ((2.0, 2.6), (6.1, 6.7)):  # stalls: held back to their end
+        held = (t_arr > a) & (t_arr < b)
+        t_arr[held] = b + np.linspace(0, 1e-4, held.sum())
+    t, faulted = _clock_times(c, list(zip(n.tolist(), t_arr.tolist(), strict=True)))
+    newest = t[6::7]
+    assert faulted is None
+    assert np.all(np.diff(t) > 0)
+    # never after its arrival, once an arrival with little delay anchored the times (the
+    # first ones may be put just after a time the first arrival's delay made too late)
+    assert np.all(newest[100:] <= t_arr[100:] + 1e-12)
+    assert np.abs(newest - true).max() < 3e-3  # (the late ones: still their own times)
+
+
+@pytest.mark.parametrize("actual", [1000.0, 7950.0, 8050.0, 64000.0])
+def test_a_stream_at_another_rate_is_a_fault_that_names_the_rate(actual):
+    """Told 8 kHz, the device really samples at ``actual`` (slower: its samples look ever
+    older; faster: they crowd): within 2.5 s the clock says so, with the rate measured."""
+    from i2snake.drivers._net import StreamClock
+
+    c = StreamClock("dev", 8000.0, "x.rate")
+    rng = np.random.default_rng(5)
+    n = np.arange(0, int(actual * 3), max(int(actual / 1000), 1))  # ~1 kHz of arrivals
+    t_arr = 10.0 + n / actual + 1e-4 + rng.exponential(2e-4, n.size)
+    t, faulted = _clock_times(c, list(zip(n.tolist(), t_arr.tolist(), strict=True)))
+    assert faulted is not None and t_arr[faulted] - t_arr[0] < 2.5
+    measured = float(c.fault.split(" Hz")[0].rsplit(" ", 1)[1])
+    assert measured == pytest.approx(actual, rel=1e-3)
+    assert "x.rate" in c.fault
+    behind = float(c.fault.split(" by ")[1].split(" ms")[0]) / 1e3 * (1 if actual < 8000 else -1)
+    assert behind == pytest.approx(1 - actual / 8000, rel=0.01)
+    assert np.all(np.diff(t) > 0)
+    c.restart()  # a new stream: its own origin, the times still increasing
+    c.arrival(0, t_arr[-1] + 0.5)
+    assert t[-1] < c.time(0) <= t_arr[-1] + 0.5
+
+
+# --- the 8 kHz stream: every record, in order, timed by its sequence number ----------------------
+
+
+def _stream(rate, buffer, **cfg):
+    from i2snake.backends._checks import warm_up
+
+    warm_up()  # (as the runtime does before its devices start: loading it holds every thread)
+    box = NetFtEmulator(counts_per_force=CPF, counts_per_torque=CPT, rate=rate, buffer=buffer)
+    host, port = box.address
+    kw = dict(max_age=0.5) | cfg
+    nf = NetFt(
+        host=host,
+        port=port,
+        bind_host="127.0.0.1",
+        counts_per_force=CPF,
+        counts_per_torque=CPT,
+        rdt_rate=rate,
+        rdt_buffer=buffer,
+        **kw,
+    )
+    return box, NetFtSensor("ft", nf)
+
+
+def _collect(sensor, box, records, timeout=20.0):
+    """Block reads every ~1 ms (a control loop's) until the box has sent ``records`` more;
+    the first block is what came before."""
+    blocks = [sensor.read_block(4096)]
+    sent0 = box.sent
+    end = time.monotonic() + timeout
+    while box.sent - sent0 < records:
+        assert time.monotonic() < end, f"the box sent {box.sent - sent0} records in {timeout} s"
+        blocks.append(sensor.read_block(4096))
+        time.sleep(0.001)
+    time.sleep(0.05)  # the last ones in flight
+    blocks.append(sensor.read_block(4096))
+    return blocks
+
+
+@pytest.mark.parametrize(
+    ("buffer", "mode"), [(1, "real-time: a datagram per record"), (8, "buffered: 8 per datagram")]
+)
+def test_every_record_of_an_8_khz_stream_reaches_the_block_reads_in_order(buffer, mode):
+    """About 0.5 s at 8 kHz over a real loopback socket (4000 records): the block reads get at
+    least 95 % of the records the box sent (the rest counted as lost on the way, by the
+    sequence numbers, or dropped from the queue), each once, in order, a whole number of
+    record periods apart."""
+    box, sensor = _stream(8000.0, buffer)
+    try:
+        sensor.read_block(4096)
+        sent0 = box.sent
+        blocks = _collect(sensor, box, 4000)[1:]
+        sent = box.sent - sent0
+    finally:
+        sensor.close()
+        box.close()
+    t = np.concatenate([b.t for b in blocks])
+    periods = np.diff(t) * 8000.0  # record periods from each record received to the next
+    assert np.all(periods > 0), "a record twice or out of order"
+    whole = np.abs(periods - np.round(periods)) < 0.05  # (the times' anchor moves by µs)
+    assert whole.mean() > 0.98, "records are not timed by their sequence numbers"
+    got = len(t)
+    lost, dropped = sum(b.lost for b in blocks), sum(b.dropped for b in blocks)
+    assert got >= 0.95 * (got + lost + dropped), (
+        f"{mode}: {got} got, {lost} lost, {dropped} dropped"
+    )
+    assert got >= 0.95 * sent, f"{mode}: {got} of {sent} sent ({box.skipped} skipped)"
+    assert sensor.stats.out_of_order == 0
+    print(f"{mode}: {got} of {sent} records sent, {lost} lost, {dropped} dropped")
+
+
+def test_records_that_arrive_together_keep_the_spacing_of_their_sequence():
+    """Buffered streaming delivers 8 records at a time, 1 ms apart: stamped with their
+    receive time they would share one time; stamped by sequence they are 125 µs apart."""
+    box, sensor = _stream(8000.0, 8)
+    try:
+        blocks = _collect(sensor, box, 800)[1:]
+    finally:
+        sensor.close()
+        box.close()
+    dt = np.diff(np.concatenate([b.t for b in blocks]))
+    exact = np.abs(dt - 1 / 8000) < 1e-9
+    assert exact.mean() >= 0.85, np.round(dt * 1e6, 1)  # 7 of 8 exactly (within a datagram)
+    assert np.all(dt > 0) and np.mean(np.abs(dt - 1 / 8000) < 6e-6) > 0.98
+
+
+def test_lost_records_are_counted_in_the_block_and_leave_a_gap_in_time():
+    box, sensor = _stream(2000.0, 1)
+    try:
+        wait_until(lambda: sensor.stats.records > 100, what="records")
+        before = sensor.read_block(4096)
+        box.drop(7)
+        wait_until(lambda: sensor.stats.lost >= 7, what="the gap")
+        time.sleep(0.01)
+        b = sensor.read_block(4096)
+    finally:
+        sensor.close()
+        box.close()
+    assert b.lost == 7 and b.dropped == 0 and before.lost == 0
+    periods = np.diff(np.r_[before.t[-1], b.t]) * 2000.0
+    assert np.sum(np.abs(periods - 8.0) < 0.01) == 1  # the 7 lost: one gap of 8 periods
+
+
+def test_the_queue_drops_the_oldest_beyond_its_bound_and_counts_them():
+    from i2snake.drivers.ati.netft import QUEUE_RECORDS
+
+    box, sensor = _stream(8000.0, 8)
+    try:
+        sensor.read_block(4096)
+        n0 = sensor.stats.records
+        wait_until(lambda: sensor.stats.records - n0 > QUEUE_RECORDS + 200, what="a full queue")
+        b = sensor.read_block(4096)
+        small = sensor.read_block(4)
+    finally:
+        sensor.close()
+        box.close()
+    assert len(b) == QUEUE_RECORDS and b.dropped >= 200
+    assert np.all(np.diff(b.t) > 0) and b.t[-1] <= time.monotonic()
+    assert len(small) <= 4 and sensor.stats.dropped == b.dropped + small.dropped
+
+
+def test_records_that_arrive_late_keep_their_times_and_a_long_stall_is_stale():
+    """The box (or the network) stalls for 30 ms, then the backlog comes at once: the
+    records keep their sequence times — old ones — and the stream goes on from them; a
+    stall longer than max_age makes the block read stale, as it should."""
+    # (buffered: a burst of 240 one-record datagrams can overflow the socket's receive buffer)
+    box, sensor = _stream(8000.0, 8, max_age=0.02)
+    try:
+        blocks = _collect(sensor, box, 200)
+        box.stall(0.03)
+        time.sleep(0.025)
+        from i2snake.backends.base import StaleData
+
+        with pytest.raises(StaleData):
+            sensor.read_block(4096)  # nothing for 25 ms: stale
+        time.sleep(0.015)  # the stall is over: the backlog has come
+        blocks += _collect(sensor, box, 800)
+    finally:
+        sensor.close()
+        box.close()
+    t = np.concatenate([b.t for b in blocks])
+    periods = np.diff(t) * 8000.0
+    assert np.all(periods > 0) and np.mean(np.abs(periods - np.round(periods)) < 0.05) > 0.98
+    assert sensor._clock.fault is None and sensor.stats.lost == 0
+
+
+def test_a_wrong_rdt_rate_is_a_fault_that_names_the_setting():
+    """The box streams at 1 kHz, the driver is told 8 kHz: the record times would fall behind
+    real time by 7/8 s per second; within a few seconds every read raises a fault that gives
+    the rate measured and names netft.rdt_rate."""
+    box = NetFtEmulator(counts_per_force=CPF, counts_per_torque=CPT, rate=1000.0)
+    host, port = box.address
+    nf = NetFt(host=host, port=port, bind_host="127.0.0.1", max_age=10.0, rdt_rate=8000.0)
+    sensor = NetFtSensor("ft", nf)
+    try:
+        wait_until(lambda: sensor._clock.fault is not None, timeout=10.0, what="the rate fault")
+        for read in (sensor.read, lambda: sensor.read_block(64)):
+            with pytest.raises(DeviceFault, match=r"Hz, not the 8000 Hz of netft.rdt_rate") as e:
+                read()
+            measured = float(str(e.value).split(" Hz")[0].rsplit(" ", 1)[1])
+            assert measured == pytest.approx(1000.0, rel=0.01)
+            assert "fall behind by 8" in str(e.value)  # (7/8 s per second)
+    finally:
+        sensor.close()
+        box.close()
+
+
 # --- the .cal file and the DAQ path --------------------------------------------------------------
 def test_calibration_file_parses_user_axis_rows():
     cal = load_calibration(CAL)
@@ -275,6 +536,108 @@ def test_daq_sensor_contract_bias_and_saturation(rng):
     assert src.closed
 
 
+def _fake_nidaqmx(monkeypatch, chunks):
+    """A stand-in nidaqmx whose task delivers ``chunks`` (lists of per-channel sample lists),
+    one per read, then nothing."""
+    import sys
+    import types
+
+    class Task:
+        def __init__(self):
+            self.reads = 0
+            self.ai_channels = self.timing = self
+
+        def add_ai_voltage_chan(self, *a, **k):
+            pass
+
+        def cfg_samp_clk_timing(self, rate, **k):
+            self.samp_clk_rate = 80e6 / round(80e6 / rate)  # (an 80 MHz timebase's divider)
+
+        def start(self):
+            pass
+
+        def close(self):
+            pass
+
+        def read(self, number_of_samples_per_channel):
+            self.reads += 1
+            return chunks.pop(0) if chunks else [[] for _ in range(6)]
+
+    constants = types.SimpleNamespace(
+        AcquisitionType=types.SimpleNamespace(CONTINUOUS=1),
+        TerminalConfiguration=types.SimpleNamespace(RSE=1, NRSE=2, DIFF=3),
+        READ_ALL_AVAILABLE=-1,
+    )
+    monkeypatch.setitem(sys.modules, "nidaqmx", types.SimpleNamespace(Task=Task))
+    monkeypatch.setitem(sys.modules, "nidaqmx.constants", constants)
+
+
+def test_daq_blocks_are_every_sample_spaced_by_the_sample_clock(monkeypatch, rng):
+    """The task delivers 8, then 8, then nothing, then 16 samples: the block reads return all
+    32, in order, 1/rate apart (the sample clock), converted with the bias removed."""
+    from i2snake.drivers.ati.daq import NiDaqVoltageSource
+
+    cal = load_calibration(CAL)
+    bias = rng.uniform(-0.2, 0.2, 6)
+    loads = rng.uniform(-1, 1, (32, 6)) * cal.max * 0.3
+    volts = bias + np.linalg.solve(cal.matrix, loads.T).T  # (32, 6) gauge voltages
+    chunks = [volts[a:b].T.tolist() for a, b in ((0, 8), (8, 16), (16, 16), (16, 32))]
+    _fake_nidaqmx(monkeypatch, chunks)
+    import types
+
+    from i2snake.drivers.ati import daq
+
+    # the host clock at each read: a chunk arrives 0.3 ms after its newest sample was taken
+    now = [0.0]
+    monkeypatch.setattr(daq, "time", types.SimpleNamespace(monotonic=lambda: now[0]))
+    cfg = NiDaq(rate=8000.0, max_age=1.0)
+    s = DaqForceSensor("daq", cal, NiDaqVoltageSource(cfg), cfg)
+    s.gauge_bias = bias
+    blocks = []
+    for now[0] in (5.0 + 8 / 8000 + 3e-4, 5.0 + 16 / 8000 + 3e-4, 5.0025, 5.0043):
+        blocks.append(s.read_block(64))
+    assert [len(b) for b in blocks] == [8, 8, 0, 16] and all(b.complete for b in blocks)
+    t = np.concatenate([b.t for b in blocks])  # taken at 5 s + (k + 1)/rate, 0.3 ms delay
+    np.testing.assert_allclose(t, 5.0 + np.arange(1, 33) / 8000 + 3e-4, rtol=0, atol=2e-6)
+    np.testing.assert_allclose(np.diff(t), 1 / 8000, rtol=0, atol=2e-6)
+    np.testing.assert_allclose(np.vstack([b.wrench for b in blocks]), loads, atol=1e-9)
+    assert not any(b.saturated.any() for b in blocks)
+    assert s.read().t == t[-1]  # read(): the newest, not consumed by the blocks
+
+
+def test_daq_samples_are_spaced_by_the_rate_the_device_made(monkeypatch):
+    """DAQmx coerces 7 kHz to the 80 MHz timebase over 11429: 6999.74 Hz.  The sample times
+    follow the clock the device runs, not the rate asked for (69 µs apart after 13 000
+    samples, 1.9 s)."""
+    from i2snake.drivers.ati.daq import NiDaqVoltageSource
+
+    chunks = [[[0.0] * 100 for _ in range(6)] for _ in range(130)]
+    _fake_nidaqmx(monkeypatch, chunks)
+    import types
+
+    from i2snake.drivers.ati import daq
+
+    now = [0.0]
+    monkeypatch.setattr(daq, "time", types.SimpleNamespace(monotonic=lambda: now[0]))
+    src = NiDaqVoltageSource(NiDaq(rate=7000.0, max_age=1.0))
+    made = 80e6 / 11429
+    assert src.rate == made != 7000.0
+    t = []
+    for k in range(130):  # each chunk of 100 read 0.2 ms after its newest sample
+        now[0] = 1.0 + (100 * k + 99) / made + 2e-4
+        t.append(src.read_block(1000)[0].copy())
+    t = np.concatenate(t)
+    np.testing.assert_allclose(np.diff(t), 1 / made, rtol=1e-9)
+    assert src._clock.fault is None
+
+
+def test_daq_without_a_block_source_gives_its_newest_sample(rng):
+    cal = load_calibration(CAL)
+    s = DaqForceSensor("daq", cal, SyntheticVoltages(cal, np.zeros(6)), NiDaq(max_age=1.0))
+    b = s.read_block(64)
+    assert len(b) == 1 and not b.complete
+
+
 def test_daq_acquisition_that_stops_delivering_goes_stale(monkeypatch):
     """A stand-in nidaqmx whose task delivers 5 samples once and then nothing: the NI source
     must keep the last sample's arrival time, not stamp it anew at every read."""
@@ -293,8 +656,8 @@ def test_daq_acquisition_that_stops_delivering_goes_stale(monkeypatch):
         def add_ai_voltage_chan(self, *a, **k):
             pass
 
-        def cfg_samp_clk_timing(self, *a, **k):
-            pass
+        def cfg_samp_clk_timing(self, rate, **k):
+            self.samp_clk_rate = 80e6 / round(80e6 / rate)  # (an 80 MHz timebase's divider)
 
         def start(self):
             pass
@@ -342,3 +705,54 @@ def test_missing_nidaqmx_names_the_extra():
 
 def test_shipped_calibration_is_marked_synthetic():
     assert "SYNTHETIC" in Path(CAL).read_text()
+
+
+# --- the emulator in its own process (what the emulated platform runs) ---------------------------
+
+
+def test_the_emulator_process_streams_the_load_it_is_given_and_its_faults():
+    from i2snake.drivers.ati.emulator_process import NetFtEmulatorProcess
+
+    from i2snake.backends.base import StaleData
+
+    box = NetFtEmulatorProcess(counts_per_force=CPF, counts_per_torque=CPT, rate=7000.0, buffer=7)
+    host, port = box.address
+    nf = NetFt(
+        host=host,
+        port=port,
+        bind_host="127.0.0.1",
+        counts_per_force=CPF,
+        counts_per_torque=CPT,
+        rdt_rate=7000.0,
+        rdt_buffer=7,
+        max_age=0.05,
+    )
+    sensor = NetFtSensor("ft", nf)
+    try:
+        for f in ([1.0, -2.0, 3.0], [0.5, 0.25, -4.0]):  # each load reaches the records
+            box.set_wrench(f, [0.1, 0.2, -0.3])
+            wait_until(lambda f=f: np.allclose(sensor.read().force, f), what=f"force {f}")
+        np.testing.assert_allclose(sensor.read().torque, [0.1, 0.2, -0.3])
+        box.set_status(0x8000_0000)
+        wait_until(lambda: sensor.read().saturated, what="the status word")
+        box.set_status(0)
+        box.stall(0.5)
+        time.sleep(0.15)
+        with pytest.raises(StaleData):
+            sensor.read()
+        c = box.counters()
+        assert c["requests"] == 1 and c["sent"] > 0 and c["datagrams"] * 7 >= c["sent"] - 7
+    finally:
+        sensor.close()
+        box.close()
+        box.close()  # idempotent
+    assert box._proc.poll() is not None  # the child has exited
+    with pytest.raises(DeviceFault, match="closed"):
+        box.stall(0.1)
+
+
+def test_an_emulator_process_that_cannot_start_says_why():
+    from i2snake.drivers.ati.emulator_process import NetFtEmulatorProcess
+
+    with pytest.raises(DeviceFault, match=r"did not start: InvalidInput: .*rate must be > 0"):
+        NetFtEmulatorProcess(rate=-1.0)
