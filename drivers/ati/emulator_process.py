@@ -47,6 +47,10 @@ def _child(path: str) -> None:
 
     with open(path, "r+b") as f:
         shared = mmap.mmap(f.fileno(), _LAYOUT.size)
+    try:  # both ends have it mapped: nothing need stay on disk, whoever ends first or how
+        os.unlink(path)
+    except OSError:
+        pass
 
     class _Synced(NetFtEmulator):
         _version = 0
@@ -59,8 +63,11 @@ def _child(path: str) -> None:
             return super()._records(n)
 
     def answer(kind: str, value: Any) -> None:
-        sys.stdout.write(json.dumps([kind, value]) + "\n")
-        sys.stdout.flush()
+        try:
+            sys.stdout.write(json.dumps([kind, value]) + "\n")
+            sys.stdout.flush()
+        except (BrokenPipeError, OSError):  # the parent is gone: nobody to tell
+            pass
 
     try:
         emu = _Synced(**json.loads(sys.stdin.readline()))

@@ -756,3 +756,35 @@ def test_an_emulator_process_that_cannot_start_says_why():
 
     with pytest.raises(DeviceFault, match=r"did not start: InvalidInput: .*rate must be > 0"):
         NetFtEmulatorProcess(rate=-1.0)
+
+
+def test_the_emulator_process_ends_with_its_parent_and_leaves_no_file(tmp_path):
+    """A parent killed outright (no close): the child sees its stdin end and exits, and the
+    shared load file is already gone from disk."""
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import os, signal\n"
+        "from i2snake.drivers.ati.emulator_process import NetFtEmulatorProcess\n"
+        "e = NetFtEmulatorProcess(rate=1000.0)\n"
+        "print(e._proc.pid, e._path, flush=True)\n"
+        "os.kill(os.getpid(), signal.SIGKILL)\n"
+    )
+    # (outside the checkout: from its root the source tree would shadow the installed package)
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=60
+    )
+    pid, path = out.stdout.split()
+    assert not Path(path).exists()
+
+    def gone() -> bool:
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            return True
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] == "Z"  # (a zombie: ended)
+
+    wait_until(gone, timeout=20.0, what="the orphaned emulator to exit")
+    assert "Traceback" not in out.stderr
