@@ -151,8 +151,9 @@ def start_emulated_platform(
             every driver, runs in this one Python process, whose ~30 threads share one
             interpreter lock: on a loaded machine a thread can be late by tens of ms, which
             real drives are not.  (The Net F/T emulator runs in a child process: its records
-            carry no time stamp, so the driver would take its lateness for old data.)  The heartbeat-fault tests use the configured
-            times on one bus (``tests/drivers/test_epos2.py``); 1.0 here keeps them exactly.
+            carry no time stamp, so the driver would take its lateness for old data.)  The
+            heartbeat-fault tests use the configured times on one bus
+            (``tests/drivers/test_epos2.py``); 1.0 here keeps them exactly.
 
     Returns:
         ``(backends, stop)``: the :class:`BackendSet` (``backends.extra["emulators"]`` is the

@@ -50,8 +50,9 @@ class NiDaqVoltageSource:
     last :data:`QUEUE_SAMPLES`; ``read`` gives the newest, ``read_block`` the ones since its
     last call.  The task's sample clock runs at ``cfg.rate`` as the device can make it
     (DAQmx coerces the rate to its timebase over an integer; the rate is read back as
-    :attr:`rate`), so sample ``n`` was taken at ``t₀ + n/rate`` (:class:`~i2snake.drivers._net.StreamClock`: ``t₀`` from the samples that
-    arrived with the least delay): a chunk of samples keeps its spacing, and when the task
+    :attr:`rate`), so sample ``n`` was taken at ``t₀ + n/rate``
+    (:class:`~i2snake.drivers._net.StreamClock`: ``t₀`` from the samples that arrived with
+    the least delay): a chunk of samples keeps its spacing, and when the task
     delivers nothing new the newest keeps its time, so the sensor's ``max_age`` sees an
     acquisition that stopped.
 

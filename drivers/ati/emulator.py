@@ -8,8 +8,9 @@ Real-time streaming (0x0002) sends each record in its own datagram; buffered str
 clock by their count — ``k/rate`` after the stream started — so the long-run rate is exact; a
 late wake-up sends what is due at once (in real-time mode each record still in its own
 datagram), and a backlog of more than :data:`MAX_BACKLOG` is skipped (counted in
-:attr:`NetFtEmulator.skipped`: its sequence numbers go by, records lost to the client).  The load is set with :meth:`NetFtEmulator.set_wrench` (records made after the
-call carry it); faults: :meth:`~NetFtEmulator.drop` (records lost on the wire),
+:attr:`NetFtEmulator.skipped`: its sequence numbers go by, records lost to the client).
+The load is set with :meth:`NetFtEmulator.set_wrench` (records made after the call carry
+it); faults: :meth:`~NetFtEmulator.drop` (records lost on the wire),
 :meth:`~NetFtEmulator.stall` (nothing sent for a while, then the backlog at once),
 :meth:`~NetFtEmulator.set_status` (a non-zero status word), :meth:`~NetFtEmulator.send_raw`.
 """

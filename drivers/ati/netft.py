@@ -3,8 +3,9 @@
 A receive thread keeps every valid record since the last block read in a bounded queue
 (:data:`QUEUE_RECORDS`; beyond it the oldest are dropped and counted): ``read_block`` hands
 them out, ``read`` the newest.  Each read first takes what waits in the socket itself (the
-thread may be held off by the interpreter lock while fresh records wait).  Real-time streaming (RDT 0x0002) carries one record per
-datagram, buffered streaming (0x0003, ``rdt_buffer`` > 1) several back to back.
+thread may be held off by the interpreter lock while fresh records wait).  Real-time
+streaming (RDT 0x0002) carries one record per datagram, buffered streaming (0x0003,
+``rdt_buffer`` > 1) several back to back.
 
 Sequence gaps (``rdt_sequence`` jumps) are lost records, counted; a repeated or older record,
 or a jump of more than ``MAX_GAP``, is dropped — until ``RESYNC_AFTER`` records in a row say
