@@ -641,41 +641,11 @@ def test_daq_without_a_block_source_gives_its_newest_sample(rng):
 def test_daq_acquisition_that_stops_delivering_goes_stale(monkeypatch):
     """A stand-in nidaqmx whose task delivers 5 samples once and then nothing: the NI source
     must keep the last sample's arrival time, not stamp it anew at every read."""
-    import sys
-    import types
-
     from i2snake.drivers.ati.daq import NiDaqVoltageSource
 
     from i2snake.backends.base import StaleData
 
-    class Task:
-        def __init__(self):
-            self.reads = 0
-            self.ai_channels = self.timing = self
-
-        def add_ai_voltage_chan(self, *a, **k):
-            pass
-
-        def cfg_samp_clk_timing(self, rate, **k):
-            self.samp_clk_rate = 80e6 / round(80e6 / rate)  # (an 80 MHz timebase's divider)
-
-        def start(self):
-            pass
-
-        def close(self):
-            pass
-
-        def read(self, number_of_samples_per_channel):
-            self.reads += 1
-            return [[0.1] * 5 for _ in range(6)] if self.reads == 1 else [[] for _ in range(6)]
-
-    constants = types.SimpleNamespace(
-        AcquisitionType=types.SimpleNamespace(CONTINUOUS=1),
-        TerminalConfiguration=types.SimpleNamespace(RSE=1, NRSE=2, DIFF=3),
-        READ_ALL_AVAILABLE=-1,
-    )
-    monkeypatch.setitem(sys.modules, "nidaqmx", types.SimpleNamespace(Task=Task))
-    monkeypatch.setitem(sys.modules, "nidaqmx.constants", constants)
+    _fake_nidaqmx(monkeypatch, [[[0.1] * 5 for _ in range(6)]])
     cfg = NiDaq(max_age=0.02)
     s = DaqForceSensor("daq", load_calibration(CAL), NiDaqVoltageSource(cfg), cfg)
     s.read()
