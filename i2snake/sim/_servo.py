@@ -171,6 +171,7 @@ def servo_refresh(
 @njit(cache=True)
 def platform_servo(
     h,
+    h_own,
     q,
     v,
     body,
@@ -207,7 +208,12 @@ def platform_servo(
     at ``v_ref``), with ``v_ref`` (closing ``position_gain`` of any gap), within
     ``tau_max_arm``; the body
     (``body``: snake and instruments) gets the stable PD of :func:`stable_pd`, with the
-    arm's acceleration as a known coupling force.  ``tau`` (full) receives the torques.
+    arm's motion as a known coupling force.  ``h`` holds the bias forces of the whole platform
+    as it moves; ``h_own`` those it would have with the arm at rest (the body's gravity and
+    its own Coriolis forces), all the body's servo compensates: what the arm's motion does to
+    the body on top of that (``M_ba·a_arm`` and the bias forces of the arm's velocity,
+    ``h − h_own``) acts on it, as the real base's motion acts on the real snake, and is
+    predicted.  ``tau`` (full) receives the torques.
     Returns how many joints are outside ``[stop_lower, stop_upper]`` (the joint stops the
     world has not added yet, see ``World._add_joint_stops``).
     """
@@ -219,7 +225,7 @@ def platform_servo(
     hb, qb, vb, qtb, vtb = np.empty(nb), np.empty(nb), np.empty(nb), np.empty(nb), np.empty(nb)
     for i in range(nb):
         k = body[i]
-        hb[i], qb[i], vb[i], qtb[i], vtb[i] = h[k], q[k], v[k], q_target[k], v_target[k]
+        hb[i], qb[i], vb[i], qtb[i], vtb[i] = h_own[k], q[k], v[k], q_target[k], v_target[k]
     a_arm = np.empty(na)
     for j in range(na):
         k = arm[j]
@@ -229,7 +235,7 @@ def platform_servo(
     inertial = np.empty(na)
     for _ in range(3):
         for i in range(nb):
-            s = 0.0
+            s = h[body[i]] - h_own[body[i]]
             for j in range(na):
                 s += M_body_arm[i, j] * a_arm[j]
             f[i] = s

@@ -806,20 +806,25 @@ class World:
         servo of finite torque, evaluated at the end of the step as the semi-implicit Euler
         integrator will reach it (stable PD, after Tan, Liu & Turk, IEEE CG&A 2011)::
 
-            τ = h(q, v) − Kp(q + v·dt + a·dt² − q*) − Kd(v + a·dt − v*),
-            (M + Kd·dt + Kp·dt²) a = −Kp(q + v·dt − q*) − Kd·(v − v*)
+            τ = h_own(q, v) − Kp(q + v·dt + a·dt² − q*) − Kd(v + a·dt − v*),
+            (M + Kd·dt + Kp·dt²) a = −Kp(q + v·dt − q*) − Kd·(v − v*) − f
 
-        with ``M`` and ``h`` from pinocchio on the same URDF and ``v*`` the rate of the
-        targets (they move with the tendons), then clipped to each joint's
-        force limit.  Implicit in the gains, it is stable at 1 kHz even with sub-gram links,
-        and holds its target exactly in free space; against the phantom the torque saturates
+        with ``M`` and ``h_own`` from pinocchio on the same URDF (``h_own``: the body's gravity
+        and Coriolis forces with the arm at rest), ``v*`` the rate of the targets (they move
+        with the tendons) and ``f`` what the arm's motion does to the body, ``M_ba·a_arm + h −
+        h_own``: the servo does not cancel it (a tendon does not know how the base moves), so
+        the snake swings as the base accelerates and feels nothing while the base holds still
+        — in a null-space motion the arm's joints move fast, the snake base does not, and the
+        two parts of ``f`` cancel.  Then clipped to each joint's force limit.  Implicit in the
+        gains, it is stable at 1 kHz even with sub-gram links, and holds its target exactly in
+        free space under a still base; against the phantom the torque saturates
         and the body yields: saturated joints apply their limit and the others are re-solved
         knowing that, so the prediction stays consistent (a naive clip destabilises the
         chain).  The block's arithmetic is one compiled call (:mod:`i2snake.sim._servo`).
 
         The iiwa is driven by computed torque with a prescribed acceleration: the ``a_arm``
         that puts it on its set-point at the end of the step, ``τ_arm = h + M_aa·a_arm +
-        M_ab·a_snake``, while the snake's block sees ``M_ba·a_arm`` as a known force.  With
+        M_ab·a_snake``, while the snake's block sees ``f`` as a known force.  With
         PyBullet integrating the same model, the arm lands on its set-point to rounding and
         the snake's prediction stays exact while the base moves (PyBullet's own position
         motors cost the constraint solver a Jacobian of the whole 61-link body per joint,
@@ -843,8 +848,20 @@ class World:
             self._servo_stale = False
         # the arm's set-point trajectory: reached one step after it is sent, then extrapolated
         # with its velocity (q_cmd + v·elapsed, evaluated in the compiled call)
+        h = pin.nonLinearEffects(m, d, q, v)
+        arm = self._arm_in_all
+        if v[arm].any():
+            # the bias forces of the arm's velocity are not the body servo's to cancel (a
+            # tendon does not know how the base moves): ``h_own`` is what they are without it
+            h = h.copy()  # (pinocchio returns its own buffer, which the next call overwrites)
+            v_own = v.copy()
+            v_own[arm] = 0.0
+            h_own = pin.nonLinearEffects(m, d, q, v_own)
+        else:
+            h_own = h
         beyond = platform_servo(
-            pin.nonLinearEffects(m, d, q, v),
+            h,
+            h_own,
             q,
             v,
             blk.idx,

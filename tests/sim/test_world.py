@@ -322,6 +322,37 @@ def test_reset_state_teleports_consistently(ent):
         assert np.abs(w.ground_truth_section_angles() - q).max() < 1e-3
 
 
+def test_the_snake_holds_still_while_the_arm_moves_in_its_null_space(ent):
+    """Joint 3 swept at up to 1 rad/s in the null space of the snake base's pose: the arm's
+    joints move fast, the snake base does not, and so neither may the snake.  (The servo
+    used to cancel the Coriolis forces of the arm's joint velocities with the snake's own; what
+    the snake felt of the base was then only ``M_ba·a_arm``, and its tip swung by 23 µm.)"""
+    from i2snake.control import ArmIK
+    from i2snake.model.iiwa import ArmModel
+
+    with World(ideal(ent, phantom=False)) as w:
+        ik = ArmIK(ArmModel(w.platform), "snake_base")
+        q = w.arm_state()[0]
+        q_start, T_hold = q.copy(), ik.pose(q)
+        base0, tip0 = w.link_frame("snake_base").position, w.link_frame("snake_tip").position
+        base_drift = tip_drift = 0.0
+        for k in range(int(0.8 / w.dt)):
+            dq0 = np.zeros(7)
+            dq0[2] = min(1.0, k * w.dt / 0.2) * w.dt  # 0.2 s ramp up to 1 rad/s
+            q = ik.step(ik.step(q, T_hold, dq0), T_hold)
+            w.set_arm_command(q)
+            w.step(1)
+            base_drift = max(
+                base_drift, np.linalg.norm(w.link_frame("snake_base").position - base0)
+            )
+            tip_drift = max(tip_drift, np.linalg.norm(w.link_frame("snake_tip").position - tip0))
+        moved = np.abs(w.arm_state()[0] - q_start)
+        assert moved[2] > 0.3  # joint 3 did move, and joints 1 and 5 with it
+        assert moved[0] > 0.2 and moved[4] > 0.1
+        assert base_drift < 1e-8
+        assert tip_drift < 1e-7
+
+
 def test_link_frames_follow_steps_and_teleports(ent):
     import pybullet as pb
 
