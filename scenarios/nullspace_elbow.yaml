@@ -12,6 +12,6 @@ scenario:
   teleop: {nullspace_gain: 0.3}
   criteria:
     elbow_travel_min: 0.20            # [m] (paper: tens of cm)
-    ee_drift_nullspace_max: 0.0005    # [m] of the real (simulated) tip, servo lag included
+    ee_drift_nullspace_max: 0.00001   # [m] of the simulated tip (paper, Fig. 8c: < 10 µm; here 0.1 µm)
     rcm_error_max: 0.001
     no_limit_violations: true

@@ -698,6 +698,7 @@ class World:
         self._apply_arm_targets()
         for n in self.instrument_names:
             self._apply_instrument(n)
+        self._settle_under_gravity()
         # the external wrench on the handle (from the F/T device's script or the GUI)
         self.handle_link = jm.link_index("handle")
         self.ft_link = jm.link_index("ft_sensor")
@@ -1085,6 +1086,37 @@ class World:
             self._apply_snake_targets(q_snake)
             if self._devices is not None:
                 self._devices.snake.reset_command_history()
+        if q_arm is not None or q_snake is not None:
+            self._settle_under_gravity()
+
+    def _settle_under_gravity(self, tol: float = 1e-12, iterations: int = 50) -> None:
+        """Put the snake where its own weight holds it, at rest, after a teleport.
+
+        At rest every joint applies its gravity torque; the snake's load the tendons, which
+        stretch (``ground_truth_compliance``) and so move the joints' targets, which moves the
+        load: iterated to the fixed point (a few rounds: the stretch is small).  Without it a
+        run started with the tendons slack and the tip sagged by 2 mm over its first 0.3 s,
+        inside whatever the run measured from its start.  The joints' torques start at their
+        gravity torques, so the first step loads the tendons as the last round did.
+        """
+        m, c = self._pin_model, self._client
+        idx = self._snake_in_all
+        tr = self.transmission
+        for _ in range(iterations if tr.stretches else 1):
+            q = np.array(
+                [s[0] for s in pb.getJointStates(self.robot, self._all_idx, physicsClientId=c)]
+            )
+            g = pin.computeGeneralizedGravity(m, self._pin_data, q)
+            self._tau = g.copy()
+            if not tr.stretches:
+                return
+            sections = tr.update(self._motor_position, self.Cb.T @ g[idx], tr.tension_filter)
+            before = self._section_target.copy()
+            self._apply_snake_targets(sections)
+            for i, v in zip(self.snake_idx, self.Cb @ self._section_target, strict=True):
+                pb.resetJointState(self.robot, i, float(v), 0.0, physicsClientId=c)
+            if np.max(np.abs(self._section_target - before)) <= tol:
+                return
 
     # --------------------------------------------------------------------------- measurements
     @property

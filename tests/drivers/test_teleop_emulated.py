@@ -33,8 +33,8 @@ def test_shipped_scenario_passes_on_the_emulated_platform(name):
         # the emulators run in wall-clock time beside the runtime on this 2-core machine, and
         # the emulated arm follows late set-points late, joint by joint: the drift of the
         # null-space move measured through the drivers depends on the host's load (0.09–0.55 mm
-        # on a quiet machine, 1.7 mm with 1243 late ticks of 3600 while another job ran; 0.04 mm
-        # in the simulator, where the sim test holds the scenario's 0.5 mm). Here the drivers'
+        # on a quiet machine, 1.7 mm with 1243 late ticks of 3600 while another job ran; 0.1 µm
+        # in the simulator, where the sim test holds the scenario's 10 µm). Here the drivers'
         # wiring is under test, and the drift is judged at 5 mm
         sc = dataclasses.replace(
             sc, criteria=dataclasses.replace(sc.criteria, ee_drift_nullspace_max=5e-3)

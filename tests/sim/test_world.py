@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -320,6 +321,23 @@ def test_reset_state_teleports_consistently(ent):
         )
         w.run(0.3)  # and it stays there: motors, tendons and servos agree with the new state
         assert np.abs(w.ground_truth_section_angles() - q).max() < 1e-3
+
+
+def test_a_world_starts_at_rest_with_its_tendons_loaded(ent):
+    """The snake starts where its own weight holds it: with nothing commanded, nothing moves
+    (the tendons used to start slack: the tip sagged 2 mm over a run's first 0.3 s)."""
+    scene = dataclasses.replace(ent, phantom=dataclasses.replace(ent.phantom, enabled=False))
+    assert any(c > 0 for c in scene.transmission.ground_truth_compliance)  # (they stretch)
+    with World(scene) as w:
+        for teleport in (None, np.array([0.1, 0.2, -0.1, 0.15, 0.0, -0.2, 0.1])):
+            if teleport is not None:
+                w.reset_state(q_snake=teleport)
+            tip0 = w.link_frame("snake_tip").position
+            w.run(0.3)
+            assert np.linalg.norm(w.link_frame("snake_tip").position - tip0) < 1e-9
+            # and it hangs on stretched tendons: off the angles the motors alone would give
+            unloaded = w.capstan_map.sections_from_motors(w.motor_position)
+            assert np.abs(w.ground_truth_section_angles() - unloaded).max() > 1e-5
 
 
 def test_the_snake_holds_still_while_the_arm_moves_in_its_null_space(ent):
