@@ -371,6 +371,53 @@ def test_the_snake_holds_still_while_the_arm_moves_in_its_null_space(ent):
         assert tip_drift < 1e-7
 
 
+def test_a_base_accelerating_sideways_swings_the_snake_as_a_field_would(ent):
+    """The snake base accelerates at a constant 2 m/s² across the snake, its orientation held:
+    once the servo has settled, each half joint holds the inertial load of that acceleration,
+    so its deflection from its target is that load over its stiffness — the torque a gravity
+    field of −2 m/s² would put on it, computed by pinocchio at the final configuration."""
+    import pinocchio as pin
+    import pybullet as pb
+
+    from i2snake.control import ArmIK
+    from i2snake.model.chain import rpy_matrix
+    from i2snake.model.iiwa import ArmModel
+
+    with World(ideal(ent, phantom=False)) as w:
+        arm = ArmModel(w.platform)
+        ik = ArmIK(arm, "snake_base")
+        R_wb = rpy_matrix(w.scene.placement.arm_base.rpy)  # world ← arm base
+        q = w.arm_state()[0]
+        T0 = ik.pose(q)
+        axis = T0[:3, 2]  # the snake's axis, in the arm base frame
+        side = np.cross(axis, [0.0, 0.0, 1.0])
+        side /= np.linalg.norm(side)
+        accel = 2.0  # [m/s²]
+        for k in range(1, int(0.25 / w.dt) + 1):
+            T = T0.copy()
+            T[:3, 3] += 0.5 * accel * (k * w.dt) ** 2 * side
+            res = ik.solve(q, T, tol=1e-12, max_iterations=20)
+            assert res.converged
+            q = res.q
+            w.set_arm_command(q)
+            w.step(1)
+        a_world = R_wb @ (accel * side)
+        assert np.linalg.norm(w.link_frame("snake_base").position - (R_wb @ T0[:3, 3])) > 0.05
+        m = w._pin_model.copy()
+        m.gravity.linear = R_wb.T @ -a_world  # the pseudo-gravity of the acceleration
+        q_all = np.array([s[0] for s in pb.getJointStates(w.robot, w._all_idx)])
+        load = pin.computeGeneralizedGravity(m, m.createData(), q_all)[w._snake_in_all]
+        deflection = (q_all - w._q_target)[w._snake_in_all]
+        expected = -load / w._body_servo.kp[np.searchsorted(w._body_servo.idx, w._snake_in_all)]
+        peak = np.abs(expected).max()
+        assert peak > 1e-4  # (a measurable swing: 0.38 mrad)
+        loaded = np.abs(expected) > 0.1 * peak  # the joints bending across the acceleration
+        assert loaded.sum() >= 6
+        err = np.abs(deflection - expected)
+        assert (err[loaded] < 0.02 * np.abs(expected[loaded])).all()  # (0.4 % here)
+        assert err.max() < 0.05 * peak  # the rest barely move (2.4 % of the peak)
+
+
 def test_link_frames_follow_steps_and_teleports(ent):
     import pybullet as pb
 
