@@ -166,8 +166,9 @@ def ik(
     Each trajectory is tracked with one IK iteration per sample, from the home pose; errors
     are measured on the real 14-DOF chain. dual_step makes one virtual-chain iteration and
     then solves the iiwa to T_vir,p (the paper's step ii); dual_step_one_arm_iteration cuts
-    that to one iiwa iteration, so every solve of every method gets one iteration. The RCM error is the distance from the RCM to the
-    line through the snake base along its z axis, for every method. The near-limit screw
+    that to one iiwa iteration, so every solve of every method gets one iteration. The RCM
+    error is the distance from the RCM to the line through the snake base along its z axis,
+    for every method. The near-limit screw
     (near_limit in the YAML) compares the dual step's joint-limit Jacobian modification with
     plain DLS (dual_step vs dual_step_plain_dls): limit margin and clamped samples.
 

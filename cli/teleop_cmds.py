@@ -455,7 +455,17 @@ def replay(recording: Path, as_json: bool) -> None:
 )
 @run_guarded
 def plot(recording: Path, out_dir: Path) -> None:
-    """PNG plots of a recording: master vs tip, RCM error, forces, modes over time."""
+    """PNG plots of a recording: master vs tip, RCM error, forces, modes over time.
+
+    A run that held the null-space pedal also gets nullspace.png, the paper's Fig. 8b-d as
+    the run did it: the measured iiwa joints, the tip's drift and the elbow's travel, each
+    from the moment the pedal went down.
+
+    \b
+    Examples:
+      i2snake simulate nullspace_elbow --record ns.mcap
+      i2snake plot ns.mcap --out plots
+    """
     from i2snake.recording.plots import plot_recording
 
     for p in plot_recording(recording, out_dir):

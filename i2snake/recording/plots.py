@@ -1,8 +1,11 @@
-"""PNG plots of a recording: master vs tip, RCM error, forces, modes over time (matplotlib)."""
+"""PNG plots of a recording: master vs tip, RCM error, forces, modes over time and, when the
+null-space pedal was held, the paper's Fig. 8b–d as the run did it (matplotlib)."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -12,7 +15,8 @@ MODES = ("none", "global", "teleop", "nullspace")
 
 
 def plot_recording(path: str | Path, out_dir: str | Path) -> list[Path]:
-    """Write ``tip.png``, ``rcm_error.png``, ``forces.png`` and ``modes.png``; return them.
+    """Write ``tip.png``, ``rcm_error.png``, ``forces.png`` and ``modes.png``, and
+    ``nullspace.png`` when the run held the null-space pedal; return them.
 
     A recording that lost stretches to damage is plotted from what it holds: the lost time
     ranges are shaded and no line is drawn across them.
@@ -38,6 +42,9 @@ def plot_recording(path: str | Path, out_dir: str | Path) -> list[Path]:
     contact_max = rec.field("/contacts", "force_max_n", nullable=True)
     md = rec.topic("/mode")
     mode_index = np.array([_mode_index(path, m) for m in md], dtype=float)
+    episodes = _episodes(md, "nullspace", t[-1])
+    measured = rec.topic("/measured") if episodes else []
+    q_arm = rec.field("/measured", "arm_rad", 7) if measured else None
     lost = _lost_spans(rec)
     out = Path(out_dir)
     try:
@@ -90,7 +97,134 @@ def plot_recording(path: str | Path, out_dir: str | Path) -> list[Path]:
     ax.set_xlabel("time [s]")
     ax.set_title("Pedal mode")
     files.append(_save(fig, out / "modes.png"))
+
+    if q_arm is not None:
+        tm = np.array([m.t for m in measured])
+        trace = nullspace_trace(rec, t, actual, tm, q_arm, episodes)
+        files.append(_plot_nullspace(plt, trace, lost, out))
     return files
+
+
+def _episodes(modes: list[Message], name: str, t_end: float) -> list[tuple[float, float]]:
+    """The time spans during which the mode was ``name``, ``[start, end)`` [s]."""
+    spans, start = [], None
+    for m in modes:
+        here = m.data.get("mode") == name if isinstance(m.data, dict) else False
+        if here and start is None:
+            start = m.t
+        elif not here and start is not None:
+            spans.append((start, m.t))
+            start = None
+    if start is not None:
+        spans.append((start, t_end))
+    return spans
+
+
+def _recorded_arm(rec: Recording) -> tuple[Any, str]:
+    """The arm model the recording ran on (its stored platform), else the shipped one."""
+    from i2snake.config.platform import load_platform, platform_from_dict
+    from i2snake.errors import I2SnakeError
+    from i2snake.model.iiwa import ArmModel
+
+    pd = rec.metadata.get("platform")
+    if isinstance(pd, dict):
+        try:
+            data = {k: v for k, v in pd.items() if k != "source"}
+            return ArmModel(platform_from_dict(data, source=f"{rec.path} (platform)")), ""
+        except I2SnakeError:
+            pass
+    return ArmModel(load_platform()), " (elbow: the shipped platform; the recording holds none)"
+
+
+@dataclass(frozen=True)
+class NullspaceTrace:
+    """The closed-loop Fig. 8b–d of a recording: each null-space episode measured from its
+    start (NaN outside the episodes)."""
+
+    episodes: list[tuple[float, float]]
+    t_tip: np.ndarray
+    tip_drift_m: np.ndarray  # the tip's distance from where it was at the episode's start
+    t_arm: np.ndarray
+    q_arm: np.ndarray  # the measured iiwa joints (7 columns) [rad]
+    elbow_travel_m: np.ndarray  # the elbow's (origin of lbr_iiwa_link_5, base of joint 5)
+    note: str  # where the arm's kinematics came from, if not the recording
+
+    @property
+    def tip_drift_max_m(self) -> float:
+        d = self.tip_drift_m
+        return float(np.nanmax(d)) if np.isfinite(d).any() else float("nan")
+
+    @property
+    def elbow_travel_max_m(self) -> float:
+        d = self.elbow_travel_m
+        return float(np.nanmax(d)) if np.isfinite(d).any() else float("nan")
+
+
+def read_nullspace_trace(path: str | Path) -> NullspaceTrace | None:
+    """The null-space episodes of a recording (``None`` if the pedal was never held)."""
+    rec = read_recording(path)
+    tip, modes, measured = rec.topic("/tip"), rec.topic("/mode"), rec.topic("/measured")
+    episodes = _episodes(modes, "nullspace", tip[-1].t if tip else 0.0)
+    if not (episodes and tip and measured):
+        return None
+    return nullspace_trace(
+        rec,
+        np.array([m.t for m in tip]),
+        rec.field("/tip", "actual_m", 3),
+        np.array([m.t for m in measured]),
+        rec.field("/measured", "arm_rad", 7),
+        episodes,
+    )
+
+
+def nullspace_trace(
+    rec: Recording,
+    t_tip: np.ndarray,
+    tip: np.ndarray,
+    t_arm: np.ndarray,
+    q_arm: np.ndarray,
+    episodes: list[tuple[float, float]],
+) -> NullspaceTrace:
+    """Tip drift and elbow travel of each null-space episode, the elbow by forward kinematics
+    of the measured joints on the recording's own platform."""
+    arm, note = _recorded_arm(rec)
+    elbow = np.full((len(t_arm), 3), np.nan)
+    for i, qi in enumerate(q_arm):
+        if np.isfinite(qi).all():
+            elbow[i] = arm.frame_poses(qi, ("lbr_iiwa_link_5",))[0][:3, 3]
+    tip_d = np.full(len(t_tip), np.nan)
+    elbow_d = np.full(len(t_arm), np.nan)
+    for a, b in episodes:
+        for times, xyz, d in ((t_tip, tip, tip_d), (t_arm, elbow, elbow_d)):
+            inside = (times >= a) & (times < b)
+            if inside.any():
+                d[inside] = np.linalg.norm(xyz[inside] - xyz[np.argmax(inside)], axis=1)
+    return NullspaceTrace(episodes, t_tip, tip_d, t_arm, q_arm, elbow_d, note)
+
+
+def _plot_nullspace(plt, tr: NullspaceTrace, lost, out: Path) -> Path:
+    """``nullspace.png``: the measured iiwa joints (Fig. 8b), the tip's drift (8c) and the
+    elbow's travel (8d), each episode from the moment the null-space pedal went down."""
+    fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 8))
+    for k in range(7):
+        axes[0].plot(*_broken(tr.t_arm, tr.q_arm[:, k], lost), label=f"joint {k + 1}")
+    axes[0].set_ylabel("joint [rad]")
+    axes[0].legend(loc="best", ncol=4, fontsize="small")
+    axes[1].plot(*_broken(tr.t_tip, tr.tip_drift_m * 1e6, lost))
+    axes[1].set_ylabel("tip drift [µm]")
+    axes[2].plot(*_broken(tr.t_arm, tr.elbow_travel_m * 1e3, lost))
+    axes[2].set_ylabel("elbow travel [mm]")
+    for ax in axes:
+        for a, b in tr.episodes:
+            ax.axvspan(a, b, color="tab:green", alpha=0.08, lw=0)
+        _shade(ax, lost)
+    axes[0].set_title(
+        f"Null-space motion (Fig. 8b–d): tip drift up to {tr.tip_drift_max_m * 1e6:.3g} µm, "
+        f"elbow {tr.elbow_travel_max_m * 1e3:.3g} mm{tr.note}",
+        fontsize="medium",
+    )
+    axes[-1].set_xlabel("time [s] (green: null-space pedal held)")
+    return _save(fig, out / "nullspace.png")
 
 
 def _lost_spans(rec: Recording) -> list[tuple[float, float]]:

@@ -559,3 +559,26 @@ def test_no_tick_loads_compiled_code(warm_up, tmp_path):
         assert count == 0, out
     else:
         assert count > 0, out
+
+
+def test_a_null_space_recording_plots_the_papers_fig_8b_to_d(tmp_path):
+    """``i2snake plot`` of a run that held the null-space pedal draws Fig. 8b–d as the run did
+    it, from the recorded measured joints; its numbers are the run's own, which the runtime
+    measured another way (the commanded joints' elbow, the simulator's tip each tick)."""
+    from i2snake.recording.plots import read_nullspace_trace
+
+    sc = dataclasses.replace(load_scenario(scenarios_dir() / "nullspace_elbow.yaml"), duration=3.0)
+    rec = tmp_path / "ns.mcap"
+    summary, _ = run_scenario(sc, record=rec)
+    trace = read_nullspace_trace(rec)
+    assert trace is not None and len(trace.episodes) == 1 and trace.note == ""
+    assert summary.elbow_travel_m > 0.05
+    assert abs(trace.elbow_travel_max_m - summary.elbow_travel_m) < 1e-3
+    assert trace.tip_drift_max_m <= summary.ee_drift_nullspace_max_m + 1e-12
+    assert trace.tip_drift_max_m < 1e-6  # the paper: < 10 µm
+    inside = np.isfinite(trace.elbow_travel_m)
+    travel = np.ptp(trace.q_arm[inside], axis=0)
+    assert travel[3] < 1e-6 < travel[2]  # joint 4 cannot move (the paper's observation)
+    out = CliRunner().invoke(main, ["plot", str(rec), "--out", str(tmp_path / "plots")])
+    assert out.exit_code == 0, out.output
+    assert [Path(p).name for p in out.output.split()][-1] == "nullspace.png"
