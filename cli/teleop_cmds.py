@@ -457,9 +457,11 @@ def replay(recording: Path, as_json: bool) -> None:
 def plot(recording: Path, out_dir: Path) -> None:
     """PNG plots of a recording: master vs tip, RCM error, forces, modes over time.
 
-    A run that held the null-space pedal also gets nullspace.png, the paper's Fig. 8b-d as
-    the run did it: the measured iiwa joints, the tip's drift and the elbow's travel, each
-    from the moment the pedal went down.
+    A run that held a hands-on pedal also gets the paper's Fig. 8 as the run did it, each
+    episode from the moment the pedal went down: global.png (Fig. 8a: the handle's force and
+    speed, beside the speed the admittance alone gives that force) for global positioning,
+    nullspace.png (Fig. 8b-d: the measured iiwa joints, the tip's drift, the elbow's travel)
+    for the null-space mode.
 
     \b
     Examples:

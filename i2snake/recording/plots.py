@@ -1,5 +1,6 @@
-"""PNG plots of a recording: master vs tip, RCM error, forces, modes over time and, when the
-null-space pedal was held, the paper's Fig. 8b–d as the run did it (matplotlib)."""
+"""PNG plots of a recording: master vs tip, RCM error, forces, modes over time and, where a
+hands-on pedal was held, the paper's Fig. 8a (global positioning) and 8b–d (null space) as the
+run did them (matplotlib)."""
 
 from __future__ import annotations
 
@@ -15,8 +16,9 @@ MODES = ("none", "global", "teleop", "nullspace")
 
 
 def plot_recording(path: str | Path, out_dir: str | Path) -> list[Path]:
-    """Write ``tip.png``, ``rcm_error.png``, ``forces.png`` and ``modes.png``, and
-    ``nullspace.png`` when the run held the null-space pedal; return them.
+    """Write ``tip.png``, ``rcm_error.png``, ``forces.png`` and ``modes.png``, then
+    ``global.png`` when the run held the global-positioning pedal and ``nullspace.png`` when
+    it held the null-space pedal; return them.
 
     A recording that lost stretches to damage is plotted from what it holds: the lost time
     ranges are shaded and no line is drawn across them.
@@ -43,8 +45,10 @@ def plot_recording(path: str | Path, out_dir: str | Path) -> list[Path]:
     md = rec.topic("/mode")
     mode_index = np.array([_mode_index(path, m) for m in md], dtype=float)
     episodes = _episodes(md, "nullspace", t[-1])
-    measured = rec.topic("/measured") if episodes else []
+    pushes = _episodes(md, "global", t[-1]) if w else []
+    measured = rec.topic("/measured") if episodes or pushes else []
     q_arm = rec.field("/measured", "arm_rad", 7) if measured else None
+    torque = rec.field("/wrench", "torque_nm", 3) if pushes and measured else None
     lost = _lost_spans(rec)
     out = Path(out_dir)
     try:
@@ -98,8 +102,11 @@ def plot_recording(path: str | Path, out_dir: str | Path) -> list[Path]:
     ax.set_title("Pedal mode")
     files.append(_save(fig, out / "modes.png"))
 
-    if q_arm is not None:
-        tm = np.array([m.t for m in measured])
+    tm = np.array([m.t for m in measured])
+    if q_arm is not None and torque is not None:
+        push = global_trace(rec, tw, np.hstack([force, torque]), tm, q_arm, pushes)
+        files.append(_plot_global(plt, push, lost, out))
+    if q_arm is not None and episodes:
         trace = nullspace_trace(rec, t, actual, tm, q_arm, episodes)
         files.append(_plot_nullspace(plt, trace, lost, out))
     return files
@@ -133,7 +140,168 @@ def _recorded_arm(rec: Recording) -> tuple[Any, str]:
             return ArmModel(platform_from_dict(data, source=f"{rec.path} (platform)")), ""
         except I2SnakeError:
             pass
-    return ArmModel(load_platform()), " (elbow: the shipped platform; the recording holds none)"
+    return ArmModel(load_platform()), " (arm: the shipped platform; the recording holds none)"
+
+
+@dataclass(frozen=True)
+class GlobalTrace:
+    """The closed-loop Fig. 8a of a recording: in each global-positioning episode, the
+    handle's force and speed, beside the speed the admittance alone gives that force."""
+
+    episodes: list[tuple[float, float]]
+    t_force: np.ndarray
+    force_n: np.ndarray  # the handle force, arm-base axes (k×3) [N]
+    t_arm: np.ndarray
+    speed_m_s: np.ndarray  # the handle's speed, from the measured joints (NaN outside) [m/s]
+    t_model: np.ndarray
+    model_speed_m_s: np.ndarray  # the admittance (Eqs. 10-12) on the recorded wrench [m/s]
+    steady_speed_m_s: np.ndarray  # Eq. 11's steady state for each force, (|F| − f_c)/f
+    note: str
+
+    @property
+    def speed_max_m_s(self) -> float:
+        d = self.speed_m_s
+        return float(np.nanmax(d)) if np.isfinite(d).any() else float("nan")
+
+    @property
+    def model_speed_max_m_s(self) -> float:
+        d = self.model_speed_m_s
+        return float(np.nanmax(d)) if np.isfinite(d).any() else float("nan")
+
+
+def read_global_trace(path: str | Path) -> GlobalTrace | None:
+    """The global-positioning episodes of a recording (``None`` if the pedal was never held
+    or the recording has no wrench or joints)."""
+    rec = read_recording(path)
+    w, modes, measured = rec.topic("/wrench"), rec.topic("/mode"), rec.topic("/measured")
+    t_end = max((m.t for m in rec.messages), default=0.0)
+    pushes = _episodes(modes, "global", t_end)
+    if not (pushes and w and measured):
+        return None
+    wrench = np.hstack([rec.field("/wrench", "force_n", 3), rec.field("/wrench", "torque_nm", 3)])
+    return global_trace(
+        rec,
+        np.array([m.t for m in w]),
+        wrench,
+        np.array([m.t for m in measured]),
+        rec.field("/measured", "arm_rad", 7),
+        pushes,
+    )
+
+
+def global_trace(
+    rec: Recording,
+    t_w: np.ndarray,
+    wrench_ft: np.ndarray,
+    t_arm: np.ndarray,
+    q_arm: np.ndarray,
+    episodes: list[tuple[float, float]],
+) -> GlobalTrace:
+    """Handle force and speed in each global-positioning episode, and the admittance's own
+    response to that force.
+
+    The wrench, recorded in the F/T frame (its newest sample every 10 ms), is turned into
+    arm-base axes with the measured joints of the same moment; the handle's speed is the
+    central difference of its forward kinematics.  The admittance — the runtime's own law and
+    parameters, at rest at each episode's start — is driven by the recorded samples, each
+    held until the next: the runtime integrates every sample of the 8 kHz stream, so the two
+    differ by at most one recording period where the force jumps.  (The admittance is
+    isotropic, so its speed does not depend on the axes it runs in.)
+    """
+    from i2snake.control.admittance import Admittance, AdmittanceParams
+
+    arm, note = _recorded_arm(rec)
+    params = AdmittanceParams(dt=_recorded_admittance_dt(rec))
+    n = len(t_arm)
+    p_handle = np.full((n, 3), np.nan)
+    R_ft = np.full((n, 3, 3), np.nan)
+    for i, qi in enumerate(q_arm):
+        if np.isfinite(qi).all():
+            T_h, T_ft = arm.frame_poses(qi, ("handle", "ft_sensor"))
+            p_handle[i], R_ft[i] = T_h[:3, 3], T_ft[:3, :3]
+    # the wrench in arm-base axes, rotated with the joints measured at (or just before) it
+    j = np.clip(np.searchsorted(t_arm, t_w, side="right") - 1, 0, max(n - 1, 0))
+    wrench = np.full((len(t_w), 6), np.nan)
+    if n:
+        wrench[:, :3] = np.einsum("kij,kj->ki", R_ft[j], wrench_ft[:, :3])
+        wrench[:, 3:] = np.einsum("kij,kj->ki", R_ft[j], wrench_ft[:, 3:])
+    speed = np.full(n, np.nan)
+    model = np.full(len(t_w), np.nan)
+    for a, b in episodes:
+        inside = (t_arm >= a) & (t_arm < b)
+        if inside.sum() >= 3:
+            v = np.gradient(p_handle[inside], t_arm[inside], axis=0)
+            speed[inside] = np.linalg.norm(v, axis=1)
+        adm = Admittance(params)
+        idx = np.flatnonzero((t_w >= a) & (t_w < b))
+        for k, i in enumerate(idx):
+            t_next = t_w[idx[k + 1]] if k + 1 < len(idx) else b
+            steps = round((t_next - t_w[i]) / params.dt)
+            if np.isfinite(wrench[i]).all() and steps > 0:
+                adm.step(wrench[i], steps)
+            model[idx[k + 1] if k + 1 < len(idx) else i] = float(np.linalg.norm(adm.velocity))
+        if len(idx):
+            model[idx[0]] = 0.0  # (at rest when the pedal went down)
+    steady = np.maximum(np.linalg.norm(wrench[:, :3], axis=1) - params.coulomb, 0.0)
+    return GlobalTrace(
+        episodes,
+        t_w,
+        wrench[:, :3],
+        t_arm,
+        speed,
+        t_w,
+        model,
+        steady / params.damping,
+        note,
+    )
+
+
+def _recorded_admittance_dt(rec: Recording) -> float:
+    """The scenario's ``teleop.rates.admittance_dt`` as recorded (else the default)."""
+    from i2snake.control.admittance import AdmittanceParams
+
+    sc = rec.metadata.get("scenario")
+    try:
+        dt = float(sc["teleop"]["rates"]["admittance_dt"])  # type: ignore[index]
+    except (TypeError, KeyError, ValueError):
+        return AdmittanceParams().dt
+    return dt if np.isfinite(dt) and dt > 0 else AdmittanceParams().dt
+
+
+def _plot_global(plt, tr: GlobalTrace, lost, out: Path) -> Path:
+    """``global.png``: the handle's force and speed in each global-positioning episode."""
+    fig, axes = plt.subplots(2, 1, sharex=True, figsize=(8, 6))
+    for k in range(3):
+        axes[0].plot(*_broken(tr.t_force, tr.force_n[:, k], lost), label=f"f{'xyz'[k]}")
+    axes[0].set_ylabel("handle force [N]\n(arm base axes)")
+    axes[0].legend(loc="best")
+    axes[1].plot(*_broken(tr.t_arm, tr.speed_m_s * 1e3, lost), label="handle (measured)")
+    axes[1].plot(
+        *_broken(tr.t_model, tr.model_speed_m_s * 1e3, lost),
+        "--",
+        label="admittance on the recorded force",
+    )
+    inside = np.zeros(len(tr.t_force), dtype=bool)
+    for a, b in tr.episodes:
+        inside |= (tr.t_force >= a) & (tr.t_force < b)
+    axes[1].plot(
+        *_broken(tr.t_force, np.where(inside, tr.steady_speed_m_s, np.nan) * 1e3, lost),
+        ":",
+        label="(|F| − f_c)/f",
+    )
+    axes[1].set_ylabel("handle speed [mm/s]")
+    axes[1].legend(loc="best")
+    for ax in axes:
+        for a, b in tr.episodes:
+            ax.axvspan(a, b, color="tab:blue", alpha=0.08, lw=0)
+        _shade(ax, lost)
+    axes[0].set_title(
+        f"Global positioning (Fig. 8a): handle up to {tr.speed_max_m_s * 1e3:.4g} mm/s, "
+        f"the admittance alone {tr.model_speed_max_m_s * 1e3:.4g} mm/s{tr.note}",
+        fontsize="medium",
+    )
+    axes[-1].set_xlabel("time [s] (blue: global-positioning pedal held)")
+    return _save(fig, out / "global.png")
 
 
 @dataclass(frozen=True)

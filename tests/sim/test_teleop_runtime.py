@@ -582,3 +582,33 @@ def test_a_null_space_recording_plots_the_papers_fig_8b_to_d(tmp_path):
     out = CliRunner().invoke(main, ["plot", str(rec), "--out", str(tmp_path / "plots")])
     assert out.exit_code == 0, out.output
     assert [Path(p).name for p in out.output.split()][-1] == "nullspace.png"
+
+
+def test_a_global_positioning_recording_plots_the_papers_fig_8a(tmp_path):
+    """``i2snake plot`` of a hands-on push draws Fig. 8a as the run did it: the handle's speed
+    from the recorded joints follows the admittance driven by the recorded force, and levels
+    off at Eq. 11's (|F| − f_c)/f = (1.5 − 0.1)/8 m/s; below f_c it does not move."""
+    from i2snake.recording.plots import read_global_trace
+
+    rec = tmp_path / "gp.mcap"
+    run_scenario(load_scenario(scenarios_dir() / "global_positioning.yaml"), record=rec)
+    trace = read_global_trace(rec)
+    assert trace is not None and len(trace.episodes) == 1 and trace.note == ""
+    expected = (1.5 - 0.1) / 8.0
+    assert abs(trace.speed_max_m_s - expected) < 5e-3 * expected
+    assert abs(trace.model_speed_max_m_s - expected) < 5e-3 * expected
+    a, b = trace.episodes[0]
+    inside = (trace.t_arm >= a) & (trace.t_arm < b)
+    known = np.isfinite(trace.model_speed_m_s)
+    model = np.interp(trace.t_arm[inside], trace.t_model[known], trace.model_speed_m_s[known])
+    diff = trace.speed_m_s[inside] - model
+    assert np.sqrt(np.mean(diff**2)) < 0.02 * expected  # (1.1 %: the recording's 10 ms ZOH)
+    assert np.abs(diff).max() < 0.08 * expected  # (4.9 %, where the force steps)
+    pushed = np.linalg.norm(trace.force_n, axis=1) > 0.1
+    first_push = trace.t_force[np.argmax(pushed)]
+    # (the central difference reaches one recording period, 10 ms, ahead)
+    still = inside & (trace.t_arm < first_push - 0.015)
+    assert still.sum() >= 5 and np.nanmax(trace.speed_m_s[still]) < 1e-9
+    out = CliRunner().invoke(main, ["plot", str(rec), "--out", str(tmp_path / "plots")])
+    assert out.exit_code == 0, out.output
+    assert "global.png" in [Path(p).name for p in out.output.split()]

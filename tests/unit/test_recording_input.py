@@ -24,8 +24,8 @@ def _tip(t: float, actual=(0.1, 0.2, 0.3), desired=None, rcm=0.001) -> dict:
 WRENCH = ((0.0, {"force_n": [0.0, 1.0, 2.0]}),)
 
 
-def _write(path, tips=(), modes=(), wrenches=WRENCH, metadata=None):
-    """A recording of (t, message) pairs on /tip, /mode and /wrench."""
+def _write(path, tips=(), modes=(), wrenches=WRENCH, metadata=None, measured=()):
+    """A recording of (t, message) pairs on /tip, /mode, /wrench and /measured."""
     with Recorder(path, metadata=metadata) as rec:
         for t, m in tips:
             rec.write("/tip", t, m)
@@ -33,6 +33,8 @@ def _write(path, tips=(), modes=(), wrenches=WRENCH, metadata=None):
             rec.write("/mode", t, m)
         for t, m in wrenches:
             rec.write("/wrench", t, m)
+        for t, m in measured:
+            rec.write("/measured", t, m)
     return path
 
 
@@ -52,6 +54,49 @@ def test_a_good_recording_plots_with_unset_targets_and_nan(tmp_path):
     files = plot_recording(path, tmp_path / "plots")
     assert [p.name for p in files] == ["tip.png", "rcm_error.png", "forces.png", "modes.png"]
     assert all(p.stat().st_size > 0 for p in files)
+
+
+HANDS_ON = [(0.0, {"mode": "none"}), (0.1, {"mode": "global"}), (0.2, {"mode": "nullspace"})]
+TIPS = [(k * 0.05, _tip(k * 0.05)) for k in range(6)]
+
+
+def test_hands_on_modes_without_recorded_joints_get_the_four_plots(tmp_path):
+    """Fig. 8a and 8b–d need the measured joints: a recording without them plots the rest."""
+    path = _write(tmp_path / "r.mcap", tips=TIPS, modes=HANDS_ON)
+    files = plot_recording(path, tmp_path / "plots")
+    assert [p.name for p in files] == ["tip.png", "rcm_error.png", "forces.png", "modes.png"]
+
+
+def test_hands_on_modes_with_joints_get_figs_8a_and_8b_to_d(tmp_path):
+    q = [0.0, 0.5, 0.0, -1.2, 0.0, 0.8, 0.0]
+    wrench = {"force_n": [0.0, 0.0, 1.0], "torque_nm": [0.0, 0.0, 0.0]}
+    path = _write(
+        tmp_path / "r.mcap",
+        tips=TIPS,
+        modes=HANDS_ON,
+        wrenches=[(k * 0.05, wrench) for k in range(6)],
+        measured=[(k * 0.05, {"arm_rad": q}) for k in range(6)],
+    )
+    files = plot_recording(path, tmp_path / "plots")
+    assert [p.name for p in files][-2:] == ["global.png", "nullspace.png"]
+    assert all(p.stat().st_size > 1000 for p in files)
+
+
+def test_a_measured_field_of_another_shape_is_one_line(tmp_path):
+    wrench = {"force_n": [0.0, 0.0, 1.0], "torque_nm": [0.0, 0.0, 0.0]}
+    path = _write(
+        tmp_path / "r.mcap",
+        tips=TIPS,
+        modes=HANDS_ON,
+        wrenches=[(0.0, wrench)],
+        measured=[(0.0, {"arm_rad": [0.0] * 7}), (0.15, {"arm_rad": [0.0] * 6})],
+    )
+    with pytest.raises(RecordingError) as err:
+        plot_recording(path, tmp_path / "plots")
+    text = str(err.value)
+    assert text.startswith(f"{path}: /measured message at t=0.150 s: field 'arm_rad'"), text
+    assert "\n" not in text
+    assert not (tmp_path / "plots").exists()  # checked before anything is written
 
 
 def test_the_field_helper_gives_nan_where_null_is_allowed(tmp_path):
