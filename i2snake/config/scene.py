@@ -226,7 +226,12 @@ class Transmission:
         (0.0,) * 7, unit="m", ge=0.0, doc="permanent stretch of each pair: adds to the play"
     )
     ground_truth_compliance: tuple[float, ...] = param(
-        (0.0,) * 7, unit="m/N", ge=0.0, doc="elastic tendon stretch per newton of tension"
+        (0.0,) * 7,
+        unit="m/N",
+        ge=0.0,
+        doc="elastic tendon stretch per newton of tension (the world refuses more than its "
+        "stretch loop holds: about 1.7e-5 for the shipped snake, see sim.world."
+        "STRETCH_LOOP_GAIN_MAX)",
     )
     tension_filter: float = param(
         0.005, unit="s", gt=0.0, doc="time constant of the tension estimate"

@@ -49,7 +49,7 @@ import pinocchio as pin
 
 from i2snake.config.platform import Platform
 from i2snake.config.scene import Scene, load_scene
-from i2snake.errors import InvalidInput, NameNotFound
+from i2snake.errors import ConfigError, InvalidInput, NameNotFound
 from i2snake.model.chain import matrix_to_rpy, rpy_matrix
 from i2snake.model.iiwa import ARM_JOINTS
 from i2snake.model.snake import SnakeModel
@@ -107,6 +107,12 @@ ARM_CATCH_UP_BANDWIDTHS = (
 )  # [steps] refresh of the servo's inertia matrix
 
 
+STRETCH_LOOP_GAIN_MAX = 8.0
+"""The simulated stretch moves the joints' targets with the tendons' tension, which is the
+servo's own torque: a loop of gain ``compliance × servo stiffness`` at the sections (0.96 in
+the shipped scene).  Measured after a 0.3 rad move of two sections: at 9.6 (2e-5 m/N) the
+snake still comes to rest, at 14.5 (3e-5 m/N) it never does; beyond this a world refuses to
+start rather than simulate a snake that wanders."""
 START_PENETRATION_WARN = 1e-3  # [m] deeper than this into the phantom at home: a warning
 HOME_POSITION_TOLERANCE = 1e-4  # [m] snake base from where the placement puts it
 HOME_ANGLE_TOLERANCE = 1e-3  # [rad]
@@ -690,6 +696,7 @@ class World:
         self._section_target = q_snake.copy()
         self._compiled_tendons = True  # (False: the numpy path, which the tests compare with)
         self._setup_servo(urdf_text)
+        self._check_stretch_loop()
         self._apply_snake_targets(q_snake)
         self._arm_command = q_arm.copy()
         self._arm_command_v = np.zeros(7)
@@ -1088,6 +1095,38 @@ class World:
                 self._devices.snake.reset_command_history()
         if q_arm is not None or q_snake is not None:
             self._settle_under_gravity()
+
+    def _check_stretch_loop(self) -> None:
+        """Refuse a tendon compliance the simulated stretch cannot hold stably
+        (:data:`STRETCH_LOOP_GAIN_MAX`)."""
+        c = np.asarray(self.scene.transmission.ground_truth_compliance, dtype=float)
+        if not (c > 0).any():
+            return
+        R = self.transmission.capstan_radius
+        cmap, phi = self.capstan_map, self._motor_position
+        h = 1e-6
+        J = np.empty((7, 7))  # ∂q/∂φ at the start (the decoupled map: diag(1/ratio))
+        for i in range(7):
+            d = np.zeros(7)
+            d[i] = h
+            J[:, i] = (cmap.sections_from_motors(phi + d) - cmap.sections_from_motors(phi - d)) / (
+                2 * h
+            )
+        # the servo's stiffness at each section, and the sections' stretch per N·m
+        k_sec = (self.Cb**2).T @ self._kp[self._snake_in_all]
+        C_sec = J @ np.diag(c / R**2) @ J.T
+        gain = float(np.max(np.abs(np.linalg.eigvals(C_sec * k_sec[None, :]))))
+        if gain > STRETCH_LOOP_GAIN_MAX:
+            c_max = float(c.max()) * STRETCH_LOOP_GAIN_MAX / gain
+            raise ConfigError(
+                self.scene.source,
+                "transmission.ground_truth_compliance",
+                f"at most {c_max:.2g} m/N per tendon pair for this snake, got up to "
+                f"{c.max():g}: the simulated stretch moves the joints' targets with the "
+                f"servo's own torque, a loop of gain {gain:.1f} here; the simulator holds it "
+                f"to {STRETCH_LOOP_GAIN_MAX:g} (at 14.5 the snake never comes to rest; the "
+                "shipped scene: 2e-06 m/N, gain 0.96)",
+            )
 
     def _settle_under_gravity(self, tol: float = 1e-12, iterations: int = 50) -> None:
         """Put the snake where its own weight holds it, at rest, after a teleport.

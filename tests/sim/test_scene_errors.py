@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -194,3 +195,26 @@ def test_a_phantom_the_home_pose_cuts_into_is_warned_about(tmp_path, caplog):
     with caplog.at_level("WARNING", logger="i2snake.sim.world"), World(_write(tmp_path, data)):
         pass
     assert "at its home pose the robot cuts" in caplog.text and "into the phantom" in caplog.text
+
+
+@pytest.mark.parametrize(("compliance", "refused"), [(1.5e-5, False), (5e-5, True)])
+def test_a_tendon_compliance_the_simulator_cannot_hold_is_refused(tmp_path, compliance, refused):
+    """Stiffer tendons than about 1.7e-5 m/N per pair start; softer ones would make a snake
+    that never comes to rest, and are one line naming the key and the limit."""
+    from i2snake.sim import World
+
+    d = _ent()
+    d["transmission"]["ground_truth_compliance"] = [0.0] + [compliance] * 6
+    d["phantom"]["enabled"] = False
+    p = _write(tmp_path, d)
+    if not refused:
+        with World(load_scene(p)) as w:
+            tip = w.link_frame("snake_tip").position
+            w.run(0.2)
+            assert np.linalg.norm(w.link_frame("snake_tip").position - tip) < 1e-6
+        return
+    with pytest.raises(ConfigError) as e:
+        World(load_scene(p))
+    msg = _one_line(e.value)
+    assert msg.startswith(f"{p}: transmission.ground_truth_compliance: at most 1.7e-05 m/N")
+    assert "got up to 5e-05" in msg and "gain 24.1" in msg
