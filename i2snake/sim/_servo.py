@@ -15,6 +15,15 @@ from i2snake.control._kernels import chol_solve, cholesky
 
 
 @njit(cache=True)
+def any_beyond(v, idx, tol):  # pragma: no cover - compiled
+    """Whether any ``|v[idx]|`` exceeds ``tol`` (one compiled call: numpy's is 2 µs)."""
+    for i in idx:
+        if abs(v[i]) > tol:
+            return True
+    return False
+
+
+@njit(cache=True)
 def servo_factor(M, implicit, A, L):  # pragma: no cover - compiled
     """``L Lᵀ = M + diag(implicit)``: the servo's implicit inertia, refreshed every few steps."""
     n = M.shape[0]

@@ -54,7 +54,13 @@ from i2snake.model.chain import matrix_to_rpy, rpy_matrix
 from i2snake.model.iiwa import ARM_JOINTS
 from i2snake.model.snake import SnakeModel
 from i2snake.sim._pybullet import pb, set_broadphase_margin, stdout_to_stderr
-from i2snake.sim._servo import ServoBlock, arm_set_point, platform_servo, servo_refresh
+from i2snake.sim._servo import (
+    ServoBlock,
+    any_beyond,
+    arm_set_point,
+    platform_servo,
+    servo_refresh,
+)
 from i2snake.sim.assembly import (
     INSTRUMENT_JOINTS,
     cache_dir,
@@ -113,6 +119,10 @@ servo's own torque: a loop of gain ``compliance × servo stiffness`` at the sect
 the shipped scene).  Measured after a 0.3 rad move of two sections: at 9.6 (2e-5 m/N) the
 snake still comes to rest, at 14.5 (3e-5 m/N) it never does; beyond this a world refuses to
 start rather than simulate a snake that wanders."""
+ARM_STILL_SPEED = 1e-9
+"""[rad/s] an arm slower than this at every joint is at rest for the servo: the bias forces of
+its velocity (∝ v², below 1e-18 N·m) are not worth the second RNEA (PyBullet leaves ~1e-17
+rad/s on an arm holding still)."""
 START_PENETRATION_WARN = 1e-3  # [m] deeper than this into the phantom at home: a warning
 HOME_POSITION_TOLERANCE = 1e-4  # [m] snake base from where the placement puts it
 HOME_ANGLE_TOLERANCE = 1e-3  # [rad]
@@ -858,7 +868,7 @@ class World:
         # with its velocity (q_cmd + v·elapsed, evaluated in the compiled call)
         h = pin.nonLinearEffects(m, d, q, v)
         arm = self._arm_in_all
-        if v[arm].any():
+        if any_beyond(v, arm, ARM_STILL_SPEED):
             # the bias forces of the arm's velocity are not the body servo's to cancel (a
             # tendon does not know how the base moves): ``h_own`` is what they are without it
             h = h.copy()  # (pinocchio returns its own buffer, which the next call overwrites)
