@@ -4,6 +4,7 @@ run did them (matplotlib)."""
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -124,7 +125,7 @@ def _episodes(modes: list[Message], name: str, t_end: float) -> list[tuple[float
             start = None
     if start is not None:
         spans.append((start, t_end))
-    return spans
+    return [(a, b) for a, b in spans if b > a]  # (a change after the last sample: nothing)
 
 
 def _recorded_arm(rec: Recording) -> tuple[Any, str]:
@@ -139,7 +140,9 @@ def _recorded_arm(rec: Recording) -> tuple[Any, str]:
             data = {k: v for k, v in pd.items() if k != "source"}
             return ArmModel(platform_from_dict(data, source=f"{rec.path} (platform)")), ""
         except I2SnakeError:
-            pass
+            return ArmModel(load_platform()), (
+                " (arm: the shipped platform; the recorded one does not load)"
+            )
     return ArmModel(load_platform()), " (arm: the shipped platform; the recording holds none)"
 
 
@@ -174,7 +177,8 @@ def read_global_trace(path: str | Path) -> GlobalTrace | None:
     or the recording has no wrench or joints)."""
     rec = read_recording(path)
     w, modes, measured = rec.topic("/wrench"), rec.topic("/mode"), rec.topic("/measured")
-    t_end = max((m.t for m in rec.messages), default=0.0)
+    tip = rec.topic("/tip")  # (an episode still open at the end ends where plot's do)
+    t_end = tip[-1].t if tip else max((m.t for m in rec.messages), default=0.0)
     pushes = _episodes(modes, "global", t_end)
     if not (pushes and w and measured):
         return None
@@ -228,18 +232,18 @@ def global_trace(
     speed = np.full(n, np.nan)
     model = np.full(len(t_w), np.nan)
     for a, b in episodes:
-        inside = (t_arm >= a) & (t_arm < b)
+        # (a repeated time would divide by zero: each time's first sample only)
+        inside = (t_arm >= a) & (t_arm < b) & np.append(True, np.diff(t_arm) > 0)
         if inside.sum() >= 3:
             v = np.gradient(p_handle[inside], t_arm[inside], axis=0)
             speed[inside] = np.linalg.norm(v, axis=1)
         adm = Admittance(params)
         idx = np.flatnonzero((t_w >= a) & (t_w < b))
-        for k, i in enumerate(idx):
-            t_next = t_w[idx[k + 1]] if k + 1 < len(idx) else b
-            steps = round((t_next - t_w[i]) / params.dt)
+        for i, j in itertools.pairwise(idx):  # each sample held until the next one's time
+            steps = round((t_w[j] - t_w[i]) / params.dt)
             if np.isfinite(wrench[i]).all() and steps > 0:
                 adm.step(wrench[i], steps)
-            model[idx[k + 1] if k + 1 < len(idx) else i] = float(np.linalg.norm(adm.velocity))
+            model[j] = float(np.linalg.norm(adm.velocity))
         if len(idx):
             model[idx[0]] = 0.0  # (at rest when the pedal went down)
     steady = np.maximum(np.linalg.norm(wrench[:, :3], axis=1) - params.coulomb, 0.0)
@@ -307,7 +311,7 @@ def _plot_global(plt, tr: GlobalTrace, lost, out: Path) -> Path:
 @dataclass(frozen=True)
 class NullspaceTrace:
     """The closed-loop Fig. 8b–d of a recording: each null-space episode measured from its
-    start (NaN outside the episodes)."""
+    start (the distances NaN outside the episodes; the joints the whole recorded series)."""
 
     episodes: list[tuple[float, float]]
     t_tip: np.ndarray
@@ -365,8 +369,9 @@ def nullspace_trace(
     for a, b in episodes:
         for times, xyz, d in ((t_tip, tip, tip_d), (t_arm, elbow, elbow_d)):
             inside = (times >= a) & (times < b)
-            if inside.any():
-                d[inside] = np.linalg.norm(xyz[inside] - xyz[np.argmax(inside)], axis=1)
+            known = inside & np.isfinite(xyz).all(axis=1)
+            if known.any():  # from the episode's first sample that holds a value
+                d[inside] = np.linalg.norm(xyz[inside] - xyz[np.argmax(known)], axis=1)
     return NullspaceTrace(episodes, t_tip, tip_d, t_arm, q_arm, elbow_d, note)
 
 

@@ -41,9 +41,10 @@ def stable_pd(
     """Stable-PD torques of one block of joints, saturated consistently (see ``World._servo``).
 
     ``M`` is the block's inertia, ``L`` the Cholesky factor of ``M + diag(implicit)`` with
-    ``implicit = (kd + c)·dt + kp·dt²``; ``h`` the block's bias forces; ``f`` the known
-    coupling force of the rest of the body on the block (``M_ba·a_a`` for a prescribed
-    acceleration ``a_a`` of the joints outside it); ``v_target`` the set-point's velocity (its
+    ``implicit = (kd + c)·dt + kp·dt²``; ``h`` the bias forces the block's servo compensates
+    (``h_own`` of :func:`platform_servo`); ``f`` the known force of the rest of the body on the
+    block beyond them (``M_ba·a_a + h − h_own`` for a prescribed acceleration ``a_a`` of the
+    joints outside it), which acts and is predicted; ``v_target`` the set-point's velocity (its
     feed-forward); ``c`` the joints' own viscous damping (friction of the joint and its
     tendons), implicit like the gains: ``−c·(v + a·dt)``, never clipped, so a joint whose
     motor is saturated is still damped.  Only the motor's part is saturated at ``tau_max``.

@@ -119,10 +119,6 @@ servo's own torque: a loop of gain ``compliance × servo stiffness`` at the sect
 the shipped scene).  Measured after a 0.3 rad move of two sections: at 9.6 (2e-5 m/N) the
 snake still comes to rest, at 14.5 (3e-5 m/N) it never does; beyond this a world refuses to
 start rather than simulate a snake that wanders."""
-ARM_STILL_SPEED = 1e-9
-"""[rad/s] an arm slower than this at every joint is at rest for the servo: the bias forces of
-its velocity (∝ v², below 1e-18 N·m) are not worth the second RNEA (PyBullet leaves ~1e-17
-rad/s on an arm holding still)."""
 START_PENETRATION_WARN = 1e-3  # [m] deeper than this into the phantom at home: a warning
 HOME_POSITION_TOLERANCE = 1e-4  # [m] snake base from where the placement puts it
 HOME_ANGLE_TOLERANCE = 1e-3  # [rad]
@@ -758,8 +754,8 @@ class World:
         self._kp, self._tau_max = kp, tau_max
         zeta = np.full(n, SERVO_DAMPING_RATIO)
         self._kd = 2.0 * zeta * np.sqrt(kp * inertia)
-        # the snake and instruments: stable PD on their own (coupled) block; the arm: PyBullet's
-        # position motors plus the model's gravity/Coriolis feed-forward (``h``)
+        # the snake and instruments: stable PD on their own (coupled) block; the arm: computed
+        # torque onto its set-point trajectory (see _servo)
         body = np.setdiff1d(np.arange(n), self._arm_in_all)
         damping = np.zeros(n)
         damping[self._snake_in_all] = tr.joint_damping
@@ -868,10 +864,13 @@ class World:
         # with its velocity (q_cmd + v·elapsed, evaluated in the compiled call)
         h = pin.nonLinearEffects(m, d, q, v)
         arm = self._arm_in_all
-        if any_beyond(v, arm, ARM_STILL_SPEED):
+        # (exactly: PyBullet leaves ~1e-17 rad/s on an arm holding still, so this second RNEA
+        # runs on most steps; skipping it below a threshold saved 3 µs a step but changed the
+        # rounding of every still step, and with the tendons' play that grew to 1e-5 rad)
+        if any_beyond(v, arm, 0.0):
             # the bias forces of the arm's velocity are not the body servo's to cancel (a
             # tendon does not know how the base moves): ``h_own`` is what they are without it
-            h = h.copy()  # (pinocchio returns its own buffer, which the next call overwrites)
+            h = h.copy()  # (a precaution: some pinocchio versions return data.nle itself)
             v_own = v.copy()
             v_own[arm] = 0.0
             h_own = pin.nonLinearEffects(m, d, q, v_own)
@@ -1076,7 +1075,10 @@ class World:
         self, q_arm: np.ndarray | None = None, q_snake: np.ndarray | None = None
     ) -> None:
         """Teleport the robot to a configuration (an explicit reset, not part of dynamics):
-        joints at rest, motors, transmission and commands consistent with it."""
+        joints at rest, motors, transmission and commands consistent with it.  Either part
+        (or both) settles the snake under its weight again (:meth:`_settle_under_gravity`):
+        a new arm pose turns gravity on it, so ``q_arm`` alone also puts the snake's joints,
+        at rest, on the targets its tendons then hold."""
         c = self._client
         self._servo_stale = True  # the configuration jumps: refresh the servo inertia
         if self.proximity is not None:  # and the colliders' motion is unknown
@@ -1141,7 +1143,7 @@ class World:
     def _settle_under_gravity(self, tol: float = 1e-12, iterations: int = 50) -> None:
         """Put the snake where its own weight holds it, at rest, after a teleport.
 
-        At rest every joint applies its gravity torque; the snake's load the tendons, which
+        At rest every joint applies its gravity torque; the snake's joints load the tendons, which
         stretch (``ground_truth_compliance``) and so move the joints' targets, which moves the
         load: iterated to the fixed point (a few rounds: the stretch is small).  Without it a
         run started with the tendons slack and the tip sagged by 2 mm over its first 0.3 s,
@@ -1166,6 +1168,12 @@ class World:
                 pb.resetJointState(self.robot, i, float(v), 0.0, physicsClientId=c)
             if np.max(np.abs(self._section_target - before)) <= tol:
                 return
+        log.warning(
+            "the snake did not settle under its weight in %d rounds (last change %.2g rad): "
+            "the run starts about that far from rest",
+            iterations,
+            float(np.max(np.abs(self._section_target - before))),
+        )
 
     # --------------------------------------------------------------------------- measurements
     @property

@@ -82,6 +82,43 @@ def test_hands_on_modes_with_joints_get_figs_8a_and_8b_to_d(tmp_path):
     assert all(p.stat().st_size > 1000 for p in files)
 
 
+def test_the_fig_8_traces_of_a_recording_against_their_analytic_values(tmp_path):
+    """A constant 1.5 N push along the handle's axis from t = 0.1 s: the admittance's speed at
+    each recorded sample is Eq. 11's step response, (F − f_c)/f·(1 − e^(−f·t/m)); the arm
+    holds still, so the handle's measured speed is 0.  In the null-space episode the tip
+    moves 3 µm along x; its first sample there is null, so the drift counts from the next."""
+    from i2snake.recording.plots import read_global_trace, read_nullspace_trace
+
+    q = [0.0, 0.5, 0.0, -1.2, 0.0, 0.8, 0.0]
+    times = [round(0.01 * k, 2) for k in range(61)]
+    wrench = {"force_n": [0.0, 0.0, 1.5], "torque_nm": [0.0, 0.0, 0.0]}
+    tips = []
+    for t in times:
+        x = 0.1 + (3e-6 if t >= 0.5 else 0.0)
+        tips.append((t, _tip(t, actual=(None, 0.2, 0.3) if t == 0.4 else (x, 0.2, 0.3))))
+    path = _write(
+        tmp_path / "r.mcap",
+        tips=tips,
+        modes=[(0.0, {"mode": "none"}), (0.1, {"mode": "global"}), (0.4, {"mode": "nullspace"})],
+        wrenches=[(t, wrench) for t in times],
+        measured=[(t, {"arm_rad": q}) for t in times],
+    )
+    push = read_global_trace(path)
+    assert push is not None and push.episodes == [pytest.approx((0.1, 0.4))]
+    inside = (push.t_model >= 0.1) & (push.t_model < 0.4)
+    # (the bilinear transform of a held input acts from half a 50 µs step earlier)
+    t = np.maximum(push.t_model[inside] - 0.1 - 25e-6, 0.0)
+    expected = (1.5 - 0.1) / 8.0 * (1.0 - np.exp(-8.0 * t / 0.5))
+    assert np.abs(push.model_speed_m_s[inside] - expected).max() < 5e-8  # (1.1e-8: Tustin)
+    assert push.model_speed_max_m_s > 0.1  # (it did move)
+    assert np.nanmax(push.speed_m_s) < 1e-12
+    assert np.allclose(push.steady_speed_m_s, 1.4 / 8.0)
+    ns = read_nullspace_trace(path)
+    assert ns is not None and ns.episodes == [pytest.approx((0.4, 0.6))]
+    assert ns.tip_drift_max_m == pytest.approx(3e-6, abs=1e-12)
+    assert ns.elbow_travel_max_m == 0.0
+
+
 def test_a_measured_field_of_another_shape_is_one_line(tmp_path):
     wrench = {"force_n": [0.0, 0.0, 1.0], "torque_nm": [0.0, 0.0, 0.0]}
     path = _write(
