@@ -224,11 +224,11 @@ def global_trace(
             T_h, T_ft = arm.frame_poses(qi, ("handle", "ft_sensor"))
             p_handle[i], R_ft[i] = T_h[:3, 3], T_ft[:3, :3]
     # the wrench in arm-base axes, rotated with the joints measured at (or just before) it
-    j = np.clip(np.searchsorted(t_arm, t_w, side="right") - 1, 0, max(n - 1, 0))
+    at = np.clip(np.searchsorted(t_arm, t_w, side="right") - 1, 0, max(n - 1, 0))
     wrench = np.full((len(t_w), 6), np.nan)
     if n:
-        wrench[:, :3] = np.einsum("kij,kj->ki", R_ft[j], wrench_ft[:, :3])
-        wrench[:, 3:] = np.einsum("kij,kj->ki", R_ft[j], wrench_ft[:, 3:])
+        wrench[:, :3] = np.einsum("kij,kj->ki", R_ft[at], wrench_ft[:, :3])
+        wrench[:, 3:] = np.einsum("kij,kj->ki", R_ft[at], wrench_ft[:, 3:])
     speed = np.full(n, np.nan)
     model = np.full(len(t_w), np.nan)
     for a, b in episodes:

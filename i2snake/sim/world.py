@@ -860,8 +860,6 @@ class World:
                 self._M_arm_arm,
             )
             self._servo_stale = False
-        # the arm's set-point trajectory: reached one step after it is sent, then extrapolated
-        # with its velocity (q_cmd + v·elapsed, evaluated in the compiled call)
         h = pin.nonLinearEffects(m, d, q, v)
         arm = self._arm_in_all
         # (exactly: PyBullet leaves ~1e-17 rad/s on an arm holding still, so this second RNEA
@@ -876,6 +874,8 @@ class World:
             h_own = pin.nonLinearEffects(m, d, q, v_own)
         else:
             h_own = h
+        # the arm's set-point trajectory: reached one step after it is sent, then extrapolated
+        # with its velocity (q_cmd + v·elapsed, evaluated in the compiled call)
         beyond = platform_servo(
             h,
             h_own,
