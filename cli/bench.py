@@ -130,6 +130,7 @@ def bench() -> None:
             "dual_step_plain_dls",
             "dual_step_one_arm_iteration",
             "rcm_2d_orth_cart",
+            "rcm_2d_orth_cart_fixed_approach",
             "rcm_2d_orth_pri_cart_sec",
             "rcm_2d_orth_pri_cart_sec_projected",
         ]
@@ -168,9 +169,11 @@ def ik(
     then solves the iiwa to T_vir,p (the paper's step ii); dual_step_one_arm_iteration cuts
     that to one iiwa iteration, so every solve of every method gets one iteration. The RCM
     error is the distance from the RCM to the line through the snake base along its z axis,
-    for every method. The near-limit screw
-    (near_limit in the YAML) compares the dual step's joint-limit Jacobian modification with
-    plain DLS (dual_step vs dual_step_plain_dls): limit margin and clamped samples.
+    for every method. rcm_2d_orth_cart_fixed_approach (not in the paper) is Locke & Patel's
+    solve with the snake base's orientation held, the constraint the paper puts on its dual
+    step: the two compare on equal terms. The near-limit screw (near_limit in the YAML)
+    compares the dual step's joint-limit Jacobian modification with plain DLS (dual_step vs
+    dual_step_plain_dls): limit margin and clamped samples.
 
     \b
     Examples:
@@ -337,6 +340,7 @@ _STYLE = {
     "dual_step_plain_dls": {"lw": 1.0, "color": "tab:cyan", "ls": "--"},
     "dual_step_one_arm_iteration": {"lw": 1.0, "color": "tab:purple", "ls": "-."},
     "rcm_2d_orth_cart": {"lw": 2.0, "color": "tab:red"},
+    "rcm_2d_orth_cart_fixed_approach": {"lw": 1.0, "color": "tab:green", "ls": "-."},
     "rcm_2d_orth_pri_cart_sec": {"lw": 1.0, "color": "tab:orange", "ls": ":"},
     "rcm_2d_orth_pri_cart_sec_projected": {"lw": 1.0, "color": "tab:brown", "ls": "--"},
 }

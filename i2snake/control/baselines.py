@@ -12,6 +12,14 @@ plane (:func:`~i2snake.control.rcm.rcm_plane_task`).
 
       dq = [J_tip; J_rcm]^λ · [Δx_tip; −e_rcm]
 
+* **RCM 2D Orth Cart, approach held** (``rcm_2d_orth_cart_fixed_approach``, not in the
+  paper): Locke & Patel's solve with 3 more rows that hold the snake base's orientation where
+  it started, ``log3(R_hold R_sbᵀ)`` on its angular Jacobian — the constraint the paper puts
+  on its dual step ("only the prismatic joint was used, since the approach angle into the
+  oesophagus should not change"), whose virtual base then leaves the snake base only its
+  insertion.  With it the whole chain has the dual step's 8 DOF for the tip, so the two
+  compare on equal terms: one combined 11-row step against the two steps.
+
 * **RCM 2D Orth Pri Cart Sec** (Azimian et al. 2010): the 2-D RCM task primary, the 6-D tip
   task in its null space (task priority, Nakamura–Hanafusa–Yoshikawa form)::
 
@@ -54,9 +62,17 @@ from i2snake.control.rcm import rcm_distance, rcm_plane_task
 from i2snake.errors import InvalidInput, NameNotFound
 from i2snake.model.iiwa import PlatformModel
 
-METHODS = ("rcm_2d_orth_cart", "rcm_2d_orth_pri_cart_sec", "rcm_2d_orth_pri_cart_sec_projected")
+METHODS = (
+    "rcm_2d_orth_cart",
+    "rcm_2d_orth_cart_fixed_approach",
+    "rcm_2d_orth_pri_cart_sec",
+    "rcm_2d_orth_pri_cart_sec_projected",
+)
 Method = Literal[
-    "rcm_2d_orth_cart", "rcm_2d_orth_pri_cart_sec", "rcm_2d_orth_pri_cart_sec_projected"
+    "rcm_2d_orth_cart",
+    "rcm_2d_orth_cart_fixed_approach",
+    "rcm_2d_orth_pri_cart_sec",
+    "rcm_2d_orth_pri_cart_sec_projected",
 ]
 
 
@@ -78,8 +94,8 @@ class WholeChainRcmIK:
         platform_model: The 14-DOF arm + snake model.
         T_world_arm_base: Arm base pose in the world (4×4).
         T_world_rcm: RCM frame in the world (z = incision normal).
-        method: ``rcm_2d_orth_cart``, ``rcm_2d_orth_pri_cart_sec`` or
-            ``rcm_2d_orth_pri_cart_sec_projected``.
+        method: ``rcm_2d_orth_cart``, ``rcm_2d_orth_cart_fixed_approach``,
+            ``rcm_2d_orth_pri_cart_sec`` or ``rcm_2d_orth_pri_cart_sec_projected``.
         params: Parameters.
     """
 
@@ -112,6 +128,7 @@ class WholeChainRcmIK:
         self._p = p.dls.vector()
         self._zero = np.zeros(14)
         self._ones = np.ones(14)
+        self.R_hold: np.ndarray | None = None  # (fixed_approach: the snake base's, at step 1)
 
     def _kinematics(self, q: np.ndarray):
         qf = self.C @ q
@@ -138,11 +155,19 @@ class WholeChainRcmIK:
         e_rcm, J_rcm = rcm_plane_task(T_sb, J_sb, self.p_rcm, self.U, self.n)
         r = -self.params.rcm_gain * e_rcm
         out = np.empty(14)
-        if self.method == "rcm_2d_orth_cart":
-            J = np.ascontiguousarray(np.vstack([J_tip, J_rcm]))
+        if self.method in ("rcm_2d_orth_cart", "rcm_2d_orth_cart_fixed_approach"):
+            rows, rhs = [J_tip, J_rcm], [e_tip, r]
+            if self.method == "rcm_2d_orth_cart_fixed_approach":
+                if self.R_hold is None:
+                    self.R_hold = T_sb[:3, :3].copy()
+                e_rot = np.empty(3)
+                K.log3(np.ascontiguousarray(self.R_hold @ T_sb[:3, :3].T), e_rot)
+                rows.append(J_sb[3:])
+                rhs.append(self.params.rcm_gain * e_rot)
+            J = np.ascontiguousarray(np.vstack(rows))
             K.limited_step(
                 J,
-                np.concatenate([e_tip, r]),
+                np.concatenate(rhs),
                 q,
                 self._zero,
                 self._ones,

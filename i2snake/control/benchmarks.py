@@ -16,9 +16,13 @@ the shaft turned about the RCM: the dual step with the prismatic virtual joint o
 paper's choice: the approach angle must not change) never turns it; the whole-chain baselines
 turn it by 2.7° on the line and 5.3° on the screw, a freedom the dual step forgoes.  That
 freedom is why the baselines' *max* tip error on the screw is ~3 % below the dual step's (the
-dual step's mean tip error and its RCM error are lower): Locke & Patel's solve with the
-approach angle also held (10 rows) gets within 0.2 % of the dual step, and the dual step with
-all four virtual base joints enabled (so it may pivot too) within 0.4 % of the baselines.
+dual step's mean tip error and its RCM error are lower).  ``rcm_2d_orth_cart_fixed_approach``
+(not in the paper) is Locke & Patel's solve with the snake base's orientation also held — the
+dual step's own constraint, so the whole chain has the same 8 DOF for the tip — and shows it:
+it never turns the shaft, and its max tip error on the screw is within 0.2 % of the dual
+step's (93.87 against 94.08 µm at 100 samples; its RCM error 0.53 µm against 3e-10), while the
+dual step with all four virtual base joints enabled (so it may pivot too) gets within 0.4 %
+of the baselines.
 ``rcm_2d_orth_pri_cart_sec_projected`` is the task-priority baseline in its simpler projected
 form (:mod:`.baselines`): with one iteration per sample it lags the trajectory by millimetres
 (4.6 mm on the line, 42 mm on the screw at 100 samples), the paper's "slow convergence" of RCM
@@ -65,6 +69,7 @@ IK_METHODS = (
     "dual_step_plain_dls",
     "dual_step_one_arm_iteration",
     "rcm_2d_orth_cart",
+    "rcm_2d_orth_cart_fixed_approach",
     "rcm_2d_orth_pri_cart_sec",
     "rcm_2d_orth_pri_cart_sec_projected",
 )

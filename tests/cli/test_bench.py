@@ -54,6 +54,7 @@ def test_ik_json(small) -> None:
         "dual_step_plain_dls",
         "dual_step_one_arm_iteration",
         "rcm_2d_orth_cart",
+        "rcm_2d_orth_cart_fixed_approach",
         "rcm_2d_orth_pri_cart_sec",
         "rcm_2d_orth_pri_cart_sec_projected",
     }

@@ -83,6 +83,11 @@ def test_small_ik_cases(setup) -> None:
     # whole-chain baselines do (they are free to: only the 2-D offset at the RCM is a task)
     assert dual["shaft_pivot_max_rad"] < 1e-12
     assert base["shaft_pivot_max_rad"] > math.radians(1.0)
+    # Locke & Patel with the snake base's orientation held: the dual step's constraint, so
+    # it turns the shaft only by its one-step residual
+    held = B.run_ik_case(s, cfg.ik, "line", poses, "rcm_2d_orth_cart_fixed_approach").summary()
+    assert held["shaft_pivot_max_rad"] < 1e-4  # (2.3e-5 rad here)
+    assert held["tip_error_max_m"] < 1e-4
     # step (ii) cut to one iiwa iteration: the arm lags T_vir,p, so the shaft leaves the RCM
     one = B.run_ik_case(s, cfg.ik, "line", poses, "dual_step_one_arm_iteration").summary()
     assert 1e-12 < one["rcm_error_max_m"] < 1e-4 and one["tip_error_max_m"] < 1e-4

@@ -178,6 +178,28 @@ def test_baselines_converge_with_the_rcm(world, method) -> None:
     assert it <= 6 and rcm < 1e-9
 
 
+def test_the_fixed_approach_baseline_converges_with_the_shaft_held(world) -> None:
+    """Locke & Patel with the snake base's orientation held (the dual step's constraint):
+    it reaches the goal with the RCM kept and the base turned by nothing, while the plain
+    extended task reaches it by turning the base."""
+    turned = {}
+    for method in ("rcm_2d_orth_cart", "rcm_2d_orth_cart_fixed_approach"):
+        bl = WholeChainRcmIK(world["pm"], world["T_wb"], world["T_wr"], method)
+        q0 = np.concatenate([world["placement"].arm_home, np.zeros(7)])
+        it, rcm = _iterations_to_converge(world, method, 6)
+        assert it <= 6 and rcm < 1e-9
+        q = q0
+        T_goal = bl.tip_pose(q0)
+        T_goal[:3, 3] += world["T_wr"][:3, :3] @ np.array([0.01, 0.005, 0.03])
+        for _ in range(it):
+            q = bl.step(q, T_goal)
+        R0 = world["pm"].frame_pose(q0, "snake_base")[:3, :3]
+        R = world["pm"].frame_pose(q, "snake_base")[:3, :3]
+        turned[method] = float(np.linalg.norm(pin.log3(R0.T @ R)))
+    assert turned["rcm_2d_orth_cart_fixed_approach"] < 1e-9
+    assert turned["rcm_2d_orth_cart"] > 1e-3
+
+
 def test_projected_task_priority_keeps_the_rcm_and_converges_slowly(world) -> None:
     """The projected form (P·J_tip^λ Δx, the primary's effect not compensated) keeps the RCM
     exact at every iteration but achieves only part of the tip task per iteration: the slow
