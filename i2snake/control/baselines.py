@@ -43,8 +43,9 @@ plane (:func:`~i2snake.control.rcm.rcm_plane_task`).
   Orth Pri Cart Sec; which of the two forms Azimian et al. used could not be checked here
   (their paper was not available), so both are benchmarked.
 
-Limits: position limits for all three (Locke & Patel through the shared limited DLS step; Azimian's
-two-level solution is clamped joint-wise), velocity limits × ``dt`` by uniform scaling.
+Limits: position limits for all four (Locke & Patel's, held or not, through the shared
+limited DLS step; Azimian's two-level solution is clamped joint-wise), velocity limits × ``dt``
+by uniform scaling.
 """
 
 from __future__ import annotations
