@@ -117,8 +117,8 @@ STRETCH_LOOP_GAIN_MAX = 8.0
 """The simulated stretch moves the joints' targets with the tendons' tension, which is the
 servo's own torque: a loop of gain ``compliance × servo stiffness`` at the sections (0.96 in
 the shipped scene).  Measured after a 0.3 rad move of two sections: at 9.6 (2e-5 m/N) the
-snake still comes to rest, at 14.5 (3e-5 m/N) it never does; beyond this a world refuses to
-start rather than simulate a snake that wanders."""
+snake still comes to rest, at 14.5 (3e-5 m/N) it still wanders after 3 s; beyond this a world
+refuses to start rather than simulate a snake that wanders."""
 START_PENETRATION_WARN = 1e-3  # [m] deeper than this into the phantom at home: a warning
 HOME_POSITION_TOLERANCE = 1e-4  # [m] snake base from where the placement puts it
 HOME_ANGLE_TOLERANCE = 1e-3  # [rad]
@@ -1136,7 +1136,7 @@ class World:
                 f"at most {c_max:.2g} m/N per tendon pair for this snake, got up to "
                 f"{c.max():g}: the simulated stretch moves the joints' targets with the "
                 f"servo's own torque, a loop of gain {gain:.1f} here; the simulator holds it "
-                f"to {STRETCH_LOOP_GAIN_MAX:g} (at 14.5 the snake never comes to rest; the "
+                f"to {STRETCH_LOOP_GAIN_MAX:g} (at 14.5 the snake still wanders after 3 s; the "
                 "shipped scene: 2e-06 m/N, gain 0.96)",
             )
 

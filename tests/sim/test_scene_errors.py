@@ -200,7 +200,7 @@ def test_a_phantom_the_home_pose_cuts_into_is_warned_about(tmp_path, caplog):
 @pytest.mark.parametrize(("compliance", "refused"), [(1.5e-5, False), (5e-5, True)])
 def test_a_tendon_compliance_the_simulator_cannot_hold_is_refused(tmp_path, compliance, refused):
     """Stiffer tendons than about 1.7e-5 m/N per pair start; softer ones would make a snake
-    that never comes to rest, and are one line naming the key and the limit."""
+    that does not come to rest, and are one line naming the key and the limit."""
     from i2snake.sim import World
 
     d = _ent()
