@@ -128,6 +128,17 @@ def _episodes(modes: list[Message], name: str, t_end: float) -> list[tuple[float
     return [(a, b) for a, b in spans if b > a]  # (a change after the last sample: nothing)
 
 
+def _recording_end(rec: Recording) -> float:
+    """Where an episode still open at the end ends: the last /tip sample, as in the plots."""
+    tip = rec.topic("/tip")
+    return tip[-1].t if tip else max((m.t for m in rec.messages), default=0.0)
+
+
+def _nanmax(d: np.ndarray) -> float:
+    """The largest finite value (NaN if there is none)."""
+    return float(np.nanmax(d)) if np.isfinite(d).any() else float("nan")
+
+
 def _recorded_arm(rec: Recording) -> tuple[Any, str]:
     """The arm model the recording ran on (its stored platform), else the shipped one."""
     from i2snake.config.platform import load_platform, platform_from_dict
@@ -163,13 +174,11 @@ class GlobalTrace:
 
     @property
     def speed_max_m_s(self) -> float:
-        d = self.speed_m_s
-        return float(np.nanmax(d)) if np.isfinite(d).any() else float("nan")
+        return _nanmax(self.speed_m_s)
 
     @property
     def model_speed_max_m_s(self) -> float:
-        d = self.model_speed_m_s
-        return float(np.nanmax(d)) if np.isfinite(d).any() else float("nan")
+        return _nanmax(self.model_speed_m_s)
 
 
 def read_global_trace(path: str | Path) -> GlobalTrace | None:
@@ -177,9 +186,7 @@ def read_global_trace(path: str | Path) -> GlobalTrace | None:
     or the recording has no wrench or joints)."""
     rec = read_recording(path)
     w, modes, measured = rec.topic("/wrench"), rec.topic("/mode"), rec.topic("/measured")
-    tip = rec.topic("/tip")  # (an episode still open at the end ends where plot's do)
-    t_end = tip[-1].t if tip else max((m.t for m in rec.messages), default=0.0)
-    pushes = _episodes(modes, "global", t_end)
+    pushes = _episodes(modes, "global", _recording_end(rec))
     if not (pushes and w and measured):
         return None
     wrench = np.hstack([rec.field("/wrench", "force_n", 3), rec.field("/wrench", "torque_nm", 3)])
@@ -323,20 +330,18 @@ class NullspaceTrace:
 
     @property
     def tip_drift_max_m(self) -> float:
-        d = self.tip_drift_m
-        return float(np.nanmax(d)) if np.isfinite(d).any() else float("nan")
+        return _nanmax(self.tip_drift_m)
 
     @property
     def elbow_travel_max_m(self) -> float:
-        d = self.elbow_travel_m
-        return float(np.nanmax(d)) if np.isfinite(d).any() else float("nan")
+        return _nanmax(self.elbow_travel_m)
 
 
 def read_nullspace_trace(path: str | Path) -> NullspaceTrace | None:
     """The null-space episodes of a recording (``None`` if the pedal was never held)."""
     rec = read_recording(path)
     tip, modes, measured = rec.topic("/tip"), rec.topic("/mode"), rec.topic("/measured")
-    episodes = _episodes(modes, "nullspace", tip[-1].t if tip else 0.0)
+    episodes = _episodes(modes, "nullspace", _recording_end(rec))
     if not (episodes and tip and measured):
         return None
     return nullspace_trace(

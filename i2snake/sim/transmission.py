@@ -61,6 +61,22 @@ class CapstanMap:
     sections_jacobian: Callable[[np.ndarray], np.ndarray] | None = None
     ratio: np.ndarray | None = None  # set when the map is the diagonal φ = ratio ⊙ q
 
+    def jacobian(self, phi: np.ndarray) -> np.ndarray:
+        """``∂q/∂φ`` (7×7) at ``phi``: ``sections_jacobian`` if given, else a central
+        difference of ``sections_from_motors``."""
+        phi = np.asarray(phi, dtype=float)
+        if self.sections_jacobian is not None:
+            return self.sections_jacobian(phi)
+        h = 1e-6
+        J = np.empty((7, 7))
+        for i in range(7):
+            d = np.zeros(7)
+            d[i] = h
+            J[:, i] = (self.sections_from_motors(phi + d) - self.sections_from_motors(phi - d)) / (
+                2 * h
+            )
+        return J
+
 
 def diagonal_ratio(snake: Snake) -> np.ndarray:
     """Nominal motor-angle / section-angle ratio per DOF (the platform's capstan ratios)."""
@@ -356,17 +372,7 @@ class TendonTransmission:
     def motor_torque_from_section_torque(self, tau_q: np.ndarray) -> np.ndarray:
         """``τ_motor = (∂q/∂φ)ᵀ τ_q`` at the current effective motor angle [N·m]."""
         phi = self._y / self.capstan_radius
-        if self.cmap.sections_jacobian is not None:
-            return self.cmap.sections_jacobian(phi).T @ np.asarray(tau_q, dtype=float)
-        h = 1e-6
-        J = np.empty((7, 7))
-        for i in range(7):
-            d = np.zeros(7)
-            d[i] = h
-            J[:, i] = (
-                self.cmap.sections_from_motors(phi + d) - self.cmap.sections_from_motors(phi - d)
-            ) / (2 * h)
-        return J.T @ np.asarray(tau_q, dtype=float)
+        return self.cmap.jacobian(phi).T @ np.asarray(tau_q, dtype=float)
 
     # -- measurements (what the motor drive sees) -----------------------------------------
     @property

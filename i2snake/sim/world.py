@@ -1115,15 +1115,7 @@ class World:
         if not (c > 0).any():
             return
         R = self.transmission.capstan_radius
-        cmap, phi = self.capstan_map, self._motor_position
-        h = 1e-6
-        J = np.empty((7, 7))  # ∂q/∂φ at the start (the decoupled map: diag(1/ratio))
-        for i in range(7):
-            d = np.zeros(7)
-            d[i] = h
-            J[:, i] = (cmap.sections_from_motors(phi + d) - cmap.sections_from_motors(phi - d)) / (
-                2 * h
-            )
+        J = self.capstan_map.jacobian(self._motor_position)  # ∂q/∂φ at the start
         # the servo's stiffness at each section, and the sections' stretch per N·m
         k_sec = (self.Cb**2).T @ self._kp[self._snake_in_all]
         C_sec = J @ np.diag(c / R**2) @ J.T
