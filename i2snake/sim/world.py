@@ -1199,9 +1199,12 @@ class World:
         if li == -1:
             pos, quat = pb.getBasePositionAndOrientation(self.robot, physicsClientId=self._client)
         else:
-            # PyBullet keeps the link frames current (stepSimulation and resetJointState both
-            # update them; tested): recomputing the whole body's kinematics is not needed
-            ls = pb.getLinkState(self.robot, li, physicsClientId=self._client)
+            # recomputed: after stepSimulation PyBullet's stored link frames are those from
+            # before the step's integration, one step (1 ms) behind the joints (0.17 mm at the
+            # 175 mm/s of a hands-on push); the whole body's kinematics costs 1 µs more
+            ls = pb.getLinkState(
+                self.robot, li, computeForwardKinematics=True, physicsClientId=self._client
+            )
             pos, quat = ls[4], ls[5]
         R = matrix_from_quat_xyzw(quat)
         folded = self.joints.frame.get(name)

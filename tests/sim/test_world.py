@@ -443,12 +443,18 @@ def test_link_frames_follow_steps_and_teleports(ent):
         cmd = w.motor_position
         cmd[2] += 0.3
         w.set_motor_command(cmd)
-        for _ in range(5):  # while it moves, each step's frame is PyBullet's own
-            w.step(20)
-            p, R = fk(w)
+        for _ in range(5):  # while it moves, each step's frame is PyBullet's own, recomputed
+            w.step(20)  # (read first: recomputing updates what PyBullet stores)
             frame = w.link_frame("snake_tip")
+            p, R = fk(w)
             assert np.allclose(frame.position, p, atol=1e-12)
             assert np.allclose(frame.rotation, R, atol=1e-12)
+        p_before, _ = fk(w)
+        w.step(1)  # one step of the moving snake: the frame is that of the joints after it,
+        frame = w.link_frame("snake_tip")  # not the one PyBullet stored before integrating
+        p_after, _ = fk(w)
+        assert np.allclose(frame.position, p_after, atol=1e-12)
+        assert np.linalg.norm(frame.position - p_before) > 1e-7
         assert np.linalg.norm(frame.position - T[:3, 3]) > 1e-4  # (it did move)
 
 
