@@ -453,8 +453,20 @@ def replay(recording: Path, as_json: bool) -> None:
     type=click.Path(file_okay=False, path_type=Path),
     help="Directory for the PNG files.",
 )
+@click.option(
+    "--no-timelapse",
+    is_flag=True,
+    help="Skip the time-lapse pictures (they render the platform: about 1 s per episode).",
+)
+@click.option(
+    "--instants",
+    type=click.IntRange(2, 20),
+    default=6,
+    show_default=True,
+    help="Poses laid over one another in each time-lapse picture.",
+)
 @run_guarded
-def plot(recording: Path, out_dir: Path) -> None:
+def plot(recording: Path, out_dir: Path, no_timelapse: bool, instants: int) -> None:
     """PNG plots of a recording: master vs tip, RCM error, forces, modes over time.
 
     A run that held a hands-on pedal also gets the paper's Fig. 8 as the run did it, each
@@ -463,12 +475,33 @@ def plot(recording: Path, out_dir: Path) -> None:
     nullspace.png (Fig. 8b-d: the measured iiwa joints, the tip's drift, the elbow's travel)
     for the null-space mode.
 
+    Each pedal episode is also drawn as the paper's time-lapse photographs are, the platform
+    at a few instants laid over one another (earlier ones fainter; parts hidden in the
+    phantom show through): timelapse_teleop.png (Fig. 5, beside the master-slave position
+    pairs), timelapse_global.png (Fig. 7: the tip from S to G), timelapse_nullspace.png
+    (Figs. 8e-f: the elbow's path while the tip stays).  A simulated run is drawn from the
+    simulator's true joints; a run on the robot from the measured iiwa joints and the
+    commanded snake.
+
     \b
     Examples:
       i2snake simulate nullspace_elbow --record ns.mcap
       i2snake plot ns.mcap --out plots
+      i2snake plot ns.mcap --out plots --no-timelapse
     """
+    from i2snake.recording.mcap_log import RecordingError, read_recording
     from i2snake.recording.plots import plot_recording
+    from i2snake.recording.timelapse import write_timelapse_figures
 
-    for p in plot_recording(recording, out_dir):
+    rec = read_recording(recording)  # once: a damaged file's warning is said once
+    for p in plot_recording(rec, out_dir):
+        click.echo(str(p))
+    if no_timelapse:
+        return
+    try:
+        files = write_timelapse_figures(rec, out_dir, instants)
+    except RecordingError as exc:  # the plots above are written: say why these are not
+        click.echo(f"warning: no time-lapse pictures: {exc}", err=True)
+        return
+    for p in files:
         click.echo(str(p))

@@ -16,20 +16,22 @@ from i2snake.recording.mcap_log import Message, Recording, RecordingError, read_
 MODES = ("none", "global", "teleop", "nullspace")
 
 
-def plot_recording(path: str | Path, out_dir: str | Path) -> list[Path]:
+def plot_recording(path: str | Path | Recording, out_dir: str | Path) -> list[Path]:
     """Write ``tip.png``, ``rcm_error.png``, ``forces.png`` and ``modes.png``, then
     ``global.png`` when the run held the global-positioning pedal and ``nullspace.png`` when
     it held the null-space pedal; return them.
 
     A recording that lost stretches to damage is plotted from what it holds: the lost time
-    ranges are shaded and no line is drawn across them.
+    ranges are shaded and no line is drawn across them.  ``path`` may be a recording already
+    read (its warnings of damage said once).
     """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rec = read_recording(path)
+    rec = path if isinstance(path, Recording) else read_recording(path)
+    path = rec.path
     tip = rec.topic("/tip")
     if not tip:
         raise RecordingError(f"{path}: no /tip messages to plot")

@@ -47,6 +47,18 @@ class WorldObserver:
         contacts = self.world.contacts()
         return (max((c.force for c in contacts), default=0.0), contacts)
 
+    def joint_positions(self) -> dict[str, Any]:
+        """Every joint of the simulated platform [rad], as the physics has them: the iiwa (7),
+        the snake's 25 (roll + 24 half joints, URDF order: backlash, stretch and contact
+        included) and each instrument's (5 + grasper).  Recorded as ``/ground_truth`` so that
+        the run can be drawn as it was (``i2snake plot``'s time-lapse pictures)."""
+        w = self.world
+        return {
+            "arm_rad": w.arm_state()[0],
+            "snake_joints_rad": w.ground_truth_half_joint_angles(),
+            "instruments_rad": {n: w.instrument_state(n)[0] for n in w.instrument_names},
+        }
+
 
 @dataclass
 class Verdict:

@@ -1097,6 +1097,10 @@ class TeleopRuntime:
                     "motor_current_a": snake_m.effort,
                 },
             )
+            if self.observer is not None and hasattr(self.observer, "joint_positions"):
+                # the simulator's true joints (not what a controller may read): for drawing
+                # the run as it was
+                rec.write("/ground_truth", t, self.observer.joint_positions())
             if self.target != "snake":
                 rec.write(
                     "/instrument_tip",

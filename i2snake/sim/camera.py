@@ -40,11 +40,88 @@ def render_view(
     light_direction: tuple[float, float, float] | np.ndarray = (0.0, 0.0, 1.0),
 ) -> tuple[np.ndarray, np.ndarray]:
     """Render one view: (rgb uint8 H×W×3, metric depth H×W [m])."""
-    view = pb.computeViewMatrix(eye.tolist(), target.tolist(), up.tolist(), physicsClientId=client)
+    rgb, depth, _ = _camera_image(
+        client, eye, target, up, fov_y, width, height, near, far, light_direction, False
+    )
+    return rgb, depth
+
+
+def render_layers(
+    client: int,
+    eye: np.ndarray,
+    target: np.ndarray,
+    up: np.ndarray,
+    fov_y: float,
+    width: int,
+    height: int,
+    near: float,
+    far: float,
+    light_direction: tuple[float, float, float] | np.ndarray = (0.0, 0.0, 1.0),
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`render_view` with the segmentation mask: (rgb, depth [m], body id H×W, −1
+    where no body is)."""
+    return _camera_image(
+        client, eye, target, up, fov_y, width, height, near, far, light_direction, True
+    )
+
+
+def view_projection(
+    client: int,
+    eye: np.ndarray,
+    target: np.ndarray,
+    up: np.ndarray,
+    fov_y: float,
+    width: int,
+    height: int,
+    near: float,
+    far: float,
+) -> tuple[list[float], list[float]]:
+    """PyBullet's view and projection matrices (column-major 16) of a camera."""
+    view = pb.computeViewMatrix(
+        np.asarray(eye, dtype=float).tolist(),
+        np.asarray(target, dtype=float).tolist(),
+        np.asarray(up, dtype=float).tolist(),
+        physicsClientId=client,
+    )
     proj = pb.computeProjectionMatrixFOV(
         math.degrees(fov_y), width / height, near, far, physicsClientId=client
     )
-    _, _, rgba, depth, _ = pb.getCameraImage(
+    return list(view), list(proj)
+
+
+def project_points(
+    points: np.ndarray, view: list[float], proj: list[float], width: int, height: int
+) -> np.ndarray:
+    """Pixel coordinates (n×2: column, row from the top-left corner, pixel centres at
+    +0.5) of world points (n×3) in the image that ``view``/``proj`` render; NaN for a point
+    behind the camera."""
+    p = np.atleast_2d(np.asarray(points, dtype=float))
+    V = np.array(view, dtype=float).reshape(4, 4).T  # column-major → row-major
+    P = np.array(proj, dtype=float).reshape(4, 4).T
+    clip = (P @ V @ np.hstack([p, np.ones((len(p), 1))]).T).T
+    w = clip[:, 3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ndc = clip[:, :2] / w[:, None]
+    px = np.column_stack([(ndc[:, 0] + 1.0) * 0.5 * width, (1.0 - ndc[:, 1]) * 0.5 * height])
+    px[w <= 0] = np.nan
+    return px
+
+
+def _camera_image(
+    client: int,
+    eye: np.ndarray,
+    target: np.ndarray,
+    up: np.ndarray,
+    fov_y: float,
+    width: int,
+    height: int,
+    near: float,
+    far: float,
+    light_direction: tuple[float, float, float] | np.ndarray,
+    mask: bool,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    view, proj = view_projection(client, eye, target, up, fov_y, width, height, near, far)
+    _, _, rgba, depth, seg = pb.getCameraImage(
         width,
         height,
         view,
@@ -55,12 +132,13 @@ def render_view(
         lightDiffuseCoeff=0.75,
         lightSpecularCoeff=0.1,
         renderer=pb.ER_TINY_RENDERER,
-        flags=pb.ER_NO_SEGMENTATION_MASK,
+        flags=0 if mask else pb.ER_NO_SEGMENTATION_MASK,
         physicsClientId=client,
     )
     rgba = np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)
     depth = linear_depth(np.asarray(depth, dtype=np.float64).reshape(height, width), near, far)
-    return np.ascontiguousarray(rgba[:, :, :3]), depth
+    ids = np.asarray(seg, dtype=np.int64).reshape(height, width) if mask else None
+    return np.ascontiguousarray(rgba[:, :, :3]), depth, ids
 
 
 def apply_light(

@@ -1295,6 +1295,38 @@ class World:
         )
         return rgb
 
+    def pose_for_picture(
+        self,
+        q_arm: np.ndarray | None = None,
+        snake_joints: np.ndarray | None = None,
+        instruments: dict[str, np.ndarray] | None = None,
+    ) -> None:
+        """Put the robot's joints where a picture needs them, and nothing else.
+
+        ``q_arm`` (7), ``snake_joints`` (the 25: roll + 24 half joints, URDF order; 7
+        section angles are spread as :attr:`Cb` ``@ q``) and each instrument's joints (5 or
+        5 + grasper) [rad].  Commands, tendons and the servo are not touched: this is for
+        drawing a recorded run, not for stepping on from (:meth:`reset_state` is).
+        """
+        c = self._client
+        parts: list[tuple[list[int], np.ndarray]] = []
+        if q_arm is not None:
+            parts.append((self.arm_idx, np.asarray(q_arm, dtype=float).reshape(7)))
+        if snake_joints is not None:
+            q = np.asarray(snake_joints, dtype=float).ravel()
+            if q.shape == (7,):
+                q = self.Cb @ q
+            parts.append((self.snake_idx, q.reshape(len(self.snake_idx))))
+        for name, q in (instruments or {}).items():
+            if name not in self.instrument_idx:
+                raise NameNotFound("instrument", name, self.instrument_idx)
+            idx = self.instrument_idx[name]
+            q = np.asarray(q, dtype=float).ravel()
+            parts.append((idx[: len(q)], q[: len(idx)]))
+        for idx, q in parts:
+            for i, v in zip(idx, q, strict=True):
+                pb.resetJointState(self.robot, i, float(v), 0.0, physicsClientId=c)
+
     # -- lifecycle ------------------------------------------------------------------------
     def close(self) -> None:
         """Disconnect the PyBullet client (idempotent)."""

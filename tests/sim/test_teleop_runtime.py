@@ -581,7 +581,8 @@ def test_a_null_space_recording_plots_the_papers_fig_8b_to_d(tmp_path):
     assert travel[3] < 1e-6 < travel[2]  # joint 4 cannot move (the paper's observation)
     out = CliRunner().invoke(main, ["plot", str(rec), "--out", str(tmp_path / "plots")])
     assert out.exit_code == 0, out.output
-    assert [Path(p).name for p in out.output.split()][-1] == "nullspace.png"
+    names = [Path(p).name for p in out.output.split()]
+    assert names[-2:] == ["nullspace.png", "timelapse_nullspace.png"]
 
 
 def test_a_global_positioning_recording_plots_the_papers_fig_8a(tmp_path):
