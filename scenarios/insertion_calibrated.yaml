@@ -15,5 +15,5 @@ scenario:
   phantom: false
   calibration: calibrations/insertion_calibrated.yaml
   criteria:
-    # measured 2.9 mm max / 1.9 mm mean (without the calibration: 9.3 / 4.7 mm)
+    # measured 2.24 mm max / 1.87 mm mean (without the calibration: 8.36 / 4.51 mm)
     tip_tracking_error_max: 0.004
