@@ -87,6 +87,7 @@ class _Poses:
             self.snake = rec.field("/ground_truth", "snake_joints_rad", 25)
             self.instruments = [_instruments(rec, m) for m in truth]
             self.source = "the simulator's true joints"
+            self._keep_finite(rec)
             return
         measured, command = rec.topic("/measured"), rec.topic("/command")
         if not measured or not command:
@@ -101,6 +102,16 @@ class _Poses:
         self.snake = rec.field("/command", "snake_rad", 7)[at]
         self.instruments = [_instruments(rec, command[i]) for i in at]
         self.source = "the measured iiwa joints, the snake as commanded (no ground truth)"
+        self._keep_finite(rec)
+
+    def _keep_finite(self, rec: Recording) -> None:
+        """Leave out the samples with a joint that is not a number (a NaN is recorded as
+        null): the pose before stands in for them, as for a lost stretch."""
+        ok = np.isfinite(self.arm).all(axis=1) & np.isfinite(self.snake).all(axis=1)
+        if not ok.any():
+            raise RecordingError(f"{rec.path}: no sample with every joint known to pose from")
+        self.t, self.arm, self.snake = self.t[ok], self.arm[ok], self.snake[ok]
+        self.instruments = [q for q, keep in zip(self.instruments, ok, strict=True) if keep]
 
     def at(self, t: float) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
         i = self.index(t)

@@ -193,3 +193,22 @@ def test_a_recorded_scene_whose_mesh_is_gone_gives_one_line(pushed, tmp_path):
     res = CliRunner().invoke(main, ["plot", str(moved), "--out", str(tmp_path / "p")])
     assert res.exit_code == 0, res.output
     assert "warning: no time-lapse pictures:" in res.output and "gone.obj" in res.output
+
+
+def test_a_pose_with_an_unknown_joint_is_left_out(pushed, tmp_path):
+    """A joint recorded as null (a NaN) does not reach the renderer: the pose before it
+    stands in, and the instant says so."""
+    rec = read_recording(pushed)
+    (lapse,) = read_timelapses(pushed)
+    t_mid = lapse.times[2]
+    nulled = tmp_path / "nan.mcap"
+    with Recorder(nulled, metadata=dict(rec.metadata)) as out:
+        for m in rec.messages:
+            data = m.data
+            if m.topic == "/ground_truth" and t_mid - 0.1 < m.t <= t_mid + 0.1:
+                data = dict(data, arm_rad=[None] * 7)
+            out.write(m.topic, m.t, data)
+    (holed,) = read_timelapses(nulled)
+    assert np.isfinite(holed.tip_m).all()
+    assert f"{t_mid:.2f} s lost, drawn at the pose before" in holed.source
+    np.testing.assert_allclose(holed.tip_m[[0, 1, 3, 4, 5]], lapse.tip_m[[0, 1, 3, 4, 5]])
