@@ -456,7 +456,7 @@ def replay(recording: Path, as_json: bool) -> None:
 @click.option(
     "--no-timelapse",
     is_flag=True,
-    help="Skip the time-lapse pictures (they render the platform: about 1 s per episode).",
+    help="Skip the time-lapse pictures (they render the platform: 1–2 s per recording).",
 )
 @click.option(
     "--instants",
