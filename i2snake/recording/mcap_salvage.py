@@ -451,6 +451,8 @@ def _header(buf: bytes, pos: int, limit: int) -> _Good | None:
 
 def _metadata(buf: bytes, pos: int, limit: int, strict: bool) -> _Good | _Bad:
     """A Metadata record, by its fields and its length field both (either may be damaged)."""
+    if limit - pos < 9:  # (e.g. a file cut off just after a byte that reads as its opcode)
+        return _Bad("Metadata record is cut off in its length")
     outer = pos + 9 + _u64(buf, pos + 1)
     extent = outer if outer <= limit else None
     f = _Fields(buf, pos + 9, limit)

@@ -282,6 +282,25 @@ def test_a_damaged_chunk_and_a_cut_off_end(tmp_path):
     assert r.losses[1].span() in r.reason
 
 
+@pytest.mark.parametrize("opcode", [0x06, 0x0C, 0x0F])  # Chunk, Metadata, Data End
+def test_a_file_cut_just_after_a_byte_that_reads_as_an_opcode(tmp_path, opcode):
+    """The reader looks for the next intact record by its opcode: a file cut off right after
+    such a byte (inside a chunk's compressed data) leaves no length to read.  That is a
+    cut-off end, never a traceback (it was one for Metadata, 0x0C)."""
+    data = _write(tmp_path / "run.mcap")
+    chunks, channels = _index(data)
+    original = _messages(read_recording(tmp_path / "run.mcap"))
+    last = chunks[-1]
+    body = last.chunk_start_offset + BODY
+    cuts = [i + 1 for i in range(body, last.chunk_start_offset + last.chunk_length)
+            if data[i] == opcode][:20]  # fmt: skip
+    assert cuts, "the last chunk holds such a byte"
+    for cut in cuts:
+        r = _read(tmp_path, data[:cut])
+        assert r.truncated
+        assert _messages(r) == _minus(original, _in_chunk(data, last, channels))
+
+
 def test_a_damaged_magic_is_no_reason_to_refuse_the_file(tmp_path):
     data = _write(tmp_path / "run.mcap")
     original = _messages(read_recording(tmp_path / "run.mcap"))
