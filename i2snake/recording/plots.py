@@ -53,13 +53,7 @@ def plot_recording(path: str | Path | Recording, out_dir: str | Path) -> list[Pa
     q_arm = rec.field("/measured", "arm_rad", 7) if measured else None
     torque = rec.field("/wrench", "torque_nm", 3) if pushes and measured else None
     lost = _lost_spans(rec)
-    out = Path(out_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise RecordingError(
-            f"{out}: cannot create the output directory ({exc.strerror})"
-        ) from None
+    out = _output_dir(out_dir)
     files = []
 
     fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 7))
@@ -304,10 +298,7 @@ def _plot_global(plt, tr: GlobalTrace, lost, out: Path) -> Path:
     )
     axes[1].set_ylabel("handle speed [mm/s]")
     axes[1].legend(loc="best")
-    for ax in axes:
-        for a, b in tr.episodes:
-            ax.axvspan(a, b, color="tab:blue", alpha=0.08, lw=0)
-        _shade(ax, lost)
+    _mark_episodes(axes, tr.episodes, "tab:blue", lost)
     axes[0].set_title(
         f"Global positioning (Fig. 8a): handle up to {tr.speed_max_m_s * 1e3:.4g} mm/s, "
         f"the admittance alone {tr.model_speed_max_m_s * 1e3:.4g} mm/s{tr.note}",
@@ -394,10 +385,7 @@ def _plot_nullspace(plt, tr: NullspaceTrace, lost, out: Path) -> Path:
     axes[1].set_ylabel("tip drift [µm]")
     axes[2].plot(*_broken(tr.t_arm, tr.elbow_travel_m * 1e3, lost))
     axes[2].set_ylabel("elbow travel [mm]")
-    for ax in axes:
-        for a, b in tr.episodes:
-            ax.axvspan(a, b, color="tab:green", alpha=0.08, lw=0)
-        _shade(ax, lost)
+    _mark_episodes(axes, tr.episodes, "tab:green", lost)
     axes[0].set_title(
         f"Null-space motion (Fig. 8b–d): tip drift up to {tr.tip_drift_max_m * 1e6:.3g} µm, "
         f"elbow {tr.elbow_travel_max_m * 1e3:.3g} mm{tr.note}",
@@ -405,6 +393,26 @@ def _plot_nullspace(plt, tr: NullspaceTrace, lost, out: Path) -> Path:
     )
     axes[-1].set_xlabel("time [s] (green: null-space pedal held)")
     return _save(fig, out / "nullspace.png")
+
+
+def _mark_episodes(axes, episodes: list[tuple[float, float]], colour: str, lost) -> None:
+    """Tint each pedal episode and shade each lost span on every axis."""
+    for ax in axes:
+        for a, b in episodes:
+            ax.axvspan(a, b, color=colour, alpha=0.08, lw=0)
+        _shade(ax, lost)
+
+
+def _output_dir(out_dir: str | Path) -> Path:
+    """``out_dir``, created if missing (a one-line RecordingError if it cannot be)."""
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise RecordingError(
+            f"{out}: cannot create the output directory ({exc.strerror})"
+        ) from None
+    return out
 
 
 def _lost_spans(rec: Recording) -> list[tuple[float, float]]:

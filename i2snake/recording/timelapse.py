@@ -318,17 +318,11 @@ def write_timelapse_figures(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from i2snake.recording.plots import _save
+    from i2snake.recording.plots import _output_dir, _save
 
     rec = path if isinstance(path, Recording) else read_recording(path)
     drawn = read_timelapses(rec, instants)
-    out = Path(out_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise RecordingError(
-            f"{out}: cannot create the output directory ({exc.strerror})"
-        ) from None
+    out = _output_dir(out_dir)
     files, count = [], dict.fromkeys(FIGURES, 0)
     for lapse in drawn:
         count[lapse.mode] += 1

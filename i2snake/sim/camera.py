@@ -40,9 +40,8 @@ def render_view(
     light_direction: tuple[float, float, float] | np.ndarray = (0.0, 0.0, 1.0),
 ) -> tuple[np.ndarray, np.ndarray]:
     """Render one view: (rgb uint8 H×W×3, metric depth H×W [m])."""
-    rgb, depth, _ = _camera_image(
-        client, eye, target, up, fov_y, width, height, near, far, light_direction, False
-    )
+    cam = (client, eye, target, up, fov_y, width, height, near, far, light_direction)
+    rgb, depth, _ = render_layers(*cam, mask=False)
     return rgb, depth
 
 
@@ -57,12 +56,29 @@ def render_layers(
     near: float,
     far: float,
     light_direction: tuple[float, float, float] | np.ndarray = (0.0, 0.0, 1.0),
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    mask: bool = True,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """:func:`render_view` with the segmentation mask: (rgb, depth [m], body id H×W, −1
-    where no body is)."""
-    return _camera_image(
-        client, eye, target, up, fov_y, width, height, near, far, light_direction, True
+    where no body is; ``None`` without ``mask``, which renders faster)."""
+    view, proj = view_projection(client, eye, target, up, fov_y, width, height, near, far)
+    _, _, rgba, depth, seg = pb.getCameraImage(
+        width,
+        height,
+        view,
+        proj,
+        lightDirection=list(light_direction),
+        shadow=0,
+        lightAmbientCoeff=0.35,
+        lightDiffuseCoeff=0.75,
+        lightSpecularCoeff=0.1,
+        renderer=pb.ER_TINY_RENDERER,
+        flags=0 if mask else pb.ER_NO_SEGMENTATION_MASK,
+        physicsClientId=client,
     )
+    rgba = np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)
+    depth = linear_depth(np.asarray(depth, dtype=np.float64).reshape(height, width), near, far)
+    ids = np.asarray(seg, dtype=np.int64).reshape(height, width) if mask else None
+    return np.ascontiguousarray(rgba[:, :, :3]), depth, ids
 
 
 def view_projection(
@@ -105,40 +121,6 @@ def project_points(
     px = np.column_stack([(ndc[:, 0] + 1.0) * 0.5 * width, (1.0 - ndc[:, 1]) * 0.5 * height])
     px[w <= 0] = np.nan
     return px
-
-
-def _camera_image(
-    client: int,
-    eye: np.ndarray,
-    target: np.ndarray,
-    up: np.ndarray,
-    fov_y: float,
-    width: int,
-    height: int,
-    near: float,
-    far: float,
-    light_direction: tuple[float, float, float] | np.ndarray,
-    mask: bool,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    view, proj = view_projection(client, eye, target, up, fov_y, width, height, near, far)
-    _, _, rgba, depth, seg = pb.getCameraImage(
-        width,
-        height,
-        view,
-        proj,
-        lightDirection=list(light_direction),
-        shadow=0,
-        lightAmbientCoeff=0.35,
-        lightDiffuseCoeff=0.75,
-        lightSpecularCoeff=0.1,
-        renderer=pb.ER_TINY_RENDERER,
-        flags=0 if mask else pb.ER_NO_SEGMENTATION_MASK,
-        physicsClientId=client,
-    )
-    rgba = np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)
-    depth = linear_depth(np.asarray(depth, dtype=np.float64).reshape(height, width), near, far)
-    ids = np.asarray(seg, dtype=np.int64).reshape(height, width) if mask else None
-    return np.ascontiguousarray(rgba[:, :, :3]), depth, ids
 
 
 def apply_light(
