@@ -64,6 +64,26 @@ def check_writable(path: Path, option: str) -> None:
     os.unlink(tmp)
 
 
+def check_recording(record: Path | None, overwrite: bool, *inputs: Path | None) -> None:
+    """Refuse, before anything starts, a ``--record`` file that would destroy something: a
+    file already there (a recording is never overwritten without ``--overwrite``), or one of
+    the run's own ``inputs`` (never, even with ``--overwrite``); and one that could not be
+    written."""
+    if record is None:
+        return
+    for path in inputs:
+        if path is not None and Path(path).exists() and Path(path).resolve() == record.resolve():
+            raise click.ClickException(f"--record {record}: that is one of this run's inputs")
+    if record.is_dir():
+        raise click.ClickException(f"--record {record}: is a directory; give a file name")
+    if record.exists() and not overwrite:
+        raise click.ClickException(
+            f"--record {record}: already exists; a recording is not overwritten "
+            "(give another name, or --overwrite to replace it)"
+        )
+    check_writable(record, "--record")
+
+
 def _plain(obj: Any) -> Any:
     if isinstance(obj, dict):
         return {str(k): _plain(v) for k, v in obj.items()}

@@ -9,7 +9,13 @@ from pathlib import Path
 from xml.sax.saxutils import escape, quoteattr
 
 import click
-from i2snake.cli._common import FiniteFloatRange, check_writable, echo_json, run_guarded
+from i2snake.cli._common import (
+    FiniteFloatRange,
+    check_recording,
+    check_writable,
+    echo_json,
+    run_guarded,
+)
 
 from i2snake.resources import scenarios_dir
 
@@ -41,6 +47,12 @@ def _resolve_scenario(name_or_path: str) -> Path:
     if p.suffix in (".yaml", ".yml") or p.is_file():  # not a folder that happens to share the name
         return p
     return scenarios_dir() / f"{name_or_path}.yaml"
+
+
+def _scenario_inputs(sc) -> list[Path]:
+    """The files a scenario run reads (a ``--record`` may not be one of them)."""
+    rels = [sc.master, sc.wrench, sc.calibration]
+    return [Path(sc.source)] + [sc.path_of(r) for r in rels if r]
 
 
 def _print_summary(summary, verdict=None) -> None:
@@ -143,8 +155,9 @@ def _real_runner(emulate: bool, hardware: Path | None):
 @click.option(
     "--record",
     type=click.Path(dir_okay=False, path_type=Path),
-    help="Record the run to an MCAP file.",
+    help="Record the run to an MCAP file (a new file: an existing one is refused).",
 )
+@click.option("--overwrite", is_flag=True, help="Let --record replace a file already at that path.")
 @click.option(
     "--backend",
     type=click.Choice(["sim", "real"]),
@@ -159,6 +172,7 @@ def simulate(
     as_json: bool,
     junit: Path | None,
     record: Path | None,
+    overwrite: bool,
     backend: str,
     emulate: bool,
     hardware: Path | None,
@@ -183,14 +197,16 @@ def simulate(
         run_scenario = _real_runner(emulate, hardware)
 
     sc = load_scenario(_resolve_scenario(scenario_path))
+    check_recording(record, overwrite, *_scenario_inputs(sc))
     if junit is not None:
         check_writable(junit, "--junit")  # now, not after the run
     prog, cb = _progress(sc.duration, sc.name)
+    rec = {"record": record, "overwrite_record": overwrite}
     if prog is not None:
         with prog:
-            summary, verdict = run_scenario(sc, record=record, progress=cb)
+            summary, verdict = run_scenario(sc, progress=cb, **rec)
     else:
-        summary, verdict = run_scenario(sc, record=record)
+        summary, verdict = run_scenario(sc, **rec)
     if as_json:
         echo_json(
             {
@@ -233,8 +249,9 @@ def simulate(
 @click.option(
     "--record",
     type=click.Path(dir_okay=False, path_type=Path),
-    help="Record to an MCAP file (opens in Foxglove).",
+    help="Record to an MCAP file (opens in Foxglove; a new file: an existing one is refused).",
 )
+@click.option("--overwrite", is_flag=True, help="Let --record replace a file already at that path.")
 @click.option(
     "--duration",
     type=FiniteFloatRange(min=0.001),
@@ -257,6 +274,7 @@ def teleop(
     emulate: bool,
     hardware: Path | None,
     record: Path | None,
+    overwrite: bool,
     duration: float | None,
     calibration: Path | None,
     as_json: bool,
@@ -279,6 +297,12 @@ def teleop(
     """
     from i2snake.errors import I2SnakeError
 
+    replayed = (
+        Path(master_spec[len("replay:") :])
+        if master_spec and master_spec.startswith("replay:")
+        else None
+    )
+    check_recording(record, overwrite, replayed, wrench, calibration)
     runner = None
     if backend == "real":
         runner = _real_runner(emulate, hardware)
@@ -292,7 +316,7 @@ def teleop(
     if master_spec is None:
         master_spec = "keyboard" if gui else "demo"
     if master_spec.startswith("igtl://"):
-        summary = _igtl(scene, master_spec, record, duration, calibration)
+        summary = _igtl(scene, master_spec, record, overwrite, duration, calibration)
         if as_json:
             echo_json(summary.contract())
         else:
@@ -309,9 +333,11 @@ def teleop(
             )
         from i2snake.runtime.gui_session import run_gui
 
-        summary = run_gui(scene, master_spec, wrench, record, duration)
+        summary = run_gui(scene, master_spec, wrench, record, duration, overwrite_record=overwrite)
     else:
-        summary = _headless(scene, master_spec, wrench, record, duration, runner, calibration)
+        summary = _headless(
+            scene, master_spec, wrench, record, overwrite, duration, runner, calibration
+        )
     if as_json:
         echo_json(summary.contract())
     else:
@@ -324,6 +350,7 @@ def _igtl(
     scene: str,
     spec: str,
     record: Path | None,
+    overwrite: bool,
     duration: float | None,
     calibration: Path | None = None,
 ):
@@ -351,6 +378,7 @@ def _igtl(
         master,
         duration if duration is not None else 10.0,
         record=record,
+        overwrite_record=overwrite,
         calibration=calibration,
     )
 
@@ -360,6 +388,7 @@ def _headless(
     master_spec: str,
     wrench: Path | None,
     record: Path | None,
+    overwrite: bool,
     duration: float | None,
     runner=None,
     calibration: Path | None = None,
@@ -401,13 +430,15 @@ def _headless(
     sc = dataclasses.replace(sc, duration=dur)
     if calibration is not None:
         sc = dataclasses.replace(sc, calibration=str(calibration.resolve()))
-    extra = {} if calibration is None else {"calibration": calibration}
+    extra = {"record": record, "overwrite_record": overwrite}
+    if calibration is not None:
+        extra["calibration"] = calibration
     prog, cb = _progress(dur, "teleop")
     if prog is not None:
         with prog:
-            summary, _ = run_scenario(sc, record=record, progress=cb, duration=dur, **extra)
+            summary, _ = run_scenario(sc, progress=cb, duration=dur, **extra)
     else:
-        summary, _ = run_scenario(sc, record=record, duration=dur, **extra)
+        summary, _ = run_scenario(sc, duration=dur, **extra)
     return summary
 
 

@@ -81,16 +81,28 @@ class Recorder:
         path: Output file.
         flush_period: Longest stretch of log time between two flushes to disk [s].
         metadata: Written once as MCAP metadata (``config``) — the resolved configuration.
+        overwrite: Replace a file already at ``path``.  By default an existing file is
+            refused (:class:`RecordingError`): a recording is never lost to a repeated command.
     """
 
     def __init__(
-        self, path: str | Path, flush_period: float = 1.0, metadata: dict | None = None
+        self,
+        path: str | Path,
+        flush_period: float = 1.0,
+        metadata: dict | None = None,
+        overwrite: bool = False,
     ) -> None:
         from mcap.writer import CompressionType, Writer
 
         self.path = Path(path)
         try:
-            self._file: BinaryIO = self.path.open("wb")
+            # "x": created here, atomically refused if a file is already there
+            self._file: BinaryIO = self.path.open("wb" if overwrite else "xb")
+        except FileExistsError:
+            raise RecordingError(
+                f"{path}: already exists; a recording is not overwritten "
+                "(choose another name, or remove it first)"
+            ) from None
         except OSError as exc:
             raise RecordingError(f"{path}: cannot write ({exc.strerror})") from None
         self._writer = Writer(self._file, compression=CompressionType.ZSTD)

@@ -191,6 +191,7 @@ def run_scenario_emulated(
     scenario: Scenario,
     *,
     record: str | Path | None = None,
+    overwrite_record: bool = False,
     progress: Callable[[float], None] | None = None,
     duration: float | None = None,
     hardware: Any = None,
@@ -204,7 +205,8 @@ def run_scenario_emulated(
 
     Args:
         scenario: The scenario (its scene gives the placement and the platform).
-        record: Optional MCAP file.
+        record: Optional MCAP file (a file already there is refused).
+        overwrite_record: Replace a file already at ``record``.
         progress: Called with the clock time every 100 ticks.
         duration: Seconds to run (default: the scenario's).
         hardware: The hardware configuration (default: ``assets/config/hardware.yaml``);
@@ -291,6 +293,7 @@ def run_scenario_emulated(
 
             recorder = Recorder(
                 record,
+                overwrite=overwrite_record,
                 metadata={
                     "version": __version__,
                     "backend": "real (emulated devices)",

@@ -52,6 +52,7 @@ def run_gui(
     duration: float | None,
     *,
     start_insertion: float = -0.33,
+    overwrite_record: bool = False,
 ) -> Summary:
     """Run the GUI until the window is closed, ``duration`` [s] has passed, or Ctrl-C (or
     SIGTERM) ends it; each way returns the summary of what ran."""
@@ -66,7 +67,7 @@ def run_gui(
     # PyBullet's GUI takes Ctrl-C over: the run ends cleanly on Ctrl-C or SIGTERM instead
     # (summary, closed recording)
     with stdout_to_stderr(), stop_requests() as stop:
-        return _run_gui(scene, record, duration, start_insertion, stop)
+        return _run_gui(scene, record, duration, start_insertion, stop, overwrite_record)
 
 
 def key_press(state: int, was_down: bool) -> tuple[bool, bool]:
@@ -90,6 +91,7 @@ def _run_gui(
     duration: float | None,
     start_insertion: float,
     stop: list[int],
+    overwrite_record: bool = False,
 ) -> Summary:
     from i2snake.config.scene import MasterPoint
     from i2snake.sim import World
@@ -111,7 +113,9 @@ def _run_gui(
         if record is not None:
             from i2snake.recording.mcap_log import Recorder
 
-            recorder = Recorder(record, metadata={"scene": scene, "gui": True})
+            recorder = Recorder(
+                record, metadata={"scene": scene, "gui": True}, overwrite=overwrite_record
+            )
         rt = TeleopRuntime(
             world.platform,
             world.scene.placement,

@@ -199,6 +199,7 @@ def run_scenario(
     scenario: Scenario,
     *,
     record: str | Path | None = None,
+    overwrite_record: bool = False,
     gui: bool = False,
     progress: Callable[[float], None] | None = None,
     master_dropout: tuple[float, float] | None = None,
@@ -211,6 +212,8 @@ def run_scenario(
 ) -> tuple[Summary, Verdict]:
     """Run a scenario headless in the simulator; return the summary and the verdict.
 
+    ``record``: an MCAP file to record to; a file already there is refused (a
+    :class:`~i2snake.recording.mcap_log.RecordingError`) unless ``overwrite_record``.
     ``master``/``wrench`` override the scenario's script files (replay of a recording).
     ``calibration`` overrides the scenario's ``calibration`` file (``""``: run without one);
     its tendon section becomes the runtime's ``motor_compensation`` (refused, with a one-line
@@ -295,6 +298,7 @@ def run_scenario(
 
             recorder = rt.recorder = Recorder(
                 record,
+                overwrite=overwrite_record,
                 metadata={
                     "version": __version__,
                     "scenario": to_dict(scenario),
@@ -369,6 +373,7 @@ def run_live_master(
     pedal: str = "teleop",
     start_insertion: float = -0.33,
     record: str | Path | None = None,
+    overwrite_record: bool = False,
     calibration: str | Path | None = None,
     progress: Callable[[float], None] | None = None,
 ) -> Summary:
@@ -413,6 +418,7 @@ def run_live_master(
 
             recorder = Recorder(
                 record,
+                overwrite=overwrite_record,
                 metadata={
                     "version": __version__,
                     "scene": scene if isinstance(scene, str) else to_dict(scene),

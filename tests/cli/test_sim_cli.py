@@ -175,3 +175,36 @@ def test_a_folder_named_like_a_shipped_scene_or_scenario_is_not_taken_for_it(tmp
     assert scene_path("ent") == scenes_dir() / "ent.yaml"
     r = CliRunner().invoke(main, ["simulate", "nullspace_elbow", "--junit", "/proc/x/r.xml"])
     assert "cannot write in" in r.output, r.output  # found the shipped scenario, then the check
+
+
+@pytest.mark.parametrize("command", ["simulate", "teleop"])
+def test_an_existing_recording_is_refused_before_the_run_and_kept(tmp_path, monkeypatch, command):
+    """A repeated command with the same --record would have truncated the first recording."""
+    from i2snake.runtime import session
+
+    def must_not_run(*a, **k):
+        raise AssertionError("ran although its recording would be refused")
+
+    monkeypatch.setattr(session, "run_scenario", must_not_run)
+    sc = _one_row_scenario(tmp_path)
+    rec = tmp_path / "r.mcap"
+    rec.write_bytes(b"a recording")
+    args = [str(sc)] if command == "simulate" else ["--headless"]
+    r = CliRunner().invoke(main, [command, *args, "--record", str(rec)])
+    assert r.exit_code == 1 and "already exists" in r.output and "--overwrite" in r.output, r.output
+    assert r.exception is None or isinstance(r.exception, SystemExit)
+    assert rec.read_bytes() == b"a recording"
+
+
+def test_overwrite_replaces_a_recording_but_never_an_input(tmp_path):
+    sc = _one_row_scenario(tmp_path)
+    rec = tmp_path / "r.mcap"
+    rec.write_bytes(b"an old recording")
+    r = CliRunner().invoke(main, ["simulate", str(sc), "--record", str(rec), "--overwrite"])
+    assert r.exit_code == 0, r.output
+    assert rec.read_bytes()[:8] == b"\x89MCAP0\r\n"  # a new recording, not the old bytes
+    for victim in (sc, tmp_path / "m.csv"):
+        before = victim.read_bytes()
+        r = CliRunner().invoke(main, ["simulate", str(sc), "--record", str(victim), "--overwrite"])
+        assert r.exit_code == 1 and "one of this run's inputs" in r.output, r.output
+        assert victim.read_bytes() == before

@@ -225,3 +225,14 @@ def test_every_chunk_names_the_channels_so_far(tmp_path):
     with path.open("rb") as f:
         topics = [c.topic for _, c, _ in make_reader(f).iter_messages()]
     assert (topics.count("/tip"), topics.count("/mode"), topics.count("/camera")) == (400, 40, 10)
+
+
+def test_the_recorder_refuses_an_existing_file_unless_told_to_overwrite(tmp_path):
+    path = tmp_path / "r.mcap"
+    path.write_bytes(b"kept")
+    with pytest.raises(RecordingError, match="already exists"):
+        Recorder(path)
+    assert path.read_bytes() == b"kept"
+    with Recorder(path, overwrite=True) as rec:
+        rec.write("/x", 0.0, {"v": 1})
+    assert [m.data for m in read_recording(path).messages] == [{"v": 1}]
