@@ -55,13 +55,15 @@ def _scenario_inputs(sc) -> list[Path]:
     return [Path(sc.source)] + [sc.path_of(r) for r in rels if r]
 
 
-def _print_summary(summary, verdict=None) -> None:
+def _print_summary(summary, verdict=None, *, robot: bool = False) -> None:
     from rich.console import Console
     from rich.table import Table
 
     s = summary
     t = Table(
-        title=f"{s.duration_s:.2f} s simulated in {s.wall_seconds:.2f} s "
+        title=f"{s.duration_s:.2f} s on the robot"
+        if robot
+        else f"{s.duration_s:.2f} s simulated in {s.wall_seconds:.2f} s "
         f"(×{s.duration_s / max(s.wall_seconds, 1e-9):.1f} real time)"
     )
     t.add_column("measure")
@@ -80,6 +82,8 @@ def _print_summary(summary, verdict=None) -> None:
         f"{s.limit_violations} / {s.holds} / {s.deadline_misses}",
     )
     t.add_row("modes", ", ".join(f"{k} {v:.2f} s" for k, v in s.contract()["mode_seconds"].items()))
+    if s.fault:
+        t.add_row("[bold red]ended early[/]", s.fault)
     Console().print(t)
     if verdict is not None:
         v = Table(title="criteria: " + ("PASS" if verdict.passed else "FAIL"))
@@ -116,7 +120,9 @@ def _backend_options(f):
     f = click.option(
         "--hardware",
         type=click.Path(dir_okay=False, path_type=Path),
-        help="Hardware YAML (--backend real; default: the shipped assets/config/hardware.yaml).",
+        help="Hardware YAML of --backend real: the robot's devices and addresses (required "
+        "on the robot; with --emulate the shipped assets/config/hardware.yaml by default, "
+        "its addresses replaced by the emulators').",
     )(f)
     f = click.option(
         "--emulate",
@@ -132,10 +138,10 @@ def _real_runner(emulate: bool, hardware: Path | None):
     from i2snake.errors import I2SnakeError
 
     if not emulate:
-        where = f" at the addresses in {hardware}" if hardware else ""
         raise I2SnakeError(
-            f"--backend real without --emulate drives the robot{where}: not wired into the "
-            "runtime yet; add --emulate to run the real drivers against emulated devices"
+            "a scenario scripts the hand, which a robot does not take: run the robot with "
+            "`i2snake teleop --backend real --hardware FILE`, or add --emulate to run the "
+            "scenario through the real drivers against emulated devices"
         )
     from i2snake.config.hardware import load_hardware
     from i2snake.runtime.emulated_session import run_scenario_emulated
@@ -244,7 +250,14 @@ def simulate(
     type=click.Path(dir_okay=False, path_type=Path),
     help="Handle-wrench CSV t,fx,fy,fz,tx,ty,tz (headless).",
 )
-@click.option("--backend", type=click.Choice(["sim", "real"]), default="sim", show_default=True)
+@click.option(
+    "--backend",
+    type=click.Choice(["sim", "real"]),
+    default="sim",
+    show_default=True,
+    help="sim: the simulator; real: the robot at the addresses of --hardware FILE (with "
+    "--emulate: the real drivers on emulated devices, headless, on the demo scripts).",
+)
 @_backend_options
 @click.option(
     "--record",
@@ -255,7 +268,7 @@ def simulate(
 @click.option(
     "--duration",
     type=FiniteFloatRange(min=0.001),
-    help="Seconds to run (default: the script's length).",
+    help="Seconds to run (default: the script's length; on the robot: until Ctrl-C).",
 )
 @click.option(
     "--calibration",
@@ -294,6 +307,14 @@ def teleop(
     summary.  Script formats (CSV with a header):
       master: t,x,y,z,qx,qy,qz,qw,grip,pedal   (metres; pedal none|global|teleop|nullspace)
       wrench: t,fx,fy,fz,tx,ty,tz              (N, N·m in the F/T sensor frame)
+
+    \b
+    On the robot (--backend real --hardware FILE): the EM master from PLUS Server, the foot
+    switch, the handle's F/T sensor, the KUKA over FRI and the EPOS2 drives, all at the
+    file's addresses. It starts where the robot stands, tares the F/T sensor first (hands
+    off the handle for 0.5 s: a touched handle is refused), and runs until --duration or
+    Ctrl-C (hold, then drives disabled and the FRI session left). Tested against emulators
+    on this machine, not yet on a robot.
     """
     from i2snake.errors import I2SnakeError
 
@@ -303,6 +324,17 @@ def teleop(
         else None
     )
     check_recording(record, overwrite, replayed, wrench, calibration)
+    if backend == "real" and not emulate:
+        summary = _robot(
+            scene, gui, master_spec, wrench, hardware, record, overwrite, duration, calibration
+        )
+        if as_json:
+            echo_json(summary.contract())
+        else:
+            _print_summary(summary, robot=True)
+        if summary.fault:  # a device fault or Ctrl-C/SIGTERM ended it early
+            sys.exit(1)
+        return
     runner = None
     if backend == "real":
         runner = _real_runner(emulate, hardware)
@@ -344,6 +376,47 @@ def teleop(
         _print_summary(summary)
     if summary.fault:  # a device fault or Ctrl-C/SIGTERM ended it early
         sys.exit(1)
+
+
+def _robot(
+    scene: str,
+    gui: bool | None,
+    master_spec: str | None,
+    wrench: Path | None,
+    hardware: Path | None,
+    record: Path | None,
+    overwrite: bool,
+    duration: float | None,
+    calibration: Path | None,
+):
+    """``--backend real`` without ``--emulate``: the robot at the addresses of ``hardware``."""
+    from i2snake.errors import I2SnakeError
+    from i2snake.runtime.robot_session import TARE_SECONDS, run_on_robot
+
+    if hardware is None:
+        raise I2SnakeError(
+            "--backend real drives the robot at the addresses of its hardware file: give it "
+            "with --hardware FILE (the shipped assets/config/hardware.yaml holds example "
+            "addresses); --emulate runs the real drivers on emulated devices instead"
+        )
+    for given, why in (
+        (gui, "--gui: the robot runs headless (the KUKA pendant and the monitor are its view)"),
+        (master_spec, "--master: the robot's master is the EM master of the hardware file"),
+        (wrench, "--wrench: the robot's wrench is its handle's F/T sensor"),
+    ):
+        if given:
+            raise I2SnakeError(f"{why}; leave the option out with --backend real")
+    click.echo(
+        f"{hardware}: connecting; then the F/T sensor is tared for {TARE_SECONDS:g} s, keep "
+        "hands off the handle. Ctrl-C holds the robot and stops.",
+        err=True,
+    )
+    prog, cb = _progress(duration, "robot") if duration is not None else (None, None)
+    kw = dict(record=record, overwrite_record=overwrite, calibration=calibration)
+    if prog is not None:
+        with prog:
+            return run_on_robot(scene, hardware, duration, progress=cb, **kw)
+    return run_on_robot(scene, hardware, duration, **kw)
 
 
 def _igtl(

@@ -43,6 +43,9 @@ from typing import Any
 
 import numpy as np
 import pinocchio as pin
+from i2snake.drivers.connect import can_where as _can_where
+from i2snake.drivers.connect import one_line as _one_line
+from i2snake.drivers.connect import open_device as _open
 
 from i2snake.calibration.procedures import CalibrationRig, TendonSweepConfig
 from i2snake.config.hardware import CanBus, Hardware, load_hardware
@@ -77,34 +80,6 @@ FT_TICK = 0.001  #: [s] one Net F/T record per read
 MASTER_TICK = 0.01  #: [s] PLUS streams at 100 Hz
 #: Homing: which way ``snake.homing_method`` runs into the stop (EPOS2 −3: positive, −4: negative).
 HOMING_DIRECTION = {-3: 1.0, -4: -1.0}
-
-
-def _one_line(exc: BaseException) -> str:
-    return " ".join(str(exc).split()) or type(exc).__name__
-
-
-def _open(what: str, where: str, build: Callable[[], Any], quiet: str = "") -> Any:
-    """``build()``, or a one-line :class:`I2SnakeError` naming the device and its address.
-
-    ``quiet``: a library logger silenced meanwhile (canopen logs every SDO timeout while the
-    drives are probed; the error says it once)."""
-    lg = logging.getLogger(quiet) if quiet else None
-    level = lg.level if lg is not None else 0
-    if lg is not None:
-        lg.setLevel(logging.CRITICAL)
-    try:
-        return build()
-    except I2SnakeError as exc:
-        raise I2SnakeError(f"{what} at {where} did not answer: {_one_line(exc)}") from None
-    except Exception as exc:  # python-can, sockets: not our error types
-        raise I2SnakeError(f"{what} at {where} cannot be reached: {_one_line(exc)}") from None
-    finally:
-        if lg is not None:
-            lg.setLevel(level)
-
-
-def _can_where(bus: CanBus) -> str:
-    return f"CAN {bus.interface}:{bus.channel}"
 
 
 def _rpy_T(rpy: tuple[float, ...], xyz: tuple[float, ...]) -> np.ndarray:

@@ -27,17 +27,20 @@ def replay_recording(path: str | Path) -> dict:
         ``samples_lost``: the re-run's tip samples in them, which are not compared (the
         deviations are over the intact spans only).
     """
+    from i2snake.runtime.robot_session import ROBOT_BACKEND
     from i2snake.runtime.session import run_scenario
 
     rec = read_recording(path)
     meta = rec.metadata
-    # teleop with a live master or in the GUI records no script: there is nothing to re-run
-    if "live_master" in meta or meta.get("gui"):
-        source = (
-            f"a live master ({meta['live_master']})"
-            if "live_master" in meta
-            else "the GUI's keyboard master (teleop --gui)"
-        )
+    # teleop with a live master, in the GUI or on the robot records no script: nothing to re-run
+    robot = meta.get("backend") == ROBOT_BACKEND
+    if "live_master" in meta or meta.get("gui") or robot:
+        if robot:
+            source = f"the robot ({meta.get('hardware_file', 'its hardware file')})"
+        elif "live_master" in meta:
+            source = f"a live master ({meta['live_master']})"
+        else:
+            source = "the GUI's keyboard master (teleop --gui)"
         raise RecordingError(
             f"{path}: recorded from {source}: only scripted runs (i2snake simulate, teleop "
             "--headless on a script) can be replayed; plot it with i2snake plot"

@@ -1,0 +1,191 @@
+"""The whole platform's real drivers at the addresses of ``hardware.yaml`` — the robot.
+
+:func:`connect_platform` opens every device of a hardware file, as configured (CAN buses,
+the KUKA controller, the F/T box, PLUS Server, the pedal device), and returns them as the
+:class:`~i2snake.backends.base.BackendSet` the runtime drives (``i2snake teleop --backend
+real --hardware FILE``).  It is :func:`i2snake.drivers.emulated.start_emulated_platform`
+without the emulators and without any address replaced.
+
+The devices are opened in an order that moves nothing until everything answers: the sensors
+first (master, pedals, F/T), then the arm's FRI session (which only monitors until the
+runtime commands it), the drives last (enabled in Position Mode at their own positions).  A
+device that does not answer is one :class:`~i2snake.errors.I2SnakeError` naming it and its
+address, within the drivers' start-up timeouts, and whatever was open is closed again: drives
+disabled, the FRI session left.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from i2snake.backends.base import Backend, BackendSet
+from i2snake.config.hardware import CanBus, Hardware
+from i2snake.config.platform import Platform
+from i2snake.errors import I2SnakeError
+
+log = logging.getLogger(__name__)
+
+#: how long the KUKA controller has to bring its FRI session to COMMANDING_ACTIVE [s]
+FRI_SESSION_TIMEOUT = 5.0
+
+
+def one_line(exc: BaseException) -> str:
+    """An exception's message on one line (its type's name if it has none)."""
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def open_device(what: str, where: str, build: Callable[[], Any], quiet: str = "") -> Any:
+    """``build()``, or a one-line :class:`I2SnakeError` naming the device and its address.
+
+    ``quiet``: a library logger silenced meanwhile (canopen logs every SDO timeout while the
+    drives are probed; the error says it once)."""
+    lg = logging.getLogger(quiet) if quiet else None
+    level = lg.level if lg is not None else 0
+    if lg is not None:
+        lg.setLevel(logging.CRITICAL)
+    try:
+        return build()
+    except I2SnakeError as exc:
+        raise I2SnakeError(f"{what} at {where} did not answer: {one_line(exc)}") from None
+    except Exception as exc:  # python-can, sockets: not our error types
+        raise I2SnakeError(f"{what} at {where} cannot be reached: {one_line(exc)}") from None
+    finally:
+        if lg is not None:
+            lg.setLevel(level)
+
+
+def can_where(bus: CanBus) -> str:
+    """A CAN bus as an error names it: ``CAN socketcan:can0``."""
+    return f"CAN {bus.interface}:{bus.channel}"
+
+
+def connect_platform(
+    platform: Platform,
+    hw: Hardware,
+    *,
+    instruments: bool = False,
+    pedal_source: object | None = None,
+    session_timeout: float = FRI_SESSION_TIMEOUT,
+) -> tuple[BackendSet, Callable[[], None]]:
+    """Open the real drivers of every device in ``hw``, at its addresses.
+
+    Args:
+        platform: The platform configuration (joint and velocity limits of every axis).
+        hw: The hardware configuration, used as it is.
+        instruments: Open the instruments' EPOS2 groups too (default: the snake only, with
+            the buses it uses).
+        pedal_source: The pedals' event source (default: the evdev device
+            ``pedals.device``); a test or a lab's own pedal box passes its own.
+        session_timeout: How long the KUKA controller has to start commanding [s].
+
+    Returns:
+        ``(backends, stop)``: the devices, and a function that safely stops them — drives
+        disabled first, then the arm's session, then the sensors (idempotent).
+    """
+    from i2snake.drivers.emulated import build_epos2_groups
+    from i2snake.drivers.fri import FriArm
+    from i2snake.drivers.igtl import IgtlMaster
+    from i2snake.drivers.pedals import EvdevPedals
+
+    from i2snake.backends._checks import warm_up
+
+    warm_up()  # the drivers' compiled checks, before any thread starts (as the emulated path)
+    if not instruments:
+        hw = dataclasses.replace(
+            hw, instruments={}, can_buses={hw.snake.bus: hw.can_buses[hw.snake.bus]}
+        )
+    opened: list[Backend] = []
+    stopped = False
+
+    def stop() -> None:
+        nonlocal stopped
+        if stopped:
+            return
+        stopped = True
+        for b in reversed(opened):  # the drives were opened last: they stop first
+            try:
+                b.close()
+            except Exception as exc:  # one device failing to close must not keep others on
+                log.error("%s: close failed: %s", b.name, one_line(exc))
+
+    try:
+        m = hw.master
+        master = open_device(
+            f"master ({m.pose_device})",
+            f"OpenIGTLink {m.host}:{m.port}",
+            lambda: IgtlMaster("master", m),
+        )
+        opened.append(master)
+        pedals = open_device(
+            "pedals",
+            hw.pedals.device or "(no pedals.device)",
+            lambda: EvdevPedals("pedals", hw.pedals, pedal_source),
+        )
+        opened.append(pedals)
+        ft = _force_sensor(hw)
+        opened.append(ft)
+
+        lo = np.array([a for a, _ in platform.arm.joint_limits])
+        hi = np.array([b for _, b in platform.arm.joint_limits])
+        vel = np.array(platform.arm.velocity_limits)
+        a = hw.arm
+        arm = open_device(
+            "iiwa (FRI)",
+            f"{a.bind_host}:{a.port}, controller {a.controller_host}",
+            lambda: FriArm("iiwa", a, lo, hi, vel),
+        )
+        opened.append(arm)
+        open_device(
+            "iiwa (FRI)",
+            f"controller {a.controller_host} → {a.bind_host}:{a.port}",
+            lambda: arm.wait_for_session(timeout=session_timeout),
+        )
+        buses = hw.can_buses
+        where = ", ".join(can_where(b) for b in buses.values())
+        groups = open_device(
+            "EPOS2 drives", where, lambda: build_epos2_groups(hw, platform, buses), quiet="canopen"
+        )
+        opened += list(groups.values())
+    except BaseException:
+        stop()
+        raise
+    bs = BackendSet(
+        snake=groups["snake"],
+        arm=arm,
+        force_sensor=ft,
+        master=master,
+        pedals=pedals,
+        instruments=[groups[n] for n in hw.instruments],
+        extra={"hardware": hw},
+    )
+    return bs, stop
+
+
+def _force_sensor(hw: Hardware) -> Any:
+    """The handle's F/T sensor of ``force_sensor.kind``: the Net F/T box or the NI DAQ."""
+    fs = hw.force_sensor
+    if fs.kind == "netft":
+        from i2snake.drivers.ati import NetFtSensor
+
+        nf = fs.netft
+        return open_device(
+            "F/T sensor (ATI Net F/T)",
+            f"{nf.host}:{nf.port}",
+            lambda: NetFtSensor("ft_sensor", nf),
+        )
+    from i2snake.drivers.ati import DaqForceSensor, load_calibration
+
+    d = fs.daq
+    if not d.calibration:
+        raise I2SnakeError(
+            "force_sensor.daq.calibration: the DAQ path needs the transducer's .cal file"
+        )
+    cal = load_calibration(d.calibration)  # a ConfigError (one line) on a bad file
+    return open_device(
+        "F/T sensor (NI DAQ)", d.channels, lambda: DaqForceSensor("ft_sensor", cal, cfg=d)
+    )

@@ -1,0 +1,200 @@
+"""Teleoperation on the robot: the real drivers at the addresses of a hardware file
+(``i2snake teleop --backend real --hardware FILE``).
+
+:func:`run_on_robot` is the runtime of :func:`~i2snake.runtime.session.run_scenario` with the
+simulator replaced by :func:`i2snake.drivers.connect.connect_platform`: the master is the EM
+master from PLUS Server, the pedals are the foot switch, the wrench is the handle's F/T
+sensor, the arm and the snake are the KUKA (FRI) and the EPOS2 drives — no script, no ground
+truth.  The run starts where the robot stands (the runtime commands the measured joints
+until a pedal is pressed) and ends after ``duration``, on Ctrl-C or SIGTERM (the platform
+holds, then the safe stop), or on a device fault (hold, safe stop; the summary's ``fault``).
+
+Before anything can move it tares the F/T sensor: the handle must be left alone for
+``tare_seconds`` while the bias is measured with the rest check of ``i2snake calibrate ft``
+(a handle that is touched is refused, with nothing moved).  An untared sensor reads its
+offset as a push: global positioning would drive the arm with nobody at the handle.
+
+This path is tested against the emulators on this machine, started on their own at the
+addresses a test's hardware file names (``tests/drivers/test_teleop_robot.py``); it has not
+been run on a robot.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from i2snake import __version__
+from i2snake.config.schema import to_dict
+from i2snake.errors import ConfigError, InvalidInput
+from i2snake.model.urdf import instrument_prefixes
+from i2snake.runtime.clock import WallClock
+from i2snake.runtime.emulated_session import JointSpaceMap, _FeedingClock, check_transmission
+from i2snake.runtime.teleop import Summary, TeleopRuntime
+from i2snake.teleop.config import TeleopSettings
+
+log = logging.getLogger(__name__)
+
+#: how long the handle is left alone while the F/T bias is measured [s]
+TARE_SECONDS = 0.5
+#: the ``backend`` a robot recording's metadata names
+ROBOT_BACKEND = "real (robot)"
+#: a run without a duration: until Ctrl-C / SIGTERM (a week, in ticks)
+UNTIL_STOPPED = 7 * 24 * 3600.0
+
+
+def tare_force_sensor(sensor: Any, seconds: float = TARE_SECONDS) -> np.ndarray:
+    """Measure the F/T sensor's bias over ``seconds`` with the handle at rest and set it.
+
+    Returns the bias [N, N·m].  Raises :class:`~i2snake.calibration.errors.NotAtRest` (one
+    line) if the samples show a hand on the handle."""
+    from i2snake.calibration.ft import estimate_bias
+
+    ts: list[np.ndarray] = []
+    ws: list[np.ndarray] = []
+    end = time.monotonic() + seconds
+    sensor.read_block(1_000_000)  # what came before the tare is not part of it
+    while time.monotonic() < end:
+        time.sleep(0.01)
+        block = sensor.read_block(1_000_000)
+        ts.append(block.t)
+        ws.append(block.wrench)
+    t, w = np.concatenate(ts), np.concatenate(ws)
+    if t.size < 10:  # a sensor that knows only its newest sample: sample it instead
+        t = np.array([])
+        w = np.empty((0, 6))
+        for _ in range(max(10, round(seconds / 0.01))):
+            r = sensor.read()
+            t = np.append(t, r.t)
+            w = np.vstack([w, np.concatenate([r.force, r.torque])])
+            time.sleep(0.01)
+    fit = estimate_bias(t, w)
+    bias = sensor.bias + fit.bias
+    sensor.set_bias(bias)
+    log.info("F/T tared over %d samples: bias %s", fit.samples, np.round(bias, 4).tolist())
+    return bias
+
+
+def run_on_robot(
+    scene: Any,
+    hardware: str | Path,
+    duration: float | None = None,
+    *,
+    record: str | Path | None = None,
+    overwrite_record: bool = False,
+    calibration: str | Path | None = None,
+    progress: Callable[[float], None] | None = None,
+    pedal_source: object | None = None,
+    tare_seconds: float = TARE_SECONDS,
+    instruments: bool = False,
+) -> Summary:
+    """Teleoperate the robot described by ``hardware`` in the three pedal modes.
+
+    Args:
+        scene: Scene name or YAML (or a loaded :class:`~i2snake.config.scene.Scene`): the
+            platform, the arm base in the world and the RCM at the mouth.
+        hardware: The robot's hardware YAML (addresses, drives, F/T, master, pedals).
+        duration: Seconds to run; ``None``: until Ctrl-C or SIGTERM.
+        record: MCAP file to record to (an existing file is refused unless
+            ``overwrite_record``).
+        calibration: A calibration YAML: its ``master`` section registers the tracker to the
+            monitor (and sets the motion scale), its ``tendons`` section compensates the snake
+            drives; refused if it was made on other devices.
+        progress: Called with the run's time every 100 ticks.
+        pedal_source: The pedals' event source (default: the evdev device of the file).
+        tare_seconds: How long the F/T bias is measured, hands off, before the run [s].
+        instruments: Open and drive the instruments' EPOS2 groups too.
+
+    Returns:
+        The summary; ``summary.fault`` says why a run ended early (a device fault, a stop
+        signal), after which every device was stopped.
+    """
+    from i2snake.calibration.compensation import _configured, load_motor_compensation
+    from i2snake.calibration.files import load_calibration
+    from i2snake.config.hardware import load_hardware
+    from i2snake.config.scene import Scene, load_scene
+    from i2snake.drivers.connect import connect_platform
+    from i2snake.runtime.session import _with_registration
+    from i2snake.sim.gui import stop_requests
+
+    if duration is not None and not (math.isfinite(duration) and duration > 0):
+        raise InvalidInput(f"duration must be a positive number of seconds, got {duration!r}")
+    sc = scene if isinstance(scene, Scene) else load_scene(scene)
+    if sc.transmission.routing != "decoupled":
+        raise ConfigError(
+            str(sc.source),
+            "transmission.routing",
+            f"'decoupled' on the robot ({sc.transmission.routing!r} is simulator-only: the "
+            "real drives take each section's angle through its own counts_per_rad)",
+        )
+    platform = sc.load_platform()
+    placement = sc.placement
+    hw = load_hardware(hardware)
+    for w in check_transmission(platform, hw):
+        log.warning("%s", w)
+    settings = TeleopSettings()
+    if calibration:
+        load_calibration(calibration)  # a malformed file: one line, before any device opens
+    n_instruments = len(instrument_prefixes(platform)) if instruments else 0
+    TeleopRuntime.preload(
+        platform, placement, settings, JointSpaceMap(), hw.arm.send_period, n_instruments
+    )
+    devices, stop = connect_platform(
+        platform, hw, instruments=instruments, pedal_source=pedal_source
+    )
+    recorder = None
+    try:
+        bias = tare_force_sensor(devices.force_sensor, tare_seconds)
+        compensation = None
+        if calibration:
+            configured = _configured(devices)
+            settings = _with_registration(settings, calibration, configured, take_scale=True)
+            if load_calibration(calibration).tendons is not None:
+                compensation = load_motor_compensation(calibration, configured, JointSpaceMap())
+        if record is not None:
+            from i2snake.recording.mcap_log import Recorder
+
+            recorder = Recorder(
+                record,
+                overwrite=overwrite_record,
+                metadata={
+                    "version": __version__,
+                    "backend": ROBOT_BACKEND,
+                    "hardware_file": str(hardware),
+                    "hardware": to_dict(hw),
+                    "scene": to_dict(sc),
+                    "platform": to_dict(platform),
+                    "calibration_yaml": (
+                        Path(calibration).read_text(encoding="utf-8") if calibration else ""
+                    ),
+                    "ft_bias": bias,
+                },
+            )
+        clock = _FeedingClock(WallClock(tick=hw.arm.send_period), lambda t: None, "wall")
+        rt = TeleopRuntime(
+            platform,
+            placement,
+            devices,
+            clock,
+            settings,
+            JointSpaceMap(),
+            observer=None,
+            recorder=recorder,
+            motor_compensation=compensation,
+            targets={"mouth": np.array(placement.rcm.point, dtype=float)},
+        )
+        clock.restart()  # time 0 = the first tick
+        with stop_requests(headless=True) as stop_signals:
+            return rt.run(
+                duration if duration is not None else UNTIL_STOPPED, progress, stop_signals
+            )
+    finally:
+        stop()  # drives disabled first, then the FRI session, then the sensors
+        if recorder is not None:
+            recorder.close()

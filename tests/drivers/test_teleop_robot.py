@@ -1,0 +1,295 @@
+"""``i2snake teleop --backend real --hardware FILE``: the robot path, against emulators started
+on their own at the addresses a hardware file names (virtual CAN channel, 127.0.0.1 ports).
+
+Unlike ``--emulate``, nothing here replaces an address: the drivers reach exactly what the
+file says, as they would reach the robot.  The only stand-in is the pedal device (no
+``/dev/uinput`` here): its event queue is passed where the evdev device would be opened.
+"""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+import uuid
+
+import numpy as np
+import pytest
+import yaml
+from click.testing import CliRunner
+
+from i2snake.config.hardware import default_hardware_config, load_hardware
+from i2snake.config.placement import load_placement
+from i2snake.config.platform import load_platform
+from i2snake.runtime.session import start_configuration
+
+MARGIN = 4.0  # the timing margin of the emulated path: every device and driver in one process
+FT_OFFSET = (0.8, -0.5, 1.6, 0.012, -0.02, 0.007)  # [N, N·m] what an untared sensor reads
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Robot:
+    """Emulators of every device, listening where ``hardware.yaml`` says the robot is."""
+
+    def __init__(self, tmp_path, hand=None) -> None:
+        from i2snake.drivers.ati.emulator_process import NetFtEmulatorProcess
+        from i2snake.drivers.emulated import (
+            MOTOR_SPEED_MARGIN,
+            emulated_serial,
+            joint_limits,
+        )
+        from i2snake.drivers.epos2 import Epos2Emulator, MotorModel
+        from i2snake.drivers.fri import FriControllerEmulator
+        from i2snake.drivers.igtl import IgtlMasterEmulator
+        from i2snake.drivers.pedals import QueueEventSource
+
+        self.closers = []
+        platform = load_platform()
+        d = yaml.safe_load(default_hardware_config().read_text())
+        channel = f"robot-{uuid.uuid4().hex}"
+        d["can_buses"]["snake"] = {"interface": "virtual", "channel": channel}
+        for k in ("heartbeat_timeout", "master_timeout"):
+            d["snake"][k] *= MARGIN
+        port = _free_udp_port()
+        d["arm"].update(
+            controller_host="127.0.0.1",
+            port=port,
+            bind_host="127.0.0.1",
+            send_period=0.002,
+            max_age=d["arm"]["max_age"] * MARGIN,
+        )
+        hw0 = load_hardware(default_hardware_config())
+        g = hw0.snake
+        _, _, v = joint_limits(platform, "snake", g)
+        motors = {a.node_id: MotorModel(max_speed=MOTOR_SPEED_MARGIN * vm * a.counts_per_rad)
+                  for a, vm in zip(g.axes, v, strict=True)}  # fmt: skip
+        self.can = Epos2Emulator(
+            channel,
+            sorted(motors),
+            motors=motors,
+            serials={n: emulated_serial("snake", n) for n in motors},
+        )
+        self.closers.append(self.can.close)
+        placement = load_placement("ent")
+        self.q_arm0 = start_configuration(platform, placement, -0.33, np.zeros(7))
+        self.arm = FriControllerEmulator(
+            ("127.0.0.1", port),
+            self.q_arm0,
+            np.array(platform.arm.velocity_limits),
+            version=hw0.arm.version,
+            send_period=0.002,
+            latency_slack=round(20 * MARGIN),
+            window=round(200 * MARGIN),
+        )
+        self.closers.append(self.arm.close)
+        nf = hw0.force_sensor.netft
+        self.ft = NetFtEmulatorProcess(
+            counts_per_force=nf.counts_per_force,
+            counts_per_torque=nf.counts_per_torque,
+            rate=nf.rdt_rate,
+            buffer=nf.rdt_buffer,
+            seed=3,
+        )
+        self.closers.append(self.ft.close)
+        self.ft.set_wrench(FT_OFFSET[:3], FT_OFFSET[3:])
+        host, ft_port = self.ft.address
+        d["force_sensor"]["netft"].update(
+            host=host,
+            port=ft_port,
+            bind_host="127.0.0.1",
+            max_age=d["force_sensor"]["netft"]["max_age"] * MARGIN,
+        )
+        self.master = IgtlMasterEmulator(hw0.master.pose_device, hw0.master.jaw_device, source=hand)
+        self.closers.append(self.master.close)
+        d["master"].update(
+            host="127.0.0.1", port=self.master.port, max_age=d["master"]["max_age"] * MARGIN
+        )
+        d["pedals"]["device"] = "/dev/input/by-id/test-pedals"  # never opened: see pedals
+        self.pedals = QueueEventSource()
+        self.hardware = tmp_path / "robot.yaml"
+        self.hardware.write_text(yaml.safe_dump(d))
+        self.hw = load_hardware(self.hardware)
+
+    def press(self, pedal: str) -> None:
+        from i2snake.drivers.pedals.keys import key_code
+
+        self.pedals.press(key_code(self.hw.pedals.keys[pedal]))
+
+    def close(self) -> None:
+        for c in reversed(self.closers):
+            c()
+
+
+@pytest.fixture
+def robot_factory(tmp_path, monkeypatch):
+    made = []
+
+    def make(hand=None):
+        r = Robot(tmp_path, hand)
+        made.append(r)
+        # the evdev device would be opened here: the robot's foot switch is this queue
+        from i2snake.drivers.pedals import device
+
+        monkeypatch.setattr(device, "EvdevSource", lambda path, grab: r.pedals)
+        return r
+
+    yield make
+    for r in made:
+        r.close()
+
+
+def _hand(dx: float, period: float):
+    """A hand moving back and forth ``dx`` metres along the tracker's x, from whenever the
+    run starts (connecting and taring take a few seconds that a test cannot time)."""
+    t0 = time.monotonic()
+
+    def pose():
+        T = np.eye(4)
+        T[0, 3] = dx * np.sin(2 * np.pi * (time.monotonic() - t0) / period)
+        return T, 0.0
+
+    return pose
+
+
+def _no_traceback_of_ours(output: str) -> None:
+    """No traceback through this project's code.  (The stand-in PLUS Server, pyigtl's, prints
+    one of its own when the client hangs up; a real PLUS Server is another process.)"""
+    frames = [ln for ln in output.splitlines() if ln.strip().startswith('File "')]
+    ours = [f for f in frames if "i2snake" in f or "/cli/" in f or "/drivers/" in f]
+    assert not ours, output
+
+
+def _teleop(*args):
+    from i2snake.cli import main
+
+    return CliRunner().invoke(main, ["teleop", "--backend", "real", *args])
+
+
+def test_teleoperation_on_the_robot_moves_the_tip_through_the_drivers(robot_factory, tmp_path):
+    from i2snake.recording.mcap_log import read_recording
+
+    robot = robot_factory(_hand(dx=0.02, period=2.0))
+    robot.press("teleop")
+    rec = tmp_path / "robot.mcap"
+    res = _teleop(
+        "--hardware", str(robot.hardware), "--duration", "3", "--record", str(rec), "--json"
+    )
+    assert res.exit_code == 0, res.output
+    import json
+
+    summary = json.loads(res.stdout)
+    assert summary["fault"] == "", summary["fault"]
+    assert summary["mode_seconds"]["teleop"] > 2.0
+    r = read_recording(rec)
+    assert r.metadata["backend"] == "real (robot)"
+    tips = r.field("/tip", "actual_m", 3)
+    moved = float(np.max(np.linalg.norm(tips - tips[0], axis=1)))
+    # the hand swings ±2 cm: at the default motion scale the tip follows by a fraction of
+    # it, through the drives and the arm, with the shaft through the mouth
+    assert 2e-3 < moved < 0.03, moved
+    assert summary["rcm_error_max_m"] < 1e-3, summary["rcm_error_max_m"]
+    assert np.max(np.abs(robot.arm.q - robot.q_arm0)) > 1e-4  # the KUKA was commanded
+    # the tare: what the untared sensor read as a push is the recorded bias
+    assert np.allclose(r.metadata["ft_bias"], FT_OFFSET, atol=0.05)
+    # the safe stop at the end: every drive disabled
+    from i2snake.drivers.epos2.codec import State402
+
+    assert all(robot.can.state(n) is State402.SWITCH_ON_DISABLED for n in range(1, 8))
+    from i2snake.cli import main
+
+    again = CliRunner().invoke(main, ["replay", str(rec)])  # no script: nothing to re-run
+    assert again.exit_code == 1 and "recorded from the robot" in again.output, again.output
+
+
+def test_global_positioning_stays_still_with_an_untouched_handle(robot_factory):
+    """The sensor's offset (about 1.9 N) is well above f_c = 0.1 N: untared, the arm would
+    drift away in global positioning with nobody at the handle."""
+    robot = robot_factory()
+    robot.press("global")
+    res = _teleop("--hardware", str(robot.hardware), "--duration", "1.5", "--json")
+    assert res.exit_code == 0, res.output
+    import json
+
+    summary = json.loads(res.stdout)
+    assert summary["mode_seconds"]["global"] > 1.0
+    assert np.max(np.abs(robot.arm.q - robot.q_arm0)) < 1e-4, robot.arm.q - robot.q_arm0
+
+
+def test_a_touched_handle_refuses_the_tare_and_nothing_moves(robot_factory):
+    robot = robot_factory()
+    noisy = threading.Event()
+
+    def shake():  # a hand on the handle: 5 N back and forth
+        k = 0
+        while not noisy.is_set():
+            robot.ft.set_wrench([5.0 * (-1) ** k, 0.0, 0.0], [0.0, 0.0, 0.0])
+            k += 1
+            time.sleep(0.02)
+
+    th = threading.Thread(target=shake, daemon=True)
+    th.start()
+    try:
+        robot.press("global")
+        res = _teleop("--hardware", str(robot.hardware), "--duration", "1")
+    finally:
+        noisy.set()
+        th.join()
+    assert res.exit_code == 1, res.output
+    lines = [ln for ln in res.output.splitlines() if ln.startswith("Error:")]
+    assert len(lines) == 1 and "not at rest" in lines[0], res.output
+    _no_traceback_of_ours(res.output)
+    assert np.max(np.abs(robot.arm.q - robot.q_arm0)) < 1e-9
+
+
+def test_a_device_that_does_not_answer_is_one_line_naming_it(robot_factory, tmp_path):
+    robot = robot_factory()
+    d = yaml.safe_load(robot.hardware.read_text())
+    d["can_buses"]["snake"]["channel"] = f"nobody-{uuid.uuid4().hex}"
+    bad = tmp_path / "no-drives.yaml"
+    bad.write_text(yaml.safe_dump(d))
+    res = _teleop("--hardware", str(bad), "--duration", "1")
+    assert res.exit_code == 1, res.output
+    err = [ln for ln in res.output.splitlines() if ln.startswith("Error:")]
+    assert len(err) == 1 and "EPOS2 drives" in err[0] and "nobody-" in err[0], res.output
+    assert np.max(np.abs(robot.arm.q - robot.q_arm0)) < 1e-9
+
+
+def test_a_drive_that_dies_mid_run_stops_the_run_and_keeps_the_recording(robot_factory, tmp_path):
+    from i2snake.recording.mcap_log import read_recording
+
+    robot = robot_factory(_hand(dx=0.02, period=2.0))
+    robot.press("teleop")
+    from i2snake.drivers.epos2.codec import State402
+
+    def kill_drive_4():  # 1 s after the drives are enabled: mid-run, whatever the start took
+        end = time.monotonic() + 30
+        while robot.can.state(4) is not State402.OPERATION_ENABLED and time.monotonic() < end:
+            time.sleep(0.01)
+        time.sleep(1.0)
+        robot.can.stop_heartbeat(4)
+
+    threading.Thread(target=kill_drive_4, daemon=True).start()
+    rec = tmp_path / "r.mcap"
+    res = _teleop("--hardware", str(robot.hardware), "--duration", "6", "--record", str(rec))
+    assert res.exit_code == 1, res.output
+    assert "node 4" in res.output, res.output
+    _no_traceback_of_ours(res.output)
+    r = read_recording(rec)
+    assert not r.truncated and r.topic("/tip")
+    faults = [m for m in r.topic("/events") if m.data.get("kind") == "fault"]
+    assert faults and "node 4" in faults[0].data["text"]
+    assert r.topic("/tip")[-1].t > 0.5  # it ran before the drive died
+    others = [n for n in range(1, 8) if n != 4]
+    assert all(robot.can.state(n) is State402.SWITCH_ON_DISABLED for n in others)
+
+
+def test_the_robot_path_needs_its_own_hardware_file():
+    res = _teleop("--duration", "1")
+    assert res.exit_code != 0
+    assert "--hardware" in res.output
+    _no_traceback_of_ours(res.output)
