@@ -49,6 +49,19 @@ def _resolve_scenario(name_or_path: str) -> Path:
     return scenarios_dir() / f"{name_or_path}.yaml"
 
 
+def _with_ft_samples(sc, ft_samples: bool, record: Path | None):
+    """The scenario recording every F/T sample (``--ft-samples``, only with ``--record``)."""
+    import dataclasses
+
+    from i2snake.errors import I2SnakeError
+
+    if not ft_samples:
+        return sc
+    if record is None:
+        raise I2SnakeError("--ft-samples records the F/T stream: it goes with --record FILE")
+    return dataclasses.replace(sc, teleop=dataclasses.replace(sc.teleop, record_ft_samples=True))
+
+
 def _scenario_inputs(sc) -> list[Path]:
     """The files a scenario run reads (a ``--record`` may not be one of them)."""
     rels = [sc.master, sc.wrench, sc.calibration]
@@ -165,6 +178,12 @@ def _real_runner(emulate: bool, hardware: Path | None):
 )
 @click.option("--overwrite", is_flag=True, help="Let --record replace a file already at that path.")
 @click.option(
+    "--ft-samples",
+    is_flag=True,
+    help="With --record: every F/T sample the loop reads (/wrench_samples, 7-8 kHz, "
+    "about 0.18 MB/s with a noisy sensor), not only the newest per 10 ms (/wrench).",
+)
+@click.option(
     "--backend",
     type=click.Choice(["sim", "real"]),
     default="sim",
@@ -179,6 +198,7 @@ def simulate(
     junit: Path | None,
     record: Path | None,
     overwrite: bool,
+    ft_samples: bool,
     backend: str,
     emulate: bool,
     hardware: Path | None,
@@ -204,6 +224,7 @@ def simulate(
 
     sc = load_scenario(_resolve_scenario(scenario_path))
     check_recording(record, overwrite, *_scenario_inputs(sc))
+    sc = _with_ft_samples(sc, ft_samples, record)
     if junit is not None:
         check_writable(junit, "--junit")  # now, not after the run
     prog, cb = _progress(sc.duration, sc.name)
@@ -266,6 +287,12 @@ def simulate(
 )
 @click.option("--overwrite", is_flag=True, help="Let --record replace a file already at that path.")
 @click.option(
+    "--ft-samples",
+    is_flag=True,
+    help="With --record: every F/T sample the loop reads (/wrench_samples, 7-8 kHz, "
+    "about 0.18 MB/s with a noisy sensor), not only the newest per 10 ms (/wrench).",
+)
+@click.option(
     "--duration",
     type=FiniteFloatRange(min=0.001),
     help="Seconds to run (default: the script's length; on the robot: until Ctrl-C).",
@@ -288,6 +315,7 @@ def teleop(
     hardware: Path | None,
     record: Path | None,
     overwrite: bool,
+    ft_samples: bool,
     duration: float | None,
     calibration: Path | None,
     as_json: bool,
@@ -324,9 +352,20 @@ def teleop(
         else None
     )
     check_recording(record, overwrite, replayed, wrench, calibration)
+    if ft_samples and record is None:
+        raise I2SnakeError("--ft-samples records the F/T stream: it goes with --record FILE")
     if backend == "real" and not emulate:
         summary = _robot(
-            scene, gui, master_spec, wrench, hardware, record, overwrite, duration, calibration
+            scene,
+            gui,
+            master_spec,
+            wrench,
+            hardware,
+            record,
+            overwrite,
+            duration,
+            calibration,
+            ft_samples,
         )
         if as_json:
             echo_json(summary.contract())
@@ -348,7 +387,7 @@ def teleop(
     if master_spec is None:
         master_spec = "keyboard" if gui else "demo"
     if master_spec.startswith("igtl://"):
-        summary = _igtl(scene, master_spec, record, overwrite, duration, calibration)
+        summary = _igtl(scene, master_spec, record, overwrite, duration, calibration, ft_samples)
         if as_json:
             echo_json(summary.contract())
         else:
@@ -365,10 +404,26 @@ def teleop(
             )
         from i2snake.runtime.gui_session import run_gui
 
-        summary = run_gui(scene, master_spec, wrench, record, duration, overwrite_record=overwrite)
+        summary = run_gui(
+            scene,
+            master_spec,
+            wrench,
+            record,
+            duration,
+            overwrite_record=overwrite,
+            record_ft_samples=ft_samples,
+        )
     else:
         summary = _headless(
-            scene, master_spec, wrench, record, overwrite, duration, runner, calibration
+            scene,
+            master_spec,
+            wrench,
+            record,
+            overwrite,
+            duration,
+            runner,
+            calibration,
+            ft_samples,
         )
     if as_json:
         echo_json(summary.contract())
@@ -388,6 +443,7 @@ def _robot(
     overwrite: bool,
     duration: float | None,
     calibration: Path | None,
+    ft_samples: bool = False,
 ):
     """``--backend real`` without ``--emulate``: the robot at the addresses of ``hardware``."""
     from i2snake.errors import I2SnakeError
@@ -412,7 +468,12 @@ def _robot(
         err=True,
     )
     prog, cb = _progress(duration, "robot") if duration is not None else (None, None)
-    kw = dict(record=record, overwrite_record=overwrite, calibration=calibration)
+    kw = dict(
+        record=record,
+        overwrite_record=overwrite,
+        calibration=calibration,
+        record_ft_samples=ft_samples,
+    )
     if prog is not None:
         with prog:
             return run_on_robot(scene, hardware, duration, progress=cb, **kw)
@@ -426,6 +487,7 @@ def _igtl(
     overwrite: bool,
     duration: float | None,
     calibration: Path | None = None,
+    ft_samples: bool = False,
 ):
     """The EM master through OpenIGTLink (PLUS Server): teleop pedal held, paced to real time."""
     import dataclasses
@@ -452,6 +514,7 @@ def _igtl(
         duration if duration is not None else 10.0,
         record=record,
         overwrite_record=overwrite,
+        record_ft_samples=ft_samples,
         calibration=calibration,
     )
 
@@ -465,6 +528,7 @@ def _headless(
     duration: float | None,
     runner=None,
     calibration: Path | None = None,
+    ft_samples: bool = False,
 ):
     import dataclasses
 
@@ -501,6 +565,7 @@ def _headless(
     # the run's duration and calibration go into the scenario itself: the recording's metadata
     # is the scenario, and `i2snake replay` re-runs exactly that
     sc = dataclasses.replace(sc, duration=dur)
+    sc = _with_ft_samples(sc, ft_samples, record)
     if calibration is not None:
         sc = dataclasses.replace(sc, calibration=str(calibration.resolve()))
     extra = {"record": record, "overwrite_record": overwrite}

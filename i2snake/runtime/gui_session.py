@@ -53,6 +53,7 @@ def run_gui(
     *,
     start_insertion: float = -0.33,
     overwrite_record: bool = False,
+    record_ft_samples: bool = False,
 ) -> Summary:
     """Run the GUI until the window is closed, ``duration`` [s] has passed, or Ctrl-C (or
     SIGTERM) ends it; each way returns the summary of what ran."""
@@ -67,7 +68,9 @@ def run_gui(
     # PyBullet's GUI takes Ctrl-C over: the run ends cleanly on Ctrl-C or SIGTERM instead
     # (summary, closed recording)
     with stdout_to_stderr(), stop_requests() as stop:
-        return _run_gui(scene, record, duration, start_insertion, stop, overwrite_record)
+        return _run_gui(
+            scene, record, duration, start_insertion, stop, overwrite_record, record_ft_samples
+        )
 
 
 def key_press(state: int, was_down: bool) -> tuple[bool, bool]:
@@ -92,6 +95,7 @@ def _run_gui(
     start_insertion: float,
     stop: list[int],
     overwrite_record: bool = False,
+    record_ft_samples: bool = False,
 ) -> Summary:
     from i2snake.config.scene import MasterPoint
     from i2snake.sim import World
@@ -109,7 +113,7 @@ def _run_gui(
         face = Gui(world)
         pacer = WallClock()
         clock = SimClock(world.dt, world.step)
-        settings = TeleopSettings()
+        settings = TeleopSettings(record_ft_samples=record_ft_samples)
         if record is not None:
             from i2snake.recording.mcap_log import Recorder
 

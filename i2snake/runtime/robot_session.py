@@ -88,6 +88,7 @@ def run_on_robot(
     *,
     record: str | Path | None = None,
     overwrite_record: bool = False,
+    record_ft_samples: bool = False,
     calibration: str | Path | None = None,
     progress: Callable[[float], None] | None = None,
     pedal_source: object | None = None,
@@ -103,6 +104,8 @@ def run_on_robot(
         duration: Seconds to run; ``None``: until Ctrl-C or SIGTERM.
         record: MCAP file to record to (an existing file is refused unless
             ``overwrite_record``).
+        record_ft_samples: Record every F/T sample (``/wrench_samples``), not only the
+            newest per master period.
         calibration: A calibration YAML: its ``master`` section registers the tracker to the
             monitor (and sets the motion scale), its ``tendons`` section compensates the snake
             drives; refused if it was made on other devices.
@@ -138,7 +141,7 @@ def run_on_robot(
     hw = load_hardware(hardware)
     for w in check_transmission(platform, hw):
         log.warning("%s", w)
-    settings = TeleopSettings()
+    settings = TeleopSettings(record_ft_samples=record_ft_samples)
     if calibration:
         load_calibration(calibration)  # a malformed file: one line, before any device opens
     n_instruments = len(instrument_prefixes(platform)) if instruments else 0

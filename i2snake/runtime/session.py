@@ -374,6 +374,7 @@ def run_live_master(
     start_insertion: float = -0.33,
     record: str | Path | None = None,
     overwrite_record: bool = False,
+    record_ft_samples: bool = False,
     calibration: str | Path | None = None,
     progress: Callable[[float], None] | None = None,
 ) -> Summary:
@@ -388,7 +389,10 @@ def run_live_master(
 
     try:
         settings = _with_registration(
-            TeleopSettings(), calibration, device_ids(master=master), take_scale=True
+            TeleopSettings(record_ft_samples=record_ft_samples),
+            calibration,
+            device_ids(master=master),
+            take_scale=True,
         )
     except BaseException:
         master.close()

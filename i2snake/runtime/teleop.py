@@ -332,6 +332,10 @@ class TeleopRuntime:
         self._ft_held: tuple[float, np.ndarray, bool] | None = None
         self._ft_last: tuple[float, np.ndarray, bool] | None = None
         self._ft_since_record = [0, 0, 0]  # samples, dropped, lost since the last /wrench
+        #: with ``settings.record_ft_samples``: (loop times, wrenches, flags) of every block
+        #: read since the last /wrench_samples message
+        self._ft_samples: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self._ft_clock_offset: float | None = None  # loop clock − F/T clock [s]
         self._ft_range: tuple[Any, np.ndarray, np.ndarray] = (None, np.zeros(3), np.zeros(3))
         self._predict_snake: Callable[[float], np.ndarray] | None = None
         self.warm_up()
@@ -634,7 +638,7 @@ class TeleopRuntime:
         needs_ft = mode is Mode.GLOBAL or mode is Mode.NULLSPACE
         block = None
         if needs_ft or k % self._master_every == 0:
-            block = self._read_ft(mode)
+            block = self._read_ft(mode, t)
         if self.recorder is not None and k % self._master_every == 0 and block is not None:
             n_rec, dropped, lost = self._ft_since_record
             self._ft_since_record = [0, 0, 0]
@@ -652,6 +656,8 @@ class TeleopRuntime:
                     "lost": lost,
                 },
             )
+            if self.settings.record_ft_samples:
+                self._write_ft_samples(t)
         m = 0  # rows of this tick's samples (the held one first), in the F/T frame
         if needs_ft and block is not None:
             m = self._stack_ft(block)
@@ -882,9 +888,10 @@ class TeleopRuntime:
             )
         return None
 
-    def _read_ft(self, mode: Mode) -> WrenchBlock | None:
+    def _read_ft(self, mode: Mode, t: float) -> WrenchBlock | None:
         """The F/T samples since the last tick (None if stale: the hands-on modes hold), and
-        the stream's counts."""
+        the stream's counts; kept for /wrench_samples (at loop time ``t`` of the read) when
+        they are recorded."""
         try:
             block = self.dev.force_sensor.read_block(self._ft_max)
         except StaleData as exc:  # no fresh handle force: the hands-on modes hold
@@ -910,7 +917,35 @@ class TeleopRuntime:
         self._ft_held = self._ft_last  # the newest before this block
         if n:
             self._ft_last = (float(block.t[-1]), block.wrench[-1].copy(), block.saturated[-1])
+            if self.recorder is not None and self.settings.record_ft_samples:
+                # the device's times on the loop's clock, by the two clocks' offset at the first
+                # read (one offset: per-read offsets would jitter the order of the samples)
+                if self._ft_clock_offset is None:
+                    self._ft_clock_offset = t - block.t_read
+                loop_t = block.t + self._ft_clock_offset
+                self._ft_samples.append((loop_t, block.wrench.copy(), block.saturated.copy()))
         return block
+
+    def _write_ft_samples(self, t: float) -> None:
+        """One /wrench_samples message of every sample read since the last (if any): times
+        on the loop's clock [s], to 0.1 µs; force [N] and torque [N·m] to 1e-6, the Net F/T's
+        own resolution at its default 1,000,000 counts per unit."""
+        if not self._ft_samples or self.recorder is None:
+            return
+        ts = np.concatenate([b[0] for b in self._ft_samples])
+        w = np.concatenate([b[1] for b in self._ft_samples])
+        sat = np.concatenate([b[2] for b in self._ft_samples])
+        self._ft_samples = []
+        self.recorder.write(
+            "/wrench_samples",
+            t,
+            {
+                "t": np.round(ts, 7),
+                "force_n": np.round(w[:, :3], 6),
+                "torque_nm": np.round(w[:, 3:], 6),
+                "saturated": sat,
+            },
+        )
 
     def _drain_ft(self) -> None:
         """Take what the F/T sensor queued before the loop (a driver streams from when it is
@@ -1153,6 +1188,8 @@ class TeleopRuntime:
     def finish(self, wall_seconds: float, pauses: GcPauses | None = None) -> Summary:
         """Close the books: the summary of everything run so far."""
         sm = self.summary
+        if self.settings.record_ft_samples:
+            self._write_ft_samples(self.clock.now())  # the last, partial period's samples
         if pauses is not None:
             sm.gc_collections, sm.gc_pause_max_s = pauses.collections, pauses.max_pause
         sm.duration_s = self.clock.now()

@@ -85,6 +85,11 @@ class TeleopSettings:
         doc="snake set-point sent this many 100 Hz cycles ahead (velocity feed-forward over "
         "the zero-order hold of the drives; 0: the IK's current solution)",
     )
+    record_ft_samples: bool = param(
+        False,
+        doc="record every F/T sample the loop reads (/wrench_samples, one message per master "
+        "period), not only the newest per period (/wrench): about 0.18 MB/s at 8 kHz with 0.03 N of noise",
+    )
     rates: Rates = field(default_factory=Rates)
     safety: Safety = field(default_factory=Safety)
 

@@ -177,8 +177,9 @@ def test_teleoperation_on_the_robot_moves_the_tip_through_the_drivers(robot_fact
     robot.press("teleop")
     rec = tmp_path / "robot.mcap"
     res = _teleop(
-        "--hardware", str(robot.hardware), "--duration", "3", "--record", str(rec), "--json"
-    )
+        "--hardware", str(robot.hardware), "--duration", "3", "--record", str(rec), "--json",
+        "--ft-samples",
+    )  # fmt: skip
     assert res.exit_code == 0, res.output
     import json
 
@@ -194,6 +195,10 @@ def test_teleoperation_on_the_robot_moves_the_tip_through_the_drivers(robot_fact
     assert 2e-3 < moved < 0.03, moved
     assert summary["rcm_error_max_m"] < 1e-3, summary["rcm_error_max_m"]
     assert np.max(np.abs(robot.arm.q - robot.q_arm0)) > 1e-4  # the KUKA was commanded
+    # every Net F/T record the loop read, on the loop's clock, in order
+    t_ft = np.concatenate([m.data["t"] for m in r.topic("/wrench_samples")])
+    assert t_ft.size == summary["ft_samples"] > 0.5 * 7000 * 3
+    assert np.all(np.diff(t_ft) > 0) and -0.1 < t_ft[0] and t_ft[-1] <= summary["duration_s"]
     # the tare: what the untared sensor read as a push is the recorded bias
     assert np.allclose(r.metadata["ft_bias"], FT_OFFSET, atol=0.05)
     # the safe stop at the end: every drive disabled

@@ -152,3 +152,45 @@ def test_a_saturated_sample_inside_a_tick_holds_the_platform(ent, newest_only):
     else:
         assert len(holds) == 1 and holds[0].startswith("F/T saturated (|F| 250.0 N")
         assert any(e.kind == "force" and "back within" in e.text for e in rt.events)
+
+
+def test_ft_samples_records_every_sample_the_loop_read_on_its_clock(tmp_path):
+    """``teleop.record_ft_samples``: /wrench_samples holds every sample counted in the
+    summary, once, 1/8000 s apart, each the scripted wrench at its own time (the scene's
+    noise is 0), and the newest of each message is the /wrench message's sample."""
+    from i2snake.recording.mcap_log import read_recording
+    from i2snake.resources import scenarios_dir
+    from i2snake.runtime.session import run_scenario
+    from i2snake.teleop.config import load_scenario
+    from i2snake.teleop.scripts import WrenchScript
+
+    rec = tmp_path / "r.mcap"
+    sc = load_scenario(scenarios_dir() / "global_positioning.yaml")
+    sc = dataclasses.replace(sc, teleop=dataclasses.replace(sc.teleop, record_ft_samples=True))
+    summary, _ = run_scenario(sc, record=rec, duration=0.5)  # the push ramps from 0.3 s
+    r = read_recording(rec)
+    msgs = r.topic("/wrench_samples")
+    t = np.concatenate([m.data["t"] for m in msgs])
+    f = np.concatenate([m.data["force_n"] for m in msgs])
+    tau = np.concatenate([m.data["torque_nm"] for m in msgs])
+    assert t.size == summary.ft_samples == 8 * 499
+    assert np.allclose(np.diff(t), 1 / 8000, atol=2e-7)  # none twice, none missing
+    script = WrenchScript.load(sc.path_of(sc.wrench))
+    expected = np.array([script.at(ti) for ti in t])
+    assert np.abs(f - expected[:, :3]).max() <= 5e-7 and np.abs(tau - expected[:, 3:]).max() <= 5e-7
+    assert np.abs(expected[:, :3]).max() > 1.0  # a push is in it
+    newest = {round(m.t, 6): m.data["force_n"] for m in r.topic("/wrench")}
+    for m in msgs[:-1]:
+        assert np.allclose(m.data["force_n"][-1], newest[round(m.t, 6)], atol=1e-6)
+    # the samples read after the last /wrench (global positioning reads every tick) are
+    # written when the run ends, not lost
+    assert round(msgs[-1].t, 6) not in newest and msgs[-1].t == pytest.approx(0.5)
+
+
+def test_ft_samples_without_a_recording_is_refused_in_one_line(tmp_path):
+    from click.testing import CliRunner
+    from i2snake.cli import main
+
+    r = CliRunner().invoke(main, ["simulate", "global_positioning", "--ft-samples"])
+    assert r.exit_code == 1 and "--ft-samples" in r.output and "--record" in r.output, r.output
+    assert r.exception is None or isinstance(r.exception, SystemExit)
