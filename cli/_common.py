@@ -64,6 +64,20 @@ def check_writable(path: Path, option: str) -> None:
     os.unlink(tmp)
 
 
+def make_plot_dir(plot_dir: Path | None) -> None:
+    """Create ``--plot DIR`` before the work, not after it (a path that cannot be made fails in
+    one line, at once, before a long run or a device moves)."""
+    if plot_dir is None:
+        return
+    try:
+        plot_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise click.ClickException(
+            f"--plot {plot_dir}: cannot create it ({exc.strerror or exc})"
+        ) from None
+    check_writable(plot_dir / "plot.png", "--plot")
+
+
 def check_recording(record: Path | None, overwrite: bool, *inputs: Path | None) -> None:
     """Refuse, before anything starts, a ``--record`` file that would destroy something: a
     file already there (a recording is never overwritten without ``--overwrite``), or one of

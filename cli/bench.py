@@ -13,7 +13,7 @@ from pathlib import Path
 
 import click
 import numpy as np
-from i2snake.cli._common import echo_json, parse_floats, run_guarded
+from i2snake.cli._common import echo_json, make_plot_dir, parse_floats, run_guarded
 
 CONFIG = click.option(
     "--config",
@@ -52,19 +52,6 @@ def _load(config_path: Path | None, platform_path: Path | None, **rcm):
 
     cfg = B.load_bench_config(config_path)
     return cfg, B.make_setup(cfg, load_platform(platform_path), **rcm)
-
-
-def _make_plot_dir(plot_dir: Path | None) -> None:
-    """Create ``--plot DIR`` before the work, not after it (a path that cannot be made fails in
-    one line, at once)."""
-    if plot_dir is None:
-        return
-    try:
-        plot_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise click.ClickException(
-            f"--plot {plot_dir}: cannot create it ({exc.strerror or exc})"
-        ) from None
 
 
 def _pyplot():
@@ -190,7 +177,7 @@ def ik(
             "--rcm and --normal go with --trajectory (the built-in trajectories are defined "
             "about the scene's RCM: change it in a --config scene)"
         )
-    _make_plot_dir(plot_dir)
+    make_plot_dir(plot_dir)
     rcm = {}
     if rcm_text is not None:
         rcm["rcm_point"] = tuple(parse_floats(rcm_text, 3, "--rcm"))
@@ -462,7 +449,7 @@ def nullspace(config_path, platform_path, as_json, plot_dir) -> None:
     """
     from i2snake.control import benchmarks as B
 
-    _make_plot_dir(plot_dir)
+    make_plot_dir(plot_dir)
     cfg, setup = _load(config_path, platform_path)
     _err("bench nullspace: running …")
     res = B.run_nullspace(setup, cfg.nullspace)
@@ -528,7 +515,7 @@ def admittance(config_path, as_json, plot_dir) -> None:
     """
     from i2snake.control import benchmarks as B
 
-    _make_plot_dir(plot_dir)
+    make_plot_dir(plot_dir)
     cfg = B.load_bench_config(config_path)
     res = B.run_admittance(cfg.admittance)
     doc = dict(res["summary"])
@@ -596,7 +583,7 @@ def rates(iterations, config_path, platform_path, as_json, plot_dir) -> None:
     """
     import dataclasses
 
-    _make_plot_dir(plot_dir)
+    make_plot_dir(plot_dir)
 
     from i2snake.control import benchmarks as B
 

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 import click
 import numpy as np
-from i2snake.cli._common import check_writable, echo_json, run_guarded
+from i2snake.cli._common import check_writable, echo_json, make_plot_dir, run_guarded
 
 if TYPE_CHECKING:  # pragma: no cover - imported lazily: `i2snake --help` stays fast
     from i2snake.calibration.procedures import CalibrationRig
@@ -117,14 +117,17 @@ def _check_out(out: Path) -> None:
 
     if out.exists():
         load_calibration(out)  # ConfigError (one line) if it is not a calibration file
+    if not out.parent.is_dir():  # a mistyped folder is not made: the file would be lost in it
+        raise click.ClickException(f"--out {out}: there is no folder {out.parent}")
     check_writable(out, "--out")
 
 
 @contextlib.contextmanager
 def _rig(
-    backend: str, scene: str, command: str, out: Path, **opts: Any
+    backend: str, scene: str, command: str, out: Path, plot_dir: Path | None, **opts: Any
 ) -> Iterator[CalibrationRig]:
     _check_out(out)
+    make_plot_dir(plot_dir)
     opts = {k: v for k, v in opts.items() if v not in (None, False, ())}
     rig = _make_backends(backend, scene, command, **opts)
     try:
@@ -296,6 +299,7 @@ def tendons(
         scene,
         "tendons",
         out,
+        plot_dir,
         sweep=sweep,
         jam=tuple(sim_jam),
         emulate=emulate,
@@ -410,7 +414,7 @@ def ft_cmd(
     from i2snake.calibration.ft import AXES, UNITS
 
     with _rig(
-        backend, scene, "ft", out, emulate=emulate, hardware=hardware, cal_file=cal_file
+        backend, scene, "ft", out, plot_dir, emulate=emulate, hardware=hardware, cal_file=cal_file
     ) as rig:
         doc = run_ft(rig, out, plot_dir)
     if as_json:
@@ -519,7 +523,7 @@ def master(
     JSON: {"T_monitor_tracker", "rms_m", "max_m", "rms_rad", "max_rad", "scale",
            "scale_limits", "file"}  (+ the truth and errors in sim and with --emulate)
     """
-    with _rig(backend, scene, "master", out, emulate=emulate, hardware=hardware) as rig:
+    with _rig(backend, scene, "master", out, plot_dir, emulate=emulate, hardware=hardware) as rig:
         doc = run_master(rig, out, plot_dir, scale)
     if as_json:
         echo_json(doc)
@@ -607,7 +611,7 @@ def home(
     JSON: {"axes": [{"name", "offset_rad", "offset_true_rad"}], "file"}
           (_true only in sim and with --emulate)
     """
-    with _rig(backend, scene, "home", out, emulate=emulate, hardware=hardware) as rig:
+    with _rig(backend, scene, "home", out, plot_dir, emulate=emulate, hardware=hardware) as rig:
         doc = run_home(rig, out, plot_dir)
     if as_json:
         echo_json(doc)

@@ -199,14 +199,20 @@ def test_an_out_file_that_cannot_be_written_is_refused_before_anything_moves(
     bad.write_text("calibration: {devices: {snake: s}, homing: {date: d, offsets: {roll: x}}}")
     blocked = tmp_path / "file"
     blocked.write_text("")
-    for out, words in (
-        (bad, "calibration.homing.offsets.roll: expected a number"),
-        (blocked / "c.yaml", "cannot write in"),
+    good = tmp_path / "c.yaml"
+    for args, words in (
+        (["--out", str(bad)], "calibration.homing.offsets.roll: expected a number"),
+        (["--out", str(blocked / "c.yaml")], "there is no folder"),
+        # a mistyped folder is not made (the file would be lost there)
+        (["--out", str(tmp_path / "typo" / "c.yaml")], "there is no folder"),
+        # nor a --plot DIR that cannot be: the old file would be updated, then the run fail
+        (["--out", str(good), "--plot", str(blocked / "plots")], "--plot"),
     ):
         for cmd in ("tendons", "ft", "master", "home"):
-            res = run("calibrate", cmd, "--out", str(out))
+            res = run("calibrate", cmd, *args)
             assert res.exit_code == 1 and words in res.output, (cmd, res.output)
             assert "Traceback" not in res.output
+    assert not (tmp_path / "typo").exists() and not good.exists()
 
 
 def test_a_result_that_cannot_be_saved_is_printed_not_lost(
