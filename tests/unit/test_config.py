@@ -146,3 +146,16 @@ def test_scenarios_of_earlier_versions_still_load():
         source="old recording",
     )
     assert sc.teleop.rates.ft == 8000.0
+
+
+def test_numbers_with_an_exponent_and_no_dot_are_numbers(tmp_path):
+    """PyYAML (YAML 1.1) reads 1e-4 as a string; a researcher's 1e-4 is a number."""
+    from i2snake.config.schema import load_yaml
+
+    p = tmp_path / "n.yaml"
+    p.write_text("a: 1e-4\nb: -2E+3\nc: 1.5e3\nd: .5e2\ne: 12\nf: '1e3'\ng: 1e\nh: 1_000\n")
+    assert load_yaml(p) == {
+        "a": 1e-4, "b": -2000.0, "c": 1500.0, "d": 50.0, "e": 12, "f": "1e3", "g": "1e", "h": 1000
+    }  # fmt: skip
+    assert isinstance(load_yaml(p)["e"], int)
+    assert yaml.safe_load("a: 1e-4") == {"a": "1e-4"}  # PyYAML's own loader left as it is
