@@ -146,6 +146,16 @@ def _backend_options(f):
     return f
 
 
+def _check_backend_options(backend: str, emulate: bool, hardware: Path | None) -> None:
+    """``--emulate`` and ``--hardware`` choose real drivers: without ``--backend real`` they
+    would be ignored, and the run would be the simulator's without a word."""
+    from i2snake.errors import I2SnakeError
+
+    if backend != "real" and (emulate or hardware is not None):
+        given = "--emulate" if emulate else "--hardware"
+        raise I2SnakeError(f"{given} goes with --backend real (this run is --backend {backend})")
+
+
 def _real_runner(emulate: bool, hardware: Path | None):
     """The scenario runner of ``--backend real``: the emulated platform, or a one-line error."""
     from i2snake.errors import I2SnakeError
@@ -219,6 +229,7 @@ def simulate(
     from i2snake.runtime.session import run_scenario
     from i2snake.teleop.config import load_scenario
 
+    _check_backend_options(backend, emulate, hardware)
     if backend == "real":
         run_scenario = _real_runner(emulate, hardware)
 
@@ -351,6 +362,7 @@ def teleop(
         if master_spec and master_spec.startswith("replay:")
         else None
     )
+    _check_backend_options(backend, emulate, hardware)
     check_recording(record, overwrite, replayed, wrench, calibration)
     if ft_samples and record is None:
         raise I2SnakeError("--ft-samples records the F/T stream: it goes with --record FILE")

@@ -39,6 +39,27 @@ def test_real_backend_has_no_gui_and_names_a_missing_hardware_file(tmp_path):
     assert len(lines) == 1 and "nope.yaml" in lines[0], r.output
 
 
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["simulate", "nullspace_elbow", "--emulate"],
+        ["simulate", "nullspace_elbow", "--hardware", "hw.yaml"],
+        ["teleop", "--headless", "--duration", "0.1", "--emulate"],
+        ["teleop", "--headless", "--duration", "0.1", "--hardware", "hw.yaml"],
+    ],
+)
+def test_real_driver_options_without_the_real_backend_are_refused(args, monkeypatch):
+    """They were ignored: the run was the simulator's, as if they had not been given."""
+    from i2snake.runtime import session
+
+    def must_not_run(*a, **k):
+        raise AssertionError("ran in the simulator with a real-driver option")
+
+    monkeypatch.setattr(session, "run_scenario", must_not_run)
+    r = CliRunner().invoke(main, args)
+    assert r.exit_code == 1 and "goes with --backend real" in r.output, r.output
+
+
 def test_teleop_calibration_option(tmp_path):
     assert "--calibration" in CliRunner().invoke(main, ["teleop", "--help"]).output
     calib = tmp_path / "c.yaml"
