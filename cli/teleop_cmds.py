@@ -275,7 +275,9 @@ def simulate(
     "master_spec",
     default=None,
     metavar="keyboard|igtl://HOST:PORT|replay:FILE",
-    help="The master device (default: keyboard in the GUI, the shipped demo script headless).",
+    help="The master device (default: keyboard in the GUI, the shipped demo script headless); "
+    "replay:FILE plays a master CSV (t,x,y,z,qx,qy,qz,qw,grip,pedal), igtl:// streams a PLUS "
+    "Server's EM master with the teleoperation pedal held (no pedal device).",
 )
 @click.option(
     "--wrench",
@@ -562,6 +564,8 @@ def _headless(
             raise I2SnakeError(
                 f"--master {master_spec!r}: expected keyboard, igtl://HOST:PORT or replay:FILE"
             )
+        if not master_spec[len("replay:") :]:
+            raise I2SnakeError("--master replay:FILE needs the master CSV's path after 'replay:'")
         sc = dataclasses.replace(
             sc, master=str(Path(master_spec[len("replay:") :]).resolve()), wrench=""
         )

@@ -41,11 +41,23 @@ class ScriptError(I2SnakeError):
 
 def _read_text(path: Path) -> str:
     try:
-        return path.read_text(encoding="utf-8")
+        data = path.read_bytes()
     except FileNotFoundError:
         raise ScriptError(f"{path}: file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScriptError(f"{path}: cannot be read ({exc})") from None
+    except IsADirectoryError:
+        raise ScriptError(f"{path}: is a folder, not a CSV file") from None
+    except OSError as exc:
+        raise ScriptError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+    if data.startswith(b"\x89MCAP"):
+        raise ScriptError(
+            f"{path}: an MCAP recording, not a CSV script; re-run a recording with "
+            "`i2snake replay FILE`"
+        )
+    try:
+        # utf-8-sig: a byte-order mark (Excel's "CSV UTF-8") is not part of the header
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ScriptError(f"{path}: not UTF-8 text (byte {exc.start}): not a CSV file?") from None
 
 
 def _read_rows(

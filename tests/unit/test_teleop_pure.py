@@ -166,6 +166,32 @@ def test_malformed_master_csv_is_one_line(tmp_path, text, words):
     assert str(err.value).startswith(str(p))
 
 
+def test_a_byte_order_mark_is_not_part_of_the_header(tmp_path):
+    """Excel's "CSV UTF-8" starts the file with one; the header looked right and was refused."""
+    p = tmp_path / "m.csv"
+    p.write_bytes(b"\xef\xbb\xbf" + MASTER.encode())
+    assert MasterScript.load(p).duration == MasterScript.load(p, MASTER).duration > 0
+
+
+@pytest.mark.parametrize(
+    ("content", "words"),
+    [
+        (b"\x89MCAP0\r\n\x01rest", "an MCAP recording, not a CSV script; re-run a recording"),
+        (b"t,x\n\xff\xfe\x00", "not UTF-8 text (byte 4)"),
+        (None, "is a folder, not a CSV file"),
+    ],
+)
+def test_a_file_that_is_not_a_csv_is_named_for_what_it_is(tmp_path, content, words):
+    p = tmp_path / "m"
+    if content is None:
+        p.mkdir()
+    else:
+        p.write_bytes(content)
+    with pytest.raises(ScriptError) as err:
+        MasterScript.load(p)
+    assert words in str(err.value) and "\n" not in str(err.value), str(err.value)
+
+
 def test_wrench_script(tmp_path):
     p = tmp_path / "w.csv"
     p.write_text("t,fx,fy,fz,tx,ty,tz\n0,0,0,0,0,0,0\n2,2,0,0,0,0,0.2\n")
