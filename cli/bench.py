@@ -79,13 +79,13 @@ def _table(title: str, columns: list[str], rows: list[list[str]]) -> None:
     Console(width=None if sys.stdout.isatty() else 200).print(t)
 
 
-@click.group()
+@click.group(short_help="The paper's Figs. 6 and 8, loop rates, the simulator's speed.")
 def bench() -> None:
     """Benchmarks of the control algorithms (the paper's Figs. 6 and 8)."""
 
 
 # -- ik --------------------------------------------------------------------------------------
-@bench.command()
+@bench.command(short_help="Fig. 6: dual-step IK against the two RCM baselines.")
 @click.option(
     "--samples",
     type=click.IntRange(min=1, max=MAX_SAMPLES),
@@ -433,7 +433,7 @@ def _plot_near_limit(plot_dir: Path, cases, setup) -> str:
 
 
 # -- nullspace ------------------------------------------------------------------------------
-@bench.command()
+@bench.command(short_help="Figs. 8b-d: null-space elbow motion, end-effector drift.")
 @CONFIG
 @PLATFORM
 @JSON
@@ -501,7 +501,7 @@ def nullspace(config_path, platform_path, as_json, plot_dir) -> None:
 
 
 # -- admittance -----------------------------------------------------------------------------
-@bench.command()
+@bench.command(short_help="Fig. 8a: the admittance's step response with Coulomb friction.")
 @CONFIG
 @JSON
 @PLOT

@@ -18,7 +18,13 @@ from typing import TYPE_CHECKING, Any
 
 import click
 import numpy as np
-from i2snake.cli._common import check_writable, echo_json, make_plot_dir, run_guarded
+from i2snake.cli._common import (
+    FiniteFloatRange,
+    check_writable,
+    echo_json,
+    make_plot_dir,
+    run_guarded,
+)
 
 if TYPE_CHECKING:  # pragma: no cover - imported lazily: `i2snake --help` stays fast
     from i2snake.calibration.procedures import CalibrationRig
@@ -491,7 +497,7 @@ def run_master(rig: CalibrationRig, out: Path, plot_dir: Path | None, scale: flo
 @_options
 @click.option(
     "--scale",
-    type=float,
+    type=FiniteFloatRange(0.05, 1.0),
     default=0.3,
     show_default=True,
     help="Motion scaling hand → target to store (within 0.05–1); a live master (`teleop --master igtl://… --calibration`) starts with it.",

@@ -217,8 +217,9 @@ def simulate(
 
     A scenario (scenarios/*.yaml) is a scene, a master script, a handle-wrench script, where
     the platform starts, and the criteria: tip tracking error, RCM error, contact force, no
-    limit violation, reaching a target. The shipped ones: global_positioning,
-    insertion_oesophagus, lookback_free, nullspace_elbow.
+    limit violation, reaching a target. The shipped ones (by name): demo, global_positioning,
+    insertion_oesophagus, insertion_calibrated, insertion_uncalibrated, lookback_free,
+    nullspace_elbow.
 
     \b
     Examples:

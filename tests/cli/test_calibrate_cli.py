@@ -184,8 +184,10 @@ def test_tables_for_people(run, fake_backends, tmp_path):
     assert res.exit_code == 0 and "tendon calibration" in res.stdout
     assert "distal_B" in res.stdout and "true gain" in res.stdout
     fake_backends("master")
-    res = run("calibrate", "master", "--out", str(tmp_path / "c.yaml"), "--scale", "3")
-    assert res.exit_code == 1 and "motion scale" in res.output
+    for bad in ("3", "0", "-1", "nan"):  # a usage error, before any device starts
+        res = run("calibrate", "master", "--out", str(tmp_path / "c.yaml"), "--scale", bad)
+        assert res.exit_code == 2 and "--scale" in res.output, res.output
+        assert "0.05" in res.output or bad == "nan", res.output
 
 
 def test_an_out_file_that_cannot_be_written_is_refused_before_anything_moves(

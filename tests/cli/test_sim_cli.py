@@ -208,3 +208,23 @@ def test_overwrite_replaces_a_recording_but_never_an_input(tmp_path):
         r = CliRunner().invoke(main, ["simulate", str(sc), "--record", str(victim), "--overwrite"])
         assert r.exit_code == 1 and "one of this run's inputs" in r.output, r.output
         assert victim.read_bytes() == before
+
+
+def test_every_short_help_is_a_whole_phrase_and_every_shipped_scenario_is_named():
+    """click cuts a command's one-line help at its first full stop: "Fig. 6" became "Fig."."""
+    import click
+
+    from i2snake.resources import scenarios_dir
+
+    def walk(cmd, name):
+        yield name, cmd
+        if isinstance(cmd, click.Group):
+            for sub, c in cmd.commands.items():
+                yield from walk(c, f"{name} {sub}")
+
+    for name, cmd in walk(main, "i2snake"):
+        short = cmd.get_short_help_str(limit=200)
+        assert short and not short.endswith(("Fig.", "Figs.", "e.g.", "i.e.", "vs.")), (name, short)
+    text = main.commands["simulate"].help
+    for p in scenarios_dir().glob("*.yaml"):
+        assert p.stem in text, p.stem
