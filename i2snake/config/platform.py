@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from i2snake.config.schema import from_dict, load_file, param
+from i2snake.config.schema import from_dict, load_yaml, param
 from i2snake.resources import default_platform_config, iiwa_urdf
 
 SECTION_NAMES = ("proximal", "middle", "distal")
@@ -214,7 +214,11 @@ class Arm:
     """The KUKA LBR iiwa 14 R820 that carries the snake."""
 
     model: str = "KUKA LBR iiwa 14 R820"
-    urdf: str = param("", doc="path of the URDF; empty = the vendored assets/iiwa14/model.urdf")
+    urdf: str = param(
+        "",
+        doc="path of the URDF, relative to the platform file; empty = the vendored "
+        "assets/iiwa14/model.urdf",
+    )
     joint_limits: tuple[tuple[float, float], ...] = param(unit="rad")
     velocity_limits: tuple[float, ...] = param(unit="rad/s", gt=0.0)
     torque_limits: tuple[float, ...] = param(unit="N·m", gt=0.0)
@@ -278,7 +282,13 @@ def load_platform(path: str | Path | None = None) -> Platform:
         ConfigError: naming the file, the key and what was expected.
     """
     path = Path(path) if path is not None else default_platform_config()
-    cfg = load_file(_PlatformFile, path)
+    data = load_yaml(path)
+    arm = data.get("arm") if isinstance(data, dict) else None
+    urdf = arm.get("urdf") if isinstance(arm, dict) else None
+    if isinstance(urdf, str) and urdf and not Path(urdf).is_absolute():
+        # relative to the platform file, as every path in a scene or scenario is to its file
+        arm["urdf"] = str(path.parent / urdf)
+    cfg = from_dict(_PlatformFile, data, source=str(path))
     return Platform(
         snake=cfg.snake, instrument=cfg.instrument, arm=cfg.arm, mount=cfg.mount, source=str(path)
     )

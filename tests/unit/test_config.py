@@ -159,3 +159,28 @@ def test_numbers_with_an_exponent_and_no_dot_are_numbers(tmp_path):
     }  # fmt: skip
     assert isinstance(load_yaml(p)["e"], int)
     assert yaml.safe_load("a: 1e-4") == {"a": "1e-4"}  # PyYAML's own loader left as it is
+
+
+def test_the_arm_urdf_is_found_beside_the_platform_file_not_in_the_working_folder(
+    tmp_path, monkeypatch
+):
+    import shutil
+
+    from i2snake.resources import iiwa_urdf
+
+    lab = tmp_path / "lab"
+    lab.mkdir()
+    shutil.copy(iiwa_urdf(), lab / "my_iiwa.urdf")
+    d = yaml.safe_load(default_platform_config().read_text())
+    d["arm"]["urdf"] = "my_iiwa.urdf"
+    (lab / "platform.yaml").write_text(yaml.safe_dump(d))
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    p = load_platform(lab / "platform.yaml")
+    assert p.arm.urdf_path == lab / "my_iiwa.urdf"
+    (elsewhere / "my_iiwa.urdf").write_text("not this one")
+    assert load_platform(lab / "platform.yaml").arm.urdf_path == lab / "my_iiwa.urdf"
+    (lab / "my_iiwa.urdf").unlink()
+    with pytest.raises(ConfigError, match="arm.urdf: file not found"):
+        load_platform(lab / "platform.yaml")
