@@ -241,6 +241,15 @@ def run_scenario(
         placement = world.scene.placement
         q_arm, q_snake = scenario_start(scenario, world.platform, placement)
         world.reset_state(q_arm, q_snake)
+        deepest, points = world.penetration()
+        if points:  # it would be thrown about on the first step: every number after is void
+            raise ConfigError(
+                scenario.source or "scenario",
+                "scenario.start",
+                f"at its start (insertion {scenario.start.insertion:g} m) the robot cuts "
+                f"{deepest * 1e3:.1f} mm into the phantom or an obstacle ({points} contact "
+                "points): start it outside (start.insertion, start.snake)",
+            )
         sim = world.backends()
         now = lambda: world.t  # noqa: E731
         devices = BackendSet(

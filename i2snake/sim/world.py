@@ -359,18 +359,24 @@ class World:
         self._build_proximity()
         self._warn_if_home_is_inside()
 
-    def _warn_if_home_is_inside(self) -> None:
-        """A phantom or obstacle that the robot's home pose cuts into (an edited bend,
-        curvature, obstacle radius) throws the robot about on the first step: say so."""
+    def penetration(self, depth: float = START_PENETRATION_WARN) -> tuple[float, int]:
+        """``(deepest [m], contact points)`` of the robot, as it stands, cutting more than
+        ``depth`` into the phantom or an obstacle (``(0.0, 0)`` if it cuts into none)."""
         c = self._client
         deepest, points = 0.0, 0
         for b in [self.phantom_body, *self.obstacle_bodies]:
             if b < 0:
                 continue
             for cp in pb.getClosestPoints(self.robot, b, 0.0, physicsClientId=c):
-                if -float(cp[8]) > START_PENETRATION_WARN:
+                if -float(cp[8]) > depth:
                     points += 1
                     deepest = max(deepest, -float(cp[8]))
+        return deepest, points
+
+    def _warn_if_home_is_inside(self) -> None:
+        """A phantom or obstacle that the robot's home pose cuts into (an edited bend,
+        curvature, obstacle radius) throws the robot about on the first step: say so."""
+        deepest, points = self.penetration()
         if points:
             log.warning(
                 "%s: at its home pose the robot cuts %.1f mm into the phantom or an obstacle "

@@ -182,3 +182,20 @@ def test_teleop_after_an_off_axis_global_positioning(tmp_path, push_end, moves):
     tip = [m for m in read_recording(rec).topic("/tip") if m.t >= 2.4]
     p = np.array([m.data["actual_m"] for m in tip])
     assert np.linalg.norm(p - p[0], axis=1).max() < 1e-3  # a still hand: the tip stays
+
+
+def test_a_start_inside_the_phantom_is_refused_and_one_outside_runs(tmp_path):
+    """Started 0.3 m in, the robot was thrown about on the first step (1700 N of contact, a
+    third of a metre of null-space drift) and the run reported it as numbers."""
+    import dataclasses
+
+    from i2snake.errors import ConfigError
+
+    sc = dataclasses.replace(_scenario(tmp_path), phantom=True, duration=0.05)
+    inside = dataclasses.replace(sc, start=dataclasses.replace(sc.start, insertion=0.3))
+    rec = tmp_path / "r.mcap"
+    with pytest.raises(ConfigError, match=r"scenario\.start: at its start .* cuts [0-9.]+ mm into"):
+        run_scenario(inside, record=rec)
+    assert not rec.exists()  # refused before the recording was opened
+    summary, _ = run_scenario(sc)  # -0.2 m: outside the mouth
+    assert summary.fault == "" and summary.contact_force_max_n == 0.0
