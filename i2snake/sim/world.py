@@ -269,6 +269,55 @@ class JointMap:
         return self.link[name]
 
 
+def check_obj(path: Path, what: str) -> None:
+    """Refuse a Wavefront OBJ that PyBullet would load as less than it is: PyBullet skips a
+    vertex of two numbers and a face with an index beyond the vertices without a word, and a
+    phantom made of what is left is a phantom with holes, or none.  One line naming the file's
+    line; checked: ``v`` (3 or 4 finite numbers), ``f`` (3 or more indices, each naming a
+    vertex, ``i``, ``i/t``, ``i//n`` or ``i/t/n``, negative counting back), at least one face."""
+    try:
+        lines = path.read_text(encoding="utf-8", errors="strict").splitlines()
+    except FileNotFoundError:
+        raise InvalidInput(f"{what}: {path}: file not found") from None
+    except UnicodeDecodeError as exc:
+        raise InvalidInput(
+            f"{what}: {path}: not UTF-8 text (byte {exc.start}): not an OBJ file?"
+        ) from None
+    except OSError as exc:
+        raise InvalidInput(f"{what}: {path}: cannot be read ({exc.strerror or exc})") from None
+    vertices = faces = 0
+    for n, line in enumerate(lines, 1):
+        parts = line.split("#", 1)[0].split()
+        if not parts:
+            continue
+        where = f"{what}: {path}, line {n}"
+        if parts[0] == "v":
+            try:
+                xyz = [float(v) for v in parts[1:]]
+            except ValueError:
+                raise InvalidInput(
+                    f"{where}: a vertex of numbers expected, got {line.strip()!r}"
+                ) from None
+            if len(xyz) not in (3, 4, 6, 7) or not all(math.isfinite(v) for v in xyz):
+                raise InvalidInput(f"{where}: a vertex is x y z, got {line.strip()!r}")
+            vertices += 1
+        elif parts[0] == "f":
+            if len(parts) < 4:
+                raise InvalidInput(f"{where}: a face needs 3 vertices, got {line.strip()!r}")
+            for ref in parts[1:]:
+                try:
+                    i = int(ref.split("/")[0])
+                except ValueError:
+                    raise InvalidInput(f"{where}: a face vertex {ref!r} is not an index") from None
+                if not (1 <= i <= vertices or -vertices <= i <= -1):
+                    raise InvalidInput(
+                        f"{where}: face vertex {i} names no vertex (there are {vertices} so far)"
+                    )
+            faces += 1
+    if faces == 0:
+        raise InvalidInput(f"{what}: {path}: no faces (f lines): not a surface mesh")
+
+
 class World:
     """A PyBullet world built from a scene.
 
@@ -460,6 +509,7 @@ class World:
         self.T_world_rcm = T
         if ph.mesh:
             path = col_path = Path(ph.mesh)
+            check_obj(path, f"{self.scene.source}: phantom.mesh")
         else:
             self.phantom_geometry = build_geometry(ph)
             path = write_obj(self.phantom_geometry, cache_dir())

@@ -129,17 +129,50 @@ def test_values_that_would_hang_the_build_are_refused(tmp_path, path, value, wor
     assert words in _one_line(exc.value)
 
 
-def test_a_phantom_mesh_pybullet_cannot_parse_is_one_line(tmp_path):
+@pytest.mark.parametrize(
+    ("text", "words"),
+    [
+        ("v 0 0 0\ngarbage\n", "no faces (f lines): not a surface mesh"),
+        # PyBullet loaded these two without a word, as a phantom with holes or none at all
+        ("v 1 2\nv 0 0 0\nv 1 0 0\nf 1 2 3\n", "line 1: a vertex is x y z, got 'v 1 2'"),
+        ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 99\n", "line 4: face vertex 99 names no vertex"),
+        ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2\n", "line 4: a face needs 3 vertices"),
+        ("v 0 0 nan\n", "line 1: a vertex is x y z"),
+        (b"\x00\xa9\xff", "not UTF-8 text (byte 1): not an OBJ file?"),
+    ],
+)
+def test_a_phantom_mesh_that_is_not_a_whole_surface_is_one_line(tmp_path, text, words):
     from i2snake.errors import InvalidInput
     from i2snake.sim import World
 
     obj = tmp_path / "bad.obj"
-    obj.write_text("v 0 0 0\ngarbage\n")
+    if isinstance(text, bytes):
+        obj.write_bytes(text)
+    else:
+        obj.write_text(text)
     data = _ent()
     data["phantom"]["mesh"] = str(obj)
     with pytest.raises(InvalidInput) as exc:
         World(_write(tmp_path, data))
-    assert "phantom.mesh: PyBullet could not load" in _one_line(exc.value)
+    msg = _one_line(exc.value)
+    assert "phantom.mesh" in msg and str(obj) in msg and words in msg, msg
+
+
+def test_a_whole_user_mesh_loads_with_faces_that_name_texture_and_normal_indices(tmp_path):
+    from i2snake.sim import World
+
+    obj = tmp_path / "tube.obj"
+    obj.write_text(
+        "# a tetrahedron\nv 0 0 0\nv 0.1 0 0\nv 0 0.1 0\nv 0 0 0.1\nvn 0 0 1\nvt 0 0\n"
+        "f 1/1/1 3/1/1 2/1/1\nf 1//1 2//1 4//1\nf -4 -1 -2\nf 2 3 4\n"
+    )
+    data = _ent()
+    data["phantom"]["mesh"] = str(obj)
+    w = World(_write(tmp_path, data))
+    try:
+        assert w.phantom_body >= 0
+    finally:
+        w.close()
 
 
 def test_gui_without_a_display_is_refused_before_pybullet_exits_the_process(monkeypatch):
