@@ -41,6 +41,8 @@ class IgtlStats:
     other: int = 0  #: other message types, or names we do not use
     stream_errors: int = 0  #: undecodable data on the TCP stream (the client reconnected)
     connects: int = 0
+    #: why the last connection attempt failed ("" once one succeeded)
+    connect_error: str = ""
 
 
 RECONNECT_PERIOD = 0.01  #: [s]
@@ -95,7 +97,12 @@ def make_client(host: str, port: int, stats: IgtlStats) -> object:
                     sock.settimeout(RECONNECT_PERIOD)
                     try:
                         sock.connect((self.host, self.port))
-                    except OSError:
+                    except OSError as exc:
+                        stats.connect_error = (
+                            "cannot resolve the host"
+                            if isinstance(exc, socket.gaierror)
+                            else exc.strerror or type(exc).__name__
+                        )
                         sock.close()
                         sock = None
                         time.sleep(RECONNECT_PERIOD)
@@ -103,6 +110,7 @@ def make_client(host: str, port: int, stats: IgtlStats) -> object:
                     buf.clear()
                     self._connected = True
                     stats.connects += 1
+                    stats.connect_error = ""
                 try:
                     try:
                         chunk = sock.recv(65536)
@@ -197,9 +205,16 @@ class IgtlMaster(Master):
             else:
                 self.client.stop()
                 self._closed = True
+                if self.stats.connects == 0 and self.stats.connect_error:
+                    raise DeviceFault(
+                        f"{name}: cannot connect to OpenIGTLink {cfg.host}:{cfg.port} "
+                        f"({self.stats.connect_error}) within {connect_timeout:g} s: is PLUS "
+                        "Server running, with its OpenIGTLink server on that port?"
+                    )
                 raise DeviceFault(
-                    f"{name}: no {cfg.pose_device} transform from {cfg.host}:{cfg.port} "
-                    f"within {connect_timeout:g} s"
+                    f"{name}: connected to {cfg.host}:{cfg.port}, but no {cfg.pose_device} "
+                    f"transform came within {connect_timeout:g} s (is that the name PLUS "
+                    "streams the master's sensor under?)"
                 )
 
     def now(self) -> float:

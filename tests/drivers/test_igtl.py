@@ -278,8 +278,21 @@ def test_no_server_is_a_one_line_fault():
     s.bind(("127.0.0.1", 0))
     port = s.getsockname()[1]
     s.close()
-    with pytest.raises(DeviceFault, match="no MasterToTracker transform"):
+    with pytest.raises(DeviceFault, match=r"cannot connect to OpenIGTLink 127\.0\.0\.1:\d+ \(Conn"):
         IgtlMaster("master", Igtl(host="127.0.0.1", port=port), connect_timeout=0.1)
+
+
+def test_a_server_without_the_master_transform_is_told_from_no_server():
+    """PLUS up, but streaming other names: connecting worked, the name is what to check."""
+    from i2snake.drivers.igtl import IgtlTransformEmulator
+
+    emu = IgtlTransformEmulator({"ProbeToTracker": lambda: np.eye(4)}, rate=100.0)
+    try:
+        cfg = Igtl(host="127.0.0.1", port=emu.port)
+        with pytest.raises(DeviceFault, match=r"connected to .*, but no MasterToTracker transform"):
+            IgtlMaster("master", cfg, connect_timeout=0.5)
+    finally:
+        emu.close()
 
 
 def test_rotation_angle_matches_the_construction(rng):

@@ -34,7 +34,7 @@ def test_unreachable_server_is_a_one_line_error():
         ],
     )
     assert res.exit_code == 1
-    assert "no MasterToTracker transform from 127.0.0.1" in res.output
+    assert "cannot connect to OpenIGTLink 127.0.0.1" in res.output and "refused" in res.output
     assert "Traceback" not in res.output
 
 

@@ -182,5 +182,5 @@ def test_the_arm_urdf_is_found_beside_the_platform_file_not_in_the_working_folde
     (elsewhere / "my_iiwa.urdf").write_text("not this one")
     assert load_platform(lab / "platform.yaml").arm.urdf_path == lab / "my_iiwa.urdf"
     (lab / "my_iiwa.urdf").unlink()
-    with pytest.raises(ConfigError, match="arm.urdf: file not found"):
+    with pytest.raises(ConfigError, match=r"arm\.urdf: file not found"):
         load_platform(lab / "platform.yaml")
