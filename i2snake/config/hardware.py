@@ -273,6 +273,9 @@ class Hardware:
         return {"snake": self.snake, **self.instruments}
 
     def _problems(self) -> list[tuple[str, str]]:
+        if len(self.snake.axes) != 7:
+            n = len(self.snake.axes)
+            return [("snake.axes", f"expected 7 axes (roll + 3 sections × 2), got {n}")]
         per_bus: dict[str, list[int]] = {}
         for gname, g in self.groups().items():
             key = "snake" if gname == "snake" else f"instruments.{gname}"
@@ -302,7 +305,13 @@ def load_hardware(path: str | Path | None = None) -> Hardware:
     Raises:
         ConfigError: naming the file, the key and what was expected.
     """
-    return load_file(Hardware, Path(path) if path is not None else default_hardware_config())
+    path = Path(path) if path is not None else default_hardware_config()
+    hw = load_file(Hardware, path)
+    from i2snake.drivers.pedals.keys import key_code  # a table and evdev's names, no device
+
+    for pedal, name in hw.pedals.keys.items():  # now, naming the file, not when opened
+        key_code(name, source=str(path), key=f"pedals.keys.{pedal}")
+    return hw
 
 
 def hardware_from_dict(data: dict, source: str = "<dict>") -> Hardware:

@@ -43,3 +43,25 @@ def test_bad_values_name_the_key(edit, key):
     with pytest.raises(ConfigError) as e:
         hardware_from_dict(d, "hw.yaml")
     assert f"hw.yaml: {key}" in str(e.value)
+
+
+@pytest.mark.parametrize(
+    ("edit", "words"),
+    [
+        (lambda d: d["snake"]["axes"].pop(), "snake.axes: expected 7 axes"),
+        (lambda d: d["pedals"]["keys"].update({"global": "KEY_NOPE"}), "pedals.keys.global"),
+    ],
+)
+def test_a_wrong_snake_or_pedal_key_names_the_file_when_it_loads(tmp_path, edit, words):
+    """They were caught only when the drivers opened, as 'hardware: …' and '<pedals>: …'."""
+    import yaml
+
+    from i2snake.config.hardware import default_hardware_config
+
+    d = yaml.safe_load(default_hardware_config().read_text())
+    edit(d)
+    p = tmp_path / "hw.yaml"
+    p.write_text(yaml.safe_dump(d))
+    with pytest.raises(ConfigError) as err:
+        load_hardware(p)
+    assert str(err.value).startswith(f"{p}: ") and words in str(err.value), str(err.value)
