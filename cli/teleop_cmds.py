@@ -119,6 +119,7 @@ def _junit(path: Path, name: str, verdict, summary) -> None:
             f'  <testcase classname={quoteattr(name)} name={quoteattr(crit)} time="0">{body}</testcase>'
         )
     failures = sum(1 for _, ok, _, _ in verdict.checks if not ok)
+    path.parent.mkdir(parents=True, exist_ok=True)  # reports/junit.xml: as pytest makes it
     path.write_text(
         '<?xml version="1.0" encoding="UTF-8"?>\n'
         f'<testsuite name={quoteattr(name)} tests="{len(cases)}" failures="{failures}" '

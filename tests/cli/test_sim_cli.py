@@ -228,3 +228,13 @@ def test_every_short_help_is_a_whole_phrase_and_every_shipped_scenario_is_named(
     text = main.commands["simulate"].help
     for p in scenarios_dir().glob("*.yaml"):
         assert p.stem in text, p.stem
+
+
+def test_a_junit_report_goes_into_a_folder_still_to_be_made(tmp_path):
+    """Checked writable up front as a folder to make, then written without making it: the
+    run passed and exited 1, like a failed criterion."""
+    sc = _one_row_scenario(tmp_path)
+    report = tmp_path / "reports" / "ci" / "junit.xml"
+    r = CliRunner().invoke(main, ["simulate", str(sc), "--junit", str(report)])
+    assert r.exit_code == 0, r.output
+    assert "<testsuite" in report.read_text()
