@@ -162,7 +162,9 @@ def busload(snake_axes, instrument_axes, rate, bitrate, heartbeat_period, as_jso
     "--fri-loss",
     type=FiniteFloatRange(0.0, 0.9),
     default=0.0,
-    help="Fraction of FRI messages dropped.",
+    help="Fraction of FRI monitoring messages dropped. Above 0.2 fewer than 80 % of the "
+    "cycles are answered: the link's quality is below GOOD and the controller never starts "
+    "commanding, as a real one would not.",
 )
 @click.option(
     "--json", "as_json", is_flag=True, help="Print the final link statistics as JSON only."
@@ -190,7 +192,17 @@ def emulate(hardware_path, duration, fri_loss, as_json) -> None:
 def _emulate(hwcfg, duration: float, fri_loss: float, as_json: bool) -> None:
     from i2snake.drivers.emulated import start_emulated_platform
 
-    bs, stop = start_emulated_platform(hardware=hwcfg, fri_loss=fri_loss)
+    from i2snake.errors import I2SnakeError
+
+    try:
+        bs, stop = start_emulated_platform(hardware=hwcfg, fri_loss=fri_loss)
+    except I2SnakeError as exc:
+        if fri_loss > 0.2 and "COMMANDING_ACTIVE" in str(exc):
+            raise I2SnakeError(
+                f"{exc}: at --fri-loss {fri_loss:g} under 80 % of the cycles are answered, the "
+                "quality stays below GOOD and the controller never commands"
+            ) from None
+        raise
     emus = bs.extra["emulators"]
     start = time.monotonic()
     last = (start, emus.arm.cycles, {g.name: g.stats.feedback for g in [bs.snake, *bs.instruments]})

@@ -61,3 +61,10 @@ def test_bad_hardware_file_is_one_line(tmp_path):
     p.write_text("can_buses: {}\nsnake: {bus: x, master_id: 1, axes: []}\n")
     r = CliRunner().invoke(main, ["hw", "emulate", "--hardware", str(p), "--duration", "0.1"])
     assert r.exit_code == 1 and "snake.bus" in r.output and "Traceback" not in r.output
+
+
+def test_an_fri_loss_that_keeps_the_quality_below_good_says_why_the_arm_never_starts():
+    r = CliRunner().invoke(main, ["hw", "emulate", "--fri-loss", "0.5", "--duration", "1"])
+    assert r.exit_code == 1
+    err = [ln for ln in r.output.splitlines() if ln.startswith("Error:")]
+    assert len(err) == 1 and "--fri-loss 0.5" in err[0] and "below GOOD" in err[0], r.output
