@@ -580,6 +580,9 @@ def _headless(
         if duration is not None
         else MasterScript.load(sc.path_of(sc.master)).duration + 0.5
     )
+    most = {f.name: f for f in dataclasses.fields(sc)}["duration"].metadata["le"]
+    if dur > most:  # a scenario's own bound (replace() does not check it)
+        raise I2SnakeError(f"--duration {dur:g}: at most {most:g} s in simulation")
     # the run's duration and calibration go into the scenario itself: the recording's metadata
     # is the scenario, and `i2snake replay` re-runs exactly that
     sc = dataclasses.replace(sc, duration=dur)

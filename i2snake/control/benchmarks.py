@@ -85,12 +85,18 @@ CLAMP_TOL = 1e-12
 Profile = tuple[tuple[float, float], ...]
 
 
+#: the longest force profile of a benchmark [s] (Fig. 8 shows seconds)
+PROFILE_MAX_S = 600.0
+
+
 def _profile_problems(key: str, prof: Profile) -> list[tuple[str, str]]:
     t = [p[0] for p in prof]
     if len(t) < 2 or any(b < a for a, b in itertools.pairwise(t)) or t[0] != 0.0:
         return [(key, "expected ≥ 2 [t, value] pairs with t starting at 0 and non-decreasing")]
     if not t[-1] > 0.0:
         return [(key, "the profile lasts 0 s: its last t must be > 0")]
+    if t[-1] > PROFILE_MAX_S:  # hours of 50 µs steps, with no progress to show for them
+        return [(key, f"the profile lasts {t[-1]:g} s: at most {PROFILE_MAX_S:g} s")]
     return []
 
 

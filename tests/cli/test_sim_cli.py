@@ -77,6 +77,8 @@ def test_bad_scene_is_one_line(tmp_path):
         (["tendons", "--samples", "5", "--seed", "-1"], "-1 is not in the range x>=0"),
         (["fk", "--q", "0,,0,0,0,0,0,0"], "value 2 of '0,,0,0,0,0,0,0' is empty"),
         (["fk", "--q", "0,0,0,0,0,0,0,"], "value 8 of '0,0,0,0,0,0,0,' is empty"),
+        # hours of simulation with no end in sight: a scenario's own bound
+        (["teleop", "--headless", "--duration", "100000"], "at most 3600 s in simulation"),
     ],
 )
 def test_bad_option_values_are_one_line_errors(args, words):

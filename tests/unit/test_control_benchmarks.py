@@ -130,6 +130,11 @@ def test_unknown_key_in_the_bench_yaml_is_rejected(tmp_path) -> None:
             "  profile: [[0.0, 0.0], [0.0, 4.0]]",
             r"nullspace\.profile: the profile lasts 0 s",
         ),
+        (  # a day of 1 ms steps, with no progress shown: refused
+            "  profile: [[0.0, 0.0], [0.5, 4.0], [6.0, 4.0], [6.5, 0.0], [7.0, 0.0]]",
+            "  profile: [[0.0, 0.0], [0.5, 4.0], [6.0, 4.0], [6.5, 0.0], [100000.0, 0.0]]",
+            r"nullspace\.profile: the profile lasts 100000 s: at most 600 s",
+        ),
         (
             "  dt: 0.001 ",
             "  dt: 10.0 ",
