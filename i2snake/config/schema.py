@@ -126,6 +126,11 @@ def load_file(cls: type[T], path: str | Path, root_key: str | None = None) -> T:
     if root_key is not None:
         if not isinstance(data, dict) or root_key not in data:
             raise ConfigError(str(path), root_key, "missing top-level key")
+        others = sorted(str(k) for k in data if k != root_key)
+        if others:  # ignored, a misplaced (mis-indented) section would be dropped unseen
+            raise ConfigError(
+                str(path), others[0], f"unknown top-level key; the file holds {root_key!r} only"
+            )
         data = data[root_key]
     return from_dict(cls, data, source=str(path), key=root_key or "")
 

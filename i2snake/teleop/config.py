@@ -174,6 +174,14 @@ def load_scenario(path: str | Path) -> Scenario:
     if scene.suffix in (".yaml", ".yml") and not scene.is_absolute():
         # a scene file, like the scripts, is relative to the scenario file
         out = dataclasses.replace(out, scene=str(out.path_of(out.scene)))
+    elif scene.suffix not in (".yaml", ".yml"):
+        from i2snake.config.scene import list_scenes, scene_path
+
+        if not scene_path(out.scene).is_file():  # said now, naming this file and its key
+            shipped = ", ".join(list_scenes())
+            raise ConfigError(
+                str(path), "scenario.scene", f"unknown scene {out.scene!r}; shipped: {shipped}"
+            )
     for key in ("master", "wrench", "calibration"):
         rel = getattr(out, key)
         if rel and not out.path_of(rel).is_file():

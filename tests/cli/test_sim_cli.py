@@ -100,6 +100,8 @@ def test_bad_option_values_are_one_line_errors(args, words):
             "unknown target 'nowhere'; the scene has: lesion, mouth",
         ),
         ("  duration: 0.05\n", "key 'duration' appears twice"),
+        ("  scene: nope\n", "s.yaml: scenario.scene: unknown scene 'nope'; shipped: ent"),
+        ("criteria: {rcm_error_max: 1.0e-3}\n", "criteria: unknown top-level key"),
     ],
 )
 def test_scenario_values_that_cannot_run_as_written_are_refused(tmp_path, extra, words):

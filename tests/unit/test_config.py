@@ -184,3 +184,18 @@ def test_the_arm_urdf_is_found_beside_the_platform_file_not_in_the_working_folde
     (lab / "my_iiwa.urdf").unlink()
     with pytest.raises(ConfigError, match=r"arm\.urdf: file not found"):
         load_platform(lab / "platform.yaml")
+
+
+def test_a_key_beside_the_root_key_is_refused_not_dropped(tmp_path):
+    """A section indented one level too little sat beside ``scenario:`` and was ignored."""
+    from i2snake.teleop.config import load_scenario
+
+    (tmp_path / "m.csv").write_text("t,x,y,z,qx,qy,qz,qw,grip,pedal\n0,0,0,0,0,0,0,1,0,none\n")
+    p = tmp_path / "s.yaml"
+    p.write_text(
+        "scenario:\n  name: t\n  master: m.csv\n  duration: 1.0\ncriteria:\n  rcm_error_max: 1.0e-3\n"
+    )
+    with pytest.raises(
+        ConfigError, match="criteria: unknown top-level key; the file holds 'scenario' only"
+    ):
+        load_scenario(p)
