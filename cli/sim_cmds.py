@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 import click
-from i2snake.cli._common import FiniteFloatRange, echo_json, run_guarded
+from i2snake.cli._common import FiniteFloatRange, check_writable, echo_json, run_guarded
 
 
 @click.group()
@@ -76,10 +76,19 @@ def scene_show(name: str, camera: str, out: Path, settle: float) -> None:
     from i2snake.sim import World
     from i2snake.sim.png import write_png
 
+    kind = out.suffix.lower()
+    if kind not in (".png", ".jpg", ".jpeg"):  # now, not after the render
+        raise click.ClickException(f"--out {out}: a .png or .jpg file name, got {kind or 'none'!r}")
+    check_writable(out, "--out")
     with World(name) as w:
         w.run(max(0.0, settle))
         rgb = w.render_tip()[0] if camera == "tip" else w.render_overview()
-    write_png(out, rgb)
+    if kind == ".png":
+        write_png(out, rgb)
+    else:
+        from PIL import Image
+
+        Image.fromarray(rgb).save(out, format="JPEG", quality=92)
     click.echo(f"wrote {out} ({rgb.shape[1]}×{rgb.shape[0]}, {camera} camera)", err=True)
 
 

@@ -45,6 +45,16 @@ def test_scene_show_writes_a_png(tmp_path, camera):
     assert int.from_bytes(data[16:20], "big") == 640 and int.from_bytes(data[20:24], "big") == 480
 
 
+def test_scene_show_writes_the_format_its_name_says(tmp_path):
+    """x.jpg held PNG bytes; a name of no image format is refused before the render."""
+    out = tmp_path / "x.jpg"
+    r = CliRunner().invoke(main, ["scene", "show", "ent", "--out", str(out), "--settle", "0"])
+    assert r.exit_code == 0, r.output
+    assert out.read_bytes()[:3] == b"\xff\xd8\xff"  # JPEG's start-of-image marker
+    r = CliRunner().invoke(main, ["scene", "show", "ent", "--out", str(tmp_path / "x.gif")])
+    assert r.exit_code == 1 and "a .png or .jpg file name" in r.output, r.output
+
+
 @pytest.mark.sim
 def test_sim_runs_headless_json():
     r = CliRunner().invoke(main, ["sim", "--scene", "ent", "--duration", "0.2", "--json"])
