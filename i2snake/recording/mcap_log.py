@@ -333,7 +333,8 @@ def read_recording(path: str | Path) -> Recording:
             continue
         out.append(Message(topic, t_ns * 1e-9, value))
     for where, ts in not_json.items():
-        losses.append(Loss(where, 0, min(ts), max(ts), True, f"{len(ts)} messages are not JSON"))
+        what = "1 message is" if len(ts) == 1 else f"{len(ts)} messages are"
+        losses.append(Loss(where, 0, min(ts), max(ts), True, f"{what} not JSON"))
     meta: dict[str, Any] = {}
     for name, entries, offset, length in found.metadata:
         # ours by its name, or (the name damaged) by the CRCs only the recorder's config has
@@ -347,7 +348,8 @@ def read_recording(path: str | Path) -> Recording:
     lost = None if found.message_count is None else max(0, found.message_count - len(out))
     reason = _reason(found, losses, len(data), lost, no_topic)
     if reason:
-        log.warning("%s: %s; read %d messages", path, reason, len(out))
+        n = len(out)
+        log.warning("%s: %s; read %d message%s", path, reason, n, "" if n == 1 else "s")
     if not out and (found.truncated or losses) and found.message_count != 0:
         raise RecordingError(f"{path}: {reason}; none of its messages can be read")
     return Recording(out, meta, found.truncated, str(path), reason, losses, lost)
