@@ -273,9 +273,6 @@ class Hardware:
         return {"snake": self.snake, **self.instruments}
 
     def _problems(self) -> list[tuple[str, str]]:
-        if len(self.snake.axes) != 7:
-            n = len(self.snake.axes)
-            return [("snake.axes", f"expected 7 axes (roll + 3 sections × 2), got {n}")]
         per_bus: dict[str, list[int]] = {}
         for gname, g in self.groups().items():
             key = "snake" if gname == "snake" else f"instruments.{gname}"
@@ -291,6 +288,9 @@ class Hardware:
                 if i in ids:
                     return [(key, f"node id {i} is used twice on bus {g.bus!r}")]
                 ids.append(i)
+        if len(self.snake.axes) != 7:
+            n = len(self.snake.axes)
+            return [("snake.axes", f"expected 7 axes (roll + 3 sections × 2), got {n}")]
         return []
 
 
