@@ -928,8 +928,9 @@ class TeleopRuntime:
 
     def _write_ft_samples(self, t: float) -> None:
         """One /wrench_samples message of every sample read since the last (if any): times
-        on the loop's clock [s], to 0.1 µs; force [N] and torque [N·m] to 1e-6, the Net F/T's
-        own resolution at its default 1,000,000 counts per unit."""
+        on the loop's clock [s], to 0.1 µs (never decreasing; a device's stream clock may put
+        two samples 1 ulp apart, which then share a time); force [N] and torque [N·m] to 1e-6,
+        the Net F/T's own resolution at its default 1,000,000 counts per unit."""
         if not self._ft_samples or self.recorder is None:
             return
         ts = np.concatenate([b[0] for b in self._ft_samples])

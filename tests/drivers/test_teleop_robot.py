@@ -194,11 +194,17 @@ def test_teleoperation_on_the_robot_moves_the_tip_through_the_drivers(robot_fact
     # it, through the drives and the arm, with the shaft through the mouth
     assert 2e-3 < moved < 0.03, moved
     assert summary["rcm_error_max_m"] < 1e-3, summary["rcm_error_max_m"]
-    assert np.max(np.abs(robot.arm.q - robot.q_arm0)) > 1e-4  # the KUKA was commanded
-    # every Net F/T record the loop read, on the loop's clock, in order
+    # the KUKA moved through FRI (measured: the emulated controller's joints, as it reported
+    # them); the hand swings back and forth, so the arm's last pose may be its first
+    arm = r.field("/measured", "arm_rad", 7)
+    assert np.max(np.abs(arm - robot.q_arm0)) > 1e-4
+    # every Net F/T record the loop read, on the loop's clock, in order (the driver's stream
+    # clock may put a late record 1 ulp after the one before it: at the recording's 0.1 µs
+    # the two share a time)
     t_ft = np.concatenate([m.data["t"] for m in r.topic("/wrench_samples")])
     assert t_ft.size == summary["ft_samples"] > 0.5 * 7000 * 3
-    assert np.all(np.diff(t_ft) > 0) and -0.1 < t_ft[0] and t_ft[-1] <= summary["duration_s"]
+    assert np.all(np.diff(t_ft) >= 0) and -0.1 < t_ft[0] and t_ft[-1] <= summary["duration_s"]
+    assert np.median(np.diff(t_ft)) == pytest.approx(1 / 7000, rel=0.01)
     # the tare: what the untared sensor read as a push is the recorded bias
     assert np.allclose(r.metadata["ft_bias"], FT_OFFSET, atol=0.05)
     # the safe stop at the end: every drive disabled
