@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
+from i2snake.config.keys import UNKNOWN_KEY, find_key_code
 from i2snake.config.schema import from_dict, load_file, param
 from i2snake.resources import assets_dir
 
@@ -252,6 +253,9 @@ class PedalsConfig:
             ]
         if len(set(self.keys.values())) != len(self.keys):
             return [("keys", "expected a different key for each pedal")]
+        for pedal, name in self.keys.items():  # when the file loads, not when the device opens
+            if find_key_code(name) is None:
+                return [(f"keys.{pedal}", UNKNOWN_KEY.format(name))]
         return []
 
 
@@ -306,12 +310,7 @@ def load_hardware(path: str | Path | None = None) -> Hardware:
         ConfigError: naming the file, the key and what was expected.
     """
     path = Path(path) if path is not None else default_hardware_config()
-    hw = load_file(Hardware, path)
-    from i2snake.drivers.pedals.keys import key_code  # a table and evdev's names, no device
-
-    for pedal, name in hw.pedals.keys.items():  # now, naming the file, not when opened
-        key_code(name, source=str(path), key=f"pedals.keys.{pedal}")
-    return hw
+    return load_file(Hardware, path)
 
 
 def hardware_from_dict(data: dict, source: str = "<dict>") -> Hardware:
