@@ -358,7 +358,7 @@ def _snake(
     )
 
     g = hw.snake
-    only_snake = dataclasses.replace(hw, instruments={}, can_buses={g.bus: hw.can_buses[g.bus]})
+    only_snake = hw.snake_only()
     bus = hw.can_buses[g.bus]
     _, _, vmax = joint_limits(platform, "snake", g)
     offsets = np.zeros(len(g.axes))

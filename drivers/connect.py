@@ -16,7 +16,6 @@ disabled, the FRI session left.
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 from collections.abc import Callable
 from typing import Any
@@ -96,9 +95,7 @@ def connect_platform(
 
     warm_up()  # the drivers' compiled checks, before any thread starts (as the emulated path)
     if not instruments:
-        hw = dataclasses.replace(
-            hw, instruments={}, can_buses={hw.snake.bus: hw.can_buses[hw.snake.bus]}
-        )
+        hw = hw.snake_only()
     opened: list[Backend] = []
     stopped = False
 

@@ -12,7 +12,7 @@ wrong types, out-of-range numbers and inconsistent ids are one-line
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
 
@@ -275,6 +275,12 @@ class Hardware:
     def groups(self) -> dict[str, Epos2Group]:
         """Every EPOS2 group by name: ``snake`` then the instruments."""
         return {"snake": self.snake, **self.instruments}
+
+    def snake_only(self) -> Hardware:
+        """This hardware without the instruments' groups, and with only the snake's bus."""
+        return replace(
+            self, instruments={}, can_buses={self.snake.bus: self.can_buses[self.snake.bus]}
+        )
 
     def _problems(self) -> list[tuple[str, str]]:
         per_bus: dict[str, list[int]] = {}

@@ -250,8 +250,7 @@ def run_scenario_emulated(
         raise InvalidInput(f"script_clock must be 'ticks' or 'wall', got {script_clock!r}")
     hw = hardware or load_hardware()
     if not instruments:
-        buses = {hw.snake.bus: hw.can_buses[hw.snake.bus]}
-        hw = dataclasses.replace(hw, instruments={}, can_buses=buses)
+        hw = hw.snake_only()
     if arm_period is not None:
         if not 0.001 <= arm_period <= 0.1:
             raise InvalidInput(f"arm_period must be 1..100 ms (FRI), got {arm_period * 1e3:g} ms")
