@@ -78,12 +78,18 @@ def make_plot_dir(plot_dir: Path | None) -> None:
     check_writable(plot_dir / "plot.png", "--plot")
 
 
-def check_recording(record: Path | None, overwrite: bool, *inputs: Path | None) -> None:
+def check_recording(
+    record: Path | None, overwrite: bool, *inputs: Path | None, ft_samples: bool = False
+) -> None:
     """Refuse, before anything starts, a ``--record`` file that would destroy something: a
     file already there (a recording is never overwritten without ``--overwrite``), or one of
-    the run's own ``inputs`` (never, even with ``--overwrite``); and one that could not be
-    written."""
+    the run's own ``inputs`` (never, even with ``--overwrite``); one that could not be
+    written; and ``--ft-samples`` without a recording to hold them."""
     if record is None:
+        if ft_samples:
+            raise click.ClickException(
+                "--ft-samples records the F/T stream: it goes with --record FILE"
+            )
         return
     for path in inputs:
         if path is not None and Path(path).exists() and Path(path).resolve() == record.resolve():

@@ -49,16 +49,12 @@ def _resolve_scenario(name_or_path: str) -> Path:
     return scenarios_dir() / f"{name_or_path}.yaml"
 
 
-def _with_ft_samples(sc, ft_samples: bool, record: Path | None):
-    """The scenario recording every F/T sample (``--ft-samples``, only with ``--record``)."""
+def _with_ft_samples(sc, ft_samples: bool):
+    """The scenario recording every F/T sample (``--ft-samples``)."""
     import dataclasses
-
-    from i2snake.errors import I2SnakeError
 
     if not ft_samples:
         return sc
-    if record is None:
-        raise I2SnakeError("--ft-samples records the F/T stream: it goes with --record FILE")
     return dataclasses.replace(sc, teleop=dataclasses.replace(sc.teleop, record_ft_samples=True))
 
 
@@ -129,6 +125,26 @@ def _junit(path: Path, name: str, verdict, summary) -> None:
     )
 
 
+def _record_options(f):
+    """``--record FILE``, ``--overwrite``, ``--ft-samples`` (teleop and simulate)."""
+    f = click.option(
+        "--ft-samples",
+        is_flag=True,
+        help="With --record: every F/T sample the loop reads (/wrench_samples, 7-8 kHz, "
+        "about 0.18 MB/s with a noisy sensor), not only the newest per 10 ms (/wrench).",
+    )(f)
+    f = click.option(
+        "--overwrite", is_flag=True, help="Let --record replace a file already at that path."
+    )(f)
+    f = click.option(
+        "--record",
+        type=click.Path(dir_okay=False, path_type=Path),
+        help="Record the run to an MCAP file, which Foxglove opens (a new file: an existing "
+        "one is refused).",
+    )(f)
+    return f
+
+
 def _backend_options(f):
     """``--backend sim|real``, ``--emulate``, ``--hardware FILE`` (teleop and simulate)."""
     f = click.option(
@@ -182,18 +198,7 @@ def _real_runner(emulate: bool, hardware: Path | None):
     type=click.Path(dir_okay=False, path_type=Path),
     help="Write JUnit XML (one test case per criterion).",
 )
-@click.option(
-    "--record",
-    type=click.Path(dir_okay=False, path_type=Path),
-    help="Record the run to an MCAP file (a new file: an existing one is refused).",
-)
-@click.option("--overwrite", is_flag=True, help="Let --record replace a file already at that path.")
-@click.option(
-    "--ft-samples",
-    is_flag=True,
-    help="With --record: every F/T sample the loop reads (/wrench_samples, 7-8 kHz, "
-    "about 0.18 MB/s with a noisy sensor), not only the newest per 10 ms (/wrench).",
-)
+@_record_options
 @click.option(
     "--backend",
     type=click.Choice(["sim", "real"]),
@@ -236,8 +241,8 @@ def simulate(
         run_scenario = _real_runner(emulate, hardware)
 
     sc = load_scenario(_resolve_scenario(scenario_path))
-    check_recording(record, overwrite, *_scenario_inputs(sc))
-    sc = _with_ft_samples(sc, ft_samples, record)
+    check_recording(record, overwrite, *_scenario_inputs(sc), ft_samples=ft_samples)
+    sc = _with_ft_samples(sc, ft_samples)
     if junit is not None:
         check_writable(junit, "--junit")  # now, not after the run
     prog, cb = _progress(sc.duration, sc.name)
@@ -295,18 +300,7 @@ def simulate(
     "--emulate: the real drivers on emulated devices, headless, on the demo scripts).",
 )
 @_backend_options
-@click.option(
-    "--record",
-    type=click.Path(dir_okay=False, path_type=Path),
-    help="Record to an MCAP file (opens in Foxglove; a new file: an existing one is refused).",
-)
-@click.option("--overwrite", is_flag=True, help="Let --record replace a file already at that path.")
-@click.option(
-    "--ft-samples",
-    is_flag=True,
-    help="With --record: every F/T sample the loop reads (/wrench_samples, 7-8 kHz, "
-    "about 0.18 MB/s with a noisy sensor), not only the newest per 10 ms (/wrench).",
-)
+@_record_options
 @click.option(
     "--duration",
     type=FiniteFloatRange(min=0.001),
@@ -367,9 +361,7 @@ def teleop(
         else None
     )
     _check_backend_options(backend, emulate, hardware)
-    check_recording(record, overwrite, replayed, wrench, calibration)
-    if ft_samples and record is None:
-        raise I2SnakeError("--ft-samples records the F/T stream: it goes with --record FILE")
+    check_recording(record, overwrite, replayed, wrench, calibration, ft_samples=ft_samples)
     if backend == "real" and not emulate:
         summary = _robot(
             scene,
@@ -586,7 +578,7 @@ def _headless(
     # the run's duration and calibration go into the scenario itself: the recording's metadata
     # is the scenario, and `i2snake replay` re-runs exactly that
     sc = dataclasses.replace(sc, duration=dur)
-    sc = _with_ft_samples(sc, ft_samples, record)
+    sc = _with_ft_samples(sc, ft_samples)
     if calibration is not None:
         sc = dataclasses.replace(sc, calibration=str(calibration.resolve()))
     extra = {"record": record, "overwrite_record": overwrite}
