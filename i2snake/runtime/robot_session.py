@@ -65,16 +65,8 @@ def tare_force_sensor(sensor: Any, seconds: float = TARE_SECONDS) -> np.ndarray:
         block = sensor.read_block(1_000_000)
         ts.append(block.t)
         ws.append(block.wrench)
-    t, w = np.concatenate(ts), np.concatenate(ws)
-    if t.size < 10:  # a sensor that knows only its newest sample: sample it instead
-        t = np.array([])
-        w = np.empty((0, 6))
-        for _ in range(max(10, round(seconds / 0.01))):
-            r = sensor.read()
-            t = np.append(t, r.t)
-            w = np.vstack([w, np.concatenate([r.force, r.torque])])
-            time.sleep(0.01)
-    fit = estimate_bias(t, w)
+    # (a sensor that knows only its newest sample gives it once per read: 50 in 0.5 s)
+    fit = estimate_bias(np.concatenate(ts), np.concatenate(ws))
     bias = sensor.bias + fit.bias
     sensor.set_bias(bias)
     log.info("F/T tared over %d samples: bias %s", fit.samples, np.round(bias, 4).tolist())
@@ -142,8 +134,8 @@ def run_on_robot(
     for w in check_transmission(platform, hw):
         log.warning("%s", w)
     settings = TeleopSettings(record_ft_samples=record_ft_samples)
-    if calibration:
-        load_calibration(calibration)  # a malformed file: one line, before any device opens
+    # a malformed file: one line, before any device opens
+    calib = load_calibration(calibration) if calibration else None
     n_instruments = len(instrument_prefixes(platform)) if instruments else 0
     TeleopRuntime.preload(
         platform, placement, settings, JointSpaceMap(), hw.arm.send_period, n_instruments
@@ -155,10 +147,10 @@ def run_on_robot(
     try:
         bias = tare_force_sensor(devices.force_sensor, tare_seconds)
         compensation = None
-        if calibration:
+        if calib is not None:
             configured = _configured(devices)
             settings = _with_registration(settings, calibration, configured, take_scale=True)
-            if load_calibration(calibration).tendons is not None:
+            if calib.tendons is not None:
                 compensation = load_motor_compensation(calibration, configured, JointSpaceMap())
         if record is not None:
             from i2snake.recording.mcap_log import Recorder
