@@ -60,6 +60,20 @@ def load_master_registration(
     return calib.master.T[:3, :3].copy(), float(calib.master.scale)
 
 
+def load_payload(path: str | Path | None, devices: Any) -> tuple[float, np.ndarray] | None:
+    """``(mass, com)`` of a calibration file's ``payload`` section (``i2snake calibrate
+    payload``: what hangs on the F/T sensor, its centre of mass in the sensing frame), or
+    ``None`` without a file or without that section (the runtime then takes the platform's
+    ``mount.payload``).  A file made on another F/T sensor is refused (:class:`DeviceMismatch`,
+    as for :func:`load_motor_compensation`)."""
+    if path is None or str(path) == "":
+        return None
+    calib = load_for_devices(path, _configured(devices))
+    if calib.payload is None:
+        return None
+    return float(calib.payload.mass), np.array(calib.payload.com, dtype=float)
+
+
 def load_motor_compensation(
     path: str | Path | None, devices: Any, motor_map: Any
 ) -> MotorCompensation | None:

@@ -33,6 +33,15 @@ Layout (SI units; every section carries its own date and residuals)::
         date: ...
         method: hard_stop
         offsets: {roll: 0.012, ...}         # q_true = q_measured − offset [rad]
+      payload:                              # i2snake calibrate payload (device: force_sensor)
+        date: ...
+        mass: 1.4                           # what hangs on the F/T sensor [kg]
+        com: [0.004, -0.003, 0.09]          # its centre of mass, sensing frame [m]
+        mass_std: 0.002
+        com_std: [...]
+        rms_force: 0.01                     # the fit's residuals [N, N·m]
+        rms_torque: 0.0005
+        poses: 7
 
 A run writes only its own section, merged into the existing file: the file is written to a
 temporary file in the same directory, read back through the schema, and renamed over the old
@@ -67,12 +76,14 @@ SECTION_DEVICE: dict[str, str] = {
     "ft": "force_sensor",
     "master": "master",
     "homing": "snake",
+    "payload": "force_sensor",
 }
 SECTION_COMMAND: dict[str, str] = {
     "tendons": "tendons",
     "ft": "ft",
     "master": "master",
     "homing": "home",
+    "payload": "payload",
 }
 
 Six = tuple[float, float, float, float, float, float]
@@ -180,6 +191,25 @@ class HomingSection:
 
 
 @dataclass(frozen=True, kw_only=True)
+class PayloadSection:
+    """Result of ``i2snake calibrate payload``: what hangs on the F/T sensor."""
+
+    date: str
+    mass: float = param(unit="kg", ge=0.0, le=20.0)
+    com: tuple[float, float, float] = param(unit="m", doc="centre of mass, F/T sensing frame")
+    mass_std: float = param(0.0, unit="kg", ge=0.0)
+    com_std: tuple[float, float, float] = param((0.0, 0.0, 0.0), unit="m", ge=0.0)
+    rms_force: float = param(0.0, unit="N", ge=0.0, doc="the fit's residual")
+    rms_torque: float = param(0.0, unit="N·m", ge=0.0)
+    poses: int = param(0, ge=0)
+
+    def _problems(self) -> list[tuple[str, str]]:
+        if max(abs(c) for c in self.com) > 2.0:
+            return [("com", f"expected a centre of mass within 2 m of the sensor, got {self.com}")]
+        return []
+
+
+@dataclass(frozen=True, kw_only=True)
 class Calibration:
     """A calibration file."""
 
@@ -190,6 +220,7 @@ class Calibration:
     ft: FTSection | None = None
     master: MasterSection | None = None
     homing: HomingSection | None = None
+    payload: PayloadSection | None = None
 
     def _problems(self) -> list[tuple[str, str]]:
         for sec, role in SECTION_DEVICE.items():

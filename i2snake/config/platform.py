@@ -250,6 +250,27 @@ class Arm:
 
 
 @dataclass(frozen=True, kw_only=True)
+class Payload:
+    """What hangs on the F/T sensor (handle, motor unit, snake): the weight its readings carry.
+
+    The simulator's sensor reads this weight; teleoperation subtracts it at the sensor's
+    current orientation unless the calibration file has a ``payload`` section (``i2snake
+    calibrate payload``), which replaces it.  Zero: no weight (the shipped default — the
+    paper gives no masses; identify yours with ``i2snake calibrate payload``).
+    """
+
+    mass: float = param(0.0, unit="kg", ge=0.0, le=20.0, doc="the iiwa 14 carries 14 kg")
+    com: tuple[float, float, float] = param(
+        (0.0, 0.0, 0.0), unit="m", doc="centre of mass in the F/T sensing frame"
+    )
+
+    def _problems(self) -> list[tuple[str, str]]:
+        if max(abs(c) for c in self.com) > 2.0:
+            return [("com", f"expected a centre of mass within 2 m of the sensor, got {self.com}")]
+        return []
+
+
+@dataclass(frozen=True, kw_only=True)
 class Mount:
     """The chain flange → force/torque sensor → handle → snake base."""
 
@@ -262,6 +283,7 @@ class Mount:
         (0.035, 0.12), unit="m", gt=0.0, doc="diameter, length"
     )
     snake_base: Pose = field(default_factory=Pose)
+    payload: Payload = field(default_factory=Payload)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -73,13 +73,15 @@ def se3_translation_limit(T_from, T_to, max_dp, cos_max_dr, out):  # pragma: no 
 
 @njit(cache=True)
 def handle_wrenches(
-    T_world_base, T_base_ft, T_base_world, w_ft, m, w_world, f_base
+    T_world_base, T_base_ft, T_base_world, w_ft, m, mg_world, com_ft, w_world, f_base
 ):  # pragma: no cover
     """The handle's wrench samples, measured in the F/T frame (the first ``m`` rows of
-    ``w_ft``, k×6), in world and arm-base axes: rows of ``w_world = (R_world_ft·force,
-    R_world_ft·torque)`` (k×6) with ``R_world_ft`` the rotation of ``T_world_base·T_base_ft``,
-    and of ``f_base = R_base_world·(R_world_ft·force)`` (k×3) — the admittance's input and the
-    null-space mode's, a tick's F/T samples rotated in one call."""
+    ``w_ft``, k×6), in world and arm-base axes, the payload's weight taken out: rows of
+    ``w_world = (R·force − mg, R·torque − (R·c) × mg)`` (k×6) with ``R`` the rotation of
+    ``T_world_base·T_base_ft`` (F/T → world), ``mg = m·g`` the payload's weight in world axes
+    (3) and ``c`` its centre of mass in the F/T frame (3), and of ``f_base = R_base_world·
+    w_world[:3]`` (k×3) — the admittance's input and the null-space mode's, a tick's F/T
+    samples rotated in one call (:mod:`i2snake.calibration.payload`)."""
     R = np.empty((3, 3))
     for i in range(3):
         for j in range(3):
@@ -87,6 +89,13 @@ def handle_wrenches(
             for k in range(3):
                 s += T_world_base[i, k] * T_base_ft[k, j]
             R[i, j] = s
+    # the weight's torque about the sensing origin, world axes: (R·c) × mg
+    c0 = R[0, 0] * com_ft[0] + R[0, 1] * com_ft[1] + R[0, 2] * com_ft[2]
+    c1 = R[1, 0] * com_ft[0] + R[1, 1] * com_ft[1] + R[1, 2] * com_ft[2]
+    c2 = R[2, 0] * com_ft[0] + R[2, 1] * com_ft[1] + R[2, 2] * com_ft[2]
+    tg0 = c1 * mg_world[2] - c2 * mg_world[1]
+    tg1 = c2 * mg_world[0] - c0 * mg_world[2]
+    tg2 = c0 * mg_world[1] - c1 * mg_world[0]
     for r in range(m):
         for i in range(3):
             sf = 0.0
@@ -94,8 +103,11 @@ def handle_wrenches(
             for k in range(3):
                 sf += R[i, k] * w_ft[r, k]
                 st += R[i, k] * w_ft[r, 3 + k]
-            w_world[r, i] = sf
+            w_world[r, i] = sf - mg_world[i]
             w_world[r, 3 + i] = st
+        w_world[r, 3] -= tg0
+        w_world[r, 4] -= tg1
+        w_world[r, 5] -= tg2
         for i in range(3):
             s = 0.0
             for k in range(3):

@@ -129,6 +129,7 @@ def _run_gui(
             world.capstan_map,
             observer=WorldObserver(world),
             recorder=recorder,
+            gravity=world.scene.physics.gravity,
         )
         rpy = np.zeros(3)
         grip = 0.0

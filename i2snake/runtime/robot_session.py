@@ -12,7 +12,10 @@ holds, then the safe stop), or on a device fault (hold, safe stop; the summary's
 Before anything can move it tares the F/T sensor: the handle must be left alone for
 ``tare_seconds`` while the bias is measured with the rest check of ``i2snake calibrate ft``
 (a handle that is touched is refused, with nothing moved).  An untared sensor reads its
-offset as a push: global positioning would drive the arm with nobody at the handle.
+offset as a push: global positioning would drive the arm with nobody at the handle.  The
+payload's weight (the calibration's ``payload`` section, else the platform's
+``mount.payload``) at the arm's pose is not part of the bias: the runtime takes it out at
+every orientation the handle is turned to.
 
 This path is tested against the emulators on this machine, started on their own at the
 addresses a test's hardware file names (``tests/drivers/test_teleop_robot.py``); it has not
@@ -49,9 +52,31 @@ ROBOT_BACKEND = "real (robot)"
 UNTIL_STOPPED = 7 * 24 * 3600.0
 
 
-def tare_force_sensor(sensor: Any, seconds: float = TARE_SECONDS) -> np.ndarray:
+def payload_weight(
+    platform: Any, placement: Any, q_arm: np.ndarray, payload: tuple[float, np.ndarray]
+) -> np.ndarray:
+    """What the payload ``(mass, com)`` weighs on the F/T sensor with the arm at ``q_arm``
+    (6, sensor frame) [N, N·m], gravity :data:`~i2snake.runtime.teleop.GRAVITY` in the
+    placement's world."""
+    from i2snake.calibration.payload import gravity_wrench
+    from i2snake.model.chain import homogeneous, rpy_matrix
+    from i2snake.model.iiwa import ArmModel
+    from i2snake.runtime.teleop import GRAVITY
+
+    pb = placement.arm_base
+    T_world_base = homogeneous(rpy_matrix(pb.rpy), np.array(pb.xyz))
+    T = T_world_base @ ArmModel(platform).frame_pose(np.asarray(q_arm, dtype=float), "ft_sensor")
+    return gravity_wrench(T[:3, :3], payload[0], payload[1], GRAVITY)
+
+
+def tare_force_sensor(
+    sensor: Any, seconds: float = TARE_SECONDS, weight: np.ndarray | None = None
+) -> np.ndarray:
     """Measure the F/T sensor's bias over ``seconds`` with the handle at rest and set it.
 
+    ``weight`` is what the payload weighs on the sensor now (6, sensor frame; from
+    :func:`~i2snake.calibration.payload.gravity_wrench` at the arm's pose): it is not bias —
+    the runtime takes it out at each orientation — so the bias is the readings less it.
     Returns the bias [N, N·m].  Raises :class:`~i2snake.calibration.errors.NotAtRest` (one
     line) if the samples show a hand on the handle."""
     from i2snake.calibration.ft import estimate_bias
@@ -68,6 +93,8 @@ def tare_force_sensor(sensor: Any, seconds: float = TARE_SECONDS) -> np.ndarray:
     # (a sensor that knows only its newest sample gives it once per read: 50 in 0.5 s)
     fit = estimate_bias(np.concatenate(ts), np.concatenate(ws))
     bias = sensor.bias + fit.bias
+    if weight is not None:
+        bias = bias - np.asarray(weight, dtype=float).reshape(6)
     sensor.set_bias(bias)
     log.info("F/T tared over %d samples: bias %s", fit.samples, np.round(bias, 4).tolist())
     return bias
@@ -110,7 +137,11 @@ def run_on_robot(
         The summary; ``summary.fault`` says why a run ended early (a device fault, a stop
         signal), after which every device was stopped.
     """
-    from i2snake.calibration.compensation import _configured, load_motor_compensation
+    from i2snake.calibration.compensation import (
+        _configured,
+        load_motor_compensation,
+        load_payload,
+    )
     from i2snake.calibration.files import load_calibration
     from i2snake.config.hardware import load_hardware
     from i2snake.config.scene import Scene, load_scene
@@ -145,13 +176,21 @@ def run_on_robot(
     )
     recorder = None
     try:
-        bias = tare_force_sensor(devices.force_sensor, tare_seconds)
         compensation = None
+        payload = None
         if calib is not None:
             configured = _configured(devices)
             settings = _with_registration(settings, calibration, configured, take_scale=True)
             if calib.tendons is not None:
                 compensation = load_motor_compensation(calibration, configured, JointSpaceMap())
+            payload = load_payload(calibration, configured)
+        if payload is None:
+            payload = (platform.mount.payload.mass, np.array(platform.mount.payload.com))
+        bias = tare_force_sensor(
+            devices.force_sensor,
+            tare_seconds,
+            weight=payload_weight(platform, placement, devices.arm.read().position, payload),
+        )
         if record is not None:
             from i2snake.recording.mcap_log import Recorder
 
@@ -182,6 +221,7 @@ def run_on_robot(
             observer=None,
             recorder=recorder,
             motor_compensation=compensation,
+            payload=payload,
             targets={"mouth": np.array(placement.rcm.point, dtype=float)},
         )
         clock.restart()  # time 0 = the first tick

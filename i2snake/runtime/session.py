@@ -221,7 +221,11 @@ def run_scenario(
     the scenario's overrides already applied) and ``platform`` override the scene the
     scenario names and its platform (a recording's copies).
     """
-    from i2snake.calibration.compensation import _configured, load_motor_compensation
+    from i2snake.calibration.compensation import (
+        _configured,
+        load_motor_compensation,
+        load_payload,
+    )
     from i2snake.calibration.files import load_calibration
     from i2snake.sim import World
     from i2snake.sim.gui import stop_requests
@@ -299,6 +303,8 @@ def run_scenario(
             observer=WorldObserver(world),
             targets=targets,
             motor_compensation=compensation,
+            payload=load_payload(calibration, configured),
+            gravity=world.scene.physics.gravity,
         )
         # opened only now that every input has been checked: a run that cannot start leaves
         # an existing recording at that path as it was
@@ -447,6 +453,7 @@ def run_live_master(
             world.capstan_map,
             observer=WorldObserver(world),
             recorder=recorder,
+            gravity=world.scene.physics.gravity,
         )
         with stop_requests(headless=True) as stop:
             return rt.run(duration, progress, stop)

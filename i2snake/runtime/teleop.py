@@ -164,6 +164,8 @@ def _se3_step_limit(
     return out
 
 
+#: gravity in the world frame of the placement (z up) [m/s²]; the simulator passes its scene's
+GRAVITY = (0.0, 0.0, -9.81)
 #: the F/T samples one block read may return [s of samples at rates.ft]: a tick that comes this
 #: late drops the oldest (and counts them)
 FT_BLOCK_SECONDS = 0.1
@@ -228,6 +230,8 @@ class TeleopRuntime:
         recorder: Any = None,
         targets: dict[str, np.ndarray] | None = None,
         motor_compensation: Callable[[np.ndarray, float], np.ndarray] | None = None,
+        payload: tuple[float, np.ndarray] | None = None,
+        gravity: np.ndarray | tuple[float, float, float] = GRAVITY,
     ) -> None:
         self.platform, self.placement, self.dev, self.clock = platform, placement, devices, clock
         self.settings = s = settings
@@ -251,6 +255,19 @@ class TeleopRuntime:
         self._ft_w = np.empty((self._ft_max + 1, 6))  # F/T frame
         self._ft_world = np.empty((self._ft_max + 1, 6))  # world axes
         self._ft_base = np.empty((self._ft_max + 1, 3))  # force, arm-base axes
+        # the payload's weight, taken out of every sample at the sensor's orientation: the
+        # calibration's (``calibrate payload``) or the platform's ``mount.payload``
+        mass, com = (
+            payload
+            if payload is not None
+            else (
+                platform.mount.payload.mass,
+                platform.mount.payload.com,
+            )
+        )
+        self.payload = (float(mass), np.array(com, dtype=float).reshape(3))
+        self.gravity = np.array(gravity, dtype=float).reshape(3)
+        self._mg_world = self.payload[0] * self.gravity
         self._camera_every = max(1, round(0.2 / self.dt))  # tip camera into the recording at 5 Hz
 
         pb = placement.arm_base
@@ -390,7 +407,7 @@ class TeleopRuntime:
         # global positioning: the handle wrench, admittance, the handle IK
         T_ft = self.arm.frame_pose(q_arm, "ft_sensor")
         w6, w6_world, f3 = np.zeros((2, 6)), np.empty((2, 6)), np.empty((2, 3))
-        handle_wrenches(self.T_world_base, T_ft, self.T_base_world, w6, 2, w6_world, f3)
+        handle_wrenches(self.T_world_base, T_ft, self.T_base_world, w6, 2, z3, z3, w6_world, f3)
         t2 = np.array([0.0, 1e-4])
         held_mean(t2, 2, 1e-3, self.settings.rates.admittance_dt, self._adm_steps, f3, z3.copy())
         first_beyond_range(w6, 0, 2, np.zeros(2, dtype=bool), np.ones(3), np.ones(3))
@@ -668,6 +685,8 @@ class TeleopRuntime:
                 self.T_base_world,
                 self._ft_w,
                 m,
+                self._mg_world,
+                self.payload[1],
                 self._ft_world,
                 self._ft_base,
             )

@@ -42,6 +42,7 @@ from i2snake.backends.base import (
     Wrench,
     WrenchBlock,
 )
+from i2snake.calibration.payload import gravity_wrench
 from i2snake.config.scene import MasterPoint, PedalPoint, WrenchPoint
 from i2snake.model.chain import rpy_matrix
 from i2snake.model.iiwa import ARM_JOINTS
@@ -182,6 +183,9 @@ _NO_NOISE = np.zeros((0, 6))
 class SimForceSensor(ForceSensor):
     """The wrench applied to the handle (sensor frame), from a script or the GUI keys.
 
+    The platform's ``mount.payload`` (what hangs on the sensor) weighs on every sample, at
+    the sensor's true orientation when the samples are made (none by default).
+
     The sensor samples at ``rate`` (the scene's 8 kHz): the samples of a physics step are at
     the sub-step times ``k/rate`` inside it, each the applied wrench at its own time — the
     GUI's manual wrench if one is set, else a wrench CSV's key points (:meth:`set_source`,
@@ -207,6 +211,10 @@ class SimForceSensor(ForceSensor):
             False,  # held
         )
         self._noise_scale = np.array([self.noise] * 3 + [0.01 * self.noise] * 3)
+        # what hangs on the sensor weighs on every sample (the platform's mount.payload)
+        payload = world.platform.mount.payload
+        self._mass, self._com = float(payload.mass), np.array(payload.com, dtype=float)
+        self._gravity = np.array(world.scene.physics.gravity, dtype=float)
         # the samples made: the newest up to 2 × SIM_FT_QUEUE in a buffer (the newest queue's
         # worth moved to its front when it fills), how many the next block read returns, and
         # how many it reports as dropped
@@ -310,6 +318,9 @@ class SimForceSensor(ForceSensor):
             self._buf_t[e : e + n],
             self._buf_w[e : e + n],
         )
+        if self._mass > 0.0:  # the payload's weight at the sensor's orientation now
+            R = self.world.ground_truth_T_world("ft_sensor")[:3, :3]
+            self._buf_w[e : e + n] += gravity_wrench(R, self._mass, self._com, self._gravity)
         self._end = e + n
         self._next_k += n
         over = self._pending + n - Q

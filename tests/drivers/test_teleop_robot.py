@@ -23,6 +23,7 @@ from i2snake.config.placement import load_placement
 from i2snake.config.platform import load_platform
 from i2snake.runtime.session import start_configuration
 
+PAYLOAD = (1.2, (0.004, -0.003, 0.07))  # [kg, m] what hangs on the sensor, when the test says
 MARGIN = 4.0  # the timing margin of the emulated path: every device and driver in one process
 FT_OFFSET = (0.8, -0.5, 1.6, 0.012, -0.02, 0.007)  # [N, N·m] what an untared sensor reads
 
@@ -36,7 +37,7 @@ def _free_udp_port() -> int:
 class Robot:
     """Emulators of every device, listening where ``hardware.yaml`` says the robot is."""
 
-    def __init__(self, tmp_path, hand=None) -> None:
+    def __init__(self, tmp_path, hand=None, payload=None) -> None:
         from i2snake.drivers.ati.emulator_process import NetFtEmulatorProcess
         from i2snake.drivers.emulated import (
             MOTOR_SPEED_MARGIN,
@@ -114,6 +115,31 @@ class Robot:
         self.hardware = tmp_path / "robot.yaml"
         self.hardware.write_text(yaml.safe_dump(d))
         self.hw = load_hardware(self.hardware)
+        self.hand_wrench = np.zeros(6)  # a hand on the handle, sensor frame (with a payload)
+        if payload is not None:  # its weight, at the pose the emulated arm stands in now
+            self._weigh(platform, placement, payload)
+
+    def _weigh(self, platform, placement, payload) -> None:
+        from i2snake.calibration.payload import gravity_wrench
+        from i2snake.model.chain import homogeneous, rpy_matrix
+        from i2snake.model.iiwa import ArmModel
+
+        arm = ArmModel(platform)
+        pb = placement.arm_base
+        T_wb = homogeneous(rpy_matrix(pb.rpy), np.array(pb.xyz))
+        done = threading.Event()
+
+        def weigh():
+            while not done.is_set():
+                R = (T_wb @ arm.frame_pose(self.arm.q.copy(), "ft_sensor"))[:3, :3]
+                w = np.array(FT_OFFSET) + gravity_wrench(R, *payload, (0, 0, -9.81))
+                w = w + self.hand_wrench
+                self.ft.set_wrench(w[:3], w[3:])
+                time.sleep(0.004)
+
+        th = threading.Thread(target=weigh, daemon=True)
+        th.start()
+        self.closers.insert(0, lambda: (done.set(), th.join()))
 
     def press(self, pedal: str) -> None:
         from i2snake.drivers.pedals.keys import key_code
@@ -129,8 +155,8 @@ class Robot:
 def robot_factory(tmp_path, monkeypatch):
     made = []
 
-    def make(hand=None):
-        r = Robot(tmp_path, hand)
+    def make(hand=None, payload=None):
+        r = Robot(tmp_path, hand, payload)
         made.append(r)
         # the evdev device would be opened here: the robot's foot switch is this queue
         from i2snake.drivers.pedals import device
@@ -229,6 +255,64 @@ def test_global_positioning_stays_still_with_an_untouched_handle(robot_factory):
     summary = json.loads(res.stdout)
     assert summary["mode_seconds"]["global"] > 1.0
     assert np.max(np.abs(robot.arm.q - robot.q_arm0)) < 1e-4, robot.arm.q - robot.q_arm0
+
+
+def _scene_with_payload(tmp_path, payload) -> str:
+    """The ent scene on a platform whose ``mount.payload`` is ``payload`` (mass, com)."""
+    from i2snake.resources import default_platform_config, scenes_dir
+
+    p = yaml.safe_load(default_platform_config().read_text())
+    p["mount"]["payload"] = {"mass": payload[0], "com": list(payload[1])}
+    (tmp_path / "platform.yaml").write_text(yaml.safe_dump(p))
+    sc = yaml.safe_load((scenes_dir() / "ent.yaml").read_text())
+    sc["platform"] = str(tmp_path / "platform.yaml")
+    (tmp_path / "scene.yaml").write_text(yaml.safe_dump(sc))
+    return str(tmp_path / "scene.yaml")
+
+
+@pytest.mark.parametrize("compensated", [True, False])
+def test_a_turned_handle_comes_to_rest_when_its_weight_is_taken_out(
+    robot_factory, tmp_path, compensated
+):
+    """1.2 kg hang on the sensor.  In global positioning a hand turns the handle by a few
+    degrees and lets go.  The tare took the weight out only at the pose it was taken in;
+    turned, the weight's new direction reads as a push (1.2 kg × 9.81 × sin 4° ≈ 0.8 N, 8×
+    f_c).  With the platform's payload the runtime takes the weight out at every pose and the
+    arm comes to rest; with none (the single tare) it goes on moving after the hand is gone."""
+    from i2snake.drivers.epos2.codec import State402
+
+    robot = robot_factory(payload=PAYLOAD)
+    robot.press("global")
+    moves: dict[str, float] = {}
+
+    def hand():  # after the drives are enabled and the 0.5 s tare, 0.4 s of a twist
+        end = time.monotonic() + 30
+        while robot.can.state(1) is not State402.OPERATION_ENABLED and time.monotonic() < end:
+            time.sleep(0.01)
+        time.sleep(0.9)
+        robot.hand_wrench = np.array([0.0, 0.0, 0.0, 0.15, 0.0, 0.0])
+        q0 = robot.arm.q.copy()
+        time.sleep(0.4)
+        robot.hand_wrench = np.zeros(6)
+        moves["twist"] = float(np.max(np.abs(robot.arm.q - q0)))
+        time.sleep(0.8)  # the admittance's time constant is 62 ms: at rest by now, or not
+        q1 = robot.arm.q.copy()
+        time.sleep(0.8)
+        moves["after"] = float(np.max(np.abs(robot.arm.q - q1)))
+
+    th = threading.Thread(target=hand, daemon=True)
+    th.start()
+    scene = _scene_with_payload(tmp_path, PAYLOAD if compensated else (0.0, (0.0, 0.0, 0.0)))
+    res = _teleop(
+        "--hardware", str(robot.hardware), "--scene", scene, "--duration", "3.5", "--json"
+    )  # fmt: skip
+    th.join(timeout=10)
+    assert res.exit_code == 0, res.output
+    assert moves["twist"] > 5e-3, moves  # the hand turned it
+    if compensated:
+        assert moves["after"] < 1e-5, moves
+    else:
+        assert moves["after"] > 5e-3, moves
 
 
 def test_a_touched_handle_refuses_the_tare_and_nothing_moves(robot_factory):

@@ -613,3 +613,58 @@ def test_a_global_positioning_recording_plots_the_papers_fig_8a(tmp_path):
     out = CliRunner().invoke(main, ["plot", str(rec), "--out", str(tmp_path / "plots")])
     assert out.exit_code == 0, out.output
     assert "global.png" in [Path(p).name for p in out.output.split()]
+
+
+@pytest.mark.parametrize("compensated", [True, False])
+def test_a_payload_on_the_sensor_is_taken_out_at_every_orientation(tmp_path, compensated):
+    """1.5 kg hang on the simulated sensor (the platform's ``mount.payload``).  In global
+    positioning a hand twists the handle (0.1 N·m for 0.4 s) and lets go.  Taken out at the
+    sensor's orientation, the weight leaves exactly the run without a payload; not taken out
+    (the runtime told there is none), 14.7 N read as a push drive the arm away at once."""
+    from i2snake.config.platform import Payload, load_platform
+    from i2snake.runtime import teleop
+
+    (tmp_path / "m.csv").write_text(
+        "t,x,y,z,qx,qy,qz,qw,grip,pedal\n0,0,0,0,0,0,0,1,0,none\n0.1,0,0,0,0,0,0,1,0,global\n"
+        "1.4,0,0,0,0,0,0,1,0,global\n"
+    )
+    (tmp_path / "w.csv").write_text(
+        "t,fx,fy,fz,tx,ty,tz\n0,0,0,0,0,0,0\n0.2,0,0,0,0,0,0\n0.21,0,0,0,0.1,0,0\n"
+        "0.6,0,0,0,0.1,0,0\n0.61,0,0,0,0,0,0\n1.4,0,0,0,0,0,0\n"
+    )
+    (tmp_path / "s.yaml").write_text(
+        "scenario:\n  name: t\n  master: m.csv\n  wrench: w.csv\n  phantom: false\n"
+        "  duration: 1.4\n  start: {insertion: -0.45}\n"
+    )
+    base = load_platform()
+    heavy = dataclasses.replace(
+        base,
+        mount=dataclasses.replace(base.mount, payload=Payload(mass=1.5, com=(0.003, -0.002, 0.08))),
+    )
+    runs = {}
+    for name, platform in (("none", base), ("heavy", heavy)):
+        rec = tmp_path / f"{name}.mcap"
+        if name == "heavy" and not compensated:  # the runtime is told there is no payload
+
+            def blind(self, *a, init=teleop.TeleopRuntime.__init__, **k):
+                init(self, *a, **{**k, "payload": (0.0, np.zeros(3))})
+
+            with pytest.MonkeyPatch.context() as mp:
+                mp.setattr(teleop.TeleopRuntime, "__init__", blind)
+                run_scenario(load_scenario(tmp_path / "s.yaml"), record=rec, platform=platform)
+        else:
+            run_scenario(load_scenario(tmp_path / "s.yaml"), record=rec, platform=platform)
+        runs[name] = read_recording(rec).field("/command", "arm_rad", 7)
+    none, heavy_cmd = runs["none"], runs["heavy"]
+    assert np.abs(none[-1] - none[0]).max() > 1e-2  # the twist moved the arm
+    diff = np.abs(heavy_cmd - none).max()
+    # at rest at the end (the last 0.3 s: 30 commands at the recording's 100 Hz)
+    rest = np.abs(heavy_cmd[-30:] - heavy_cmd[-1]).max()
+    if compensated:
+        # the weight is taken out at the commanded orientation, the sensor reads it at the
+        # true one, a few ms behind while the handle turns: 14.7 N × < 1 mrad, under f_c
+        assert diff < 1e-4, diff
+        assert rest < 1e-9, rest
+    else:
+        assert diff > 0.1, diff
+        assert rest > 1e-3, rest

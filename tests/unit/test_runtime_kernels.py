@@ -175,16 +175,37 @@ def test_handle_wrenches_are_the_matrix_products():
     from i2snake.runtime._kernels import handle_wrenches
 
     rng = np.random.default_rng(10)
+    z3 = np.zeros(3)
     for _ in range(50):
         T_wb, T_bft = pin.SE3.Random().homogeneous, pin.SE3.Random().homogeneous
         w_ft = np.hstack([rng.normal(0, 5, (9, 3)), rng.normal(0, 0.5, (9, 3))])
         w, fb = np.full((9, 6), 7.0), np.full((9, 3), 7.0)
-        handle_wrenches(T_wb, T_bft, np.linalg.inv(T_wb), w_ft, 8, w, fb)
+        handle_wrenches(T_wb, T_bft, np.linalg.inv(T_wb), w_ft, 8, z3, z3, w, fb)
         R = (T_wb @ T_bft)[:3, :3]
         np.testing.assert_allclose(w[:8, :3], w_ft[:8, :3] @ R.T, rtol=0, atol=1e-13)
         np.testing.assert_allclose(w[:8, 3:], w_ft[:8, 3:] @ R.T, rtol=0, atol=1e-13)
         np.testing.assert_allclose(fb[:8], w_ft[:8, :3] @ T_bft[:3, :3].T, rtol=0, atol=1e-13)
         assert np.all(w[8] == 7.0) and np.all(fb[8] == 7.0)  # only the first m rows
+
+
+def test_handle_wrenches_take_out_the_payload_weight_the_sensor_reads():
+    from i2snake.calibration.payload import gravity_wrench
+    from i2snake.runtime._kernels import handle_wrenches
+
+    rng = np.random.default_rng(11)
+    g = np.array([0.0, 0.0, -9.81])
+    for _ in range(50):
+        T_wb, T_bft = pin.SE3.Random().homogeneous, pin.SE3.Random().homogeneous
+        R = (T_wb @ T_bft)[:3, :3]
+        mass, com = rng.uniform(0.2, 3.0), rng.normal(0, 0.05, 3)
+        hand = np.hstack([rng.normal(0, 5, (4, 3)), rng.normal(0, 0.5, (4, 3))])  # sensor frame
+        w_ft = hand + gravity_wrench(R, mass, com, g)  # what the sensor reads: hand + weight
+        w, fb = np.empty((4, 6)), np.empty((4, 3))
+        handle_wrenches(T_wb, T_bft, np.linalg.inv(T_wb), w_ft, 4, mass * g, com, w, fb)
+        # what is left is the hand's wrench alone, in world axes
+        np.testing.assert_allclose(w[:, :3], hand[:, :3] @ R.T, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(w[:, 3:], hand[:, 3:] @ R.T, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(fb, hand[:, :3] @ T_bft[:3, :3].T, rtol=0, atol=1e-12)
 
 
 def test_held_mean_is_the_mean_of_the_zero_order_hold_over_the_steps():
