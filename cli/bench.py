@@ -76,7 +76,7 @@ def _table(title: str, columns: list[str], rows: list[list[str]]) -> None:
         )
     for r in rows:
         t.add_row(*r)
-    Console(width=None if sys.stdout.isatty() else 200).print(t)
+    Console(width=None if sys.stdout.isatty() else 200, markup=False).print(t)
 
 
 @click.group(short_help="The paper's Figs. 6 and 8, loop rates, the simulator's speed.")

@@ -1,4 +1,4 @@
-"""``i2snake calibrate``: tendons, F/T sensor, master registration, motor homing.
+"""``i2snake calibrate``: tendons, F/T sensor, master registration, motor homing, payload.
 
 Thin commands over :mod:`i2snake.calibration.procedures`: build the devices (one function,
 :func:`_make_backends`), run the procedure with a progress bar on stderr, merge the result into
@@ -200,7 +200,7 @@ def _table(title: str, columns: list[str], rows: list[list[str]]) -> None:
         t.add_column(c)
     for r in rows:
         t.add_row(*r)
-    Console().print(t)
+    Console(markup=False).print(t)  # "[rad]" is a unit, not rich markup
 
 
 @click.group()
@@ -218,6 +218,7 @@ def calibrate() -> None:
       i2snake calibrate ft --plot plots/
       i2snake calibrate master --out calib.yaml
       i2snake calibrate home --backend sim
+      i2snake calibrate payload --plot plots/
     """
 
 
@@ -443,6 +444,110 @@ def ft_cmd(
 
 
 # ---------------------------------------------------------------------------------------------
+
+
+def run_payload(rig: CalibrationRig, out: Path, plot_dir: Path | None) -> dict:
+    """Wrist poses, fit, save; the ``calibrate payload --json`` document."""
+    from i2snake.calibration.procedures import calibrate_payload
+
+    _need(rig, "arm", "force_sensor", "sensor_rotation")
+    with _progress("payload") as progress:
+        result = calibrate_payload(
+            rig.arm,
+            rig.force_sensor,
+            rig.advance,
+            rig.sensor_rotation,
+            rig.gravity,
+            config=rig.payload_config,
+            progress=progress,
+        )
+    date = _now()
+    _save(out, rig, date, payload=result.section(date))
+    if plot_dir is not None:
+        from i2snake.calibration.plots import plot_payload
+
+        plot_payload(result, plot_dir / "payload.png")
+    f = result.fit
+    doc: dict[str, Any] = {
+        "mass_kg": f.mass,
+        "mass_std_kg": f.mass_std,
+        "com_m": f.com,
+        "com_std_m": f.com_std,
+        "bias": result.bias,
+        "rms_force_n": f.rms_residual[0],
+        "rms_torque_nm": f.rms_residual[1],
+        "poses": f.poses,
+        "spread_deg": math.degrees(f.spread),
+    }
+    if rig.ground_truth_payload is not None:
+        m, c = rig.ground_truth_payload()
+        doc["mass_true_kg"], doc["com_true_m"] = float(m), np.asarray(c, dtype=float)
+    if rig.ground_truth_ft_bias is not None:
+        doc["bias_true"] = np.asarray(rig.ground_truth_ft_bias(), dtype=float)
+    doc["file"] = str(out)
+    return doc
+
+
+@calibrate.command()
+@_options
+@run_guarded
+def payload(
+    backend: str,
+    emulate: bool,
+    hardware: Path | None,
+    scene: str,
+    as_json: bool,
+    plot_dir: Path | None,
+    out: Path,
+) -> None:
+    """Mass and centre of mass of what hangs on the F/T sensor (handle, motor unit, snake).
+
+    A single tare takes the payload's weight out only in the pose it was taken in: turned
+    in global positioning, the handle reads its weight's new direction as a push, which
+    the admittance follows (1.2 kg turned 4° read 0.8 N, 8× f_c).  This command turns the
+    wrist (joints 5–7) through 7 poses from where the arm stands, averages the readings at
+    rest at each, and fits mass, centre of mass and bias by least squares.  Teleoperation
+    then takes the weight out at every orientation (without this section: the platform's
+    mount.payload).  Nobody may touch the handle; a swinging snake is refused like a hand.
+
+    
+    --backend sim: the simulated arm and F/T sensor; the payload is the scene's platform's
+      mount.payload (zero in the shipped one), with a hidden bias and sensor noise.
+
+    
+    JSON: {"mass_kg", "mass_std_kg", "com_m", "com_std_m", "bias", "rms_force_n",
+          "rms_torque_nm", "poses", "spread_deg", "mass_true_kg", "com_true_m",
+          "bias_true", "file"}  [the *_true in sim only]
+    """
+    if backend == "real":
+        raise click.ClickException(
+            "calibrate payload runs on --backend sim only for now: on the robot the wrist's "
+            "motion through FRI is not wired into the calibration yet (set mount.payload in "
+            "the platform file meanwhile)"
+        )
+    with _rig(backend, scene, "payload", out, plot_dir, emulate=emulate, hardware=hardware) as rig:
+        doc = run_payload(rig, out, plot_dir)
+    if as_json:
+        echo_json(doc)
+        return
+    rows = [
+        ["mass [kg]", f"{doc['mass_kg']:.5g}", f"{doc['mass_std_kg']:.2g}"],
+        *[
+            [f"com {a} [mm]", f"{doc['com_m'][i] * 1e3:.4g}", f"{doc['com_std_m'][i] * 1e3:.2g}"]
+            for i, a in enumerate("xyz")
+        ],
+        ["residual force [N]", f"{doc['rms_force_n']:.3g}", ""],
+        ["residual torque [N·m]", f"{doc['rms_torque_nm']:.3g}", ""],
+    ]
+    cols = ["", "identified", "σ"]
+    if "mass_true_kg" in doc:
+        truth = [doc["mass_true_kg"], *(doc["com_true_m"] * 1e3)]
+        for r, v in zip(rows, truth, strict=False):
+            r.append(f"{v:.4g}")
+        for r in rows[4:]:
+            r.append("")
+        cols.append("true")
+    _table(f"payload on the F/T sensor ({doc['poses']} poses) → {out}", cols, rows)
 
 
 def _prompt_guide(step: str) -> None:

@@ -139,7 +139,9 @@ def busload(snake_axes, instrument_axes, rate, bitrate, heartbeat_period, as_jso
             f"{b['cycle_time'] * 1e3:.2f} ms",
             f"{b['max_rate']:.0f} Hz",
         )
-    c = Console(width=None if sys.stdout.isatty() else 200)  # piped: never cut the columns
+    c = Console(
+        width=None if sys.stdout.isatty() else 200, markup=False
+    )  # piped: never cut the columns
     c.print(t)
     c.print("frame bits: " + ", ".join(f"{k} = {v}" for k, v in fb.items()))
     c.print(f"total over the per-subsystem buses: {r['total_bits_per_s'] / 1e3:.1f} kbit/s")

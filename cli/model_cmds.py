@@ -121,7 +121,7 @@ def info(config_path: Path | None, as_json: bool) -> None:
     ):
         t.add_row("", f"  A{i} ±{math.degrees(hi):.0f}°, {math.degrees(v):.0f}°/s")
     t.add_row("config", doc["config"])
-    Console().print(t)
+    Console(markup=False).print(t)  # "[rad]" is a unit, not rich markup
 
 
 def _pose(T: np.ndarray) -> dict:
@@ -263,4 +263,4 @@ def tendons(samples: int, seed: int, config_path: Path | None, as_json: bool) ->
             f"{pair['max_slack_m'] * 1e6:.2f}",
             f"{math.degrees(lo):.0f} … {math.degrees(hi):.0f}",
         )
-    Console().print(t)
+    Console(markup=False).print(t)  # "[rad]" is a unit, not rich markup

@@ -67,6 +67,7 @@ def _scenario_inputs(sc) -> list[Path]:
 def _print_summary(summary, verdict=None, *, robot: bool = False) -> None:
     from rich.console import Console
     from rich.table import Table
+    from rich.text import Text
 
     s = summary
     t = Table(
@@ -92,15 +93,15 @@ def _print_summary(summary, verdict=None, *, robot: bool = False) -> None:
     )
     t.add_row("modes", ", ".join(f"{k} {v:.2f} s" for k, v in s.contract()["mode_seconds"].items()))
     if s.fault:
-        t.add_row("[bold red]ended early[/]", s.fault)
-    Console().print(t)
+        t.add_row(Text("ended early", style="bold red"), s.fault)
+    Console(markup=False).print(t)  # "[rad]" is a unit, not rich markup
     if verdict is not None:
         v = Table(title="criteria: " + ("PASS" if verdict.passed else "FAIL"))
         for col in ("criterion", "measured", "limit", "result"):
             v.add_column(col)
         for name, ok, measured, limit in verdict.checks:
             v.add_row(name, f"{measured:.6g}", f"{limit:.6g}", "pass" if ok else "FAIL")
-        Console().print(v)
+        Console(markup=False).print(v)
 
 
 def _junit(path: Path, name: str, verdict, summary) -> None:

@@ -14,7 +14,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:  # pragma: no cover
-    from i2snake.calibration.procedures import FTResult, HomingResult, MasterResult, TendonResult
+    from i2snake.calibration.procedures import (
+        FTResult,
+        HomingResult,
+        MasterResult,
+        PayloadResult,
+        TendonResult,
+    )
 
 
 def _figure(rows: int, cols: int, size: tuple[float, float]):
@@ -87,6 +93,34 @@ def plot_ft(result: FTResult, path: str | Path) -> Path:
         ax.set_xlabel("applied")
         ax.set_ylabel("measured")
         ax.legend(fontsize=7)
+    return _save(fig, path)
+
+
+def plot_payload(result: PayloadResult, path: str | Path) -> Path:
+    """Measured force and torque at each pose against the fitted weight's (+ bias): the
+    points on the diagonal are what the fit explains; the gravity directions on a sphere."""
+    from i2snake.calibration.payload import gravity_wrench
+
+    f = result.fit
+    g = 9.81 * result.gravity_in_sensor  # (K × 3), sensor frame, the fit's gravity magnitude
+    model = np.array([gravity_wrench(np.eye(3), f.mass, f.com, gk) + f.bias for gk in g])
+    fig, axes = _figure(1, 2, (10.0, 3.8))
+    for j, (lo, unit, what) in enumerate(((0, "N", "force"), (3, "N·m", "torque"))):
+        ax = axes[0, j]
+        for i, name in enumerate(("x", "y", "z")):
+            ax.plot(model[:, lo + i], result.measured[:, lo + i], "o", ms=5, label=f"{what} {name}")
+        lim = float(np.abs(np.r_[model[:, lo : lo + 3].ravel(), 1e-9]).max()) * 1.1
+        ax.plot([-lim, lim], [-lim, lim], "k--", lw=0.8)
+        ax.set_xlabel(f"fit: weight + bias [{unit}]")
+        ax.set_ylabel(f"measured [{unit}]")
+        rms = f.rms_residual[j]
+        ax.set_title(f"{what} at {f.poses} poses: residual RMS {rms:.3g} {unit}", fontsize=9)
+        ax.legend(fontsize=7)
+    fig.suptitle(
+        f"payload {f.mass:.4g} ± {f.mass_std:.2g} kg, centre of mass "
+        f"({', '.join(f'{c * 1e3:.1f}' for c in f.com)}) mm in the sensor frame",
+        fontsize=10,
+    )
     return _save(fig, path)
 
 

@@ -22,15 +22,16 @@ import numpy as np
 import pinocchio as pin
 
 from i2snake.backends.base import Backend, ForceSensor, JointActuators, Master
-from i2snake.calibration import deadband, ft, homing, registration
+from i2snake.calibration import deadband, ft, homing, payload, registration
 from i2snake.calibration.deadband import DeadbandFit
-from i2snake.calibration.errors import CalibrationDidNotConverge, CalibrationError
+from i2snake.calibration.errors import CalibrationDidNotConverge, CalibrationError, NotAtRest
 from i2snake.calibration.files import (
     Calibration,
     DofEntry,
     FTSection,
     HomingSection,
     MasterSection,
+    PayloadSection,
     TendonSection,
     finite,
 )
@@ -605,6 +606,162 @@ def home_axes(
     return HomingResult(offsets, stalls, traces)
 
 
+# ---------------------------------------------------------------------------------------------
+# payload on the F/T sensor
+
+
+#: the wrist poses of ``calibrate payload``: offsets of joints 5, 6, 7 from where the arm
+#: stands [rad] — the sensor tilted both ways about two axes and turned about its own, so
+#: that gravity takes seven directions in the sensor frame (at least three are needed)
+PAYLOAD_POSES: tuple[tuple[float, float, float], ...] = (
+    (0.0, 0.0, 0.0),
+    (0.0, 0.5, 0.0),
+    (0.0, -0.5, 0.0),
+    (0.6, 0.3, 0.0),
+    (-0.6, 0.3, 0.0),
+    (0.0, 0.4, 1.2),
+    (0.0, -0.4, -1.2),
+)
+
+
+@dataclass(frozen=True)
+class PayloadConfig:
+    """Parameters of ``calibrate payload``.
+
+    Attributes:
+        poses: Offsets of joints 5, 6, 7 from the start [rad] (:data:`PAYLOAD_POSES`).
+        settle: Command periods waited at each pose before sampling (the arm and the snake
+            stop swinging).
+        samples: Readings averaged at each pose (each checked for rest, as the bias is).
+        speed_fraction: Joint speed as a fraction of the arm's limits.
+        margin: Distance kept from the joint limits [rad].
+    """
+
+    poses: tuple[tuple[float, float, float], ...] = PAYLOAD_POSES
+    settle: int = 500
+    samples: int = 200
+    speed_fraction: float = 0.2
+    margin: float = 0.1
+
+
+@dataclass(frozen=True)
+class PayloadResult:
+    """What hangs on the F/T sensor, and the readings it was identified from.
+
+    Attributes:
+        fit: Mass, centre of mass, bias (:class:`~i2snake.calibration.payload.PayloadFit`).
+        bias: The sensor's new total bias [N, N·m] (what ``ForceSensor.set_bias`` got).
+        q_arm: The arm's measured joints at each pose (K × 7) [rad].
+        gravity_in_sensor: Gravity's direction in the sensor frame at each pose (K × 3).
+        measured: The mean reading at each pose, before the new bias (K × 6) [N, N·m].
+    """
+
+    fit: payload.PayloadFit
+    bias: np.ndarray
+    q_arm: np.ndarray
+    gravity_in_sensor: np.ndarray
+    measured: np.ndarray
+
+    def section(self, date: str) -> PayloadSection:
+        """The ``payload`` section of a calibration file."""
+        f = self.fit
+        return PayloadSection(
+            date=date,
+            mass=float(f.mass),
+            com=tuple(float(x) for x in f.com),  # type: ignore[arg-type]
+            mass_std=float(f.mass_std),
+            com_std=tuple(float(x) for x in f.com_std),  # type: ignore[arg-type]
+            rms_force=float(f.rms_residual[0]),
+            rms_torque=float(f.rms_residual[1]),
+            poses=int(f.poses),
+        )
+
+
+def calibrate_payload(
+    arm: JointActuators,
+    sensor: ForceSensor,
+    advance: AdvanceFn,
+    sensor_rotation: Callable[[np.ndarray], np.ndarray],
+    gravity: Sequence[float],
+    *,
+    config: PayloadConfig | None = None,
+    limits: ft.RestLimits | None = None,
+    progress: ProgressFn | None = None,
+) -> PayloadResult:
+    """Turn the wrist through ``config.poses``, average the F/T readings at rest at each, fit
+    mass, centre of mass and bias (:func:`payload.fit_payload`), set the bias, and bring the
+    arm back to where it started (also after a failure).
+
+    Args:
+        arm: The iiwa (7 joints; commanded every ``advance``).
+        sensor: The F/T sensor; its bias is set to the result's.
+        advance: Lets one arm command period pass.
+        sensor_rotation: Measured joints (7) → rotation sensor frame → gravity's frame (3×3),
+            e.g. ``T_world_base · FK(q)`` of the ``ft_sensor`` frame.
+        gravity: Gravity in that frame [m/s²].
+        config: The poses and timings.
+        limits: The rest check of each pose's samples (a hand on the handle is refused).
+        progress: ``progress(done, total, label)``.
+
+    Raises:
+        NotAtRest: a pose's samples show a hand on the handle or a swinging payload.
+        CalibrationError: the poses did not turn gravity enough (see the fit).
+    """
+    cfg = config or PayloadConfig()
+    progress = progress or _no_progress
+    q0 = np.asarray(arm.read().position, dtype=float).copy()
+    lo, hi = arm.lower + cfg.margin, arm.upper - cfg.margin
+    targets = []
+    for off in cfg.poses:
+        q = q0.copy()
+        q[4:7] += off
+        targets.append(np.clip(q, lo, np.maximum(lo, hi)))
+    total = len(targets) * (cfg.settle + cfg.samples)
+    done = 0
+    qs, Rs, means, gs = [], [], [], []
+    g = np.asarray(gravity, dtype=float)
+    last = q0
+    try:
+        for j, q in enumerate(targets):
+            _ramp(arm, advance, last, q, cfg.speed_fraction)
+            last = q
+            for _ in range(cfg.settle):
+                arm.command(q)
+                advance()
+                done += 1
+                if done % 50 == 0:
+                    progress(done, total, f"pose {j + 1}/{len(targets)}")
+            t, W = [], []
+            for _ in range(cfg.samples):
+                arm.command(q)
+                advance()
+                w = sensor.read()
+                t.append(w.t)
+                W.append(w.vector)
+                done += 1
+            progress(done, total, f"pose {j + 1}/{len(targets)}")
+            try:
+                rest = ft.estimate_bias(np.array(t), np.array(W), limits)
+            except NotAtRest as exc:
+                raise NotAtRest(f"pose {j + 1}: {exc}") from None
+            q_meas = np.asarray(arm.read().position, dtype=float).copy()
+            R = np.asarray(sensor_rotation(q_meas), dtype=float)
+            qs.append(q_meas)
+            Rs.append(R)
+            means.append(rest.bias)
+            gs.append(R.T @ g / np.linalg.norm(g))
+    finally:
+        try:  # back to where it started
+            _ramp(arm, advance, last, q0, cfg.speed_fraction)
+        except Exception as exc:  # the caller reports the first error (one line)
+            log.warning("could not return the arm to its start: %s", exc)
+    fit = payload.fit_payload(Rs, np.array(means), g)
+    bias = sensor.bias + fit.bias
+    sensor.set_bias(bias)
+    log.info("payload %.4g ± %.2g kg at %s m", fit.mass, fit.mass_std, np.round(fit.com, 4))
+    return PayloadResult(fit, bias, np.array(qs), np.array(gs), np.array(means))
+
+
 def calibration_update(date: str, devices: Mapping[str, str], **sections: object) -> Calibration:
     """A :class:`Calibration` holding the given sections (for :func:`files.update_calibration`).
 
@@ -646,6 +803,12 @@ class CalibrationRig:
         ground_truth_ft_bias: Sim and emulation only: the true bias (6).
         ground_truth_T_monitor_tracker: Sim and emulation only: the true registration (4×4).
         ground_truth_homing_offsets: Sim and emulation only: axis → true encoder offset [rad].
+        arm: The iiwa, for ``calibrate payload``.
+        sensor_rotation: Measured arm joints → F/T sensor rotation in the world (3×3).
+        gravity: Gravity in the world [m/s²].
+        payload_config: Poses and timings suited to this backend (default
+            :class:`PayloadConfig`).
+        ground_truth_payload: Sim and emulation only: the true (mass [kg], com [m]).
         close: Releases everything (safe stop first).
         extra: Backend-specific objects for inspection (e.g. ``"emulators"`` of
             ``--backend real --emulate``, ``"ft_calibration"``: the parsed ATI ``.cal``).
@@ -669,6 +832,11 @@ class CalibrationRig:
     ground_truth_ft_bias: Callable[[], np.ndarray] | None = None
     ground_truth_T_monitor_tracker: Callable[[], np.ndarray] | None = None
     ground_truth_homing_offsets: Callable[[], Mapping[str, float]] | None = None
+    arm: JointActuators | None = None
+    sensor_rotation: Callable[[np.ndarray], np.ndarray] | None = None
+    gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
+    payload_config: PayloadConfig | None = None
+    ground_truth_payload: Callable[[], tuple[float, np.ndarray]] | None = None
     close: Callable[[], None] = lambda: None
     extra: dict[str, object] = field(default_factory=dict)
 

@@ -134,6 +134,9 @@ class ScriptFeeder:
         master: The master script.
         wrench: The handle-wrench script (None: no load).
         inject: Optional ``inject(t, emulators)`` called on every feed (fault injection).
+        weight: Optional ``weight()``: what the payload weighs on the sensor now (6, sensor
+            frame), added to the wrench on every feed — the platform's ``mount.payload`` at
+            the emulated arm's pose, as a real sensor would read it.
     """
 
     def __init__(
@@ -143,10 +146,12 @@ class ScriptFeeder:
         master: MasterScript,
         wrench: WrenchScript | None,
         inject: Callable[[float, Any], None] | None = None,
+        weight: Callable[[], np.ndarray] | None = None,
     ) -> None:
         from i2snake.drivers.pedals.keys import key_code
 
         self.emus, self.master, self.wrench, self.inject = emulators, master, wrench, inject
+        self.weight = weight
         self.codes = {p: key_code(k, key=f"keys.{p}") for p, k in hardware.pedals.keys.items()}
         self._held: set[str] = set()
 
@@ -159,8 +164,10 @@ class ScriptFeeder:
         for p in sorted(held - self._held):
             e.pedals.press(self.codes[p])
         self._held = held
-        if self.wrench is not None:
-            w = self.wrench.at(t)
+        if self.wrench is not None or self.weight is not None:
+            w = np.zeros(6) if self.wrench is None else np.asarray(self.wrench.at(t), float)
+            if self.weight is not None:
+                w = w + self.weight()
             e.force_sensor.set_wrench(w[:3], w[3:])
         if self.inject is not None:
             self.inject(t, e)
@@ -284,7 +291,14 @@ def run_scenario_emulated(
             timing_margin=timing_margin,
         )
         emus = devices.extra["emulators"]
-        feeder = ScriptFeeder(emus, devices.extra["hardware"], master, wrench, inject)
+        weight = None
+        if platform.mount.payload.mass > 0:  # the sensor reads what hangs on it
+            from i2snake.runtime.robot_session import payload_weigher
+
+            pl = (platform.mount.payload.mass, np.array(platform.mount.payload.com))
+            weigh = payload_weigher(platform, placement, pl)
+            weight = lambda: weigh(emus.arm.q.copy())  # noqa: E731
+        feeder = ScriptFeeder(emus, devices.extra["hardware"], master, wrench, inject, weight)
         feeder(0.0)
         _wait_for_master(devices, master.pose(0.0), MASTER_SETTLE_TIMEOUT)
         if record is not None:

@@ -52,21 +52,27 @@ ROBOT_BACKEND = "real (robot)"
 UNTIL_STOPPED = 7 * 24 * 3600.0
 
 
-def payload_weight(
-    platform: Any, placement: Any, q_arm: np.ndarray, payload: tuple[float, np.ndarray]
-) -> np.ndarray:
-    """What the payload ``(mass, com)`` weighs on the F/T sensor with the arm at ``q_arm``
-    (6, sensor frame) [N, N·m], gravity :data:`~i2snake.runtime.teleop.GRAVITY` in the
-    placement's world."""
+def payload_weigher(
+    platform: Any, placement: Any, payload: tuple[float, np.ndarray]
+) -> Callable[[np.ndarray], np.ndarray]:
+    """``weight(q_arm)``: what the payload ``(mass, com)`` weighs on the F/T sensor with the
+    arm at ``q_arm`` (6, sensor frame) [N, N·m], gravity
+    :data:`~i2snake.runtime.teleop.GRAVITY` in the placement's world."""
     from i2snake.calibration.payload import gravity_wrench
     from i2snake.model.chain import homogeneous, rpy_matrix
     from i2snake.model.iiwa import ArmModel
     from i2snake.runtime.teleop import GRAVITY
 
     pb = placement.arm_base
-    T_world_base = homogeneous(rpy_matrix(pb.rpy), np.array(pb.xyz))
-    T = T_world_base @ ArmModel(platform).frame_pose(np.asarray(q_arm, dtype=float), "ft_sensor")
-    return gravity_wrench(T[:3, :3], payload[0], payload[1], GRAVITY)
+    R_wb = homogeneous(rpy_matrix(pb.rpy), np.array(pb.xyz))[:3, :3]
+    arm = ArmModel(platform)
+    mass, com = float(payload[0]), np.asarray(payload[1], dtype=float)
+
+    def weight(q_arm: np.ndarray) -> np.ndarray:
+        R = R_wb @ arm.frame_pose(np.asarray(q_arm, dtype=float), "ft_sensor")[:3, :3]
+        return gravity_wrench(R, mass, com, GRAVITY)
+
+    return weight
 
 
 def tare_force_sensor(
@@ -189,7 +195,7 @@ def run_on_robot(
         bias = tare_force_sensor(
             devices.force_sensor,
             tare_seconds,
-            weight=payload_weight(platform, placement, devices.arm.read().position, payload),
+            weight=payload_weigher(platform, placement, payload)(devices.arm.read().position),
         )
         if record is not None:
             from i2snake.recording.mcap_log import Recorder

@@ -278,9 +278,10 @@ def run_scenario(
         # a script is not a device: it stands in for the master the calibration was made on
         configured = {k: v for k, v in _configured(devices).items() if k != "master"}
         compensation = None
-        if calibration and (
-            load_calibration(calibration).tendons is not None
-            or load_calibration(calibration).master is None
+        cal = load_calibration(calibration) if calibration else None
+        # a file with none of the sections a run uses is refused (it names the tendon one)
+        if cal is not None and (
+            cal.tendons is not None or (cal.master is None and cal.payload is None)
         ):
             compensation = load_motor_compensation(calibration, configured, world.capstan_map)
         settings = _with_registration(scenario.teleop, calibration, configured)

@@ -47,7 +47,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -310,6 +310,17 @@ def true_tendons(world, section: SimSectionActuators) -> dict[str, tuple[float, 
     }
 
 
+def sensor_rotation(platform, placement) -> Callable[[np.ndarray], np.ndarray]:
+    """Arm joints (7) → the F/T sensor's rotation in the world (3×3), by forward kinematics."""
+    from i2snake.model.chain import homogeneous
+    from i2snake.model.iiwa import ArmModel
+
+    arm = ArmModel(platform)
+    pb = placement.arm_base
+    R_wb = homogeneous(rpy_matrix(pb.rpy), np.array(pb.xyz))[:3, :3]
+    return lambda q: R_wb @ arm.frame_pose(np.asarray(q, dtype=float), "ft_sensor")[:3, :3]
+
+
 def make_sim_rig(
     scene: Scene | str | Path = "ent",
     command: str = "tendons",
@@ -322,8 +333,9 @@ def make_sim_rig(
 
     Args:
         scene: Scene name, path or :class:`Scene`.
-        command: ``tendons``, ``ft``, ``master`` or ``home`` (which snake device to present:
-            section angles for the sweep, offset encoders with hard stops for homing).
+        command: ``tendons``, ``ft``, ``master``, ``home`` or ``payload`` (which snake device
+            to present: section angles for the sweep, offset encoders with hard stops for
+            homing; for ``payload`` the arm and the biased F/T sensor).
         sweep: ``full`` (the core's default sweep) or ``short`` (:data:`SHORT_SWEEP`).
         jam: DOFs whose motor is seized (fault injection for the tendon sweep).
         seed: Overrides the scene's seed (all sim noise and hidden values derive from it).
@@ -365,6 +377,19 @@ def make_sim_rig(
             rig.apply_load = ft.apply_load
             rig.known_loads = standard_loads()
             rig.advance = lambda: world.step(1)  # one F/T sample per physics step (1 kHz)
+            rig.ground_truth_ft_bias = lambda: ft.ground_truth_bias.copy()
+        if command == "payload":  # the platform's mount.payload hangs on the sensor
+            ft = SimBiasedForceSensor(
+                world, dev.force_sensor, DEFAULT_TRUE_FT_BIAS, DEFAULT_FT_NOISE
+            )
+            rig.force_sensor = ft
+            rig.arm = dev.arm
+            rig.sensor_rotation = sensor_rotation(world.platform, world.scene.placement)
+            rig.gravity = tuple(world.scene.physics.gravity)
+            arm_ticks = _ticks(world, dev.arm.command_period)
+            rig.advance = lambda: world.step(arm_ticks)
+            pl = world.platform.mount.payload
+            rig.ground_truth_payload = lambda: (float(pl.mass), np.array(pl.com, dtype=float))
             rig.ground_truth_ft_bias = lambda: ft.ground_truth_bias.copy()
         if command == "master":
             rpy, xyz = DEFAULT_TRUE_T_MONITOR_TRACKER_RPY_XYZ

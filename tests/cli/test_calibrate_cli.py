@@ -247,3 +247,78 @@ def test_ft_keeps_a_tendon_section_made_on_another_snake(run, fake_backends, tmp
     calib = load_calibration(out)
     assert calib.tendons is not None and calib.ft is not None
     assert calib.devices["snake"] == "EPOS2-snake-0042"
+
+
+def _heavy_scene(tmp_path, mass=1.4, com=(0.004, -0.003, 0.09)):
+    import yaml
+
+    from i2snake.resources import default_platform_config, scenes_dir
+
+    p = yaml.safe_load(default_platform_config().read_text())
+    p["mount"]["payload"] = {"mass": mass, "com": list(com)}
+    (tmp_path / "platform.yaml").write_text(yaml.safe_dump(p))
+    sc = yaml.safe_load((scenes_dir() / "ent.yaml").read_text())
+    sc["platform"] = str(tmp_path / "platform.yaml")
+    (tmp_path / "heavy.yaml").write_text(yaml.safe_dump(sc))
+    return tmp_path / "heavy.yaml"
+
+
+def test_calibrate_payload_in_sim_finds_the_platforms_payload_and_teleop_uses_it(tmp_path):
+    """The wrist turned through 7 poses: mass and centre of mass of what hangs on the sensor
+    against the simulator's, within a few standard uncertainties; the file's section is then
+    what teleoperation takes out (a file that says 0 kg leaves 13.7 N read as a push)."""
+    scene = _heavy_scene(tmp_path)
+    out = tmp_path / "c.yaml"
+    res = CliRunner().invoke(
+        main,
+        ["calibrate", "payload", "--scene", str(scene), "--out", str(out), "--json"],
+        catch_exceptions=False,
+    )
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert abs(doc["mass_kg"] - 1.4) < max(5 * doc["mass_std_kg"], 1e-6), doc
+    err = np.abs(np.array(doc["com_m"]) - [0.004, -0.003, 0.09])
+    assert np.all(err < 5 * np.array(doc["com_std_m"]) + 1e-7), (err, doc["com_std_m"])
+    assert np.allclose(doc["bias"], doc["bias_true"], atol=0.01)
+    assert doc["poses"] == 7 and doc["spread_deg"] > 30
+    sec = load_calibration(out).payload
+    assert sec is not None and sec.mass == pytest.approx(doc["mass_kg"])
+    # the file in teleoperation: global positioning, nobody at the handle, no tendon section
+    from i2snake.config.scene import load_scene
+    from i2snake.recording.mcap_log import read_recording
+    from i2snake.runtime.session import run_scenario
+    from i2snake.teleop.config import load_scenario
+
+    (tmp_path / "m.csv").write_text(
+        "t,x,y,z,qx,qy,qz,qw,grip,pedal\n0,0,0,0,0,0,0,1,0,global\n0.5,0,0,0,0,0,0,1,0,global\n"
+    )
+    (tmp_path / "s.yaml").write_text(
+        f"scenario:\n  name: t\n  scene: {scene}\n  master: m.csv\n  phantom: false\n"
+        "  duration: 0.5\n  start: {insertion: -0.45}\n"
+    )
+    zero = tmp_path / "zero.yaml"
+    zero.write_text(out.read_text().replace(f"mass: {sec.mass!r}", "mass: 0.0"))
+    assert load_calibration(zero).payload.mass == 0.0
+    moved = {}
+    for name, cal in (("identified", out), ("zero", zero)):
+        rec = tmp_path / f"{name}.mcap"
+        run_scenario(
+            load_scenario(tmp_path / "s.yaml"),
+            record=rec,
+            calibration=str(cal),
+            scene=load_scene(scene),
+        )
+        arm = read_recording(rec).field("/command", "arm_rad", 7)
+        moved[name] = float(np.abs(arm - arm[0]).max())
+    assert moved["identified"] < 1e-4 and moved["zero"] > 1e-2, moved
+
+
+def test_calibrate_payload_table_keeps_its_units_and_real_is_refused(tmp_path):
+    res = CliRunner().invoke(
+        main, ["calibrate", "payload", "--scene", str(_heavy_scene(tmp_path)), "--out",
+               str(tmp_path / "c.yaml")],
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert "mass [kg]" in res.output and "com z [mm]" in res.output  # not eaten as markup
+    res = CliRunner().invoke(main, ["calibrate", "payload", "--backend", "real"])
+    assert res.exit_code == 1 and "--backend sim only" in res.output, res.output
