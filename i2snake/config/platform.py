@@ -69,7 +69,12 @@ class Tendons:
 
     actuation_radius: float = param(unit="m", gt=0.0)
     coupling_radius: float = param(unit="m", gt=0.0)
-    hole_depth: float = param(unit="m", ge=0.0, doc="hole exit depth below the rolling apex")
+    hole_depth: float = param(
+        unit="m",
+        ge=0.0,
+        doc="hole exit depth below the rolling apex; < vertebra_pitch / 2 (the holes of a "
+        "vertebra's two faces meet there)",
+    )
     section_angle_offsets: tuple[float, float, float] = param(unit="rad")
     capstan_radius: float = param(unit="m", gt=0.0)
     roll_pulley_radius: float = param(unit="m", gt=0.0)
@@ -156,11 +161,29 @@ class Snake:
                     )
                 )
         t = self.tendons
+        # a tendon leaves a vertebra through a hole e below each of its two rolling apexes
+        # (i2snake.model.tendons): the holes of one vertebra meet at e = pitch / 2; the base
+        # vertebra (from the roll joint) and the last one (to the tip face) have one hole each
+        r = self.rolling_radius
+        e_max, what = min(
+            (
+                self.vertebra_pitch / 2,
+                "half the vertebra pitch: the holes of a vertebra's two faces would meet",
+            ),
+            (self.base_length + r, "the base vertebra's length, base_length + rolling_radius"),
+            (self.tip_length + r, "the last vertebra's length, rolling_radius + tip_length"),
+        )
+        if t.hole_depth >= e_max:
+            out.append(
+                (
+                    "tendons.hole_depth",
+                    f"expected a hole depth < {e_max:g} m ({what}), got {t.hole_depth:g} m",
+                )
+            )
         # the holes of a tendon at lever arm ρ meet (the vertebra faces collide there) when
         # the chord 2[r − (r−e)cos(θ/2) − ρ sin(θ/2)] reaches 0: keep it open at the limit
         half = max(abs(lo), abs(hi)) / 4.0  # θ/2 of a rolling joint at the section limit
         rho = max(t.actuation_radius, t.coupling_radius)
-        r = self.rolling_radius
         chord = 2 * (r - (r - t.hole_depth) * math.cos(half) - rho * math.sin(half))
         if chord <= 0:
             out.append(

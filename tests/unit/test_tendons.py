@@ -54,6 +54,46 @@ def test_hole_depth_that_closes_the_faces_before_the_limit_is_refused(tmp_path):
         load_platform(p)
 
 
+@pytest.mark.parametrize(
+    ("changes", "words"),
+    [
+        (  # 0.5 m deep in 28 mm vertebrae was accepted
+            {"tendons": {"hole_depth": 0.5}},
+            "expected a hole depth < 0.014 m (half the vertebra pitch: the holes of a "
+            "vertebra's two faces would meet), got 0.5 m",
+        ),
+        ({"tendons": {"hole_depth": 0.014}}, "expected a hole depth < 0.014 m (half the"),
+        (  # the anchors of the distal tendons, inside the last vertebra
+            {"tendons": {"hole_depth": 0.0075}, "tip_length": 0.001},
+            "expected a hole depth < 0.006 m (the last vertebra's length, rolling_radius + "
+            "tip_length), got 0.0075 m",
+        ),
+        ({"tendons": {"hole_depth": 0.0139}}, None),  # deep, but inside every vertebra
+    ],
+)
+def test_hole_depth_beyond_the_vertebra_is_refused(tmp_path, changes, words):
+    import yaml
+
+    from i2snake.config.platform import load_platform
+    from i2snake.errors import ConfigError
+    from i2snake.resources import default_platform_config
+
+    data = yaml.safe_load(default_platform_config().read_text())
+    for key, value in changes.items():
+        if isinstance(value, dict):
+            data["snake"][key].update(value)
+        else:
+            data["snake"][key] = value
+    p = tmp_path / "p.yaml"
+    p.write_text(yaml.safe_dump(data))
+    if words is None:
+        assert load_platform(p).snake.tendons.hole_depth == changes["tendons"]["hole_depth"]
+        return
+    with pytest.raises(ConfigError) as e:
+        load_platform(p)
+    assert f"snake.tendons.hole_depth: {words}" in str(e.value)
+
+
 def test_26_tendons_8_per_section(platform):
     tm = TendonModel(platform.snake)
     assert tm.count == 26
