@@ -163,7 +163,13 @@ class IkBench:
 @dataclass(frozen=True, kw_only=True)
 class NullspaceBench:
     dt: float = param(0.001, gt=0.0, unit="s")
-    gain: float = param(0.3, unit="rad/(s·N)")
+    gain: float = param(
+        0.3,
+        unit="rad/(s·N)",
+        gt=0.0,
+        doc="k of Eq. 16; > 0, as the runtime's teleop.nullspace_gain: T_fm is the direction "
+        "the elbow moves, so a negative k drives the elbow against the push and 0 not at all",
+    )
     joint: str = "lbr_iiwa_joint_3"
     corrections: int = param(1, ge=0)
     profile: Profile = ((0.0, 0.0), (1.0, 0.0))

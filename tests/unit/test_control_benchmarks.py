@@ -140,6 +140,10 @@ def test_unknown_key_in_the_bench_yaml_is_rejected(tmp_path) -> None:
             "  dt: 10.0 ",
             r"nullspace\.profile: the profile lasts 7\.0 s, less than dt",
         ),
+        # the elbow moved against the handle's push (and the bench reported its travel), or
+        # not at all
+        ("  gain: 0.3 ", "  gain: -0.3 ", r"nullspace\.gain: expected a number > 0 rad/\(s·N\)"),
+        ("  gain: 0.3 ", "  gain: 0.0 ", r"nullspace\.gain: expected a number > 0 rad/\(s·N\)"),
         (
             "  profile: [[0.0, 0.0], [0.1, 0.09]",
             "  profile: [[0.0, 0.0], [0.0, 0.09]",
