@@ -27,11 +27,24 @@ from i2snake.resources import scenes_dir
 SCENE_KIND = "simulator"
 
 
+#: the physics rate [Hz]: at least the iiwa link's 1 kHz (one physics step is one control tick,
+#: and the arm is commanded every tick); at most 20 kHz, where a tick holds one admittance step
+#: of the paper's 50 µs (the runtime needs a whole number of them per tick), 20 times the
+#: default's cost per simulated second
+PHYSICS_RATE_RANGE = (1000.0, 20000.0)
+
+
 @dataclass(frozen=True, kw_only=True)
 class Physics:
-    """Engine settings.  The physics rate is never below 1 kHz (the iiwa link's rate)."""
+    """Engine settings.  The physics rate is 1–20 kHz (see :data:`PHYSICS_RATE_RANGE`)."""
 
-    rate: float = param(1000.0, unit="Hz", ge=1000.0, doc="physics steps per second")
+    rate: float = param(
+        1000.0,
+        unit="Hz",
+        doc="physics steps per second; one step is one tick of the control loop (at 1 kHz the "
+        "iiwa link's period), so the teleop rates must fit it (master and snake periods a whole "
+        "number of ticks, a whole number of IK iterations and admittance steps per tick)",
+    )
     solver_iterations: int = param(10, ge=1, le=500)
     gravity: tuple[float, float, float] = param((0.0, 0.0, -9.81), unit="m/s²")
     contact_erp: float = param(0.2, gt=0.0, le=1.0, doc="contact error reduction")
@@ -72,6 +85,18 @@ class Physics:
         "two checks) from the phantom skip its contact tests (i2snake.sim.proximity); 0: every "
         "collider is tested every step",
     )
+
+    def _problems(self) -> list[tuple[str, str]]:
+        lo, hi = PHYSICS_RATE_RANGE
+        if not lo <= self.rate <= hi:
+            return [
+                (
+                    "rate",
+                    f"expected {lo:g} to {hi:g} Hz (from the iiwa link's 1 kHz to one 50 µs "
+                    f"admittance step per tick), got {self.rate:g} Hz",
+                )
+            ]
+        return []
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -56,6 +56,25 @@ def test_out_of_range_value(tmp_path):
     assert "physics.rate" in _one_line(e.value)
 
 
+@pytest.mark.parametrize(
+    ("rate", "ok"), [(240.0, False), (1e6, False), (20001.0, False), (1000.0, True), (2e4, True)]
+)
+def test_physics_rate_outside_1_to_20_khz_is_refused(tmp_path, rate, ok):
+    """1e6 Hz loaded and then ran a thousand physics steps per iiwa period."""
+    d = _ent()
+    d["physics"]["rate"] = rate
+    p = _write(tmp_path, d)
+    if ok:
+        assert load_scene(p).physics.rate == rate
+        return
+    with pytest.raises(ConfigError) as e:
+        load_scene(p)
+    assert _one_line(e.value) == (
+        f"{p}: physics.rate: expected 1000 to 20000 Hz (from the iiwa link's 1 kHz to one 50 µs "
+        f"admittance step per tick), got {rate:g} Hz"
+    )
+
+
 def test_missing_mesh(tmp_path):
     d = _ent()
     d["phantom"]["mesh"] = "no_such_phantom.obj"
