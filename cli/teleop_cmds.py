@@ -575,6 +575,9 @@ def _headless(
     most = {f.name: f for f in dataclasses.fields(sc)}["duration"].metadata["le"]
     if dur > most:  # a scenario's own bound (replace() does not check it)
         raise I2SnakeError(f"--duration {dur:g}: at most {most:g} s in simulation")
+    why = sc.duration_problem(dur)
+    if why is not None:  # a scenario's own bound too: --duration 0.001 ran one tick and passed
+        raise I2SnakeError(f"--duration: {why}")
     # the run's duration and calibration go into the scenario itself: the recording's metadata
     # is the scenario, and `i2snake replay` re-runs exactly that
     sc = dataclasses.replace(sc, duration=dur)

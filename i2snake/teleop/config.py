@@ -145,7 +145,9 @@ class Scenario:
     scene: str = param("ent", doc="scene name, or a scene YAML relative to the scenario file")
     master: str = param(doc="master CSV, relative to the scenario file")
     wrench: str = param("", doc="handle-wrench CSV (empty: no force on the handle)")
-    duration: float = param(unit="s", gt=0.0, le=3600.0)
+    duration: float = param(
+        unit="s", gt=0.0, le=3600.0, doc="at least one master period (min_duration)"
+    )
     seed: int = param(0, ge=0)
     target: Literal["snake", "instrument_left", "instrument_right"] = param(
         "snake", doc="what the master drives in teleoperation"
@@ -159,6 +161,26 @@ class Scenario:
     teleop: TeleopSettings = field(default_factory=TeleopSettings)
     criteria: Criteria = field(default_factory=Criteria)
     source: str = field(default="", metadata={"internal": True})
+
+    @property
+    def min_duration(self) -> float:
+        """The shortest run [s]: one master period.  The master script is read once per
+        period and the snake commanded once per snake period (as often); a shorter run read
+        the master once or not at all (0 ticks) and passed every criterion."""
+        return 1.0 / self.teleop.rates.master
+
+    def duration_problem(self, duration: float) -> str | None:
+        """Why ``duration`` [s] is too short for this scenario, or None."""
+        if duration < self.min_duration * (1 - 1e-9):
+            return (
+                f"expected at least one master period ({self.min_duration:g} s at "
+                f"teleop.rates.master = {self.teleop.rates.master:g} Hz), got {duration:g} s"
+            )
+        return None
+
+    def _problems(self) -> list[tuple[str, str]]:
+        why = self.duration_problem(self.duration)
+        return [("duration", why)] if why else []
 
     def path_of(self, rel: str) -> Path:
         """A script path, resolved against the scenario file's folder."""

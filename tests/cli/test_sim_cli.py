@@ -89,6 +89,12 @@ def test_bad_scene_is_one_line(tmp_path):
         (["fk", "--q", "0,0,0,0,0,0,0,"], "value 8 of '0,0,0,0,0,0,0,' is empty"),
         # hours of simulation with no end in sight: a scenario's own bound
         (["teleop", "--headless", "--duration", "100000"], "at most 3600 s in simulation"),
+        # one 1 ms tick, and a pass: at least one master period, as a scenario file
+        (
+            ["teleop", "--headless", "--duration", "0.001"],
+            "--duration: expected at least one master period (0.01 s at teleop.rates.master = "
+            "100 Hz), got 0.001 s",
+        ),
     ],
 )
 def test_bad_option_values_are_one_line_errors(args, words):

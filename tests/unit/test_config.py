@@ -199,3 +199,28 @@ def test_a_key_beside_the_root_key_is_refused_not_dropped(tmp_path):
         ConfigError, match="criteria: unknown top-level key; the file holds 'scenario' only"
     ):
         load_scenario(p)
+
+
+@pytest.mark.parametrize(
+    ("duration", "rates", "words"),
+    [
+        ("1e-9", "", "got 1e-09 s"),  # 0 ticks, and every criterion passed
+        ("0.005", "", "got 0.005 s"),  # 5 ticks: the master read once
+        ("0.01", "", None),
+        ("0.02", "\n  teleop: {rates: {master: 25}}", "(0.04 s at teleop.rates.master = 25 Hz)"),
+    ],
+)
+def test_a_scenario_shorter_than_one_master_period_is_refused(tmp_path, duration, rates, words):
+    from i2snake.teleop.config import load_scenario
+
+    (tmp_path / "m.csv").write_text("t,x,y,z,qx,qy,qz,qw,grip,pedal\n0,0,0,0,0,0,0,1,0,none\n")
+    p = tmp_path / "s.yaml"
+    p.write_text(f"scenario:\n  name: t\n  master: m.csv\n  duration: {duration}{rates}\n")
+    if words is None:
+        assert load_scenario(p).duration == float(duration)
+        return
+    with pytest.raises(ConfigError) as e:
+        load_scenario(p)
+    msg = str(e.value)
+    assert msg.startswith(f"{p}: scenario.duration: expected at least one master period (")
+    assert words in msg
