@@ -153,18 +153,18 @@ def fk(q_text: str, deg: bool, config_path: Path | None, as_json: bool) -> None:
     """
     from i2snake.model.snake import ACTUATED, SnakeModel
 
-    q = np.array(parse_floats(q_text, 7, "--q"))
-    if deg:
-        q = np.radians(q)
+    given = np.array(parse_floats(q_text, 7, "--q"))
+    q = np.radians(given) if deg else given
     snake = SnakeModel(_platform(config_path).snake)
-    if deg:  # the limits in the user's unit
-        lo, hi = np.degrees(snake.lower), np.degrees(snake.upper)
-        for name, v, a, b in zip(ACTUATED, np.degrees(q), lo, hi, strict=True):
-            if not a <= v <= b:
-                raise click.BadParameter(
-                    f"joint {name!r} = {v:g}° is outside its limits [{a:g}°, {b:g}°]",
-                    param_hint="--q",
-                )
+    # a value out of its limits is a bad --q (exit 2) in either unit, said in the user's unit
+    to_user, unit = (np.degrees, "°") if deg else (lambda x: x, " rad")
+    for name, v, r, lo, hi in zip(ACTUATED, given, q, snake.lower, snake.upper, strict=True):
+        if not lo - 1e-12 <= r <= hi + 1e-12:  # check_q's tolerance
+            a, b = to_user(lo), to_user(hi)
+            raise click.BadParameter(
+                f"joint {name!r} = {v:g}{unit} is outside its limits [{a:.6g}{unit}, {b:.6g}{unit}]",
+                param_hint="--q",
+            )
     snake.check_q(q, limits=True)
     frames = snake.forward(q)
     doc = {

@@ -98,6 +98,25 @@ def test_bad_input_is_one_line_not_a_traceback(run, args, words):
     assert "Traceback" not in res.output
 
 
+@pytest.mark.parametrize(
+    ("q", "deg", "words"),
+    [
+        (
+            "0,2,0,0,0,0,0",
+            False,
+            "joint 'proximal_A' = 2 rad is outside its limits [-1.39626 rad, 1.39626 rad]",
+        ),
+        ("0,200,0,0,0,0,0", True, "joint 'proximal_A' = 200° is outside its limits [-80°, 80°]"),
+        ("-2,0,0,0,0,0,0", False, "joint 'roll' = -2 rad is outside its limits [-1.5708 rad,"),
+    ],
+)
+def test_fk_q_beyond_a_limit_is_a_usage_error_in_either_unit(run, q, deg, words):
+    """It exited 2 with --deg and 1 without, for the same mistake."""
+    res = run("fk", "--q", q, *(["--deg"] if deg else []))
+    assert res.exit_code == 2, res.output
+    assert f"Invalid value for --q: {words}" in res.output
+
+
 def test_export_urdf_writes_loadable_files(run, tmp_path):
     res = run("export-urdf", "--out", str(tmp_path / "u"), "--json")
     assert res.exit_code == 0
