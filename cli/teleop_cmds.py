@@ -43,10 +43,27 @@ def _progress(duration: float, label: str):
 
 
 def _resolve_scenario(name_or_path: str) -> Path:
+    """The scenario file ``simulate`` runs, by the rule its help states: an argument with a
+    ``/`` or a ``.yaml``/``.yml`` suffix is a file (relative to the working folder); a bare
+    NAME is the shipped ``scenarios/NAME.yaml``, else ``NAME.yaml`` (``.yml``, or a file
+    called NAME) in the working folder — never a folder that happens to share the name."""
+    from i2snake.errors import I2SnakeError
+
     p = Path(name_or_path)
-    if p.suffix in (".yaml", ".yml") or p.is_file():  # not a folder that happens to share the name
+    seps = {"/", os.sep} | ({os.altsep} if os.altsep else set())
+    if p.suffix in (".yaml", ".yml") or any(c in name_or_path for c in seps):
         return p
-    return scenarios_dir() / f"{name_or_path}.yaml"
+    shipped = scenarios_dir() / f"{name_or_path}.yaml"
+    if shipped.is_file():
+        return shipped
+    for local in (Path(f"{name_or_path}.yaml"), Path(f"{name_or_path}.yml"), p):
+        if local.is_file():
+            return local
+    names = ", ".join(sorted(f.stem for f in scenarios_dir().glob("*.yaml")))
+    raise I2SnakeError(
+        f"unknown scenario {name_or_path!r}: not a shipped one ({names}), and no "
+        f"{name_or_path}.yaml in the working folder {Path.cwd()}"
+    )
 
 
 def _with_ft_samples(sc, ft_samples: bool):
@@ -191,7 +208,7 @@ def _real_runner(emulate: bool, hardware: Path | None):
 
 
 @click.command()
-@click.argument("scenario_path", metavar="SCENARIO.yaml")
+@click.argument("scenario_path", metavar="NAME|FILE.yaml")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary and the verdict as JSON.")
 @click.option(
     "--junit",
@@ -227,10 +244,16 @@ def simulate(
     insertion_oesophagus, insertion_calibrated, insertion_uncalibrated, lookback_free,
     nullspace_elbow.
 
+    An argument with a / or a .yaml/.yml suffix is a file, relative to the working folder. A
+    bare NAME is the shipped scenario of that name; if none is shipped, NAME.yaml in the
+    working folder. A shipped name wins over a file of the same name there: give NAME.yaml
+    to run the file.
+
     \b
     Examples:
       i2snake simulate scenarios/insertion_oesophagus.yaml
       i2snake simulate nullspace_elbow --junit report.xml
+      i2snake simulate my_test            # ./my_test.yaml (no shipped my_test)
       i2snake simulate lookback_free --backend real --emulate
     """
     from i2snake.runtime.session import run_scenario
@@ -549,7 +572,7 @@ def _headless(
         if calibration is not None:
             raise I2SnakeError("--calibration is not wired into --backend real --emulate yet")
 
-    sc = load_scenario(_resolve_scenario(DEMO_SCENARIO))
+    sc = load_scenario(scenarios_dir() / f"{DEMO_SCENARIO}.yaml")  # the shipped one, never ./
     sc = dataclasses.replace(sc, scene=scene)
     if master_spec == "keyboard":
         raise I2SnakeError("the keyboard master needs the GUI (--gui); headless, use replay:FILE")

@@ -197,6 +197,43 @@ def test_a_folder_named_like_a_shipped_scene_or_scenario_is_not_taken_for_it(tmp
     assert "cannot write in" in r.output, r.output  # found the shipped scenario, then the check
 
 
+def test_a_bare_name_is_the_shipped_scenario_else_name_yaml_in_the_working_folder(
+    tmp_path, monkeypatch
+):
+    """``simulate mine`` looked for the shipped scenarios/mine.yaml only, not ./mine.yaml."""
+    import shutil
+    from pathlib import Path
+
+    from i2snake.errors import I2SnakeError
+    from i2snake.resources import scenarios_dir
+    from i2snake.runtime import session
+
+    ran = []
+
+    def note_the_file(sc, **kw):
+        ran.append(Path(sc.source).resolve())
+        raise I2SnakeError("noted")
+
+    monkeypatch.setattr(session, "run_scenario", note_the_file)
+    mine = _one_row_scenario(tmp_path).rename(tmp_path / "mine.yaml")
+    shutil.copy(mine, tmp_path / "nullspace_elbow.yaml")  # a file named like a shipped one
+    monkeypatch.chdir(tmp_path)
+    for arg, want in [
+        ("mine", mine),
+        ("nullspace_elbow", scenarios_dir() / "nullspace_elbow.yaml"),  # the shipped one wins
+        ("nullspace_elbow.yaml", tmp_path / "nullspace_elbow.yaml"),  # a file, as written
+        ("./mine.yaml", mine),
+    ]:
+        r = CliRunner().invoke(main, ["simulate", arg])
+        assert r.exit_code == 1 and "noted" in r.output, (arg, r.output)
+        assert ran.pop() == want.resolve(), arg
+    r = CliRunner().invoke(main, ["simulate", "nope"])
+    assert r.exit_code == 1 and not ran, r.output
+    assert "unknown scenario 'nope': not a shipped one (demo, " in r.output
+    assert f"and no nope.yaml in the working folder {tmp_path}" in " ".join(r.output.split())
+    assert "simulate my_test" in main.commands["simulate"].help  # the rule is in --help
+
+
 @pytest.mark.parametrize("command", ["simulate", "teleop"])
 def test_an_existing_recording_is_refused_before_the_run_and_kept(tmp_path, monkeypatch, command):
     """A repeated command with the same --record would have truncated the first recording."""
