@@ -215,6 +215,10 @@ class TeleopRuntime:
         targets: Named points (world) whose closest approach by the tip is reported.
         motor_compensation: ``f(φ_desired, dt) -> φ_command`` applied to the snake motor
             set-points (e.g. the calibrated inverse deadband and gain).
+        payload: ``(mass [kg], com [m, F/T frame])`` of what hangs on the sensor, whose
+            weight every F/T sample has taken out at the sensor's (commanded) orientation;
+            ``None``: the platform's ``mount.payload``.
+        gravity: Gravity in the world [m/s²] (:data:`GRAVITY`; the simulator: its scene's).
     """
 
     def __init__(
@@ -257,14 +261,8 @@ class TeleopRuntime:
         self._ft_base = np.empty((self._ft_max + 1, 3))  # force, arm-base axes
         # the payload's weight, taken out of every sample at the sensor's orientation: the
         # calibration's (``calibrate payload``) or the platform's ``mount.payload``
-        mass, com = (
-            payload
-            if payload is not None
-            else (
-                platform.mount.payload.mass,
-                platform.mount.payload.com,
-            )
-        )
+        pl = platform.mount.payload
+        mass, com = payload if payload is not None else (pl.mass, pl.com)
         self.payload = (float(mass), np.array(com, dtype=float).reshape(3))
         self.gravity = np.array(gravity, dtype=float).reshape(3)
         self._mg_world = self.payload[0] * self.gravity
