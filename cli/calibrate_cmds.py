@@ -513,18 +513,16 @@ def payload(
     
     --backend sim: the simulated arm and F/T sensor; the payload is the scene's platform's
       mount.payload (zero in the shipped one), with a hidden bias and sensor noise.
+    --backend real: the KUKA through FRI (start the FRI application on the pendant; the
+      wrist turns by up to 1.2 rad, so clear the snake's surroundings) and the ATI Net F/T.
+    --backend real --emulate: the same drivers against a KUKA controller emulator and a
+      Net F/T emulator that reads a hidden payload's weight at the emulated arm's pose.
 
     
     JSON: {"mass_kg", "mass_std_kg", "com_m", "com_std_m", "bias", "rms_force_n",
           "rms_torque_nm", "poses", "spread_deg", "mass_true_kg", "com_true_m",
-          "bias_true", "file"}  [the *_true in sim only]
+          "bias_true", "file"}  [the *_true in sim and with --emulate only]
     """
-    if backend == "real":
-        raise click.ClickException(
-            "calibrate payload runs on --backend sim only for now: on the robot the wrist's "
-            "motion through FRI is not wired into the calibration yet (set mount.payload in "
-            "the platform file meanwhile)"
-        )
     with _rig(backend, scene, "payload", out, plot_dir, emulate=emulate, hardware=hardware) as rig:
         doc = run_payload(rig, out, plot_dir)
     if as_json:

@@ -22,6 +22,8 @@ With ``emulate`` every device is an emulator on this machine (python-can ``virtu
   and a mechanical stop per motor at ``homing_direction · snake.homing_offset``; the emulated
   drive's current rises when it is pressed into the stop.
 * ``ft`` — a hidden bias loaded on the Net F/T emulator, with sensor noise.
+* ``payload`` — the ``ft`` emulator with a hidden payload (:data:`EMULATED_PAYLOAD`) whose
+  weight it reads at the pose of a KUKA controller emulator, through which the wrist turns.
 * ``master`` — a hidden tracker → monitor transform; the emulator performs the guided motions
   (:class:`EmulatedHand`) when the procedure asks for them.
 
@@ -47,7 +49,7 @@ from i2snake.drivers.connect import can_where as _can_where
 from i2snake.drivers.connect import one_line as _one_line
 from i2snake.drivers.connect import open_device as _open
 
-from i2snake.calibration.procedures import CalibrationRig, TendonSweepConfig
+from i2snake.calibration.procedures import CalibrationRig, PayloadConfig, TendonSweepConfig
 from i2snake.config.hardware import CanBus, Hardware, load_hardware
 from i2snake.errors import I2SnakeError, InvalidInput
 from i2snake.resources import assets_dir
@@ -70,6 +72,8 @@ EMULATED_TIP_NOISE = (1.0e-4, 1.0e-3)
 EMULATED_TIP_RATE = 200.0  #: [Hz] PLUS streams the tip at this rate in emulation
 EMULATED_FT_NOISE = 0.03  #: σ of the force noise [N] (torque: a tenth, N·m)
 EMULATED_FT_BIAS = (0.8, -0.5, 1.6, 0.012, -0.02, 0.007)  #: [N, N·m]
+#: Emulation only: the payload on the sensor, (mass [kg], centre of mass [m], sensor frame)
+EMULATED_PAYLOAD = (1.3, (0.005, -0.002, 0.085))
 #: Emulation only: hidden T_monitor_tracker as (rpy, xyz) [rad, m].
 EMULATED_T_MONITOR_TRACKER = ((0.35, -0.25, 2.1), (0.12, -0.30, 0.55))
 EMULATED_TRACKER_NOISE = 2.0e-4  #: σ of the master's tracked position [m]
@@ -233,6 +237,7 @@ def _relaxed(hw: Hardware, margin: float) -> Hardware:
             fs, netft=dataclasses.replace(fs.netft, max_age=fs.netft.max_age * margin)
         ),
         master=dataclasses.replace(hw.master, max_age=hw.master.max_age * margin),
+        arm=dataclasses.replace(hw.arm, max_age=hw.arm.max_age * margin),
         tip_sensor=dataclasses.replace(hw.tip_sensor, max_age=hw.tip_sensor.max_age * margin),
     )
 
@@ -281,17 +286,17 @@ def make_real_rig(
     """
     from i2snake.config.scene import Scene, load_scene
 
-    if command not in ("tendons", "ft", "master", "home"):
+    if command not in ("tendons", "ft", "master", "home", "payload"):
         raise InvalidInput(f"unknown calibration {command!r}")
     if sweep not in ("full", "short"):
         raise InvalidInput(f"sweep must be 'full' or 'short', got {sweep!r}")
     sc = scene if isinstance(scene, Scene) else load_scene(scene)
     platform = sc.load_platform()
     hw = hardware if isinstance(hardware, Hardware) else load_hardware(hardware)
-    if hw.force_sensor.kind != "netft" and command == "ft":
+    if hw.force_sensor.kind != "netft" and command in ("ft", "payload"):
         raise I2SnakeError(
-            "hardware: force_sensor.kind is 'daq': `calibrate ft --backend real` supports the "
-            "Net F/T path only"
+            f"hardware: force_sensor.kind is 'daq': `calibrate {command} --backend real` "
+            "supports the Net F/T path only"
         )
     if emulate:
         hw = _relaxed(hw, timing_margin)
@@ -339,6 +344,9 @@ def make_real_rig(
             )
         elif command == "ft":
             _ft(rig, hw, emulate, cal_file, seed, rng, closers, emulators)
+        elif command == "payload":
+            _ft(rig, hw, emulate, cal_file, seed, rng, closers, emulators)
+            _arm(rig, hw, platform, sc.placement, emulate, closers, emulators)
         else:
             _master(rig, hw, emulate, rng, closers, streams)
     except BaseException:
@@ -483,6 +491,67 @@ def _ft(rig, hw, emulate, cal_file, seed, rng, closers, emulators) -> None:
     rig.force_sensor = sensor
     rig.cal_file = cal
     rig.advance = _ticker(FT_TICK)
+
+
+def _arm(rig, hw, platform, placement, emulate, closers, emulators) -> None:
+    """The iiwa through FRI (after the F/T sensor: nothing moves before both answer); in
+    emulation a KUKA controller emulator, and a hidden payload whose weight the Net F/T
+    emulator reads at the emulated arm's pose."""
+    from i2snake.drivers.connect import FRI_SESSION_TIMEOUT
+    from i2snake.drivers.fri import FriArm, FriControllerEmulator
+
+    from i2snake.calibration.payload import sensor_rotation, weigher
+
+    lo = np.array([a for a, _ in platform.arm.joint_limits])
+    hi = np.array([b for _, b in platform.arm.joint_limits])
+    vel = np.array(platform.arm.velocity_limits)
+    a = hw.arm
+    if emulate:
+        a = dataclasses.replace(a, controller_host="127.0.0.1", port=0, bind_host="127.0.0.1")
+    arm = _open(
+        "iiwa (FRI)",
+        f"{a.bind_host}:{a.port}, controller {a.controller_host}",
+        lambda: FriArm("iiwa", a, lo, hi, vel),
+    )
+    closers.insert(0, arm.close)  # the arm stops before the sensor closes
+    if emulate:
+        emu = FriControllerEmulator(
+            arm.address,
+            np.array(placement.arm_home),
+            vel,
+            version=a.version,
+            send_period=a.send_period,
+            latency_slack=round(20 * TIMING_MARGIN),
+            window=round(200 * TIMING_MARGIN),
+        )
+        emulators.insert(0, emu)
+        rig.extra["emulators"]["arm"] = emu
+        ft_emu = rig.extra["emulators"]["force_sensor"]
+        bias = np.array(EMULATED_FT_BIAS)
+        mass, com = EMULATED_PAYLOAD
+        weight = weigher(platform, placement, mass, com, rig.gravity)
+        done = threading.Event()
+
+        def weigh() -> None:  # what hangs on the emulated sensor, at the emulated arm's pose
+            while not done.is_set():
+                w = bias + weight(emu.q.copy())
+                ft_emu.set_wrench(w[:3], w[3:])
+                time.sleep(0.002)
+
+        th = threading.Thread(target=weigh, name="payload weight", daemon=True)
+        th.start()
+        closers.append(lambda: (done.set(), th.join()))
+        rig.ground_truth_payload = lambda: (mass, np.array(com))
+        # the emulated joints settle in a few of their 10 ms time constants: shorter waits
+        rig.payload_config = PayloadConfig(settle=300, speed_fraction=0.3)
+    _open(
+        "iiwa (FRI)",
+        f"controller {a.controller_host} → {a.bind_host}:{a.port}",
+        lambda: arm.wait_for_session(timeout=FRI_SESSION_TIMEOUT),
+    )
+    rig.arm = arm
+    rig.sensor_rotation = sensor_rotation(platform, placement)
+    rig.advance = _ticker(a.send_period)
 
 
 def _master(rig, hw, emulate, rng, closers, streams) -> None:

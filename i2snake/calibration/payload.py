@@ -26,8 +26,9 @@ the static case.)
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -50,6 +51,27 @@ def gravity_wrench(R: np.ndarray, mass: float, com: Sequence[float], g: Sequence
     """
     F = mass * (np.asarray(R, dtype=float).T @ np.asarray(g, dtype=float))
     return np.concatenate([F, np.cross(np.asarray(com, dtype=float), F)])
+
+
+def sensor_rotation(platform: Any, placement: Any) -> Callable[[np.ndarray], np.ndarray]:
+    """``R(q_arm)``: the F/T sensor's rotation in the world (sensor → world, 3×3) with the
+    arm at ``q_arm`` (7), by the arm model's forward kinematics on the placement's base."""
+    from i2snake.model.chain import rpy_matrix
+    from i2snake.model.iiwa import ArmModel
+
+    arm = ArmModel(platform)
+    R_wb = rpy_matrix(placement.arm_base.rpy)
+    return lambda q: R_wb @ arm.frame_pose(np.asarray(q, dtype=float), "ft_sensor")[:3, :3]
+
+
+def weigher(
+    platform: Any, placement: Any, mass: float, com: Sequence[float], g: Sequence[float]
+) -> Callable[[np.ndarray], np.ndarray]:
+    """``weight(q_arm)``: what a payload of ``mass`` at ``com`` (sensor frame) weighs on the
+    sensor with the arm at ``q_arm`` (6, sensor frame) [N, N·m], gravity ``g`` in the world."""
+    R = sensor_rotation(platform, placement)
+    c, gw = np.asarray(com, dtype=float), np.asarray(g, dtype=float)
+    return lambda q: gravity_wrench(R(q), float(mass), c, gw)
 
 
 @dataclass(frozen=True)

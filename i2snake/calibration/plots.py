@@ -102,7 +102,7 @@ def plot_payload(result: PayloadResult, path: str | Path) -> Path:
     from i2snake.calibration.payload import gravity_wrench
 
     f = result.fit
-    g = 9.81 * result.gravity_in_sensor  # (K × 3), sensor frame, the fit's gravity magnitude
+    g = result.gravity_in_sensor  # (K × 3), sensor frame
     model = np.array([gravity_wrench(np.eye(3), f.mass, f.com, gk) + f.bias for gk in g])
     fig, axes = _figure(1, 2, (10.0, 3.8))
     for j, (lo, unit, what) in enumerate(((0, "N", "force"), (3, "N·m", "torque"))):
@@ -117,7 +117,7 @@ def plot_payload(result: PayloadResult, path: str | Path) -> Path:
         ax.set_title(f"{what} at {f.poses} poses: residual RMS {rms:.3g} {unit}", fontsize=9)
         ax.legend(fontsize=7)
     fig.suptitle(
-        f"payload {f.mass:.4g} ± {f.mass_std:.2g} kg, centre of mass "
+        f"payload {f.mass:.5g} ± {f.mass_std:.2g} kg, centre of mass "
         f"({', '.join(f'{c * 1e3:.1f}' for c in f.com)}) mm in the sensor frame",
         fontsize=10,
     )

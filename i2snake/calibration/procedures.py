@@ -652,7 +652,7 @@ class PayloadResult:
         fit: Mass, centre of mass, bias (:class:`~i2snake.calibration.payload.PayloadFit`).
         bias: The sensor's new total bias [N, N·m] (what ``ForceSensor.set_bias`` got).
         q_arm: The arm's measured joints at each pose (K × 7) [rad].
-        gravity_in_sensor: Gravity's direction in the sensor frame at each pose (K × 3).
+        gravity_in_sensor: Gravity in the sensor frame at each pose (K × 3) [m/s²].
         measured: The mean reading at each pose, before the new bias (K × 6) [N, N·m].
     """
 
@@ -749,7 +749,7 @@ def calibrate_payload(
             qs.append(q_meas)
             Rs.append(R)
             means.append(rest.bias)
-            gs.append(R.T @ g / np.linalg.norm(g))
+            gs.append(R.T @ g)
     finally:
         try:  # back to where it started
             _ramp(arm, advance, last, q0, cfg.speed_fraction)

@@ -293,10 +293,11 @@ def run_scenario_emulated(
         emus = devices.extra["emulators"]
         weight = None
         if platform.mount.payload.mass > 0:  # the sensor reads what hangs on it
-            from i2snake.runtime.robot_session import payload_weigher
+            from i2snake.calibration.payload import weigher
+            from i2snake.runtime.teleop import GRAVITY
 
-            pl = (platform.mount.payload.mass, np.array(platform.mount.payload.com))
-            weigh = payload_weigher(platform, placement, pl)
+            pl = platform.mount.payload
+            weigh = weigher(platform, placement, pl.mass, pl.com, GRAVITY)
             weight = lambda: weigh(emus.arm.q.copy())  # noqa: E731
         feeder = ScriptFeeder(emus, devices.extra["hardware"], master, wrench, inject, weight)
         feeder(0.0)

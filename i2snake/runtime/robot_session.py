@@ -39,7 +39,7 @@ from i2snake.errors import ConfigError, InvalidInput
 from i2snake.model.urdf import instrument_prefixes
 from i2snake.runtime.clock import WallClock
 from i2snake.runtime.emulated_session import JointSpaceMap, _FeedingClock, check_transmission
-from i2snake.runtime.teleop import Summary, TeleopRuntime
+from i2snake.runtime.teleop import GRAVITY, Summary, TeleopRuntime
 from i2snake.teleop.config import TeleopSettings
 
 log = logging.getLogger(__name__)
@@ -50,29 +50,6 @@ TARE_SECONDS = 0.5
 ROBOT_BACKEND = "real (robot)"
 #: a run without a duration: until Ctrl-C / SIGTERM (a week, in ticks)
 UNTIL_STOPPED = 7 * 24 * 3600.0
-
-
-def payload_weigher(
-    platform: Any, placement: Any, payload: tuple[float, np.ndarray]
-) -> Callable[[np.ndarray], np.ndarray]:
-    """``weight(q_arm)``: what the payload ``(mass, com)`` weighs on the F/T sensor with the
-    arm at ``q_arm`` (6, sensor frame) [N, N·m], gravity
-    :data:`~i2snake.runtime.teleop.GRAVITY` in the placement's world."""
-    from i2snake.calibration.payload import gravity_wrench
-    from i2snake.model.chain import homogeneous, rpy_matrix
-    from i2snake.model.iiwa import ArmModel
-    from i2snake.runtime.teleop import GRAVITY
-
-    pb = placement.arm_base
-    R_wb = homogeneous(rpy_matrix(pb.rpy), np.array(pb.xyz))[:3, :3]
-    arm = ArmModel(platform)
-    mass, com = float(payload[0]), np.asarray(payload[1], dtype=float)
-
-    def weight(q_arm: np.ndarray) -> np.ndarray:
-        R = R_wb @ arm.frame_pose(np.asarray(q_arm, dtype=float), "ft_sensor")[:3, :3]
-        return gravity_wrench(R, mass, com, GRAVITY)
-
-    return weight
 
 
 def tare_force_sensor(
@@ -149,6 +126,7 @@ def run_on_robot(
         load_payload,
     )
     from i2snake.calibration.files import load_calibration
+    from i2snake.calibration.payload import weigher
     from i2snake.config.hardware import load_hardware
     from i2snake.config.scene import Scene, load_scene
     from i2snake.drivers.connect import connect_platform
@@ -195,7 +173,7 @@ def run_on_robot(
         bias = tare_force_sensor(
             devices.force_sensor,
             tare_seconds,
-            weight=payload_weigher(platform, placement, payload)(devices.arm.read().position),
+            weight=weigher(platform, placement, *payload, GRAVITY)(devices.arm.read().position),
         )
         if record is not None:
             from i2snake.recording.mcap_log import Recorder

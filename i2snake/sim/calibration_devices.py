@@ -47,13 +47,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from i2snake.backends.base import ForceSensor, JointActuators, JointState, Wrench
 from i2snake.calibration.ft import standard_loads
+from i2snake.calibration.payload import sensor_rotation
 from i2snake.calibration.procedures import CalibrationRig, TendonSweepConfig
 from i2snake.calibration.registration import MONITOR_AXES
 from i2snake.calibration.sensors import PoseSensor, TipMeasurement
@@ -308,17 +309,6 @@ def true_tendons(world, section: SimSectionActuators) -> dict[str, tuple[float, 
         n: (float(true_map[i] * play_motor[i]), float(true_map[i] / used[i]))
         for i, n in enumerate(ACTUATED)
     }
-
-
-def sensor_rotation(platform, placement) -> Callable[[np.ndarray], np.ndarray]:
-    """Arm joints (7) → the F/T sensor's rotation in the world (3×3), by forward kinematics."""
-    from i2snake.model.chain import homogeneous
-    from i2snake.model.iiwa import ArmModel
-
-    arm = ArmModel(platform)
-    pb = placement.arm_base
-    R_wb = homogeneous(rpy_matrix(pb.rpy), np.array(pb.xyz))[:3, :3]
-    return lambda q: R_wb @ arm.frame_pose(np.asarray(q, dtype=float), "ft_sensor")[:3, :3]
 
 
 def make_sim_rig(

@@ -313,12 +313,12 @@ def test_calibrate_payload_in_sim_finds_the_platforms_payload_and_teleop_uses_it
     assert moved["identified"] < 1e-4 and moved["zero"] > 1e-2, moved
 
 
-def test_calibrate_payload_table_keeps_its_units_and_real_is_refused(tmp_path):
+def test_calibrate_payload_table_keeps_its_units(tmp_path):
     res = CliRunner().invoke(
         main, ["calibrate", "payload", "--scene", str(_heavy_scene(tmp_path)), "--out",
                str(tmp_path / "c.yaml")],
     )  # fmt: skip
     assert res.exit_code == 0, res.output
     assert "mass [kg]" in res.output and "com z [mm]" in res.output  # not eaten as markup
-    res = CliRunner().invoke(main, ["calibrate", "payload", "--backend", "real"])
-    assert res.exit_code == 1 and "--backend sim only" in res.output, res.output
+    res = CliRunner().invoke(main, ["calibrate", "payload", "--emulate"])
+    assert res.exit_code == 1 and "go with --backend real" in res.output, res.output

@@ -129,6 +129,67 @@ def test_ft_bias_within_the_sensor_noise_with_the_cal_serial(tmp_path):
     assert calib.ft.bias == pytest.approx(doc["bias"])
 
 
+def test_payload_through_fri_finds_the_hidden_mass_and_returns_the_arm(tmp_path, rigs):
+    """The wrist turned through FRI (a KUKA controller emulator) while the Net F/T emulator
+    reads a hidden payload's weight at the emulated arm's pose: mass, centre of mass and bias
+    within a few standard uncertainties, and the arm back where it started."""
+    from i2snake.config.placement import load_placement
+
+    out = tmp_path / "calib.yaml"
+    res = _run(
+        "calibrate", "payload", "--backend", "real", "--emulate", "--json", "--out", str(out)
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert abs(doc["mass_kg"] - doc["mass_true_kg"]) < 5 * doc["mass_std_kg"], doc
+    err = np.abs(np.subtract(doc["com_m"], doc["com_true_m"]))
+    assert np.all(err < 5 * np.array(doc["com_std_m"])), (err, doc["com_std_m"])
+    assert np.allclose(doc["bias"], doc["bias_true"], atol=0.01)
+    calib = load_calibration(out)
+    assert calib.devices == {"force_sensor": "ATI FT-SYNTH-0001"}
+    assert calib.payload.poses == 7 and calib.payload.mass == pytest.approx(doc["mass_kg"])
+    arm = rigs[0].extra["emulators"]["arm"]
+    home = np.array(load_placement("ent").arm_home)
+    moved = rigs[0].payload_config.poses  # it did turn the wrist
+    assert max(abs(v) for p in moved for v in p) >= 1.0
+    assert np.abs(arm.q - home).max() < 1e-3, arm.q - home
+
+
+def test_a_hand_on_the_handle_mid_payload_is_refused_and_the_arm_returns(
+    tmp_path, rigs, monkeypatch
+):
+    import threading
+    import time
+
+    from i2snake.drivers.ati.emulator import NetFtEmulator
+
+    from i2snake.config.placement import load_placement
+
+    touched = threading.Event()
+    set_wrench = NetFtEmulator.set_wrench
+    k = [0]
+
+    def shaken(self, force, torque):  # a hand on the handle: 5 N back and forth
+        if touched.is_set():
+            k[0] += 1
+            force = np.add(force, [5.0 * (-1) ** (k[0] // 5), 0.0, 0.0])
+        set_wrench(self, force, torque)
+
+    monkeypatch.setattr(NetFtEmulator, "set_wrench", shaken)
+    threading.Timer(3.0, touched.set).start()  # the wrist is turning by then
+    out = tmp_path / "c.yaml"
+    out.write_bytes(PREVIOUS)
+    t0 = time.monotonic()
+    res = _run("calibrate", "payload", "--backend", "real", "--emulate", "--out", str(out))
+    assert time.monotonic() - t0 > 3.0
+    assert res.exit_code == 1, res.output
+    lines = [ln for ln in res.output.splitlines() if ln.startswith("Error:")]
+    assert len(lines) == 1 and "not at rest" in lines[0] and "pose " in lines[0], res.output
+    assert out.read_bytes() == PREVIOUS
+    arm = rigs[0].extra["emulators"]["arm"]
+    assert np.abs(arm.q - np.array(load_placement("ent").arm_home)).max() < 1e-3
+
+
 def test_master_registration_within_1mm_and_half_degree(tmp_path):
     res = _run(
         "calibrate", "master", "--backend", "real", "--emulate", "--json",
@@ -299,6 +360,7 @@ def _hardware_nowhere(tmp_path):
         ("home", ["snake drives", "CAN virtual:nobody-"]),
         ("ft", ["F/T sensor", "127.0.0.1:9"]),
         ("master", ["master (MasterToTracker)", "127.0.0.1:9"]),
+        ("payload", ["F/T sensor", "127.0.0.1:9"]),
     ],
 )
 def test_absent_device_is_one_line_naming_it_and_keeps_the_file(tmp_path, command, names):
