@@ -166,6 +166,11 @@ def _se3_step_limit(
 
 #: gravity in the world frame of the placement (z up) [m/s²]; the simulator passes its scene's
 GRAVITY = (0.0, 0.0, -9.81)
+#: global positioning's anti-windup: the handle this far short of the admittance's pose
+#: [m, rad] with a joint on its limit restarts the admittance where the handle is
+WINDUP_TOLERANCE = (5e-4, 5e-3)
+#: a joint this close to a limit [rad] is on it (ArmIK clamps onto the limit itself)
+LIMIT_EPS = 1e-9
 #: the F/T samples one block read may return [s of samples at rates.ft]: a tick that comes this
 #: late drops the oldest (and counts them)
 FT_BLOCK_SECONDS = 0.1
@@ -274,6 +279,7 @@ class TeleopRuntime:
         self.T_world_rcm = placement.rcm.frame()
         self._rcm_home = self.T_world_rcm[:3, 3].copy()  # the scene's RCM (the mouth)
         self._teleop_refused: str | None = None  # why teleoperation did not start
+        self._windup_joint = ""  # the joint global positioning last stopped on (its limit)
         # one iiwa iteration per IK call: from the previous tick's solution Gauss–Newton leaves a
         # residual second order in the step (nanometres at these speeds; see the RCM errors)
         self.ik = DualStepIK(
@@ -461,6 +467,35 @@ class TeleopRuntime:
         log.info("%.3f s %s: %s", ev.t, kind, text)
         if self.recorder is not None:
             self.recorder.write("/events", ev.t, {"kind": kind, "text": text})
+
+    def _stop_at_limit(self, q_arm: np.ndarray, T_base_des: np.ndarray) -> None:
+        """Global positioning's anti-windup: with a joint on its limit and the handle short of
+        the admittance's pose by more than :data:`WINDUP_TOLERANCE`, the admittance restarts
+        at rest where the handle got to.  Without it the admittance ran on past what the arm
+        can reach (11 mm past, with joint 6 on its limit after a 0.3 N·m twist), and after the
+        hand let go the IK went on creeping the other joints towards the unreachable pose
+        (0.16 rad in a second, nobody at the handle).  A velocity-limited lag, with no joint
+        on a limit, is left alone: the arm catches up with a pose it can reach."""
+        a = self.arm
+        at_limit = (q_arm <= a.lower + LIMIT_EPS) | (q_arm >= a.upper - LIMIT_EPS)
+        if not at_limit.any():
+            self._windup_joint = ""
+            return
+        T = a.frame_pose(q_arm, "handle")
+        dp = float(np.linalg.norm(T[:3, 3] - T_base_des[:3, 3]))
+        dr = float(np.linalg.norm(pin.log3(T[:3, :3].T @ T_base_des[:3, :3])))
+        tol_p, tol_r = WINDUP_TOLERANCE
+        if dp <= tol_p and dr <= tol_r:
+            return
+        self.admittance.reset(self.T_world_base @ T)
+        joint = a.joint_names[int(np.flatnonzero(at_limit)[0])]
+        if joint != self._windup_joint:  # once per limit reached, not every tick against it
+            self._windup_joint = joint
+            self._event(
+                "limit",
+                f"global positioning: {joint} on its limit; the handle stops there "
+                f"({dp * 1e3:.2f} mm, {dr * 1e3:.2f} mrad short of the admittance)",
+            )
 
     def _elbow(self) -> np.ndarray:
         return (self.T_world_base @ np.append(self.arm.elbow_position(self.q_arm_cmd), 1.0))[:3]
@@ -712,6 +747,7 @@ class TeleopRuntime:
                 self.admittance.step(self._ft_world[m - 1], self._adm_steps)
             T_des = self.T_base_world @ self.admittance.pose
             new_arm = self.handle_ik.step(self.q_arm_cmd, T_des)
+            self._stop_at_limit(new_arm, T_des)
         elif (
             mode is Mode.TELEOP
             and self.mapping.engaged

@@ -668,3 +668,31 @@ def test_a_payload_on_the_sensor_is_taken_out_at_every_orientation(tmp_path, com
     else:
         assert diff > 0.1, diff
         assert rest > 1e-3, rest
+
+
+def test_global_positioning_stops_at_a_joint_limit_without_creeping_on(tmp_path):
+    """A twist of the handle (0.3 N·m for 0.4 s) drives joint 6 onto its limit.  The
+    admittance must stop where the handle got to: before, it ran on 11 mm past what the arm
+    could reach, and after the hand let go the IK crept the other joints towards it (0.12 rad
+    from 1.2 to 2 s, nobody at the handle)."""
+    (tmp_path / "m.csv").write_text(
+        "t,x,y,z,qx,qy,qz,qw,grip,pedal\n0,0,0,0,0,0,0,1,0,none\n0.1,0,0,0,0,0,0,1,0,global\n"
+        "2.0,0,0,0,0,0,0,1,0,global\n"
+    )
+    (tmp_path / "w.csv").write_text(
+        "t,fx,fy,fz,tx,ty,tz\n0,0,0,0,0,0,0\n0.2,0,0,0,0,0,0\n0.21,0,0,0,0.3,0,0\n"
+        "0.6,0,0,0,0.3,0,0\n0.61,0,0,0,0,0,0\n2.0,0,0,0,0,0,0\n"
+    )
+    (tmp_path / "s.yaml").write_text(
+        "scenario:\n  name: t\n  master: m.csv\n  wrench: w.csv\n  phantom: false\n"
+        "  duration: 2.0\n  start: {insertion: -0.45}\n"
+    )
+    rec = tmp_path / "r.mcap"
+    summary, _ = run_scenario(load_scenario(tmp_path / "s.yaml"), record=rec)
+    stops = [e for e in summary.events if "on its limit" in e["text"]]
+    assert len(stops) == 1 and "lbr_iiwa_joint_6" in stops[0]["text"], summary.events
+    assert 0.4 < stops[0]["t"] < 0.61  # while the hand twists
+    arm = read_recording(rec).field("/command", "arm_rad", 7)
+    assert np.abs(arm[60] - arm[0]).max() > 0.1  # the twist moved it (0.6 s: 60 commands)
+    late = arm[120:]  # from 1.2 s: the hand let go at 0.61 s
+    assert np.abs(late - late[0]).max() < 1e-9, np.abs(late - late[0]).max()
