@@ -751,8 +751,11 @@ def calibrate_payload(
             means.append(rest.bias)
             gs.append(R.T @ g)
     finally:
-        try:  # back to where it started
+        try:  # back to where it started, held there until it has stopped
             _ramp(arm, advance, last, q0, cfg.speed_fraction)
+            for _ in range(cfg.settle):
+                arm.command(q0)
+                advance()
         except Exception as exc:  # the caller reports the first error (one line)
             log.warning("could not return the arm to its start: %s", exc)
     fit = payload.fit_payload(Rs, np.array(means), g)

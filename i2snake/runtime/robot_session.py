@@ -192,6 +192,8 @@ def run_on_robot(
                         Path(calibration).read_text(encoding="utf-8") if calibration else ""
                     ),
                     "ft_bias": bias,
+                    # the weight taken out of every F/T sample: mass [kg], centre of mass [m]
+                    "payload": {"mass": float(payload[0]), "com": np.asarray(payload[1])},
                 },
             )
         clock = _FeedingClock(WallClock(tick=hw.arm.send_period), lambda t: None, "wall")

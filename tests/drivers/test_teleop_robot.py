@@ -233,6 +233,7 @@ def test_teleoperation_on_the_robot_moves_the_tip_through_the_drivers(robot_fact
     assert np.median(np.diff(t_ft)) == pytest.approx(1 / 7000, rel=0.01)
     # the tare: what the untared sensor read as a push is the recorded bias
     assert np.allclose(r.metadata["ft_bias"], FT_OFFSET, atol=0.05)
+    assert r.metadata["payload"] == {"mass": 0.0, "com": [0.0, 0.0, 0.0]}  # the platform's
     # the safe stop at the end: every drive disabled
     from i2snake.drivers.epos2.codec import State402
 
