@@ -334,7 +334,8 @@ def simulate(
     "--calibration",
     type=click.Path(dir_okay=False, path_type=Path),
     help="Calibration YAML: its master registration maps the tracker to the monitor (EM "
-    "master, replayed tracker poses), its tendon section compensates the snake motors.",
+    "master, replayed tracker poses), its tendon section compensates the snake motors, its "
+    "payload section is the weight taken out of the F/T readings.",
 )
 @click.option("--json", "as_json", is_flag=True, help="Print the run's summary as JSON at the end.")
 @run_guarded
