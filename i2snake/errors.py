@@ -43,10 +43,11 @@ class NotWithinLimits(I2SnakeError):
 class NameNotFound(I2SnakeError):
     """A frame, joint, scene or device name does not exist; the message lists the valid ones."""
 
-    def __init__(self, kind: str, name: str, available: Iterable[str]) -> None:
+    def __init__(self, kind: str, name: str, available: Iterable[str], hint: str = "") -> None:
         self.kind, self.name = kind, name
         self.available = sorted(available)
-        super().__init__(f"unknown {kind} {name!r}; valid: {', '.join(self.available)}")
+        more = f" ({hint})" if hint else ""
+        super().__init__(f"unknown {kind} {name!r}; valid: {', '.join(self.available)}{more}")
 
 
 class InvalidInput(I2SnakeError):

@@ -74,11 +74,19 @@ class Placement:
 
 def scene_path(name_or_path: str | Path) -> Path:
     """``ent`` → ``scenes/ent.yaml``; a path (a ``.yaml``/``.yml`` name, or a file) is returned
-    as it is — a folder called ``ent`` in the working directory is not a scene."""
+    as it is — a folder called ``ent`` in the working directory is not a scene.  A bare name
+    that is not shipped is ``NAME.yaml`` (or ``.yml``) in the working folder if there is one
+    (the rule ``simulate NAME`` follows for scenarios); else the shipped path, which the
+    loader reports as an unknown scene."""
     p = Path(name_or_path)
     if p.suffix in (".yaml", ".yml") or p.is_file():
         return p
-    return scenes_dir() / f"{name_or_path}.yaml"
+    shipped = scenes_dir() / f"{name_or_path}.yaml"
+    if not shipped.is_file() and len(p.parts) == 1:
+        for local in (Path(f"{name_or_path}.yaml"), Path(f"{name_or_path}.yml")):
+            if local.is_file():
+                return local
+    return shipped
 
 
 @dataclass(frozen=True)

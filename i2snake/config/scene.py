@@ -506,7 +506,12 @@ def load_scene(name_or_path: str | Path = "ent") -> Scene:
     """
     path = scene_path(name_or_path)
     if not path.is_file() and path.parent == scenes_dir() and str(name_or_path) == path.stem:
-        raise NameNotFound("scene", str(name_or_path), list_scenes())
+        raise NameNotFound(
+            "scene",
+            str(name_or_path),
+            list_scenes(),
+            hint=f"or a {name_or_path}.yaml in the working folder {Path.cwd()}",
+        )
     data = load_yaml(path)
     return scene_from_dict(data, source=str(path), name=path.stem, base=path.parent)
 

@@ -270,3 +270,18 @@ def test_a_tendon_compliance_the_simulator_cannot_hold_is_refused(tmp_path, comp
     msg = _one_line(e.value)
     assert msg.startswith(f"{p}: transmission.ground_truth_compliance: at most 1.7e-05 m/N")
     assert "got up to 5e-05" in msg and "gain 24.1" in msg
+
+
+def test_a_bare_scene_name_is_shipped_else_name_yaml_in_the_working_folder(tmp_path, monkeypatch):
+    from i2snake.config.placement import scene_path
+
+    monkeypatch.chdir(tmp_path)
+    sc = yaml.safe_load((scenes_dir() / "ent.yaml").read_text())
+    sc["seed"] = 1234
+    (tmp_path / "mine.yaml").write_text(yaml.safe_dump(sc))
+    (tmp_path / "ent.yaml").write_text(yaml.safe_dump(sc))  # a shipped name still wins
+    assert scene_path("mine") == Path("mine.yaml") and load_scene("mine").seed == 1234
+    assert scene_path("ent") == scenes_dir() / "ent.yaml" and load_scene("ent").seed != 1234
+    (tmp_path / "box").mkdir()  # a folder sharing a name is not a scene
+    with pytest.raises(NameNotFound, match=r"unknown scene 'box'.*box\.yaml in the working"):
+        load_scene("box")
