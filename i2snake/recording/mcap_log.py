@@ -410,8 +410,14 @@ def _crc_map(entries: dict[str, str]) -> tuple[str | None, dict | None]:
 def _reason(found: Any, losses: list[Loss], size: int, lost: int | None, no_topic: dict) -> str:
     """One line: what was lost, where the file ends early, what has no topic."""
     tail = [x for x in losses if found.truncated and x.length and x.offset + x.length == size]
-    holes = [x for x in losses if x not in tail]
+    meta = [x for x in losses if x not in tail and x.why.startswith("metadata")]
+    holes = [x for x in losses if x not in tail and x not in meta]
     parts = []
+    if meta:  # a metadata record has no time and holds no message: say what it is instead
+        where = "; ".join(
+            f"{x.why} ({x.length} bytes at offset {x.offset})" if x.length else x.why for x in meta
+        )
+        parts.append(f"recording's metadata is damaged: {where}")
     if holes:
         listed = "; ".join(x.describe() for x in holes[:3])
         if len(holes) > 3:

@@ -319,6 +319,9 @@ def test_a_damaged_metadata_value_is_left_out_and_reported(tmp_path):
     assert "scenario" not in r.metadata and r.metadata["master_csv"] == "t,x\n0,0\n"
     (loss,) = r.losses
     assert "metadata 'config': 'scenario' damaged: left out" in loss.why in r.reason
+    # no message was lost, and a metadata record has no time: neither is said
+    assert r.reason.startswith("recording's metadata is damaged: "), r.reason
+    assert "lost 0" not in r.reason and "unknown time" not in r.reason, r.reason
 
 
 def test_metadata_without_crcs_reads_as_before(tmp_path):
