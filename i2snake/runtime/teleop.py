@@ -166,6 +166,8 @@ def _se3_step_limit(
 
 #: gravity in the world frame of the placement (z up) [m/s²]; the simulator passes its scene's
 GRAVITY = (0.0, 0.0, -9.81)
+#: a contact warning is said again only after the force fell below this × the limit
+CONTACT_REARM = 0.5
 #: global positioning's anti-windup: the handle this far short of the admittance's pose
 #: [m, rad] with a joint on its limit restarts the admittance where the handle is
 WINDUP_TOLERANCE = (5e-4, 5e-3)
@@ -280,6 +282,7 @@ class TeleopRuntime:
         self._rcm_home = self.T_world_rcm[:3, 3].copy()  # the scene's RCM (the mouth)
         self._teleop_refused: str | None = None  # why teleoperation did not start
         self._windup_joint = ""  # the joint global positioning last stopped on (its limit)
+        self._contact_warned = False  # contact above safety.contact_force_max, said once
         # one iiwa iteration per IK call: from the previous tick's solution Gauss–Newton leaves a
         # residual second order in the step (nanometres at these speeds; see the RCM errors)
         self.ik = DualStepIK(
@@ -1124,6 +1127,17 @@ class TeleopRuntime:
         if self.observer is not None:
             f, contacts = self.observer.contact_force()
             sm.contact_force_max_n = max(sm.contact_force_max_n, f)
+            limit = self.settings.safety.contact_force_max
+            if f > limit and not self._contact_warned:  # once per contact episode
+                self._contact_warned = True
+                worst = max(contacts, key=lambda c: c.force).link if contacts else "?"
+                self._event(
+                    "contact",
+                    f"contact force {f:.1f} N on {worst}, above safety.contact_force_max "
+                    f"{limit:g} N",
+                )
+            elif f < CONTACT_REARM * limit:
+                self._contact_warned = False
             if self.recorder is not None:
                 self.recorder.write(
                     "/contacts",

@@ -57,7 +57,13 @@ class Safety:
     master_speed_max: float = param(
         1.5, unit="m/s", gt=0.0, doc="a faster master step is a tracker glitch → clutch out"
     )
-    contact_force_max: float = param(5.0, unit="N", gt=0.0, doc="warn above this contact force")
+    contact_force_max: float = param(
+        5.0,
+        unit="N",
+        gt=0.0,
+        doc="an event warns above this contact force (simulator only: a scenario's "
+        "criteria.contact_force_max fails the run)",
+    )
     ft_force_range: tuple[float, float, float] = param(
         (80.0, 80.0, 240.0),
         unit="N",

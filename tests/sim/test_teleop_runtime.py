@@ -696,3 +696,32 @@ def test_global_positioning_stops_at_a_joint_limit_without_creeping_on(tmp_path)
     assert np.abs(arm[60] - arm[0]).max() > 0.1  # the twist moved it (0.6 s: 60 commands)
     late = arm[120:]  # from 1.2 s: the hand let go at 0.61 s
     assert np.abs(late - late[0]).max() < 1e-9, np.abs(late - late[0]).max()
+
+
+def test_a_contact_above_the_safety_limit_is_an_event_once_per_contact(tmp_path, monkeypatch):
+    """``safety.contact_force_max`` (5 N) was documented as a warning and never read.  Now a
+    contact above it is one event naming the link, said again only after the force fell
+    below half the limit (a contact that flickers around 5 N is one contact)."""
+    from i2snake.runtime import session
+    from i2snake.sim.world import Contact
+
+    def force(self):
+        t = self.world.t
+        f = 7.0 if 0.2 <= t < 0.3 else 4.0 if 0.3 <= t < 0.35 else 6.0 if 0.35 <= t < 0.4 else 1.0
+        f = 8.0 if 0.5 <= t < 0.6 else f
+        c = Contact("snake_vertebra_07", "phantom", np.zeros(3), np.array([0, 0, 1.0]), f, 1e-4)
+        return f, [c]
+
+    monkeypatch.setattr(session.WorldObserver, "contact_force", force)
+    (tmp_path / "m.csv").write_text(
+        "t,x,y,z,qx,qy,qz,qw,grip,pedal\n0,0,0,0,0,0,0,1,0,none\n0.8,0,0,0,0,0,0,1,0,none\n"
+    )
+    (tmp_path / "s.yaml").write_text(
+        "scenario:\n  name: t\n  master: m.csv\n  phantom: false\n  duration: 0.8\n"
+        "  start: {insertion: -0.45}\n"
+    )
+    summary, _ = run_scenario(load_scenario(tmp_path / "s.yaml"))
+    warns = [e for e in summary.events if e["kind"] == "contact"]
+    assert [round(e["t"], 2) for e in warns] == [0.2, 0.5], warns
+    assert "8.0 N on snake_vertebra_07" in warns[1]["text"] and "5 N" in warns[1]["text"]
+    assert summary.contact_force_max_n == 8.0
