@@ -1,4 +1,5 @@
-"""``i2snake bench ik | nullspace | admittance | rates``: the control benchmarks (Figs. 6, 8).
+"""``i2snake bench ik | nullspace | admittance | rates | loop``: the control benchmarks (Figs. 6,
+8) and the control loop's cost per tick.
 
 Thin: options are parsed here, the work is :mod:`i2snake.control.benchmarks`; tables go to
 stdout, progress to stderr, ``--json`` prints JSON alone, ``--plot DIR`` writes PNG figures.
@@ -556,7 +557,7 @@ def admittance(config_path, as_json, plot_dir) -> None:
 
 
 # -- rates ----------------------------------------------------------------------------------
-@bench.command()
+@bench.command(short_help="Iterations per second: iiwa IK, dual-step IK, admittance steps.")
 @click.option(
     "--iterations",
     type=click.IntRange(min=1),
@@ -612,6 +613,102 @@ def rates(iterations, config_path, platform_path, as_json, plot_dir) -> None:
     )
     for p in plots:
         click.echo(f"wrote {p}")
+
+
+@bench.command(short_help="The control loop's own cost per tick, per mode, against its period.")
+@click.option(
+    "--scenario",
+    "scenario_name",
+    default="demo",
+    show_default=True,
+    help="A shipped scenario NAME or a scenario YAML (as `i2snake simulate`).",
+)
+@JSON
+@PLOT
+@run_guarded
+def loop(scenario_name, as_json, plot_dir) -> None:
+    """The control loop's own cost per tick, per mode, against the tick period.
+
+    Runs the scenario in the simulator and times each tick of the teleoperation runtime —
+    pedals, master, F/T block, admittance or dual-step IK, limits, commands — without the
+    physics step and without the simulator's observer (contacts, true poses: the robot has
+    neither).  This is what the 1 kHz loop on the robot must fit in, beside the drivers'
+    threads; the table gives median, 99th percentile and largest tick per mode and the ticks
+    over the period.  A busy machine shows in the largest and the 99th percentile first.
+
+    \b
+    Examples:
+      i2snake bench loop
+      i2snake bench loop --scenario global_positioning --json --plot /tmp/bench_plots
+
+    \b
+    JSON: {"scenario", "period_s", "modes": {MODE | "all": {"ticks", "median_s", "p99_s",
+          "max_s", "over_budget"}}, "plots"}
+    """
+    import gc
+
+    from i2snake.cli.teleop_cmds import _resolve_scenario
+
+    from i2snake.runtime.clock import tick_cost_stats
+    from i2snake.runtime.session import run_scenario
+    from i2snake.teleop.config import load_scenario
+
+    make_plot_dir(plot_dir)
+    sc = load_scenario(_resolve_scenario(scenario_name))
+    log: list[tuple[float, str]] = []
+    _err(f"bench loop: {sc.name}, {sc.duration:g} s simulated …")
+    gc.collect()
+    summary, _ = run_scenario(sc, tick_clock=time.perf_counter, tick_log=log)
+    period = summary.duration_s / max(len(log), 1)
+    log = log[1:]  # the first tick loads what the runtime's warm-up could not
+    doc = {"scenario": sc.name, "period_s": period, "modes": tick_cost_stats(log, period)}
+    plots = [_plot_loop(plot_dir, log, period, sc.name)] if plot_dir is not None else []
+    if plots:
+        doc["plots"] = plots
+    if as_json:
+        echo_json(doc)
+        return
+    rows = [
+        [
+            m,
+            str(v["ticks"]),
+            f"{v['median_s'] * 1e6:.0f}",
+            f"{v['p99_s'] * 1e6:.0f}",
+            f"{v['max_s'] * 1e6:.0f}",
+            f"{v['over_budget']} ({100 * v['over_budget'] / v['ticks']:.2f} %)",
+        ]
+        for m, v in doc["modes"].items()
+    ]
+    _table(
+        f"Control loop cost per tick — {sc.name}, period {period * 1e3:g} ms",
+        ["mode", "ticks", "median [µs]", "p99 [µs]", "max [µs]", "over the period"],
+        rows,
+    )
+    for p in plots:
+        click.echo(f"wrote {p}")
+
+
+def _plot_loop(plot_dir: Path, log, period: float, name: str) -> str:
+    """Histogram of the tick cost per mode (log scale), the period marked."""
+    plt = _pyplot()
+    plot_dir.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(8.0, 3.6))
+    costs = np.array([c for c, _ in log]) * 1e6
+    bins = np.geomspace(max(costs.min(), 1.0), max(costs.max(), period * 1e6) * 1.1, 60)
+    for m in sorted({m for _, m in log}):
+        ax.hist([c * 1e6 for c, mm in log if mm == m], bins=bins, histtype="step", lw=1.5, label=m)
+    ax.axvline(period * 1e6, c="black", ls="--", lw=1.2, label=f"period {period * 1e3:g} ms")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("tick cost [µs] (control loop only)")
+    ax.set_ylabel("ticks")
+    ax.set_title(f"Control loop cost per tick: {name}")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = plot_dir / "loop.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return str(path)
 
 
 def _plot_rates(plot_dir: Path, doc: dict) -> str:

@@ -134,7 +134,9 @@ def sim(scene_name: str, gui: bool, duration: float, as_json: bool) -> None:
     )
 
 
-@click.command("sim")
+@click.command(
+    "sim", short_help="The simulator's real-time factor, without and with the tip camera."
+)
 @click.option(
     "--scene", "scene_name", default="ent", show_default=True, help="Scene name or YAML path."
 )
@@ -167,7 +169,9 @@ def bench_sim(scene_name: str, duration: float, as_json: bool) -> None:
     sys.stdout.flush()
 
 
-@click.command("contact")
+@click.command(
+    "contact", short_help="Contact quality: each snake section pressed into the oesophagus wall."
+)
 @click.option(
     "--scene", "scene_name", default="ent", show_default=True, help="Scene name or YAML path."
 )

@@ -183,3 +183,25 @@ class GcPauses:
         GcPauses._depth -= 1
         if GcPauses._depth == 0:
             gc.unfreeze()
+
+
+def tick_cost_stats(log: list[tuple[float, str]], budget: float) -> dict:
+    """Per mode (and ``all``): ticks, median, 99th percentile and largest tick cost [s], and
+    the ticks over ``budget`` [s] (the tick period) — ``i2snake bench loop``'s numbers from
+    ``run_scenario(..., tick_log=)``'s ``(seconds, mode)`` pairs."""
+    import numpy as np
+
+    out: dict = {}
+    modes = sorted({m for _, m in log})
+    for name in [*modes, "all"]:
+        dt = np.array([c for c, m in log if name in ("all", m)], dtype=float)
+        if dt.size == 0:
+            continue
+        out[name] = {
+            "ticks": int(dt.size),
+            "median_s": float(np.median(dt)),
+            "p99_s": float(np.percentile(dt, 99)),
+            "max_s": float(dt.max()),
+            "over_budget": int(np.count_nonzero(dt > budget)),
+        }
+    return out

@@ -209,8 +209,15 @@ def run_scenario(
     calibration: str | Path | None = None,
     scene: Any = None,
     platform: Any = None,
+    tick_clock: Callable[[], float] | None = None,
+    tick_log: list[tuple[float, str]] | None = None,
 ) -> tuple[Summary, Verdict]:
     """Run a scenario headless in the simulator; return the summary and the verdict.
+
+    ``tick_clock`` and ``tick_log`` (``i2snake bench loop``): each tick's own cost — the
+    control loop, without the physics step and without the simulator's observer (contacts,
+    true poses: the robot has none) — is appended to ``tick_log`` as ``(seconds on
+    tick_clock, mode)``.
 
     ``record``: an MCAP file to record to; a file already there is refused (a
     :class:`~i2snake.recording.mcap_log.RecordingError`) unless ``overwrite_record``.
@@ -294,14 +301,25 @@ def run_scenario(
                 "scenario.criteria.reach_target.name",
                 f"unknown target {reach.name!r}; the scene has: {', '.join(sorted(targets))}",
             )
+        step, observer = world.step, WorldObserver(world)
+        if tick_clock is not None and tick_log is not None:
+            observer = None
+            since = [tick_clock()]
+
+            def step() -> None:  # the time since the last step ended is the tick's own
+                t0 = tick_clock()
+                tick_log.append((t0 - since[0], rt.modes.mode.value))
+                world.step()
+                since[0] = tick_clock()
+
         rt = TeleopRuntime(
             world.platform,
             placement,
             devices,
-            SimClock(world.dt, world.step),
+            SimClock(world.dt, step),
             settings,
             world.capstan_map,
-            observer=WorldObserver(world),
+            observer=observer,
             targets=targets,
             motor_compensation=compensation,
             payload=load_payload(calibration, configured),
@@ -330,6 +348,8 @@ def run_scenario(
             )
         if scenario.target != "snake":
             rt.set_target(scenario.target)
+        if tick_clock is not None and tick_log is not None:
+            since[0] = tick_clock()  # building the runtime is not a tick
         with stop_requests(headless=True) as stop:
             summary = rt.run(
                 duration if duration is not None else scenario.duration, progress, stop

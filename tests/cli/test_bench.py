@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 from i2snake.cli import main
@@ -40,10 +41,15 @@ def _json(result) -> dict:
     return json.loads(result.stdout)
 
 
-@pytest.mark.parametrize("cmd", [[], ["ik"], ["nullspace"], ["admittance"], ["rates"]])
+@pytest.mark.parametrize(
+    "cmd", [[], ["ik"], ["nullspace"], ["admittance"], ["rates"], ["loop"], ["sim"], ["contact"]]
+)
 def test_help(cmd) -> None:
     r = CliRunner().invoke(main, ["bench", *cmd, "--help"])
     assert r.exit_code == 0 and "Usage:" in r.output
+    if not cmd:  # every one-line help whole, not cut by click at 45 characters
+        listed = r.output.split("Commands:")[1]
+        assert "..." not in listed, listed
 
 
 def test_ik_json(small) -> None:
@@ -274,3 +280,43 @@ def test_options_that_cannot_work_are_refused_before_any_work(small, tmp_path, m
         r = CliRunner().invoke(main, ["bench", *args, "--config", small])
         assert r.exit_code in (1, 2) and words in r.output, (args, r.output)
         assert r.exception is None or isinstance(r.exception, SystemExit)
+
+
+def test_bench_loop_times_every_tick_of_the_scenario_per_mode(tmp_path):
+    """Structure, not speed (timings are the benchmark's, never a test's): every tick after
+    the first is counted once, in the mode it ran in, the modes being the scenario's."""
+    res = CliRunner().invoke(
+        main,
+        ["bench", "loop", "--scenario", "global_positioning", "--json", "--plot", str(tmp_path)],
+    )
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert doc["period_s"] == pytest.approx(1e-3)
+    modes = doc["modes"]
+    from i2snake.resources import scenarios_dir
+    from i2snake.runtime.session import run_scenario
+    from i2snake.teleop.config import load_scenario
+
+    summary, _ = run_scenario(load_scenario(scenarios_dir() / "global_positioning.yaml"))
+    seconds = {m: s for m, s in summary.mode_seconds.items() if s > 0}
+    assert set(modes) == {*seconds, "all"}
+    assert modes["all"]["ticks"] == round(summary.duration_s / 1e-3) - 1
+    for m, s in seconds.items():  # the mode a tick ran in, as the summary counts it
+        assert abs(modes[m]["ticks"] - round(s / 1e-3)) <= 1, (m, modes[m], s)
+    for v in modes.values():
+        assert 0 < v["median_s"] <= v["p99_s"] <= v["max_s"]
+    assert (tmp_path / "loop.png").stat().st_size > 10_000
+
+
+def test_tick_cost_stats_against_numpy():
+    from i2snake.runtime.clock import tick_cost_stats
+
+    rng = np.random.default_rng(4)
+    c = rng.exponential(1e-4, 500)
+    log = [(float(x), "teleop" if i % 3 else "global") for i, x in enumerate(c)]
+    st = tick_cost_stats(log, budget=2e-4)
+    g = c[::3]
+    assert st["global"]["ticks"] == g.size and st["all"]["ticks"] == 500
+    assert st["global"]["p99_s"] == pytest.approx(np.percentile(g, 99))
+    assert st["all"]["over_budget"] == int((c > 2e-4).sum())
+    assert tick_cost_stats([], 1e-3) == {}
