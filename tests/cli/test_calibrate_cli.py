@@ -249,25 +249,13 @@ def test_ft_keeps_a_tendon_section_made_on_another_snake(run, fake_backends, tmp
     assert calib.devices["snake"] == "EPOS2-snake-0042"
 
 
-def _heavy_scene(tmp_path, mass=1.4, com=(0.004, -0.003, 0.09)):
-    import yaml
-
-    from i2snake.resources import default_platform_config, scenes_dir
-
-    p = yaml.safe_load(default_platform_config().read_text())
-    p["mount"]["payload"] = {"mass": mass, "com": list(com)}
-    (tmp_path / "platform.yaml").write_text(yaml.safe_dump(p))
-    sc = yaml.safe_load((scenes_dir() / "ent.yaml").read_text())
-    sc["platform"] = str(tmp_path / "platform.yaml")
-    (tmp_path / "heavy.yaml").write_text(yaml.safe_dump(sc))
-    return tmp_path / "heavy.yaml"
-
-
-def test_calibrate_payload_in_sim_finds_the_platforms_payload_and_teleop_uses_it(tmp_path):
+def test_calibrate_payload_in_sim_finds_the_platforms_payload_and_teleop_uses_it(
+    tmp_path, payload_scene
+):
     """The wrist turned through 7 poses: mass and centre of mass of what hangs on the sensor
     against the simulator's, within a few standard uncertainties; the file's section is then
     what teleoperation takes out (a file that says 0 kg leaves 13.7 N read as a push)."""
-    scene = _heavy_scene(tmp_path)
+    scene = payload_scene(1.4, (0.004, -0.003, 0.09))
     out = tmp_path / "c.yaml"
     res = CliRunner().invoke(
         main,
@@ -313,11 +301,11 @@ def test_calibrate_payload_in_sim_finds_the_platforms_payload_and_teleop_uses_it
     assert moved["identified"] < 1e-4 and moved["zero"] > 1e-2, moved
 
 
-def test_calibrate_payload_table_keeps_its_units(tmp_path):
+def test_calibrate_payload_table_keeps_its_units(tmp_path, payload_scene):
+    scene = payload_scene(1.4, (0.004, -0.003, 0.09))
     res = CliRunner().invoke(
-        main, ["calibrate", "payload", "--scene", str(_heavy_scene(tmp_path)), "--out",
-               str(tmp_path / "c.yaml")],
-    )  # fmt: skip
+        main, ["calibrate", "payload", "--scene", str(scene), "--out", str(tmp_path / "c.yaml")]
+    )
     assert res.exit_code == 0, res.output
     assert "mass [kg]" in res.output and "com z [mm]" in res.output  # not eaten as markup
     res = CliRunner().invoke(main, ["calibrate", "payload", "--emulate"])

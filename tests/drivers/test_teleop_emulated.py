@@ -200,26 +200,17 @@ def test_a_silent_force_sensor_holds_the_hands_on_mode_without_ending_the_run():
     assert not verdict.passed
 
 
-def test_a_payload_weighs_on_the_emulated_sensor_and_is_taken_out(tmp_path):
+def test_a_payload_weighs_on_the_emulated_sensor_and_is_taken_out(tmp_path, payload_scene):
     """1.2 kg on the platform's sensor: the emulated Net F/T reads its weight at the
     emulated arm's pose, the runtime takes it out, and global positioning with nobody at the
     handle stays still (were the weight read and not taken out, or taken out and not read,
     11.8 N would drive the arm away)."""
-    import yaml
-
-    from i2snake.resources import default_platform_config, scenes_dir
-
-    p = yaml.safe_load(default_platform_config().read_text())
-    p["mount"]["payload"] = {"mass": 1.2, "com": [0.004, -0.003, 0.07]}
-    (tmp_path / "platform.yaml").write_text(yaml.safe_dump(p))
-    sc = yaml.safe_load((scenes_dir() / "ent.yaml").read_text())
-    sc["platform"] = str(tmp_path / "platform.yaml")
-    (tmp_path / "heavy.yaml").write_text(yaml.safe_dump(sc))
+    scene = payload_scene(1.2, (0.004, -0.003, 0.07))
     (tmp_path / "m.csv").write_text(
         "t,x,y,z,qx,qy,qz,qw,grip,pedal\n0,0,0,0,0,0,0,1,0,global\n1.0,0,0,0,0,0,0,1,0,global\n"
     )
     (tmp_path / "s.yaml").write_text(
-        f"scenario:\n  name: t\n  scene: {tmp_path / 'heavy.yaml'}\n  master: m.csv\n"
+        f"scenario:\n  name: t\n  scene: {scene}\n  master: m.csv\n"
         "  phantom: false\n  duration: 1.0\n  start: {insertion: -0.45}\n"
     )
     rec = tmp_path / "r.mcap"

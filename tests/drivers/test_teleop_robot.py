@@ -258,22 +258,9 @@ def test_global_positioning_stays_still_with_an_untouched_handle(robot_factory):
     assert np.max(np.abs(robot.arm.q - robot.q_arm0)) < 1e-4, robot.arm.q - robot.q_arm0
 
 
-def _scene_with_payload(tmp_path, payload) -> str:
-    """The ent scene on a platform whose ``mount.payload`` is ``payload`` (mass, com)."""
-    from i2snake.resources import default_platform_config, scenes_dir
-
-    p = yaml.safe_load(default_platform_config().read_text())
-    p["mount"]["payload"] = {"mass": payload[0], "com": list(payload[1])}
-    (tmp_path / "platform.yaml").write_text(yaml.safe_dump(p))
-    sc = yaml.safe_load((scenes_dir() / "ent.yaml").read_text())
-    sc["platform"] = str(tmp_path / "platform.yaml")
-    (tmp_path / "scene.yaml").write_text(yaml.safe_dump(sc))
-    return str(tmp_path / "scene.yaml")
-
-
 @pytest.mark.parametrize("compensated", [True, False])
 def test_a_turned_handle_comes_to_rest_when_its_weight_is_taken_out(
-    robot_factory, tmp_path, compensated
+    robot_factory, payload_scene, compensated
 ):
     """1.2 kg hang on the sensor.  In global positioning a hand turns the handle by a few
     degrees and lets go.  The tare took the weight out only at the pose it was taken in;
@@ -303,7 +290,7 @@ def test_a_turned_handle_comes_to_rest_when_its_weight_is_taken_out(
 
     th = threading.Thread(target=hand, daemon=True)
     th.start()
-    scene = _scene_with_payload(tmp_path, PAYLOAD if compensated else (0.0, (0.0, 0.0, 0.0)))
+    scene = str(payload_scene(*(PAYLOAD if compensated else (0.0,))))
     res = _teleop(
         "--hardware", str(robot.hardware), "--scene", scene, "--duration", "3.5", "--json"
     )  # fmt: skip
