@@ -64,6 +64,15 @@ def _pyplot():
     return plt
 
 
+def _save_figure(fig, plot_dir: Path, name: str) -> str:
+    """Lay out, write ``plot_dir/name`` (110 dpi) and close a figure; its path."""
+    fig.tight_layout()
+    path = plot_dir / name
+    fig.savefig(path, dpi=110)
+    _pyplot().close(fig)
+    return str(path)
+
+
 def _table(title: str, columns: list[str], rows: list[list[str]]) -> None:
     import sys
 
@@ -365,10 +374,7 @@ def _plot_ik(plot_dir: Path, runs, cases, setup) -> list[str]:
         ax.set_ylabel("y [m]")
         ax.set_zlabel("z [m]")
         ax.legend(loc="upper left", fontsize=7)
-    path = plot_dir / "fig6_trajectories.png"
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    path = _save_figure(fig, plot_dir, "fig6_trajectories.png")
     out.append(str(path))
     keys = sorted({(c.trajectory, c.samples) for c in cases}, key=lambda k: (k[1], k[0]))
     for what, attr in (("tip position error [m]", "tip_error"), ("RCM error [m]", "rcm_error")):
@@ -385,10 +391,7 @@ def _plot_ik(plot_dir: Path, runs, cases, setup) -> list[str]:
             ax.set_ylabel(what)
             ax.grid(True, which="both", alpha=0.3)
         axes[0][0].legend(fontsize=7)
-        fig.tight_layout()
-        path = plot_dir / f"fig6_{attr}.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
+        path = _save_figure(fig, plot_dir, f"fig6_{attr}.png")
         out.append(str(path))
     lim = [c for c in cases if c.trajectory == "near_limit" and c.q is not None]
     if lim:
@@ -426,10 +429,7 @@ def _plot_near_limit(plot_dir: Path, cases, setup) -> str:
         ax1.set_xlabel("trajectory fraction")
         ax1.grid(True, alpha=0.3)
         ax1.legend(fontsize=7)
-    fig.tight_layout()
-    path = plot_dir / "fig6_near_limit_jlm.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    path = _save_figure(fig, plot_dir, "fig6_near_limit_jlm.png")
     return str(path)
 
 
@@ -471,10 +471,7 @@ def nullspace(config_path, platform_path, as_json, plot_dir) -> None:
         axes[2].set_ylabel("elbow distance [m]")
         axes[2].set_xlabel("t [s]")
         axes[2].set_title("(d) distance of the elbow (base of joint 5) from its start")
-        fig.tight_layout()
-        path = plot_dir / "fig8bcd_nullspace.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
+        path = _save_figure(fig, plot_dir, "fig8bcd_nullspace.png")
         doc["plots"] = [str(path)]
     if as_json:
         echo_json(doc)
@@ -533,10 +530,7 @@ def admittance(config_path, as_json, plot_dir) -> None:
         axes[2].plot(res["t"], res["x"])
         axes[2].set_ylabel("position [m]")
         axes[2].set_xlabel("t [s]")
-        fig.tight_layout()
-        path = plot_dir / "fig8a_admittance.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
+        path = _save_figure(fig, plot_dir, "fig8a_admittance.png")
         doc["plots"] = [str(path)]
     if as_json:
         echo_json(doc)
@@ -704,10 +698,7 @@ def _plot_loop(plot_dir: Path, log, period: float, name: str) -> str:
     ax.set_ylabel("ticks")
     ax.set_title(f"Control loop cost per tick: {name}")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    path = plot_dir / "loop.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    path = _save_figure(fig, plot_dir, "loop.png")
     return str(path)
 
 
@@ -735,8 +726,5 @@ def _plot_rates(plot_dir: Path, doc: dict) -> str:
     ax.set_xlabel("iterations per second (this machine, one core, in-process)")
     ax.set_title("Control rates against the paper's and the targets")
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
-    fig.tight_layout()
-    path = plot_dir / "rates.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    path = _save_figure(fig, plot_dir, "rates.png")
     return str(path)

@@ -498,13 +498,12 @@ def _arm(rig, hw, platform, placement, emulate, closers, emulators) -> None:
     emulation a KUKA controller emulator, and a hidden payload whose weight the Net F/T
     emulator reads at the emulated arm's pose."""
     from i2snake.drivers.connect import FRI_SESSION_TIMEOUT
+    from i2snake.drivers.emulated import arm_limits
     from i2snake.drivers.fri import FriArm, FriControllerEmulator
 
     from i2snake.calibration.payload import sensor_rotation, weigher
 
-    lo = np.array([a for a, _ in platform.arm.joint_limits])
-    hi = np.array([b for _, b in platform.arm.joint_limits])
-    vel = np.array(platform.arm.velocity_limits)
+    lo, hi, vel = arm_limits(platform)
     a = hw.arm
     if emulate:
         a = dataclasses.replace(a, controller_host="127.0.0.1", port=0, bind_host="127.0.0.1")

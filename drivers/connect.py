@@ -20,8 +20,6 @@ import logging
 from collections.abc import Callable
 from typing import Any
 
-import numpy as np
-
 from i2snake.backends.base import Backend, BackendSet
 from i2snake.config.hardware import CanBus, Hardware
 from i2snake.config.platform import Platform
@@ -86,7 +84,7 @@ def connect_platform(
         ``(backends, stop)``: the devices, and a function that safely stops them — drives
         disabled first, then the arm's session, then the sensors (idempotent).
     """
-    from i2snake.drivers.emulated import build_epos2_groups
+    from i2snake.drivers.emulated import arm_limits, build_epos2_groups
     from i2snake.drivers.fri import FriArm
     from i2snake.drivers.igtl import IgtlMaster
     from i2snake.drivers.pedals import EvdevPedals
@@ -127,9 +125,7 @@ def connect_platform(
         ft = _force_sensor(hw)
         opened.append(ft)
 
-        lo = np.array([a for a, _ in platform.arm.joint_limits])
-        hi = np.array([b for _, b in platform.arm.joint_limits])
-        vel = np.array(platform.arm.velocity_limits)
+        lo, hi, vel = arm_limits(platform)
         a = hw.arm
         arm = open_device(
             "iiwa (FRI)",

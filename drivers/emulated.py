@@ -57,6 +57,15 @@ def emulated_serial(bus_name: str, node_id: int) -> int:
     return 0x2213_0000 + (zlib.crc32(bus_name.encode()) & 0xFF) * 0x100 + node_id
 
 
+def arm_limits(platform: Platform) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(lower, upper, velocity_limit) of the iiwa's 7 joints from the platform configuration
+    (what :class:`~i2snake.drivers.fri.FriArm` and its emulator take)."""
+    a = platform.arm
+    lo = np.array([lo for lo, _ in a.joint_limits])
+    hi = np.array([hi for _, hi in a.joint_limits])
+    return lo, hi, np.array(a.velocity_limits)
+
+
 def joint_limits(
     platform: Platform, group_name: str, group: Epos2Group
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -239,9 +248,7 @@ def start_emulated_platform(
         groups = build_epos2_groups(hw, platform, buses, max_age_scale=timing_margin)
         backends += list(groups.values())
 
-        lo = np.array([a for a, _ in platform.arm.joint_limits])
-        hi = np.array([b for _, b in platform.arm.joint_limits])
-        vel = np.array(platform.arm.velocity_limits)
+        lo, hi, vel = arm_limits(platform)
         fri_cfg = dataclasses.replace(
             hw.arm, controller_host="127.0.0.1", port=0, bind_host="127.0.0.1"
         )

@@ -301,10 +301,10 @@ def run_scenario(
                 "scenario.criteria.reach_target.name",
                 f"unknown target {reach.name!r}; the scene has: {', '.join(sorted(targets))}",
             )
-        step, observer = world.step, WorldObserver(world)
-        if tick_clock is not None and tick_log is not None:
-            observer = None
-            since = [tick_clock()]
+        timed = tick_clock is not None and tick_log is not None
+        step, observer = world.step, (None if timed else WorldObserver(world))
+        since = [0.0]  # when the last physics step ended, on tick_clock
+        if timed:
 
             def step() -> None:  # the time since the last step ended is the tick's own
                 t0 = tick_clock()
@@ -348,7 +348,7 @@ def run_scenario(
             )
         if scenario.target != "snake":
             rt.set_target(scenario.target)
-        if tick_clock is not None and tick_log is not None:
+        if timed:
             since[0] = tick_clock()  # building the runtime is not a tick
         with stop_requests(headless=True) as stop:
             summary = rt.run(
