@@ -318,6 +318,9 @@ class TeleopRuntime:
         self._rcm_home = self.T_world_rcm[:3, 3].copy()  # the scene's RCM (the mouth)
         self._teleop_refused: str | None = None  # why teleoperation did not start
         self._windup_joint = ""  # the joint global positioning last stopped on (its limit)
+        # the admittance's pose when global positioning last ended, and the arm command then
+        # (a press on an arm that did not move since starts from it: _start_mode)
+        self._global_left: tuple[np.ndarray, np.ndarray] | None = None
         self._windup_said: set[str] = set()  # speed / reach windups said in this push
         self._arm_tracking_hold = False  # an arm far from its command: held until a new pedal
         self._slip_said = False  # the master slipped (a hand faster than the tip), said once
@@ -382,6 +385,9 @@ class TeleopRuntime:
         self._grip_waiting: dict[str, float] = {}
         self._grip_at_release: float | None = None  # the grip when teleoperation last ended
         self._grip_said: dict[str, tuple[float, int]] = {}  # waits said (_hold_repeating)
+        # global positioning's limits said (_hold_repeating; kept across presses, so that a
+        # pedal tapped at 50 Hz on a limit says it once a second, not at every press)
+        self._limits_said: dict[str, tuple[float, int]] = {}
         self._grip_wait_said: set[str] = set()  # waiting, and said so
 
         # state: commands are continuous; they start at the measured configuration
@@ -604,10 +610,12 @@ class TeleopRuntime:
             joint = a.joint_names[int(np.flatnonzero(at_limit)[0])]
             if joint != self._windup_joint:  # once per limit reached, not every tick on it
                 self._windup_joint = joint
-                self._event(
-                    "limit",
+                self._hold_repeating(
+                    joint,
                     f"global positioning: {joint} on its limit; the handle goes no further "
                     f"that way ({short})",
+                    kind="limit",
+                    said=self._limits_said,
                 )
             return
         fast = np.abs(q_new - q_old) >= (1.0 - 1e-6) * a.velocity_limit * self.dt
@@ -624,7 +632,9 @@ class TeleopRuntime:
                 "the arm can take the handle no further that way: a singular pose or the edge "
                 f"of its reach (manipulability {mu:.2g}; {short})"
             )
-        self._event("limit", f"global positioning: {text}")
+        self._hold_repeating(
+            kind, f"global positioning: {text}", kind="limit", said=self._limits_said
+        )
 
     def _give_way(self, T_old: np.ndarray, T_new: np.ndarray) -> None:
         """The admittance gives up the motion it made that the arm could not follow, and
@@ -754,6 +764,8 @@ class TeleopRuntime:
         self._windup_said.clear()  # a new press: its limits and repeats said afresh
         self._windup_joint = ""
         self._repeats.clear()
+        if previous is Mode.GLOBAL:
+            self._global_left = (self.admittance.pose.copy(), self.q_arm_cmd.copy())
         if previous is Mode.TELEOP:
             self._grip_at_release = self._grip
         elif current is Mode.TELEOP:  # a grip moved while clutched waits to match again
@@ -769,8 +781,7 @@ class TeleopRuntime:
         self.mapping.release()
         self._goal = None
         if current is Mode.GLOBAL:
-            T_handle = self.T_world_base @ self.arm.frame_pose(self.q_arm_cmd, "handle")
-            self.admittance.reset(T_handle)
+            self.admittance.reset(self._global_start())
         elif current is Mode.TELEOP:
             self._teleop_refused = self._rcm_on_the_shaft()
             self.state = self.ik.initial_state(self.q_arm_cmd, self.q_snake_cmd)
@@ -784,6 +795,20 @@ class TeleopRuntime:
             self.nullspace = CollisionPrevention(self.hold_ik, T_fm, self.settings.nullspace_gain)
             self.nullspace.start(self.q_arm_cmd)
             self._tip_ref = self._observed_tip()[:3, 3]
+
+    def _global_start(self) -> np.ndarray:
+        """Where a press of the global pedal starts the admittance (at rest): where the last
+        global positioning left it, if the arm's command has not moved since; otherwise at the
+        handle.  Within :data:`WINDUP_TOLERANCE` the two differ by what the IK could not reach
+        (a twist on a joint limit: position traded for orientation), and restarting at the
+        handle took that trade for the hand's wish at every press: a global pedal tapped every
+        20 ms (or a bouncing contact) with the twist held walked the handle 4.1 mm in 1.2 s
+        (0.05 mm with the pedal held down).  The admittance, if it is at rest, is placed at the
+        handle anyway at the first tick (:meth:`_keep_within_reach`)."""
+        left = self._global_left
+        if left is not None and np.array_equal(left[1], self.q_arm_cmd):
+            return left[0]
+        return self.T_world_base @ self.arm.frame_pose(self.q_arm_cmd, "handle")
 
     def _rcm_on_the_shaft(self) -> str | None:
         """Teleoperation pivots about a point on the snake's axis: after a global positioning

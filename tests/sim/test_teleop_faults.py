@@ -147,3 +147,41 @@ def test_switching_from_teleop_to_nullspace_mid_motion_does_not_turn_the_motors_
     assert reversals == 0, reversals
     tip = np.array([m.data["actual_m"] for m in r.topic("/tip") if m.t >= 0.6])
     assert len(tip) > 15 and np.linalg.norm(tip - tip[0], axis=1).max() < 1e-5
+
+
+def test_a_global_pedal_tapped_on_a_joint_limit_does_not_walk_the_handle(tmp_path):
+    """0.3 N·m about the sensor's x turns the handle until joint 6 meets its limit (1.87 s);
+    from 2.0 s to 3.2 s, the twist held, the global pedal is tapped every 20 ms (a foot on
+    the pedal's edge, a bouncing contact).  On the limit the IK leaves the handle up to the
+    anti-windup's 0.5 mm off the admittance (position traded for the orientation it cannot
+    reach), and a press that restarted the admittance at the handle took that trade for the
+    hand's wish: the handle walked 4.1–4.6 mm in 1.2 s, and the limit was said at all 61
+    presses.  With the pedal held down it moves 0.05 mm."""
+    from i2snake.config.platform import load_platform
+    from i2snake.model.iiwa import ArmModel
+
+    rows = ["0,0,0,0,0,0,0,1,0,none", "0.1,0,0,0,0,0,0,1,0,global"]
+    rows += [
+        f"{2.0 + 0.01 * k:.2f},0,0,0,0,0,0,1,0,{'global' if k % 2 else 'none'}" for k in range(120)
+    ]
+    rows.append("4.2,0,0,0,0,0,0,1,0,global")
+    (tmp_path / "m.csv").write_text("t,x,y,z,qx,qy,qz,qw,grip,pedal\n" + "\n".join(rows) + "\n")
+    (tmp_path / "w.csv").write_text(
+        "t,fx,fy,fz,tx,ty,tz\n0,0,0,0,0,0,0\n0.2,0,0,0,0,0,0\n0.21,0,0,0,0.3,0,0\n"
+        "3.21,0,0,0,0.3,0,0\n3.22,0,0,0,0,0,0\n4.2,0,0,0,0,0,0\n"
+    )
+    (tmp_path / "s.yaml").write_text(
+        "scenario:\n  name: t\n  master: m.csv\n  wrench: w.csv\n  phantom: false\n"
+        "  duration: 4.2\n  start: {insertion: -0.20}\n"
+    )
+    rec = tmp_path / "r.mcap"
+    summary, _ = run_scenario(load_scenario(tmp_path / "s.yaml"), record=rec)
+    presses = [e for e in summary.events if e["text"] == "none → global"]
+    assert len(presses) > 50, len(presses)  # the taps were taken as presses
+    arm = read_recording(rec).field("/command", "arm_rad", 7)  # 100 Hz
+    model = ArmModel(load_platform())
+    p = np.array([model.frame_pose(q, "handle")[:3, 3] for q in arm[200:]])
+    walk = np.linalg.norm(p - p[0], axis=1).max()
+    assert walk < 2e-4, walk
+    limits = [e for e in summary.events if "joint_6 on its limit" in e["text"]]
+    assert 1 <= len(limits) <= 3, [(e["t"], e["text"]) for e in limits]
