@@ -19,6 +19,7 @@ joint 4 never moves).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -224,6 +225,10 @@ class CollisionPrevention:
         joint: The driven joint's name (1×3 map); the paper drives ``lbr_iiwa_joint_3``.
         corrections: Extra task-only iterations per step (each removes the previous step's
             second-order residual; 1 keeps the drift at the nanometre level).
+        deadband: A force this small [N] moves nothing, and a larger one acts less this much
+            (``F·(|F| − d)/|F|``: continuous, no step at the threshold).  Eq. 16 has none (0,
+            the default): with it, the 0.05 N an F/T sensor's bias drifts by moved joint 3
+            0.043 rad in 5 s with the hands off the handle.
     """
 
     def __init__(
@@ -233,6 +238,7 @@ class CollisionPrevention:
         k: float,
         joint: str = "lbr_iiwa_joint_3",
         corrections: int = 1,
+        deadband: float = 0.0,
     ) -> None:
         self.ik = ik
         T = np.atleast_2d(np.asarray(T_fm, dtype=float))
@@ -244,15 +250,27 @@ class CollisionPrevention:
         self.T_fm, self.k, self.corrections = T, float(k), int(corrections)
         if not (np.isfinite(T).all() and np.isfinite(self.k)):
             raise InvalidInput(f"Eq. 16 needs a finite map and gain, got {T.tolist()}, {k}")
+        if not deadband >= 0.0 or not np.isfinite(deadband):
+            raise InvalidInput(f"deadband: expected a finite number >= 0 N, got {deadband}")
+        self.deadband = float(deadband)
         self.T_ref: np.ndarray | None = None
 
     def start(self, q: np.ndarray) -> None:
         """Freeze the end-effector pose to hold (the mode's pedal was pressed)."""
         self.T_ref = self.ik.pose(q)
 
+    def _within_deadband(self, F: np.ndarray) -> np.ndarray:
+        d = self.deadband
+        if d == 0.0:
+            return F
+        n = math.sqrt(F[0] * F[0] + F[1] * F[1] + F[2] * F[2])
+        if n > d:
+            return F * ((n - d) / n)
+        return F if n != n else np.zeros(3)  # (a NaN goes on to Eq. 16's check)
+
     def joint_velocity(self, F_ext: np.ndarray) -> np.ndarray:
-        """``q̇0`` (7) [rad/s] from the handle force (Eq. 16)."""
-        v = force_to_joint_velocity(F_ext, self.T_fm, self.k)
+        """``q̇0`` (7) [rad/s] from the handle force (Eq. 16, less the deadband)."""
+        v = force_to_joint_velocity(self._within_deadband(_force3(F_ext)), self.T_fm, self.k)
         if v.shape == (7,):
             return v
         out = np.zeros(7)
@@ -265,7 +283,7 @@ class CollisionPrevention:
             self.start(q)
         # Eq. 16 as joint_velocity(F_ext)·dt in one compiled pass (the map and the gain were
         # checked once, in __init__): this runs every control tick
-        F = _force3(F_ext)
+        F = self._within_deadband(_force3(F_ext))
         dq0 = np.empty(7)
         if not K.eq16_increment(self.T_fm, F, self.k, float(dt), self.joint, dq0):
             raise InvalidInput(f"Eq. 16 needs a finite force (3), got {F.tolist()}")

@@ -512,7 +512,12 @@ class TeleopRuntime:
             grasper_command(0.0, self.platform.instrument.grasper_limits)
         # collision prevention: Eq. 16's map and one null-space step
         T_fm = elbow_force_map(self.hold_ik, q_arm, 2)
-        ns = CollisionPrevention(self.hold_ik, T_fm, self.settings.nullspace_gain)
+        ns = CollisionPrevention(
+            self.hold_ik,
+            T_fm,
+            self.settings.nullspace_gain,
+            deadband=self.settings.nullspace_deadband,
+        )
         ns.start(q_arm)
         ns.step(q_arm, z3, self.dt)
         a = self.arm
@@ -792,7 +797,12 @@ class TeleopRuntime:
                 self.mapping.engage(self.master_T, self._camera_pose_cmd(), self.T_tip_des)
         elif current is Mode.NULLSPACE:
             T_fm = elbow_force_map(self.hold_ik, self.q_arm_cmd, 2)
-            self.nullspace = CollisionPrevention(self.hold_ik, T_fm, self.settings.nullspace_gain)
+            self.nullspace = CollisionPrevention(
+                self.hold_ik,
+                T_fm,
+                self.settings.nullspace_gain,
+                deadband=self.settings.nullspace_deadband,
+            )
             self.nullspace.start(self.q_arm_cmd)
             self._tip_ref = self._observed_tip()[:3, 3]
 

@@ -98,6 +98,16 @@ class TeleopSettings:
         doc="tracker axes in the monitor frame (from i2snake calibrate master)",
     )
     nullspace_gain: float = param(0.05, unit="rad/(s·N)", gt=0.0, doc="k of Eq. 16")
+    nullspace_deadband: float = param(
+        0.1,
+        unit="N",
+        ge=0.0,
+        le=5.0,
+        doc="collision prevention: a handle force this small moves nothing, a larger one acts "
+        "this much less (as the admittance's f_c: neither pedal moves the arm under 0.1 N). "
+        "Eq. 16 has none (0): the 0.05 N an F/T bias drifts by then turned joint 3 0.043 rad "
+        "in 5 s, hands off",
+    )
     snake_lead: float = param(
         1.0,
         ge=0.0,

@@ -185,3 +185,33 @@ def test_a_global_pedal_tapped_on_a_joint_limit_does_not_walk_the_handle(tmp_pat
     assert walk < 2e-4, walk
     limits = [e for e in summary.events if "joint_6 on its limit" in e["text"]]
     assert 1 <= len(limits) <= 3, [(e["t"], e["text"]) for e in limits]
+
+
+@pytest.mark.parametrize("deadband", [None, 0.0])
+def test_a_biased_sensor_with_the_hands_off_does_not_move_the_elbow(tmp_path, deadband):
+    """The null-space pedal held, nobody at the handle, the F/T reading 0.05 N off zero (a
+    bias drifted since the tare) along the force that drives the elbow.  Eq. 16 as the paper
+    states it (``nullspace_deadband: 0``) turns joint 3 with it; the default deadband (0.1 N,
+    the admittance's f_c) holds the arm."""
+    (tmp_path / "m.csv").write_text(
+        "t,x,y,z,qx,qy,qz,qw,grip,pedal\n0,0,0,0,0,0,0,1,0,none\n0.1,0,0,0,0,0,0,1,0,nullspace\n"
+        "2.0,0,0,0,0,0,0,1,0,nullspace\n"
+    )
+    f = 0.05 * np.array([-3.9672, -0.0065, 0.511]) / np.linalg.norm([-3.9672, -0.0065, 0.511])
+    w = ",".join(f"{x:.6f}" for x in f)
+    (tmp_path / "w.csv").write_text(f"t,fx,fy,fz,tx,ty,tz\n0,{w},0,0,0\n2.0,{w},0,0,0\n")
+    teleop_yaml = "{nullspace_gain: 0.3}"
+    if deadband is not None:
+        teleop_yaml = f"{{nullspace_gain: 0.3, nullspace_deadband: {deadband}}}"
+    (tmp_path / "s.yaml").write_text(
+        "scenario:\n  name: bias\n  master: m.csv\n  wrench: w.csv\n  phantom: false\n"
+        f"  duration: 2.0\n  start: {{insertion: -0.03}}\n  teleop: {teleop_yaml}\n"
+    )
+    rec = tmp_path / "r.mcap"
+    run_scenario(load_scenario(tmp_path / "s.yaml"), record=rec)
+    arm = read_recording(rec).field("/command", "arm_rad", 7)
+    moved = np.abs(arm - arm[0]).max()
+    if deadband is None:
+        assert moved < 1e-9, moved
+    else:
+        assert moved > 1e-2, moved

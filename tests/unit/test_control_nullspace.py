@@ -176,3 +176,38 @@ def test_collision_prevention_step_is_eq16_times_dt_bit_for_bit(
             cp.step(q_a, wrong, 1e-3)
         with pytest.raises(InvalidInput, match="3 values"):
             cp.joint_velocity(wrong)
+
+
+def test_collision_prevention_deadband(arm: ArmModel, q_home: np.ndarray) -> None:
+    """A force within the deadband moves nothing (a sensor's bias with the hands off); a larger
+    one acts as the force shortened by the deadband along itself, so the response is
+    continuous at the threshold; a non-finite force still raises; a negative deadband is
+    refused."""
+    ik = ArmIK(arm, dt=1e-3)
+    T_fm = elbow_force_map(ik, q_home)
+    d = 0.1
+    cp = CollisionPrevention(ik, T_fm, k=0.3, deadband=d)
+    plain = CollisionPrevention(ik, T_fm, k=0.3)
+    cp.start(q_home)
+    plain.start(q_home)
+    u = np.array([0.3, -0.8, 0.5]) / np.linalg.norm([0.3, -0.8, 0.5])
+    bias = 0.05 * u
+    assert np.abs(plain.joint_velocity(bias)).max() > 1e-3  # Eq. 16 alone moves on a bias
+    q = q_home.copy()
+    for _ in range(200):
+        q = cp.step(q, bias, 1e-3)
+    assert np.abs(q - q_home).max() < 1e-12  # (the held pose's corrections only)
+    assert not cp.joint_velocity(d * u).any()
+    F = 2.5 * u
+    np.testing.assert_allclose(
+        cp.joint_velocity(F), plain.joint_velocity((2.5 - d) * u), rtol=1e-12, atol=0.0
+    )
+    near = cp.joint_velocity((d + 1e-6) * u)
+    assert 0.0 < np.abs(near).max() < 1e-6  # no step at the threshold
+    with pytest.raises(InvalidInput):
+        cp.step(q_home, [np.nan, 0.0, 0.0], 1e-3)
+    with pytest.raises(InvalidInput):
+        cp.joint_velocity([np.inf, 0.0, 0.0])
+    for wrong in (-0.1, float("nan"), float("inf")):
+        with pytest.raises(InvalidInput, match="deadband"):
+            CollisionPrevention(ik, T_fm, k=0.3, deadband=wrong)
