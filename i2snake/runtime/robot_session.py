@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import signal
 import threading
 import time
@@ -87,10 +88,18 @@ class SafeStopSignals:
     def handle(self, signum: int, _frame: object) -> None:
         name = signal.Signals(signum).name
         if self.stopping:
-            log.warning(
-                "%s ignored: stopping safely (drives, FRI session, sensors, then the recording)",
-                name,
-            )
+            # straight to the descriptor, not through logging: a handler runs between any two
+            # bytecodes of the cleanup, and a buffered stream's write() entered again from a
+            # handler raises "reentrant call inside BufferedWriter", which logging's own error
+            # report (to the same stderr) re-raises into the cleanup it interrupted
+            try:
+                os.write(
+                    2,
+                    f"WARNING {__name__}: {name} ignored: stopping safely (drives, FRI "
+                    "session, sensors, then the recording)\n".encode(),
+                )
+            except OSError:
+                pass  # (no stderr: nothing to say it on)
             return
         self.stopping = True
         self.requests.append(signum)

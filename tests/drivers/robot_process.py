@@ -12,6 +12,7 @@ starts and ends, and, after the command has ended (not if the process was killed
 
 from __future__ import annotations
 
+import os
 import sys
 import threading
 import time
@@ -52,10 +53,13 @@ def main(d: Path, pedal: str, args: list[str]) -> None:
     from i2snake.runtime import robot_session
 
     handle = robot_session.SafeStopSignals.handle
-    signalled = (d / "signalled").open("w", buffering=1)
+    # a raw descriptor, not a buffered file: the test sends the next signal as soon as it sees
+    # this line, which can be before a buffered write() has returned, and the second handler's
+    # write() inside the first raised "reentrant call inside BufferedWriter" (a CI flake)
+    signalled = os.open(d / "signalled", os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_APPEND)
 
     def traced_handle(self, signum, frame):
-        signalled.write(f"{signum}\n")  # (a test sends the next signal only after this one)
+        os.write(signalled, f"{signum}\n".encode())  # (the test waits for this line)
         return handle(self, signum, frame)
 
     robot_session.SafeStopSignals.handle = traced_handle
