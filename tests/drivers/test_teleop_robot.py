@@ -297,9 +297,12 @@ def test_a_turned_handle_comes_to_rest_when_its_weight_is_taken_out(
     )  # fmt: skip
     th.join(timeout=10)
     assert res.exit_code == 0, res.output
-    assert moves["twist"] > 5e-3, moves  # the hand turned it
+    import json
+
+    events = json.loads(res.stdout)["events"]  # (said on a failure: what the loop saw)
+    assert moves["twist"] > 5e-3, (moves, events)  # the hand turned it
     if compensated:
-        assert moves["after"] < 1e-5, moves
+        assert moves["after"] < 1e-5, (moves, events)
     else:
         assert moves["after"] > 5e-3, moves
 
