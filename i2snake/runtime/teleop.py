@@ -754,6 +754,10 @@ class TeleopRuntime:
     # -- mode transitions --------------------------------------------------------------------
     def _on_mode_change(self, previous: Mode, current: Mode) -> None:
         """Hold still and clutch: the next mode starts from the commanded configuration."""
+        if previous is Mode.NULLSPACE and self._tip_ref is not None:
+            # the episode's end is measured too: a pedal pressed for less than the 10 ms
+            # between evaluations was never measured, and its drift read 0, a pass
+            self._nullspace_drift(self._observed_tip(), self._tip_ref)
         self.mapping.release()
         self._goal = None
         self.T_tip_des = None
@@ -1565,6 +1569,11 @@ class TeleopRuntime:
         return out
 
     # -- evaluation -----------------------------------------------------------------------------
+    def _nullspace_drift(self, T_tip: np.ndarray, ref: np.ndarray) -> None:
+        """The tip (``T_tip``, observed) this far from where collision prevention started."""
+        sm = self.summary
+        sm.ee_drift_nullspace_max_m = max(sm.ee_drift_nullspace_max_m, distance3(T_tip[:3, 3], ref))
+
     def _evaluate(self, t: float, mode: Mode) -> None:
         sm = self.summary
         T_tip = self._observed_tip()
@@ -1588,9 +1597,7 @@ class TeleopRuntime:
             self._err_sum += e
             self._err_n += 1
         if mode is Mode.NULLSPACE and self._tip_ref is not None:
-            sm.ee_drift_nullspace_max_m = max(
-                sm.ee_drift_nullspace_max_m, distance3(T_tip[:3, 3], self._tip_ref)
-            )
+            self._nullspace_drift(T_tip, self._tip_ref)
         z_base = self.T_world_rcm[:3, 2]
         bend = math.acos(max(-1.0, min(1.0, float(T_tip[:3, 2] @ z_base))))
         sm.tip_bend_max_rad = max(sm.tip_bend_max_rad, bend)

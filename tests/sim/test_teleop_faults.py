@@ -215,3 +215,22 @@ def test_a_biased_sensor_with_the_hands_off_does_not_move_the_elbow(tmp_path, de
         assert moved < 1e-9, moved
     else:
         assert moved > 1e-2, moved
+
+
+def test_a_null_space_press_shorter_than_the_evaluation_period_is_measured(tmp_path):
+    """The null-space pedal pressed for 4 ms, between two of the 100 Hz evaluations, while the
+    tip still coasts from teleoperation at 40 mm/s: the tip moved 0.2 mm in that press.  The
+    drift was measured only at the evaluations, so it read 0, and a 10 µm criterion passed;
+    the press's end is measured now."""
+    rows = [
+        "0,0,0,0,0,0,0,1,0,none",
+        "0.1,0,0,0,0,0,0,1,0,teleop",
+        "0.2,0,0,0,0,0,0,1,0,teleop",
+        "0.5,0.012,0,0,0,0,0,1,0,teleop",
+        "0.5001,0.012,0,0,0,0,0,1,0,nullspace",
+        "0.5041,0.012,0,0,0,0,0,1,0,none",
+        "0.7,0.012,0,0,0,0,0,1,0,none",
+    ]
+    summary, _ = run_scenario(_scenario(tmp_path, rows, 0.7, scale=1.0))
+    assert 0.0 < summary.mode_seconds["nullspace"] < 0.01, summary.mode_seconds
+    assert summary.ee_drift_nullspace_max_m > 1e-5, summary.ee_drift_nullspace_max_m
