@@ -75,12 +75,13 @@ def check_criteria(summary: Summary, c: Criteria) -> Verdict:
     """Compare a run's summary with a scenario's criteria."""
     v = Verdict()
 
-    def at_most(name: str, measured: float, limit: float | None, mode: str = "") -> None:
+    def at_most(name: str, measured: float, limit: float | None, *modes: str) -> None:
         if limit is None:
             return
-        if mode and not summary.mode_seconds.get(mode, 0.0) > 0.0:
-            # measured only while that mode runs: a run without it has not met the criterion
-            v.checks.append((f"{name} (not measured: no {mode} mode)", False, math.nan, limit))
+        if modes and not any(summary.mode_seconds.get(m, 0.0) > 0.0 for m in modes):
+            # measured only while those modes run: a run without them has not met the criterion
+            no = " or ".join(modes)
+            v.checks.append((f"{name} (not measured: no {no} mode)", False, math.nan, limit))
             return
         v.checks.append((name, measured <= limit, measured, limit))
 
@@ -94,7 +95,8 @@ def check_criteria(summary: Summary, c: Criteria) -> Verdict:
         c.tip_tracking_error_max,
         "teleop",
     )
-    at_most("rcm_error_max_m", summary.rcm_error_max_m, c.rcm_error_max)
+    # (the modes that hold the shaft at the RCM; global positioning moves it)
+    at_most("rcm_error_max_m", summary.rcm_error_max_m, c.rcm_error_max, "teleop", "nullspace")
     at_most("contact_force_max_n", summary.contact_force_max_n, c.contact_force_max)
     at_most(
         "ee_drift_nullspace_max_m",

@@ -407,6 +407,7 @@ class TeleopRuntime:
         self.held = False
         self._ticks = 0
         self._tip_ref: np.ndarray | None = None
+        self._rcm_ref: np.ndarray | None = None  # the shaft's pivot when collision prevention began
         self._elbow0 = self._elbow()
         self._base0 = self._snake_base_pose_cmd()[:3, 3]
         self._err_sum = 0.0
@@ -757,13 +758,13 @@ class TeleopRuntime:
         if previous is Mode.NULLSPACE and self._tip_ref is not None:
             # the episode's end is measured too: a pedal pressed for less than the 10 ms
             # between evaluations was never measured, and its drift read 0, a pass
-            self._nullspace_drift(self._observed_tip(), self._tip_ref)
+            self._nullspace_drift(self._observed_tip(), self._observed_base())
         self.mapping.release()
         self._goal = None
         self.T_tip_des = None
         self.nullspace = None
         self._teleop_refused = None
-        self._tip_ref = None
+        self._tip_ref = self._rcm_ref = None
         self._event("mode", f"{previous.value} → {current.value}")
         self._arm_tracking_hold = False  # a new pedal: the platform may move again
         self._slip_said = False
@@ -809,6 +810,9 @@ class TeleopRuntime:
             )
             self.nullspace.start(self.q_arm_cmd)
             self._tip_ref = self._observed_tip()[:3, 3]
+            T_base = self._observed_base()  # the shaft's point nearest the RCM
+            o, z = T_base[:3, 3], T_base[:3, 2]
+            self._rcm_ref = o + z * float((self.T_world_rcm[:3, 3] - o) @ z)
 
     def _global_start(self) -> np.ndarray:
         """Where a press of the global pedal starts the admittance (at rest): where the last
@@ -1569,10 +1573,19 @@ class TeleopRuntime:
         return out
 
     # -- evaluation -----------------------------------------------------------------------------
-    def _nullspace_drift(self, T_tip: np.ndarray, ref: np.ndarray) -> None:
-        """The tip (``T_tip``, observed) this far from where collision prevention started."""
+    def _nullspace_drift(self, T_tip: np.ndarray, T_base: np.ndarray) -> None:
+        """The tip (``T_tip``, observed) this far from where collision prevention started, and
+        the shaft (``T_base``, the observed snake base) this far from the point where it
+        crossed the RCM then: the RCM error of collision prevention, which holds the snake
+        still in the mouth.  It was measured in teleoperation only, so a run without it read
+        0 and passed ``rcm_error_max`` unmeasured (the shipped nullspace_elbow: 0.0 against
+        1 mm; measured, 0.6 nm).  The pivot, not the RCM itself: a global positioning before
+        may have left the shaft off it (up to ``safety.rcm_shift_max``, which teleoperation
+        then moves the RCM onto), and that is not collision prevention's error."""
         sm = self.summary
-        sm.ee_drift_nullspace_max_m = max(sm.ee_drift_nullspace_max_m, distance3(T_tip[:3, 3], ref))
+        d = distance3(T_tip[:3, 3], self._tip_ref)
+        sm.ee_drift_nullspace_max_m = max(sm.ee_drift_nullspace_max_m, d)
+        sm.rcm_error_max_m = max(sm.rcm_error_max_m, rcm_distance(T_base, self._rcm_ref))
 
     def _evaluate(self, t: float, mode: Mode) -> None:
         sm = self.summary
@@ -1597,7 +1610,7 @@ class TeleopRuntime:
             self._err_sum += e
             self._err_n += 1
         if mode is Mode.NULLSPACE and self._tip_ref is not None:
-            self._nullspace_drift(T_tip, self._tip_ref)
+            self._nullspace_drift(T_tip, T_base)
         z_base = self.T_world_rcm[:3, 2]
         bend = math.acos(max(-1.0, min(1.0, float(T_tip[:3, 2] @ z_base))))
         sm.tip_bend_max_rad = max(sm.tip_bend_max_rad, bend)

@@ -199,3 +199,44 @@ def test_a_start_inside_the_phantom_is_refused_and_one_outside_runs(tmp_path):
     assert not rec.exists()  # refused before the recording was opened
     summary, _ = run_scenario(sc)  # -0.2 m: outside the mouth
     assert summary.fault == "" and summary.contact_force_max_n == 0.0
+
+
+def test_the_rcm_error_is_not_a_pass_without_a_mode_that_holds_the_rcm():
+    """The RCM error was measured in teleoperation only, and its criterion asked for no mode:
+    a run of global positioning alone (which moves the shaft) passed it at 0.0."""
+    c = Criteria(rcm_error_max=1e-3)
+    moved = Summary(mode_seconds={"none": 0.2, "global": 2.0, "teleop": 0.0, "nullspace": 0.0})
+    v = check_criteria(moved, c)
+    assert [n for n, ok, _, _ in v.checks if not ok] == [
+        "rcm_error_max_m (not measured: no teleop or nullspace mode)"
+    ]
+    assert check_criteria(Summary(mode_seconds={"nullspace": 1.0}), c).passed
+
+
+def test_collision_prevention_measures_the_rcm_error(tmp_path, monkeypatch):
+    """Collision prevention holds the snake still in the mouth; a shaft that slides 2 mm
+    across the mouth there (the observed snake base, shifted from 0.3 s) is an RCM error.
+    It was measured in teleoperation only: this run read 0.0 and passed a 1 mm criterion
+    (as the shipped nullspace_elbow did, unmeasured)."""
+    from i2snake.runtime import session
+
+    base_pose = session.WorldObserver.snake_base_pose
+
+    def slid(self):
+        T = base_pose(self).copy()
+        if self.world.t >= 0.3:
+            T[:3, 3] += 0.002 * T[:3, 0]  # across the shaft
+        return T
+
+    monkeypatch.setattr(session.WorldObserver, "snake_base_pose", slid)
+    (tmp_path / "m.csv").write_text(
+        "t,x,y,z,qx,qy,qz,qw,grip,pedal\n0,0,0,0,0,0,0,1,0,none\n0.1,0,0,0,0,0,0,1,0,nullspace\n"
+        "0.5,0,0,0,0,0,0,1,0,nullspace\n"
+    )
+    (tmp_path / "s.yaml").write_text(
+        "scenario:\n  name: t\n  master: m.csv\n  phantom: false\n  ideal_transmission: true\n"
+        "  duration: 0.5\n  start: {insertion: -0.2}\n  criteria: {rcm_error_max: 0.001}\n"
+    )
+    summary, verdict = run_scenario(load_scenario(tmp_path / "s.yaml"))
+    assert summary.rcm_error_max_m == pytest.approx(0.002, abs=1e-5), summary.rcm_error_max_m
+    assert not verdict.passed, verdict.checks
