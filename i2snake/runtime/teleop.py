@@ -328,6 +328,7 @@ class TeleopRuntime:
         self._ik_tip = np.eye(4)  # the tip pose of the IK state last checked
         self._settle_said = False  # the tip settled short of its command, said once a press
         self._contact_warned = False  # contact above safety.contact_force_max, said once
+        self._contact_now: tuple[float, list[Any]] = (0.0, [])  # this tick's (max, contacts)
         # repeating holds: reason → (loop time last said, repeats not said since)
         self._repeats: dict[str, tuple[float, int]] = {}
         self._repeats_unsaid = 0  # hold repeats not said (counted in summary.holds)
@@ -1177,6 +1178,8 @@ class TeleopRuntime:
                 self.summary.limit_violations += 1
                 self._event("limit", f"snake motors refused: {exc}")
             self._send_instruments()
+        if self.observer is not None:  # every tick: a contact can come and go within 10 ms
+            self._measure_contact()
         if k % self._master_every == 0:  # evaluation at the master rate (100 Hz)
             self._evaluate(t, mode)
 
@@ -1587,6 +1590,26 @@ class TeleopRuntime:
         sm.ee_drift_nullspace_max_m = max(sm.ee_drift_nullspace_max_m, d)
         sm.rcm_error_max_m = max(sm.rcm_error_max_m, rcm_distance(T_base, self._rcm_ref))
 
+    def _measure_contact(self) -> None:
+        """The observed contacts after the last physics step, every tick: into the run's
+        largest force, a warning above ``safety.contact_force_max``, and the tick's evaluation
+        (:meth:`_evaluate` records them at 100 Hz).  Read at the evaluations only, a contact's
+        peak between two of them was lost: the tip swept 3 cm sideways into the oral cavity's
+        wall read 1.27 N and passed a 2 N criterion, its peak 2.12 N."""
+        sm = self.summary
+        f, contacts = self._contact_now = self.observer.contact_force()
+        sm.contact_force_max_n = max(sm.contact_force_max_n, f)
+        limit = self.settings.safety.contact_force_max
+        if f > limit and not self._contact_warned:  # once per contact episode
+            self._contact_warned = True
+            worst = max(contacts, key=lambda c: c.force).link if contacts else "?"
+            self._event(
+                "contact",
+                f"contact force {f:.1f} N on {worst}, above safety.contact_force_max {limit:g} N",
+            )
+        elif f < CONTACT_REARM * limit:
+            self._contact_warned = False
+
     def _evaluate(self, t: float, mode: Mode) -> None:
         sm = self.summary
         T_tip = self._observed_tip()
@@ -1624,19 +1647,7 @@ class TeleopRuntime:
             d = distance3(p_tip, p)
             sm.target_distance_min_m[name] = min(sm.target_distance_min_m.get(name, math.inf), d)
         if self.observer is not None:
-            f, contacts = self.observer.contact_force()
-            sm.contact_force_max_n = max(sm.contact_force_max_n, f)
-            limit = self.settings.safety.contact_force_max
-            if f > limit and not self._contact_warned:  # once per contact episode
-                self._contact_warned = True
-                worst = max(contacts, key=lambda c: c.force).link if contacts else "?"
-                self._event(
-                    "contact",
-                    f"contact force {f:.1f} N on {worst}, above safety.contact_force_max "
-                    f"{limit:g} N",
-                )
-            elif f < CONTACT_REARM * limit:
-                self._contact_warned = False
+            f, contacts = self._contact_now
             if self.recorder is not None:
                 self.recorder.write(
                     "/contacts",

@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import signal
 
+import numpy as np
 import pytest
 
 from i2snake.config.schema import load_yaml
@@ -240,3 +241,30 @@ def test_collision_prevention_measures_the_rcm_error(tmp_path, monkeypatch):
     summary, verdict = run_scenario(load_scenario(tmp_path / "s.yaml"))
     assert summary.rcm_error_max_m == pytest.approx(0.002, abs=1e-5), summary.rcm_error_max_m
     assert not verdict.passed, verdict.checks
+
+
+def test_a_contact_between_two_evaluations_is_measured(tmp_path, monkeypatch):
+    """An 8 N contact for 3 ms, between the 100 Hz evaluations at 0.30 and 0.31 s (a tip
+    bumping a wall), on a 1 N background.  Contacts were read at the evaluations only: the
+    run read 1 N and passed a 2 N criterion.  They are read every tick now."""
+    from i2snake.runtime import session
+    from i2snake.sim.world import Contact
+
+    def force(self):
+        f = 8.0 if 0.3025 < self.world.t < 0.3055 else 1.0
+        c = Contact("snake_vertebra_07", "phantom", np.zeros(3), np.array([0, 0, 1.0]), f, 1e-4)
+        return f, [c]
+
+    monkeypatch.setattr(session.WorldObserver, "contact_force", force)
+    (tmp_path / "m.csv").write_text(
+        "t,x,y,z,qx,qy,qz,qw,grip,pedal\n0,0,0,0,0,0,0,1,0,none\n0.5,0,0,0,0,0,0,1,0,none\n"
+    )
+    (tmp_path / "s.yaml").write_text(
+        "scenario:\n  name: t\n  master: m.csv\n  phantom: false\n  duration: 0.5\n"
+        "  start: {insertion: -0.45}\n  criteria: {contact_force_max: 2.0}\n"
+    )
+    summary, verdict = run_scenario(load_scenario(tmp_path / "s.yaml"))
+    assert summary.contact_force_max_n == 8.0, summary.contact_force_max_n
+    assert not verdict.passed, verdict.checks
+    warns = [e for e in summary.events if e["kind"] == "contact"]
+    assert [round(e["t"], 3) for e in warns] == [0.303], warns
