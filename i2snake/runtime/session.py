@@ -75,13 +75,21 @@ def check_criteria(summary: Summary, c: Criteria) -> Verdict:
     """Compare a run's summary with a scenario's criteria."""
     v = Verdict()
 
-    def at_most(name: str, measured: float, limit: float | None, *modes: str) -> None:
+    def at_most(
+        name: str, measured: float, limit: float | None, *modes: str, never: str | None = None
+    ) -> None:
+        """``never``: why the mode ran without being measured (teleoperation refused — the
+        shaft far from the mouth — or the master stale for the whole press: 1.4 s of it read a
+        tip error of 0.0 and passed a 0.1 mm criterion)."""
         if limit is None:
             return
         if modes and not any(summary.mode_seconds.get(m, 0.0) > 0.0 for m in modes):
             # measured only while those modes run: a run without them has not met the criterion
             no = " or ".join(modes)
             v.checks.append((f"{name} (not measured: no {no} mode)", False, math.nan, limit))
+            return
+        if never is not None:
+            v.checks.append((f"{name} (not measured: {never})", False, math.nan, limit))
             return
         v.checks.append((name, measured <= limit, measured, limit))
 
@@ -94,6 +102,7 @@ def check_criteria(summary: Summary, c: Criteria) -> Verdict:
         summary.tip_tracking_error_max_m,
         c.tip_tracking_error_max,
         "teleop",
+        never=None if summary.tip_tracking_samples else "teleoperation never tracked the master",
     )
     # (the modes that hold the shaft at the RCM; global positioning moves it)
     at_most("rcm_error_max_m", summary.rcm_error_max_m, c.rcm_error_max, "teleop", "nullspace")

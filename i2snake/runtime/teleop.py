@@ -134,6 +134,10 @@ class Summary:
     #: the control loop itself achieves (on hardware, without an observer, this is the
     #: tip tracking error); the true tip adds the joints' own lag behind the motors
     tip_tracking_error_fk_max_m: float = 0.0
+    #: how many times the tip tracking error was measured (at 100 Hz, while teleoperation
+    #: tracks the master: not while it is refused, clutched or the master stale); none, and
+    #: the tip criterion was not measured, however long teleoperation's pedal was held
+    tip_tracking_samples: int = 0
     fault: str = ""  #: why a device fault ended the run early ("" if it ran to the end)
     #: the garbage collector inside the loop (the heap built before it is frozen): how many
     #: collections ran and the longest stop of every thread [s]
@@ -1772,6 +1776,7 @@ class TeleopRuntime:
         sm.duration_s = self.clock.now()
         sm.wall_seconds = wall_seconds
         sm.tip_tracking_error_mean_m = self._err_sum / self._err_n if self._err_n else 0.0
+        sm.tip_tracking_samples = self._err_n
         sm.deadline_misses = self.clock.deadline_misses
         sm.mode_seconds = {m.value: self.modes.seconds[m] for m in Mode}
         sm.holds = sum(1 for e in self.events if e.kind == "hold") + self._repeats_unsaid

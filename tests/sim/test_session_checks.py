@@ -27,7 +27,11 @@ def test_a_criterion_of_a_mode_that_never_ran_is_not_a_pass():
         "tip_tracking_error_max_m (not measured: no teleop mode)",
         "ee_drift_nullspace_max_m (not measured: no nullspace mode)",
     ]
-    ran = Summary(mode_seconds={"teleop": 1.0, "nullspace": 1.0}, tip_tracking_error_max_m=1e-3)
+    ran = Summary(
+        mode_seconds={"teleop": 1.0, "nullspace": 1.0},
+        tip_tracking_error_max_m=1e-3,
+        tip_tracking_samples=100,
+    )
     assert check_criteria(ran, c).passed
 
 
@@ -268,3 +272,32 @@ def test_a_contact_between_two_evaluations_is_measured(tmp_path, monkeypatch):
     assert not verdict.passed, verdict.checks
     warns = [e for e in summary.events if e["kind"] == "contact"]
     assert [round(e["t"], 3) for e in warns] == [0.303], warns
+
+
+def test_teleoperation_that_never_tracked_does_not_pass_the_tip_criterion(tmp_path):
+    """Global positioning pushes the shaft 12 cm off the mouth; the teleoperation pedal is then
+    held for 1.4 s with the hand moving, and teleoperation is refused (the axis too far from
+    the RCM): the tip tracking error was never measured, read 0.0 and passed a 0.1 mm
+    criterion.  Now it fails as not measured."""
+    (tmp_path / "m.csv").write_text(
+        "t,x,y,z,qx,qy,qz,qw,grip,pedal\n0,0,0,0,0,0,0,1,0,none\n0.1,0,0,0,0,0,0,1,0,global\n"
+        "1.5,0,0,0,0,0,0,1,0,global\n1.6,0,0,0,0,0,0,1,0,teleop\n1.7,0,0,0,0,0,0,1,0,teleop\n"
+        "2.5,0.02,0,0.02,0,0,0,1,0,teleop\n3.0,0.02,0,0.02,0,0,0,1,0,teleop\n"
+    )
+    (tmp_path / "w.csv").write_text(
+        "t,fx,fy,fz,tx,ty,tz\n0,0,0,0,0,0,0\n0.2,0,0,0,0,0,0\n0.25,1.5,0,0,0,0,0\n"
+        "0.9,1.5,0,0,0,0,0\n0.95,0,0,0,0,0,0\n3.0,0,0,0,0,0,0\n"
+    )
+    (tmp_path / "s.yaml").write_text(
+        "scenario:\n  name: t\n  master: m.csv\n  wrench: w.csv\n  phantom: false\n"
+        "  ideal_transmission: true\n  duration: 3.0\n  start: {insertion: -0.2}\n"
+        "  criteria: {tip_tracking_error_max: 0.0001}\n"
+    )
+    summary, verdict = run_scenario(load_scenario(tmp_path / "s.yaml"))
+    assert summary.mode_seconds["teleop"] > 1.0, summary.mode_seconds
+    assert any("bring it to the mouth" in e["text"] for e in summary.events), summary.events
+    failed = [n for n, ok, _, _ in verdict.checks if not ok]
+    assert failed == [
+        "tip_tracking_error_max_m (not measured: teleoperation never tracked the master)"
+    ], verdict.checks
+    assert summary.tip_tracking_samples == 0
