@@ -100,7 +100,8 @@ def _print_summary(summary, verdict=None, *, robot: bool = False) -> None:
         f"{s.tip_tracking_error_max_m * 1e3:.3f} / {s.tip_tracking_error_mean_m * 1e3:.3f} mm",
     )
     t.add_row("RCM error max", f"{s.rcm_error_max_m * 1e3:.3f} mm")
-    t.add_row("contact force max", f"{s.contact_force_max_n:.3f} N")
+    f = s.contact_force_max_n
+    t.add_row("contact force max", "not measured" if math.isnan(f) else f"{f:.3f} N")
     t.add_row("end-effector drift in null space", f"{s.ee_drift_nullspace_max_m * 1e6:.2f} µm")
     t.add_row("elbow travel", f"{s.elbow_travel_m * 1e3:.1f} mm")
     t.add_row("tip bend max", f"{math.degrees(s.tip_bend_max_rad):.1f}°")

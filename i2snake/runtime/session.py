@@ -91,6 +91,9 @@ def check_criteria(summary: Summary, c: Criteria) -> Verdict:
         if never is not None:
             v.checks.append((f"{name} (not measured: {never})", False, math.nan, limit))
             return
+        if math.isnan(measured):  # (a contact force without an observer: no contact sensing)
+            v.checks.append((f"{name} (not measured)", False, math.nan, limit))
+            return
         v.checks.append((name, measured <= limit, measured, limit))
 
     def at_least(name: str, measured: float, limit: float | None) -> None:

@@ -115,7 +115,7 @@ class Summary:
     tip_tracking_error_max_m: float = 0.0
     tip_tracking_error_mean_m: float = 0.0
     rcm_error_max_m: float = 0.0
-    contact_force_max_n: float = 0.0
+    contact_force_max_n: float = 0.0  #: NaN: not measured (no observer: nothing senses contact)
     limit_violations: int = 0
     deadline_misses: int = 0
     mode_seconds: dict[str, float] = field(default_factory=dict)
@@ -418,6 +418,9 @@ class TeleopRuntime:
         self._err_sum = 0.0
         self._err_n = 0
         self.summary = Summary()
+        if observer is None:  # the robot, the emulated devices: nothing senses a contact there
+            # (it read 0.0, and a run through the emulators passed a 2 N contact criterion)
+            self.summary.contact_force_max_n = math.nan
         self._pending_master_t: float | None = None
         self._last_pedals: frozenset = frozenset()
         self._goal: np.ndarray | None = None

@@ -52,6 +52,8 @@ def test_shipped_scenario_passes_on_the_emulated_platform(name):
                 tip_tracking_error_max=max(sc.criteria.tip_tracking_error_max, 0.015),
             ),
         )
+    # no anatomy behind the emulators: a contact criterion cannot be measured (and fails so)
+    sc = dataclasses.replace(sc, criteria=dataclasses.replace(sc.criteria, contact_force_max=None))
     # the drivers' wiring is under test, not this host's scheduling: with the default margin
     # (4) two CI runs of lookback_free, at slow moments of the host (1574 and 1792 late ticks),
     # lost the FRI session to bursts of late answers and fell short of the retroflexion; the
@@ -64,8 +66,7 @@ def test_shipped_scenario_passes_on_the_emulated_platform(name):
         f"{name}: {failed}; deadline misses {summary.deadline_misses}; "
         f"events {[e for e in summary.events if e['kind'] != 'mode'][:4]}"
     )
-    # no anatomy behind the emulators: a contact criterion is vacuous here
-    assert summary.contact_force_max_n == 0.0
+    assert np.isnan(summary.contact_force_max_n)  # (not measured)
     # the scripted hand really drove the platform through the drivers
     assert max(summary.mode_seconds[m] for m in ("global", "teleop", "nullspace")) > 0.5
     # the Net F/T stream reached the loop, record by record (7000 per second of wall time,

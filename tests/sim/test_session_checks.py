@@ -301,3 +301,19 @@ def test_teleoperation_that_never_tracked_does_not_pass_the_tip_criterion(tmp_pa
         "tip_tracking_error_max_m (not measured: teleoperation never tracked the master)"
     ], verdict.checks
     assert summary.tip_tracking_samples == 0
+
+
+def test_a_contact_criterion_without_contact_sensing_is_not_a_pass(tmp_path):
+    """Without an observer (the robot, the emulated devices, a timed ``bench loop`` run)
+    nothing senses a contact: the force read 0.0, and ``simulate global_positioning
+    --backend real --emulate`` passed its 2 N criterion.  Now it is not measured (NaN), and
+    the criterion fails so."""
+    import time
+
+    sc = _scenario(tmp_path, "  criteria: {contact_force_max: 2.0}\n")
+    summary, verdict = run_scenario(sc, duration=0.1, tick_clock=time.perf_counter, tick_log=[])
+    assert [(n, ok) for n, ok, _, _ in verdict.checks] == [
+        ("contact_force_max_n (not measured)", False),
+        ("limit_violations", True),
+    ], verdict.checks
+    assert np.isnan(summary.contact_force_max_n)
