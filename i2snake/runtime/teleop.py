@@ -1774,6 +1774,12 @@ class TeleopRuntime:
         sm = self.summary
         if self.settings.record_ft_samples:
             self._write_ft_samples(self.clock.now())  # the last, partial period's samples
+        if not sm.fault and self.modes.mode is Mode.NULLSPACE and self._tip_ref is not None:
+            # a press still held at the end is measured there, as a release is: pressed 3 ms
+            # before the end, after the last evaluation, its drift (and RCM error) read 0 and
+            # passed a 10 µm criterion; 0.20 mm with the tip coasting from teleoperation.
+            # (After a fault the devices may not read: that run fails anyway.)
+            self._nullspace_drift(self._observed_tip(), self._observed_base())
         if pauses is not None:
             sm.gc_collections, sm.gc_pause_max_s = pauses.collections, pauses.max_pause
         sm.duration_s = self.clock.now()

@@ -234,3 +234,28 @@ def test_a_null_space_press_shorter_than_the_evaluation_period_is_measured(tmp_p
     summary, _ = run_scenario(_scenario(tmp_path, rows, 0.7, scale=1.0))
     assert 0.0 < summary.mode_seconds["nullspace"] < 0.01, summary.mode_seconds
     assert summary.ee_drift_nullspace_max_m > 1e-5, summary.ee_drift_nullspace_max_m
+
+
+def test_a_null_space_press_held_at_the_end_of_the_run_is_measured(tmp_path):
+    """The null-space pedal pressed 3 ms before the run ends, after its last 100 Hz evaluation,
+    while the tip still coasts from teleoperation at 40 mm/s.  Measured at the evaluations and
+    at a release only, the press read a drift of 0 and passed a 10 µm criterion; the run's end
+    is measured now (0.2 mm)."""
+    import dataclasses
+
+    rows = [
+        "0,0,0,0,0,0,0,1,0,none",
+        "0.1,0,0,0,0,0,0,1,0,teleop",
+        "0.2,0,0,0,0,0,0,1,0,teleop",
+        "0.5,0.012,0,0,0,0,0,1,0,teleop",
+        "0.5001,0.012,0,0,0,0,0,1,0,nullspace",
+        "0.6,0.012,0,0,0,0,0,1,0,nullspace",
+    ]
+    sc = _scenario(tmp_path, rows, 0.505, scale=1.0)
+    sc = dataclasses.replace(
+        sc, criteria=dataclasses.replace(sc.criteria, ee_drift_nullspace_max=1e-5)
+    )
+    summary, verdict = run_scenario(sc)
+    assert 0.0 < summary.mode_seconds["nullspace"] < 0.01, summary.mode_seconds
+    assert summary.ee_drift_nullspace_max_m > 1e-4, summary.ee_drift_nullspace_max_m
+    assert not verdict.passed, verdict.checks
