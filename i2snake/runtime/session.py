@@ -75,12 +75,24 @@ def check_criteria(summary: Summary, c: Criteria) -> Verdict:
     """Compare a run's summary with a scenario's criteria."""
     v = Verdict()
 
-    def at_most(name: str, measured: float, limit: float | None, mode: str = "") -> None:
+    def at_most(
+        name: str, measured: float, limit: float | None, *modes: str, never: str | None = None
+    ) -> None:
+        """``never``: why the mode ran without being measured (teleoperation refused — the
+        shaft far from the mouth — or the master stale for the whole press: 1.4 s of it read a
+        tip error of 0.0 and passed a 0.1 mm criterion)."""
         if limit is None:
             return
-        if mode and not summary.mode_seconds.get(mode, 0.0) > 0.0:
-            # measured only while that mode runs: a run without it has not met the criterion
-            v.checks.append((f"{name} (not measured: no {mode} mode)", False, math.nan, limit))
+        if modes and not any(summary.mode_seconds.get(m, 0.0) > 0.0 for m in modes):
+            # measured only while those modes run: a run without them has not met the criterion
+            no = " or ".join(modes)
+            v.checks.append((f"{name} (not measured: no {no} mode)", False, math.nan, limit))
+            return
+        if never is not None:
+            v.checks.append((f"{name} (not measured: {never})", False, math.nan, limit))
+            return
+        if math.isnan(measured):  # (a contact force without an observer: no contact sensing)
+            v.checks.append((f"{name} (not measured)", False, math.nan, limit))
             return
         v.checks.append((name, measured <= limit, measured, limit))
 
@@ -93,8 +105,10 @@ def check_criteria(summary: Summary, c: Criteria) -> Verdict:
         summary.tip_tracking_error_max_m,
         c.tip_tracking_error_max,
         "teleop",
+        never=None if summary.tip_tracking_samples else "teleoperation never tracked the master",
     )
-    at_most("rcm_error_max_m", summary.rcm_error_max_m, c.rcm_error_max)
+    # (the modes that hold the shaft at the RCM; global positioning moves it)
+    at_most("rcm_error_max_m", summary.rcm_error_max_m, c.rcm_error_max, "teleop", "nullspace")
     at_most("contact_force_max_n", summary.contact_force_max_n, c.contact_force_max)
     at_most(
         "ee_drift_nullspace_max_m",

@@ -115,7 +115,7 @@ class Summary:
     tip_tracking_error_max_m: float = 0.0
     tip_tracking_error_mean_m: float = 0.0
     rcm_error_max_m: float = 0.0
-    contact_force_max_n: float = 0.0
+    contact_force_max_n: float = 0.0  #: NaN: not measured (no observer: nothing senses contact)
     limit_violations: int = 0
     deadline_misses: int = 0
     mode_seconds: dict[str, float] = field(default_factory=dict)
@@ -134,6 +134,10 @@ class Summary:
     #: the control loop itself achieves (on hardware, without an observer, this is the
     #: tip tracking error); the true tip adds the joints' own lag behind the motors
     tip_tracking_error_fk_max_m: float = 0.0
+    #: how many times the tip tracking error was measured (at 100 Hz, while teleoperation
+    #: tracks the master: not while it is refused, clutched or the master stale); none, and
+    #: the tip criterion was not measured, however long teleoperation's pedal was held
+    tip_tracking_samples: int = 0
     fault: str = ""  #: why a device fault ended the run early ("" if it ran to the end)
     #: the garbage collector inside the loop (the heap built before it is frozen): how many
     #: collections ran and the longest stop of every thread [s]
@@ -328,6 +332,7 @@ class TeleopRuntime:
         self._ik_tip = np.eye(4)  # the tip pose of the IK state last checked
         self._settle_said = False  # the tip settled short of its command, said once a press
         self._contact_warned = False  # contact above safety.contact_force_max, said once
+        self._contact_now: tuple[float, list[Any]] = (0.0, [])  # this tick's (max, contacts)
         # repeating holds: reason → (loop time last said, repeats not said since)
         self._repeats: dict[str, tuple[float, int]] = {}
         self._repeats_unsaid = 0  # hold repeats not said (counted in summary.holds)
@@ -407,11 +412,15 @@ class TeleopRuntime:
         self.held = False
         self._ticks = 0
         self._tip_ref: np.ndarray | None = None
+        self._rcm_ref: np.ndarray | None = None  # the shaft's pivot when collision prevention began
         self._elbow0 = self._elbow()
         self._base0 = self._snake_base_pose_cmd()[:3, 3]
         self._err_sum = 0.0
         self._err_n = 0
         self.summary = Summary()
+        if observer is None:  # the robot, the emulated devices: nothing senses a contact there
+            # (it read 0.0, and a run through the emulators passed a 2 N contact criterion)
+            self.summary.contact_force_max_n = math.nan
         self._pending_master_t: float | None = None
         self._last_pedals: frozenset = frozenset()
         self._goal: np.ndarray | None = None
@@ -758,7 +767,7 @@ class TeleopRuntime:
             # the episode's end is measured too: a pedal pressed for less than the 10 ms
             # between evaluations was never measured, and its drift read 0, a pass
             try:
-                self._nullspace_drift(self._observed_tip(), self._tip_ref)
+                self._nullspace_drift(self._observed_tip(), self._observed_base())
             except BackendError:
                 pass  # (a stale reading: the loop's own checks deal with it, not a measure)
         self.mapping.release()
@@ -766,7 +775,7 @@ class TeleopRuntime:
         self.T_tip_des = None
         self.nullspace = None
         self._teleop_refused = None
-        self._tip_ref = None
+        self._tip_ref = self._rcm_ref = None
         self._event("mode", f"{previous.value} → {current.value}")
         self._arm_tracking_hold = False  # a new pedal: the platform may move again
         self._slip_said = False
@@ -812,6 +821,9 @@ class TeleopRuntime:
             )
             self.nullspace.start(self.q_arm_cmd)
             self._tip_ref = self._observed_tip()[:3, 3]
+            T_base = self._observed_base()  # the shaft's point nearest the RCM
+            o, z = T_base[:3, 3], T_base[:3, 2]
+            self._rcm_ref = o + z * float((self.T_world_rcm[:3, 3] - o) @ z)
 
     def _global_start(self) -> np.ndarray:
         """Where a press of the global pedal starts the admittance (at rest): where the last
@@ -1176,6 +1188,8 @@ class TeleopRuntime:
                 self.summary.limit_violations += 1
                 self._event("limit", f"snake motors refused: {exc}")
             self._send_instruments()
+        if self.observer is not None:  # every tick: a contact can come and go within 10 ms
+            self._measure_contact()
         if k % self._master_every == 0:  # evaluation at the master rate (100 Hz)
             self._evaluate(t, mode)
 
@@ -1572,10 +1586,39 @@ class TeleopRuntime:
         return out
 
     # -- evaluation -----------------------------------------------------------------------------
-    def _nullspace_drift(self, T_tip: np.ndarray, ref: np.ndarray) -> None:
-        """The tip (``T_tip``, observed) this far from where collision prevention started."""
+    def _nullspace_drift(self, T_tip: np.ndarray, T_base: np.ndarray) -> None:
+        """The tip (``T_tip``, observed) this far from where collision prevention started, and
+        the shaft (``T_base``, the observed snake base) this far from the point where it
+        crossed the RCM then: the RCM error of collision prevention, which holds the snake
+        still in the mouth.  It was measured in teleoperation only, so a run without it read
+        0 and passed ``rcm_error_max`` unmeasured (the shipped nullspace_elbow: 0.0 against
+        1 mm; measured, 0.6 nm).  The pivot, not the RCM itself: a global positioning before
+        may have left the shaft off it (up to ``safety.rcm_shift_max``, which teleoperation
+        then moves the RCM onto), and that is not collision prevention's error."""
         sm = self.summary
-        sm.ee_drift_nullspace_max_m = max(sm.ee_drift_nullspace_max_m, distance3(T_tip[:3, 3], ref))
+        d = distance3(T_tip[:3, 3], self._tip_ref)
+        sm.ee_drift_nullspace_max_m = max(sm.ee_drift_nullspace_max_m, d)
+        sm.rcm_error_max_m = max(sm.rcm_error_max_m, rcm_distance(T_base, self._rcm_ref))
+
+    def _measure_contact(self) -> None:
+        """The observed contacts after the last physics step, every tick: into the run's
+        largest force, a warning above ``safety.contact_force_max``, and the tick's evaluation
+        (:meth:`_evaluate` records them at 100 Hz).  Read at the evaluations only, a contact's
+        peak between two of them was lost: the tip swept 3 cm sideways into the oral cavity's
+        wall read 1.27 N and passed a 2 N criterion, its peak 2.12 N."""
+        sm = self.summary
+        f, contacts = self._contact_now = self.observer.contact_force()
+        sm.contact_force_max_n = max(sm.contact_force_max_n, f)
+        limit = self.settings.safety.contact_force_max
+        if f > limit and not self._contact_warned:  # once per contact episode
+            self._contact_warned = True
+            worst = max(contacts, key=lambda c: c.force).link if contacts else "?"
+            self._event(
+                "contact",
+                f"contact force {f:.1f} N on {worst}, above safety.contact_force_max {limit:g} N",
+            )
+        elif f < CONTACT_REARM * limit:
+            self._contact_warned = False
 
     def _evaluate(self, t: float, mode: Mode) -> None:
         sm = self.summary
@@ -1600,7 +1643,7 @@ class TeleopRuntime:
             self._err_sum += e
             self._err_n += 1
         if mode is Mode.NULLSPACE and self._tip_ref is not None:
-            self._nullspace_drift(T_tip, self._tip_ref)
+            self._nullspace_drift(T_tip, T_base)
         z_base = self.T_world_rcm[:3, 2]
         bend = math.acos(max(-1.0, min(1.0, float(T_tip[:3, 2] @ z_base))))
         sm.tip_bend_max_rad = max(sm.tip_bend_max_rad, bend)
@@ -1614,19 +1657,7 @@ class TeleopRuntime:
             d = distance3(p_tip, p)
             sm.target_distance_min_m[name] = min(sm.target_distance_min_m.get(name, math.inf), d)
         if self.observer is not None:
-            f, contacts = self.observer.contact_force()
-            sm.contact_force_max_n = max(sm.contact_force_max_n, f)
-            limit = self.settings.safety.contact_force_max
-            if f > limit and not self._contact_warned:  # once per contact episode
-                self._contact_warned = True
-                worst = max(contacts, key=lambda c: c.force).link if contacts else "?"
-                self._event(
-                    "contact",
-                    f"contact force {f:.1f} N on {worst}, above safety.contact_force_max "
-                    f"{limit:g} N",
-                )
-            elif f < CONTACT_REARM * limit:
-                self._contact_warned = False
+            f, contacts = self._contact_now
             if self.recorder is not None:
                 self.recorder.write(
                     "/contacts",
@@ -1746,11 +1777,21 @@ class TeleopRuntime:
         sm = self.summary
         if self.settings.record_ft_samples:
             self._write_ft_samples(self.clock.now())  # the last, partial period's samples
+        if not sm.fault and self.modes.mode is Mode.NULLSPACE and self._tip_ref is not None:
+            # a press still held at the end is measured there, as a release is: pressed 3 ms
+            # before the end, after the last evaluation, its drift (and RCM error) read 0 and
+            # passed a 10 µm criterion; 0.20 mm with the tip coasting from teleoperation.
+            # (After a fault the devices may not read: that run fails anyway.)
+            try:
+                self._nullspace_drift(self._observed_tip(), self._observed_base())
+            except BackendError:
+                pass  # (a device that does not read at the end: not a measure of the run)
         if pauses is not None:
             sm.gc_collections, sm.gc_pause_max_s = pauses.collections, pauses.max_pause
         sm.duration_s = self.clock.now()
         sm.wall_seconds = wall_seconds
         sm.tip_tracking_error_mean_m = self._err_sum / self._err_n if self._err_n else 0.0
+        sm.tip_tracking_samples = self._err_n
         sm.deadline_misses = self.clock.deadline_misses
         sm.mode_seconds = {m.value: self.modes.seconds[m] for m in Mode}
         sm.holds = sum(1 for e in self.events if e.kind == "hold") + self._repeats_unsaid

@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import signal
 
+import numpy as np
 import pytest
 
 from i2snake.config.schema import load_yaml
@@ -26,7 +27,11 @@ def test_a_criterion_of_a_mode_that_never_ran_is_not_a_pass():
         "tip_tracking_error_max_m (not measured: no teleop mode)",
         "ee_drift_nullspace_max_m (not measured: no nullspace mode)",
     ]
-    ran = Summary(mode_seconds={"teleop": 1.0, "nullspace": 1.0}, tip_tracking_error_max_m=1e-3)
+    ran = Summary(
+        mode_seconds={"teleop": 1.0, "nullspace": 1.0},
+        tip_tracking_error_max_m=1e-3,
+        tip_tracking_samples=100,
+    )
     assert check_criteria(ran, c).passed
 
 
@@ -199,3 +204,116 @@ def test_a_start_inside_the_phantom_is_refused_and_one_outside_runs(tmp_path):
     assert not rec.exists()  # refused before the recording was opened
     summary, _ = run_scenario(sc)  # -0.2 m: outside the mouth
     assert summary.fault == "" and summary.contact_force_max_n == 0.0
+
+
+def test_the_rcm_error_is_not_a_pass_without_a_mode_that_holds_the_rcm():
+    """The RCM error was measured in teleoperation only, and its criterion asked for no mode:
+    a run of global positioning alone (which moves the shaft) passed it at 0.0."""
+    c = Criteria(rcm_error_max=1e-3)
+    moved = Summary(mode_seconds={"none": 0.2, "global": 2.0, "teleop": 0.0, "nullspace": 0.0})
+    v = check_criteria(moved, c)
+    assert [n for n, ok, _, _ in v.checks if not ok] == [
+        "rcm_error_max_m (not measured: no teleop or nullspace mode)"
+    ]
+    assert check_criteria(Summary(mode_seconds={"nullspace": 1.0}), c).passed
+
+
+def test_collision_prevention_measures_the_rcm_error(tmp_path, monkeypatch):
+    """Collision prevention holds the snake still in the mouth; a shaft that slides 2 mm
+    across the mouth there (the observed snake base, shifted from 0.3 s) is an RCM error.
+    It was measured in teleoperation only: this run read 0.0 and passed a 1 mm criterion
+    (as the shipped nullspace_elbow did, unmeasured)."""
+    from i2snake.runtime import session
+
+    base_pose = session.WorldObserver.snake_base_pose
+
+    def slid(self):
+        T = base_pose(self).copy()
+        if self.world.t >= 0.3:
+            T[:3, 3] += 0.002 * T[:3, 0]  # across the shaft
+        return T
+
+    monkeypatch.setattr(session.WorldObserver, "snake_base_pose", slid)
+    (tmp_path / "m.csv").write_text(
+        "t,x,y,z,qx,qy,qz,qw,grip,pedal\n0,0,0,0,0,0,0,1,0,none\n0.1,0,0,0,0,0,0,1,0,nullspace\n"
+        "0.5,0,0,0,0,0,0,1,0,nullspace\n"
+    )
+    (tmp_path / "s.yaml").write_text(
+        "scenario:\n  name: t\n  master: m.csv\n  phantom: false\n  ideal_transmission: true\n"
+        "  duration: 0.5\n  start: {insertion: -0.2}\n  criteria: {rcm_error_max: 0.001}\n"
+    )
+    summary, verdict = run_scenario(load_scenario(tmp_path / "s.yaml"))
+    assert summary.rcm_error_max_m == pytest.approx(0.002, abs=1e-5), summary.rcm_error_max_m
+    assert not verdict.passed, verdict.checks
+
+
+def test_a_contact_between_two_evaluations_is_measured(tmp_path, monkeypatch):
+    """An 8 N contact for 3 ms, between the 100 Hz evaluations at 0.30 and 0.31 s (a tip
+    bumping a wall), on a 1 N background.  Contacts were read at the evaluations only: the
+    run read 1 N and passed a 2 N criterion.  They are read every tick now."""
+    from i2snake.runtime import session
+    from i2snake.sim.world import Contact
+
+    def force(self):
+        f = 8.0 if 0.3025 < self.world.t < 0.3055 else 1.0
+        c = Contact("snake_vertebra_07", "phantom", np.zeros(3), np.array([0, 0, 1.0]), f, 1e-4)
+        return f, [c]
+
+    monkeypatch.setattr(session.WorldObserver, "contact_force", force)
+    (tmp_path / "m.csv").write_text(
+        "t,x,y,z,qx,qy,qz,qw,grip,pedal\n0,0,0,0,0,0,0,1,0,none\n0.5,0,0,0,0,0,0,1,0,none\n"
+    )
+    (tmp_path / "s.yaml").write_text(
+        "scenario:\n  name: t\n  master: m.csv\n  phantom: false\n  duration: 0.5\n"
+        "  start: {insertion: -0.45}\n  criteria: {contact_force_max: 2.0}\n"
+    )
+    summary, verdict = run_scenario(load_scenario(tmp_path / "s.yaml"))
+    assert summary.contact_force_max_n == 8.0, summary.contact_force_max_n
+    assert not verdict.passed, verdict.checks
+    warns = [e for e in summary.events if e["kind"] == "contact"]
+    assert [round(e["t"], 3) for e in warns] == [0.303], warns
+
+
+def test_teleoperation_that_never_tracked_does_not_pass_the_tip_criterion(tmp_path):
+    """Global positioning pushes the shaft 12 cm off the mouth; the teleoperation pedal is then
+    held for 1.4 s with the hand moving, and teleoperation is refused (the axis too far from
+    the RCM): the tip tracking error was never measured, read 0.0 and passed a 0.1 mm
+    criterion.  Now it fails as not measured."""
+    (tmp_path / "m.csv").write_text(
+        "t,x,y,z,qx,qy,qz,qw,grip,pedal\n0,0,0,0,0,0,0,1,0,none\n0.1,0,0,0,0,0,0,1,0,global\n"
+        "1.5,0,0,0,0,0,0,1,0,global\n1.6,0,0,0,0,0,0,1,0,teleop\n1.7,0,0,0,0,0,0,1,0,teleop\n"
+        "2.5,0.02,0,0.02,0,0,0,1,0,teleop\n3.0,0.02,0,0.02,0,0,0,1,0,teleop\n"
+    )
+    (tmp_path / "w.csv").write_text(
+        "t,fx,fy,fz,tx,ty,tz\n0,0,0,0,0,0,0\n0.2,0,0,0,0,0,0\n0.25,1.5,0,0,0,0,0\n"
+        "0.9,1.5,0,0,0,0,0\n0.95,0,0,0,0,0,0\n3.0,0,0,0,0,0,0\n"
+    )
+    (tmp_path / "s.yaml").write_text(
+        "scenario:\n  name: t\n  master: m.csv\n  wrench: w.csv\n  phantom: false\n"
+        "  ideal_transmission: true\n  duration: 3.0\n  start: {insertion: -0.2}\n"
+        "  criteria: {tip_tracking_error_max: 0.0001}\n"
+    )
+    summary, verdict = run_scenario(load_scenario(tmp_path / "s.yaml"))
+    assert summary.mode_seconds["teleop"] > 1.0, summary.mode_seconds
+    assert any("bring it to the mouth" in e["text"] for e in summary.events), summary.events
+    failed = [n for n, ok, _, _ in verdict.checks if not ok]
+    assert failed == [
+        "tip_tracking_error_max_m (not measured: teleoperation never tracked the master)"
+    ], verdict.checks
+    assert summary.tip_tracking_samples == 0
+
+
+def test_a_contact_criterion_without_contact_sensing_is_not_a_pass(tmp_path):
+    """Without an observer (the robot, the emulated devices, a timed ``bench loop`` run)
+    nothing senses a contact: the force read 0.0, and ``simulate global_positioning
+    --backend real --emulate`` passed its 2 N criterion.  Now it is not measured (NaN), and
+    the criterion fails so."""
+    import time
+
+    sc = _scenario(tmp_path, "  criteria: {contact_force_max: 2.0}\n")
+    summary, verdict = run_scenario(sc, duration=0.1, tick_clock=time.perf_counter, tick_log=[])
+    assert [(n, ok) for n, ok, _, _ in verdict.checks] == [
+        ("contact_force_max_n (not measured)", False),
+        ("limit_violations", True),
+    ], verdict.checks
+    assert np.isnan(summary.contact_force_max_n)
