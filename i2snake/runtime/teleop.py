@@ -546,6 +546,8 @@ class TeleopRuntime:
         world_distance(self.T_world_base, T_sb[:3, 3], self._base0)
         distance3(T_tip[:3, 3], T_tip[:3, 3].copy())
         distance3(T_tip[:3, 3], T_step[:3, 3])
+        rcm_distance(T_tip, T_tip[:3, 3])  # (teleop's RCM error: a column of the RCM frame)
+        rcm_distance(T_tip, T_tip[:3, 3].copy())  # (collision prevention's: a pivot point)
         warm_up_checks()  # the backends' shared checks
 
     # -- helpers -----------------------------------------------------------------------------
