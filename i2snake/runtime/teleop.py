@@ -1192,7 +1192,10 @@ class TeleopRuntime:
             self._send_instruments()
         if self.observer is not None:  # every tick: a contact can come and go within 10 ms
             self._measure_contact()
-        if k % self._master_every == 0:  # evaluation at the master rate (100 Hz)
+        n = self._master_every
+        if k % n == (k // n) % n:  # the tip error at 100 Hz, each period one tick later
+            self._measure_tip_error(mode)
+        if k % n == 0:  # evaluation at the master rate (100 Hz)
             self._evaluate(t, mode)
 
     def _goal_within_lead(self, goal: np.ndarray) -> np.ndarray:
@@ -1622,6 +1625,34 @@ class TeleopRuntime:
         elif f < CONTACT_REARM * limit:
             self._contact_warned = False
 
+    def _measure_tip_error(self, mode: Mode) -> None:
+        """The tip tracking error (the observed tip, and the tip of the measured joints and
+        motors, against the commanded tip), once per master period, at a tick that moves one
+        later each period: every phase of the snake's 100 Hz cycle is measured within 10
+        periods.  On the tick of the snake's set-point the motors stand where the command is
+        (they were sent the end of the cycle ahead: ``teleop.snake_lead``), and only then; a
+        tick later they already stand at the next cycle's end.  Measured on that tick alone,
+        the retroflexed look back at the tip's speed limit read 0.05 mm from the measured
+        motors, where every other phase reads up to 0.43 mm — and on the robot, without an
+        observer, that is the tip criterion's measure."""
+        if not (mode is Mode.TELEOP and self.T_tip_des is not None and self.mapping.engaged):
+            return
+        sm = self.summary
+        p_des = self.T_tip_des[:3, 3]
+        if self.target == "snake":
+            p_target = self._observed_tip()[:3, 3]
+        else:
+            p_target = self._observed_link(f"{self.target}_tip")[:3, 3]
+        e = distance3(p_target, p_des)
+        sm.tip_tracking_error_max_m = max(sm.tip_tracking_error_max_m, e)
+        if self.target == "snake":
+            p_fk = self._measured_tip_fk()[:3, 3] if self.observer is not None else p_target
+            sm.tip_tracking_error_fk_max_m = max(
+                sm.tip_tracking_error_fk_max_m, distance3(p_fk, p_des)
+            )
+        self._err_sum += e
+        self._err_n += 1
+
     def _evaluate(self, t: float, mode: Mode) -> None:
         sm = self.summary
         T_tip = self._observed_tip()
@@ -1629,21 +1660,6 @@ class TeleopRuntime:
         rcm = rcm_distance(T_base, self.T_world_rcm[:3, 3])
         if mode is Mode.TELEOP:
             sm.rcm_error_max_m = max(sm.rcm_error_max_m, rcm)
-        if mode is Mode.TELEOP and self.T_tip_des is not None and self.mapping.engaged:
-            p_target = (
-                T_tip[:3, 3]
-                if self.target == "snake"
-                else self._observed_link(f"{self.target}_tip")[:3, 3]
-            )
-            e = distance3(p_target, self.T_tip_des[:3, 3])
-            sm.tip_tracking_error_max_m = max(sm.tip_tracking_error_max_m, e)
-            if self.target == "snake":
-                p_fk = self._measured_tip_fk()[:3, 3] if self.observer is not None else p_target
-                sm.tip_tracking_error_fk_max_m = max(
-                    sm.tip_tracking_error_fk_max_m, distance3(p_fk, self.T_tip_des[:3, 3])
-                )
-            self._err_sum += e
-            self._err_n += 1
         if mode is Mode.NULLSPACE and self._tip_ref is not None:
             self._nullspace_drift(T_tip, T_base)
         z_base = self.T_world_rcm[:3, 2]

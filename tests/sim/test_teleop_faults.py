@@ -259,3 +259,40 @@ def test_a_null_space_press_held_at_the_end_of_the_run_is_measured(tmp_path):
     assert 0.0 < summary.mode_seconds["nullspace"] < 0.01, summary.mode_seconds
     assert summary.ee_drift_nullspace_max_m > 1e-4, summary.ee_drift_nullspace_max_m
     assert not verdict.passed, verdict.checks
+
+
+def test_the_tip_error_of_the_measured_motors_is_measured_at_every_phase_of_their_cycle(
+    tmp_path, monkeypatch
+):
+    """A fast straight hand move (the tip at its speed limit).  The motors are sent, each
+    10 ms, the set-point for the end of the coming cycle (``teleop.snake_lead``), so between
+    set-points they stand ahead of the commanded tip, by most just after one is sent.  The
+    error of the tip from the measured motors, measured only on the tick a set-point is sent,
+    read 0.165 mm where every tick's largest is 0.236 mm (phases 1–2 of the cycle); on the
+    robot, with no observer, that is the tip criterion's measure.  Measured one tick later
+    each period, it meets every phase."""
+    every_tick = [0.0]
+    tick = teleop.TeleopRuntime.tick
+
+    def measured(self):  # the reference: the same error, every tick
+        tick(self)
+        if (
+            self.modes.mode is teleop.Mode.TELEOP
+            and self.T_tip_des is not None
+            and self.mapping.engaged
+        ):
+            e = np.linalg.norm(self._measured_tip_fk()[:3, 3] - self.T_tip_des[:3, 3])
+            every_tick[0] = max(every_tick[0], float(e))
+
+    monkeypatch.setattr(teleop.TeleopRuntime, "tick", measured)
+    rows = [
+        "0,0,0,0,0,0,0,1,0,none",
+        "0.1,0,0,0,0,0,0,1,0,teleop",
+        "0.2,0,0,0,0,0,0,1,0,teleop",
+        "0.5,0.03,0,0,0,0,0,1,0,teleop",  # 0.1 m/s at scale 1
+        "1.0,0.03,0,0,0,0,0,1,0,teleop",
+    ]
+    summary, _ = run_scenario(_scenario(tmp_path, rows, 0.8, scale=1.0))
+    assert every_tick[0] > 1e-4  # the motors do lead the command
+    fk = summary.tip_tracking_error_fk_max_m
+    assert 0.95 * every_tick[0] <= fk <= every_tick[0] + 1e-12, (fk, every_tick[0])
