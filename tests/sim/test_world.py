@@ -260,12 +260,12 @@ def test_the_contact_benchmark_reports_each_press(tmp_path):
     from i2snake.sim.run import bench_contact
 
     calls = []
-    res = bench_contact(
-        "ent", sections=(3,), bends=(0.8, -5.0), progress=lambda i, n: calls.append(i)
-    )
-    assert calls == [0, 1] and res["presses"] == 2 and len(res["cases"]) == 2
-    assert res["cases"][1]["bend_rad"] > -5.0  # clipped to the section's limit
-    assert res["settled"] == 2
+    # one press (each costs 5–9 s of contact physics; the presses themselves are tested by
+    # test_a_section_pressed_into_the_wall_settles): a bend beyond the section's limit
+    res = bench_contact("ent", sections=(3,), bends=(-5.0,), progress=lambda i, n: calls.append(i))
+    assert calls == [0] and res["presses"] == 1 and len(res["cases"]) == 1
+    assert res["cases"][0]["bend_rad"] > -5.0  # clipped to the section's limit
+    assert res["settled"] == 1
     assert res["swing_max_rad"] == max(c["swing_rad"] for c in res["cases"]) < 0.1
     assert 0.0 < res["penetration_max_m"] < 1e-3 and res["force_median_n"] > 0.05
     png = _plot_contact(tmp_path / "plots", res)
