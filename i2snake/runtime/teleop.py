@@ -768,10 +768,7 @@ class TeleopRuntime:
         if previous is Mode.NULLSPACE and self._tip_ref is not None:
             # the episode's end is measured too: a pedal pressed for less than the 10 ms
             # between evaluations was never measured, and its drift read 0, a pass
-            try:
-                self._nullspace_drift(self._observed_tip(), self._observed_base())
-            except BackendError:
-                pass  # (a stale reading: the loop's own checks deal with it, not a measure)
+            self._nullspace_drift_now()
         self.mapping.release()
         self._goal = None
         self.T_tip_des = None
@@ -1605,6 +1602,14 @@ class TeleopRuntime:
         sm.ee_drift_nullspace_max_m = max(sm.ee_drift_nullspace_max_m, d)
         sm.rcm_error_max_m = max(sm.rcm_error_max_m, rcm_distance(T_base, self._rcm_ref))
 
+    def _nullspace_drift_now(self) -> None:
+        """:meth:`_nullspace_drift` from the tip and base observed now (at a release, at the
+        run's end); a reading that fails is the loop's own checks' business, not a measure."""
+        try:
+            self._nullspace_drift(self._observed_tip(), self._observed_base())
+        except BackendError:
+            pass
+
     def _measure_contact(self) -> None:
         """The observed contacts after the last physics step, every tick: into the run's
         largest force, a warning above ``safety.contact_force_max``, and the tick's evaluation
@@ -1800,10 +1805,7 @@ class TeleopRuntime:
             # before the end, after the last evaluation, its drift (and RCM error) read 0 and
             # passed a 10 µm criterion; 0.20 mm with the tip coasting from teleoperation.
             # (After a fault the devices may not read: that run fails anyway.)
-            try:
-                self._nullspace_drift(self._observed_tip(), self._observed_base())
-            except BackendError:
-                pass  # (a device that does not read at the end: not a measure of the run)
+            self._nullspace_drift_now()
         if pauses is not None:
             sm.gc_collections, sm.gc_pause_max_s = pauses.collections, pauses.max_pause
         sm.duration_s = self.clock.now()

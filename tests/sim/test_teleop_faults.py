@@ -25,6 +25,16 @@ def _scenario(tmp_path, rows, duration, target="snake", scale=0.5):
     return load_scenario(yml)
 
 
+#: the tip teleoperated at 40 mm/s (scale 1), then the null-space pedal at 0.5001 s mid-motion
+_TELEOP_THEN_NULLSPACE = [
+    "0,0,0,0,0,0,0,1,0,none",
+    "0.1,0,0,0,0,0,0,1,0,teleop",
+    "0.2,0,0,0,0,0,0,1,0,teleop",
+    "0.5,0.012,0,0,0,0,0,1,0,teleop",
+    "0.5001,0.012,0,0,0,0,0,1,0,nullspace",
+]
+
+
 def _switching_target(monkeypatch, schedule):
     """``set_target`` at the given loop times (the GUI's ``t`` key, mid-run)."""
     tick = teleop.TeleopRuntime.tick
@@ -131,11 +141,7 @@ def test_switching_from_teleop_to_nullspace_mid_motion_does_not_turn_the_motors_
     hold is where the motors were sent: no motor reverses, and once the sections have caught
     up with their motors (their servo lag) collision prevention holds the tip still."""
     rows = [
-        "0,0,0,0,0,0,0,1,0,none",
-        "0.1,0,0,0,0,0,0,1,0,teleop",
-        "0.2,0,0,0,0,0,0,1,0,teleop",
-        "0.5,0.012,0,0,0,0,0,1,0,teleop",
-        "0.5001,0.012,0,0,0,0,0,1,0,nullspace",
+        *_TELEOP_THEN_NULLSPACE,
         "0.8,0.012,0,0,0,0,0,1,0,nullspace",
     ]
     rec = tmp_path / "r.mcap"
@@ -223,11 +229,7 @@ def test_a_null_space_press_shorter_than_the_evaluation_period_is_measured(tmp_p
     drift was measured only at the evaluations, so it read 0, and a 10 µm criterion passed;
     the press's end is measured now."""
     rows = [
-        "0,0,0,0,0,0,0,1,0,none",
-        "0.1,0,0,0,0,0,0,1,0,teleop",
-        "0.2,0,0,0,0,0,0,1,0,teleop",
-        "0.5,0.012,0,0,0,0,0,1,0,teleop",
-        "0.5001,0.012,0,0,0,0,0,1,0,nullspace",
+        *_TELEOP_THEN_NULLSPACE,
         "0.5041,0.012,0,0,0,0,0,1,0,none",
         "0.7,0.012,0,0,0,0,0,1,0,none",
     ]
@@ -244,11 +246,7 @@ def test_a_null_space_press_held_at_the_end_of_the_run_is_measured(tmp_path):
     import dataclasses
 
     rows = [
-        "0,0,0,0,0,0,0,1,0,none",
-        "0.1,0,0,0,0,0,0,1,0,teleop",
-        "0.2,0,0,0,0,0,0,1,0,teleop",
-        "0.5,0.012,0,0,0,0,0,1,0,teleop",
-        "0.5001,0.012,0,0,0,0,0,1,0,nullspace",
+        *_TELEOP_THEN_NULLSPACE,
         "0.6,0.012,0,0,0,0,0,1,0,nullspace",
     ]
     sc = _scenario(tmp_path, rows, 0.505, scale=1.0)
