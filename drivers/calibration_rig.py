@@ -78,8 +78,11 @@ EMULATED_PAYLOAD = (1.3, (0.005, -0.002, 0.085))
 EMULATED_T_MONITOR_TRACKER = ((0.35, -0.25, 2.1), (0.12, -0.30, 0.55))
 EMULATED_TRACKER_NOISE = 2.0e-4  #: σ of the master's tracked position [m]
 #: Emulation: heartbeat consumer and staleness times × this (one Python process runs every
-#: emulator and driver; see :func:`i2snake.drivers.emulated.start_emulated_platform`).
-TIMING_MARGIN = 4.0
+#: emulator and driver; see :func:`i2snake.drivers.emulated.start_emulated_platform`).  At 4
+#: a quiet full test run failed `calibrate payload --emulate` on one stall of the process:
+#: "ft_sensor: newest data is 40.6 ms old (limit 40.0 ms)"; the emulated teleoperation
+#: tests run at 8 for the same reason.
+TIMING_MARGIN = 8.0
 FT_TICK = 0.001  #: [s] one Net F/T record per read
 MASTER_TICK = 0.01  #: [s] PLUS streams at 100 Hz
 #: Homing: which way ``snake.homing_method`` runs into the stop (EPOS2 −3: positive, −4: negative).
