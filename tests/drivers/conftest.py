@@ -46,3 +46,50 @@ def frozen_heap():
     """
     with GcPauses(collect=False):
         yield
+
+
+def arm_motion_report(path, weigh=None, since: float = 0.0, tol: float = 1e-6) -> str:
+    """What a recording says about the arm's first motion after ``since`` [s] (run time): the
+    tick it began, the measured and commanded joints' change, the events around it and the
+    F/T reading then; with ``weigh(q_arm)`` (the payload's weight on the sensor, 6), what is
+    left of the reading once the weight at the commanded joints is taken out — what the
+    admittance was given.  For a failure's message: a test that says the arm should stand
+    still says, when it did not, when and with what it moved."""
+    from i2snake.recording.mcap_log import read_recording
+
+    r = read_recording(path)
+    meas, cmd = r.topic("/measured"), r.topic("/command")
+    t = np.array([m.t for m in meas])
+    q = r.field("/measured", "arm_rad", 7)
+    later = np.flatnonzero(t >= since)
+    if later.size == 0:
+        return f"{path}: nothing measured after {since:.3f} s"
+    k0 = int(later[0])
+    moved = np.flatnonzero(np.abs(q[k0:] - q[k0]).max(axis=1) > tol)
+    lines = [f"{len(meas)} /measured from {t[0]:.3f} to {t[-1]:.3f} s"]
+    if moved.size == 0:
+        return lines[0] + f"; the arm moved less than {tol:g} rad after {since:.3f} s"
+    k = k0 + int(moved[0])
+    tk = float(t[k])
+    np_fmt = {"precision": 5, "suppress": True, "linewidth": 200}
+    with np.printoptions(**np_fmt):
+        lines.append(f"first moved at {tk:.4f} s: measured Δq {q[k] - q[k0]}")
+        tc = np.array([m.t for m in cmd])
+        qc = r.field("/command", "arm_rad", 7)
+        j = int(np.searchsorted(tc, tk))
+        for i in range(max(j - 2, 0), min(j + 3, len(tc))):
+            lines.append(f"  /command {tc[i]:.4f} s: Δq {qc[i] - q[k0]}")
+        wm = r.topic("/wrench")
+        tw = np.array([m.t for m in wm])
+        w = np.hstack([r.field("/wrench", "force_n", 3), r.field("/wrench", "torque_nm", 3)])
+        i = int(np.searchsorted(tw, tk))
+        for n in range(max(i - 3, 0), min(i + 2, len(tw))):
+            extra = ""
+            if weigh is not None:
+                c = min(int(np.searchsorted(tc, tw[n])), len(tc) - 1)
+                extra = f" less the weight {w[n] - weigh(qc[c])}"
+            lines.append(f"  /wrench {tw[n]:.4f} s: {w[n]}{extra}")
+    for m in r.topic("/events"):
+        if abs(m.t - tk) < 0.5 or m.data.get("kind") not in ("mode",):
+            lines.append(f"  event {m.t:.4f} s {m.data.get('kind')}: {m.data.get('text')}")
+    return "\n".join(lines)

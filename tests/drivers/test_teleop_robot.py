@@ -261,7 +261,7 @@ def test_global_positioning_stays_still_with_an_untouched_handle(robot_factory):
 
 @pytest.mark.parametrize("compensated", [True, False])
 def test_a_turned_handle_comes_to_rest_when_its_weight_is_taken_out(
-    robot_factory, payload_scene, compensated
+    robot_factory, payload_scene, compensated, tmp_path
 ):
     """1.2 kg hang on the sensor.  In global positioning a hand turns the handle by a few
     degrees and lets go.  The tare took the weight out only at the pose it was taken in;
@@ -292,19 +292,43 @@ def test_a_turned_handle_comes_to_rest_when_its_weight_is_taken_out(
     th = threading.Thread(target=hand, daemon=True)
     th.start()
     scene = str(payload_scene(*(PAYLOAD if compensated else (0.0,))))
+    rec = tmp_path / "twist.mcap"
     res = _teleop(
-        "--hardware", str(robot.hardware), "--scene", scene, "--duration", "3.5", "--json"
+        "--hardware", str(robot.hardware), "--scene", scene, "--duration", "3.5", "--json",
+        "--record", str(rec),
     )  # fmt: skip
     th.join(timeout=10)
     assert res.exit_code == 0, res.output
-    import json
-
-    events = json.loads(res.stdout)["events"]  # (said on a failure: what the loop saw)
-    assert moves["twist"] > 5e-3, (moves, events)  # the hand turned it
+    assert moves["twist"] > 5e-3, moves  # the hand turned it
     if compensated:
-        assert moves["after"] < 1e-5, (moves, events)
+        if moves["after"] >= 1e-5:  # (it did once in ~20 full runs: say how)
+            pytest.fail(f"{moves}\n" + _after_the_twist(rec, payload_scene(*PAYLOAD)))
     else:
         assert moves["after"] > 5e-3, moves
+
+
+def _after_the_twist(rec, scene) -> str:
+    """How the arm moved once the hand had let go (0.8 s after the last reading of its
+    twist), and what the runtime was given then: a failure's message."""
+    from i2snake.calibration.payload import weigher
+    from i2snake.config.scene import load_scene
+    from i2snake.recording.mcap_log import read_recording
+    from i2snake.runtime.teleop import GRAVITY
+
+    from .conftest import arm_motion_report
+
+    sc = load_scene(scene)
+    weigh = weigher(sc.load_platform(), sc.placement, *PAYLOAD, GRAVITY)
+    r = read_recording(rec)
+    tw = np.array([m.t for m in r.topic("/wrench")])
+    w = np.hstack([r.field("/wrench", "force_n", 3), r.field("/wrench", "torque_nm", 3)])
+    tc = np.array([m.t for m in r.topic("/command")])
+    qc = r.field("/command", "arm_rad", 7)
+    left = [abs(w[i, 3] - weigh(qc[min(int(np.searchsorted(tc, tw[i])), len(tc) - 1)])[3])
+            for i in range(len(tw))]  # fmt: skip
+    twisted = np.flatnonzero(np.array(left) > 0.05)
+    since = float(tw[twisted[-1]]) + 0.8 if twisted.size else 0.0
+    return arm_motion_report(rec, weigh, since=since)
 
 
 def test_a_touched_handle_refuses_the_tare_and_nothing_moves(robot_factory):
