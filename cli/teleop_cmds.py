@@ -95,16 +95,25 @@ def _print_summary(summary, verdict=None, *, robot: bool = False) -> None:
     )
     t.add_column("measure")
     t.add_column("value", justify="right")
-    t.add_row(
-        "tip tracking error max / mean",
-        f"{s.tip_tracking_error_max_m * 1e3:.3f} / {s.tip_tracking_error_mean_m * 1e3:.3f} mm",
+
+    def shown(x: float, scale: float, fmt: str, unit: str) -> str:
+        # NaN: a measure the run could not take (no observer, a reading that was not a number)
+        return "not measured" if math.isnan(x) else format(x * scale, fmt) + unit
+
+    mx, mean = s.tip_tracking_error_max_m, s.tip_tracking_error_mean_m
+    tip = (
+        f"{mx * 1e3:.3f} / {mean * 1e3:.3f} mm"
+        if math.isfinite(mx) and math.isfinite(mean)
+        else f"{shown(mx, 1e3, '.3f', ' mm')} / {shown(mean, 1e3, '.3f', ' mm')}"
     )
-    t.add_row("RCM error max", f"{s.rcm_error_max_m * 1e3:.3f} mm")
-    f = s.contact_force_max_n
-    t.add_row("contact force max", "not measured" if math.isnan(f) else f"{f:.3f} N")
-    t.add_row("end-effector drift in null space", f"{s.ee_drift_nullspace_max_m * 1e6:.2f} µm")
-    t.add_row("elbow travel", f"{s.elbow_travel_m * 1e3:.1f} mm")
-    t.add_row("tip bend max", f"{math.degrees(s.tip_bend_max_rad):.1f}°")
+    t.add_row("tip tracking error max / mean", tip)
+    t.add_row("RCM error max", shown(s.rcm_error_max_m, 1e3, ".3f", " mm"))
+    t.add_row("contact force max", shown(s.contact_force_max_n, 1.0, ".3f", " N"))
+    t.add_row(
+        "end-effector drift in null space", shown(s.ee_drift_nullspace_max_m, 1e6, ".2f", " µm")
+    )
+    t.add_row("elbow travel", shown(s.elbow_travel_m, 1e3, ".1f", " mm"))
+    t.add_row("tip bend max", shown(math.degrees(s.tip_bend_max_rad), 1.0, ".1f", "°"))
     t.add_row(
         "limit violations / holds / deadline misses",
         f"{s.limit_violations} / {s.holds} / {s.deadline_misses}",
@@ -118,7 +127,8 @@ def _print_summary(summary, verdict=None, *, robot: bool = False) -> None:
         for col in ("criterion", "measured", "limit", "result"):
             v.add_column(col)
         for name, ok, measured, limit in verdict.checks:
-            v.add_row(name, f"{measured:.6g}", f"{limit:.6g}", "pass" if ok else "FAIL")
+            shown_m = "—" if math.isnan(measured) else f"{measured:.6g}"
+            v.add_row(name, shown_m, f"{limit:.6g}", "pass" if ok else "FAIL")
         Console(markup=False).print(v)
 
 

@@ -221,6 +221,19 @@ GRIP_MATCH_TOLERANCE = 0.05
 RCM_RESET_TOLERANCE = 1e-6  # [m]; teleoperation itself keeps the axis within nanometres
 
 
+def running_max(held: float, new: float) -> float:
+    """The larger of a run's largest measure so far and a new one; NaN if either is.  The
+    builtin ``max`` keeps its first argument against a NaN: a measure that failed (a broken
+    observer, a pose that was not a number) left the summary where it was, and the run passed
+    a criterion on the readings that had worked.  NaN is "not measured" to the criteria."""
+    return new if new > held or new != new else held
+
+
+def running_min(held: float, new: float) -> float:
+    """:func:`running_max` for a smallest measure (a distance to a target)."""
+    return new if new < held or new != new else held
+
+
 def _check_rates(rates: Any, tick: float) -> None:
     """Each loop's period a whole number of ticks (and the admittance's step a whole fraction
     of one): rounded instead, an admittance step of 10 ms in 1 ms ticks ran 10× faster than
@@ -1177,7 +1190,7 @@ class TeleopRuntime:
                 if self._pending_master_t is not None and mode is Mode.TELEOP:
                     # on the master's own clock (a driver stamps samples with host time)
                     lat = self.dev.master.now() - self._pending_master_t
-                    self.summary.master_to_command_latency_max_s = max(
+                    self.summary.master_to_command_latency_max_s = running_max(
                         self.summary.master_to_command_latency_max_s, lat
                     )
                     self._pending_master_t = None
@@ -1599,8 +1612,8 @@ class TeleopRuntime:
         then moves the RCM onto), and that is not collision prevention's error."""
         sm = self.summary
         d = distance3(T_tip[:3, 3], self._tip_ref)
-        sm.ee_drift_nullspace_max_m = max(sm.ee_drift_nullspace_max_m, d)
-        sm.rcm_error_max_m = max(sm.rcm_error_max_m, rcm_distance(T_base, self._rcm_ref))
+        sm.ee_drift_nullspace_max_m = running_max(sm.ee_drift_nullspace_max_m, d)
+        sm.rcm_error_max_m = running_max(sm.rcm_error_max_m, rcm_distance(T_base, self._rcm_ref))
 
     def _nullspace_drift_now(self) -> None:
         """:meth:`_nullspace_drift` from the tip and base observed now (at a release, at the
@@ -1618,7 +1631,7 @@ class TeleopRuntime:
         wall read 1.27 N and passed a 2 N criterion, its peak 2.12 N."""
         sm = self.summary
         f, contacts = self._contact_now = self.observer.contact_force()
-        sm.contact_force_max_n = max(sm.contact_force_max_n, f)
+        sm.contact_force_max_n = running_max(sm.contact_force_max_n, f)
         limit = self.settings.safety.contact_force_max
         if f > limit and not self._contact_warned:  # once per contact episode
             self._contact_warned = True
@@ -1649,10 +1662,10 @@ class TeleopRuntime:
         else:
             p_target = self._observed_link(f"{self.target}_tip")[:3, 3]
         e = distance3(p_target, p_des)
-        sm.tip_tracking_error_max_m = max(sm.tip_tracking_error_max_m, e)
+        sm.tip_tracking_error_max_m = running_max(sm.tip_tracking_error_max_m, e)
         if self.target == "snake":
             p_fk = self._measured_tip_fk()[:3, 3] if self.observer is not None else p_target
-            sm.tip_tracking_error_fk_max_m = max(
+            sm.tip_tracking_error_fk_max_m = running_max(
                 sm.tip_tracking_error_fk_max_m, distance3(p_fk, p_des)
             )
         self._err_sum += e
@@ -1664,21 +1677,25 @@ class TeleopRuntime:
         T_base = self._observed_base()
         rcm = rcm_distance(T_base, self.T_world_rcm[:3, 3])
         if mode is Mode.TELEOP:
-            sm.rcm_error_max_m = max(sm.rcm_error_max_m, rcm)
+            sm.rcm_error_max_m = running_max(sm.rcm_error_max_m, rcm)
         if mode is Mode.NULLSPACE and self._tip_ref is not None:
             self._nullspace_drift(T_tip, T_base)
         z_base = self.T_world_rcm[:3, 2]
-        bend = math.acos(max(-1.0, min(1.0, float(T_tip[:3, 2] @ z_base))))
-        sm.tip_bend_max_rad = max(sm.tip_bend_max_rad, bend)
+        bend = math.acos(float(np.clip(T_tip[:3, 2] @ z_base, -1.0, 1.0)))  # (NaN stays NaN)
+        sm.tip_bend_max_rad = running_max(sm.tip_bend_max_rad, bend)
         # the commanded elbow and snake base (arm base frame), from one forward kinematics
         T_elbow, T_sb = self.arm.frame_poses(self.q_arm_cmd, ("lbr_iiwa_link_5", "snake_base"))
         Tw = self.T_world_base
-        sm.elbow_travel_m = max(sm.elbow_travel_m, world_distance(Tw, T_elbow[:3, 3], self._elbow0))
-        sm.arm_travel_m = max(sm.arm_travel_m, world_distance(Tw, T_sb[:3, 3], self._base0))
+        sm.elbow_travel_m = running_max(
+            sm.elbow_travel_m, world_distance(Tw, T_elbow[:3, 3], self._elbow0)
+        )
+        sm.arm_travel_m = running_max(sm.arm_travel_m, world_distance(Tw, T_sb[:3, 3], self._base0))
         p_tip = T_tip[:3, 3]
         for name, p in self.targets.items():
             d = distance3(p_tip, p)
-            sm.target_distance_min_m[name] = min(sm.target_distance_min_m.get(name, math.inf), d)
+            sm.target_distance_min_m[name] = running_min(
+                sm.target_distance_min_m.get(name, math.inf), d
+            )
         if self.observer is not None:
             f, contacts = self._contact_now
             if self.recorder is not None:

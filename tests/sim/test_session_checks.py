@@ -317,3 +317,43 @@ def test_a_contact_criterion_without_contact_sensing_is_not_a_pass(tmp_path):
         ("limit_violations", True),
     ], verdict.checks
     assert np.isnan(summary.contact_force_max_n)
+
+
+@pytest.mark.parametrize("broken", ["contact", "tip"])
+def test_a_reading_that_is_not_a_number_is_not_a_pass(tmp_path, monkeypatch, broken):
+    """For a moment the observer's reading is not a number (a broken contact sensor for 3 ms,
+    a tip pose that failed for two master periods: the tip is measured once a period).  The builtin ``max`` keeps its first argument against a NaN
+    (``max(0.5, nan)`` is 0.5): the summary kept the readings around the failure and the
+    run passed its criterion on them.  Now the measure is NaN, and the criterion fails as
+    not measured."""
+    from i2snake.runtime import session
+    from i2snake.sim.world import Contact
+
+    def failing(self):
+        if broken == "contact":
+            return 0.3025 < self.world.t < 0.3055
+        return 0.2995 < self.world.t < 0.3205
+
+    if broken == "contact":
+
+        def force(self):
+            if failing(self):
+                return float("nan"), []
+            c = Contact("snake_vertebra_07", "phantom", np.zeros(3), np.array([0, 0, 1.0]), 0.5, 0)
+            return 0.5, [c]
+
+        monkeypatch.setattr(session.WorldObserver, "contact_force", force)
+        sc = _scenario(tmp_path, "  criteria: {contact_force_max: 2.0}\n")
+    else:
+        tip = session.WorldObserver.tip_pose
+
+        def pose(self):
+            return np.full((4, 4), np.nan) if failing(self) else tip(self)
+
+        monkeypatch.setattr(session.WorldObserver, "tip_pose", pose)
+        sc = _scenario(tmp_path, "  criteria: {tip_tracking_error_max: 0.004}\n")
+    summary, verdict = run_scenario(sc, duration=0.5)
+    name = {"contact": "contact_force_max_n", "tip": "tip_tracking_error_max_m"}[broken]
+    assert np.isnan(getattr(summary, name)), summary
+    failed = [n for n, ok, _, _ in verdict.checks if not ok]
+    assert failed == [f"{name} (not measured)"], verdict.checks
