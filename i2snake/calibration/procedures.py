@@ -15,13 +15,20 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
 
-from i2snake.backends.base import Backend, ForceSensor, JointActuators, Master
+from i2snake.backends.base import (
+    Backend,
+    ForceSensor,
+    JointActuators,
+    Master,
+    StaleData,
+    Wrench,
+)
 from i2snake.calibration import deadband, ft, homing, payload, registration
 from i2snake.calibration.deadband import DeadbandFit
 from i2snake.calibration.errors import CalibrationDidNotConverge, CalibrationError, NotAtRest
@@ -345,6 +352,36 @@ class FTResult:
         )
 
 
+#: command (or sample) periods in a row an F/T reading may be stale while a procedure samples
+#: it at rest (0.5 s at 1 kHz): see :func:`fresh_readings`
+STALE_PATIENCE = 500
+
+
+def fresh_readings(
+    sensor: ForceSensor, n: int, period: Callable[[], None], patience: int = STALE_PATIENCE
+) -> Iterator[Wrench]:
+    """``n`` fresh readings of ``sensor``, one after each ``period()`` that gave one.
+
+    A stale reading is not a sample: the procedure stands (``period`` keeps the arm on its
+    pose) and waits for fresh ones.  One late datagram used to stop a whole calibration (the
+    emulated Net F/T on a busy machine: 80.2 ms old against 80 ms).  Stale for more than
+    ``patience`` periods in a row, the sensor is gone: :class:`StaleData` is raised.
+    """
+    stale = got = 0
+    while got < n:
+        period()
+        try:
+            w = sensor.read()
+        except StaleData:
+            stale += 1
+            if stale > patience:
+                raise
+            continue
+        stale = 0
+        got += 1
+        yield w
+
+
 def calibrate_ft(
     sensor: ForceSensor,
     advance: AdvanceFn,
@@ -358,6 +395,7 @@ def calibrate_ft(
     full_scale: Sequence[float] = ft.MINI40_FULL_SCALE,
     cal_file: str = "",
     progress: ProgressFn | None = None,
+    stale_patience: int = STALE_PATIENCE,
 ) -> FTResult:
     """Bias at rest, then (optionally) the axis check with known loads.
 
@@ -374,6 +412,7 @@ def calibrate_ft(
         full_scale: Rated range per axis (normalises the cross-talk).
         cal_file: The ``.cal`` file the driver uses (recorded in the file).
         progress: ``progress(done, total, label)``.
+        stale_patience: Periods in a row a reading may be stale (:func:`fresh_readings`).
 
     Raises:
         NotAtRest: the samples show that the handle was touched or moving.
@@ -382,9 +421,7 @@ def calibrate_ft(
     n_loads = 0 if known_loads is None else len(known_loads)
     total = samples + n_loads * (settle + load_samples)
     t, W = [], []
-    for k in range(samples):
-        advance()
-        w = sensor.read()
+    for k, w in enumerate(fresh_readings(sensor, samples, advance, stale_patience)):
         t.append(w.t)
         W.append(w.vector)
         progress(k + 1, total, "bias")
@@ -402,11 +439,11 @@ def calibrate_ft(
         for j, load in enumerate(loads):
             apply_load(load)
             acc = []
-            for k in range(settle + load_samples):
+            for _ in range(settle):
                 advance()
-                w = sensor.read()
-                if k >= settle:
-                    acc.append(w.vector)
+                done += 1
+            for w in fresh_readings(sensor, load_samples, advance, stale_patience):
+                acc.append(w.vector)
                 done += 1
                 progress(done, total, f"load {j + 1}/{len(loads)}")
             means.append(np.mean(acc, axis=0))
@@ -635,6 +672,9 @@ class PayloadConfig:
         samples: Readings averaged at each pose (each checked for rest, as the bias is).
         speed_fraction: Joint speed as a fraction of the arm's limits.
         margin: Distance kept from the joint limits [rad].
+        stale_patience: Command periods in a row the F/T reading may be stale while a pose
+            is sampled (:func:`fresh_readings`): the arm stands on its pose meanwhile;
+            stale longer, the calibration stops (and the arm returns).
     """
 
     poses: tuple[tuple[float, float, float], ...] = PAYLOAD_POSES
@@ -642,6 +682,7 @@ class PayloadConfig:
     samples: int = 200
     speed_fraction: float = 0.2
     margin: float = 0.1
+    stale_patience: int = STALE_PATIENCE
 
 
 @dataclass(frozen=True)
@@ -732,10 +773,12 @@ def calibrate_payload(
                 if done % 50 == 0:
                     progress(done, total, f"pose {j + 1}/{len(targets)}")
             t, W = [], []
-            for _ in range(cfg.samples):
+
+            def period(q=q):
                 arm.command(q)
                 advance()
-                w = sensor.read()
+
+            for w in fresh_readings(sensor, cfg.samples, period, cfg.stale_patience):
                 t.append(w.t)
                 W.append(w.vector)
                 done += 1

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from i2snake.backends.base import JointActuators, JointState, Wrench
 from i2snake.calibration import procedures as proc
 from i2snake.calibration.errors import CalibrationDidNotConverge, CalibrationError, NotAtRest
 from i2snake.calibration.fakes import (
@@ -235,3 +236,117 @@ def test_homing_without_a_stop_names_the_axis():
     dev = FakeStopMotors(clock, [0.0], [5.0])  # the stop is beyond the command limit
     with pytest.raises(CalibrationDidNotConverge, match=r"DOF 'm0': no hard stop found"):
         proc.home_axes(dev, dev.step, {"m0": 1.5}, threshold=0.1, speed=1.0)
+
+
+class _Wrist(JointActuators):
+    """7 arm joints that stand where they are commanded (1 ms periods)."""
+
+    def __init__(self, clock):
+        lower = np.full(7, -2.9)
+        super().__init__("fake-arm", tuple(f"j{i}" for i in range(1, 8)), lower, -lower,
+                         np.full(7, 1.4), 1e-3)  # fmt: skip
+        self.clock, self.q = clock, np.array([0.0, 0.5, 0.0, -1.2, 0.0, 0.9, 0.0])
+
+    def now(self):
+        return self.clock.t
+
+    def _command(self, position):
+        self.q = position.copy()
+
+    def _read(self):
+        z = np.zeros(7)
+        return JointState(self.clock.t, self.q.copy(), z, z)
+
+
+def _wrist_rotation(q):
+    """The sensor's rotation: joints 5, 6, 7 as z-y-x turns (any map serves the fit)."""
+    from i2snake.model.chain import rpy_matrix
+
+    return rpy_matrix((q[6], q[5], q[4]))
+
+
+class _WeighingFT(FakeFT):
+    """A payload's weight at the wrist's pose; its samples stop coming during ``gaps``
+    (reads by index): the newest sample ages and the sensor reads stale (max_age 20 ms)."""
+
+    def __init__(self, clock, arm, mass, com, gaps):
+        super().__init__(clock, np.random.default_rng(5), [0.3, -0.2, 0.5, 0.01, 0.0, -0.02],
+                         [0.01] * 3 + [1e-4] * 3)  # fmt: skip
+        self.max_age = 0.02
+        self.arm, self.mass, self.com, self.gaps = arm, mass, com, gaps
+        self.reads = self.stale = 0
+        self._t_newest = 0.0
+
+    def _read(self):
+        from i2snake.calibration.payload import gravity_wrench
+
+        self.reads += 1
+        if not any(a <= self.reads < b for a, b in self.gaps):
+            self._t_newest = self.clock.t
+            self.apply(gravity_wrench(_wrist_rotation(self.arm.q), self.mass, self.com, G))
+        else:
+            self.stale += self.clock.t - self._t_newest > self.max_age
+        w = super()._read()
+        return Wrench(self._t_newest, w.force, w.torque)
+
+
+G = (0.0, 0.0, -9.81)
+
+
+def _payload_run(gaps):
+    clock = Clock()
+    arm = _Wrist(clock)
+    q0 = arm.q.copy()
+    ft = _WeighingFT(clock, arm, 1.2, (0.004, -0.003, 0.07), gaps)
+
+    def advance():
+        clock.t += 1e-3
+
+    cfg = proc.PayloadConfig(settle=50, samples=100)
+    try:
+        return proc.calibrate_payload(arm, ft, advance, _wrist_rotation, G, config=cfg), ft
+    finally:
+        assert np.allclose(arm.q, q0), arm.q - q0  # the arm came back, whatever happened
+
+
+def test_a_payload_pose_waits_out_a_stale_sensor_and_stops_on_one_that_is_gone():
+    """The F/T samples stop for 0.3 s in the middle of a pose (a busy network or host; on
+    the emulator it was one 80.2 ms gap): the pose waits for fresh ones — stale readings are
+    not samples — and the payload is found as without the gap.  Stale for longer than
+    ``stale_patience`` (0.5 s), the sensor is gone: the calibration stops, and the arm is
+    brought back to its start."""
+    from i2snake.backends.base import StaleData
+
+    clean, _ = _payload_run([])
+    gap = (350, 650)  # reads: the third pose's samples (100 a pose)
+    found, ft = _payload_run([gap])
+    assert ft.stale > 200, ft.stale  # the readings were stale (not merely repeated)
+    assert found.fit.mass == pytest.approx(1.2, abs=2e-3)
+    assert np.allclose(found.fit.com, (0.004, -0.003, 0.07), atol=5e-4), found.fit.com
+    assert found.fit.mass == pytest.approx(clean.fit.mass, abs=1e-3)
+    assert len(found.q_arm) == len(clean.q_arm)
+    with pytest.raises(StaleData):
+        _payload_run([(350, 10**9)])
+
+
+def test_the_ft_bias_waits_out_a_stale_sensor_too():
+    """``calibrate ft`` the same way: 0.3 s without samples amid the bias's 400, then the
+    sensor gone for good."""
+    from i2snake.backends.base import StaleData
+
+    def run(gaps):
+        clock = Clock()
+        arm = _Wrist(clock)
+        ft = _WeighingFT(clock, arm, 0.0, (0.0, 0.0, 0.0), gaps)
+
+        def advance():
+            clock.t += 1e-3
+
+        return proc.calibrate_ft(ft, advance, samples=400), ft
+
+    res, ft = run([(150, 450)])
+    assert ft.stale > 200, ft.stale
+    assert res.rest.samples == 400
+    assert np.allclose(res.bias, ft.ground_truth_bias, atol=3e-3), res.bias
+    with pytest.raises(StaleData):
+        run([(150, 10**9)])
