@@ -117,6 +117,7 @@ class Robot:
         self.hardware.write_text(yaml.safe_dump(d))
         self.hw = load_hardware(self.hardware)
         self.hand_wrench = np.zeros(6)  # a hand on the handle, sensor frame (with a payload)
+        self.loop_started = threading.Event()  # set by the fixture as the runtime's run begins
         if payload is not None:  # its weight, at the pose the emulated arm stands in now
             self._weigh(platform, placement, payload)
 
@@ -142,6 +143,14 @@ class Robot:
         th.start()
         self.closers.insert(0, lambda: (done.set(), th.join()))
 
+    def wait_for_the_loop(self, then: float = 0.2, timeout: float = 30.0) -> None:
+        """Return ``then`` seconds after the run's control loop began (after connecting and
+        the F/T tare, however long they took: a hand put on the handle at a fixed time after
+        the drives were enabled could meet the tare on a slow machine)."""
+        if not self.loop_started.wait(timeout):
+            raise AssertionError(f"the control loop did not start within {timeout:g} s")
+        time.sleep(then)
+
     def press(self, pedal: str) -> None:
         from i2snake.drivers.pedals.keys import key_code
 
@@ -163,6 +172,15 @@ def robot_factory(tmp_path, monkeypatch):
         from i2snake.drivers.pedals import device
 
         monkeypatch.setattr(device, "EvdevSource", lambda path, grab: r.pedals)
+        from i2snake.runtime.teleop import TeleopRuntime
+
+        run = TeleopRuntime.run
+
+        def started(self, *args, **kwargs):
+            r.loop_started.set()
+            return run(self, *args, **kwargs)
+
+        monkeypatch.setattr(TeleopRuntime, "run", started)
         return r
 
     yield make
@@ -268,17 +286,13 @@ def test_a_turned_handle_comes_to_rest_when_its_weight_is_taken_out(
     turned, the weight's new direction reads as a push (1.2 kg × 9.81 × sin 4° ≈ 0.8 N, 8×
     f_c).  With the platform's payload the runtime takes the weight out at every pose and the
     arm comes to rest; with none (the single tare) it goes on moving after the hand is gone."""
-    from i2snake.drivers.epos2.codec import State402
 
     robot = robot_factory(payload=PAYLOAD)
     robot.press("global")
     moves: dict[str, float] = {}
 
-    def hand():  # after the drives are enabled and the 0.5 s tare, 0.4 s of a twist
-        end = time.monotonic() + 30
-        while robot.can.state(1) is not State402.OPERATION_ENABLED and time.monotonic() < end:
-            time.sleep(0.01)
-        time.sleep(0.9)
+    def hand():  # once the loop runs (after the tare), 0.4 s of a twist
+        robot.wait_for_the_loop()
         robot.hand_wrench = np.array([0.0, 0.0, 0.0, 0.15, 0.0, 0.0])
         q0 = robot.arm.q.copy()
         time.sleep(0.4)

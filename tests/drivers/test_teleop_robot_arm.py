@@ -17,15 +17,11 @@ from drivers.test_teleop_robot import _teleop, robot_factory  # noqa: F401 (a fi
 NO_PAYLOAD = (0.0, (0.0, 0.0, 0.0))  # (the Robot applies hand_wrench through its weigher)
 
 
-def _after_the_tare(robot, fault, seconds: float = 1.0):
-    """Run ``fault`` in a thread ``seconds`` after the drives are enabled."""
-    from i2snake.drivers.epos2.codec import State402
+def _after_the_tare(robot, fault, seconds: float = 0.3):
+    """Run ``fault`` in a thread ``seconds`` after the control loop began (after the tare)."""
 
     def run():
-        end = time.monotonic() + 30
-        while robot.can.state(1) is not State402.OPERATION_ENABLED and time.monotonic() < end:
-            time.sleep(0.01)
-        time.sleep(seconds)
+        robot.wait_for_the_loop(seconds)
         fault()
 
     th = threading.Thread(target=run, daemon=True)
