@@ -413,7 +413,13 @@ def ft_cmd(
       only: the known-load axis check is sim only (no loads are applied on hardware).
 
     \b
-    JSON: {"bias", "bias_std", "noise_std", "gain_error", "max_crosstalk", "bias_true", "file"}
+    With a payload on the sensor (the platform's mount.payload, or the file's payload
+    section) the bias includes its weight in the present pose, and a note says so:
+    `calibrate payload` fits the two together.
+
+    \b
+    JSON: {"bias", "bias_std", "noise_std", "gain_error", "max_crosstalk", "bias_true",
+          "payload_kg", "file"}
           [N, N·m; bias_true only in sim and with --emulate; on --backend real also
           "axis_check": "skipped (sim only)" and "cal": {serial, body_style, part_number,
           rated}]
@@ -424,6 +430,8 @@ def ft_cmd(
         backend, scene, "ft", out, plot_dir, emulate=emulate, hardware=hardware, cal_file=cal_file
     ) as rig:
         doc = run_ft(rig, out, plot_dir)
+    hangs = _payload_on_the_sensor(scene, out)
+    doc["payload_kg"] = hangs[0] if hangs else 0.0
     if as_json:
         echo_json(doc)
         return
@@ -441,6 +449,30 @@ def ft_cmd(
         click.echo(f"ATI .cal: {c['serial']} {c['body_style']} {c['part_number']}", err=True)
     if "axis_check" in doc:
         click.echo(f"known-load axis check: {doc['axis_check']}", err=True)
+    if hangs:
+        click.echo(
+            f"note: {hangs[0]:g} kg hang on the sensor ({hangs[1]}); this bias includes "
+            "their weight in the arm's present pose.  Teleoperation tares at its start and "
+            "takes the weight out at every pose; `i2snake calibrate payload` fits the bias "
+            "and the payload together.",
+            err=True,
+        )
+
+
+def _payload_on_the_sensor(scene: str, out: Path) -> tuple[float, str] | None:
+    """``(mass, where it is said)`` of what hangs on the F/T sensor, as teleoperation takes
+    it (the calibration file's ``payload`` section, else the platform's ``mount.payload``);
+    ``None`` for none."""
+    from i2snake.calibration.files import load_calibration
+    from i2snake.config.scene import load_scene
+    from i2snake.errors import I2SnakeError
+
+    with contextlib.suppress(I2SnakeError, OSError):
+        section = load_calibration(out).payload if out.exists() else None
+        if section is not None:
+            return (float(section.mass), f"the payload section of {out}") if section.mass else None
+    mass = float(load_scene(scene).load_platform().mount.payload.mass)
+    return (mass, "the platform's mount.payload") if mass > 0 else None
 
 
 # ---------------------------------------------------------------------------------------------

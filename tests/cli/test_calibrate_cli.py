@@ -310,3 +310,36 @@ def test_calibrate_payload_table_keeps_its_units(tmp_path, payload_scene):
     assert "mass [kg]" in res.output and "com z [mm]" in res.output  # not eaten as markup
     res = CliRunner().invoke(main, ["calibrate", "payload", "--emulate"])
     assert res.exit_code == 1 and "go with --backend real" in res.output, res.output
+
+
+def test_calibrate_ft_says_when_its_bias_holds_a_payloads_weight(tmp_path, payload_scene):
+    """1.4 kg on the sensor: ``calibrate ft``'s bias is the reading at rest, weight and all
+    (13.7 N off the bias the simulator hides), and it said nothing of it.  It now says so, and
+    where the payload comes from: the file's payload section, else the platform's."""
+    scene = payload_scene(1.4, (0.004, -0.003, 0.09))
+    out = tmp_path / "c.yaml"
+
+    def ft(*extra):
+        args = ["calibrate", "ft", "--scene", str(scene), "--out", str(out), *extra]
+        res = CliRunner().invoke(main, args)
+        assert res.exit_code == 0, res.output
+        return res
+
+    doc = json.loads(ft("--json").stdout)
+    assert doc["payload_kg"] == pytest.approx(1.4)
+    off = np.linalg.norm(np.array(doc["bias"][:3]) - doc["bias_true"][:3])
+    assert off == pytest.approx(1.4 * 9.81, rel=0.01), off  # what the note is about
+    assert "1.4 kg hang on the sensor (the platform's mount.payload)" in ft().stderr
+    res = CliRunner().invoke(
+        main, ["calibrate", "payload", "--scene", str(scene), "--out", str(out)]
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    text = out.read_text()
+    mass = load_calibration(out).payload.mass
+    out.write_text(text.replace(f"mass: {mass!r}", "mass: 0.9"))
+    assert "0.9 kg hang on the sensor (the payload section of" in ft().stderr
+    bare = payload_scene(0.0)
+    res = CliRunner().invoke(main, ["calibrate", "ft", "--scene", str(bare), "--json",
+                                    "--out", str(tmp_path / "bare.yaml")])  # fmt: skip
+    assert res.exit_code == 0 and json.loads(res.stdout)["payload_kg"] == 0.0, res.output
+    assert "hang on the sensor" not in res.stderr
