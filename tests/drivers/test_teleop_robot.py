@@ -13,6 +13,7 @@ import socket
 import threading
 import time
 import uuid
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -30,9 +31,27 @@ FT_OFFSET = (0.8, -0.5, 1.6, 0.012, -0.02, 0.007)  # [N, N·m] what an untared s
 
 
 def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    """A free UDP port for the FRI driver, below the kernel's ephemeral range.  The devices'
+    emulators and the other drivers bind ephemeral ports (port 0) after it is picked, and
+    one picked from that range and released can be given to one of them: "cannot bind
+    127.0.0.1:42272: Address already in use" failed a run here."""
+    import random
+
+    try:
+        ephemeral = Path("/proc/sys/net/ipv4/ip_local_port_range").read_text()
+        first = int(ephemeral.split()[0])
+    except (OSError, ValueError, IndexError):
+        first = 32768  # (Linux's default; elsewhere the range is the kernel's)
+    lo = max(1024, first - 12000)
+    for _ in range(200):
+        port = random.randrange(lo, first)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+            return port
+    raise AssertionError(f"no free UDP port in {lo}–{first - 1}")
 
 
 class Robot:
