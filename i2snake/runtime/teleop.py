@@ -1782,6 +1782,12 @@ class TeleopRuntime:
     ) -> Summary:
         """Run for ``duration`` seconds of clock time; return the summary.
 
+        The run ends when the clock reaches ``duration`` (at most ``duration / dt`` ticks):
+        on a clock of ticks (the simulator's, the emulated scripts') that is the ticks; on a
+        wall clock (the robot) it is wall time, however many ticks ran late.  Counted in
+        ticks, a loop that ran late ran on past it: ``teleop --backend real --duration 3.5``
+        lasted 4.2 s in a loaded interpreter.
+
         ``stop``: checked every tick; once it holds a signal number (``stop_requests`` of
         :mod:`i2snake.sim.gui`: Ctrl-C, SIGTERM) the run holds and ends, with the stop as the
         summary's ``fault`` (a stopped run is not a pass)."""
@@ -1789,6 +1795,7 @@ class TeleopRuntime:
         import time
 
         n = round(duration / self.dt)
+        end = (n - 0.5) * self.dt  # (half a tick short: the clock's rounding is not a tick)
         wall0 = time.perf_counter()
         with GcPauses() as pauses:
             for i in range(n):
@@ -1810,6 +1817,8 @@ class TeleopRuntime:
                 self.clock.wait_next()
                 if progress is not None and i % 100 == 0:
                     progress(self.clock.now())
+                if self.clock.now() >= end:
+                    break
         return self.finish(time.perf_counter() - wall0, pauses)
 
     def finish(self, wall_seconds: float, pauses: GcPauses | None = None) -> Summary:

@@ -364,6 +364,29 @@ def _after_the_twist(rec, scene) -> str:
     return arm_motion_report(rec, weigh, since=since)
 
 
+def test_a_late_loop_runs_for_the_duration_asked_not_longer(robot_factory, monkeypatch):
+    """Every tick of the robot's 2 ms loop made 1.5 ms longer (a loaded interpreter): the
+    run is ``--duration`` of wall time, with the late ticks counted as misses.  It had run
+    ``duration / tick`` ticks, however late: 1.5 s asked, 1.93 s run here."""
+    import json
+
+    from i2snake.runtime.teleop import TeleopRuntime
+
+    robot = robot_factory()
+    tick = TeleopRuntime.tick
+
+    def slow(self):
+        tick(self)
+        time.sleep(0.0015)
+
+    monkeypatch.setattr(TeleopRuntime, "tick", slow)
+    res = _teleop("--hardware", str(robot.hardware), "--duration", "1.5", "--json")
+    assert res.exit_code == 0, res.output
+    summary = json.loads(res.stdout)
+    assert summary["deadline_misses"] > 100, summary  # the loop was late
+    assert 1.49 <= summary["duration_s"] < 1.52, summary["duration_s"]
+
+
 def test_a_touched_handle_refuses_the_tare_and_nothing_moves(robot_factory):
     robot = robot_factory()
     noisy = threading.Event()
