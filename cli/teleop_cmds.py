@@ -100,13 +100,11 @@ def _print_summary(summary, verdict=None, *, robot: bool = False) -> None:
         # NaN: a measure the run could not take (no observer, a reading that was not a number)
         return "not measured" if math.isnan(x) else format(x * scale, fmt) + unit
 
-    mx, mean = s.tip_tracking_error_max_m, s.tip_tracking_error_mean_m
-    tip = (
-        f"{mx * 1e3:.3f} / {mean * 1e3:.3f} mm"
-        if math.isfinite(mx) and math.isfinite(mean)
-        else f"{shown(mx, 1e3, '.3f', ' mm')} / {shown(mean, 1e3, '.3f', ' mm')}"
+    tip = shown(s.tip_tracking_error_max_m, 1e3, ".3f", "")
+    t.add_row(
+        "tip tracking error max / mean",
+        f"{tip} / {shown(s.tip_tracking_error_mean_m, 1e3, '.3f', ' mm')}",
     )
-    t.add_row("tip tracking error max / mean", tip)
     t.add_row("RCM error max", shown(s.rcm_error_max_m, 1e3, ".3f", " mm"))
     t.add_row("contact force max", shown(s.contact_force_max_n, 1.0, ".3f", " N"))
     t.add_row(

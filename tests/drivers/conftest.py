@@ -48,6 +48,31 @@ def frozen_heap():
         yield
 
 
+def payload_weigher(scene, mass: float, com):
+    """``weigh(q_arm)``: what ``mass`` at ``com`` weighs on the sensor of ``scene``'s
+    platform and placement (6, sensor frame), as the runtime takes it out."""
+    from i2snake.calibration.payload import weigher
+    from i2snake.config.scene import load_scene
+    from i2snake.runtime.teleop import GRAVITY
+
+    sc = load_scene(scene)
+    return weigher(sc.load_platform(), sc.placement, mass, com, GRAVITY)
+
+
+def wrench_readings(r, weigh=None):
+    """``(t, w, left)`` of a recording's ``/wrench``: times, readings (n × 6) and, with
+    ``weigh``, the readings less the weight at the commanded joints of the same moment (what
+    the admittance was given; ``None`` without ``weigh``)."""
+    t = np.array([m.t for m in r.topic("/wrench")])
+    w = np.hstack([r.field("/wrench", "force_n", 3), r.field("/wrench", "torque_nm", 3)])
+    if weigh is None:
+        return t, w, None
+    tc = np.array([m.t for m in r.topic("/command")])
+    qc = r.field("/command", "arm_rad", 7)
+    c = np.minimum(np.searchsorted(tc, t), len(tc) - 1)
+    return t, w, w - np.array([weigh(qc[i]) for i in c])
+
+
 def arm_motion_report(path, weigh=None, since: float = 0.0, tol: float = 1e-6) -> str:
     """What a recording says about the arm's first motion after ``since`` [s] (run time): the
     tick it began, the measured and commanded joints' change, the events around it and the
@@ -79,15 +104,10 @@ def arm_motion_report(path, weigh=None, since: float = 0.0, tol: float = 1e-6) -
         j = int(np.searchsorted(tc, tk))
         for i in range(max(j - 2, 0), min(j + 3, len(tc))):
             lines.append(f"  /command {tc[i]:.4f} s: Δq {qc[i] - q[k0]}")
-        wm = r.topic("/wrench")
-        tw = np.array([m.t for m in wm])
-        w = np.hstack([r.field("/wrench", "force_n", 3), r.field("/wrench", "torque_nm", 3)])
+        tw, w, left = wrench_readings(r, weigh)
         i = int(np.searchsorted(tw, tk))
         for n in range(max(i - 3, 0), min(i + 2, len(tw))):
-            extra = ""
-            if weigh is not None:
-                c = min(int(np.searchsorted(tc, tw[n])), len(tc) - 1)
-                extra = f" less the weight {w[n] - weigh(qc[c])}"
+            extra = "" if left is None else f" less the weight {left[n]}"
             lines.append(f"  /wrench {tw[n]:.4f} s: {w[n]}{extra}")
     for m in r.topic("/events"):
         if abs(m.t - tk) < 0.5 or m.data.get("kind") not in ("mode",):

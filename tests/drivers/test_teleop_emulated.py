@@ -21,7 +21,6 @@ from i2snake.runtime.emulated_session import (
     check_transmission,
     run_scenario_emulated,
 )
-from i2snake.runtime.teleop import GRAVITY
 from i2snake.teleop.config import load_scenario
 
 SCENARIOS = ["global_positioning", "insertion_oesophagus", "nullspace_elbow", "lookback_free"]
@@ -228,13 +227,9 @@ def test_a_payload_weighs_on_the_emulated_sensor_and_is_taken_out(tmp_path, payl
     assert np.linalg.norm(force, axis=1).min() > 11.0, force[:3]
     arm = r.field("/measured", "arm_rad", 7)
     if np.abs(arm - arm[0]).max() >= 1e-4:  # (it did once in ~20 full runs: say how)
-        from i2snake.calibration.payload import weigher
-        from i2snake.config.scene import load_scene
+        from .conftest import arm_motion_report, payload_weigher
 
-        from .conftest import arm_motion_report
-
-        sc = load_scene(scene)
-        weigh = weigher(sc.load_platform(), sc.placement, 1.2, (0.004, -0.003, 0.07), GRAVITY)
+        weigh = payload_weigher(scene, 1.2, (0.004, -0.003, 0.07))
         pytest.fail(
             f"the arm moved {np.abs(arm - arm[0]).max():.3g} rad with nobody at the handle\n"
             + arm_motion_report(rec, weigh)

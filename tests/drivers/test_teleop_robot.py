@@ -343,23 +343,13 @@ def test_a_turned_handle_comes_to_rest_when_its_weight_is_taken_out(
 def _after_the_twist(rec, scene) -> str:
     """How the arm moved once the hand had let go (0.8 s after the last reading of its
     twist), and what the runtime was given then: a failure's message."""
-    from i2snake.calibration.payload import weigher
-    from i2snake.config.scene import load_scene
     from i2snake.recording.mcap_log import read_recording
-    from i2snake.runtime.teleop import GRAVITY
 
-    from .conftest import arm_motion_report
+    from .conftest import arm_motion_report, payload_weigher, wrench_readings
 
-    sc = load_scene(scene)
-    weigh = weigher(sc.load_platform(), sc.placement, *PAYLOAD, GRAVITY)
-    r = read_recording(rec)
-    tw = np.array([m.t for m in r.topic("/wrench")])
-    w = np.hstack([r.field("/wrench", "force_n", 3), r.field("/wrench", "torque_nm", 3)])
-    tc = np.array([m.t for m in r.topic("/command")])
-    qc = r.field("/command", "arm_rad", 7)
-    left = [abs(w[i, 3] - weigh(qc[min(int(np.searchsorted(tc, tw[i])), len(tc) - 1)])[3])
-            for i in range(len(tw))]  # fmt: skip
-    twisted = np.flatnonzero(np.array(left) > 0.05)
+    weigh = payload_weigher(scene, *PAYLOAD)
+    tw, _, left = wrench_readings(read_recording(rec), weigh)
+    twisted = np.flatnonzero(np.abs(left[:, 3]) > 0.05)
     since = float(tw[twisted[-1]]) + 0.8 if twisted.size else 0.0
     return arm_motion_report(rec, weigh, since=since)
 
