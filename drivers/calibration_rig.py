@@ -500,21 +500,34 @@ def _arm(rig, hw, platform, placement, emulate, closers, emulators) -> None:
     """The iiwa through FRI (after the F/T sensor: nothing moves before both answer); in
     emulation a KUKA controller emulator, and a hidden payload whose weight the Net F/T
     emulator reads at the emulated arm's pose."""
-    from i2snake.drivers.connect import FRI_SESSION_TIMEOUT
+    from i2snake.drivers.connect import FRI_SESSION_TIMEOUT, fri_controller
     from i2snake.drivers.emulated import arm_limits
-    from i2snake.drivers.fri import FriArm, FriControllerEmulator
+    from i2snake.drivers.fri import FriArm, FriControllerEmulator, controller_socket
 
     from i2snake.calibration.payload import sensor_rotation, weigher
 
     lo, hi, vel = arm_limits(platform)
     a = hw.arm
+    ctl = None
     if emulate:
-        a = dataclasses.replace(a, controller_host="127.0.0.1", port=0, bind_host="127.0.0.1")
-    arm = _open(
-        "iiwa (FRI)",
-        f"{a.bind_host}:{a.port}, controller {a.controller_host}",
-        lambda: FriArm("iiwa", a, lo, hi, vel),
-    )
+        ctl = controller_socket()  # the client takes datagrams from its port alone
+        a = dataclasses.replace(
+            a,
+            controller_host="127.0.0.1",
+            controller_port=ctl.getsockname()[1],
+            port=0,
+            bind_host="127.0.0.1",
+        )
+    try:
+        arm = _open(
+            "iiwa (FRI)",
+            f"{a.bind_host}:{a.port}, controller {fri_controller(a)}",
+            lambda: FriArm("iiwa", a, lo, hi, vel),
+        )
+    except BaseException:
+        if ctl is not None:  # (else the emulator closes it)
+            ctl.close()
+        raise
     closers.insert(0, arm.close)  # the arm stops before the sensor closes
     if emulate:
         emu = FriControllerEmulator(
@@ -525,6 +538,7 @@ def _arm(rig, hw, platform, placement, emulate, closers, emulators) -> None:
             send_period=a.send_period,
             latency_slack=round(20 * TIMING_MARGIN),
             window=round(200 * TIMING_MARGIN),
+            sock=ctl,
         )
         emulators.insert(0, emu)
         rig.extra["emulators"]["arm"] = emu
@@ -548,7 +562,7 @@ def _arm(rig, hw, platform, placement, emulate, closers, emulators) -> None:
         rig.payload_config = PayloadConfig(settle=300, speed_fraction=0.3)
     _open(
         "iiwa (FRI)",
-        f"controller {a.controller_host} → {a.bind_host}:{a.port}",
+        f"controller {fri_controller(a)} → {a.bind_host}:{a.port}",
         lambda: arm.wait_for_session(timeout=FRI_SESSION_TIMEOUT),
     )
     rig.arm = arm

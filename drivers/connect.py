@@ -21,7 +21,7 @@ from collections.abc import Callable
 from typing import Any
 
 from i2snake.backends.base import Backend, BackendSet
-from i2snake.config.hardware import CanBus, Hardware
+from i2snake.config.hardware import CanBus, Fri, Hardware
 from i2snake.config.platform import Platform
 from i2snake.errors import I2SnakeError
 
@@ -54,6 +54,11 @@ def open_device(what: str, where: str, build: Callable[[], Any], quiet: str = ""
     finally:
         if lg is not None:
             lg.setLevel(level)
+
+
+def fri_controller(cfg: Fri) -> str:
+    """Where the FRI client takes the controller's datagrams from, for messages."""
+    return f"{cfg.controller_host}:{cfg.controller_port or 'any port'}"
 
 
 def can_where(bus: CanBus) -> str:
@@ -129,13 +134,13 @@ def connect_platform(
         a = hw.arm
         arm = open_device(
             "iiwa (FRI)",
-            f"{a.bind_host}:{a.port}, controller {a.controller_host}",
+            f"{a.bind_host}:{a.port}, controller {fri_controller(a)}",
             lambda: FriArm("iiwa", a, lo, hi, vel),
         )
         opened.append(arm)
         open_device(
             "iiwa (FRI)",
-            f"controller {a.controller_host} → {a.bind_host}:{a.port}",
+            f"controller {fri_controller(a)} → {a.bind_host}:{a.port}",
             lambda: arm.wait_for_session(timeout=session_timeout),
         )
         buses = hw.can_buses

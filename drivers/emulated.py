@@ -173,7 +173,7 @@ def start_emulated_platform(
     from i2snake.drivers.ati.emulator_process import NetFtEmulatorProcess
     from i2snake.drivers.epos2 import Epos2Emulator, MotorModel
     from i2snake.drivers.epos2.codec import AxisScale
-    from i2snake.drivers.fri import FriArm, FriControllerEmulator
+    from i2snake.drivers.fri import FriArm, FriControllerEmulator, controller_socket
     from i2snake.drivers.igtl import IgtlMaster, IgtlMasterEmulator
     from i2snake.drivers.pedals import EvdevPedals, QueueEventSource
 
@@ -249,15 +249,24 @@ def start_emulated_platform(
         backends += list(groups.values())
 
         lo, hi, vel = arm_limits(platform)
-        fri_cfg = dataclasses.replace(
-            hw.arm, controller_host="127.0.0.1", port=0, bind_host="127.0.0.1"
-        )
-        arm = FriArm("iiwa", fri_cfg, lo, hi, vel)
-        backends.insert(len(groups), arm)
         if arm_q0 is None:
             from i2snake.config.placement import load_placement
 
             arm_q0 = np.array(load_placement("ent").arm_home)
+        ctl = controller_socket()  # the client takes datagrams from its port alone, as on a robot
+        try:
+            fri_cfg = dataclasses.replace(
+                hw.arm,
+                controller_host="127.0.0.1",
+                controller_port=ctl.getsockname()[1],
+                port=0,
+                bind_host="127.0.0.1",
+            )
+            arm = FriArm("iiwa", fri_cfg, lo, hi, vel)
+        except BaseException:
+            ctl.close()
+            raise
+        backends.insert(len(groups), arm)
         emus.arm = FriControllerEmulator(
             arm.address,
             arm_q0,
@@ -271,6 +280,7 @@ def start_emulated_platform(
             # while the interpreter is busy is diluted over 0.8 s instead of 0.2 s)
             latency_slack=round(20 * timing_margin),
             window=round(200 * timing_margin),
+            sock=ctl,
         )
 
         nf = hw.force_sensor.netft

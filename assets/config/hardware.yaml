@@ -61,6 +61,7 @@ instruments:
 
 arm:
   controller_host: 172.31.1.147   # KUKA controller, KONI port
+  controller_port: 30200          # it sends from here (setPortOnController); nothing else is taken
   port: 30200                     # FRI default
   bind_host: 0.0.0.0
   version: 1                      # Sunrise.OS 1.x → FRI 1.15

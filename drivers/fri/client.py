@@ -12,10 +12,12 @@ its own sequence counter and the reflected one, except in IDLE.  The joint posit
 :meth:`FriArm.command` itself is refused (``DeviceFault``) unless the session is
 ``COMMANDING_ACTIVE`` at ``GOOD`` or better (the ``Arm`` base class), so the controller holds.
 Malformed datagrams (undecodable, a non-finite value, a joint beyond ±2π), datagrams from another
-host, older datagrams (a sequence counter behind the newest: UDP may reorder) and lost cycles
-(gaps in the controller's sequence counter) are counted in :attr:`FriArm.stats`, never raised; a
-malformed or older datagram is neither taken as the arm's state nor answered.  A counter that
-stays behind for ``RESYNC_AFTER`` datagrams in a row is a restarted controller, and is followed.
+host or another port than ``controller_port`` (KUKA's SDK connects its socket to the controller, so
+it takes nothing else either), older datagrams (a sequence counter behind the newest: UDP may
+reorder) and lost cycles (gaps in the controller's sequence counter) are counted in
+:attr:`FriArm.stats`, never raised; a malformed or older datagram is neither taken as the
+arm's state nor answered.  A counter that stays behind for ``RESYNC_AFTER`` datagrams in a row is
+a restarted controller, and is followed.
 """
 
 from __future__ import annotations
@@ -122,6 +124,8 @@ class FriArm(Arm):
             if cfg.controller_host in ("", "0.0.0.0")
             else resolve_udp(name, cfg.controller_host, 0)[0]
         )
+        self._controller_port = int(cfg.controller_port)
+        self._foreign_from: tuple[str, int] | None = None  # the last sender dropped as foreign
         self.sock = sock or socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         if sock is None:
             try:
@@ -154,8 +158,16 @@ class FriArm(Arm):
                 return self._read()
             time.sleep(0.002)
         got = "nothing" if self._monitor is None else _SESSION[self._monitor.session_state].value
+        why = ""
+        if self._monitor is None and self._foreign_from is not None:
+            host, port = self._foreign_from
+            want = f"{self.cfg.controller_host}:{self._controller_port or 'any port'}"
+            why = (
+                f"; {self.stats.foreign} datagrams from {host}:{port} dropped, not from the "
+                f"controller at {want} (arm.controller_host / controller_port)"
+            )
         raise DeviceFault(
-            f"{self.name}: no {session.value} session within {timeout:g} s (got {got})"
+            f"{self.name}: no {session.value} session within {timeout:g} s (got {got}){why}"
         )
 
     def command(self, position: np.ndarray) -> None:
@@ -207,8 +219,12 @@ class FriArm(Arm):
                 continue
             except OSError:
                 return  # socket closed
-            if self._controller and addr[0] != self._controller:
+            if self._controller and (
+                addr[0] != self._controller
+                or (self._controller_port and addr[1] != self._controller_port)
+            ):
                 self.stats.foreign += 1
+                self._foreign_from = addr
                 continue
             try:
                 m = fc.decode_monitor(data)

@@ -28,6 +28,18 @@ from i2snake.drivers.fri import codec as fc
 log = logging.getLogger(__name__)
 
 
+def controller_socket(host: str = "127.0.0.1") -> socket.socket:
+    """A UDP socket on a free port of ``host`` for :class:`FriControllerEmulator` to send from:
+    its port is the client's ``controller_port`` (``sock.getsockname()[1]``)."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.bind((host, 0))
+    except OSError:
+        sock.close()
+        raise
+    return sock
+
+
 class FriControllerEmulator:
     """The controller side of FRI on 127.0.0.1.
 
@@ -42,6 +54,8 @@ class FriControllerEmulator:
         seed: Seed of the loss RNG.
         auto_command: Start commanding as soon as the quality allows.
         bind_host: Local address of the controller socket.
+        sock: An already bound UDP socket to send from (the client's ``controller_port`` is its
+            port); default: a new one on ``bind_host``, any free port.
     """
 
     def __init__(
@@ -59,6 +73,7 @@ class FriControllerEmulator:
         window: int = 200,
         latency_slack: int = 20,
         bind_host: str = "127.0.0.1",
+        sock: socket.socket | None = None,
     ) -> None:
         self.client = client
         self.version = version
@@ -85,8 +100,7 @@ class FriControllerEmulator:
         self.violations = 0
         self._in_state = 0
         self._lock = threading.Lock()
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind((bind_host, 0))
+        self.sock = controller_socket(bind_host) if sock is None else sock
         self.sock.setblocking(False)
         self._stop = threading.Event()
         self.started = time.monotonic()

@@ -124,6 +124,14 @@ class Fri:
     """The iiwa's Fast Robot Interface link (UDP)."""
 
     controller_host: str = param("172.31.1.147", doc="the KUKA controller (KONI)")
+    controller_port: int = param(
+        30200,
+        ge=0,
+        le=65535,
+        doc="UDP port the controller sends from (Sunrise FRIConfiguration.setPortOnController, "
+        "by default the client's port); datagrams from any other port are dropped, as KUKA's "
+        "client SDK drops them (0: any port of controller_host)",
+    )
     port: int = param(30200, ge=0, le=65535, doc="UDP port the client listens on (0: any free)")
     bind_host: str = param("0.0.0.0", doc="local address to listen on")
     version: Literal[1, 2] = param(
@@ -172,7 +180,12 @@ class NiDaq:
     channels: str = param("Dev1/ai0:5", doc="NI-DAQmx physical channels of the 6 gauges")
     terminal: Literal["RSE", "NRSE", "DIFF"] = "RSE"
     calibration: str = param("", doc="path of the ATI .cal file (XML)")
-    rate: float = param(1000.0, unit="Hz", gt=0.0)
+    rate: float = param(
+        8000.0,
+        unit="Hz",
+        gt=0.0,
+        doc="sample clock per gauge (paper: 8 kHz; 6 × 8 kS/s is the USB-6009's aggregate)",
+    )
     voltage_range: float = param(10.0, unit="V", gt=0.0)
     max_age: float = param(0.010, unit="s", gt=0.0)
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from i2snake.drivers.fri import FriArm, FriControllerEmulator
+from i2snake.drivers.fri import FriArm, FriControllerEmulator, controller_socket
 from i2snake.drivers.fri import codec as fc
 
 from i2snake.backends.base import ArmSession, DeviceFault, LinkQuality
@@ -113,8 +113,12 @@ def test_random_bytes_never_crash_the_decoder(data):
 
 @pytest.fixture
 def arm():
+    # controller_port 0: any port of the controller's host, so that each test's emulators can
+    # send from ports of their own (the port filter has tests of its own below)
     # max_age: a loaded CI machine may starve the receive thread for tens of ms
-    cfg = Fri(controller_host="127.0.0.1", port=0, bind_host="127.0.0.1", max_age=1.0)
+    cfg = Fri(
+        controller_host="127.0.0.1", controller_port=0, port=0, bind_host="127.0.0.1", max_age=1.0
+    )
     a = FriArm("iiwa", cfg, LOWER, UPPER, VEL)
     yield a
     a.close()
@@ -214,7 +218,7 @@ def test_malformed_and_foreign_datagrams_are_dropped_and_counted(arm):
 
 
 def test_datagrams_from_another_host_are_ignored():
-    cfg = Fri(controller_host="127.0.0.2", port=0, bind_host="127.0.0.1")
+    cfg = Fri(controller_host="127.0.0.2", controller_port=0, port=0, bind_host="127.0.0.1")
     a = FriArm("iiwa", cfg, LOWER, UPPER, VEL)
     try:
         with controller(a):
@@ -226,11 +230,73 @@ def test_datagrams_from_another_host_are_ignored():
         a.close()
 
 
+def test_only_the_controllers_port_is_taken_and_answered():
+    """As KUKA's SDK, which connects its socket to the controller: another sender on the
+    controller's host (a stale emulator, another program) is neither the arm's state nor
+    answered."""
+    import socket
+
+    ctl = controller_socket()
+    cfg = Fri(
+        controller_host="127.0.0.1",
+        controller_port=ctl.getsockname()[1],
+        port=0,
+        bind_host="127.0.0.1",
+        max_age=1.0,
+    )
+    a = FriArm("iiwa", cfg, LOWER, UPPER, VEL)
+    other = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    other.bind(("127.0.0.1", 0))
+    other.settimeout(0.2)
+    try:
+        with FriControllerEmulator(a.address, Q0, VEL, sock=ctl):
+            a.wait_for_session(timeout=10)
+            assert a.stats.foreign == 0
+            far = monitor(sequence_counter=1 << 30, measured_position=tuple(Q0 + 0.3))
+            for _ in range(5):
+                other.sendto(fc.encode_monitor(far), a.address)
+            wait_until(lambda: a.stats.foreign == 5, what="5 datagrams dropped as foreign")
+            with pytest.raises(TimeoutError):
+                other.recvfrom(2048)  # not answered
+            np.testing.assert_allclose(a.read().position, Q0, atol=1e-6)
+            assert a.read().session is ArmSession.COMMANDING_ACTIVE
+    finally:
+        other.close()
+        a.close()
+
+
+def test_a_controller_on_another_port_is_named_when_no_session_comes():
+    silent = controller_socket()  # the port the file names; nothing sends from it
+    cfg = Fri(
+        controller_host="127.0.0.1",
+        controller_port=silent.getsockname()[1],
+        port=0,
+        bind_host="127.0.0.1",
+    )
+    a = FriArm("iiwa", cfg, LOWER, UPPER, VEL)
+    try:
+        with controller(a) as emu:  # on a port of its own
+            emu_port = emu.sock.getsockname()[1]
+            with pytest.raises(DeviceFault) as e:
+                a.wait_for_session(timeout=0.5)
+        msg = str(e.value)
+        assert f"from 127.0.0.1:{emu_port} dropped" in msg, msg
+        assert f"controller at 127.0.0.1:{silent.getsockname()[1]}" in msg, msg
+        assert "controller_port" in msg and a.stats.received == 0
+    finally:
+        silent.close()
+        a.close()
+
+
 def test_stale_when_the_controller_stops():
     from i2snake.backends.base import StaleData
 
     a = FriArm(
-        "iiwa", Fri(controller_host="127.0.0.1", port=0, bind_host="127.0.0.1"), LOWER, UPPER, VEL
+        "iiwa",
+        Fri(controller_host="127.0.0.1", controller_port=0, port=0, bind_host="127.0.0.1"),
+        LOWER,
+        UPPER,
+        VEL,
     )
     try:
         with controller(a):
@@ -258,7 +324,8 @@ def test_close_sends_hold_then_stops(arm):
 
 def test_config_version_is_used():
     cfg = dataclasses.replace(
-        Fri(controller_host="127.0.0.1", port=0, bind_host="127.0.0.1"), version=2
+        Fri(controller_host="127.0.0.1", controller_port=0, port=0, bind_host="127.0.0.1"),
+        version=2,
     )
     a = FriArm("iiwa", cfg, LOWER, UPPER, VEL)
     try:
@@ -301,7 +368,9 @@ class _HandController:
 @pytest.fixture(params=["127.0.0.1"])
 def hand_arm(request):
     """An FriArm and a hand-driven controller; ``controller_host`` from the parameter."""
-    cfg = Fri(controller_host=request.param, port=0, bind_host="127.0.0.1", max_age=5.0)
+    cfg = Fri(
+        controller_host=request.param, controller_port=0, port=0, bind_host="127.0.0.1", max_age=5.0
+    )
     a = FriArm("iiwa", cfg, LOWER, UPPER, VEL)
     ctl = _HandController(a)
     yield a, ctl
@@ -353,7 +422,7 @@ def test_a_port_in_use_is_a_one_line_fault_and_leaves_no_socket():
     taken.bind(("127.0.0.1", 0))
     port = taken.getsockname()[1]
     try:
-        cfg = Fri(controller_host="127.0.0.1", port=port, bind_host="127.0.0.1")
+        cfg = Fri(controller_host="127.0.0.1", controller_port=0, port=port, bind_host="127.0.0.1")
         with pytest.raises(DeviceFault, match="cannot bind"):
             FriArm("iiwa", cfg, LOWER, UPPER, VEL)
         gc.collect()

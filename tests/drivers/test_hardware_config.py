@@ -32,6 +32,7 @@ def test_shipped_example_loads_with_one_bus_per_subsystem():
         (lambda d: d["snake"]["axes"][0].update(sign=2), "snake.axes[0].sign"),
         (lambda d: d["snake"].update(homing_method=7), "snake.homing_method"),
         (lambda d: d["arm"].update(version=3), "arm.version"),
+        (lambda d: d["arm"].update(controller_port=70000), "arm.controller_port"),
         (lambda d: d["snake"].update(master_id=3), "snake.master_id"),
         (lambda d: d["snake"]["axes"][0].update(node_id=128), "snake.axes[0].node_id"),
         (lambda d: d.update(extra=1), "extra"),

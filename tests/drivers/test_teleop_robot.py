@@ -65,7 +65,7 @@ class Robot:
             joint_limits,
         )
         from i2snake.drivers.epos2 import Epos2Emulator, MotorModel
-        from i2snake.drivers.fri import FriControllerEmulator
+        from i2snake.drivers.fri import FriControllerEmulator, controller_socket
         from i2snake.drivers.igtl import IgtlMasterEmulator
         from i2snake.drivers.pedals import QueueEventSource
 
@@ -77,8 +77,11 @@ class Robot:
         for k in ("heartbeat_timeout", "master_timeout"):
             d["snake"][k] *= MARGIN
         port = _free_udp_port()
+        ctl = controller_socket()  # the controller's port: the driver takes no other
+        self.closers.append(ctl.close)
         d["arm"].update(
             controller_host="127.0.0.1",
+            controller_port=ctl.getsockname()[1],
             port=port,
             bind_host="127.0.0.1",
             send_period=0.002,
@@ -106,6 +109,7 @@ class Robot:
             send_period=0.002,
             latency_slack=round(20 * MARGIN),
             window=round(200 * MARGIN),
+            sock=ctl,
         )
         self.closers.append(self.arm.close)
         nf = hw0.force_sensor.netft
