@@ -9,7 +9,7 @@ scenario:
   wrench: nullspace_wrench.csv
   duration: 7.2
   start: {insertion: -0.03}
-  teleop: {nullspace_gain: 0.3}
+  teleop: {nullspace_gain: 0.3}       # k of Eq. 16, bench nullspace's (default 0.05): Fig. 8's travel
   criteria:
     elbow_travel_min: 0.20            # [m] (paper: tens of cm)
     ee_drift_nullspace_max: 0.00001   # [m] simulated tip (paper, Fig. 8c: < 10 µm; here 0.1 µm)

@@ -42,7 +42,9 @@ ik:
 
 nullspace:                      # Figs. 8b–d: the handle force drives joint 3 (Eq. 16)
   dt: 0.001                     # [s] the iiwa link period
-  gain: 0.3                     # k of Eq. 16 [rad/(s·N)]
+  gain: 0.3                     # k of Eq. 16 [rad/(s·N)]; the paper gives none: 0.3 moves the
+                                #   elbow its Fig. 8 tens of cm under this 4 N profile (teleop's
+                                #   default, teleop.nullspace_gain, is a gentler 0.05)
   joint: lbr_iiwa_joint_3
   corrections: 1                # extra task-only iterations per period
   # force along T_fm (the direction the elbow moves), piecewise linear: [t s, F N]

@@ -25,8 +25,10 @@ snake:
   section_velocity_limit: 1.5   # [chosen] rad/s
   vertebra_mass: 0.010          # [chosen] 10 g of 3D-printed stainless steel per vertebra
   tendons:
-    # 8 tendons per section [paper]: an antagonistic actuation pair per plane (4, on the outer
-    # circle) and 4 passive coupling tendons (inner circle) that tie the two same-plane rolling
+    # 8 tendons per section [paper], split [chosen] (the paper says only that same-plane
+    # rolling joints are "coupled mechanically" and that the 26 are driven by 7 motors): an
+    # antagonistic actuation pair per plane (4, on the outer circle, on the capstans) and 4
+    # passive coupling tendons (inner circle, on no motor) that tie the two same-plane rolling
     # joints of the section together; plus 2 on the base-roll pulley: 26 tendons [paper].
     actuation_radius: 0.0072    # [chosen] outside the channels (which reach 6 mm)
     coupling_radius: 0.0064     # [chosen]

@@ -22,17 +22,31 @@ from i2snake.errors import ConfigError
 class Rates:
     """Loop rates of the paper [Hz]; each period must be a whole number of physics ticks."""
 
-    arm: float = param(1000.0, unit="Hz", gt=0.0, doc="iiwa link (FRI)")
-    ik: float = param(1000.0, unit="Hz", gt=0.0, doc="dual-step IK iterations (paper: > 1 kHz)")
+    arm: float = param(
+        1000.0,
+        unit="Hz",
+        gt=0.0,
+        doc="iiwa link (FRI), the paper's, for the record: the loop ticks at its clock's rate, "
+        "the scene's physics.rate in simulation, 1 / arm.send_period on the robot",
+    )
+    ik: float = param(
+        1000.0,
+        unit="Hz",
+        gt=0.0,
+        doc="dual-step IK iterations run (a whole number per tick); the paper's '> 1 kHz' is "
+        "what it can compute (`i2snake bench rates`: dual_step_ik_hz)",
+    )
     master: float = param(100.0, unit="Hz", gt=0.0)
     snake: float = param(100.0, unit="Hz", gt=0.0, doc="snake and instrument motors")
     ft: float = param(
         8000.0,
         unit="Hz",
         gt=0.0,
-        doc="the F/T sensor's sample rate (paper: 8 kHz): in the hands-on modes each tick takes "
-        "every sample since the last (8 per 1 ms tick), held over the admittance steps from its "
-        "own time; a block is bounded at 0.1 s of samples",
+        doc="the F/T sample rate a block is sized for (paper: 8 kHz): in the hands-on modes each "
+        "tick takes every sample since the last (8 per 1 ms tick), held over the admittance "
+        "steps from its own time, and a block is bounded at 0.1 s of samples at this rate.  The "
+        "samples come at the sensor's own rate: the scene's devices.force_sensor.rate, the "
+        "hardware file's netft.rdt_rate or daq.rate",
     )
     admittance_dt: float = param(50e-6, unit="s", gt=0.0, doc="admittance integration step")
 
@@ -97,7 +111,13 @@ class TeleopSettings:
         ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)),
         doc="tracker axes in the monitor frame (from i2snake calibrate master)",
     )
-    nullspace_gain: float = param(0.05, unit="rad/(s·N)", gt=0.0, doc="k of Eq. 16")
+    nullspace_gain: float = param(
+        0.05,
+        unit="rad/(s·N)",
+        gt=0.0,
+        doc="k of Eq. 16 (the paper gives none; 4 N at the handle turns joint 3 at about 0.2 rad/s; "
+        "the nullspace_elbow scenario and bench nullspace take 0.3 for Fig. 8's travel)",
+    )
     nullspace_deadband: float = param(
         0.1,
         unit="N",
