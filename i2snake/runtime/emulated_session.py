@@ -45,6 +45,7 @@ from i2snake.runtime.clock import WallClock
 from i2snake.runtime.session import Verdict, check_criteria, scenario_start, scene_for
 from i2snake.runtime.teleop import Summary, TeleopRuntime
 from i2snake.teleop.config import Scenario
+from i2snake.teleop.scripted import TrackerNoise, tracker_noise
 from i2snake.teleop.scripts import MasterScript, WrenchScript
 
 log = logging.getLogger(__name__)
@@ -137,6 +138,7 @@ class ScriptFeeder:
         weight: Optional ``weight()``: what the payload weighs on the sensor now (6, sensor
             frame), added to the wrench on every feed — the platform's ``mount.payload`` at
             the emulated arm's pose, as a real sensor would read it.
+        noise: The tracker's noise on the streamed poses (optional).
     """
 
     def __init__(
@@ -147,17 +149,24 @@ class ScriptFeeder:
         wrench: WrenchScript | None,
         inject: Callable[[float, Any], None] | None = None,
         weight: Callable[[], np.ndarray] | None = None,
+        noise: TrackerNoise | None = None,
     ) -> None:
         from i2snake.drivers.pedals.keys import key_code
 
         self.emus, self.master, self.wrench, self.inject = emulators, master, wrench, inject
         self.weight = weight
+        self.noise = noise
         self.codes = {p: key_code(k, key=f"keys.{p}") for p, k in hardware.pedals.keys.items()}
         self._held: set[str] = set()
 
+    def pose(self, t: float) -> np.ndarray:
+        """The master pose streamed at ``t`` (the script's, with the tracker's noise)."""
+        T = self.master.pose(t)
+        return T if self.noise is None else self.noise.apply(T, t)
+
     def __call__(self, t: float) -> None:
         e = self.emus
-        e.master.set_pose(self.master.pose(t), self.master.grip_at(t))
+        e.master.set_pose(self.pose(t), self.master.grip_at(t))
         held = {p.value for p in self.master.pedals_at(t)}
         for p in sorted(self._held - held):
             e.pedals.release(self.codes[p])
@@ -299,9 +308,17 @@ def run_scenario_emulated(
             pl = platform.mount.payload
             weigh = weigher(platform, placement, pl.mass, pl.com, GRAVITY)
             weight = lambda: weigh(emus.arm.q.copy())  # noqa: E731
-        feeder = ScriptFeeder(emus, devices.extra["hardware"], master, wrench, inject, weight)
+        feeder = ScriptFeeder(
+            emus,
+            devices.extra["hardware"],
+            master,
+            wrench,
+            inject,
+            weight,
+            noise=tracker_noise(scenario),
+        )
         feeder(0.0)
-        _wait_for_master(devices, master.pose(0.0), MASTER_SETTLE_TIMEOUT)
+        _wait_for_master(devices, feeder.pose(0.0), MASTER_SETTLE_TIMEOUT)
         if record is not None:
             from i2snake.recording.mcap_log import Recorder
 

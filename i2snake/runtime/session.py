@@ -22,7 +22,7 @@ from i2snake.model.chain import homogeneous, rpy_matrix
 from i2snake.runtime.clock import SimClock
 from i2snake.runtime.teleop import Summary, TeleopRuntime
 from i2snake.teleop.config import Criteria, Scenario, TeleopSettings
-from i2snake.teleop.scripted import ScriptedMaster, ScriptedPedals
+from i2snake.teleop.scripted import ScriptedMaster, ScriptedPedals, tracker_noise
 from i2snake.teleop.scripts import MasterScript, WrenchScript
 
 log = logging.getLogger(__name__)
@@ -287,6 +287,7 @@ def run_scenario(
                 scenario.teleop.rates.master,
                 max_age=scenario.teleop.safety.master_max_age,
                 dropout=master_dropout,
+                noise=tracker_noise(scenario),
             ),
             pedals=ScriptedPedals(master, now),
             instruments=sim.instruments,

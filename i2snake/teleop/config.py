@@ -151,6 +151,28 @@ class TeleopSettings:
 
 
 @dataclass(frozen=True, kw_only=True)
+class MasterNoise:
+    """The EM tracker's noise on the scripted master: zero-mean and Gaussian, drawn anew for
+    each master sample (at ``teleop.rates.master``) from the scenario's seed and the sample's
+    index, so that a run and its replay see the same noise."""
+
+    position: float = param(
+        0.0,
+        unit="m",
+        ge=0.0,
+        le=0.01,
+        doc="σ on each tracker axis (paper: the trakSTAR's precision is 1.4 mm)",
+    )
+    rotation: float = param(
+        0.0, unit="rad", ge=0.0, le=0.1, doc="σ of each component of a rotation vector"
+    )
+
+    @property
+    def any(self) -> bool:
+        return self.position > 0.0 or self.rotation > 0.0
+
+
+@dataclass(frozen=True, kw_only=True)
 class Start:
     """Where the platform starts: the snake base on the insertion axis, the snake's shape."""
 
@@ -208,6 +230,7 @@ class Scenario:
         "", doc="calibration YAML (i2snake calibrate), relative to the scenario file; empty: none"
     )
     start: Start = field(default_factory=Start)
+    master_noise: MasterNoise = field(default_factory=MasterNoise)
     teleop: TeleopSettings = field(default_factory=TeleopSettings)
     criteria: Criteria = field(default_factory=Criteria)
     source: str = field(default="", metadata={"internal": True})

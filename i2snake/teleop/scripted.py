@@ -11,9 +11,58 @@ import math
 from collections.abc import Callable
 
 import numpy as np
+import pinocchio as pin
 
 from i2snake.backends.base import Master, MasterSample, Pedals, PedalState
 from i2snake.teleop.scripts import MasterScript
+
+
+class TrackerNoise:
+    """Gaussian noise on master poses, held over each sample period: sample ``k`` (the one at
+    ``floor(t · rate)``) gets its own draw from ``(seed, k)``, whatever the order or number of
+    reads, so that a sample read at every 1 ms tick is the same sample and a replay sees the
+    noise its run saw.
+
+    Args:
+        position: σ on each axis of the tracker frame [m].
+        rotation: σ of each component of a rotation vector, applied in the tracker frame [rad].
+        rate: The master's sample rate [Hz].
+        seed: The scenario's seed.
+    """
+
+    def __init__(self, position: float, rotation: float, rate: float, seed: int = 0) -> None:
+        if not (position >= 0.0 and rotation >= 0.0 and rate > 0.0):
+            raise ValueError(f"expected σ >= 0 and rate > 0, got {position}, {rotation}, {rate}")
+        self.position, self.rotation, self.rate = float(position), float(rotation), float(rate)
+        self.seed = int(seed)
+        self._k: int | None = None
+        self._dp = np.zeros(3)
+        self._R = np.eye(3)
+
+    def _draw(self, k: int) -> None:
+        rng = np.random.default_rng([self.seed, abs(k), int(k < 0)])
+        self._dp = rng.normal(0.0, self.position, 3) if self.position else np.zeros(3)
+        w = rng.normal(0.0, self.rotation, 3) if self.rotation else np.zeros(3)
+        self._R = pin.exp3(w)
+        self._k = k
+
+    def apply(self, T: np.ndarray, t: float) -> np.ndarray:
+        """``T`` (4×4, tracker frame) with the noise of the sample at ``t`` [s] (a new array)."""
+        k = math.floor(t * self.rate + 1e-9)
+        if k != self._k:
+            self._draw(k)
+        out = np.array(T, dtype=float)
+        out[:3, :3] = self._R @ out[:3, :3]
+        out[:3, 3] += self._dp
+        return out
+
+
+def tracker_noise(scenario) -> TrackerNoise | None:
+    """The scenario's ``master_noise`` at its master rate and seed; None for none."""
+    n = scenario.master_noise
+    if not n.any:
+        return None
+    return TrackerNoise(n.position, n.rotation, scenario.teleop.rates.master, scenario.seed)
 
 
 class ScriptedMaster(Master):
@@ -26,6 +75,7 @@ class ScriptedMaster(Master):
         max_age: Staleness limit [s].
         dropout: Optional ``(t_start, t_end)`` during which no new sample arrives (tests the
             stale-data hold).
+        noise: The tracker's noise on each sample (optional).
     """
 
     def __init__(
@@ -35,9 +85,11 @@ class ScriptedMaster(Master):
         rate: float = 100.0,
         max_age: float = math.inf,
         dropout: tuple[float, float] | None = None,
+        noise: TrackerNoise | None = None,
     ) -> None:
         super().__init__("scripted master", max_age=max_age)
         self.script, self._now, self.rate, self.dropout = script, now, float(rate), dropout
+        self.noise = noise
 
     def now(self) -> float:
         return self._now()
@@ -46,7 +98,10 @@ class ScriptedMaster(Master):
         t = math.floor(self._now() * self.rate + 1e-9) / self.rate
         if self.dropout is not None and self.dropout[0] <= t < self.dropout[1]:
             t = math.floor(self.dropout[0] * self.rate + 1e-9) / self.rate - 1.0 / self.rate
-        return MasterSample(t, self.script.pose(t), self.script.grip_at(t))
+        T = self.script.pose(t)
+        if self.noise is not None:
+            T = self.noise.apply(T, t)
+        return MasterSample(t, T, self.script.grip_at(t))
 
 
 class ScriptedPedals(Pedals):

@@ -361,6 +361,28 @@ def test_replay_reproduces_a_recording(tmp_path):
     assert img.format == "JPEG" and img.size == (640, 480)
 
 
+def test_the_trackers_noise_reaches_the_loop_and_its_replay_sees_the_same(tmp_path):
+    """The paper's trakSTAR precision, 1.4 mm, on a still hand: the loop reads the script
+    plus noise of that σ, and a replay, drawing from the recorded seed, reads the same."""
+    from i2snake.teleop.config import MasterNoise
+
+    rows = ["0,0,0,0,0,0,0,1,0,none", "0.1,0,0,0,0,0,0,1,0,teleop", "2.1,0,0,0,0,0,0,1,0,teleop"]
+    sc = dataclasses.replace(
+        _scenario(tmp_path, rows, 2.1), master_noise=MasterNoise(position=1.4e-3), seed=5
+    )
+    rec = tmp_path / "noisy.mcap"
+    summary, _ = run_scenario(sc, record=rec)
+    assert summary.fault == ""
+    p = np.array(
+        [np.array(m.data["T_tracker_master"])[:3, 3] for m in read_recording(rec).topic("/master")]
+    )
+    assert len(p) >= 200
+    np.testing.assert_allclose(p.std(axis=0), 1.4e-3, rtol=0.2)
+    assert np.abs(p.mean(axis=0)).max() < 0.4e-3
+    report = replay_recording(rec)
+    assert report["samples"] >= 100 and report["tip_deviation_max_m"] == 0.0
+
+
 def test_simulate_cli_exit_code_and_junit(tmp_path):
     sc_dir = tmp_path / "sc"
     sc_dir.mkdir()

@@ -263,3 +263,93 @@ def test_mode_machine_sees_the_same_pedal_set_as_the_same_mode():
     assert mm.update(0.003, [Pedal.TELEOP, Pedal.GLOBAL]).current is Mode.NONE
     assert mm.update(0.004, held).current is Mode.TELEOP
     assert mm.seconds[Mode.TELEOP] == pytest.approx(0.003)
+
+
+# -- the tracker's noise on a scripted master ---------------------------------------------------
+STILL = "t,x,y,z,qx,qy,qz,qw,grip,pedal\n0,0.1,0.2,0.3,0,0,0,1,0,teleop\n"
+
+
+def _still_script():
+    return MasterScript.load("still.csv", STILL)
+
+
+def test_tracker_noise_has_the_sigma_asked_and_no_bias():
+    from i2snake.teleop.scripted import TrackerNoise
+
+    n = TrackerNoise(1.4e-3, 2e-3, rate=100.0, seed=7)
+    T0 = np.eye(4)
+    T0[:3, 3] = (0.1, 0.2, 0.3)
+    dp, w = [], []
+    for k in range(4000):
+        T = n.apply(T0, (k + 0.5) / 100.0)
+        dp.append(T[:3, 3] - T0[:3, 3])
+        w.append(pin.log3(T[:3, :3]))
+        np.testing.assert_allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-12)
+    dp, w = np.array(dp), np.array(w)
+    # σ within 5 % on each axis (4000 samples: the estimate's own spread is 1.1 %)
+    np.testing.assert_allclose(dp.std(axis=0), 1.4e-3, rtol=0.05)
+    np.testing.assert_allclose(w.std(axis=0), 2e-3, rtol=0.05)
+    assert np.abs(dp.mean(axis=0)).max() < 4 * 1.4e-3 / np.sqrt(4000)
+    # independent samples: the lag-1 correlation is that of noise, not of a walk
+    assert abs(np.corrcoef(dp[:-1, 0], dp[1:, 0])[0, 1]) < 0.06
+
+
+def test_tracker_noise_is_held_over_a_sample_and_the_same_whatever_the_reads():
+    from i2snake.teleop.scripted import TrackerNoise
+
+    a = TrackerNoise(1e-3, 1e-3, rate=100.0, seed=3)
+    b = TrackerNoise(1e-3, 1e-3, rate=100.0, seed=3)
+    T0 = np.eye(4)
+    first = a.apply(T0, 0.052)
+    np.testing.assert_array_equal(a.apply(T0, 0.0599), first)  # the same 10 ms sample
+    assert not np.array_equal(a.apply(T0, 0.06), first)  # the next one
+    # read in another order, and by another reader with the same seed: the same noise
+    np.testing.assert_array_equal(b.apply(T0, 0.31), a.apply(T0, 0.31))
+    np.testing.assert_array_equal(b.apply(T0, 0.05), first)
+    c = TrackerNoise(1e-3, 1e-3, rate=100.0, seed=4)
+    assert not np.array_equal(c.apply(T0, 0.05), first)
+    np.testing.assert_array_equal(T0, np.eye(4))  # the pose given is not changed
+
+
+def test_a_scripted_master_carries_the_noise_and_none_without_it(tmp_path):
+    from i2snake.teleop.config import load_scenario
+    from i2snake.teleop.scripted import ScriptedMaster, tracker_noise
+
+    (tmp_path / "m.csv").write_text(STILL)
+    yml = tmp_path / "s.yaml"
+    yml.write_text("scenario:\n  name: n\n  master: m.csv\n  duration: 1.0\n")
+    assert tracker_noise(load_scenario(yml)) is None
+    yml.write_text(
+        "scenario:\n  name: n\n  master: m.csv\n  duration: 1.0\n  seed: 2\n"
+        "  master_noise: {position: 0.0014}\n"
+    )
+    sc = load_scenario(yml)
+    noise = tracker_noise(sc)
+    assert noise is not None and noise.seed == 2 and noise.rate == sc.teleop.rates.master
+    t = [0.0]
+    m = ScriptedMaster(_still_script(), lambda: t[0], noise=noise)
+    offsets = []
+    for k in range(200):
+        t[0] = k / 100.0
+        s = m.read()
+        offsets.append(s.T_tracker_master[:3, 3] - (0.1, 0.2, 0.3))
+        np.testing.assert_allclose(s.T_tracker_master[:3, :3], np.eye(3), atol=1e-15)
+    assert 0.9e-3 < np.array(offsets).std() < 1.9e-3
+
+
+@pytest.mark.parametrize(
+    ("noise", "key"),
+    [("{position: -0.001}", "position"), ("{position: 0.5}", "position"), ("{rotation: 2}", "rotation"),
+     ("{position: 1mm}", "position")],
+)  # fmt: skip
+def test_a_bad_master_noise_names_its_key(tmp_path, noise, key):
+    from i2snake.errors import ConfigError
+    from i2snake.teleop.config import load_scenario
+
+    (tmp_path / "m.csv").write_text(STILL)
+    yml = tmp_path / "s.yaml"
+    yml.write_text(
+        f"scenario:\n  name: n\n  master: m.csv\n  duration: 1.0\n  master_noise: {noise}\n"
+    )
+    with pytest.raises(ConfigError, match=rf"master_noise\.{key}"):
+        load_scenario(yml)
