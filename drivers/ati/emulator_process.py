@@ -23,6 +23,7 @@ import json
 import mmap
 import os
 import select
+import signal
 import struct
 import subprocess
 import sys
@@ -237,4 +238,7 @@ class NetFtEmulatorProcess:
 
 
 if __name__ == "__main__":
+    # Ctrl-C at a terminal reaches the whole foreground group: the parent stops the child (or
+    # the child ends when its stdin closes); a KeyboardInterrupt here printed a traceback
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     _child(sys.argv[1])

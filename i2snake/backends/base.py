@@ -363,6 +363,12 @@ class JointActuators(Backend):
         self._command(q)
         self._last_command = q.copy()
 
+    @property
+    def last_command(self) -> np.ndarray | None:
+        """The last position accepted by :meth:`command` (a copy; None before the first, or
+        after :meth:`reset_command_history`)."""
+        return None if self._last_command is None else self._last_command.copy()
+
     def reset_command_history(self) -> None:
         """Forget the previous command (after a hold or re-enable, the next may start anywhere
         the device measures)."""

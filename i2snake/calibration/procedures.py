@@ -308,8 +308,9 @@ def calibrate_tendons(
             )
             fits.append(fit)
     except BaseException:
-        try:  # leave the snake at the centre of the sweep
-            _ramp(actuators, advance, last, c, cfg.speed_fraction)
+        try:  # leave the snake at the centre of the sweep (from the last command taken)
+            here = actuators.last_command
+            _ramp(actuators, advance, last if here is None else here, c, cfg.speed_fraction)
         except Exception as exc:  # the caller reports the first error (one line, no traceback)
             log.warning("could not return the snake to the sweep centre: %s", exc)
         raise
@@ -795,7 +796,11 @@ def calibrate_payload(
             gs.append(R.T @ g)
     finally:
         try:  # back to where it started, held there until it has stopped
-            _ramp(arm, advance, last, q0, cfg.speed_fraction)
+            # from the last command taken, not the last pose reached: stopped mid-ramp
+            # (Ctrl-C, a refused command), a return from the pose before was a jump the
+            # arm refused (322 rad/s asked), and the arm stayed where it was
+            here = arm.last_command
+            _ramp(arm, advance, last if here is None else here, q0, cfg.speed_fraction)
             for _ in range(cfg.settle):
                 arm.command(q0)
                 advance()

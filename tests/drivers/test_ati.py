@@ -758,3 +758,22 @@ def test_the_emulator_process_ends_with_its_parent_and_leaves_no_file(tmp_path):
 
     wait_until(gone, timeout=20.0, what="the orphaned emulator to exit")
     assert "Traceback" not in out.stderr
+
+
+def test_ctrl_c_at_the_terminal_leaves_the_emulator_process_to_its_parent():
+    """Ctrl-C reaches the whole foreground process group: the child died of it, printing a
+    traceback over the parent's safe stop.  It is the parent's to stop."""
+    import os
+    import signal
+
+    from i2snake.drivers.ati.emulator_process import NetFtEmulatorProcess
+
+    box = NetFtEmulatorProcess(rate=1000.0)
+    try:
+        os.kill(box._proc.pid, signal.SIGINT)
+        time.sleep(0.3)
+        assert box._proc.poll() is None  # still running
+        assert set(box.counters()) == {"sent", "datagrams", "skipped", "requests", "malformed"}
+    finally:
+        box.close()
+    assert box._proc.poll() == 0  # then stopped by its parent, cleanly

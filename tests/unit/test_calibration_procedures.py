@@ -350,3 +350,33 @@ def test_the_ft_bias_waits_out_a_stale_sensor_too():
     assert np.allclose(res.bias, ft.ground_truth_bias, atol=3e-3), res.bias
     with pytest.raises(StaleData):
         run([(150, 10**9)])
+
+
+@pytest.mark.parametrize("at", [75, 260, 2000, 3000])
+def test_a_payload_run_stopped_anywhere_brings_the_arm_back_within_its_speed(at):
+    """Ctrl-C at the ``at``-th period: at the first pose (the start itself), early and late
+    in the ramp to the second, while sampling at the second, in the ramp to the third.  The
+    return starts from the last command taken.  It started from the pose before, a jump the
+    arm refused mid-ramp ('joint 6 velocity = 322 rad/s'), and the arm stayed."""
+    clock = Clock()
+    arm = _Wrist(clock)
+    q0 = arm.q.copy()
+    ft = _WeighingFT(clock, arm, 1.2, (0.004, -0.003, 0.07), [])
+    calls = [0]
+    steps = [q0]
+    taken = arm._command
+    arm._command = lambda q: (steps.append(q.copy()), taken(q))  # every command the arm took
+
+    def advance():
+        calls[0] += 1
+        if calls[0] == at:
+            raise KeyboardInterrupt
+        clock.t += 1e-3
+
+    cfg = proc.PayloadConfig(settle=50, samples=100)
+    with pytest.raises(KeyboardInterrupt):
+        proc.calibrate_payload(arm, ft, advance, _wrist_rotation, G, config=cfg)
+    np.testing.assert_allclose(arm.q, q0, atol=1e-12)  # back where it started
+    assert len(steps) > at  # it moved back (it did not stop where it was)
+    speed = np.abs(np.diff(np.array(steps), axis=0)).max() / 1e-3
+    assert speed <= cfg.speed_fraction * 1.4 * (1 + 1e-9), speed
