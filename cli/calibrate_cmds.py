@@ -560,10 +560,17 @@ def payload(
     if as_json:
         echo_json(doc)
         return
+    empty = doc["mass_kg"] == 0.0  # nothing hangs on it: a centre of mass is not defined
     rows = [
         ["mass [kg]", f"{doc['mass_kg']:.5g}", f"{doc['mass_std_kg']:.2g}"],
         *[
-            [f"com {a} [mm]", f"{doc['com_m'][i] * 1e3:.4g}", f"{doc['com_std_m'][i] * 1e3:.2g}"]
+            [f"com {a} [mm]", "—", ""]
+            if empty
+            else [
+                f"com {a} [mm]",
+                f"{doc['com_m'][i] * 1e3:.4g}",
+                f"{doc['com_std_m'][i] * 1e3:.2g}",
+            ]
             for i, a in enumerate("xyz")
         ],
         ["residual force [N]", f"{doc['rms_force_n']:.3g}", ""],
@@ -578,6 +585,12 @@ def payload(
             r.append("")
         cols.append("true")
     _table(f"payload on the F/T sensor ({doc['poses']} poses) → {out}", cols, rows)
+    if empty:
+        click.echo(
+            "note: nothing hangs on the sensor (the fitted mass is within its noise of 0 kg);"
+            " the bias is the mean reading.",
+            err=True,
+        )
 
 
 def _prompt_guide(step: str) -> None:

@@ -20,7 +20,9 @@ ten unknowns ``x = (m, m·c, b_F, b_τ)``::
 so K readings give 6K linear equations, solved by least squares.  They determine ``x`` when
 gravity takes at least three different directions in the sensor frame (two separate ``m``
 from ``b_F`` but leave ``m·c`` unknown along their difference).  The fit reports the
-residual's RMS and each parameter's standard uncertainty from it.  (The standard method of
+residual's RMS and each parameter's standard uncertainty from it.  A mass cannot be negative:
+a fit below zero within its noise is an empty sensor (m = 0, the bias the mean reading), one far
+below is a sensor frame or gravity of the wrong sign, and an error.  (The standard method of
 payload identification with a wrist sensor, e.g. Kubus, Kröger & Wahl 2008, restricted to
 the static case.)
 """
@@ -40,6 +42,12 @@ from i2snake.errors import InvalidInput
 #: the smallest angle [rad] between gravity's directions in the sensor frame, over the poses,
 #: for the fit to separate the centre of mass from the torque bias (well above sensor noise)
 MIN_SPREAD = math.radians(10.0)
+
+#: a fitted mass below zero by more than this many of its standard uncertainties (and by
+#: more than :data:`NEGATIVE_MASS_FLOOR`) is not noise about an empty sensor: a wrong sensor
+#: frame or gravity direction
+NEGATIVE_MASS_SIGMAS = 5.0
+NEGATIVE_MASS_FLOOR = 0.005  # [kg]
 
 
 def gravity_wrench(R: np.ndarray, mass: float, com: Sequence[float], g: Sequence[float]):
@@ -172,6 +180,19 @@ def fit_payload(
     cov = np.linalg.pinv(A.T @ (A * wts[:, None])) if dof > 0 else np.full((10, 10), np.nan)
     std = np.sqrt(np.abs(np.diag(cov)))
     m = float(x[0])
+    if m < 0.0:
+        if -m > max(NEGATIVE_MASS_SIGMAS * std[0], NEGATIVE_MASS_FLOOR):
+            raise CalibrationError(
+                f"the readings fit a negative mass, {m:.4g} ± {std[0]:.2g} kg: the weight "
+                "turns against the poses, so the sensor's frame (platform mount.ft_sensor) "
+                "or gravity's direction is not the one the readings were taken in"
+            )
+        # nothing hangs on the sensor (a mass within noise of zero): the bias is the mean
+        # reading, and m = 0, m·c = 0, the fit held to what a mass can be
+        x = np.zeros(10)
+        x[4:10] = W.mean(axis=0)
+        r = (b - A @ x).reshape(K, 6)
+        m = 0.0
     com = x[1:4] / m if abs(m) > 1e-12 else np.zeros(3)
     # std of c = (m·c)/m, first order
     com_std = (

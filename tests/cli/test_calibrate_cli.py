@@ -312,6 +312,17 @@ def test_calibrate_payload_table_keeps_its_units(tmp_path, payload_scene):
     assert res.exit_code == 1 and "go with --backend real" in res.output, res.output
 
 
+def test_calibrate_payload_on_the_shipped_scene_saves_an_empty_sensor(tmp_path):
+    """The help's own example, on the default scene (nothing on the sensor): it was refused
+    ('mass: expected a number >= 0 kg, got -9.3212e-05') and saved nothing."""
+    out = tmp_path / "c.yaml"
+    res = CliRunner().invoke(main, ["calibrate", "payload", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "nothing hangs on the sensor" in res.output
+    sec = load_calibration(out).payload
+    assert sec is not None and sec.mass == 0.0 and sec.mass_std > 0.0
+
+
 def test_calibrate_ft_says_when_its_bias_holds_a_payloads_weight(tmp_path, payload_scene):
     """1.4 kg on the sensor: ``calibrate ft``'s bias is the reading at rest, weight and all
     (13.7 N off the bias the simulator hides), and it said nothing of it.  It now says so, and

@@ -57,6 +57,35 @@ def test_with_noise_the_errors_are_within_the_reported_uncertainty():
     assert abs(z.mean()) < 0.6 and 0.5 < z.std() < 1.6  # standardised errors: ≈ N(0, 1)
 
 
+def test_an_empty_sensor_is_no_mass_never_a_negative_one():
+    """Nothing hangs on the sensor: the unconstrained fit lands on either side of 0 within
+    its noise (−9e-5 ± 1.5e-4 kg on the shipped scene, which the calibration file refused);
+    held to what a mass can be, it is 0 and the bias the mean reading."""
+    rng = np.random.default_rng(3)
+    bias = np.array([0.3, -0.2, 0.5, 0.01, 0.0, -0.02])
+    negatives = 0
+    for _ in range(30):
+        Rs, W = _readings(rng, 7, 0.0, (0.0, 0.0, 0.0), bias, noise=0.01)
+        fit = fit_payload(Rs, W, G)
+        assert fit.mass >= 0.0
+        if fit.mass == 0.0:
+            negatives += 1
+            np.testing.assert_allclose(fit.bias, W.mean(axis=0), atol=1e-15)
+            np.testing.assert_array_equal(fit.com, np.zeros(3))
+        assert fit.mass < 5 * fit.mass_std + 1e-9  # a positive one is within its noise
+        np.testing.assert_allclose(fit.bias, bias, atol=0.02)
+    assert 5 <= negatives <= 25  # about half of them fell below zero
+
+
+def test_a_weight_that_turns_against_the_poses_is_a_wrong_frame_not_a_mass():
+    """Readings whose weight turns the opposite way to the poses (gravity or the sensor's z
+    of the wrong sign) fit −1.2 kg far outside the noise: an error that says so, not 0."""
+    rng = np.random.default_rng(4)
+    Rs, W = _readings(rng, 7, -1.2, (0.0, 0.0, 0.07), np.zeros(6), noise=0.01)
+    with pytest.raises(CalibrationError, match=r"negative mass, -1\.2.*mount\.ft_sensor"):
+        fit_payload(Rs, W, G)
+
+
 def test_two_directions_or_too_few_poses_are_refused():
     rng = np.random.default_rng(3)
     Rs, W = _readings(rng, 2, 1.0, (0, 0, 0.1), np.zeros(6))
