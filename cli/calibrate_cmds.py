@@ -47,12 +47,19 @@ def _make_backends(
 
     The one place where the calibration commands meet the simulator and the drivers.
     ``command`` (tendons, ft, master, home) says which devices the rig presents.  ``real``:
-    the drivers at the addresses of ``hardware`` (default: the shipped ``hardware.yaml``), or
-    with ``emulate`` against emulators on this machine with a hidden ground truth.
+    the drivers at the addresses of ``hardware`` (required: the shipped ``hardware.yaml``
+    holds examples), or with ``emulate`` against emulators on this machine with a hidden
+    ground truth.
     """
     if backend == "real":
         if jam:
             raise click.ClickException("--sim-jam is a simulator fault injection (--backend sim)")
+        if hardware is None and not emulate:  # as teleop: never the example addresses
+            raise click.ClickException(
+                "--backend real calibrates the robot at the addresses of its hardware file: "
+                "give it with --hardware FILE (the shipped assets/config/hardware.yaml holds "
+                "example addresses); --emulate runs the real drivers on emulated devices instead"
+            )
         from i2snake.drivers.calibration_rig import make_real_rig
 
         return make_real_rig(
@@ -85,8 +92,9 @@ def _options(f: Callable[..., Any]) -> Callable[..., Any]:
                 "--hardware",
                 type=click.Path(dir_okay=False, path_type=Path),
                 default=None,
-                help="Hardware YAML for --backend real (default: the shipped "
-                "assets/config/hardware.yaml).",
+                help="Hardware YAML for --backend real: the robot's addresses (required "
+                "without --emulate; with it, its settings on the emulated devices; default: "
+                "the shipped assets/config/hardware.yaml).",
             ),
             click.option(
                 "--scene", default="ent", show_default=True, help="Scene name or YAML file."

@@ -354,3 +354,14 @@ def test_calibrate_ft_says_when_its_bias_holds_a_payloads_weight(tmp_path, paylo
                                     "--out", str(tmp_path / "bare.yaml")])  # fmt: skip
     assert res.exit_code == 0 and json.loads(res.stdout)["payload_kg"] == 0.0, res.output
     assert "hang on the sensor" not in res.stderr
+
+
+@pytest.mark.parametrize("command", ["tendons", "ft", "master", "home", "payload"])
+def test_calibrating_the_robot_needs_its_hardware_file(tmp_path, command):
+    """As ``teleop --backend real``: the shipped hardware file's addresses are examples, and
+    a calibration moves the robot (payload turns the wrist 1.2 rad); it went to them."""
+    out = tmp_path / "c.yaml"
+    res = CliRunner().invoke(main, ["calibrate", command, "--backend", "real", "--out", str(out)])
+    assert res.exit_code == 1, res.output
+    assert "--hardware FILE" in res.output and "Traceback" not in res.output
+    assert not out.exists()
