@@ -119,9 +119,14 @@ def _plain(obj: Any) -> Any:
     return obj
 
 
+def json_text(obj: Any, indent: int | None = None) -> str:
+    """``obj`` as strict JSON (numpy arrays and floats made plain, NaN and ±inf null)."""
+    return json.dumps(_plain(obj), indent=indent)
+
+
 def echo_json(obj: Any) -> None:
     """Print ``obj`` as JSON alone on stdout (numpy arrays and floats made plain)."""
-    click.echo(json.dumps(_plain(obj), indent=2))
+    click.echo(json_text(obj, indent=2))
 
 
 def parse_floats(text: str, n: int | None, what: str) -> list[float]:

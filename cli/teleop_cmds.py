@@ -14,6 +14,7 @@ from i2snake.cli._common import (
     check_recording,
     check_writable,
     echo_json,
+    json_text,
     run_guarded,
 )
 
@@ -86,6 +87,8 @@ def _print_summary(summary, verdict=None, *, robot: bool = False) -> None:
     from rich.table import Table
     from rich.text import Text
 
+    from i2snake.runtime.session import BOUND_SIGNS
+
     s = summary
     t = Table(
         title=f"{s.duration_s:.2f} s on the robot"
@@ -96,19 +99,27 @@ def _print_summary(summary, verdict=None, *, robot: bool = False) -> None:
     t.add_column("measure")
     t.add_column("value", justify="right")
 
-    def shown(x: float, scale: float, fmt: str, unit: str) -> str:
+    unmeasured = s.not_measured()
+
+    def shown(x: float, scale: float, fmt: str, unit: str, key: str = "") -> str:
+        if key in unmeasured:  # the modes it is measured in never ran: not a 0
+            return f"not measured ({unmeasured[key]})"
         # NaN: a measure the run could not take (no observer, a reading that was not a number)
         return "not measured" if math.isnan(x) else format(x * scale, fmt) + unit
 
-    tip = shown(s.tip_tracking_error_max_m, 1e3, ".3f", "")
-    t.add_row(
-        "tip tracking error max / mean",
-        f"{tip} / {shown(s.tip_tracking_error_mean_m, 1e3, '.3f', ' mm')}",
-    )
-    t.add_row("RCM error max", shown(s.rcm_error_max_m, 1e3, ".3f", " mm"))
+    if "tip_tracking_error_max_m" in unmeasured:
+        tip = shown(0.0, 1.0, "", "", "tip_tracking_error_max_m")
+    else:
+        tip = (
+            f"{shown(s.tip_tracking_error_max_m, 1e3, '.3f', '')} / "
+            f"{shown(s.tip_tracking_error_mean_m, 1e3, '.3f', ' mm')}"
+        )
+    t.add_row("tip tracking error max / mean", tip)
+    t.add_row("RCM error max", shown(s.rcm_error_max_m, 1e3, ".3f", " mm", "rcm_error_max_m"))
     t.add_row("contact force max", shown(s.contact_force_max_n, 1.0, ".3f", " N"))
     t.add_row(
-        "end-effector drift in null space", shown(s.ee_drift_nullspace_max_m, 1e6, ".2f", " µm")
+        "end-effector drift in null space",
+        shown(s.ee_drift_nullspace_max_m, 1e6, ".2f", " µm", "ee_drift_nullspace_max_m"),
     )
     t.add_row("elbow travel", shown(s.elbow_travel_m, 1e3, ".1f", " mm"))
     t.add_row("tip bend max", shown(math.degrees(s.tip_bend_max_rad), 1.0, ".1f", "°"))
@@ -124,20 +135,19 @@ def _print_summary(summary, verdict=None, *, robot: bool = False) -> None:
         v = Table(title="criteria: " + ("PASS" if verdict.passed else "FAIL"))
         for col in ("criterion", "measured", "limit", "result"):
             v.add_column(col)
-        for name, ok, measured, limit in verdict.checks:
+        for (name, ok, measured, limit), bound in zip(verdict.checks, verdict.bounds, strict=True):
             shown_m = "—" if math.isnan(measured) else f"{measured:.6g}"
-            v.add_row(name, shown_m, f"{limit:.6g}", "pass" if ok else "FAIL")
+            v.add_row(name, shown_m, f"{BOUND_SIGNS[bound]} {limit:.6g}", "pass" if ok else "FAIL")
         Console(markup=False).print(v)
 
 
 def _junit(path: Path, name: str, verdict, summary) -> None:
+    from i2snake.runtime.session import BOUND_SIGNS
+
     cases = []
-    for crit, ok, measured, limit in verdict.checks:
-        body = (
-            ""
-            if ok
-            else f"<failure message={quoteattr(f'{crit} = {measured:.6g}, limit {limit:.6g}')}/>"
-        )
+    for (crit, ok, measured, limit), bound in zip(verdict.checks, verdict.bounds, strict=True):
+        why = f"{crit} = {measured:.6g}, wanted {BOUND_SIGNS[bound]} {limit:.6g}"
+        body = "" if ok else f"<failure message={quoteattr(why)}/>"
         cases.append(
             f'  <testcase classname={quoteattr(name)} name={quoteattr(crit)} time="0">{body}</testcase>'
         )
@@ -147,7 +157,7 @@ def _junit(path: Path, name: str, verdict, summary) -> None:
         '<?xml version="1.0" encoding="UTF-8"?>\n'
         f'<testsuite name={quoteattr(name)} tests="{len(cases)}" failures="{failures}" '
         f'time="{summary.wall_seconds:.3f}">\n' + "\n".join(cases) + "\n"
-        f"  <system-out>{escape(str(summary.contract()))}</system-out>\n</testsuite>\n",
+        f"  <system-out>{escape(json_text(summary.contract()))}</system-out>\n</testsuite>\n",
         encoding="utf-8",
     )
 
@@ -291,10 +301,7 @@ def simulate(
                 "scenario": sc.name,
                 "passed": verdict.passed,
                 "summary": summary.contract(),
-                "criteria": [
-                    {"name": n, "passed": ok, "measured": m, "limit": lim}
-                    for n, ok, m, lim in verdict.checks
-                ],
+                "criteria": verdict.rows(),
             }
         )
     else:

@@ -60,86 +60,86 @@ class WorldObserver:
         }
 
 
+#: how a measure must stand to its limit, and the sign that says so
+BOUND_SIGNS = {"max": "≤", "min": "≥", "equal": "="}
+
+
 @dataclass
 class Verdict:
-    """Pass/fail of each criterion: ``(name, passed, measured, limit)``."""
+    """Pass/fail of each criterion: ``(name, passed, measured, limit)``, and in ``bounds``
+    (one per check) whether the limit is a maximum, a minimum or the value wanted
+    (:data:`BOUND_SIGNS`)."""
 
     checks: list[tuple[str, bool, float, float]] = field(default_factory=list)
+    bounds: list[str] = field(default_factory=list)
+
+    def add(self, name: str, passed: bool, measured: float, limit: float, bound: str) -> None:
+        if bound not in BOUND_SIGNS:
+            raise ValueError(f"bound: expected one of {sorted(BOUND_SIGNS)}, got {bound!r}")
+        self.checks.append((name, passed, measured, limit))
+        self.bounds.append(bound)
 
     @property
     def passed(self) -> bool:
         return all(ok for _, ok, _, _ in self.checks)
 
+    def rows(self) -> list[dict]:
+        """The checks as the JSON documents print them."""
+        return [
+            {"name": n, "passed": ok, "measured": m, "limit": lim, "bound": b}
+            for (n, ok, m, lim), b in zip(self.checks, self.bounds, strict=True)
+        ]
+
 
 def check_criteria(summary: Summary, c: Criteria) -> Verdict:
     """Compare a run's summary with a scenario's criteria."""
     v = Verdict()
+    # measured only while their modes run (and the tip only while teleoperation tracks the
+    # master: refused — the shaft far from the mouth — or the master stale for the whole
+    # press, 1.4 s of it read a tip error of 0.0 and passed a 0.1 mm criterion)
+    unmeasured = summary.not_measured()
 
-    def at_most(
-        name: str, measured: float, limit: float | None, *modes: str, never: str | None = None
-    ) -> None:
-        """``never``: why the mode ran without being measured (teleoperation refused — the
-        shaft far from the mouth — or the master stale for the whole press: 1.4 s of it read a
-        tip error of 0.0 and passed a 0.1 mm criterion)."""
+    def at_most(name: str, measured: float, limit: float | None) -> None:
         if limit is None:
             return
-        if modes and not any(summary.mode_seconds.get(m, 0.0) > 0.0 for m in modes):
-            # measured only while those modes run: a run without them has not met the criterion
-            no = " or ".join(modes)
-            v.checks.append((f"{name} (not measured: no {no} mode)", False, math.nan, limit))
-            return
-        if never is not None:
-            v.checks.append((f"{name} (not measured: {never})", False, math.nan, limit))
+        if name in unmeasured:  # a run that did not measure it has not met the criterion
+            v.add(f"{name} (not measured: {unmeasured[name]})", False, math.nan, limit, "max")
             return
         if math.isnan(measured):  # (a contact force without an observer: no contact sensing)
-            v.checks.append((f"{name} (not measured)", False, math.nan, limit))
+            v.add(f"{name} (not measured)", False, math.nan, limit, "max")
             return
-        v.checks.append((name, measured <= limit, measured, limit))
+        v.add(name, measured <= limit, measured, limit, "max")
 
     def at_least(name: str, measured: float, limit: float | None) -> None:
         if limit is not None:
-            v.checks.append((name, measured >= limit, measured, limit))
+            v.add(name, measured >= limit, measured, limit, "min")
 
-    at_most(
-        "tip_tracking_error_max_m",
-        summary.tip_tracking_error_max_m,
-        c.tip_tracking_error_max,
-        "teleop",
-        never=None if summary.tip_tracking_samples else "teleoperation never tracked the master",
-    )
-    # (the modes that hold the shaft at the RCM; global positioning moves it)
-    at_most("rcm_error_max_m", summary.rcm_error_max_m, c.rcm_error_max, "teleop", "nullspace")
+    at_most("tip_tracking_error_max_m", summary.tip_tracking_error_max_m, c.tip_tracking_error_max)
+    at_most("rcm_error_max_m", summary.rcm_error_max_m, c.rcm_error_max)
     at_most("contact_force_max_n", summary.contact_force_max_n, c.contact_force_max)
-    at_most(
-        "ee_drift_nullspace_max_m",
-        summary.ee_drift_nullspace_max_m,
-        c.ee_drift_nullspace_max,
-        "nullspace",
-    )
+    at_most("ee_drift_nullspace_max_m", summary.ee_drift_nullspace_max_m, c.ee_drift_nullspace_max)
     at_least("elbow_travel_m", summary.elbow_travel_m, c.elbow_travel_min)
     at_least("tip_bend_max_rad", summary.tip_bend_max_rad, c.tip_bend_min)
     at_least("arm_travel_m", summary.arm_travel_m, c.arm_travel_min)
     if c.no_limit_violations:
-        v.checks.append(
-            (
-                "limit_violations",
-                summary.limit_violations == 0,
-                float(summary.limit_violations),
-                0.0,
-            )
+        v.add(
+            "limit_violations",
+            summary.limit_violations == 0,
+            float(summary.limit_violations),
+            0.0,
+            "equal",
         )
     if c.reach_target is not None:
         d = summary.target_distance_min_m.get(c.reach_target.name, math.inf)
-        v.checks.append(
-            (
-                f"reach {c.reach_target.name}",
-                d <= c.reach_target.tolerance,
-                d,
-                c.reach_target.tolerance,
-            )
+        v.add(
+            f"reach {c.reach_target.name}",
+            d <= c.reach_target.tolerance,
+            d,
+            c.reach_target.tolerance,
+            "max",
         )
     if summary.fault:  # a device fault or a stop: whatever was measured, the run did not pass
-        v.checks.append(("ran to the end without a fault", False, 1.0, 0.0))
+        v.add("ran to the end without a fault", False, 1.0, 0.0, "equal")
     return v
 
 

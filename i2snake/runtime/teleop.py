@@ -150,10 +150,35 @@ class Summary:
     ft_samples_dropped: int = 0
     ft_samples_lost: int = 0
 
+    def not_measured(self) -> dict[str, str]:
+        """``{measure: why}`` for each measure this run did not take: the modes it is taken
+        in never ran, or teleoperation ran and never tracked the master.  (A NaN measure —
+        nothing senses contact, a reading that was not a number — says so itself.)"""
+
+        def ran(*modes: str) -> bool:
+            return any(self.mode_seconds.get(m, 0.0) > 0.0 for m in modes)
+
+        out: dict[str, str] = {}
+        tip = ""
+        if not ran("teleop"):
+            tip = "no teleop mode"
+        elif not self.tip_tracking_samples:
+            tip = "teleoperation never tracked the master"
+        if tip:
+            out["tip_tracking_error_max_m"] = out["tip_tracking_error_mean_m"] = tip
+        if not ran("teleop", "nullspace"):  # the modes that hold the shaft at the RCM
+            out["rcm_error_max_m"] = "no teleop or nullspace mode"
+        if not ran("nullspace"):
+            out["ee_drift_nullspace_max_m"] = "no nullspace mode"
+        return out
+
     def contract(self) -> dict:
-        """The JSON document of the CLI contract (plus the extras)."""
+        """The JSON document of the CLI contract (plus the extras); a measure the run did not
+        take (:meth:`not_measured`) is null, not the 0 it started at."""
         out = {k: v for k, v in self.__dict__.items()}
         out["mode_seconds"] = {m.value: self.mode_seconds.get(m.value, 0.0) for m in Mode}
+        for k in self.not_measured():
+            out[k] = None
         return out
 
 

@@ -301,6 +301,13 @@ def test_teleoperation_that_never_tracked_does_not_pass_the_tip_criterion(tmp_pa
         "tip_tracking_error_max_m (not measured: teleoperation never tracked the master)"
     ], verdict.checks
     assert summary.tip_tracking_samples == 0
+    # and the summary says so: null in JSON, not the 0.0 it had read
+    doc = summary.contract()
+    assert doc["tip_tracking_error_max_m"] is None and doc["tip_tracking_error_mean_m"] is None
+    assert doc["rcm_error_max_m"] is not None  # teleoperation ran: the RCM was measured
+    assert summary.not_measured()["tip_tracking_error_max_m"] == (
+        "teleoperation never tracked the master"
+    )
 
 
 def test_a_contact_criterion_without_contact_sensing_is_not_a_pass(tmp_path):

@@ -400,8 +400,23 @@ def test_simulate_cli_exit_code_and_junit(tmp_path):
     assert res.exit_code == 1
     doc = json.loads(res.stdout)
     assert doc["passed"] is False and doc["criteria"][0]["name"] == "elbow_travel_m"
+    assert doc["criteria"][0]["bound"] == "min"  # a minimum: 'limit 0.5' alone did not say
+    # no teleop or nullspace mode ran: their measures are null, not the 0 they started at
+    s = doc["summary"]
+    assert s["tip_tracking_error_max_m"] is None and s["tip_tracking_error_mean_m"] is None
+    assert s["rcm_error_max_m"] is None and s["ee_drift_nullspace_max_m"] is None
+    assert s["elbow_travel_m"] is not None  # (measured in any mode)
     text = junit.read_text()
     assert 'failures="1"' in text and "elbow_travel_m" in text
+    assert "wanted ≥ 0.5" in text
+    import re
+    import xml.etree.ElementTree as ET
+
+    out = ET.parse(junit).getroot().find("system-out").text
+    assert json.loads(out)["rcm_error_max_m"] is None  # JSON, not a Python dict's repr
+    res = CliRunner().invoke(main, ["simulate", str(sc_dir / "s.yaml")])
+    assert "not measured (no teleop mode)" in res.output
+    assert re.search(r"elbow_travel_m\s*│\s*[0-9.e-]+\s*│\s*≥ 0\.5\s*│\s*FAIL", res.output)
 
 
 @pytest.mark.parametrize(
