@@ -74,6 +74,36 @@ def load_payload(path: str | Path | None, devices: Any) -> tuple[float, np.ndarr
     return float(calib.payload.mass), np.array(calib.payload.com, dtype=float)
 
 
+def hardware_with_homing(hardware: Any, section: Any, source: str) -> Any:
+    """``hardware`` with the snake axes' zero that ``i2snake calibrate home`` found: each
+    named axis's ``offset`` (the joint angle at 0 qc) less the section's offset, so that the
+    driver reads ``q_true = q_measured − offset``.
+
+    An incremental encoder's count starts anew when its drive powers up: the offsets hold
+    while the drives have stayed powered since ``calibrate home`` (the caller says so).
+
+    Raises:
+        CalibrationError: an offset for an axis the snake group does not have.
+    """
+    import dataclasses
+
+    g = hardware.snake
+    names = [a.name for a in g.axes]
+    unknown = sorted(set(section.offsets) - set(names))
+    if unknown:
+        raise CalibrationError(
+            f"{source}: homing has an offset for {unknown[0]!r}, which is no axis of the "
+            f"hardware file's snake ({', '.join(names)})"
+        )
+    axes = [
+        dataclasses.replace(a, offset=a.offset - float(section.offsets[a.name]))
+        if a.name in section.offsets
+        else a
+        for a in g.axes
+    ]
+    return dataclasses.replace(hardware, snake=dataclasses.replace(g, axes=axes))
+
+
 def load_motor_compensation(
     path: str | Path | None, devices: Any, motor_map: Any
 ) -> MotorCompensation | None:

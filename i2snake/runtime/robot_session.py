@@ -183,7 +183,8 @@ def run_on_robot(
             newest per master period.
         calibration: A calibration YAML: its ``master`` section registers the tracker to the
             monitor (and sets the motion scale), its ``tendons`` section compensates the snake
-            drives; refused if it was made on other devices.
+            drives, its ``payload`` is taken out of the F/T readings and its ``homing`` sets
+            the snake drives' zero; refused if it was made on other devices.
         progress: Called with the run's time every 100 ticks.
         pedal_source: The pedals' event source (default: the evdev device of the file).
         tare_seconds: How long the F/T bias is measured, hands off, before the run [s].
@@ -200,6 +201,7 @@ def run_on_robot(
     """
     from i2snake.calibration.compensation import (
         _configured,
+        hardware_with_homing,
         load_motor_compensation,
         load_payload,
     )
@@ -229,6 +231,16 @@ def run_on_robot(
     settings = TeleopSettings(record_ft_samples=record_ft_samples)
     # a malformed file: one line, before any device opens
     calib = load_calibration(calibration) if calibration else None
+    if calib is not None and calib.homing is not None:
+        # the drives' zero as `calibrate home` found it (the software limits the drives are
+        # given depend on it: applied before they open; the device check follows the open)
+        hw = hardware_with_homing(hw, calib.homing, str(calibration))
+        log.warning(
+            "%s: snake zero from its homing of %s; it holds while the drives have stayed "
+            "powered since (their encoders count from where they power up)",
+            calibration,
+            calib.homing.date,
+        )
     n_instruments = len(instrument_prefixes(platform)) if instruments else 0
     TeleopRuntime.preload(
         platform, placement, settings, JointSpaceMap(), hw.arm.send_period, n_instruments

@@ -27,6 +27,9 @@ from i2snake.teleop.scripts import MasterScript, WrenchScript
 
 log = logging.getLogger(__name__)
 
+#: the device id the simulated master gives a calibration file (``SimMaster``'s name)
+SIM_MASTER = "sim master"
+
 
 class WorldObserver:
     """Ground truth of a simulated world, for evaluation only."""
@@ -301,10 +304,16 @@ def run_scenario(
         configured = {k: v for k, v in _configured(devices).items() if k != "master"}
         compensation = None
         cal = load_calibration(calibration) if calibration else None
-        # a file with none of the sections a run uses is refused (it names the tendon one)
-        if cal is not None and (
-            cal.tendons is not None or (cal.master is None and cal.payload is None)
-        ):
+        if cal is not None and cal.tendons is None and cal.master is None and cal.payload is None:
+            # a file with none of the sections a run takes is a mistake, said as one
+            from i2snake.calibration.errors import CalibrationError
+
+            raise CalibrationError(
+                f"{calibration}: none of its sections is one a simulated run takes (tendons, "
+                f"master, payload); it has {', '.join(cal.sections()) or 'none'} (on the "
+                "robot, homing is the snake drives' zero; the F/T bias is tared at each start)"
+            )
+        if cal is not None and cal.tendons is not None:
             compensation = load_motor_compensation(calibration, configured, world.capstan_map)
         settings = _with_registration(scenario.teleop, calibration, configured)
         targets = dict(getattr(world, "target_positions", {}))
@@ -388,7 +397,21 @@ def _with_registration(
     import dataclasses
 
     from i2snake.calibration.compensation import load_master_registration
+    from i2snake.calibration.files import load_calibration
 
+    if calibration and str(calibration) != "":
+        cal = load_calibration(calibration)
+        made_on = cal.devices.get("master", "")
+        if cal.master is not None and made_on == SIM_MASTER:
+            # the simulator's `calibrate master` registers the calibration rig's hidden
+            # tracker: no run's master (a script, the keyboard) looks through it, and taken,
+            # it turned the demo's insertion into the wall (tip 23 mm off, 2.4 N)
+            log.warning(
+                "%s: its master registration was made on the simulator's master (its hidden "
+                "tracker of `calibrate master`), which no run's master looks through: not applied",
+                calibration,
+            )
+            return settings
     found = load_master_registration(calibration, devices)
     if found is None:
         return settings

@@ -580,3 +580,39 @@ def test_a_second_stop_signal_cuts_neither_the_safe_stop_nor_the_recording(tmp_p
     assert len(faults) == 1 and f"stopped by {name}" in faults[0], faults
     assert r.topic("/tip")[-1].t > 0.5  # the loop ran until the first signal
     _no_traceback_of_ours(err)
+
+
+def test_the_homing_of_a_calibration_file_is_the_snake_drives_zero(robot_factory, tmp_path):
+    """``calibrate home``'s offsets in teleoperation: the driver reads q_true = q_measured −
+    offset (the emulated motors stand at 0 qc, so each joint reads minus its offset and is
+    held there).  A homing section was saved and never taken: the snake's zero stayed where
+    its encoders powered up.  Made on other drives, the file is refused before anything
+    moves."""
+    from i2snake.drivers.emulated import emulated_serial
+    from i2snake.drivers.epos2.driver import device_id_of
+
+    from i2snake.calibration.files import Calibration, HomingSection, save_calibration
+    from i2snake.recording.mcap_log import read_recording
+
+    robot = robot_factory()
+    offsets = {"roll": 0.03, "proximal_A": -0.02, "distal_B": 0.01}
+    cal = tmp_path / "cal.yaml"
+    snake = device_id_of({n: emulated_serial("snake", n) for n in range(1, 8)})
+    home = HomingSection(date="2026-12-25T03:00:00Z", offsets=offsets)
+    save_calibration(cal, Calibration(devices={"snake": snake}, homing=home))
+    rec = tmp_path / "homed.mcap"
+    res = _teleop(
+        "--hardware", str(robot.hardware), "--calibration", str(cal), "--duration", "0.5",
+        "--record", str(rec), "--json",
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    r = read_recording(rec)
+    q = r.field("/measured", "motors_rad", 7)  # the drives' joint angles (joint space)
+    names = [a.name for a in load_hardware(robot.hardware).snake.axes]
+    want = np.array([-offsets.get(n, 0.0) for n in names])
+    np.testing.assert_allclose(q[0], want, atol=1e-3)
+    np.testing.assert_allclose(q[-1], want, atol=1e-3)
+    np.testing.assert_allclose(r.field("/command", "snake_rad", 7)[-1], want, atol=1e-3)
+    save_calibration(cal, Calibration(devices={"snake": "EPOS2 1:00000001"}, homing=home))
+    res = _teleop("--hardware", str(robot.hardware), "--calibration", str(cal), "--duration", "0.5")
+    assert res.exit_code == 1 and "'homing' was calibrated on snake" in res.output, res.output

@@ -750,6 +750,47 @@ def test_replayed_tracker_poses_go_through_the_master_registration(tmp_path):
     assert abs(d_cam[1]) < 0.5e-3 and abs(d_cam[2]) < 0.5e-3
 
 
+def test_the_simulators_own_master_registration_is_not_applied_to_a_run(tmp_path, caplog):
+    """``calibrate master`` in sim registers its calibration rig's hidden tracker, which no
+    run's master looks through.  Taken (a file made of every sim calibration), it turned the
+    demo's insertion into the wall: tip 23 mm off, 2.4 N.  A run on such a file is the run
+    without its registration; a file of sections no simulated run takes is refused."""
+    import logging
+
+    from i2snake.calibration.errors import CalibrationError
+    from i2snake.calibration.files import (
+        Calibration,
+        HomingSection,
+        MasterSection,
+        save_calibration,
+    )
+
+    T = np.eye(4)
+    T[:3, :3] = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+    calib = tmp_path / "calib.yaml"
+    master = MasterSection(date="2026-12-13T10:00:00Z", T_monitor_tracker=tuple(map(tuple, T)))
+    save_calibration(calib, Calibration(devices={"master": "sim master"}, master=master))
+    rows = [
+        "0,0,0,0,0,0,0,1,0,none",
+        "0.1,0,0,0,0,0,0,1,0,teleop",
+        "1.1,0,-0.02,0,0,0,0,1,0,teleop",
+    ]
+    sc = _scenario(tmp_path, rows, 1.1)
+    tips = []
+    for cal in (None, calib):
+        rec = tmp_path / f"r{len(tips)}.mcap"
+        with caplog.at_level(logging.WARNING):
+            run_scenario(sc, record=rec, calibration=cal)
+        tips.append(read_recording(rec).field("/tip", "actual_m", 3))
+    np.testing.assert_array_equal(tips[1], tips[0])
+    assert "made on the simulator's master" in caplog.text
+    save_calibration(
+        calib, Calibration(devices={"snake": "x"}, homing=HomingSection(date="d", offsets={}))
+    )
+    with pytest.raises(CalibrationError, match=r"none of its sections.*it has homing"):
+        run_scenario(sc, calibration=calib)
+
+
 _COUNT_LOADS = """
 import numba.core.dispatcher as D
 from i2snake.resources import scenarios_dir
