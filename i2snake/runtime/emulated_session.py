@@ -249,6 +249,14 @@ def run_scenario_emulated(
     from i2snake.config.hardware import load_hardware
     from i2snake.drivers.emulated import start_emulated_platform
 
+    if scenario.calibration:  # its criteria were written for the calibrated run: not run
+        raise ConfigError(  # as if it had none
+            scenario.source or "scenario",
+            "scenario.calibration",
+            f"{scenario.calibration!r}: a calibration is not wired into --backend real "
+            "--emulate yet (the emulated drives have no backlash to compensate); run it in "
+            "the simulator",
+        )
     master = MasterScript.load(scenario.path_of(scenario.master))
     wrench = WrenchScript.load(scenario.path_of(scenario.wrench)) if scenario.wrench else None
     scene = scene_for(scenario)

@@ -234,3 +234,15 @@ def test_a_payload_weighs_on_the_emulated_sensor_and_is_taken_out(tmp_path, payl
             f"the arm moved {np.abs(arm - arm[0]).max():.3g} rad with nobody at the handle\n"
             + arm_motion_report(rec, weigh)
         )
+
+
+def test_a_scenario_with_a_calibration_is_refused_not_run_without_it():
+    """``simulate insertion_calibrated --backend real --emulate`` passed, its calibration
+    silently not taken: its criteria were written for the calibrated run."""
+    from i2snake.errors import ConfigError
+    from i2snake.runtime.emulated_session import run_scenario_emulated
+    from i2snake.teleop.config import load_scenario
+
+    sc = load_scenario(scenarios_dir() / "insertion_calibrated.yaml")
+    with pytest.raises(ConfigError, match=r"scenario\.calibration.*not wired"):
+        run_scenario_emulated(sc)
