@@ -99,10 +99,10 @@ def scene_show(name: str, camera: str, out: Path, settle: float) -> None:
 @click.option("--gui", is_flag=True, help="Open the PyBullet GUI, paced to the wall clock.")
 @click.option(
     "--duration",
-    type=FiniteFloatRange(min=0.0),
+    type=FiniteFloatRange(min=0.0, min_open=True, max=3600.0),
     default=5.0,
     show_default=True,
-    help="Simulated seconds to run.",
+    help="Simulated seconds to run (Ctrl-C ends it early, with its summary).",
 )
 @click.option(
     "--json", "as_json", is_flag=True, help="Print the run summary as JSON alone on stdout."
@@ -126,6 +126,8 @@ def sim(scene_name: str, gui: bool, duration: float, as_json: bool) -> None:
         summary = run_hold(w, duration, gui=gui)
     if as_json:
         echo_json(summary.as_dict())
+        if summary.stopped:
+            sys.exit(1)
         return
     s = summary
     click.echo(
@@ -134,6 +136,9 @@ def sim(scene_name: str, gui: bool, duration: float, as_json: bool) -> None:
     )
     if s.arm_stopped:
         click.echo(f"the arm stopped at {s.arm_stopped}")
+    if s.stopped:
+        click.echo(f"stopped by {s.stopped} after {s.sim_time:.3f} s", err=True)
+        sys.exit(1)
 
 
 @click.command(

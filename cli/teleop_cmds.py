@@ -82,7 +82,7 @@ def _scenario_inputs(sc) -> list[Path]:
     return [Path(sc.source)] + [sc.path_of(r) for r in rels if r]
 
 
-def _print_summary(summary, verdict=None, *, robot: bool = False) -> None:
+def _print_summary(summary, verdict=None, *, robot: bool = False, emulated: bool = False) -> None:
     from rich.console import Console
     from rich.table import Table
     from rich.text import Text
@@ -93,6 +93,9 @@ def _print_summary(summary, verdict=None, *, robot: bool = False) -> None:
     t = Table(
         title=f"{s.duration_s:.2f} s on the robot"
         if robot
+        else f"{s.duration_s:.2f} s on the emulated platform (real drivers) in "
+        f"{s.wall_seconds:.2f} s"
+        if emulated
         else f"{s.duration_s:.2f} s simulated in {s.wall_seconds:.2f} s "
         f"(×{s.duration_s / max(s.wall_seconds, 1e-9):.1f} real time)"
     )
@@ -305,7 +308,7 @@ def simulate(
             }
         )
     else:
-        _print_summary(summary, verdict)
+        _print_summary(summary, verdict, emulated=backend == "real")
     if junit is not None:  # after the summary: a report that cannot be written loses nothing
         _junit(junit, sc.name, verdict, summary)
     if not verdict.passed:
@@ -344,7 +347,9 @@ def simulate(
 @click.option(
     "--duration",
     type=FiniteFloatRange(min=0.001),
-    help="Seconds to run (default: the script's length; on the robot: until Ctrl-C).",
+    help="Seconds to run; in simulation at least one master period, 0.01 s at 100 Hz "
+    "(default: the demo scenario's 7.8 s, a replayed script's length + 0.5 s; on the robot: "
+    "until Ctrl-C).",
 )
 @click.option(
     "--calibration",
@@ -478,7 +483,7 @@ def teleop(
     if as_json:
         echo_json(summary.contract())
     else:
-        _print_summary(summary)
+        _print_summary(summary, emulated=runner is not None)
     if summary.fault:  # a device fault or Ctrl-C/SIGTERM ended it early
         sys.exit(1)
 
@@ -615,11 +620,12 @@ def _headless(
         sc = dataclasses.replace(sc, wrench=str(wrench.resolve()))
     from i2snake.teleop.scripts import MasterScript
 
-    dur = (
-        duration
-        if duration is not None
-        else MasterScript.load(sc.path_of(sc.master)).duration + 0.5
-    )
+    if duration is not None:
+        dur = duration
+    elif master_spec.startswith("replay:"):  # the script's length, and half a second after
+        dur = MasterScript.load(sc.path_of(sc.master)).duration + 0.5
+    else:  # the demo scenario's own (7.8 s; the script's length + 0.5 s had made it 8.2 s)
+        dur = sc.duration
     most = {f.name: f for f in dataclasses.fields(sc)}["duration"].metadata["le"]
     if dur > most:  # a scenario's own bound (replace() does not check it)
         raise I2SnakeError(f"--duration {dur:g}: at most {most:g} s in simulation")
@@ -667,14 +673,21 @@ def replay(recording: Path, as_json: bool) -> None:
         f"largest deviation {report['tip_deviation_max_m'] * 1e3:.6f} mm, "
         f"mean {report['tip_deviation_mean_m'] * 1e3:.6f} mm"
         + (" (recording was cut off; compared what it holds)" if report["truncated"] else "")
-        + (
-            f" ({report['samples_lost']} in the stretches it lost are not)"
-            if report["losses"]
-            else ""
-        )
+        + _lost_stretches(report)
     )
     if "note" in report:
         click.echo(f"note: {report['note']}")
+
+
+def _lost_stretches(report: dict) -> str:
+    """What the replay left out where the recording lost data ("" if it lost none)."""
+    n = len(report["losses"])
+    if not n:
+        return ""
+    what = "1 stretch" if n == 1 else f"{n} stretches"
+    if report["samples_lost"]:  # ('0 in the stretches it lost are not' read as a riddle)
+        return f" ({report['samples_lost']} re-run samples in the {what} it lost are not compared)"
+    return f" (it lost {what}, with no re-run sample in them)"
 
 
 @click.command()

@@ -36,8 +36,10 @@ class Channel:
 
     name: str
     angle: float = param(unit="rad", doc="angular position around the snake axis, from +x")
-    radius: float = param(unit="m", ge=0.0, doc="distance of the channel centre from the axis")
-    diameter: float = param(unit="m", gt=0.0)
+    radius: float = param(
+        unit="m", ge=0.0, le=0.05, doc="distance of the channel centre from the axis"
+    )
+    diameter: float = param(unit="m", gt=0.0, le=0.05)
     use: Literal["camera", "instrument", "suction"] = "instrument"
 
 
@@ -67,8 +69,8 @@ class Tendons:
     has 2 tendons on a pulley: 26 in all.
     """
 
-    actuation_radius: float = param(unit="m", gt=0.0)
-    coupling_radius: float = param(unit="m", gt=0.0)
+    actuation_radius: float = param(unit="m", gt=0.0, le=0.05)
+    coupling_radius: float = param(unit="m", gt=0.0, le=0.05)
     hole_depth: float = param(
         unit="m",
         ge=0.0,
@@ -76,8 +78,8 @@ class Tendons:
         "vertebra's two faces meet there)",
     )
     section_angle_offsets: tuple[float, float, float] = param(unit="rad")
-    capstan_radius: float = param(unit="m", gt=0.0)
-    roll_pulley_radius: float = param(unit="m", gt=0.0)
+    capstan_radius: float = param(unit="m", gt=0.0, le=0.1)
+    roll_pulley_radius: float = param(unit="m", gt=0.0, le=0.1)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -85,13 +87,16 @@ class Snake:
     """The i²Snake body: base roll joint, 13 vertebrae, 12 rolling joints, 3 sections."""
 
     vertebrae: int = param(13, ge=2)
-    outer_diameter: float = param(0.016, unit="m", gt=0.0)
-    base_length: float = param(unit="m", gt=0.0, doc="roll axis origin → 1st rolling centre")
+    # metres: a 16 (mm) slipped in was taken as a 16 m body
+    outer_diameter: float = param(0.016, unit="m", gt=0.0, le=0.1)
+    base_length: float = param(
+        unit="m", gt=0.0, le=1.0, doc="roll axis origin → 1st rolling centre"
+    )
     vertebra_pitch: float = param(
         unit="m", gt=0.0, le=0.1, doc="distance between rolling joints (i²Snake: millimetres)"
     )
-    rolling_radius: float = param(unit="m", gt=0.0)
-    tip_length: float = param(unit="m", ge=0.0, doc="last rolling centre → tip face")
+    rolling_radius: float = param(unit="m", gt=0.0, le=0.05)
+    tip_length: float = param(unit="m", ge=0.0, le=0.2, doc="last rolling centre → tip face")
     roll_limits: tuple[float, float] = param(unit="rad")
     section_limits: tuple[float, float] = param(unit="rad", doc="total bend of a section per plane")
     roll_velocity_limit: float = param(unit="rad/s", gt=0.0)
@@ -204,11 +209,11 @@ class Instrument:
     """A 5-DOF tendon-driven instrument (alternating orthogonal hinges) with a grasper."""
 
     count: int = param(2, ge=0)
-    diameter: float = param(0.0038, unit="m", gt=0.0)
+    diameter: float = param(0.0038, unit="m", gt=0.0, le=0.02)
     hinges: int = param(5, ge=1)
-    hinge_spacing: float = param(unit="m", gt=0.0)
+    hinge_spacing: float = param(unit="m", gt=0.0, le=0.1)
     hinge_limits: tuple[float, float] = param(unit="rad")
-    jaw_length: float = param(unit="m", gt=0.0)
+    jaw_length: float = param(unit="m", gt=0.0, le=0.1)
     grasper_limits: tuple[float, float] = param(unit="rad")
     deployed_length: float = param(unit="m", ge=0.0, doc="straight length out of the channel")
     max_deployed_length: float = param(unit="m", gt=0.0)

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-import contextlib
 import logging
+import signal
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -32,6 +32,8 @@ class RunSummary:
     #: why the arm's controller stopped it (its collision stop, ``arm.collision_torque``), at
     #: what time [s]; "" if it did not
     arm_stopped: str = ""
+    #: the signal that ended the run early (SIGINT, SIGTERM); "" if it ran its duration
+    stopped: str = ""
 
     def as_dict(self) -> dict[str, Any]:
         """Plain form for ``--json``."""
@@ -61,15 +63,17 @@ def run_hold(world: World, duration: float, *, gui: bool = False) -> RunSummary:
     snake_every = max(1, round(world.rate / world.scene.devices.snake.command_rate))
     frame_every = max(1, round(world.rate / world.scene.camera.fps))
     hud_every = max(1, round(world.rate / 10))
+    from i2snake.sim.gui import stop_requests
+
     face = None
     clock = None
-    stop: list[int] = []
-    stopping = contextlib.nullcontext(stop)
+    # Ctrl-C / SIGTERM end the run with its summary (PyBullet's GUI takes Ctrl-C over; headless
+    # under the command line only: a library caller keeps its KeyboardInterrupt)
+    stopping = stop_requests(headless=not gui)
     if gui:
-        from i2snake.sim.gui import Gui, WallClock, stop_requests
+        from i2snake.sim.gui import Gui, WallClock
 
         face, clock = Gui(world), WallClock()
-        stopping = stop_requests()  # Ctrl-C / SIGTERM end the run (PyBullet's GUI takes Ctrl-C)
     n = round(duration * world.rate)
     t0 = time.perf_counter()
     max_force = 0.0
@@ -133,6 +137,7 @@ def run_hold(world: World, duration: float, *, gui: bool = False) -> RunSummary:
         max_contact_force=max_force,
         max_arm_error=max_err,
         arm_stopped=arm_stopped,
+        stopped=signal.Signals(stop[0]).name if stop else "",
     )
 
 

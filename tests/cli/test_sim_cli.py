@@ -79,6 +79,8 @@ def test_bad_scene_is_one_line(tmp_path):
         (["teleop", "--headless", "--duration", "nan"], "'nan' is not a finite number"),
         (["teleop", "--headless", "--duration", "inf"], "'inf' is not a finite number"),
         (["sim", "--duration", "nan"], "'nan' is not a finite number"),
+        (["sim", "--duration", "0"], "0.0 is not in the range 0.0<x<=3600.0"),  # 'rtf 0.00'
+        (["sim", "--duration", "1e9"], "not in the range 0.0<x<=3600.0"),  # 32 years of it
         (["teleop", "--master", "igtl://localhost:99999"], "Port out of range"),
         (["teleop", "--master", "igtl://localhost:abc"], "expected igtl://HOST:PORT"),
         (["teleop", "--master", "igtl://[::1:5"], "expected igtl://HOST:PORT"),

@@ -491,7 +491,10 @@ def test_a_recording_with_a_hole_is_replayed_around_it(tmp_path, caplog):
     with caplog.at_level("WARNING"):
         out = CliRunner().invoke(main, ["replay", str(holed)])
     assert out.exit_code == 0, out.output
-    assert f"({report['samples_lost']} in the stretches it lost are not)" in out.output
+    assert (
+        f"({report['samples_lost']} re-run samples in the 1 stretch it lost are not compared)"
+        in out.output
+    )
     assert "recording is corrupt: lost" in caplog.text
     out = CliRunner().invoke(main, ["plot", str(holed), "--out", str(tmp_path / "plots")])
     assert out.exit_code == 0, out.output

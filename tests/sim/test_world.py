@@ -633,3 +633,29 @@ def test_the_external_torque_of_contacts_is_what_the_servo_holds_and_what_pinocc
         assert n >= 3
         # (2.4e-6 N·m of 21: PyBullet's and pinocchio's frames of the same URDF agree to ~1e-7)
         assert np.abs(tau - ref).max() < 1e-6 * np.abs(ref).max(), (tau, ref)
+
+
+def test_ctrl_c_ends_a_headless_sim_with_its_summary(monkeypatch):
+    """Under the command line (``i2snake sim``), as in the GUI: the run ends at the signal with
+    its summary, which says so.  It printed only 'Aborted!'."""
+    import os
+    import signal
+
+    from i2snake.runtime import clock
+    from i2snake.sim.run import run_hold
+
+    monkeypatch.setattr(clock, "CLEAN_STOPS", [True])  # what `i2snake …` sets for its command
+    handler = signal.getsignal(signal.SIGINT)
+    with World("ent") as w:
+        step = w.step
+
+        def stepped():
+            step()
+            if w.steps == 300:
+                os.kill(os.getpid(), signal.SIGINT)
+
+        monkeypatch.setattr(w, "step", stepped)
+        s = run_hold(w, 5.0)
+    assert s.stopped == "SIGINT"
+    assert 0.299 <= s.sim_time <= 0.302 and s.steps == round(s.sim_time * w.rate)
+    assert signal.getsignal(signal.SIGINT) is handler  # put back

@@ -79,6 +79,9 @@ def _write(tmp_path: Path, mutate) -> Path:
         (lambda d: d["instrument"].update(hinges=8), "instrument.hinges", "only 5 hinges"),
         (lambda d: d["instrument"].update(count=3), "instrument.count", "at most 2"),
         (lambda d: d["snake"].update(vertebra_pitch=1e6), "snake.vertebra_pitch", "<= 0.1 m"),
+        # millimetres for metres: taken as a 16 m body
+        (lambda d: d["snake"].update(outer_diameter=16), "snake.outer_diameter", "<= 0.1 m"),
+        (lambda d: d["instrument"].update(diameter=3.8), "instrument.diameter", "<= 0.02 m"),
         (lambda d: d["arm"].update(collision_torque=[30] * 6), "arm.collision_torque", "7 values"),
         (
             lambda d: d["arm"].update(collision_torque=[30] * 6 + [0]),
