@@ -207,7 +207,13 @@ def _emulate(hwcfg, duration: float, fri_loss: float, as_json: bool) -> None:
         raise
     emus = bs.extra["emulators"]
     start = time.monotonic()
-    last = (start, emus.arm.cycles, {g.name: g.stats.feedback for g in [bs.snake, *bs.instruments]})
+    last = (
+        start,
+        emus.arm.cycles,
+        {g.name: g.stats.feedback for g in [bs.snake, *bs.instruments]},
+        bs.force_sensor.stats.records,
+        0,
+    )
     # the final rates count from here: what arrived while the links started is not a rate
     base = (
         bs.arm.stats.received,
@@ -233,21 +239,27 @@ def _emulate(hwcfg, duration: float, fri_loss: float, as_json: bool) -> None:
                 for n, g in ((g.name, g) for g in [bs.snake, *bs.instruments])
             }
             arm = bs.arm.read()
+            ft = bs.force_sensor.stats.records
+            m = bs.master.stats  # (it takes the stream's newest pose when read: no rate here)
+            link = "connected" if m.connects and not m.connect_error else m.connect_error or "—"
             click.echo(
                 f"t={now - start:6.1f} s  FRI {(emus.arm.cycles - last[1]) / dt:6.0f} Hz "
                 f"{arm.session.value} {arm.quality.name}  "
-                + "  ".join(f"{n} {r:5.1f} Hz" for n, r in rates.items()),
+                + "  ".join(f"{n} {r:5.1f} Hz" for n, r in rates.items())
+                + f"  Net F/T {(ft - last[3]) / dt:6.0f} Hz  OpenIGTLink {link}",
                 err=True,
             )
-            last = (now, emus.arm.cycles, fb)
+            last = (now, emus.arm.cycles, fb, ft, 0)
     except KeyboardInterrupt:
         click.echo("stopping (safe stop of every axis)", err=True)
     finally:
+        # copies, taken before the stop: the closing links count their own ends (the
+        # OpenIGTLink client's refused reconnect read as a stream error of the run)
         stats = {
             "fri": {**bs.arm.stats.__dict__, "controller_rate_hz": emus.arm.rate()},
-            "epos2": {g.name: g.stats.__dict__ for g in [bs.snake, *bs.instruments]},
-            "netft": bs.force_sensor.stats.__dict__,
-            "igtl": bs.master.stats.__dict__,
+            "epos2": {g.name: dict(g.stats.__dict__) for g in [bs.snake, *bs.instruments]},
+            "netft": dict(bs.force_sensor.stats.__dict__),
+            "igtl": dict(bs.master.stats.__dict__),
             "faults": [g.fault for g in [bs.snake, *bs.instruments] if g.fault],
         }
         elapsed = max(time.monotonic() - start, 1e-9)

@@ -54,6 +54,10 @@ def test_emulate_runs_and_stops_safely():
     assert r.exit_code == 0, r.output
     d = json.loads(r.stdout)
     assert d["faults"] == [] and d["fri"]["received"] > 100 and d["epos2"]["snake"]["feedback"] > 50
+    # the links as they ran, taken before the stop: the OpenIGTLink client's refused reconnect
+    # while the emulators closed read as a stream error of the run
+    assert d["igtl"]["stream_errors"] == 0 and d["igtl"]["connect_error"] == "", d["igtl"]
+    assert d["igtl"]["connects"] == 1
 
 
 def test_bad_hardware_file_is_one_line(tmp_path):
