@@ -764,8 +764,9 @@ def home(
     Each axis is driven slowly to its mechanical stop; the stall is found by the
     current-threshold method and offset = measured − known stop position.
     `teleop --backend real --calibration FILE` takes them as the snake drives' zero
-    (q_true = q_measured − offset), valid while the drives stay powered: an incremental
-    encoder counts from where its drive powers up.
+    (q_true = q_measured − offset) when the file has no tendon fit (`calibrate tendons`
+    sweeps un-homed: its offsets hold that zero already), valid while the drives stay
+    powered: an incremental encoder counts from where its drive powers up.
 
     \b
     --backend real: the snake's EPOS2 drives in Position Mode, the current read from

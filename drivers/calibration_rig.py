@@ -530,16 +530,20 @@ def _arm(rig, hw, platform, placement, emulate, closers, emulators) -> None:
         raise
     closers.insert(0, arm.close)  # the arm stops before the sensor closes
     if emulate:
-        emu = FriControllerEmulator(
-            arm.address,
-            np.array(placement.arm_home),
-            vel,
-            version=a.version,
-            send_period=a.send_period,
-            latency_slack=round(20 * TIMING_MARGIN),
-            window=round(200 * TIMING_MARGIN),
-            sock=ctl,
-        )
+        try:
+            emu = FriControllerEmulator(
+                arm.address,
+                np.array(placement.arm_home),
+                vel,
+                version=a.version,
+                send_period=a.send_period,
+                latency_slack=round(20 * TIMING_MARGIN),
+                window=round(200 * TIMING_MARGIN),
+                sock=ctl,
+            )
+        except BaseException:
+            ctl.close()  # (the arm is closed with the rig)
+            raise
         emulators.insert(0, emu)
         rig.extra["emulators"]["arm"] = emu
         ft_emu = rig.extra["emulators"]["force_sensor"]

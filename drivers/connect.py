@@ -58,7 +58,7 @@ def open_device(what: str, where: str, build: Callable[[], Any], quiet: str = ""
 
 def fri_controller(cfg: Fri) -> str:
     """Where the FRI client takes the controller's datagrams from, for messages."""
-    return f"{cfg.controller_host}:{cfg.controller_port or 'any port'}"
+    return f"{cfg.controller_host}:{cfg.controller_source_port or 'any port'}"
 
 
 def can_where(bus: CanBus) -> str:

@@ -61,7 +61,7 @@ instruments:
 
 arm:
   controller_host: 172.31.1.147   # KUKA controller, KONI port
-  controller_port: 30200          # it sends from here (setPortOnController); nothing else is taken
+  controller_port: null           # the port it sends from (setPortOnController); null: port's
   port: 30200                     # FRI default
   bind_host: 0.0.0.0
   version: 1                      # Sunrise.OS 1.x → FRI 1.15

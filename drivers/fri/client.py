@@ -124,7 +124,7 @@ class FriArm(Arm):
             if cfg.controller_host in ("", "0.0.0.0")
             else resolve_udp(name, cfg.controller_host, 0)[0]
         )
-        self._controller_port = int(cfg.controller_port)
+        self._controller_port = int(cfg.controller_source_port)
         self._foreign_from: tuple[str, int] | None = None  # the last sender dropped as foreign
         self.sock = sock or socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         if sock is None:

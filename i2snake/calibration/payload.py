@@ -20,9 +20,10 @@ ten unknowns ``x = (m, m·c, b_F, b_τ)``::
 so K readings give 6K linear equations, solved by least squares.  They determine ``x`` when
 gravity takes at least three different directions in the sensor frame (two separate ``m``
 from ``b_F`` but leave ``m·c`` unknown along their difference).  The fit reports the
-residual's RMS and each parameter's standard uncertainty from it.  A mass cannot be negative:
-a fit below zero within its noise is an empty sensor (m = 0, the bias the mean reading), one far
-below is a sensor frame or gravity of the wrong sign, and an error.  (The standard method of
+residual's RMS and each parameter's standard uncertainty from it.  A mass within three of its
+standard uncertainties of zero is an empty sensor (m = 0, no centre of mass, the bias the mean
+reading); one far below zero is a sensor frame or gravity of the wrong sign, and an error.  (The
+standard method of
 payload identification with a wrist sensor, e.g. Kubus, Kröger & Wahl 2008, restricted to
 the static case.)
 """
@@ -48,6 +49,9 @@ MIN_SPREAD = math.radians(10.0)
 #: frame or gravity direction
 NEGATIVE_MASS_SIGMAS = 5.0
 NEGATIVE_MASS_FLOOR = 0.005  # [kg]
+#: a fitted mass below this many of its standard uncertainties is an empty sensor: no mass,
+#: and no centre of mass (the ratio of two noises, metres away, that the file refused)
+EMPTY_MASS_SIGMAS = 3.0
 
 
 def gravity_wrench(R: np.ndarray, mass: float, com: Sequence[float], g: Sequence[float]):
@@ -92,7 +96,8 @@ class PayloadFit:
         mass: [kg].
         com: Centre of mass, sensor frame [m].
         bias: The sensor's bias (fx … tz) [N, N·m] — the readings minus the weight.
-        mass_std, com_std, bias_std: Standard uncertainties from the residual.
+        mass_std, com_std, bias_std: Standard uncertainties from the residual (mass 0: an
+            empty sensor, whose com and com_std are 0, not defined).
         rms_residual: RMS of the force and of the torque residuals [N, N·m].
         spread: The largest angle between two of the gravity directions [rad].
         poses: Number of readings.
@@ -180,24 +185,24 @@ def fit_payload(
     cov = np.linalg.pinv(A.T @ (A * wts[:, None])) if dof > 0 else np.full((10, 10), np.nan)
     std = np.sqrt(np.abs(np.diag(cov)))
     m = float(x[0])
-    if m < 0.0:
-        if -m > max(NEGATIVE_MASS_SIGMAS * std[0], NEGATIVE_MASS_FLOOR):
-            raise CalibrationError(
-                f"the readings fit a negative mass, {m:.4g} ± {std[0]:.2g} kg: the weight "
-                "turns against the poses, so the sensor's frame (platform mount.ft_sensor) "
-                "or gravity's direction is not the one the readings were taken in"
-            )
-        # nothing hangs on the sensor (a mass within noise of zero): the bias is the mean
-        # reading, and m = 0, m·c = 0, the fit held to what a mass can be
+    if -m > max(NEGATIVE_MASS_SIGMAS * std[0], NEGATIVE_MASS_FLOOR):
+        raise CalibrationError(
+            f"the readings fit a negative mass, {m:.4g} ± {std[0]:.2g} kg: the weight "
+            "turns against the poses, so the sensor's frame (platform mount.ft_sensor) "
+            "or gravity's direction is not the one the readings were taken in"
+        )
+    if m < EMPTY_MASS_SIGMAS * std[0] or m <= 1e-12:
+        # nothing hangs on the sensor (a mass within its noise of zero, either side): the
+        # bias is the mean reading, and m = 0, m·c = 0; the centre of mass is not defined
+        # (com and com_std are 0)
         x = np.zeros(10)
         x[4:10] = W.mean(axis=0)
         r = (b - A @ x).reshape(K, 6)
         m = 0.0
-    com = x[1:4] / m if abs(m) > 1e-12 else np.zeros(3)
-    # std of c = (m·c)/m, first order
-    com_std = (
-        np.sqrt(std[1:4] ** 2 / m**2 + (com * std[0] / m) ** 2) if abs(m) > 1e-12 else std[1:4]
-    )
+        com, com_std = np.zeros(3), np.zeros(3)
+    else:
+        com = x[1:4] / m
+        com_std = np.sqrt(std[1:4] ** 2 / m**2 + (com * std[0] / m) ** 2)  # c = (m·c)/m
     return PayloadFit(
         mass=m,
         com=com,

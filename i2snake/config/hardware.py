@@ -124,13 +124,13 @@ class Fri:
     """The iiwa's Fast Robot Interface link (UDP)."""
 
     controller_host: str = param("172.31.1.147", doc="the KUKA controller (KONI)")
-    controller_port: int = param(
-        30200,
+    controller_port: int | None = param(
+        None,
         ge=0,
         le=65535,
-        doc="UDP port the controller sends from (Sunrise FRIConfiguration.setPortOnController, "
-        "by default the client's port); datagrams from any other port are dropped, as KUKA's "
-        "client SDK drops them (0: any port of controller_host)",
+        doc="UDP port the controller sends from (Sunrise FRIConfiguration.setPortOnController; "
+        "null: the same as port, Sunrise's default and what KUKA's client SDK connects to); "
+        "datagrams from any other port are dropped (0: any port of controller_host)",
     )
     port: int = param(30200, ge=0, le=65535, doc="UDP port the client listens on (0: any free)")
     bind_host: str = param("0.0.0.0", doc="local address to listen on")
@@ -139,6 +139,11 @@ class Fri:
     )
     send_period: float = param(0.001, unit="s", gt=0.0, doc="the controller's sendPeriod")
     max_age: float = param(0.020, unit="s", gt=0.0, doc="older monitoring data is stale")
+
+    @property
+    def controller_source_port(self) -> int:
+        """The port the controller's datagrams must come from (0: any)."""
+        return self.port if self.controller_port is None else self.controller_port
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -184,7 +184,8 @@ def run_on_robot(
         calibration: A calibration YAML: its ``master`` section registers the tracker to the
             monitor (and sets the motion scale), its ``tendons`` section compensates the snake
             drives, its ``payload`` is taken out of the F/T readings and its ``homing`` sets
-            the snake drives' zero; refused if it was made on other devices.
+            the snake drives' zero (without a ``tendons`` section, whose fit holds the zero
+            it was made on); refused if it was made on other devices.
         progress: Called with the run's time every 100 ticks.
         pedal_source: The pedals' event source (default: the evdev device of the file).
         tare_seconds: How long the F/T bias is measured, hands off, before the run [s].
@@ -231,7 +232,16 @@ def run_on_robot(
     settings = TeleopSettings(record_ft_samples=record_ft_samples)
     # a malformed file: one line, before any device opens
     calib = load_calibration(calibration) if calibration else None
-    if calib is not None and calib.homing is not None:
+    if calib is not None and calib.homing is not None and calib.tendons is not None:
+        # `calibrate tendons` sweeps the drives as they count, un-homed: its fitted offsets
+        # hold the encoders' zero already, and the homing on top would count it twice
+        log.warning(
+            "%s: its tendon fit carries the drives' zero it was made on; its homing of %s is "
+            "not applied on top (both hold while the drives have stayed powered since)",
+            calibration,
+            calib.homing.date,
+        )
+    elif calib is not None and calib.homing is not None:
         # the drives' zero as `calibrate home` found it (the software limits the drives are
         # given depend on it: applied before they open; the device check follows the open)
         hw = hardware_with_homing(hw, calib.homing, str(calibration))

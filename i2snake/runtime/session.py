@@ -27,9 +27,6 @@ from i2snake.teleop.scripts import MasterScript, WrenchScript
 
 log = logging.getLogger(__name__)
 
-#: the device id the simulated master gives a calibration file (``SimMaster``'s name)
-SIM_MASTER = "sim master"
-
 
 class WorldObserver:
     """Ground truth of a simulated world, for evaluation only."""
@@ -250,7 +247,7 @@ def run_scenario(
         load_motor_compensation,
         load_payload,
     )
-    from i2snake.calibration.files import load_calibration
+    from i2snake.calibration.files import load_for_devices
     from i2snake.sim import World
     from i2snake.sim.gui import stop_requests
 
@@ -303,7 +300,8 @@ def run_scenario(
         # a script is not a device: it stands in for the master the calibration was made on
         configured = {k: v for k, v in _configured(devices).items() if k != "master"}
         compensation = None
-        cal = load_calibration(calibration) if calibration else None
+        # made on other devices: refused first (one line naming the section and the device)
+        cal = load_for_devices(calibration, configured) if calibration else None
         if cal is not None and cal.tendons is None and cal.master is None and cal.payload is None:
             # a file with none of the sections a run takes is a mistake, said as one
             from i2snake.calibration.errors import CalibrationError
@@ -398,11 +396,12 @@ def _with_registration(
 
     from i2snake.calibration.compensation import load_master_registration
     from i2snake.calibration.files import load_calibration
+    from i2snake.sim.devices import SIM_MASTER_NAME
 
     if calibration and str(calibration) != "":
         cal = load_calibration(calibration)
         made_on = cal.devices.get("master", "")
-        if cal.master is not None and made_on == SIM_MASTER:
+        if cal.master is not None and made_on == SIM_MASTER_NAME:
             # the simulator's `calibrate master` registers the calibration rig's hidden
             # tracker: no run's master (a script, the keyboard) looks through it, and taken,
             # it turned the demo's insertion into the wall (tip 23 mm off, 2.4 N)
@@ -457,7 +456,8 @@ def run_live_master(
 
     ``calibration``: a calibration YAML whose ``master`` section (``i2snake calibrate
     master``) gives the tracker-to-monitor rotation of the mapping (identity without one); a
-    file made on another master is refused before anything starts.
+    file made on another master is refused before anything starts (one made on the
+    simulator's master, which registers a hidden tracker, has its registration left out).
     """
     from i2snake.calibration.procedures import device_ids
 

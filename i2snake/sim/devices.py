@@ -399,12 +399,16 @@ class SimForceSensor(ForceSensor):
         )
 
 
+#: the simulated master's name: its device id in a calibration file
+SIM_MASTER_NAME = "sim master"
+
+
 class SimMaster(Master):
     """The hand-held master, from key points (linear interpolation; rotations by their
     roll-pitch-yaw) or from the GUI keyboard."""
 
     def __init__(self, world: World, script: list[MasterPoint], rate: float) -> None:
-        super().__init__("sim master")
+        super().__init__(SIM_MASTER_NAME)
         self.world = world
         self.script = list(script)
         self.rate = float(rate)

@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from i2snake.backends.base import DeviceFault, Pedal
+from i2snake.errors import InvalidInput
 from i2snake.sim.world import World
 
 log = logging.getLogger(__name__)
@@ -56,6 +57,11 @@ def run_hold(world: World, duration: float, *, gui: bool = False) -> RunSummary:
     snake holding its motors (commands through the sim backends, as a runtime would send
     them: the arm at 1 kHz, the snake at its command rate).  With ``gui`` the loop is paced to
     the wall clock, the HUD is refreshed and the tip camera is shown on the monitor."""
+    if not round(duration * world.rate) >= 1:  # (0 steps: 'real-time factor 0.00')
+        raise InvalidInput(
+            f"duration {duration:g} s is shorter than one physics step "
+            f"({1e3 / world.rate:g} ms at the scene's physics.rate)"
+        )
     dev = world.backends()
     arm_hold = dev.arm.read().position.copy()
     snake_hold = dev.snake.read().position.copy()

@@ -81,6 +81,7 @@ def test_bad_scene_is_one_line(tmp_path):
         (["sim", "--duration", "nan"], "'nan' is not a finite number"),
         (["sim", "--duration", "0"], "0.0 is not in the range 0.0<x<=3600.0"),  # 'rtf 0.00'
         (["sim", "--duration", "1e9"], "not in the range 0.0<x<=3600.0"),  # 32 years of it
+        (["sim", "--duration", "1e-4"], "shorter than one physics step (1 ms"),  # 0 steps
         (["teleop", "--master", "igtl://localhost:99999"], "Port out of range"),
         (["teleop", "--master", "igtl://localhost:abc"], "expected igtl://HOST:PORT"),
         (["teleop", "--master", "igtl://[::1:5"], "expected igtl://HOST:PORT"),

@@ -66,3 +66,16 @@ def test_a_wrong_snake_or_pedal_key_names_the_file_when_it_loads(tmp_path, edit,
     with pytest.raises(ConfigError) as err:
         load_hardware(p)
     assert str(err.value).startswith(f"{p}: ") and words in str(err.value), str(err.value)
+
+
+def test_the_controllers_port_follows_the_clients_unless_set():
+    """Sunrise sends from the remote's port unless setPortOnController says otherwise: a file
+    that moves ``port`` alone (30201) must not drop every datagram as foreign."""
+    d = to_dict(load_hardware())
+    assert d["arm"]["controller_port"] is None
+    d["arm"]["port"] = 30201
+    assert hardware_from_dict(d, "hw.yaml").arm.controller_source_port == 30201
+    d["arm"]["controller_port"] = 30300
+    assert hardware_from_dict(d, "hw.yaml").arm.controller_source_port == 30300
+    d["arm"]["controller_port"] = 0  # any port of the controller's host
+    assert hardware_from_dict(d, "hw.yaml").arm.controller_source_port == 0

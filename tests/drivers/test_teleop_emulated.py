@@ -184,7 +184,11 @@ def test_an_emulated_recording_replays_in_the_simulator(tmp_path):
     # measured 5.7-15.5 mm over 12 runs (10 mm failed about one run in three), and 25 mm once
     # inside a loaded CI run; the tip moves 8 cm in 2.2 s (up to 0.1 m/s), so a recording off
     # by a second would deviate by 4-10 cm
-    assert report["tip_deviation_max_m"] < 0.035
+    assert report["tip_deviation_max_m"] < 0.035, (
+        f"deviation {report['tip_deviation_max_m'] * 1e3:.1f} mm; deadline misses "
+        f"{summary.deadline_misses}; events {[e for e in summary.events if e['kind'] != 'mode'][:6]}"
+    )  # (3.0-3.2 mm and 14-83 late ticks on a quiet host; 85 mm once in a full run beside a
+    # reviewer's session: the message says what the run met)
 
 
 def test_a_silent_force_sensor_holds_the_hands_on_mode_without_ending_the_run():

@@ -586,8 +586,8 @@ def test_the_homing_of_a_calibration_file_is_the_snake_drives_zero(robot_factory
     """``calibrate home``'s offsets in teleoperation: the driver reads q_true = q_measured −
     offset (the emulated motors stand at 0 qc, so each joint reads minus its offset and is
     held there).  A homing section was saved and never taken: the snake's zero stayed where
-    its encoders powered up.  Made on other drives, the file is refused before anything
-    moves."""
+    its encoders powered up.  Beside a tendon fit (swept un-homed: it holds that zero) it is
+    not applied on top.  Made on other drives, the file is refused before anything moves."""
     from i2snake.drivers.emulated import emulated_serial
     from i2snake.drivers.epos2.driver import device_id_of
 
@@ -613,6 +613,22 @@ def test_the_homing_of_a_calibration_file_is_the_snake_drives_zero(robot_factory
     np.testing.assert_allclose(q[0], want, atol=1e-3)
     np.testing.assert_allclose(q[-1], want, atol=1e-3)
     np.testing.assert_allclose(r.field("/command", "snake_rad", 7)[-1], want, atol=1e-3)
+    # with a tendon fit beside it, made on the drives as they count (its offsets hold their
+    # zero already), the homing is not applied on top: the joints read as the drives count
+    from i2snake.calibration.files import DofEntry, TendonSection
+    from i2snake.model.snake import ACTUATED
+
+    fit = TendonSection(
+        date=home.date, dofs=[DofEntry(name=n, backlash_rad=0.0, gain=1.0) for n in ACTUATED]
+    )
+    save_calibration(cal, Calibration(devices={"snake": snake}, homing=home, tendons=fit))
+    res = _teleop(
+        "--hardware", str(robot.hardware), "--calibration", str(cal), "--duration", "0.5",
+        "--record", str(rec), "--overwrite",
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    q = read_recording(rec).field("/measured", "motors_rad", 7)
+    np.testing.assert_allclose(q[0], np.zeros(7), atol=1e-3)
     save_calibration(cal, Calibration(devices={"snake": "EPOS2 1:00000001"}, homing=home))
     res = _teleop("--hardware", str(robot.hardware), "--calibration", str(cal), "--duration", "0.5")
     assert res.exit_code == 1 and "'homing' was calibrated on snake" in res.output, res.output

@@ -63,18 +63,20 @@ def test_an_empty_sensor_is_no_mass_never_a_negative_one():
     held to what a mass can be, it is 0 and the bias the mean reading."""
     rng = np.random.default_rng(3)
     bias = np.array([0.3, -0.2, 0.5, 0.01, 0.0, -0.02])
-    negatives = 0
     for _ in range(30):
         Rs, W = _readings(rng, 7, 0.0, (0.0, 0.0, 0.0), bias, noise=0.01)
         fit = fit_payload(Rs, W, G)
-        assert fit.mass >= 0.0
-        if fit.mass == 0.0:
-            negatives += 1
-            np.testing.assert_allclose(fit.bias, W.mean(axis=0), atol=1e-15)
-            np.testing.assert_array_equal(fit.com, np.zeros(3))
-        assert fit.mass < 5 * fit.mass_std + 1e-9  # a positive one is within its noise
+        # either side of zero within its noise: no mass and no centre of mass (a positive
+        # fit's m·c/m, two noises, put the centre of mass metres away: the file refused it)
+        assert fit.mass == 0.0 and fit.mass_std > 0.0
+        np.testing.assert_allclose(fit.bias, W.mean(axis=0), atol=1e-15)
+        np.testing.assert_array_equal(fit.com, np.zeros(3))
+        np.testing.assert_array_equal(fit.com_std, np.zeros(3))
         np.testing.assert_allclose(fit.bias, bias, atol=0.02)
-    assert 5 <= negatives <= 25  # about half of them fell below zero
+    # a light payload well above the noise is still a payload
+    Rs, W = _readings(rng, 7, 0.01, (0.0, 0.0, 0.05), bias, noise=0.001)
+    fit = fit_payload(Rs, W, G)
+    assert fit.mass == pytest.approx(0.01, abs=5 * fit.mass_std) and fit.mass > 0
 
 
 def test_a_weight_that_turns_against_the_poses_is_a_wrong_frame_not_a_mass():
