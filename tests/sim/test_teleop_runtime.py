@@ -788,7 +788,10 @@ def test_the_simulators_own_master_registration_is_not_applied_to_a_run(tmp_path
     np.testing.assert_array_equal(tips[1], tips[0])
     assert "made on the simulator's master" in caplog.text
     save_calibration(
-        calib, Calibration(devices={"snake": "x"}, homing=HomingSection(date="d", offsets={}))
+        calib,
+        Calibration(
+            devices={"snake": "sim snake motors"}, homing=HomingSection(date="d", offsets={})
+        ),
     )
     with pytest.raises(CalibrationError, match=r"none of its sections.*it has homing"):
         run_scenario(sc, calibration=calib)
