@@ -123,9 +123,13 @@ class NetFtEmulatorProcess:
             # (not the caller's directory: a source checkout there would shadow the package)
             cwd=tempfile.gettempdir(),
         )
-        self._proc.stdin.write(json.dumps(kwargs) + "\n")
-        self._proc.stdin.flush()
-        reply = self._answer(START_TIMEOUT)
+        try:
+            self._proc.stdin.write(json.dumps(kwargs) + "\n")
+            self._proc.stdin.flush()
+            reply = self._answer(START_TIMEOUT)
+        except BaseException:  # (Ctrl-C while it starts: no child and no load file left)
+            self._end()
+            raise
         if reply is None or reply[0] != "address":
             why = reply[1] if reply else f"no answer within {START_TIMEOUT:g} s"
             self._end()

@@ -777,3 +777,26 @@ def test_ctrl_c_at_the_terminal_leaves_the_emulator_process_to_its_parent():
     finally:
         box.close()
     assert box._proc.poll() == 0  # then stopped by its parent, cleanly
+
+
+def test_an_emulator_process_stopped_while_it_starts_leaves_nothing_behind(monkeypatch):
+    """Ctrl-C while the child starts: the child is ended and the load file removed (a file in
+    the temporary folder was left by an interrupted start)."""
+    from i2snake.drivers.ati import emulator_process as ep
+
+    made = []
+    popen = ep.subprocess.Popen
+    monkeypatch.setattr(
+        ep.subprocess, "Popen", lambda *a, **k: made.append(popen(*a, **k)) or made[-1]
+    )
+
+    def interrupted(self, timeout):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(ep.NetFtEmulatorProcess, "_answer", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        ep.NetFtEmulatorProcess(rate=1000.0)
+    (proc,) = made
+    assert proc.poll() is not None  # ended and reaped
+    path = Path(proc.args[-1])
+    assert path.name.startswith("i2snake-netft-") and not path.exists()
