@@ -212,7 +212,6 @@ def _emulate(hwcfg, duration: float, fri_loss: float, as_json: bool) -> None:
         emus.arm.cycles,
         {g.name: g.stats.feedback for g in [bs.snake, *bs.instruments]},
         bs.force_sensor.stats.records,
-        0,
     )
     # the final rates count from here: what arrived while the links started is not a rate
     base = (
@@ -249,7 +248,7 @@ def _emulate(hwcfg, duration: float, fri_loss: float, as_json: bool) -> None:
                 + f"  Net F/T {(ft - last[3]) / dt:6.0f} Hz  OpenIGTLink {link}",
                 err=True,
             )
-            last = (now, emus.arm.cycles, fb, ft, 0)
+            last = (now, emus.arm.cycles, fb, ft)
     except KeyboardInterrupt:
         click.echo("stopping (safe stop of every axis)", err=True)
     finally:

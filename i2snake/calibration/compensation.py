@@ -15,6 +15,7 @@ For the diagonal capstan map ``φ = k·q`` this is the same inverse in motor uni
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -23,9 +24,11 @@ import numpy as np
 
 from i2snake.calibration.deadband import DeadbandCompensator
 from i2snake.calibration.errors import CalibrationError
-from i2snake.calibration.files import load_for_devices
+from i2snake.calibration.files import SIM_MASTER_NAME, load_for_devices
 from i2snake.calibration.procedures import device_ids
 from i2snake.model.snake import ACTUATED
+
+log = logging.getLogger(__name__)
 
 MotorCompensation = Callable[[np.ndarray, float], np.ndarray]
 
@@ -48,14 +51,24 @@ def load_master_registration(
     without a file or without that section (the mapping then keeps its own).
 
     ``devices`` as for :func:`load_motor_compensation`; a file made on other devices is
-    refused with :class:`DeviceMismatch` (one line, names the command to re-run).  Only the
-    rotation of the registration is used: the mapping is incremental (clutched), so the
-    translation cancels.
+    refused with :class:`DeviceMismatch` (one line, names the command to re-run).  One made on
+    the simulator's master (:data:`~i2snake.calibration.files.SIM_MASTER_NAME`) registers the
+    hidden tracker of its ``calibrate master`` rig, which no run's master (a script, the
+    keyboard) looks through: ``None``, with a warning (taken, it turned the demo's insertion
+    into the wall, tip 23 mm off, 2.4 N).  Only the rotation of the registration is used: the
+    mapping is incremental (clutched), so the translation cancels.
     """
     if path is None or str(path) == "":
         return None
     calib = load_for_devices(path, _configured(devices))
     if calib.master is None:
+        return None
+    if calib.devices.get("master") == SIM_MASTER_NAME:
+        log.warning(
+            "%s: its master registration was made on the simulator's master (its hidden "
+            "tracker of `calibrate master`), which no run's master looks through: not applied",
+            path,
+        )
         return None
     return calib.master.T[:3, :3].copy(), float(calib.master.scale)
 

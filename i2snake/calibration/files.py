@@ -69,6 +69,9 @@ from i2snake.config.schema import from_dict, load_file, param, to_dict
 
 log = logging.getLogger(__name__)
 
+#: the simulated master's name, its device id in a calibration file
+SIM_MASTER_NAME = "sim master"
+
 ROOT_KEY = "calibration"
 #: Which device each section was measured on, and the command that makes it.
 SECTION_DEVICE: dict[str, str] = {

@@ -395,22 +395,7 @@ def _with_registration(
     import dataclasses
 
     from i2snake.calibration.compensation import load_master_registration
-    from i2snake.calibration.files import load_calibration
-    from i2snake.sim.devices import SIM_MASTER_NAME
 
-    if calibration and str(calibration) != "":
-        cal = load_calibration(calibration)
-        made_on = cal.devices.get("master", "")
-        if cal.master is not None and made_on == SIM_MASTER_NAME:
-            # the simulator's `calibrate master` registers the calibration rig's hidden
-            # tracker: no run's master (a script, the keyboard) looks through it, and taken,
-            # it turned the demo's insertion into the wall (tip 23 mm off, 2.4 N)
-            log.warning(
-                "%s: its master registration was made on the simulator's master (its hidden "
-                "tracker of `calibrate master`), which no run's master looks through: not applied",
-                calibration,
-            )
-            return settings
     found = load_master_registration(calibration, devices)
     if found is None:
         return settings

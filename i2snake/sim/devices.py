@@ -43,6 +43,7 @@ from i2snake.backends.base import (
     Wrench,
     WrenchBlock,
 )
+from i2snake.calibration.files import SIM_MASTER_NAME
 from i2snake.calibration.payload import gravity_wrench
 from i2snake.config.scene import MasterPoint, PedalPoint, WrenchPoint
 from i2snake.model.chain import rpy_matrix
@@ -397,10 +398,6 @@ class SimForceSensor(ForceSensor):
         return WrenchBlock(  # (copies: the buffer is reused)
             self._buf_t[a:b].copy(), self._buf_w[a:b].copy(), np.zeros(n, bool), dropped=dropped
         )
-
-
-#: the simulated master's name: its device id in a calibration file
-SIM_MASTER_NAME = "sim master"
 
 
 class SimMaster(Master):
