@@ -1,8 +1,11 @@
-"""PyBullet, imported once, with its native console chatter sent to stderr.
+"""PyBullet, imported once, with its native console chatter kept off stdout.
 
-PyBullet's C++ core prints to the process' stdout (the build time on import, URDF importer
-warnings on load).  ``--json`` commands must print JSON alone on stdout, so those native
-writes are redirected to stderr (file descriptor level) around import, connect and load.
+PyBullet's C++ core prints to the process' stdout (URDF importer warnings on load, and the
+like).  ``--json`` commands must print JSON alone on stdout, so those native
+writes are redirected (file descriptor level): to stderr around connect and load, where a
+warning may matter.  The import's one line ("pybullet build time: …", which PyBullet writes
+to stderr) said nothing a user acts on but came with every command: it goes nowhere (``-vv``
+logs the build's API version instead).
 """
 
 from __future__ import annotations
@@ -26,27 +29,42 @@ def _flush_c_stdio() -> None:
 
 
 @contextlib.contextmanager
-def stdout_to_stderr() -> Iterator[None]:
-    """Send writes to file descriptor 1 (including from C code) to file descriptor 2."""
+def _redirect(fds: tuple[int, ...], to: int | None) -> Iterator[None]:
+    """Send writes to the file descriptors ``fds`` (including from C code) to ``to``
+    (None: nowhere)."""
     try:
         sys.stdout.flush()
-        saved = os.dup(1)
+        sys.stderr.flush()
+        saved = [os.dup(fd) for fd in fds]
     except (OSError, ValueError):  # no real stdout (e.g. under a test runner capture)
         yield
         return
+    sink = os.open(os.devnull, os.O_WRONLY) if to is None else to
     try:
-        os.dup2(2, 1)
+        for fd in fds:
+            os.dup2(sink, fd)
         yield
     finally:
         with contextlib.suppress(OSError, ValueError):
             sys.stdout.flush()
+            sys.stderr.flush()
         _flush_c_stdio()
-        os.dup2(saved, 1)
-        os.close(saved)
+        for fd, copy in zip(fds, saved, strict=True):
+            os.dup2(copy, fd)
+            os.close(copy)
+        if to is None:
+            os.close(sink)
 
 
-with stdout_to_stderr():
+def stdout_to_stderr() -> contextlib.AbstractContextManager[None]:
+    """Send writes to file descriptor 1 (including from C code) to file descriptor 2."""
+    return _redirect((1,), 2)
+
+
+with _redirect((1, 2), None):  # the build-time line, on stderr
     import pybullet as pb
+
+log.debug("PyBullet API version %s", pb.getAPIVersion())
 
 
 BULLET_BROADPHASE_MARGIN = 0.05

@@ -298,3 +298,23 @@ def test_a_junit_report_goes_into_a_folder_still_to_be_made(tmp_path):
     r = CliRunner().invoke(main, ["simulate", str(sc), "--junit", str(report)])
     assert r.exit_code == 0, r.output
     assert "<testsuite" in report.read_text()
+
+
+@pytest.mark.sim
+def test_a_headless_sim_prints_its_json_alone_and_nothing_on_stderr(tmp_path):
+    # a real process (the native writes go to its file descriptors, which CliRunner does not
+    # see): PyBullet's build-time line at import came on stderr with every command
+    import subprocess
+    import sys
+
+    cli = [sys.executable, "-c", "from i2snake.cli import main; main()"]
+    out = subprocess.run(
+        [*cli, "sim", "--duration", "0.01", "--json"],
+        capture_output=True,
+        text=True,
+        check=False,
+        cwd=tmp_path,  # (not a checkout: its i2snake/ would shadow the installed package)
+    )
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout)["steps"] == 10
+    assert out.stderr == ""
