@@ -152,16 +152,22 @@ def _rig(
 
 @contextlib.contextmanager
 def _progress(what: str) -> Iterator[Callable[[int, int, str], None]]:
-    """A rich progress bar on stderr; yields the procedures' ``progress`` callback."""
+    """A rich progress bar on stderr, where it is a terminal (as teleop's: a log or a pipe got
+    only the blank line the transient bar leaves); yields the procedures' ``progress``
+    callback."""
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
+    console = Console(stderr=True)
+    if not console.is_terminal:
+        yield lambda done, total, label: None
+        return
     with Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
         TextColumn("{task.completed}/{task.total}"),
         TimeRemainingColumn(),
-        console=Console(stderr=True),
+        console=console,
         transient=True,
     ) as bar:
         task = bar.add_task(what, total=None)

@@ -365,3 +365,13 @@ def test_calibrating_the_robot_needs_its_hardware_file(tmp_path, command):
     assert res.exit_code == 1, res.output
     assert "--hardware FILE" in res.output and "Traceback" not in res.output
     assert not out.exists()
+
+
+@pytest.mark.parametrize("which", ["tendons", "ft", "master", "home"])
+def test_a_table_printed_to_a_log_starts_with_its_title(run, fake_backends, tmp_path, which):
+    # the transient progress bar, drawn where stderr is no terminal, left a blank line first
+    fake_backends(which)
+    res = run("calibrate", which, "--out", str(tmp_path / "calib.yaml"))
+    assert res.exit_code == 0, res.output
+    first = res.output.splitlines()[0]
+    assert "→" in first, res.output[:200]
