@@ -260,11 +260,23 @@ def run_tendons(rig: CalibrationRig, out: Path, plot_dir: Path | None) -> dict:
 
         plot_tendon_fits(result, plot_dir / "tendons.png")
     truth = rig.ground_truth_tendons() if rig.ground_truth_tendons is not None else None
+    stretch = rig.ground_truth_stretch() if rig.ground_truth_stretch is not None else None
     dofs = []
     for f in result.fits:
-        d: dict[str, Any] = {"name": f.name, "backlash_rad": f.backlash, "gain": f.gain}
+        d: dict[str, Any] = {
+            "name": f.name,
+            "backlash_rad": f.backlash,
+            "backlash_std_rad": f.backlash_std,
+            "gain": f.gain,
+            "gain_std": f.gain_std,
+            "offset_rad": f.offset,
+            "offset_std_rad": f.offset_std,
+            "rms_residual_rad": f.rms_residual,
+        }
         if truth is not None and f.name in truth:
             d["backlash_true_rad"], d["gain_true"] = (float(v) for v in truth[f.name])
+        if stretch is not None and f.name in stretch:
+            d["compliance_true_m_per_n"] = float(stretch[f.name])
         dofs.append(d)
     return {"dofs": dofs, "file": str(out), "_fits": result}
 
@@ -311,9 +323,20 @@ def tendons(
     --backend real --emulate: the same drivers against emulated drives and a simulated
       snake (scene play, hidden gains) streaming its tip pose.
 
+    The ± of each value is its standard uncertainty from the fit's residuals: the sensor's
+    noise, not the model's error.  A tendon that stretches under load (the simulated scene's
+    compliance, `transmission.ground_truth_compliance`) is no pure deadband: the fit takes
+    the stretch as more play and less gain, which the true values (the play and the gain of
+    the transmission) leave out.  On the ent scene (full sweep) that is 0.3–0.7 mrad more
+    play and 0.15–0.5 % less gain on each bending DOF; on a copy of it without the stretch
+    every fit lies within 2σ of the truth.
+
     \b
-    JSON: {"dofs": [{"name", "backlash_rad", "gain", "backlash_true_rad", "gain_true"}],
-           "file"}   (the _true values only in sim and with --emulate)
+    JSON: {"dofs": [{"name", "backlash_rad", "backlash_std_rad", "gain", "gain_std",
+                     "offset_rad", "offset_std_rad", "rms_residual_rad",
+                     "backlash_true_rad", "gain_true", "compliance_true_m_per_n"}],
+           "file"}   (the _true values only in sim and with --emulate; the compliance only
+                       in sim: the emulated snake carries no load, so it does not stretch)
     """
     with _rig(
         backend,
@@ -346,6 +369,13 @@ def tendons(
     if rows and len(rows[0]) > 4:
         cols += ["true backlash [mrad]", "true gain"]
     _table(f"tendon calibration → {out}", cols, rows)
+    stretching = [d["name"] for d in doc["dofs"] if d.get("compliance_true_m_per_n", 0.0) > 0]
+    if stretching:
+        click.echo(
+            f"The true values leave out the stretch of {len(stretching)} DOFs' tendons "
+            f"(compliance up to {max(d['compliance_true_m_per_n'] for d in doc['dofs']):.3g} "
+            "m/N), which the fit takes as more play and less gain; ± is the fit's noise only."
+        )
 
 
 # ---------------------------------------------------------------------------------------------

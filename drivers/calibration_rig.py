@@ -108,6 +108,8 @@ class EmulatedSnakeTip:
 
     In the calibration core's units (commanded section angle ``u``):
     backlash ``b = P / (R_c · k)`` (play ``P`` [m] at the capstan of radius ``R_c``), gain ``g``.
+    The sections carry no load here, so the tendons do not stretch (the scene's compliance
+    has no tension to act on): the play and the gains are the whole truth.
     """
 
     def __init__(

@@ -851,6 +851,8 @@ class CalibrationRig:
         homing_speed: Joint speed while searching the stop [rad/s].
         cal_file: The ATI ``.cal`` file the F/T driver uses, if any.
         ground_truth_tendons: Sim and emulation only: DOF name → (backlash [rad], gain).
+        ground_truth_stretch: Sim only: DOF name → its tendons' compliance [m/N], which
+            the fit takes as more play and less gain, and ``ground_truth_tendons`` leaves out.
         ground_truth_ft_bias: Sim and emulation only: the true bias (6).
         ground_truth_T_monitor_tracker: Sim and emulation only: the true registration (4×4).
         ground_truth_homing_offsets: Sim and emulation only: axis → true encoder offset [rad].
@@ -880,6 +882,7 @@ class CalibrationRig:
     homing_speed: float = 0.1
     cal_file: str = ""
     ground_truth_tendons: Callable[[], Mapping[str, tuple[float, float]]] | None = None
+    ground_truth_stretch: Callable[[], Mapping[str, float]] | None = None
     ground_truth_ft_bias: Callable[[], np.ndarray] | None = None
     ground_truth_T_monitor_tracker: Callable[[], np.ndarray] | None = None
     ground_truth_homing_offsets: Callable[[], Mapping[str, float]] | None = None

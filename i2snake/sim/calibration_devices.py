@@ -286,6 +286,8 @@ def true_tendons(world, section: SimSectionActuators) -> dict[str, tuple[float, 
     ``b = (∂q/∂φ)·P/R_c`` with the play ``P`` = backlash + elongation [m] at the capstan,
     ``R_c`` the capstan radius and ``∂q/∂φ`` of the sim's true motor map at the straight
     snake; ``g`` = the true map's ``∂q/∂φ`` over the one the runtime uses (``section.map``).
+    The tendons' stretch under load (the scene's compliance) is not in them: it is no
+    deadband, and a fit takes it as more play and less gain (``calibrate tendons --help``).
     """
     tr = world.transmission
     play_motor = np.asarray(tr.ground_truth_play, dtype=float) / tr.capstan_radius
@@ -359,6 +361,9 @@ def make_sim_rig(
             rig.pose_sensor = SimTipPoseSensor(world)
             rig.tendon_config = SHORT_SWEEP if sweep == "short" else FULL_SWEEP
             rig.ground_truth_tendons = lambda: true_tendons(world, section)
+            rig.ground_truth_stretch = lambda: dict(
+                zip(ACTUATED, world.transmission.ground_truth_compliance.tolist(), strict=True)
+            )
         if command == "ft":
             ft = SimBiasedForceSensor(
                 world, dev.force_sensor, DEFAULT_TRUE_FT_BIAS, DEFAULT_FT_NOISE

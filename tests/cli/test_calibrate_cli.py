@@ -135,7 +135,11 @@ def test_tendons_json_contract_file_and_plot(run, fake_backends, tmp_path):
     assert set(doc) == {"dofs", "file"} and doc["file"] == str(out)
     assert [d["name"] for d in doc["dofs"]] == list(ACTUATED)
     for d in doc["dofs"]:
-        assert set(d) == {"name", "backlash_rad", "gain", "backlash_true_rad", "gain_true"}
+        assert set(d) == {
+            "name", "backlash_rad", "backlash_std_rad", "gain", "gain_std", "offset_rad",
+            "offset_std_rad", "rms_residual_rad", "backlash_true_rad", "gain_true",
+        }  # fmt: skip
+        # (no compliance_true_m_per_n: the fakes' tendons do not stretch)
         assert abs(d["backlash_rad"] / d["backlash_true_rad"] - 1) < 0.10
         assert abs(d["gain"] / d["gain_true"] - 1) < 0.02
     calib = load_calibration(out)

@@ -62,9 +62,18 @@ def test_tendons_cli_contract_and_recovery(tmp_path, hidden_truth, monkeypatch):
     assert set(doc) == {"dofs", "file"} and doc["file"] == str(out)
     assert [d["name"] for d in doc["dofs"]] == list(calibration_devices.ACTUATED)
     for d in doc["dofs"]:
-        assert set(d) == {"name", "backlash_rad", "gain", "backlash_true_rad", "gain_true"}
+        assert set(d) == {
+            "name", "backlash_rad", "backlash_std_rad", "gain", "gain_std", "offset_rad",
+            "offset_std_rad", "rms_residual_rad", "backlash_true_rad", "gain_true",
+            "compliance_true_m_per_n",
+        }  # fmt: skip
         assert abs(d["backlash_rad"] - d["backlash_true_rad"]) <= 0.10 * d["backlash_true_rad"], d
         assert abs(d["gain"] - d["gain_true"]) <= 0.02 * d["gain_true"], d
+        assert 0 < d["backlash_std_rad"] < 0.05 * d["backlash_rad"] and 0 < d["gain_std"] < 0.01
+        # the ent scene's tendons stretch (all but the roll's): the fit takes it as more play
+        # than the transmission's, by more than its noise (--help); the roll's is the truth
+        z = (d["backlash_rad"] - d["backlash_true_rad"]) / d["backlash_std_rad"]
+        assert z > 0.5 if d["compliance_true_m_per_n"] > 0 else abs(z) < 3, d
     # the truth is read once, after the sweep: no step but the spy's own came after it
     assert len(reads) == 1 and worlds[0].steps == reads[0] + 1 and reads[0] > 10000
     # the true values are the scene's play [m at the capstan] over the actuation radius
@@ -79,6 +88,27 @@ def test_tendons_cli_contract_and_recovery(tmp_path, hidden_truth, monkeypatch):
     for e in calib.tendons.dofs:
         assert e.backlash_rad == pytest.approx(by_name[e.name]["backlash_rad"])
         assert e.gain == pytest.approx(by_name[e.name]["gain"])
+
+
+def test_without_the_tendons_stretch_each_fit_is_within_three_sigma_of_the_truth(
+    tmp_path, hidden_truth
+):
+    # the ± is the fit's noise: honest where the model is the truth (a copy of the ent scene
+    # whose tendons do not stretch; with the stretch, the test above)
+    text = (ROOT / "scenes" / "ent.yaml").read_text()
+    stretch = "ground_truth_compliance: [0.0, 2.0e-6, 2.0e-6, 2.0e-6, 2.0e-6, 2.0e-6, 2.0e-6]"
+    assert stretch in text
+    scene = tmp_path / "stiff.yaml"
+    scene.write_text(text.replace(stretch, "ground_truth_compliance: [0, 0, 0, 0, 0, 0, 0]"))
+    res = _run(
+        "calibrate", "tendons", "--scene", str(scene), "--sweep", "short", "--json",
+        "--out", str(tmp_path / "calib.yaml"),
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    for d in json.loads(res.stdout)["dofs"]:
+        assert d["compliance_true_m_per_n"] == 0.0
+        assert abs(d["backlash_rad"] - d["backlash_true_rad"]) < 3 * d["backlash_std_rad"], d
+        assert abs(d["gain"] - d["gain_true"]) < 3 * d["gain_std"], d
 
 
 def test_stuck_dof_stops_naming_it_and_keeps_the_file(tmp_path, hidden_truth):
