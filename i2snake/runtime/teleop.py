@@ -138,6 +138,9 @@ class Summary:
     #: tracks the master: not while it is refused, clutched or the master stale); none, and
     #: the tip criterion was not measured, however long teleoperation's pedal was held
     tip_tracking_samples: int = 0
+    #: of those, how many had the snake's tip as the target (the only one whose measured
+    #: joints' forward kinematics is ``tip_tracking_error_fk_max_m``)
+    tip_tracking_fk_samples: int = 0
     fault: str = ""  #: why a device fault ended the run early ("" if it ran to the end)
     #: the garbage collector inside the loop (the heap built before it is frozen): how many
     #: collections ran and the longest stop of every thread [s]
@@ -166,6 +169,9 @@ class Summary:
             tip = "teleoperation never tracked the master"
         if tip:
             out["tip_tracking_error_max_m"] = out["tip_tracking_error_mean_m"] = tip
+            out["tip_tracking_error_fk_max_m"] = tip
+        elif not self.tip_tracking_fk_samples:
+            out["tip_tracking_error_fk_max_m"] = "the target was never the snake's tip"
         if not ran("teleop", "nullspace"):  # the modes that hold the shaft at the RCM
             out["rcm_error_max_m"] = "no teleop or nullspace mode"
         if not ran("nullspace"):
@@ -455,6 +461,10 @@ class TeleopRuntime:
         self._base0 = self._snake_base_pose_cmd()[:3, 3]
         self._err_sum = 0.0
         self._err_n = 0
+        self._fk_n = 0
+        #: the mapping took a master sample since it engaged (the tip tracking error is
+        #: measured from then on: a master clutched out at every sample never moved the tip)
+        self._followed = False
         self.summary = Summary()
         if observer is None:  # the robot, the emulated devices: nothing senses a contact there
             # (it read 0.0, and a run through the emulators passed a 2 N contact criterion)
@@ -848,6 +858,7 @@ class TeleopRuntime:
                 self._event("hold", self._teleop_refused)
             elif self.master_T is not None and not self.master_stale:
                 self.mapping.engage(self.master_T, self._camera_pose_cmd(), self.T_tip_des)
+                self._followed = False
         elif current is Mode.NULLSPACE:
             T_fm = elbow_force_map(self.hold_ik, self.q_arm_cmd, 2)
             self.nullspace = CollisionPrevention(
@@ -957,7 +968,10 @@ class TeleopRuntime:
         if k % self._master_every == 0:
             try:
                 sample = self.dev.master.read()
+                engaged = self.mapping.engaged
                 self._check_master_step(sample.T_tracker_master, sample.t)
+                if engaged and self.mapping.engaged and not self.master_stale:
+                    self._followed = True
                 self.master_T = sample.T_tracker_master
                 self.master_t = sample.t
                 self._grip = sample.grip
@@ -989,6 +1003,7 @@ class TeleopRuntime:
             self.T_tip_des = self._target_pose_cmd()
             self.state = self.ik.initial_state(self.q_arm_cmd, self.q_snake_cmd)
             self.mapping.engage(self.master_T, self._camera_pose_cmd(), self.T_tip_des)
+            self._followed = False
             self._goal = None
 
         # the handle's wrench: every F/T sample since the last read — every tick in the
@@ -1677,8 +1692,16 @@ class TeleopRuntime:
         tick later they already stand at the next cycle's end.  Measured on that tick alone,
         the retroflexed look back at the tip's speed limit read 0.05 mm from the measured
         motors, where every other phase reads up to 0.43 mm — and on the robot, without an
-        observer, that is the tip criterion's measure."""
-        if not (mode is Mode.TELEOP and self.T_tip_des is not None and self.mapping.engaged):
+        observer, that is the tip criterion's measure.  It is taken once the mapping has
+        followed the master (a sample after the one it engaged on): a master clutched out at
+        every sample — millimetres typed for metres, each 10 ms step a "jump" — re-engaged at
+        each and measured the still tip's offset from its still command, which passed."""
+        if not (
+            mode is Mode.TELEOP
+            and self.T_tip_des is not None
+            and self.mapping.engaged
+            and self._followed
+        ):
             return
         sm = self.summary
         p_des = self.T_tip_des[:3, 3]
@@ -1693,6 +1716,7 @@ class TeleopRuntime:
             sm.tip_tracking_error_fk_max_m = running_max(
                 sm.tip_tracking_error_fk_max_m, distance3(p_fk, p_des)
             )
+            self._fk_n += 1
         self._err_sum += e
         self._err_n += 1
 
@@ -1863,6 +1887,7 @@ class TeleopRuntime:
         sm.wall_seconds = wall_seconds
         sm.tip_tracking_error_mean_m = self._err_sum / self._err_n if self._err_n else 0.0
         sm.tip_tracking_samples = self._err_n
+        sm.tip_tracking_fk_samples = self._fk_n
         sm.deadline_misses = self.clock.deadline_misses
         sm.mode_seconds = {m.value: self.modes.seconds[m] for m in Mode}
         sm.holds = sum(1 for e in self.events if e.kind == "hold") + self._repeats_unsaid

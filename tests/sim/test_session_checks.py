@@ -310,6 +310,52 @@ def test_teleoperation_that_never_tracked_does_not_pass_the_tip_criterion(tmp_pa
     )
 
 
+def test_a_master_clutched_out_at_every_sample_does_not_pass_the_tip_criterion(tmp_path):
+    """A master script in millimetres (typed for metres): each 10 ms step is a 100 m/s
+    "jump", so the master is clutched out at every sample and the tip never moves.  The
+    mapping re-engaged at each sample and the still tip's offset from its still command was
+    measured 300 times in 3 s, and passed 5 mm.  Now nothing is measured until the mapping has
+    followed the master, and the criterion fails as not measured."""
+    rows = "".join(
+        f"{t:.1f},{1000 * t:.0f},0,40,0,0,0,1,0,teleop\n" for t in np.arange(0, 3.1, 0.1)
+    )
+    (tmp_path / "m.csv").write_text("t,x,y,z,qx,qy,qz,qw,grip,pedal\n" + rows)
+    (tmp_path / "s.yaml").write_text(
+        "scenario:\n  name: t\n  master: m.csv\n  phantom: false\n  duration: 3.0\n"
+        "  start: {insertion: -0.33}\n  teleop: {scale: 0.5}\n"
+        "  criteria: {tip_tracking_error_max: 0.005}\n"
+    )
+    summary, verdict = run_scenario(load_scenario(tmp_path / "s.yaml"))
+    assert summary.mode_seconds["teleop"] > 2.9 and summary.holds > 100, summary.holds
+    assert summary.arm_travel_m < 1e-6  # nothing moved
+    assert summary.tip_tracking_samples == 0
+    failed = [n for n, ok, _, _ in verdict.checks if not ok]
+    assert failed == [
+        "tip_tracking_error_max_m (not measured: teleoperation never tracked the master)"
+    ], verdict.checks
+    assert summary.contract()["tip_tracking_error_fk_max_m"] is None
+
+
+def test_the_fk_tip_error_of_an_instrument_run_is_not_measured_not_zero(tmp_path):
+    # the measured joints' tip is the snake's: with an instrument as the target it read 0.0
+    (tmp_path / "m.csv").write_text(
+        "t,x,y,z,qx,qy,qz,qw,grip,pedal\n0,0,0,0,0,0,0,1,0,teleop\n"
+        "1.0,0.004,0,0.004,0,0,0,1,0,teleop\n"
+    )
+    (tmp_path / "s.yaml").write_text(
+        "scenario:\n  name: t\n  master: m.csv\n  phantom: false\n  duration: 1.0\n"
+        "  start: {insertion: -0.33}\n  target: instrument_left\n"
+    )
+    summary, _ = run_scenario(load_scenario(tmp_path / "s.yaml"))
+    assert summary.tip_tracking_samples > 50 and summary.tip_tracking_fk_samples == 0
+    doc = summary.contract()
+    assert doc["tip_tracking_error_max_m"] > 0 and doc["tip_tracking_error_fk_max_m"] is None
+    assert summary.not_measured() == {
+        "tip_tracking_error_fk_max_m": "the target was never the snake's tip",
+        "ee_drift_nullspace_max_m": "no nullspace mode",
+    }
+
+
 def test_a_contact_criterion_without_contact_sensing_is_not_a_pass(tmp_path):
     """Without an observer (the robot, the emulated devices, a timed ``bench loop`` run)
     nothing senses a contact: the force read 0.0, and ``simulate global_positioning
