@@ -12,6 +12,11 @@ variable tuples (``tuple[float, float]``, ``tuple[float, ...]``), ``list[X]``, `
 
 Cross-field checks: a dataclass may define ``_problems(self) -> list[tuple[str, str]]``
 returning ``(key, expected)`` pairs; the first one becomes the error.
+
+Built from Python rather than a file, a class whose ``__post_init__`` calls
+:func:`check_bounds` refuses an out-of-range number just the same (an
+:class:`~i2snake.errors.InvalidInput` naming the class and the field): the control
+algorithms' parameters do, since a negative damping or period integrates away silently.
 """
 
 from __future__ import annotations
@@ -26,7 +31,7 @@ from typing import Any, Literal, TypeVar, get_args, get_origin
 
 import yaml
 
-from i2snake.errors import ConfigError
+from i2snake.errors import ConfigError, InvalidInput
 
 T = TypeVar("T")
 
@@ -215,6 +220,35 @@ def _check_range(value: float, meta: dict[str, Any], source: str, key: str) -> N
         b = meta.get(bound)
         if b is not None and not ok(value, b):
             raise ConfigError(source, key, f"expected a number {word} {b:g}{unit}, got {value:g}")
+
+
+def _numbers(value: Any) -> list[float]:
+    """The numbers in a field's value (a number, or a tuple/list/array of them); none for
+    anything else (None, text, a nested configuration, a bool)."""
+    if isinstance(value, bool) or value is None:
+        return []
+    if isinstance(value, (int, float)):
+        return [float(value)]
+    if isinstance(value, (tuple, list)):
+        return [x for v in value for x in _numbers(v)]
+    if hasattr(value, "dtype") and hasattr(value, "ravel"):  # a numpy array
+        return [float(v) for v in value.ravel()] if value.dtype.kind in "fiu" else []
+    return []
+
+
+def check_bounds(obj: Any) -> None:
+    """Raise :class:`~i2snake.errors.InvalidInput` if a number of a field of the dataclass
+    ``obj`` lies outside the bounds its :func:`param` gives (or is not finite)."""
+    cls = type(obj).__name__
+    for f in dataclasses.fields(obj):
+        meta = f.metadata
+        if not any(meta.get(b) is not None for b in ("gt", "ge", "lt", "le")):
+            continue
+        for v in _numbers(getattr(obj, f.name)):
+            try:
+                _check_range(v, dict(meta), cls, f.name)
+            except ConfigError as exc:
+                raise InvalidInput(f"{cls}.{f.name}: {exc.expected}") from None
 
 
 def _convert(tp: Any, value: Any, source: str, key: str, meta: dict[str, Any] | None) -> Any:

@@ -46,7 +46,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from i2snake.config.schema import param
+from i2snake.config.schema import check_bounds, param
 from i2snake.control import _kernels as K
 from i2snake.errors import InvalidInput
 
@@ -64,6 +64,9 @@ class AdmittanceParams:
     coulomb_torque: float = param(0.01, ge=0.0, unit="N·m", doc="τ_c [chosen]")
     eps_w: float = param(1e-9, gt=0.0, unit="rad/s", doc="ε_ω [chosen]")
     dt: float = param(50e-6, gt=0.0, unit="s", doc="discretisation step [paper: 50 µs]")
+
+    def __post_init__(self) -> None:
+        check_bounds(self)
 
     def tustin(self) -> tuple[float, float, float, float]:
         """``(a_t, b_t, a_r, b_r)`` of the discrete velocity recursions."""

@@ -56,7 +56,7 @@ from typing import Literal
 import numpy as np
 import pinocchio as pin
 
-from i2snake.config.schema import param
+from i2snake.config.schema import check_bounds, param
 from i2snake.control import _kernels as K
 from i2snake.control.dls import DlsParams
 from i2snake.control.rcm import rcm_distance, rcm_plane_task
@@ -86,6 +86,9 @@ class BaselineParams:
         1.0, gt=0.0, le=1.0, doc="fraction of the RCM error corrected per iteration"
     )
     dt: float | None = param(None, gt=0.0, unit="s")
+
+    def __post_init__(self) -> None:
+        check_bounds(self)
 
 
 class WholeChainRcmIK:

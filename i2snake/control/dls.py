@@ -35,7 +35,7 @@ from typing import Literal
 
 import numpy as np
 
-from i2snake.config.schema import param
+from i2snake.config.schema import check_bounds, param
 from i2snake.control import _kernels as K
 from i2snake.errors import InvalidInput
 
@@ -51,6 +51,9 @@ class DlsParams:
     gain: float = param(
         1.0, gt=0.0, le=1.0, doc="fraction of the pose error corrected per iteration"
     )
+
+    def __post_init__(self) -> None:
+        check_bounds(self)
 
     def vector(self) -> np.ndarray:
         """The kernels' parameter vector."""

@@ -31,7 +31,7 @@ import numpy as np
 import pinocchio as pin
 
 from i2snake.config.platform import Platform
-from i2snake.config.schema import param
+from i2snake.config.schema import check_bounds, param
 from i2snake.control import _kernels as K
 from i2snake.control.dls import DlsParams, pose_error
 from i2snake.control.jlm import JlmParams
@@ -58,6 +58,9 @@ class DualStepParams:
     dt: float | None = param(
         None, gt=0.0, unit="s", doc="control period for velocity limits (None: none)"
     )
+
+    def __post_init__(self) -> None:
+        check_bounds(self)
 
     def _problems(self) -> list[tuple[str, str]]:
         bad = [j for j in self.virtual_joints if j not in BASE_JOINTS]

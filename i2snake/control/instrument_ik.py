@@ -60,7 +60,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from i2snake.config.schema import param
+from i2snake.config.schema import check_bounds, param
 from i2snake.control.dls import DlsParams, damped_step, limited_increment
 from i2snake.control.nullspace import IkResult
 from i2snake.errors import InvalidInput
@@ -84,6 +84,9 @@ class InstrumentIKParams:
     length_scale: float | None = param(
         None, unit="m", gt=0.0, doc="position scale of the task; None: first hinge to tip"
     )
+
+    def __post_init__(self) -> None:
+        check_bounds(self)
 
 
 def pointing_error(R_exit_tip: np.ndarray, z_exit_des: np.ndarray) -> np.ndarray:

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from i2snake.config.schema import param
+from i2snake.config.schema import check_bounds, param
 from i2snake.control import _kernels as K
 
 
@@ -49,6 +49,9 @@ class JlmParams:
     enabled: bool = True
     power: float = param(4.0, gt=0.0, doc="p of h = 1 − |x|^p")
     h_min: float = param(1e-3, ge=0.0, lt=1.0, doc="smallest column gain")
+
+    def __post_init__(self) -> None:
+        check_bounds(self)
 
     def vector(self) -> np.ndarray:
         """The kernel's parameter vector ``[power, h_min, enabled]``."""

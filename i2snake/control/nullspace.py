@@ -250,6 +250,13 @@ class CollisionPrevention:
         self.T_fm, self.k, self.corrections = T, float(k), int(corrections)
         if not (np.isfinite(T).all() and np.isfinite(self.k)):
             raise InvalidInput(f"Eq. 16 needs a finite map and gain, got {T.tolist()}, {k}")
+        if self.k < 0.0:  # (the map's sign is the geometry's: elbow_force_map)
+            raise InvalidInput(
+                f"k: expected a gain >= 0 rad/(s·N), got {k:g}: a negative one moves the elbow "
+                "into the push instead of away from it"
+            )
+        if self.corrections < 0:
+            raise InvalidInput(f"corrections: expected >= 0, got {corrections}")
         if not deadband >= 0.0 or not np.isfinite(deadband):
             raise InvalidInput(f"deadband: expected a finite number >= 0 N, got {deadband}")
         self.deadband = float(deadband)

@@ -109,6 +109,15 @@ def test_collision_prevention_rejects_unknown_joint(arm: ArmModel) -> None:
         CollisionPrevention(ArmIK(arm), np.ones((1, 3)), 1.0, joint="elbow")
 
 
+def test_collision_prevention_rejects_a_negative_gain_and_corrections(arm: ArmModel) -> None:
+    # k < 0 drove the elbow into the push (the map's sign is the geometry's)
+    with pytest.raises(InvalidInput, match="moves the elbow into the push"):
+        CollisionPrevention(ArmIK(arm), np.ones((1, 3)), -0.3)
+    with pytest.raises(InvalidInput, match="corrections: expected >= 0, got -1"):
+        CollisionPrevention(ArmIK(arm), np.ones((1, 3)), 0.3, corrections=-1)
+    CollisionPrevention(ArmIK(arm), np.ones((1, 3)), 0.0)  # k = 0: it holds still
+
+
 def test_solve_reaches_a_random_reachable_pose(arm: ArmModel) -> None:
     ik = ArmIK(arm)
     rng = np.random.default_rng(3)
