@@ -42,7 +42,13 @@ from i2snake.config.schema import to_dict
 from i2snake.errors import ConfigError, InvalidInput
 from i2snake.model.urdf import instrument_prefixes
 from i2snake.runtime.clock import WallClock
-from i2snake.runtime.session import Verdict, check_criteria, scenario_start, scene_for
+from i2snake.runtime.session import (
+    Verdict,
+    check_criteria,
+    scenario_start,
+    scene_for,
+    warn_before_the_run,
+)
 from i2snake.runtime.teleop import Summary, TeleopRuntime
 from i2snake.teleop.config import Scenario
 from i2snake.teleop.scripted import TrackerNoise, tracker_noise
@@ -259,6 +265,7 @@ def run_scenario_emulated(
         )
     master = MasterScript.load(scenario.path_of(scenario.master))
     wrench = WrenchScript.load(scenario.path_of(scenario.wrench)) if scenario.wrench else None
+    warn_before_the_run(scenario, master, wrench, duration)
     scene = scene_for(scenario)
     if scene.transmission.routing != "decoupled":
         raise ConfigError(

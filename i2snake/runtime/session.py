@@ -23,7 +23,7 @@ from i2snake.runtime.clock import SimClock
 from i2snake.runtime.teleop import Summary, TeleopRuntime
 from i2snake.teleop.config import Criteria, Scenario, TeleopSettings
 from i2snake.teleop.scripted import ScriptedMaster, ScriptedPedals, tracker_noise
-from i2snake.teleop.scripts import MasterScript, WrenchScript
+from i2snake.teleop.scripts import MasterScript, WrenchScript, held_past_the_end
 
 log = logging.getLogger(__name__)
 
@@ -89,6 +89,27 @@ class Verdict:
             {"name": n, "passed": ok, "measured": m, "limit": lim, "bound": b}
             for (n, ok, m, lim), b in zip(self.checks, self.bounds, strict=True)
         ]
+
+
+def warn_before_the_run(
+    scenario: Scenario,
+    master: MasterScript,
+    wrench: WrenchScript | None,
+    duration: float | None = None,
+) -> None:
+    """Log a warning for what a scenario holds past its scripts' end
+    (:func:`~i2snake.teleop.scripts.held_past_the_end`), and for a scenario with no criterion
+    to check (it passes whatever happens)."""
+    for line in held_past_the_end(
+        master, wrench, scenario.duration if duration is None else duration
+    ):
+        log.warning("%s", line)
+    if not check_criteria(Summary(), scenario.criteria).checks:
+        log.warning(
+            "%s: no criterion to check (no_limit_violations is false and no other is given): "
+            "the run passes whatever happens",
+            scenario.source or scenario.name,
+        )
 
 
 def check_criteria(summary: Summary, c: Criteria) -> Verdict:
@@ -255,6 +276,7 @@ def run_scenario(
         master = MasterScript.load(scenario.path_of(scenario.master))
     if wrench is None and scenario.wrench:
         wrench = WrenchScript.load(scenario.path_of(scenario.wrench))
+    warn_before_the_run(scenario, master, wrench, duration)
     world = World(
         scene if scene is not None else scene_for(scenario),
         gui=gui,

@@ -195,7 +195,8 @@ class ReachTarget:
 
 @dataclass(frozen=True, kw_only=True)
 class Criteria:
-    """Pass criteria; a criterion left out is not checked."""
+    """Pass criteria; a criterion left out is not checked — but ``no_limit_violations``,
+    which is on unless set to false (the README's table says what each one measures)."""
 
     tip_tracking_error_max: float | None = param(None, unit="m", gt=0.0)
     rcm_error_max: float | None = param(None, unit="m", gt=0.0)

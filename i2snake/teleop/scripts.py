@@ -238,3 +238,28 @@ class WrenchScript:
         segment's start row and increment ``wrench[i + 1] − wrench[i]``."""
         w = self.wrench
         return [float(x) for x in self.t], [(w[i], w[i + 1] - w[i]) for i in range(len(w) - 1)]
+
+
+def held_past_the_end(
+    master: MasterScript, wrench: WrenchScript | None, duration: float
+) -> list[str]:
+    """What a run of ``duration`` [s] holds after its scripts end, in words (one line each):
+    the master's last pedal if it is pressed, the wrench's last row if it is not zero.  A
+    script holds its last row (module docstring): a run longer than its script keeps that
+    pedal pressed and that push on — a 1.5 N push held 3 s past its script drove the platform
+    into the anatomy (381 N of contact) before the arm's collision stop."""
+    out = []
+    if master.duration < duration and master.pedal[-1] != "none":
+        out.append(
+            f"{master.source}: the master script ends at {master.duration:g} s with pedal "
+            f"{master.pedal[-1]!r} pressed; the run lasts {duration:g} s, so it stays pressed "
+            f"for {duration - master.duration:g} s more"
+        )
+    if wrench is not None and wrench.t[-1] < duration and np.any(wrench.wrench[-1] != 0.0):
+        w = ", ".join(f"{x:g}" for x in wrench.wrench[-1])
+        out.append(
+            f"{wrench.source}: the wrench script ends at {wrench.t[-1]:g} s with ({w}) "
+            f"[N, N·m] on the handle; the run lasts {duration:g} s, so that stays on for "
+            f"{duration - float(wrench.t[-1]):g} s more"
+        )
+    return out

@@ -410,3 +410,35 @@ def test_a_reading_that_is_not_a_number_is_not_a_pass(tmp_path, monkeypatch, bro
     assert np.isnan(getattr(summary, name)), summary
     failed = [n for n, ok, _, _ in verdict.checks if not ok]
     assert failed == [f"{name} (not measured)"], verdict.checks
+
+
+def test_a_run_longer_than_its_scripts_and_one_that_checks_nothing_say_so(tmp_path, caplog):
+    # a script holds its last row: a push and a pedal held past the script's end went on for
+    # the rest of the run without a word (a 1.5 N push, 3 s on: into the anatomy)
+    (tmp_path / "m.csv").write_text(
+        "t,x,y,z,qx,qy,qz,qw,grip,pedal\n0,0,0,0,0,0,0,1,0,global\n0.3,0,0,0,0,0,0,1,0,global\n"
+    )
+    (tmp_path / "w.csv").write_text("t,fx,fy,fz,tx,ty,tz\n0,0,0,0,0,0,0\n0.2,0.5,0,0,0,0,0\n")
+    (tmp_path / "s.yaml").write_text(
+        "scenario:\n  name: t\n  master: m.csv\n  wrench: w.csv\n  phantom: false\n"
+        "  duration: 0.5\n  start: {insertion: -0.45}\n  criteria: {no_limit_violations: false}\n"
+    )
+    caplog.set_level("WARNING", logger="i2snake")
+    _, verdict = run_scenario(load_scenario(tmp_path / "s.yaml"))
+    said = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    assert any(
+        "the master script ends at 0.3 s with pedal 'global' pressed; the run lasts 0.5 s, "
+        "so it stays pressed for 0.2 s more" in m
+        for m in said
+    ), said
+    assert any("the wrench script ends at 0.2 s with (0.5, 0, 0, 0, 0, 0)" in m for m in said)
+    assert any("no criterion to check" in m and "passes whatever happens" in m for m in said)
+    assert verdict.passed and not verdict.checks  # (what the warning is about)
+    # a scenario whose scripts cover its run, with a criterion, says none of it
+    caplog.clear()
+    (tmp_path / "s.yaml").write_text(
+        "scenario:\n  name: t\n  master: m.csv\n  wrench: w.csv\n  phantom: false\n"
+        "  duration: 0.2\n  start: {insertion: -0.45}\n"
+    )
+    run_scenario(load_scenario(tmp_path / "s.yaml"))
+    assert not [r for r in caplog.records if r.levelname == "WARNING"], caplog.records
