@@ -658,7 +658,8 @@ def replay(recording: Path, as_json: bool) -> None:
     """Re-run a recording in simulation and report how far the new run is from it.
 
     The recording carries its scenario, scripts, scene, platform and calibration; the re-run
-    uses those copies (not the files as they are now: a note says when those have changed)
+    uses those copies, not the files as they are now (a note says when the scene, the platform
+    or a script has changed on disk since, or is gone),
     with the same seed and inputs, so a deterministic simulator reproduces it (deviation 0).
     Recordings from a live master or the GUI have no script to re-run: plot them.
     """

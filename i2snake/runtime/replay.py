@@ -90,6 +90,8 @@ def replay_recording(path: str | Path) -> dict:
                 f"the scene or platform file has changed since the recording ({changed}): the "
                 "replay uses the recording's own copy"
             )
+    if meta.get("scenario_file"):  # (where the scripts were read from)
+        notes += _inputs_changed(scenario, meta)
     with tempfile.TemporaryDirectory() as tmp:
         calibration = None  # a recording without the key: the scenario's file, as it is now
         if isinstance(meta.get("calibration_yaml"), str):
@@ -188,6 +190,34 @@ def _recorded_scene(path: str | Path, meta: dict) -> tuple[Any, Any]:
         {k: v for k, v in pd.items() if k != "source"}, source=f"{path} (the recorded platform)"
     )
     return scene, platform
+
+
+def _inputs_changed(scenario: Scenario, meta: dict) -> list[str]:
+    """A note for each of the run's scripts (master, wrench) that has changed on disk since
+    the recording, or is gone: the replay uses the recording's copies either way.  (The
+    calibration is not compared: a run's ``--calibration`` may have replaced the scenario's.)"""
+    out = []
+    for what, rel, key in (
+        ("master script", scenario.master, "master_csv"),
+        ("wrench script", scenario.wrench, "wrench_csv"),
+    ):
+        copy = meta.get(key)
+        if not rel or not isinstance(copy, str):
+            continue
+        p = scenario.path_of(rel)
+        try:
+            now = p.read_text(encoding="utf-8-sig")
+        except FileNotFoundError:
+            out.append(f"the {what} {p} is gone: the replay uses the recording's copy")
+            continue
+        except (OSError, UnicodeDecodeError):
+            continue  # (unreadable now: the copy is what counts)
+        if now.replace("\r\n", "\n") != copy.replace("\r\n", "\n"):
+            out.append(
+                f"the {what} {p} has changed since the recording: the replay uses the "
+                "recording's copy"
+            )
+    return out
 
 
 def _changed_since(scenario: Scenario, scene: Any, platform: Any) -> str:

@@ -149,6 +149,17 @@ def test_a_recording_replays_on_its_own_copies_of_scene_and_calibration(tmp_path
     report = replay_recording(rec)
     assert report["samples"] >= 50 and report["tip_deviation_max_m"] == 0.0
     assert "scene or platform file has changed since the recording (physics)" in report["note"]
+    assert "script" not in report["note"]  # the scripts are as they were
+    # a script edited, then gone: the replay uses its copy (deviation 0) and says so; --help
+    # promised this note, and only the scene's was given
+    m = tmp_path / "m.csv"
+    m.write_text(m.read_text().replace("2,0,0.02,0", "2,0,0.05,0"))
+    report = replay_recording(rec)
+    assert report["tip_deviation_max_m"] == 0.0
+    assert f"the master script {m} has changed since the recording" in report["note"]
+    m.unlink()
+    report = replay_recording(rec)
+    assert f"the master script {m} is gone: the replay uses the recording's copy" in report["note"]
 
 
 @pytest.mark.parametrize(("push_end", "moves"), [(0.36, True), (0.90, False)])
