@@ -76,6 +76,10 @@ def _with_ft_samples(sc, ft_samples: bool):
     return dataclasses.replace(sc, teleop=dataclasses.replace(sc.teleop, record_ft_samples=True))
 
 
+def _same_file(a: Path, b: Path) -> bool:
+    return Path(b).exists() and Path(a).resolve() == Path(b).resolve()
+
+
 def _scenario_inputs(sc) -> list[Path]:
     """The files a scenario run reads (a ``--record`` may not be one of them)."""
     rels = [sc.master, sc.wrench, sc.calibration]
@@ -145,24 +149,42 @@ def _print_summary(summary, verdict=None, *, robot: bool = False, emulated: bool
 
 
 def _junit(path: Path, name: str, verdict, summary) -> None:
+    """The verdict as a JUnit report: a test case per criterion, named by the criterion alone
+    (a measure not taken fails with the reason in its message, under the same name)."""
     from i2snake.runtime.session import BOUND_SIGNS
 
     cases = []
-    for (crit, ok, measured, limit), bound in zip(verdict.checks, verdict.bounds, strict=True):
+    for (crit, ok, measured, limit), bound, key in zip(
+        verdict.checks, verdict.bounds, verdict.criteria, strict=True
+    ):
         why = f"{crit} = {measured:.6g}, wanted {BOUND_SIGNS[bound]} {limit:.6g}"
         body = "" if ok else f"<failure message={quoteattr(why)}/>"
         cases.append(
-            f'  <testcase classname={quoteattr(name)} name={quoteattr(crit)} time="0">{body}</testcase>'
+            f'  <testcase classname={quoteattr(name)} name={quoteattr(key)} time="0">{body}</testcase>'
         )
     failures = sum(1 for _, ok, _, _ in verdict.checks if not ok)
-    path.parent.mkdir(parents=True, exist_ok=True)  # reports/junit.xml: as pytest makes it
-    path.write_text(
-        '<?xml version="1.0" encoding="UTF-8"?>\n'
+    _write_junit(
+        path,
         f'<testsuite name={quoteattr(name)} tests="{len(cases)}" failures="{failures}" '
-        f'time="{summary.wall_seconds:.3f}">\n' + "\n".join(cases) + "\n"
+        f'errors="0" time="{summary.wall_seconds:.3f}">\n' + "\n".join(cases) + "\n"
         f"  <system-out>{escape(json_text(summary.contract()))}</system-out>\n</testsuite>\n",
-        encoding="utf-8",
     )
+
+
+def _junit_error(path: Path, name: str, message: str) -> None:
+    """A JUnit report of a scenario that could not run (a bad file or value): one test case
+    in error, not a failure — CI tells a broken scenario from a failing one."""
+    _write_junit(
+        path,
+        f'<testsuite name={quoteattr(name)} tests="1" failures="0" errors="1" time="0">\n'
+        f'  <testcase classname={quoteattr(name)} name="scenario" time="0">'
+        f"<error message={quoteattr(message)}/></testcase>\n</testsuite>\n",
+    )
+
+
+def _write_junit(path: Path, suite: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)  # reports/junit.xml: as pytest makes it
+    path.write_text('<?xml version="1.0" encoding="UTF-8"?>\n' + suite, encoding="utf-8")
 
 
 def _record_options(f):
@@ -261,6 +283,11 @@ def simulate(
 ) -> None:
     """Run a scenario headless and check its pass criteria; exit 1 if one fails.
 
+    A scenario that cannot run (a bad file, key or value) exits 1 too, with its one-line
+    error; with --junit its report then holds one test case in error (not a failure), so a
+    CI tells a broken scenario from a failing one.  Each criterion's test case is named by
+    the criterion alone, in every run (JSON: "criterion").
+
     A scenario (scenarios/*.yaml) is a scene, a master script, a handle-wrench script, where
     the platform starts, and the criteria: tip tracking error, RCM error, contact force, no
     limit violation, reaching a target. The shipped ones (by name): demo, global_positioning,
@@ -279,25 +306,35 @@ def simulate(
       i2snake simulate my_test            # ./my_test.yaml (no shipped my_test)
       i2snake simulate lookback_free --backend real --emulate
     """
+    from i2snake.errors import I2SnakeError
     from i2snake.runtime.session import run_scenario
     from i2snake.teleop.config import load_scenario
 
     _check_backend_options(backend, emulate, hardware)
     if backend == "real":
         run_scenario = _real_runner(emulate, hardware)
-
-    sc = load_scenario(_resolve_scenario(scenario_path))
-    check_recording(record, overwrite, *_scenario_inputs(sc), ft_samples=ft_samples)
-    sc = _with_ft_samples(sc, ft_samples)
     if junit is not None:
         check_writable(junit, "--junit")  # now, not after the run
-    prog, cb = _progress(sc.duration, sc.name)
-    rec = {"record": record, "overwrite_record": overwrite}
-    if prog is not None:
-        with prog:
-            summary, verdict = run_scenario(sc, progress=cb, **rec)
-    else:
-        summary, verdict = run_scenario(sc, **rec)
+    name, inputs = Path(scenario_path).stem, [Path(scenario_path)]
+    try:
+        sc = load_scenario(_resolve_scenario(scenario_path))
+        name, inputs = sc.name, _scenario_inputs(sc)
+        if junit is not None and any(_same_file(junit, p) for p in inputs):
+            raise click.ClickException(f"--junit {junit}: that is one of this run's inputs")
+        check_recording(record, overwrite, *inputs, ft_samples=ft_samples)
+        sc = _with_ft_samples(sc, ft_samples)
+        prog, cb = _progress(sc.duration, sc.name)
+        rec = {"record": record, "overwrite_record": overwrite}
+        if prog is not None:
+            with prog:
+                summary, verdict = run_scenario(sc, progress=cb, **rec)
+        else:
+            summary, verdict = run_scenario(sc, **rec)
+    except (I2SnakeError, click.ClickException) as exc:
+        if junit is not None and not any(_same_file(junit, p) for p in inputs):
+            text = exc.format_message() if isinstance(exc, click.ClickException) else str(exc)
+            _junit_error(junit, name, text)
+        raise
     if as_json:
         echo_json(
             {

@@ -72,12 +72,16 @@ class Verdict:
 
     checks: list[tuple[str, bool, float, float]] = field(default_factory=list)
     bounds: list[str] = field(default_factory=list)
+    #: per check, the criterion's own name (``name`` without what follows it in parentheses,
+    #: e.g. "(not measured: …)"): what a CI's history keys on, the same in every run
+    criteria: list[str] = field(default_factory=list)
 
     def add(self, name: str, passed: bool, measured: float, limit: float, bound: str) -> None:
         if bound not in BOUND_SIGNS:
             raise ValueError(f"bound: expected one of {sorted(BOUND_SIGNS)}, got {bound!r}")
         self.checks.append((name, passed, measured, limit))
         self.bounds.append(bound)
+        self.criteria.append(name.split(" (", 1)[0])
 
     @property
     def passed(self) -> bool:
@@ -86,8 +90,8 @@ class Verdict:
     def rows(self) -> list[dict]:
         """The checks as the JSON documents print them."""
         return [
-            {"name": n, "passed": ok, "measured": m, "limit": lim, "bound": b}
-            for (n, ok, m, lim), b in zip(self.checks, self.bounds, strict=True)
+            {"name": n, "criterion": c, "passed": ok, "measured": m, "limit": lim, "bound": b}
+            for (n, ok, m, lim), b, c in zip(self.checks, self.bounds, self.criteria, strict=True)
         ]
 
 

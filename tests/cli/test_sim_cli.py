@@ -318,3 +318,53 @@ def test_a_headless_sim_prints_its_json_alone_and_nothing_on_stderr(tmp_path):
     assert out.returncode == 0, out.stderr
     assert json.loads(out.stdout)["steps"] == 10
     assert out.stderr == ""
+
+
+def test_a_scenario_that_cannot_run_is_a_junit_error_not_a_failure(tmp_path):
+    # a CI saw a broken scenario as a failed test (exit 1, no report at all)
+    import xml.etree.ElementTree as ET
+
+    sc = _one_row_scenario(tmp_path, "  criteria: {tip_trackin_error_max: 0.005}\n")
+    report = tmp_path / "reports" / "junit.xml"
+    r = CliRunner().invoke(main, ["simulate", str(sc), "--junit", str(report)])
+    assert r.exit_code == 1 and "unknown key" in r.output, r.output
+    suite = ET.parse(report).getroot()
+    assert (suite.get("tests"), suite.get("failures"), suite.get("errors")) == ("1", "0", "1")
+    (case,) = suite.findall("testcase")
+    assert case.get("name") == "scenario" and case.get("classname") == "s"
+    assert "tip_trackin_error_max: unknown key" in case.find("error").get("message")
+    # a missing scenario file too
+    r = CliRunner().invoke(main, ["simulate", str(tmp_path / "no.yaml"), "--junit", str(report)])
+    assert r.exit_code == 1
+    assert ET.parse(report).getroot().get("errors") == "1"
+
+
+def test_a_criterion_not_measured_keeps_its_name_in_junit_and_json(tmp_path):
+    import xml.etree.ElementTree as ET
+
+    sc = _one_row_scenario(tmp_path, "  criteria: {tip_tracking_error_max: 0.005}\n")
+    report = tmp_path / "junit.xml"
+    r = CliRunner().invoke(main, ["simulate", str(sc), "--json", "--junit", str(report)])
+    assert r.exit_code == 1, r.output
+    (row,) = [c for c in json.loads(r.stdout)["criteria"] if not c["passed"]]
+    assert row["name"] == "tip_tracking_error_max_m (not measured: no teleop mode)"
+    assert row["criterion"] == "tip_tracking_error_max_m"
+    suite = ET.parse(report).getroot()
+    assert suite.get("errors") == "0" and suite.get("failures") == "1"
+    names = [c.get("name") for c in suite.findall("testcase")]
+    assert names == ["tip_tracking_error_max_m", "limit_violations"]
+    failed = suite.find("testcase/failure").get("message")
+    assert failed.startswith("tip_tracking_error_max_m (not measured: no teleop mode) = nan")
+
+
+def test_a_junit_report_is_never_written_over_an_input(tmp_path):
+    sc = _one_row_scenario(tmp_path)
+    before = sc.read_text()
+    for target in (sc, tmp_path / "m.csv"):
+        r = CliRunner().invoke(main, ["simulate", str(sc), "--junit", str(target)])
+        assert r.exit_code == 1 and "one of this run's inputs" in r.output, r.output
+    assert sc.read_text() == before
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("scenario: [\n")
+    r = CliRunner().invoke(main, ["simulate", str(bad), "--junit", str(bad)])
+    assert r.exit_code == 1 and bad.read_text() == "scenario: [\n"  # (its error, not a report)
