@@ -265,7 +265,6 @@ def run_scenario_emulated(
         )
     master = MasterScript.load(scenario.path_of(scenario.master))
     wrench = WrenchScript.load(scenario.path_of(scenario.wrench)) if scenario.wrench else None
-    warn_before_the_run(scenario, master, wrench, duration)
     scene = scene_for(scenario)
     if scene.transmission.routing != "decoupled":
         raise ConfigError(
@@ -289,6 +288,7 @@ def run_scenario_emulated(
     for w in check_transmission(platform, hw):
         log.warning("%s", w)
     q_arm, q_snake = scenario_start(scenario, platform, placement)
+    warn_before_the_run(scenario, master, wrench, duration)  # (after the errors)
     if scenario.phantom:
         log.info(
             "%s: the emulated devices have no anatomy; contact forces are not measured",

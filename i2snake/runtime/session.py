@@ -194,8 +194,17 @@ def scene_for(scenario: Scenario) -> Any:
     """The scenario's scene, with its ``ideal_transmission`` and ``phantom`` overrides."""
     import dataclasses
 
-    from i2snake.config.scene import load_scene
+    from i2snake.config.placement import scene_path
+    from i2snake.config.scene import list_scenes, load_scene
 
+    path = scene_path(scenario.scene)
+    if path.suffix in (".yaml", ".yml") and not path.exists():
+        raise ConfigError(
+            scenario.source or "scenario",
+            "scenario.scene",
+            f"{path}: file not found (relative to the scenario's folder; a shipped scene is "
+            f"named without .yaml: {', '.join(list_scenes())})",
+        )
     scene = load_scene(scenario.scene)
     if scenario.ideal_transmission:
         tr = scene.transmission
@@ -230,7 +239,12 @@ def scenario_start(
         SnakeModel(runtime_platform.snake).check_q(q_snake, limits=True)
     except NotWithinLimits as exc:
         raise ConfigError(scenario.source or "scenario", "scenario.start.snake", str(exc)) from None
-    q_arm = start_configuration(runtime_platform, placement, scenario.start.insertion, q_snake)
+    try:
+        q_arm = start_configuration(runtime_platform, placement, scenario.start.insertion, q_snake)
+    except I2SnakeError as exc:  # (millimetres typed for metres, most likely)
+        raise ConfigError(
+            scenario.source or "scenario", "scenario.start.insertion", f"{exc}: out of reach"
+        ) from None
     return q_arm, q_snake
 
 
@@ -280,7 +294,6 @@ def run_scenario(
         master = MasterScript.load(scenario.path_of(scenario.master))
     if wrench is None and scenario.wrench:
         wrench = WrenchScript.load(scenario.path_of(scenario.wrench))
-    warn_before_the_run(scenario, master, wrench, duration)
     world = World(
         scene if scene is not None else scene_for(scenario),
         gui=gui,
@@ -291,6 +304,7 @@ def run_scenario(
     try:
         placement = world.scene.placement
         q_arm, q_snake = scenario_start(scenario, world.platform, placement)
+        warn_before_the_run(scenario, master, wrench, duration)  # (after the errors)
         world.reset_state(q_arm, q_snake)
         deepest, points = world.penetration()
         if points:  # it would be thrown about on the first step: every number after is void

@@ -120,6 +120,15 @@ def test_bad_option_values_are_one_line_errors(args, words):
         ),
         ("  duration: 0.05\n", "key 'duration' appears twice"),
         ("  scene: nope\n", "s.yaml: scenario.scene: unknown scene 'nope'; shipped: ent"),
+        (  # (it said "…/ent.yaml: file not found", naming no key)
+            "  scene: ent.yaml\n",
+            "/ent.yaml: file not found (relative to the scenario's folder; a shipped scene is "
+            "named without .yaml: ent)",
+        ),
+        (  # millimetres typed for metres (it named neither file nor key)
+            "  start: {insertion: -330}\n",
+            "s.yaml: scenario.start.insertion: the iiwa cannot put the snake base -330.000 m",
+        ),
         ("criteria: {rcm_error_max: 1.0e-3}\n", "criteria: unknown top-level key"),
     ],
 )
