@@ -44,27 +44,10 @@ def _progress(duration: float, label: str):
 
 
 def _resolve_scenario(name_or_path: str) -> Path:
-    """The scenario file ``simulate`` runs, by the rule its help states: an argument with a
-    ``/`` or a ``.yaml``/``.yml`` suffix is a file (relative to the working folder); a bare
-    NAME is the shipped ``scenarios/NAME.yaml``, else ``NAME.yaml`` (``.yml``, or a file
-    called NAME) in the working folder — never a folder that happens to share the name."""
-    from i2snake.errors import I2SnakeError
+    """The scenario file ``simulate`` runs (:func:`i2snake.teleop.config.scenario_path`)."""
+    from i2snake.teleop.config import scenario_path
 
-    p = Path(name_or_path)
-    seps = {"/", os.sep} | ({os.altsep} if os.altsep else set())
-    if p.suffix in (".yaml", ".yml") or any(c in name_or_path for c in seps):
-        return p
-    shipped = scenarios_dir() / f"{name_or_path}.yaml"
-    if shipped.is_file():
-        return shipped
-    for local in (Path(f"{name_or_path}.yaml"), Path(f"{name_or_path}.yml"), p):
-        if local.is_file():
-            return local
-    names = ", ".join(sorted(f.stem for f in scenarios_dir().glob("*.yaml")))
-    raise I2SnakeError(
-        f"unknown scenario {name_or_path!r}: not a shipped one ({names}), and no "
-        f"{name_or_path}.yaml in the working folder {Path.cwd()}"
-    )
+    return scenario_path(name_or_path)
 
 
 def _with_ft_samples(sc, ft_samples: bool):

@@ -166,7 +166,9 @@ class DualStepIK:
     ) -> DualStepState:
         """One iteration of both steps (Eqs. 3–9) towards the desired tip pose (world, 4×4).
 
-        ``dq0_arm`` is an optional null-space increment for the arm (7) [rad].
+        ``dq0_arm`` is an optional null-space increment for the arm (7) [rad].  The joints'
+        velocity limits hold per step only with ``params.dt`` (the control period); without
+        it a step goes the whole way the damped least squares gives (a 2 cm target: 2 cm).
         """
         qv = self._virtual_step(state, T_world_tip_desired)
         q_arm = self.arm_ik.step(state.q_arm, self._T_vir_p, dq0_arm)  # Eq. 7

@@ -262,9 +262,44 @@ class Scenario:
         return p if p.is_absolute() else Path(self.source).parent / p
 
 
+def scenario_path(name_or_path: str | Path) -> Path:
+    """The scenario file a name or path means (the rule ``i2snake simulate`` states): an
+    argument with a ``/`` or a ``.yaml``/``.yml`` suffix is a file (relative to the working
+    folder); a bare NAME is the shipped ``scenarios/NAME.yaml``, else ``NAME.yaml``
+    (``.yml``, or a file called NAME) in the working folder — never a folder that happens to
+    share the name.
+
+    Raises:
+        I2SnakeError: a bare name that is neither shipped nor a file here (the message lists
+            the shipped scenarios).
+    """
+    import os
+
+    from i2snake.errors import I2SnakeError
+    from i2snake.resources import scenarios_dir
+
+    text = str(name_or_path)
+    p = Path(name_or_path)
+    seps = {"/", os.sep} | ({os.altsep} if os.altsep else set())
+    if p.suffix in (".yaml", ".yml") or any(c in text for c in seps):
+        return p
+    shipped = scenarios_dir() / f"{text}.yaml"
+    if shipped.is_file():
+        return shipped
+    for local in (Path(f"{text}.yaml"), Path(f"{text}.yml"), p):
+        if local.is_file():
+            return local
+    names = ", ".join(sorted(f.stem for f in scenarios_dir().glob("*.yaml")))
+    raise I2SnakeError(
+        f"unknown scenario {text!r}: not a shipped one ({names}), and no "
+        f"{text}.yaml in the working folder {Path.cwd()}"
+    )
+
+
 def load_scenario(path: str | Path) -> Scenario:
-    """Load and validate a scenario file; script files must exist."""
-    path = Path(path)
+    """Load and validate a scenario, by file or by name (:func:`scenario_path`:
+    ``load_scenario("nullspace_elbow")`` is the shipped one); script files must exist."""
+    path = scenario_path(path)
     out = dataclasses.replace(load_file(Scenario, path, root_key="scenario"), source=str(path))
     scene = Path(out.scene)
     if scene.suffix in (".yaml", ".yml") and not scene.is_absolute():
