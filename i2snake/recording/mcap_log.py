@@ -96,6 +96,8 @@ class Recorder:
 
         self.path = Path(path)
         try:
+            # a folder still to be made is made (runs/today/r.mcap), as --junit's and --plot's
+            self.path.parent.mkdir(parents=True, exist_ok=True)
             # "x": created here, atomically refused if a file is already there
             self._file: BinaryIO = self.path.open("wb" if overwrite else "xb")
         except FileExistsError:

@@ -53,7 +53,8 @@ class Rates:
 
 @dataclass(frozen=True, kw_only=True)
 class Safety:
-    """Limits that make the runtime hold still (and log an event) rather than move."""
+    """Limits that make the runtime hold still (and log an event) rather than move — but
+    ``contact_force_max``, which only warns (the arm's own collision detection stops it)."""
 
     master_max_age: float = param(0.05, unit="s", gt=0.0, doc="older master data → hold")
     tip_speed_max: float = param(0.05, unit="m/s", gt=0.0, doc="largest commanded tip speed")

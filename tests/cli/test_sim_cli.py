@@ -299,7 +299,7 @@ def test_every_short_help_is_a_whole_phrase_and_every_shipped_scenario_is_named(
         assert p.stem in text, p.stem
 
 
-def test_a_junit_report_goes_into_a_folder_still_to_be_made(tmp_path):
+def test_a_junit_report_and_a_recording_go_into_a_folder_still_to_be_made(tmp_path):
     """Checked writable up front as a folder to make, then written without making it: the
     run passed and exited 1, like a failed criterion."""
     sc = _one_row_scenario(tmp_path)
@@ -307,6 +307,13 @@ def test_a_junit_report_goes_into_a_folder_still_to_be_made(tmp_path):
     r = CliRunner().invoke(main, ["simulate", str(sc), "--junit", str(report)])
     assert r.exit_code == 0, r.output
     assert "<testsuite" in report.read_text()
+    # and a recording the same (it was refused: "cannot write (No such file or directory)")
+    from i2snake.recording.mcap_log import read_recording
+
+    rec = tmp_path / "runs" / "today" / "r.mcap"
+    r = CliRunner().invoke(main, ["simulate", str(sc), "--record", str(rec)])
+    assert r.exit_code == 0, r.output
+    assert read_recording(rec).topic("/tip")
 
 
 @pytest.mark.sim
