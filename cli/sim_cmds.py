@@ -197,7 +197,8 @@ def bench_contact(scene_name: str, as_json: bool, plot_dir: Path | None) -> None
     Each of the six section coordinates is bent by its motors to six angles (ideal
     transmission), well past where the wall lets it go, held, then watched for 0.1 s.  A press
     settles when the body is less than 1 mm inside the wall and no joint swings by 0.1 rad or
-    more.  About a minute.
+    more.  It takes about 3.5 minutes on a 2-core machine (204 s here), and says which press
+    it is at on stderr.
 
     \b
     Examples:
