@@ -210,7 +210,7 @@ def bench_contact(scene_name: str, as_json: bool, plot_dir: Path | None) -> None
     def progress(i: int, n: int) -> None:
         click.echo(f"press {i + 1}/{n}…", err=True)
 
-    if plot_dir is not None:  # before a minute of presses, not after
+    if plot_dir is not None:  # before minutes of presses, not after
         plot_dir.mkdir(parents=True, exist_ok=True)
     res = run_bench(scene_name, progress=progress)
     if plot_dir is not None:

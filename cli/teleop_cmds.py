@@ -64,9 +64,26 @@ def _same_file(a: Path, b: Path) -> bool:
 
 
 def _scenario_inputs(sc) -> list[Path]:
-    """The files a scenario run reads (a ``--record`` may not be one of them)."""
+    """The files a scenario run reads (a ``--record`` or ``--junit`` may not be one of
+    them): the scenario, its scripts, its calibration and its scene file."""
     rels = [sc.master, sc.wrench, sc.calibration]
-    return [Path(sc.source)] + [sc.path_of(r) for r in rels if r]
+    out = [Path(sc.source)] + [sc.path_of(r) for r in rels if r]
+    if Path(sc.scene).suffix in (".yaml", ".yml"):  # (load_scenario resolved it)
+        out.append(Path(sc.scene))
+    return out
+
+
+def _suite_name(path: Path) -> str:
+    """The JUnit suite of a scenario file that may not load: its ``scenario.name`` if that
+    much reads (the name the suite has when it runs), else the file's stem."""
+    from i2snake.config.schema import load_yaml
+    from i2snake.errors import I2SnakeError
+
+    try:
+        name = load_yaml(path)["scenario"]["name"]
+    except (I2SnakeError, OSError, KeyError, TypeError):
+        return path.stem
+    return name if isinstance(name, str) and name else path.stem
 
 
 def _print_summary(summary, verdict=None, *, robot: bool = False, emulated: bool = False) -> None:
@@ -296,11 +313,19 @@ def simulate(
     _check_backend_options(backend, emulate, hardware)
     if backend == "real":
         run_scenario = _real_runner(emulate, hardware)
-    if junit is not None:
-        check_writable(junit, "--junit")  # now, not after the run
-    name, inputs = Path(scenario_path).stem, [Path(scenario_path)]
     try:
-        sc = load_scenario(_resolve_scenario(scenario_path))
+        sc_file = _resolve_scenario(scenario_path)
+    except I2SnakeError:
+        sc_file = Path(scenario_path)  # (load_scenario says why, below)
+    name, inputs = _suite_name(sc_file), [sc_file]
+    if junit is not None:
+        if _same_file(junit, sc_file):
+            raise click.ClickException(f"--junit {junit}: that is one of this run's inputs")
+        if record is not None and Path(junit).resolve() == Path(record).resolve():
+            raise click.ClickException(f"--junit {junit}: that is the --record file")
+        check_writable(junit, "--junit")  # now, not after the run
+    try:
+        sc = load_scenario(sc_file)
         name, inputs = sc.name, _scenario_inputs(sc)
         if junit is not None and any(_same_file(junit, p) for p in inputs):
             raise click.ClickException(f"--junit {junit}: that is one of this run's inputs")
@@ -623,6 +648,8 @@ def _headless(
             raise I2SnakeError("--calibration is not wired into --backend real --emulate yet")
 
     sc = load_scenario(scenarios_dir() / f"{DEMO_SCENARIO}.yaml")  # the shipped one, never ./
+    if Path(scene).suffix in (".yaml", ".yml") and not Path(scene).exists():
+        raise click.ClickException(f"--scene {scene}: file not found")  # (not the demo's)
     sc = dataclasses.replace(sc, scene=scene)
     if master_spec == "keyboard":
         raise I2SnakeError("the keyboard master needs the GUI (--gui); headless, use replay:FILE")
@@ -678,9 +705,9 @@ def replay(recording: Path, as_json: bool) -> None:
     """Re-run a recording in simulation and report how far the new run is from it.
 
     The recording carries its scenario, scripts, scene, platform and calibration; the re-run
-    uses those copies, not the files as they are now (a note says when the scene, the platform
-    or a script has changed on disk since, or is gone),
-    with the same seed and inputs, so a deterministic simulator reproduces it (deviation 0).
+    uses those copies, not the files as they are now: a note says when the scene, the platform
+    or a script has changed on disk since, or a script is gone.  With the same seed and
+    inputs, a deterministic simulator reproduces the run (deviation 0).
     Recordings from a live master or the GUI have no script to re-run: plot them.
     """
     from i2snake.runtime.replay import replay_recording

@@ -22,6 +22,7 @@ algorithms' parameters do, since a negative damping or period integrates away si
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import re
 import types
@@ -29,6 +30,7 @@ import typing
 from pathlib import Path
 from typing import Any, Literal, TypeVar, get_args, get_origin
 
+import numpy as np
 import yaml
 
 from i2snake.errors import ConfigError, InvalidInput
@@ -222,33 +224,65 @@ def _check_range(value: float, meta: dict[str, Any], source: str, key: str) -> N
             raise ConfigError(source, key, f"expected a number {word} {b:g}{unit}, got {value:g}")
 
 
-def _numbers(value: Any) -> list[float]:
-    """The numbers in a field's value (a number, or a tuple/list/array of them); none for
-    anything else (None, text, a nested configuration, a bool)."""
-    if isinstance(value, bool) or value is None:
-        return []
-    if isinstance(value, (int, float)):
-        return [float(value)]
-    if isinstance(value, (tuple, list)):
-        return [x for v in value for x in _numbers(v)]
-    if hasattr(value, "dtype") and hasattr(value, "ravel"):  # a numpy array
-        return [float(v) for v in value.ravel()] if value.dtype.kind in "fiu" else []
-    return []
+_BOUNDS = (
+    ("gt", lambda v, b: v > b, ">"),
+    ("ge", lambda v, b: v >= b, ">="),
+    ("lt", lambda v, b: v < b, "<"),
+    ("le", lambda v, b: v <= b, "<="),
+)
+
+
+@functools.cache
+def _bounded_fields(
+    cls: type,
+) -> tuple[tuple[str, tuple[tuple[str, Any, str, float], ...], str], ...]:
+    """``(field, ((bound, test, word, limit), …), unit)`` of each field of ``cls`` that has a
+    range (computed once per class: params are made on the control path)."""
+    out = []
+    for f in dataclasses.fields(cls):
+        tests = tuple(
+            (b, ok, word, f.metadata[b]) for b, ok, word in _BOUNDS if f.metadata.get(b) is not None
+        )
+        if tests:
+            out.append((f.name, tests, f.metadata.get("unit", "")))
+    return tuple(out)
+
+
+def _check_number(cls: str, name: str, v: Any, tests: tuple, unit: str) -> None:
+    unit = f" {unit}" if unit else ""
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+        raise InvalidInput(f"{cls}.{name}: expected a number{unit}, got {v!r}")
+    try:
+        x = float(v)
+    except OverflowError:  # an integer of hundreds of digits
+        raise InvalidInput(
+            f"{cls}.{name}: expected a number{unit}, got an integer too large"
+        ) from None
+    if not math.isfinite(x):
+        raise InvalidInput(f"{cls}.{name}: expected a finite number{unit}, got {v!r}")
+    for _, ok, word, b in tests:
+        if not ok(x, b):
+            raise InvalidInput(f"{cls}.{name}: expected a number {word} {b:g}{unit}, got {x:g}")
 
 
 def check_bounds(obj: Any) -> None:
-    """Raise :class:`~i2snake.errors.InvalidInput` if a number of a field of the dataclass
-    ``obj`` lies outside the bounds its :func:`param` gives (or is not finite)."""
-    cls = type(obj).__name__
-    for f in dataclasses.fields(obj):
-        meta = f.metadata
-        if not any(meta.get(b) is not None for b in ("gt", "ge", "lt", "le")):
+    """Raise :class:`~i2snake.errors.InvalidInput` if a field of the dataclass ``obj`` that
+    :func:`param` gives a range holds anything but numbers within it (a number, or a
+    tuple/list/array of them; ``None`` where the field allows it): not finite, out of range,
+    or not a number at all (a bool, a text).  The cross-field ``_problems`` are the loader's."""
+    cls = type(obj)
+    for name, tests, unit in _bounded_fields(cls):
+        v = getattr(obj, name)
+        if v is None:
             continue
-        for v in _numbers(getattr(obj, f.name)):
-            try:
-                _check_range(v, dict(meta), cls, f.name)
-            except ConfigError as exc:
-                raise InvalidInput(f"{cls}.{f.name}: {exc.expected}") from None
+        if isinstance(v, (tuple, list)):
+            for x in v:
+                _check_number(cls.__name__, name, x, tests, unit)
+        elif isinstance(v, np.ndarray):
+            for x in v.ravel().tolist():
+                _check_number(cls.__name__, name, x, tests, unit)
+        else:
+            _check_number(cls.__name__, name, v, tests, unit)
 
 
 def _convert(tp: Any, value: Any, source: str, key: str, meta: dict[str, Any] | None) -> Any:

@@ -95,9 +95,13 @@ class Recorder:
         from mcap.writer import CompressionType, Writer
 
         self.path = Path(path)
-        try:
-            # a folder still to be made is made (runs/today/r.mcap), as --junit's and --plot's
+        try:  # a folder still to be made is made (runs/today/r.mcap), as --junit's and --plot's
             self.path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:  # (a file where a folder of the path should be, too)
+            raise RecordingError(
+                f"{path}: cannot make its folder {self.path.parent} ({exc.strerror or exc})"
+            ) from None
+        try:
             # "x": created here, atomically refused if a file is already there
             self._file: BinaryIO = self.path.open("wb" if overwrite else "xb")
         except FileExistsError:

@@ -344,7 +344,10 @@ def run_scenario_emulated(
                     "version": __version__,
                     "backend": "real (emulated devices)",
                     "scenario": to_dict(scenario),
-                    "scenario_file": scenario.source,
+                    # absolute: a replay from another folder finds the scripts it names
+                    "scenario_file": str(Path(scenario.source).absolute())
+                    if scenario.source
+                    else "",
                     "master_csv": master.text,
                     "wrench_csv": wrench.text if wrench is not None else "",
                     "platform": to_dict(platform),

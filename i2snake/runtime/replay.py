@@ -90,8 +90,8 @@ def replay_recording(path: str | Path) -> dict:
                 f"the scene or platform file has changed since the recording ({changed}): the "
                 "replay uses the recording's own copy"
             )
-    if meta.get("scenario_file"):  # (where the scripts were read from)
-        notes += _inputs_changed(scenario, meta)
+    if Path(meta.get("scenario_file") or "").is_absolute():  # (older recordings: relative
+        notes += _inputs_changed(scenario, meta)  # to a working folder that is not known)
     with tempfile.TemporaryDirectory() as tmp:
         calibration = None  # a recording without the key: the scenario's file, as it is now
         if isinstance(meta.get("calibration_yaml"), str):

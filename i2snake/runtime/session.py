@@ -168,6 +168,10 @@ def check_criteria(summary: Summary, c: Criteria) -> Verdict:
     return v
 
 
+class OutOfReach(I2SnakeError):
+    """:func:`start_configuration`: the arm cannot put the snake base there."""
+
+
 def start_configuration(
     runtime_platform: Any, placement: Any, insertion: float, q_snake: np.ndarray
 ) -> np.ndarray:
@@ -183,7 +187,7 @@ def start_configuration(
         np.array(placement.arm_home), T_target, tol=1e-10, max_iterations=200
     )
     if not res.converged:
-        raise I2SnakeError(
+        raise OutOfReach(
             f"the iiwa cannot put the snake base {insertion:+.3f} m along the insertion axis "
             f"(IK residual {res.position_error_m * 1e3:.2f} mm)"
         )
@@ -194,16 +198,15 @@ def scene_for(scenario: Scenario) -> Any:
     """The scenario's scene, with its ``ideal_transmission`` and ``phantom`` overrides."""
     import dataclasses
 
-    from i2snake.config.placement import scene_path
     from i2snake.config.scene import list_scenes, load_scene
 
-    path = scene_path(scenario.scene)
+    path = Path(scenario.scene)  # a file the user named (a bare name: the loader's message)
     if path.suffix in (".yaml", ".yml") and not path.exists():
         raise ConfigError(
             scenario.source or "scenario",
             "scenario.scene",
-            f"{path}: file not found (relative to the scenario's folder; a shipped scene is "
-            f"named without .yaml: {', '.join(list_scenes())})",
+            f"{path}: file not found (a shipped scene is named without .yaml: "
+            f"{', '.join(list_scenes())})",
         )
     scene = load_scene(scenario.scene)
     if scenario.ideal_transmission:
@@ -241,7 +244,7 @@ def scenario_start(
         raise ConfigError(scenario.source or "scenario", "scenario.start.snake", str(exc)) from None
     try:
         q_arm = start_configuration(runtime_platform, placement, scenario.start.insertion, q_snake)
-    except I2SnakeError as exc:  # (millimetres typed for metres, most likely)
+    except OutOfReach as exc:  # (millimetres typed for metres, most likely)
         raise ConfigError(
             scenario.source or "scenario", "scenario.start.insertion", f"{exc}: out of reach"
         ) from None
@@ -398,7 +401,10 @@ def run_scenario(
                 metadata={
                     "version": __version__,
                     "scenario": to_dict(scenario),
-                    "scenario_file": scenario.source,
+                    # absolute: a replay from another folder finds the scripts it names
+                    "scenario_file": str(Path(scenario.source).absolute())
+                    if scenario.source
+                    else "",
                     "master_csv": master.text,
                     "wrench_csv": wrench.text if wrench is not None else "",
                     "platform": to_dict(world.platform),

@@ -66,18 +66,26 @@ def _read_rows(
     """Rows of a CSV (``text`` if given, else the file), with their line numbers."""
     if text is None:
         text = _read_text(path)
-    reader = csv.reader(io.StringIO(text))
+    # universal newlines: \n, \r\n and a lone \r (an old Mac export) all end a line; the csv
+    # module had raised "new-line character seen in unquoted field" at a lone \r
+    reader = csv.reader(io.StringIO(text, newline=None))
     try:
         header = next(reader)
     except StopIteration:
         raise ScriptError(f"{path}: empty file (expected header {','.join(columns)})") from None
+    except csv.Error as exc:
+        raise ScriptError(f"{path}: line 1: not CSV ({exc})") from None
     header = [h.strip() for h in header]
     if tuple(header) != columns:
         raise ScriptError(
             f"{path}: line 1: expected header {','.join(columns)}, got {','.join(header)}"
         )
     rows = []
-    for i, raw in enumerate(reader, start=2):
+    try:
+        numbered = list(enumerate(reader, start=2))
+    except csv.Error as exc:
+        raise ScriptError(f"{path}: line {reader.line_num}: not CSV ({exc})") from None
+    for i, raw in numbered:
         if not raw or all(not c.strip() for c in raw):
             continue
         if len(raw) != len(columns):
@@ -244,12 +252,15 @@ def held_past_the_end(
     master: MasterScript, wrench: WrenchScript | None, duration: float
 ) -> list[str]:
     """What a run of ``duration`` [s] holds after its scripts end, in words (one line each):
-    the master's last pedal if it is pressed, the wrench's last row if it is not zero.  A
-    script holds its last row (module docstring): a run longer than its script keeps that
-    pedal pressed and that push on — a 1.5 N push held 3 s past its script drove the platform
-    into the anatomy (381 N of contact) before the arm's collision stop."""
+    the master's last pedal if it is a hands-on mode's (global, nullspace: they move under
+    the handle's wrench), the wrench's last row if it is not zero.  A script holds its last
+    row (module docstring): a run longer than its script keeps that pedal pressed and that
+    push on — a 1.5 N push held 3 s past its script drove the platform into the anatomy
+    (381 N of contact) before the arm's collision stop.  (A held teleop pedal with the
+    master's last pose held moves nothing: headless ``teleop --master replay:F`` runs 0.5 s
+    past its script so.)"""
     out = []
-    if master.duration < duration and master.pedal[-1] != "none":
+    if master.duration < duration and master.pedal[-1] in ("global", "nullspace"):
         out.append(
             f"{master.source}: the master script ends at {master.duration:g} s with pedal "
             f"{master.pedal[-1]!r} pressed; the run lasts {duration:g} s, so it stays pressed "

@@ -83,6 +83,9 @@ def test_bad_scene_is_one_line(tmp_path):
         (["sim", "--duration", "1e9"], "not in the range 0.0<x<=3600.0"),  # 32 years of it
         (["sim", "--duration", "1e-4"], "shorter than one physics step (1 ms"),  # 0 steps
         (["teleop", "--master", "igtl://localhost:99999"], "Port out of range"),
+        # the scene given on the command line: not blamed on the demo scenario
+        (["teleop", "--headless", "--scene", "nope"], "unknown scene 'nope'; valid: ent"),
+        (["teleop", "--headless", "--scene", "nope.yaml"], "--scene nope.yaml: file not found"),
         (["teleop", "--master", "igtl://localhost:abc"], "expected igtl://HOST:PORT"),
         (["teleop", "--master", "igtl://[::1:5"], "expected igtl://HOST:PORT"),
         (["scene", "show", "ent", "--out", "x.png", "--settle", "inf"], "0.0<=x<=600.0"),
@@ -122,8 +125,7 @@ def test_bad_option_values_are_one_line_errors(args, words):
         ("  scene: nope\n", "s.yaml: scenario.scene: unknown scene 'nope'; shipped: ent"),
         (  # (it said "…/ent.yaml: file not found", naming no key)
             "  scene: ent.yaml\n",
-            "/ent.yaml: file not found (relative to the scenario's folder; a shipped scene is "
-            "named without .yaml: ent)",
+            "/ent.yaml: file not found (a shipped scene is named without .yaml: ent)",
         ),
         (  # millimetres typed for metres (it named neither file nor key)
             "  start: {insertion: -330}\n",
@@ -347,7 +349,7 @@ def test_a_scenario_that_cannot_run_is_a_junit_error_not_a_failure(tmp_path):
     suite = ET.parse(report).getroot()
     assert (suite.get("tests"), suite.get("failures"), suite.get("errors")) == ("1", "0", "1")
     (case,) = suite.findall("testcase")
-    assert case.get("name") == "scenario" and case.get("classname") == "s"
+    assert case.get("name") == "scenario" and case.get("classname") == "t"  # scenario.name
     assert "tip_trackin_error_max: unknown key" in case.find("error").get("message")
     # a missing scenario file too
     r = CliRunner().invoke(main, ["simulate", str(tmp_path / "no.yaml"), "--junit", str(report)])
@@ -384,3 +386,36 @@ def test_a_junit_report_is_never_written_over_an_input(tmp_path):
     bad.write_text("scenario: [\n")
     r = CliRunner().invoke(main, ["simulate", str(bad), "--junit", str(bad)])
     assert r.exit_code == 1 and bad.read_text() == "scenario: [\n"  # (its error, not a report)
+
+
+def test_a_junit_report_spares_a_scenario_named_without_yaml_its_scene_and_the_recording(
+    tmp_path, monkeypatch
+):
+    # `simulate my_test --junit my_test.yaml` wrote the error report over the broken
+    # my_test.yaml; --junit onto the scene file replaced the scene, onto --record the recording
+    import shutil
+
+    from i2snake.resources import scenes_dir
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "m.csv").write_text("t,x,y,z,qx,qy,qz,qw,grip,pedal\n0,0,0,0,0,0,0,1,0,none\n")
+    broken = "scenario:\n  name: t\n  master: m.csv\n  duraton: 1.0\n"
+    (tmp_path / "my_test.yaml").write_text(broken)
+    r = CliRunner().invoke(main, ["simulate", "my_test", "--junit", "my_test.yaml"])
+    assert r.exit_code == 1 and "one of this run's inputs" in r.output, r.output
+    assert (tmp_path / "my_test.yaml").read_text() == broken
+    shutil.copy(scenes_dir() / "ent.yaml", tmp_path / "room.yaml")
+    scene = (tmp_path / "room.yaml").read_text()
+    (tmp_path / "ok.yaml").write_text(
+        "scenario:\n  name: t\n  scene: room.yaml\n  master: m.csv\n  duration: 0.05\n"
+    )
+    r = CliRunner().invoke(main, ["simulate", "ok.yaml", "--junit", "room.yaml"])
+    assert r.exit_code == 1 and "one of this run's inputs" in r.output, r.output
+    assert (tmp_path / "room.yaml").read_text() == scene
+    r = CliRunner().invoke(main, ["simulate", "ok.yaml", "--record", "r.mcap", "--junit", "r.mcap"])
+    assert r.exit_code == 1 and "that is the --record file" in r.output, r.output
+    assert not (tmp_path / "r.mcap").exists()
+    # the suite of a scenario that cannot load is named as when it runs (scenario.name)
+    (tmp_path / "named.yaml").write_text(broken.replace("name: t", "name: my_run"))
+    CliRunner().invoke(main, ["simulate", "named.yaml", "--junit", "j.xml"])
+    assert '<testsuite name="my_run"' in (tmp_path / "j.xml").read_text()

@@ -162,6 +162,22 @@ def test_a_recording_replays_on_its_own_copies_of_scene_and_calibration(tmp_path
     assert f"the master script {m} is gone: the replay uses the recording's copy" in report["note"]
 
 
+def test_a_run_recorded_from_a_relative_path_replays_from_elsewhere_without_false_notes(
+    tmp_path, monkeypatch
+):
+    # the recording held the scenario's path as typed (s.yaml): replayed from another folder,
+    # its scripts were looked for there, and said to be gone
+    from i2snake.runtime.replay import replay_recording
+
+    _scenario(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    run_scenario(load_scenario("s.yaml"), record="r.mcap", duration=0.3)
+    (tmp_path / "elsewhere").mkdir()
+    monkeypatch.chdir(tmp_path / "elsewhere")
+    report = replay_recording(tmp_path / "r.mcap")
+    assert report["tip_deviation_max_m"] == 0.0 and "note" not in report, report.get("note")
+
+
 @pytest.mark.parametrize(("push_end", "moves"), [(0.36, True), (0.90, False)])
 def test_teleop_after_an_off_axis_global_positioning(tmp_path, push_end, moves):
     """The handle pushes the platform off the insertion axis; teleoperation then starts with

@@ -50,6 +50,9 @@ def test_control_imports_with_pybullet_blocked() -> None:
         (lambda: DlsParams(gain=2.0), "DlsParams.gain: expected a number <= 1"),
         (lambda: BaselineParams(dt=0.0), "BaselineParams.dt: expected a number > 0 s"),
         (lambda: JlmParams(h_min=1.0), "JlmParams.h_min: expected a number < 1"),
+        (lambda: JlmParams(power=True), "JlmParams.power: expected a number, got True"),
+        (lambda: JlmParams(power="4"), "JlmParams.power: expected a number, got '4'"),
+        (lambda: AdmittanceParams(mass=10**400), "mass: expected a number kg, got an integer too"),
         (lambda: InstrumentIKParams(length_scale=-0.01), "InstrumentIKParams.length_scale: "),
     ],
 )

@@ -236,3 +236,12 @@ def test_the_recorder_refuses_an_existing_file_unless_told_to_overwrite(tmp_path
     with Recorder(path, overwrite=True) as rec:
         rec.write("/x", 0.0, {"v": 1})
     assert [m.data for m in read_recording(path).messages] == [{"v": 1}]
+
+
+def test_a_recording_makes_its_folder_and_says_when_it_cannot(tmp_path):
+    with Recorder(tmp_path / "runs" / "today" / "r.mcap") as rec:
+        rec.write("/tip", 0.0, {"actual_m": [0.0, 0.0, 0.0]})
+    assert (tmp_path / "runs" / "today" / "r.mcap").stat().st_size > 0
+    (tmp_path / "afile").write_text("x")  # a file where the folder should be
+    with pytest.raises(RecordingError, match=r"r\.mcap: cannot make its folder .*afile"):
+        Recorder(tmp_path / "afile" / "r.mcap", overwrite=True)  # (said "already exists")

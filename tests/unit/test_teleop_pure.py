@@ -210,6 +210,36 @@ def test_a_byte_order_mark_is_not_part_of_the_header(tmp_path):
     assert MasterScript.load(p).duration == MasterScript.load(p, MASTER).duration > 0
 
 
+@pytest.mark.parametrize("newline", ["\r", "\r\n"])
+def test_old_mac_and_windows_line_endings_read_as_lines(tmp_path, newline):
+    # a lone \r (an old Mac export) raised the csv module's error as a traceback
+    p = tmp_path / "m.csv"
+    p.write_bytes(MASTER.replace("\n", newline).encode())
+    got, want = MasterScript.load(p), MasterScript.load(p, MASTER)
+    assert np.array_equal(got.t, want.t) and got.pedal == want.pedal and len(got.t) > 1
+    bad = tmp_path / "b.csv"  # a NUL byte: one line too
+    bad.write_bytes(MASTER.encode().replace(b"0,", b"0\x00,", 1))
+    with pytest.raises(ScriptError, match=r"line 2: column 't': expected a number"):
+        MasterScript.load(bad)
+
+
+def test_what_a_run_holds_past_its_scripts_is_said_only_where_it_can_move_the_platform():
+    from i2snake.teleop.scripts import held_past_the_end
+
+    m = MasterScript.load("m.csv", MASTER)  # ends at 1 s with the teleop pedal held
+    # a held teleop pedal with a still master moves nothing; a push back at zero is none
+    w = WrenchScript.load(
+        "w.csv", "t,fx,fy,fz,tx,ty,tz\n0,0,0,0,0,0,0\n0.5,2,0,0,0,0,0\n1,0,0,0,0,0,0\n"
+    )
+    assert held_past_the_end(m, w, 6.0) == []
+    hands_on = MasterScript.load("m.csv", MASTER.replace("0.5,teleop", "0.5,global"))
+    late = WrenchScript.load("w.csv", "t,fx,fy,fz,tx,ty,tz\n0,0,0,0,0,0,0\n1,2,0,0,0,0,0\n")
+    master, wrench = held_past_the_end(hands_on, late, 3.0)
+    assert "ends at 1 s with pedal 'global' pressed; the run lasts 3 s" in master
+    assert "ends at 1 s with (2, 0, 0, 0, 0, 0) [N, N·m] on the handle" in wrench
+    assert held_past_the_end(hands_on, late, 1.0) == []  # the run ends with the scripts
+
+
 @pytest.mark.parametrize(
     ("content", "words"),
     [
