@@ -338,9 +338,14 @@ def simulate(
                 summary, verdict = run_scenario(sc, progress=cb, **rec)
         else:
             summary, verdict = run_scenario(sc, **rec)
-    except (I2SnakeError, click.ClickException) as exc:
+    except (I2SnakeError, click.ClickException, OSError) as exc:
         if junit is not None and not any(_same_file(junit, p) for p in inputs):
-            text = exc.format_message() if isinstance(exc, click.ClickException) else str(exc)
+            if isinstance(exc, click.ClickException):
+                text = exc.format_message()
+            elif isinstance(exc, OSError):  # (as run_guarded words it)
+                text = f"{exc.filename}: {exc.strerror or exc}" if exc.filename else str(exc)
+            else:
+                text = str(exc)
             _junit_error(junit, name, text)
         raise
     if as_json:
