@@ -143,11 +143,30 @@ def _rig(
     _check_out(out)
     make_plot_dir(plot_dir)
     opts = {k: v for k, v in opts.items() if v not in (None, False, ())}
-    rig = _make_backends(backend, scene, command, **opts)
+    if backend != "real":
+        rig = _make_backends(backend, scene, command, **opts)
+        try:
+            yield rig
+        finally:
+            rig.close()
+        return
+    from i2snake.runtime.robot_session import StoppedBySignal, safe_stop_signals
+
+    # the robot's drives, arm and sensors: SIGTERM as Ctrl-C from the first device opened to
+    # the last closed (SIGTERM had killed the process with the drives enabled and turning),
+    # and a second signal does not cut the return and the close short
     try:
-        yield rig
-    finally:
-        rig.close()
+        with safe_stop_signals():
+            rig = _make_backends(backend, scene, command, **opts)
+            try:
+                yield rig
+            finally:
+                rig.close()
+    except StoppedBySignal as exc:
+        raise click.ClickException(
+            f"{exc}: the devices were brought back and closed ({out} is saved only when a "
+            "procedure has finished)"
+        ) from None
 
 
 @contextlib.contextmanager

@@ -228,6 +228,40 @@ def test_homing_finds_the_hidden_encoder_offsets(tmp_path, rigs):
     assert all(emu.state(n) is c.State402.SWITCH_ON_DISABLED for n in range(1, 8))
 
 
+def test_sigterm_mid_homing_stops_the_drives_as_ctrl_c_does(tmp_path, rigs):
+    """SIGTERM (a service manager, `kill`) while the drives move: it killed the process with
+    them enabled and turning.  Now it is Ctrl-C: the return, the safe stop and the close run,
+    one line says so, and the file is not written."""
+    import os
+    import signal
+    import threading
+    import time
+
+    def kill_when_moving():
+        end = time.monotonic() + 30
+        while time.monotonic() < end:
+            if rigs and "snake" in rigs[0].extra.get("emulators", {}):
+                emu = rigs[0].extra["emulators"]["snake"]
+                if all(emu.state(n) is c.State402.OPERATION_ENABLED for n in range(1, 8)):
+                    time.sleep(0.5)  # searching the stops
+                    os.kill(os.getpid(), signal.SIGTERM)
+                    return
+            time.sleep(0.01)
+
+    out = tmp_path / "c.yaml"
+    before = signal.getsignal(signal.SIGTERM)
+    threading.Thread(target=kill_when_moving, daemon=True).start()
+    res = CliRunner().invoke(
+        main, ["calibrate", "home", "--backend", "real", "--emulate", "--out", str(out)]
+    )
+    assert res.exit_code == 1, res.output
+    assert "stopped by SIGTERM: the devices were brought back and closed" in res.output
+    assert "Traceback" not in res.output and not out.exists()
+    emu = rigs[0].extra["emulators"]["snake"]
+    assert all(emu.state(n) is c.State402.SWITCH_ON_DISABLED for n in range(1, 8))
+    assert signal.getsignal(signal.SIGTERM) is before  # the runner's handler again
+
+
 # --- the ATI .cal file ----------------------------------------------------------------------
 
 ATI_NOTE = """<!-- NOTE: To parse this file for your own software, use the "UserAxis" elements     -->
