@@ -492,6 +492,12 @@ def teleop(
     if master_spec is None:
         master_spec = "keyboard" if gui else "demo"
     if master_spec.startswith("igtl://"):
+        if runner is not None:  # (it ran the simulator, saying "simulated")
+            raise I2SnakeError(
+                "--master igtl:// with --backend real --emulate: the emulated platform plays "
+                "its own master (a script, streamed over OpenIGTLink); a live PLUS master "
+                "drives the simulator (no --backend) or the robot (--backend real --hardware)"
+            )
         summary = _igtl(scene, master_spec, record, overwrite, duration, calibration, ft_samples)
         if as_json:
             echo_json(summary.contract())

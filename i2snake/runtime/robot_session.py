@@ -47,7 +47,7 @@ from i2snake.errors import ConfigError, InvalidInput
 from i2snake.model.urdf import instrument_prefixes
 from i2snake.runtime.clock import WallClock
 from i2snake.runtime.emulated_session import JointSpaceMap, _FeedingClock, check_transmission
-from i2snake.runtime.teleop import GRAVITY, Summary, TeleopRuntime
+from i2snake.runtime.teleop import GRAVITY, UNTIL_STOPPED, Summary, TeleopRuntime
 from i2snake.teleop.config import TeleopSettings
 
 log = logging.getLogger(__name__)
@@ -56,8 +56,6 @@ log = logging.getLogger(__name__)
 TARE_SECONDS = 0.5
 #: the ``backend`` a robot recording's metadata names
 ROBOT_BACKEND = "real (robot)"
-#: a run without a duration: until Ctrl-C / SIGTERM (a week, in ticks)
-UNTIL_STOPPED = 7 * 24 * 3600.0
 
 
 class StoppedBySignal(KeyboardInterrupt):

@@ -68,6 +68,8 @@ from i2snake.teleop.mapping import ClutchedMapping
 from i2snake.teleop.modes import Mode, ModeMachine
 
 log = logging.getLogger(__name__)
+#: a run without a duration: until Ctrl-C / SIGTERM (a week, in ticks; the robot's default)
+UNTIL_STOPPED = 7 * 24 * 3600.0
 
 
 class MotorMap(Protocol):
@@ -1850,9 +1852,8 @@ class TeleopRuntime:
             for i in range(n):
                 if stop:
                     name = signal.Signals(stop[0]).name
-                    self.summary.fault = (
-                        f"stopped by {name} after {self.clock.now():.2f} s of {duration:g} s"
-                    )
+                    of = "" if duration >= UNTIL_STOPPED else f" of {duration:g} s"
+                    self.summary.fault = f"stopped by {name} after {self.clock.now():.2f} s{of}"
                     self._event("fault", f"{self.summary.fault}; holding")
                     break
                 try:

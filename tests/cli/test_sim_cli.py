@@ -88,6 +88,10 @@ def test_bad_scene_is_one_line(tmp_path):
         (["teleop", "--headless", "--scene", "nope.yaml"], "--scene nope.yaml: file not found"),
         (["teleop", "--master", "igtl://localhost:abc"], "expected igtl://HOST:PORT"),
         (["teleop", "--master", "igtl://[::1:5"], "expected igtl://HOST:PORT"),
+        (  # it ran the simulator instead, and said "simulated"
+            ["teleop", "--backend", "real", "--emulate", "--master", "igtl://127.0.0.1:18950"],
+            "--master igtl:// with --backend real --emulate: the emulated platform plays",
+        ),
         (["scene", "show", "ent", "--out", "x.png", "--settle", "inf"], "0.0<=x<=600.0"),
         (["scene", "show", "ent", "--out", "x.png", "--settle", "-5"], "0.0<=x<=600.0"),
         (["tendons", "--samples", "5", "--seed", "-1"], "-1 is not in the range x>=0"),

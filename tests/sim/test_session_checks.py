@@ -73,12 +73,33 @@ def test_sigterm_ends_a_headless_run_with_its_summary_and_a_whole_recording(tmp_
 
     summary, verdict = run_scenario(sc, record=rec, progress=progress)
     assert summary.fault.startswith("stopped by SIGTERM after 0.")
+    assert summary.fault.endswith(" s of 2 s"), summary.fault
     assert 0.5 <= summary.duration_s < 1.0
     assert not verdict.passed
     r = read_recording(rec)
     assert not r.truncated
     assert r.topic("/tip")[-1].t == pytest.approx(summary.duration_s, abs=0.02)
     assert signal.getsignal(signal.SIGTERM) is handler  # the handler is put back
+
+
+def test_a_run_until_stopped_says_how_long_it_ran_not_of_what(tmp_path, monkeypatch):
+    # the robot's run without --duration: "stopped by SIGINT after 1.54 s of 604800 s"
+    from i2snake.runtime import clock
+    from i2snake.runtime.teleop import UNTIL_STOPPED
+
+    monkeypatch.setattr(clock, "CLEAN_STOPS", [True])
+    sent = []
+
+    def progress(t):
+        if t >= 0.2 and not sent:
+            sent.append(t)
+            os.kill(os.getpid(), signal.SIGINT)
+
+    summary, _ = run_scenario(_scenario(tmp_path), progress=progress, duration=UNTIL_STOPPED)
+    assert summary.fault.startswith("stopped by SIGINT after 0.") and summary.fault.endswith(
+        " s"
+    ), summary.fault
+    assert " of " not in summary.fault
 
 
 def test_a_library_callers_loop_keeps_its_keyboard_interrupt(tmp_path):
