@@ -261,6 +261,15 @@ def _emulate(hwcfg, duration: float, fri_loss: float, as_json: bool) -> None:
             "igtl": dict(bs.master.stats.__dict__),
             "faults": [g.fault for g in [bs.snake, *bs.instruments] if g.fault],
         }
+        try:  # the FRI session at the end: one that dropped is a fault too (it said "none")
+            arm_now = bs.arm.read()
+            if arm_now.session.value != "COMMANDING_ACTIVE":
+                stats["faults"].append(
+                    f"FRI session {arm_now.session.value} (quality {arm_now.quality.name}) at "
+                    "the end: the controller no longer commands"
+                )
+        except Exception as exc:  # (a link that failed to read: said, not raised in a finally)
+            stats["faults"].append(f"FRI: {exc}")
         elapsed = max(time.monotonic() - start, 1e-9)
         stats["rates_hz"] = {
             "fri_client_received": (bs.arm.stats.received - base[0]) / elapsed,
@@ -278,6 +287,8 @@ def _emulate(hwcfg, duration: float, fri_loss: float, as_json: bool) -> None:
     else:
         click.echo(
             f"FRI: {stats['fri']['received']} received, {stats['fri']['lost']} lost; "
-            f"faults: {stats['faults'] or 'none'}"
+            f"faults: {'; '.join(stats['faults']) or 'none'}"
         )
     sys.stdout.flush()
+    if stats["faults"]:
+        sys.exit(1)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 
 import pytest
 from click.testing import CliRunner
@@ -72,3 +73,36 @@ def test_an_fri_loss_that_keeps_the_quality_below_good_says_why_the_arm_never_st
     assert r.exit_code == 1
     err = [ln for ln in r.output.splitlines() if ln.startswith("Error:")]
     assert len(err) == 1 and "--fri-loss 0.5" in err[0] and "below GOOD" in err[0], r.output
+
+
+def test_an_fri_session_that_dropped_is_a_fault_not_a_success(monkeypatch):
+    # --fri-loss 0.15 ended in MONITORING_WAIT FAIR and printed "faults: none", exit 0
+    import dataclasses
+
+    from i2snake.drivers import emulated
+
+    from i2snake.backends.base import ArmSession, LinkQuality
+
+    real = emulated.start_emulated_platform
+
+    def dropping(*a, **k):
+        bs, stop = real(*a, **k)
+        read = bs.arm.read
+        t0 = time.monotonic()
+
+        def later():  # the controller drops the session 0.5 s in
+            s = read()
+            if time.monotonic() - t0 < 0.5:
+                return s
+            return dataclasses.replace(
+                s, session=ArmSession.MONITORING_WAIT, quality=LinkQuality.FAIR
+            )
+
+        bs.arm.read = later
+        return bs, stop
+
+    monkeypatch.setattr(emulated, "start_emulated_platform", dropping)
+    r = CliRunner().invoke(main, ["hw", "emulate", "--duration", "1.2", "--json"])
+    assert r.exit_code == 1, r.output
+    (fault,) = json.loads(r.stdout)["faults"]
+    assert fault.startswith("FRI session MONITORING_WAIT (quality FAIR) at the end"), fault
