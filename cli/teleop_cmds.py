@@ -123,7 +123,11 @@ def _print_summary(summary, verdict=None, *, robot: bool = False, emulated: bool
         )
     t.add_row("tip tracking error max / mean", tip)
     t.add_row("RCM error max", shown(s.rcm_error_max_m, 1e3, ".3f", " mm", "rcm_error_max_m"))
-    t.add_row("contact force max", shown(s.contact_force_max_n, 1.0, ".3f", " N"))
+    contact = shown(s.contact_force_max_n, 1.0, ".3f", " N")
+    if math.isnan(s.contact_force_max_n):  # (the README's "not measured (why)")
+        why = "nothing senses contact here" if robot or emulated else "a reading was not a number"
+        contact = f"not measured ({why})"
+    t.add_row("contact force max", contact)
     t.add_row(
         "end-effector drift in null space",
         shown(s.ee_drift_nullspace_max_m, 1e6, ".2f", " µm", "ee_drift_nullspace_max_m"),

@@ -80,7 +80,9 @@ def replay_recording(path: str | Path) -> dict:
     if not old:
         raise RecordingError(f"{path}: holds no /tip messages to compare with")
     old_tip = rec.field("/tip", "actual_m", 3)  # checked before the (long) re-run
-    duration = old[-1].t + 1e-3 if rec.truncated else scenario.duration
+    duration = scenario.duration
+    if rec.truncated or old[-1].t < scenario.duration - 0.02:  # cut off, or stopped early (a
+        duration = old[-1].t + 1e-3  # signal): re-run as far as it went, not the whole script
     scene, platform = _recorded_scene(path, meta)
     notes = []
     if scene is not None:

@@ -80,6 +80,21 @@ def test_sigterm_ends_a_headless_run_with_its_summary_and_a_whole_recording(tmp_
     assert not r.truncated
     assert r.topic("/tip")[-1].t == pytest.approx(summary.duration_s, abs=0.02)
     assert signal.getsignal(signal.SIGTERM) is handler  # the handler is put back
+    # its replay re-runs as far as it went (it re-ran the whole 2 s script)
+    from i2snake.runtime import session
+    from i2snake.runtime.replay import replay_recording
+
+    ran = []
+    real = session.run_scenario
+
+    def spy(*a, **k):
+        ran.append(k["duration"])
+        return real(*a, **k)
+
+    monkeypatch.setattr(session, "run_scenario", spy)  # (replay imports it when it runs)
+    report = replay_recording(rec)
+    assert ran == [pytest.approx(r.topic("/tip")[-1].t + 1e-3)] and ran[0] < 1.0
+    assert report["tip_deviation_max_m"] == 0.0
 
 
 def test_a_run_until_stopped_says_how_long_it_ran_not_of_what(tmp_path, monkeypatch):
