@@ -82,11 +82,11 @@ force_sensor:
     rdt_rate: 7000.0              # comrdtrate: records/s (the Net F/T's most); the loop takes them all
     rdt_buffer: 7                 # comrdtbsiz: 7 records per datagram, 1 kHz of datagrams for the
                                   # 1 kHz loop (buffered RDT; 1: a datagram per record, real-time)
-    calibration: ""               # path of the transducer's FTxxxxx.cal (serial, rated range)
+    calibration: ""               # FTxxxxx.cal (serial, rated range), relative to this file
   daq:                            # [paper] Mini40 through an NI USB-6009
     channels: Dev1/ai0:5
     terminal: RSE                 # the 6009 has 4 differential pairs only: 6 gauges need RSE
-    calibration: ""               # path of your sensor's FTxxxxx.cal
+    calibration: ""               # your sensor's FTxxxxx.cal, relative to this file
     rate: 8000.0                  # [paper] 8 kHz per gauge: 6 × 8 kS/s = the 6009's 48 kS/s
                                   # aggregate (NI's figure, not checked here)
     voltage_range: 10.0

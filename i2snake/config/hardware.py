@@ -159,7 +159,9 @@ class NetFt:
     rated_torque: tuple[float, float, float] = param((4.0, 4.0, 4.0), unit="N·m", gt=0.0)
     max_age: float = param(0.010, unit="s", gt=0.0)
     calibration: str = param(
-        "", doc="path of the transducer's ATI .cal file (XML): serial and rated range; empty: none"
+        "",
+        doc="path of the transducer's ATI .cal file (XML): serial and rated range, relative "
+        "to the hardware file's folder; empty: none",
     )
     rdt_rate: float = param(
         7000.0,
@@ -184,7 +186,9 @@ class NiDaq:
 
     channels: str = param("Dev1/ai0:5", doc="NI-DAQmx physical channels of the 6 gauges")
     terminal: Literal["RSE", "NRSE", "DIFF"] = "RSE"
-    calibration: str = param("", doc="path of the ATI .cal file (XML)")
+    calibration: str = param(
+        "", doc="path of the ATI .cal file (XML), relative to the hardware file's folder"
+    )
     rate: float = param(
         8000.0,
         unit="Hz",
@@ -334,7 +338,25 @@ def load_hardware(path: str | Path | None = None) -> Hardware:
         ConfigError: naming the file, the key and what was expected.
     """
     path = Path(path) if path is not None else default_hardware_config()
-    return load_file(Hardware, path)
+    return _paths_from(load_file(Hardware, path), path.parent)
+
+
+def _paths_from(hw: Hardware, folder: Path) -> Hardware:
+    """``hw`` with its relative file paths (the ATI ``.cal`` files) taken from ``folder``, the
+    hardware file's own, as a scenario's scripts are from the scenario's: a file beside it
+    was looked for in the working folder ("FT1234.cal: file not found" from anywhere else)."""
+    import dataclasses
+
+    def resolved(cal: str) -> str:
+        return str(folder / cal) if cal and not Path(cal).is_absolute() else cal
+
+    fs = hw.force_sensor
+    fs = dataclasses.replace(
+        fs,
+        netft=dataclasses.replace(fs.netft, calibration=resolved(fs.netft.calibration)),
+        daq=dataclasses.replace(fs.daq, calibration=resolved(fs.daq.calibration)),
+    )
+    return dataclasses.replace(hw, force_sensor=fs)
 
 
 def hardware_from_dict(data: dict, source: str = "<dict>") -> Hardware:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pytest
 
@@ -79,3 +80,21 @@ def test_the_controllers_port_follows_the_clients_unless_set():
     assert hardware_from_dict(d, "hw.yaml").arm.controller_source_port == 30300
     d["arm"]["controller_port"] = 0  # any port of the controller's host
     assert hardware_from_dict(d, "hw.yaml").arm.controller_source_port == 0
+
+
+def test_a_cal_file_is_relative_to_the_hardware_file_not_the_working_folder(tmp_path, monkeypatch):
+    # `calibration: FT1234.cal` beside lab/hw.yaml was looked for in the working folder
+    import yaml
+
+    d = to_dict(load_hardware())
+    d["force_sensor"]["netft"]["calibration"] = "FT1234.cal"
+    d["force_sensor"]["daq"]["calibration"] = "/abs/FT9.cal"
+    (tmp_path / "lab").mkdir()
+    (tmp_path / "lab" / "hw.yaml").write_text(yaml.safe_dump(d))
+    (tmp_path / "elsewhere").mkdir()
+    monkeypatch.chdir(tmp_path / "elsewhere")
+    hw = load_hardware("../lab/hw.yaml")
+    assert hw.force_sensor.netft.calibration == str(Path("../lab") / "FT1234.cal")
+    assert Path(hw.force_sensor.netft.calibration).resolve() == tmp_path / "lab" / "FT1234.cal"
+    assert hw.force_sensor.daq.calibration == "/abs/FT9.cal"  # an absolute path as it is
+    assert load_hardware().force_sensor.netft.calibration == ""  # none stays none
