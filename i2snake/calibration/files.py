@@ -71,6 +71,20 @@ log = logging.getLogger(__name__)
 
 #: the simulated master's name, its device id in a calibration file
 SIM_MASTER_NAME = "sim master"
+#: how every simulated device's id begins ("sim snake motors", "sim F/T sensor", "sim master"):
+#: a section measured on one was made in the simulator
+SIM_DEVICE_PREFIX = "sim "
+
+
+def made_in_the_simulator(calibration: Calibration) -> list[tuple[str, str]]:
+    """``(section, device id)`` of each section of ``calibration`` measured on a simulated
+    device: none of them describes a robot (refused before any of its devices opens)."""
+    return [
+        (sec, calibration.devices.get(SECTION_DEVICE[sec], ""))
+        for sec in calibration.sections()
+        if calibration.devices.get(SECTION_DEVICE[sec], "").startswith(SIM_DEVICE_PREFIX)
+    ]
+
 
 ROOT_KEY = "calibration"
 #: Which device each section was measured on, and the command that makes it.

@@ -204,7 +204,13 @@ def run_on_robot(
         load_motor_compensation,
         load_payload,
     )
-    from i2snake.calibration.files import load_calibration
+    from i2snake.calibration.errors import DeviceMismatch
+    from i2snake.calibration.files import (
+        SECTION_COMMAND,
+        SECTION_DEVICE,
+        load_calibration,
+        made_in_the_simulator,
+    )
     from i2snake.calibration.payload import weigher
     from i2snake.config.hardware import load_hardware
     from i2snake.config.scene import Scene, load_scene
@@ -230,6 +236,14 @@ def run_on_robot(
     settings = TeleopSettings(record_ft_samples=record_ft_samples)
     # a malformed file: one line, before any device opens
     calib = load_calibration(calibration) if calibration else None
+    simulated = made_in_the_simulator(calib) if calib is not None else []
+    if simulated:  # (a sim-made homing was refused as an axis "of no snake", after opening)
+        sec, device = simulated[0]
+        raise DeviceMismatch(
+            f"{calibration}: '{sec}' was made in the simulator ({SECTION_DEVICE[sec]} "
+            f"{device!r}), not on this robot; run `i2snake calibrate {SECTION_COMMAND[sec]} "
+            "--backend real --hardware FILE` for it"
+        )
     if calib is not None and calib.homing is not None and calib.tendons is not None:
         # `calibrate tendons` sweeps the drives as they count, un-homed: its fitted offsets
         # hold the encoders' zero already, and the homing on top would count it twice

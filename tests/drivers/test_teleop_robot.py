@@ -632,3 +632,13 @@ def test_the_homing_of_a_calibration_file_is_the_snake_drives_zero(robot_factory
     save_calibration(cal, Calibration(devices={"snake": "EPOS2 1:00000001"}, homing=home))
     res = _teleop("--hardware", str(robot.hardware), "--calibration", str(cal), "--duration", "0.5")
     assert res.exit_code == 1 and "'homing' was calibrated on snake" in res.output, res.output
+    # made in the simulator (its motors' names): said so, before any device opens; it was
+    # refused as "an offset for 'motor_distal_A', which is no axis of the hardware file's snake"
+    sim = HomingSection(date=home.date, offsets={"motor_distal_A": 0.01})
+    save_calibration(cal, Calibration(devices={"snake": "sim snake motors (homing)"}, homing=sim))
+    res = _teleop("--hardware", str(robot.hardware), "--calibration", str(cal), "--duration", "0.5")
+    assert res.exit_code == 1, res.output
+    assert (
+        "'homing' was made in the simulator (snake 'sim snake motors (homing)'), not on this "
+        "robot; run `i2snake calibrate home --backend real --hardware FILE`" in res.output
+    )
