@@ -60,7 +60,7 @@ def load_master_registration(
     """
     if path is None or str(path) == "":
         return None
-    calib = load_for_devices(path, _configured(devices))
+    calib = load_for_devices(path, _configured(devices), ("master",))
     if calib.master is None:
         return None
     if calib.devices.get("master") == SIM_MASTER_NAME:
@@ -81,7 +81,7 @@ def load_payload(path: str | Path | None, devices: Any) -> tuple[float, np.ndarr
     as for :func:`load_motor_compensation`)."""
     if path is None or str(path) == "":
         return None
-    calib = load_for_devices(path, _configured(devices))
+    calib = load_for_devices(path, _configured(devices), ("payload",))
     if calib.payload is None:
         return None
     return float(calib.payload.mass), np.array(calib.payload.com, dtype=float)
@@ -137,7 +137,7 @@ def load_motor_compensation(
     """
     if path is None or str(path) == "":
         return None
-    calib = load_for_devices(path, _configured(devices))
+    calib = load_for_devices(path, _configured(devices), ("tendons",))
     if calib.tendons is None:
         raise CalibrationError(
             f"{path}: no 'tendons' section; run `i2snake calibrate tendons` to make one"

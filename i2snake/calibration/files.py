@@ -55,7 +55,7 @@ import logging
 import math
 import os
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -259,7 +259,10 @@ def load_calibration(path: str | Path) -> Calibration:
 
 
 def check_devices(
-    calibration: Calibration, configured: Mapping[str, str], source: str = "calibration"
+    calibration: Calibration,
+    configured: Mapping[str, str],
+    source: str = "calibration",
+    sections: Sequence[str] | None = None,
 ) -> None:
     """Refuse a calibration made on other devices than the configured ones.
 
@@ -268,11 +271,16 @@ def check_devices(
         configured: Role → device id of the devices in use (e.g. from
             :func:`i2snake.calibration.procedures.device_ids`).
         source: Name of the file (for the message).
+        sections: The sections the caller takes (default: every one in the file); one it
+            does not take is not checked (teleoperation tares the F/T sensor itself: an
+            ``ft`` section of another sensor is no reason to refuse the file's tendons).
 
     Raises:
         DeviceMismatch: one line naming the role, both ids and the command to re-run.
     """
     for sec in calibration.sections():
+        if sections is not None and sec not in sections:
+            continue
         role = SECTION_DEVICE[sec]
         have, want = calibration.devices.get(role), configured.get(role)
         if want is not None and have != want:
@@ -282,15 +290,18 @@ def check_devices(
             )
 
 
-def load_for_devices(path: str | Path, configured: Mapping[str, str]) -> Calibration:
-    """Load a calibration file and refuse it unless it was made on the configured devices.
+def load_for_devices(
+    path: str | Path, configured: Mapping[str, str], sections: Sequence[str] | None = None
+) -> Calibration:
+    """Load a calibration file and refuse it unless it was made on the configured devices
+    (``sections``: only those the caller takes, as for :func:`check_devices`).
 
     What teleoperation calls at start-up, e.g.
     ``load_for_devices(path, device_ids(snake=acts, force_sensor=ft, master=m))``; then
     ``DeadbandCompensator.from_tendons(calib.tendons, acts.joint_names)``.
     """
     calib = load_calibration(path)
-    check_devices(calib, configured, str(path))
+    check_devices(calib, configured, str(path), sections)
     return calib
 
 

@@ -208,6 +208,7 @@ def run_on_robot(
     from i2snake.calibration.files import (
         SECTION_COMMAND,
         SECTION_DEVICE,
+        check_devices,
         load_calibration,
         made_in_the_simulator,
     )
@@ -279,6 +280,10 @@ def run_on_robot(
             payload = None
             if calib is not None:
                 configured = _configured(devices)
+                # each loader checks the section it takes (an `ft` section, which the robot's
+                # tare replaces, made on another sensor refused the whole file); the homing
+                # was applied before the drives opened, and is checked against them now
+                check_devices(calib, configured, str(calibration), ("homing",))
                 settings = _with_registration(settings, calibration, configured, take_scale=True)
                 if calib.tendons is not None:
                     compensation = load_motor_compensation(calibration, configured, JointSpaceMap())

@@ -629,6 +629,15 @@ def test_the_homing_of_a_calibration_file_is_the_snake_drives_zero(robot_factory
     assert res.exit_code == 0, res.output
     q = read_recording(rec).field("/measured", "motors_rad", 7)
     np.testing.assert_allclose(q[0], np.zeros(7), atol=1e-3)
+    # an `ft` section made on another sensor is no reason to refuse the file (the robot tares
+    # the sensor itself): it was refused whole
+    from i2snake.calibration.files import FTSection
+
+    ft = FTSection(date=home.date, bias=(0.0,) * 6)
+    other = {"snake": snake, "force_sensor": "ATI FT-OTHER-0001"}
+    save_calibration(cal, Calibration(devices=other, homing=home, ft=ft))
+    res = _teleop("--hardware", str(robot.hardware), "--calibration", str(cal), "--duration", "0.5")
+    assert res.exit_code == 0, res.output
     save_calibration(cal, Calibration(devices={"snake": "EPOS2 1:00000001"}, homing=home))
     res = _teleop("--hardware", str(robot.hardware), "--calibration", str(cal), "--duration", "0.5")
     assert res.exit_code == 1 and "'homing' was calibrated on snake" in res.output, res.output

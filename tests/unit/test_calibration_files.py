@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 
 import numpy as np
@@ -112,6 +113,24 @@ def test_device_mismatch_is_refused_in_one_line():
     assert "\n" not in msg
     assert "c.yaml: 'ft' was calibrated on force_sensor 'FT12288'" in msg
     assert "'FT99999'" in msg and "i2snake calibrate ft" in msg
+
+
+def test_only_the_sections_a_caller_takes_are_checked_against_its_devices(tmp_path):
+    # teleoperation on the robot tares the F/T sensor itself: an `ft` section made on another
+    # sensor refused the file's tendons with it
+    c = _full()
+    other = {"snake": "snake-7", "force_sensor": "FT99999", "master": "trakstar-1"}
+    files.check_devices(c, other, "c.yaml", ("tendons", "master"))  # fine
+    with pytest.raises(DeviceMismatch, match="'ft' was calibrated on force_sensor"):
+        files.check_devices(c, other, "c.yaml", ("tendons", "ft"))
+    p = files.save_calibration(tmp_path / "c.yaml", c)
+    assert files.load_for_devices(p, other, ("tendons",)).tendons is not None
+    with pytest.raises(DeviceMismatch):
+        files.load_for_devices(p, other)  # (all of them, by default)
+    # and the sim-made sections are named as such
+    sim = dataclasses.replace(c, devices={**c.devices, "force_sensor": "sim F/T sensor"})
+    assert files.made_in_the_simulator(sim) == [("ft", "sim F/T sensor")]
+    assert files.made_in_the_simulator(c) == []
 
 
 def test_teleop_loads_a_matching_file_and_builds_the_compensator(tmp_path):
