@@ -23,7 +23,7 @@ from typing import Any
 from i2snake.backends.base import Backend, BackendSet
 from i2snake.config.hardware import CanBus, Fri, Hardware
 from i2snake.config.platform import Platform
-from i2snake.errors import I2SnakeError
+from i2snake.errors import ConfigError, I2SnakeError
 
 log = logging.getLogger(__name__)
 
@@ -113,6 +113,13 @@ def connect_platform(
             except Exception as exc:  # one device failing to close must not keep others on
                 log.error("%s: close failed: %s", b.name, one_line(exc))
 
+    if not hw.pedals.device and pedal_source is None:  # before any device opens
+        raise ConfigError(
+            "hardware file",
+            "pedals.device",
+            "empty, but the robot's three modes are chosen with the foot pedals: give their "
+            "/dev/input/eventN or the device's name (`python -m evdev.evtest` lists them)",
+        )
     try:
         m = hw.master
         master = open_device(

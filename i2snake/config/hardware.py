@@ -257,7 +257,11 @@ class IgtlTip:
 class PedalsConfig:
     """USB foot pedals seen as an input device (evdev key events)."""
 
-    device: str = param("", doc="/dev/input/eventN, or a device name to look for; empty: none")
+    device: str = param(
+        "",
+        doc="/dev/input/eventN, or a device name to look for; empty: none (the simulator and "
+        "the emulators only: the robot's teleop refuses to start without its pedals)",
+    )
     grab: bool = param(True, doc="take the device exclusively (no keys typed into other windows)")
     #: pedal name → key name (linux/input-event-codes.h)
     keys: dict[str, str] = field(

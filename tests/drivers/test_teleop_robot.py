@@ -426,6 +426,20 @@ def test_a_device_that_does_not_answer_is_one_line_naming_it(robot_factory, tmp_
     assert np.max(np.abs(robot.arm.q - robot.q_arm0)) < 1e-9
 
 
+def test_a_hardware_file_without_pedals_is_refused_naming_the_key(robot_factory, tmp_path):
+    # its doc said "empty: none", and the robot path said "pedals at (no pedals.device) did
+    # not answer" after the master had opened
+    robot = robot_factory()
+    d = yaml.safe_load(robot.hardware.read_text())
+    d["pedals"]["device"] = ""
+    bad = tmp_path / "no-pedals.yaml"
+    bad.write_text(yaml.safe_dump(d))
+    res = _teleop("--hardware", str(bad), "--duration", "1")
+    assert res.exit_code == 1, res.output
+    (err,) = [ln for ln in res.output.splitlines() if ln.startswith("Error:")]
+    assert "pedals.device: empty, but the robot's three modes are chosen with the foot" in err
+
+
 def test_a_bus_that_dies_mid_run_is_closed_at_once(robot_factory, caplog):
     """The snake's whole CAN bus dies mid-run: the run ends on the stale feedback (50 ms),
     and the drives' close, before the arm's and the sensors', is bounded by the consumer time.
