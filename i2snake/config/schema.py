@@ -14,9 +14,10 @@ Cross-field checks: a dataclass may define ``_problems(self) -> list[tuple[str, 
 returning ``(key, expected)`` pairs; the first one becomes the error.
 
 Built from Python rather than a file, a class whose ``__post_init__`` calls
-:func:`check_bounds` refuses an out-of-range number just the same (an
-:class:`~i2snake.errors.InvalidInput` naming the class and the field): the control
-algorithms' parameters do, since a negative damping or period integrates away silently.
+:func:`check_bounds` refuses what its file would be refused for just the same (an
+:class:`~i2snake.errors.InvalidInput` naming the class and the field): an out-of-range number,
+a choice it does not have, a wrong type, a failed cross-field check.  The control algorithms'
+parameters do, since a negative damping or period integrates away silently.
 """
 
 from __future__ import annotations
@@ -265,11 +266,45 @@ def _check_number(cls: str, name: str, v: Any, tests: tuple, unit: str) -> None:
             raise InvalidInput(f"{cls}.{name}: expected a number {word} {b:g}{unit}, got {x:g}")
 
 
+@functools.cache
+def _typed_fields(cls: type) -> tuple[tuple[str, str, Any], ...]:
+    """``(field, kind, what)`` of each field of ``cls`` whose type a value from Python can miss
+    without a range to catch it: ``("literal", choices)``, ``("bool", None)``, ``("int", None)``
+    and ``("dataclass", class)`` (computed once per class)."""
+    hints = typing.get_type_hints(cls)
+    out = []
+    for f in dataclasses.fields(cls):
+        tp = hints[f.name]
+        if get_origin(tp) is Literal:
+            out.append((f.name, "literal", get_args(tp)))
+        elif tp is bool:
+            out.append((f.name, "bool", None))
+        elif tp is int:
+            out.append((f.name, "int", None))
+        elif dataclasses.is_dataclass(tp):
+            out.append((f.name, "dataclass", tp))
+    return tuple(out)
+
+
+class FieldProblem(InvalidInput):
+    """A parameter built from Python fails a check the loader would have named by its key:
+    ``field`` is that key (dotted, from the class), ``expected`` the loader's words."""
+
+    def __init__(self, cls: str, field: str, expected: str) -> None:
+        super().__init__(f"{cls}.{field}: {expected}")
+        self.field = field
+        self.expected = expected
+
+
 def check_bounds(obj: Any) -> None:
-    """Raise :class:`~i2snake.errors.InvalidInput` if a field of the dataclass ``obj`` that
-    :func:`param` gives a range holds anything but numbers within it (a number, or a
-    tuple/list/array of them; ``None`` where the field allows it): not finite, out of range,
-    or not a number at all (a bool, a text).  The cross-field ``_problems`` are the loader's."""
+    """Raise :class:`~i2snake.errors.InvalidInput` if the dataclass ``obj``, built from Python,
+    holds what its file would be refused for: a field that :func:`param` gives a range holding
+    anything but numbers within it (a number, or a tuple/list/array of them; ``None`` where the
+    field allows it) — not finite, out of range, or not a number at all (a bool, a text); a
+    ``Literal`` field holding none of its choices (``error="Twist"`` ran as ``"pose"``); a
+    ``bool`` or ``int`` field holding another type; a nested parameters field holding something
+    else; or a failed cross-field check (``_problems``).  The last four raise
+    :class:`FieldProblem`, which the loader turns back into its own error naming the key."""
     cls = type(obj)
     for name, tests, unit in _bounded_fields(cls):
         v = getattr(obj, name)
@@ -283,6 +318,24 @@ def check_bounds(obj: Any) -> None:
                 _check_number(cls.__name__, name, x, tests, unit)
         else:
             _check_number(cls.__name__, name, v, tests, unit)
+    for name, kind, what in _typed_fields(cls):
+        v = getattr(obj, name)
+        if kind == "literal":
+            ok = isinstance(v, str | int | bool) and v in what
+            expected = "one of " + ", ".join(repr(a) for a in what)
+        elif kind == "bool":
+            ok, expected = isinstance(v, bool | np.bool_), "true or false"
+        elif kind == "int":
+            ok = isinstance(v, int | np.integer) and not isinstance(v, bool)
+            expected = "an integer"
+        else:
+            ok, expected = isinstance(v, what), f"a {what.__name__}"
+        if not ok:
+            raise FieldProblem(cls.__name__, name, f"expected {expected}, got {v!r}")
+    problems = getattr(obj, "_problems", None)
+    if problems is not None:
+        for sub, expected in problems():
+            raise FieldProblem(cls.__name__, sub, expected)
 
 
 def _convert(tp: Any, value: Any, source: str, key: str, meta: dict[str, Any] | None) -> Any:
@@ -380,7 +433,10 @@ def _convert_dataclass(cls: Any, value: Any, source: str, key: str) -> Any:
             kwargs[name] = _convert(hints[name], value[name], source, sub, dict(f.metadata))
         elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
             raise ConfigError(source, sub, f"missing required key ({_type_name(hints[name])})")
-    obj = cls(**kwargs)
+    try:
+        obj = cls(**kwargs)
+    except FieldProblem as e:  # a class that checks itself (check_bounds) found it first
+        raise ConfigError(source, _join(key, e.field) if e.field else key, e.expected) from None
     problems = getattr(obj, "_problems", None)
     if problems is not None:
         for sub, expected in problems():

@@ -54,7 +54,7 @@ from i2snake.config.schema import from_dict, load_yaml, param
 from i2snake.control.admittance import Admittance, AdmittanceParams
 from i2snake.control.baselines import BaselineParams, WholeChainRcmIK
 from i2snake.control.dls import DlsParams
-from i2snake.control.dual_step import DualStepIK, DualStepParams
+from i2snake.control.dual_step import DualStepIK, DualStepParams, virtual_joint_problems
 from i2snake.control.jlm import JlmParams, limit_margin
 from i2snake.control.nullspace import ArmIK, CollisionPrevention, elbow_force_map, immobile_joints
 from i2snake.control.rcm import INSERTION_MAX
@@ -137,6 +137,10 @@ class DualStepSpec:
     virtual: DlsParams = field(default_factory=lambda: DlsParams(mu0=1e-4))
     arm: DlsParams = field(default_factory=DlsParams)
     jlm: JlmParams = field(default_factory=JlmParams)
+
+    def _problems(self) -> list[tuple[str, str]]:
+        # the IK's own check, named by the file's key (it was raised when the bench ran)
+        return virtual_joint_problems(self.virtual_joints)
 
 
 @dataclass(frozen=True, kw_only=True)

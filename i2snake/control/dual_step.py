@@ -63,12 +63,15 @@ class DualStepParams:
         check_bounds(self)
 
     def _problems(self) -> list[tuple[str, str]]:
-        bad = [j for j in self.virtual_joints if j not in BASE_JOINTS]
-        if bad:
-            return [
-                ("virtual_joints", f"unknown joint {bad[0]!r}; valid: {', '.join(BASE_JOINTS)}")
-            ]
-        return []
+        return virtual_joint_problems(self.virtual_joints)
+
+
+def virtual_joint_problems(joints: tuple[str, ...]) -> list[tuple[str, str]]:
+    """``[("virtual_joints", expected)]`` if ``joints`` names a joint the virtual base lacks."""
+    bad = [j for j in joints if j not in BASE_JOINTS]
+    if bad:
+        return [("virtual_joints", f"unknown joint {bad[0]!r}; valid: {', '.join(BASE_JOINTS)}")]
+    return []
 
 
 @dataclass(frozen=True)

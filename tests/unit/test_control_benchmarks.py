@@ -144,6 +144,11 @@ def test_unknown_key_in_the_bench_yaml_is_rejected(tmp_path) -> None:
         # not at all
         ("  gain: 0.3 ", "  gain: -0.3 ", r"nullspace\.gain: expected a number > 0 rad/\(s·N\)"),
         ("  gain: 0.3 ", "  gain: 0.0 ", r"nullspace\.gain: expected a number > 0 rad/\(s·N\)"),
+        (  # it was refused only once the bench had loaded its models, and not by its key
+            "    virtual_joints: [insertion]",
+            "    virtual_joints: [insertoin]",
+            r"ik\.dual_step\.virtual_joints: unknown joint 'insertoin'",
+        ),
         (
             "  profile: [[0.0, 0.0], [0.1, 0.09]",
             "  profile: [[0.0, 0.0], [0.0, 0.09]",

@@ -54,6 +54,17 @@ def test_control_imports_with_pybullet_blocked() -> None:
         (lambda: JlmParams(power="4"), "JlmParams.power: expected a number, got '4'"),
         (lambda: AdmittanceParams(mass=10**400), "mass: expected a number kg, got an integer too"),
         (lambda: InstrumentIKParams(length_scale=-0.01), "InstrumentIKParams.length_scale: "),
+        # a choice it does not have ran as the other one: 'Twist' made the pose error
+        (lambda: DlsParams(error="Twist"), "DlsParams.error: expected one of 'pose', 'twist'"),
+        (lambda: JlmParams(enabled="no"), "JlmParams.enabled: expected true or false, got 'no'"),
+        (lambda: DualStepParams(arm_iterations=4.5), "arm_iterations: expected an integer"),
+        (lambda: DualStepParams(arm={"mu0": 1.0}), "DualStepParams.arm: expected a DlsParams"),
+        (lambda: BaselineParams(dls=None), "BaselineParams.dls: expected a DlsParams, got None"),
+        # the cross-field check a file gets (it was only raised when the IK was made)
+        (
+            lambda: DualStepParams(virtual_joints=("insertoin",)),
+            "DualStepParams.virtual_joints: unknown joint 'insertoin'",
+        ),
     ],
 )
 def test_parameters_built_in_python_are_checked_as_a_files_are(make, words) -> None:
