@@ -577,17 +577,21 @@ def _robot(
     ):
         if given:
             raise I2SnakeError(f"{why}; leave the option out with --backend real")
-    click.echo(
-        f"{hardware}: connecting; then the F/T sensor is tared for {TARE_SECONDS:g} s, keep "
-        "hands off the handle. Ctrl-C holds the robot and stops.",
-        err=True,
-    )
+
+    def announce() -> None:  # once the files are read: a refused file is not "connecting"
+        click.echo(
+            f"{hardware}: connecting; then the F/T sensor is tared for {TARE_SECONDS:g} s, keep "
+            "hands off the handle. Ctrl-C holds the robot and stops.",
+            err=True,
+        )
+
     prog, cb = _progress(duration, "robot") if duration is not None else (None, None)
     kw = dict(
         record=record,
         overwrite_record=overwrite,
         calibration=calibration,
         record_ft_samples=ft_samples,
+        before_connect=announce,
     )
     try:
         if prog is not None:

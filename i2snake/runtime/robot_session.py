@@ -167,6 +167,7 @@ def run_on_robot(
     pedal_source: object | None = None,
     tare_seconds: float = TARE_SECONDS,
     instruments: bool = False,
+    before_connect: Callable[[], None] | None = None,
 ) -> Summary:
     """Teleoperate the robot described by ``hardware`` in the three pedal modes.
 
@@ -188,6 +189,9 @@ def run_on_robot(
         pedal_source: The pedals' event source (default: the evdev device of the file).
         tare_seconds: How long the F/T bias is measured, hands off, before the run [s].
         instruments: Open and drive the instruments' EPOS2 groups too.
+        before_connect: Called once the scene, hardware and calibration files have been read
+            and checked, right before the first device opens (the command line says there
+            what is about to happen: a file refused is never preceded by "connecting").
 
     Returns:
         The summary; ``summary.fault`` says why a run ended early (a device fault, a stop
@@ -271,6 +275,8 @@ def run_on_robot(
     # from the first device opened to the last closed: SIGTERM as Ctrl-C, and no second
     # signal cuts the safe stop short
     with safe_stop_signals() as signals:
+        if before_connect is not None:
+            before_connect()
         devices, stop = connect_platform(
             platform, hw, instruments=instruments, pedal_source=pedal_source
         )

@@ -92,3 +92,43 @@ def test_emulated_real_backend_runs_its_loop_without_a_device_fault():
     assert summary["fault"] == ""
     assert summary["duration_s"] == pytest.approx(1.0)
     assert summary["gc_collections"] >= 0 and summary["gc_pause_max_s"] < 1.0
+
+
+@pytest.mark.parametrize(
+    ("calibration", "words"),
+    [
+        ("calibration: [unclosed\n", "c.yaml"),
+        ("calibration: {version: 1, homing: {offsets: 3}}\n", "homing"),
+    ],
+)
+def test_a_robot_run_refused_for_its_files_never_said_it_was_connecting(
+    tmp_path, monkeypatch, calibration, words
+):
+    """'connecting; then the F/T sensor is tared…' came before the calibration was read."""
+    from i2snake.drivers import connect
+
+    from i2snake.resources import assets_dir
+
+    def must_not_connect(*a, **k):
+        raise AssertionError("connected with a file that is refused")
+
+    monkeypatch.setattr(connect, "connect_platform", must_not_connect)
+    calib = tmp_path / "c.yaml"
+    calib.write_text(calibration)
+    r = CliRunner().invoke(
+        main,
+        [
+            "teleop",
+            "--backend",
+            "real",
+            "--hardware",
+            str(assets_dir() / "config" / "hardware.yaml"),
+            "--calibration",
+            str(calib),
+            "--duration",
+            "1",
+        ],
+    )
+    lines = [ln for ln in r.output.splitlines() if ln.strip()]
+    assert r.exit_code == 1 and len(lines) == 1, r.output
+    assert lines[0].startswith("Error: ") and words in lines[0], r.output
