@@ -143,12 +143,22 @@ def _rig(
     _check_out(out)
     make_plot_dir(plot_dir)
     opts = {k: v for k, v in opts.items() if v not in (None, False, ())}
+    before = _contents(out)
+
+    def what_of_out() -> str:  # said on a stop: was the file written before it?
+        if _contents(out) == before:
+            return f"{out} was not changed (it is saved only when a procedure has finished)"
+        return f"{out} was saved before the stop"
+
     if backend != "real":
-        rig = _make_backends(backend, scene, command, **opts)
         try:
-            yield rig
-        finally:
-            rig.close()
+            rig = _make_backends(backend, scene, command, **opts)
+            try:
+                yield rig
+            finally:
+                rig.close()
+        except KeyboardInterrupt:  # click's own word for it was "Aborted!", and no more
+            raise click.ClickException(f"stopped (Ctrl-C); {what_of_out()}") from None
         return
     from i2snake.runtime.robot_session import StoppedBySignal, safe_stop_signals
 
@@ -164,9 +174,15 @@ def _rig(
                 rig.close()
     except StoppedBySignal as exc:
         raise click.ClickException(
-            f"{exc}: the devices were brought back and closed ({out} is saved only when a "
-            "procedure has finished)"
+            f"{exc}: the devices were brought back and closed; {what_of_out()}"
         ) from None
+
+
+def _contents(path: Path) -> bytes | None:
+    try:
+        return path.read_bytes()
+    except OSError:
+        return None
 
 
 @contextlib.contextmanager

@@ -379,3 +379,30 @@ def test_a_table_printed_to_a_log_starts_with_its_title(run, fake_backends, tmp_
     assert res.exit_code == 0, res.output
     first = res.output.splitlines()[0]
     assert "→" in first, res.output[:200]
+
+
+@pytest.mark.parametrize("saved_first", [False, True])
+def test_ctrl_c_in_a_sim_calibration_says_whether_the_file_was_written(
+    run, fake_backends, monkeypatch, tmp_path, saved_first
+):
+    """Ctrl-C during `calibrate … --backend sim` printed click's "Aborted!" and no more: not
+    whether the calibration file the user gave was kept, replaced or never made."""
+    fake_backends("tendons")
+    out = tmp_path / "c.yaml"
+    old = "calibration: {version: 1}\n"
+    out.write_text(old)
+
+    def interrupted(rig, path, plot_dir):
+        if saved_first:  # the stop came after the save, while plotting
+            path.write_text("calibration: {version: 1, devices: {}}\n")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(calibrate_cmds, "run_tendons", interrupted)
+    res = run("calibrate", "tendons", "--out", str(out))
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert res.exit_code == 1 and len(lines) == 1, res.output
+    if saved_first:
+        assert lines[0] == f"Error: stopped (Ctrl-C); {out} was saved before the stop"
+    else:
+        assert lines[0].startswith(f"Error: stopped (Ctrl-C); {out} was not changed")
+        assert out.read_text() == old
