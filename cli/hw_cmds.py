@@ -176,6 +176,11 @@ def emulate(hardware_path, duration, fri_loss, as_json) -> None:
     """Run every device emulator (virtual CAN buses, FRI, Net F/T, OpenIGTLink on 127.0.0.1)
     with the real drivers connected, and report the link rates once a second.
 
+    A hardware file whose force_sensor.kind is daq (the paper's Mini40 on an NI USB-6009)
+    gets an emulated NI DAQ instead of the Net F/T box: the DAQ driver converts its gauge
+    voltages with the .cal matrix (force_sensor.daq.calibration, else the shipped synthetic
+    Mini40's); NI-DAQmx itself is what is not exercised.
+
     The CAN buses are python-can ``virtual`` buses, which live inside this process: the
     command exercises the real drivers against the emulators (a soak test / demo).
     """
@@ -206,23 +211,37 @@ def _emulate(hwcfg, duration: float, fri_loss: float, as_json: bool) -> None:
             ) from None
         raise
     emus = bs.extra["emulators"]
+    daq = hwcfg.force_sensor.kind == "daq"  # the NI DAQ's gauges, sampled when read
+
+    def ft_count() -> int:  # Net F/T records received, or DAQ samples taken
+        if daq:
+            bs.force_sensor.read()
+            return emus.force_sensor.samples
+        return bs.force_sensor.stats.records
+
+    ft_name = "NI DAQ" if daq else "Net F/T"
     start = time.monotonic()
     last = (
         start,
         emus.arm.cycles,
         {g.name: g.stats.feedback for g in [bs.snake, *bs.instruments]},
-        bs.force_sensor.stats.records,
+        ft_count(),
     )
     # the final rates count from here: what arrived while the links started is not a rate
     base = (
         bs.arm.stats.received,
-        bs.force_sensor.stats.records,
+        last[3],
         {g.name: g.stats.feedback for g in [bs.snake, *bs.instruments]},
     )
     try:
         click.echo(
             f"emulating: CAN {emus.channels}, FRI client {bs.arm.address}, "
-            f"Net F/T {emus.force_sensor.address}, OpenIGTLink 127.0.0.1:{emus.master.port} "
+            + (
+                f"NI DAQ (emulated gauges, {emus.force_sensor.rate:g} Hz), "
+                if daq
+                else f"Net F/T {emus.force_sensor.address}, "
+            )
+            + f"OpenIGTLink 127.0.0.1:{emus.master.port} "
             "(Ctrl-C to stop)",
             err=True,
         )
@@ -238,14 +257,14 @@ def _emulate(hwcfg, duration: float, fri_loss: float, as_json: bool) -> None:
                 for n, g in ((g.name, g) for g in [bs.snake, *bs.instruments])
             }
             arm = bs.arm.read()
-            ft = bs.force_sensor.stats.records
+            ft = ft_count()
             m = bs.master.stats  # (it takes the stream's newest pose when read: no rate here)
             link = "connected" if m.connects and not m.connect_error else m.connect_error or "—"
             click.echo(
                 f"t={now - start:6.1f} s  FRI {(emus.arm.cycles - last[1]) / dt:6.0f} Hz "
                 f"{arm.session.value} {arm.quality.name}  "
                 + "  ".join(f"{n} {r:5.1f} Hz" for n, r in rates.items())
-                + f"  Net F/T {(ft - last[3]) / dt:6.0f} Hz  OpenIGTLink {link}",
+                + f"  {ft_name} {(ft - last[3]) / dt:6.0f} Hz  OpenIGTLink {link}",
                 err=True,
             )
             last = (now, emus.arm.cycles, fb, ft)
@@ -257,7 +276,11 @@ def _emulate(hwcfg, duration: float, fri_loss: float, as_json: bool) -> None:
         stats = {
             "fri": {**bs.arm.stats.__dict__, "controller_rate_hz": emus.arm.rate()},
             "epos2": {g.name: dict(g.stats.__dict__) for g in [bs.snake, *bs.instruments]},
-            "netft": dict(bs.force_sensor.stats.__dict__),
+            **(
+                {"daq": {"samples": emus.force_sensor.samples}}
+                if daq
+                else {"netft": dict(bs.force_sensor.stats.__dict__)}
+            ),
             "igtl": dict(bs.master.stats.__dict__),
             "faults": [g.fault for g in [bs.snake, *bs.instruments] if g.fault],
         }
@@ -273,7 +296,10 @@ def _emulate(hwcfg, duration: float, fri_loss: float, as_json: bool) -> None:
         elapsed = max(time.monotonic() - start, 1e-9)
         stats["rates_hz"] = {
             "fri_client_received": (bs.arm.stats.received - base[0]) / elapsed,
-            "netft_records": (bs.force_sensor.stats.records - base[1]) / elapsed,
+            ("daq_samples" if daq else "netft_records"): (
+                (emus.force_sensor.samples if daq else bs.force_sensor.stats.records) - base[1]
+            )
+            / elapsed,
             **{
                 f"epos2_{g.name}_feedback_per_axis": (g.stats.feedback - base[2][g.name])
                 / elapsed

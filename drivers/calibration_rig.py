@@ -52,7 +52,7 @@ from i2snake.drivers.connect import open_device as _open
 from i2snake.calibration.procedures import CalibrationRig, PayloadConfig, TendonSweepConfig
 from i2snake.config.hardware import CanBus, Hardware, load_hardware
 from i2snake.errors import I2SnakeError, InvalidInput
-from i2snake.resources import assets_dir
+from i2snake.resources import synthetic_ft_calibration
 
 log = logging.getLogger(__name__)
 
@@ -458,7 +458,7 @@ def _ft(rig, hw, emulate, cal_file, seed, rng, closers, emulators) -> None:
     nf = hw.force_sensor.netft
     cal = str(cal_file) if cal_file else nf.calibration
     if emulate and not cal:
-        cal = str(assets_dir() / "calibration" / "ATI_synthetic_Mini40.cal")
+        cal = str(synthetic_ft_calibration())
     if cal:
         info = load_calibration(cal)  # ConfigError (one line) on a bad file, before any I/O
         rated = np.concatenate([nf.rated_force, nf.rated_torque])

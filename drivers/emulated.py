@@ -3,7 +3,9 @@
 :func:`start_emulated_platform` starts an emulator of every device — EPOS2 drives on python-can
 ``virtual`` buses (one per configured bus, unique channel names), the FRI controller, the Net F/T
 box and a PLUS-like OpenIGTLink server on 127.0.0.1 (free ports), a queue of pedal events — and
-builds a :class:`~i2snake.backends.base.BackendSet` of the *real* drivers connected to them,
+builds a :class:`~i2snake.backends.base.BackendSet` of the *real* drivers connected to them
+(with ``force_sensor.kind: daq`` the DAQ driver on an emulated NI DAQ's gauge voltages instead
+of the Net F/T box: :mod:`i2snake.drivers.ati.daq_emulator`),
 configured from ``hardware.yaml`` exactly as on the robot except for the addresses.  So the
 runtime can run "real" against emulated hardware (``i2snake teleop --backend real --emulate``).
 """
@@ -20,8 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from i2snake.backends.base import Backend, BackendSet
-from i2snake.config.hardware import CanBus, Epos2Group, Hardware, load_hardware
+from i2snake.backends.base import Backend, BackendSet, ForceSensor
+from i2snake.config.hardware import CanBus, Epos2Group, Hardware, NiDaq, load_hardware
 from i2snake.config.platform import Platform, load_platform
 
 log = logging.getLogger(__name__)
@@ -37,7 +39,9 @@ class Emulators:
     can: dict[str, Any] = field(default_factory=dict)  #: bus name → Epos2Emulator
     channels: dict[str, str] = field(default_factory=dict)  #: bus name → virtual channel
     arm: Any = None  #: FriControllerEmulator
-    force_sensor: Any = None  #: NetFtEmulatorProcess (a NetFtEmulator in a child process)
+    #: NetFtEmulatorProcess (a NetFtEmulator in a child process), or with ``force_sensor.kind:
+    #: daq`` a DaqVoltageEmulator (the NI DAQ's sampled gauges); both take ``set_wrench``
+    force_sensor: Any = None
     master: Any = None  #: IgtlMasterEmulator
     pedals: Any = None  #: QueueEventSource
 
@@ -129,6 +133,20 @@ def build_epos2_groups(
     return out
 
 
+def _emulated_daq(cfg: NiDaq, seed: int) -> tuple[Any, ForceSensor]:
+    """The DAQ path on an emulated NI DAQ: the transducer of ``daq.calibration`` (the shipped
+    synthetic Mini40 where the file names none), sampled at ``daq.rate``, read by the real
+    :class:`~i2snake.drivers.ati.DaqForceSensor`."""
+    from i2snake.drivers.ati import DaqForceSensor, load_calibration
+    from i2snake.drivers.ati.daq_emulator import DaqVoltageEmulator
+
+    from i2snake.resources import synthetic_ft_calibration
+
+    cal = load_calibration(cfg.calibration or synthetic_ft_calibration())
+    src = DaqVoltageEmulator(cal, rate=cfg.rate, voltage_range=cfg.voltage_range, seed=seed)
+    return src, DaqForceSensor("ft_sensor", cal, src, cfg)
+
+
 def start_emulated_platform(
     platform: Platform | None = None,
     hardware: Hardware | None = None,
@@ -201,7 +219,9 @@ def start_emulated_platform(
             instruments={k: relaxed(v) for k, v in hw.instruments.items()},
             arm=dataclasses.replace(hw.arm, max_age=hw.arm.max_age * timing_margin),
             force_sensor=dataclasses.replace(
-                fs, netft=dataclasses.replace(fs.netft, max_age=fs.netft.max_age * timing_margin)
+                fs,
+                netft=dataclasses.replace(fs.netft, max_age=fs.netft.max_age * timing_margin),
+                daq=dataclasses.replace(fs.daq, max_age=fs.daq.max_age * timing_margin),
             ),
             master=dataclasses.replace(hw.master, max_age=hw.master.max_age * timing_margin),
         )
@@ -283,20 +303,23 @@ def start_emulated_platform(
             sock=ctl,
         )
 
-        nf = hw.force_sensor.netft
-        # in its own process: its records carry no time, so a late one is an old one, and a
-        # thread here is held off by the interpreter lock as no real box is
-        emus.force_sensor = NetFtEmulatorProcess(
-            counts_per_force=nf.counts_per_force,
-            counts_per_torque=nf.counts_per_torque,
-            rate=nf.rdt_rate,
-            buffer=nf.rdt_buffer,
-            seed=seed,
-        )
-        host, port = emus.force_sensor.address
-        ft = NetFtSensor(
-            "ft_sensor", dataclasses.replace(nf, host=host, port=port, bind_host="127.0.0.1")
-        )
+        if hw.force_sensor.kind == "daq":  # the paper's Mini40 on a USB-6009
+            emus.force_sensor, ft = _emulated_daq(hw.force_sensor.daq, seed)
+        else:
+            nf = hw.force_sensor.netft
+            # in its own process: its records carry no time, so a late one is an old one, and
+            # a thread here is held off by the interpreter lock as no real box is
+            emus.force_sensor = NetFtEmulatorProcess(
+                counts_per_force=nf.counts_per_force,
+                counts_per_torque=nf.counts_per_torque,
+                rate=nf.rdt_rate,
+                buffer=nf.rdt_buffer,
+                seed=seed,
+            )
+            host, port = emus.force_sensor.address
+            ft = NetFtSensor(
+                "ft_sensor", dataclasses.replace(nf, host=host, port=port, bind_host="127.0.0.1")
+            )
         backends.append(ft)
 
         m = hw.master

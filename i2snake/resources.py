@@ -36,6 +36,12 @@ def default_platform_config() -> Path:
     return assets_dir() / "config" / "platform.yaml"
 
 
+def synthetic_ft_calibration() -> Path:
+    """The ATI ``.cal`` of the emulated Mini40 (made-up numbers in ATI's layout, not a real
+    sensor's): what the emulators' F/T sensor is calibrated by where a file names none."""
+    return assets_dir() / "calibration" / "ATI_synthetic_Mini40.cal"
+
+
 def iiwa_urdf() -> Path:
     """The vendored LBR iiwa 14 R820 description (see ``assets/iiwa14/SOURCE.md``)."""
     return assets_dir() / "iiwa14" / "model.urdf"

@@ -106,3 +106,22 @@ def test_an_fri_session_that_dropped_is_a_fault_not_a_success(monkeypatch):
     assert r.exit_code == 1, r.output
     (fault,) = json.loads(r.stdout)["faults"]
     assert fault.startswith("FRI session MONITORING_WAIT (quality FAIR) at the end"), fault
+
+
+def test_hw_emulate_runs_the_daq_path_of_a_daq_hardware_file(tmp_path):
+    """force_sensor.kind: daq: the emulated NI DAQ's samples, at its 8 kHz (the Net F/T box
+    ran in its place, and 'netft' stats were reported for a sensor the file does not have)."""
+    from i2snake.resources import assets_dir
+
+    text = (assets_dir() / "config" / "hardware.yaml").read_text()
+    hw = tmp_path / "hw.yaml"
+    hw.write_text(text.replace("  kind: netft", "  kind: daq", 1))
+    r = CliRunner().invoke(
+        main, ["hw", "emulate", "--hardware", str(hw), "--duration", "1.0", "--json"]
+    )
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout)
+    assert d["faults"] == [] and "netft" not in d and d["daq"]["samples"] > 0
+    # the samples come from the DAQ's own clock: its rate, whoever reads them when
+    assert 7800 < d["rates_hz"]["daq_samples"] < 8200, d["rates_hz"]
+    assert "NI DAQ (emulated gauges, 8000 Hz)" in r.stderr

@@ -67,3 +67,32 @@ def test_start_emulated_platform_gives_working_real_drivers():
     assert all(b.closed for b in bs.all())
     for emu in emus.can.values():  # every emulated drive was disabled by the safe stop
         assert all(d.state is c.State402.SWITCH_ON_DISABLED for d in emu._drives.values())
+
+
+def test_a_daq_hardware_file_gets_the_daq_driver_on_an_emulated_daq():
+    """force_sensor.kind: daq (the paper's Mini40 on an NI USB-6009) ran the Net F/T emulator
+    and driver, as if the file had said netft."""
+    import dataclasses
+
+    from i2snake.drivers.ati import DaqForceSensor
+    from i2snake.drivers.ati.daq_emulator import DaqVoltageEmulator
+
+    from i2snake.config.hardware import load_hardware
+
+    hw = load_hardware().snake_only()
+    hw = dataclasses.replace(hw, force_sensor=dataclasses.replace(hw.force_sensor, kind="daq"))
+    bs, stop = start_emulated_platform(hardware=hw, seed=2)
+    try:
+        emus = bs.extra["emulators"]
+        assert isinstance(bs.force_sensor, DaqForceSensor)
+        assert isinstance(emus.force_sensor, DaqVoltageEmulator)
+        assert emus.force_sensor.rate == hw.force_sensor.daq.rate
+        assert bs.force_sensor.max_age == pytest.approx(4 * hw.force_sensor.daq.max_age)
+        emus.force_sensor.set_wrench([0.5, 0.0, 2.0], [0.0, 0.01, 0.0])
+        np.testing.assert_allclose(
+            bs.force_sensor.read().vector, [0.5, 0.0, 2.0, 0.0, 0.01, 0.0], atol=1e-9
+        )
+        check_backend(bs.force_sensor, advance=lambda: time.sleep(0.01), close=False)
+    finally:
+        stop()
+    assert emus.force_sensor.closed
