@@ -468,7 +468,8 @@ def run_ft(rig: CalibrationRig, out: Path, plot_dir: Path | None) -> dict:
     type=click.Path(dir_okay=False, path_type=Path),
     default=None,
     help="ATI .cal file (XML) of the transducer, for --backend real (default: hardware.yaml "
-    "force_sensor.netft.calibration; with --emulate the shipped synthetic one).",
+    "force_sensor.netft.calibration, or daq.calibration; with --emulate the shipped "
+    "synthetic one).",
 )
 @run_guarded
 def ft_cmd(
@@ -487,9 +488,11 @@ def ft_cmd(
 
     \b
     --backend sim: bias, then the known-load axis check (gain error, cross-talk).
-    --backend real: the ATI Net F/T over RDT (hardware.yaml force_sensor.netft) and its
-      ATI .cal file (serial = the device id in the calibration file, rated range); bias
-      only: the known-load axis check is sim only (no loads are applied on hardware).
+    --backend real: the ATI Net F/T over RDT (hardware.yaml force_sensor.netft), or with
+      force_sensor.kind: daq the paper's ATI transducer on an NI DAQ (NI-DAQmx, the daq
+      extra), and its ATI .cal file (serial = the device id in the calibration file, rated
+      range); bias only: the known-load axis check is sim only (no loads are applied on
+      hardware).
 
     \b
     With a payload on the sensor (the platform's mount.payload, or the file's payload
@@ -625,9 +628,11 @@ def payload(
     --backend sim: the simulated arm and F/T sensor; the payload is the scene's platform's
       mount.payload (zero in the shipped one), with a hidden bias and sensor noise.
     --backend real: the KUKA through FRI (start the FRI application on the pendant; the
-      wrist turns by up to 1.2 rad, so clear the snake's surroundings) and the ATI Net F/T.
+      wrist turns by up to 1.2 rad, so clear the snake's surroundings) and the ATI Net F/T
+      (or with force_sensor.kind: daq the ATI transducer on an NI DAQ).
     --backend real --emulate: the same drivers against a KUKA controller emulator and a
-      Net F/T emulator that reads a hidden payload's weight at the emulated arm's pose.
+      Net F/T (or NI DAQ) emulator that reads a hidden payload's weight at the emulated
+      arm's pose.
 
     
     JSON: {"mass_kg", "mass_std_kg", "com_m", "com_std_m", "bias", "rms_force_n",

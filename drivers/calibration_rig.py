@@ -298,11 +298,6 @@ def make_real_rig(
     sc = scene if isinstance(scene, Scene) else load_scene(scene)
     platform = sc.load_platform()
     hw = hardware if isinstance(hardware, Hardware) else load_hardware(hardware)
-    if hw.force_sensor.kind != "netft" and command in ("ft", "payload"):
-        raise I2SnakeError(
-            f"hardware: force_sensor.kind is 'daq': `calibrate {command} --backend real` "
-            "supports the Net F/T path only"
-        )
     if emulate:
         hw = _relaxed(hw, timing_margin)
     from i2snake.backends._checks import warm_up
@@ -452,7 +447,55 @@ def _snake(
     rig.pose_sensor = sensor
 
 
+def _ft_daq(rig, hw, emulate, cal_file, seed, closers, emulators) -> None:
+    """The paper's path: the ATI transducer's gauges on an NI DAQ (on the robot NI-DAQmx; in
+    emulation :class:`~i2snake.drivers.ati.daq_emulator.DaqVoltageEmulator`, the bias and
+    noise of the Net F/T emulator's, the noise as gauge volts)."""
+    from i2snake.drivers.ati import DaqForceSensor, load_calibration
+    from i2snake.drivers.ati.daq_emulator import DaqVoltageEmulator
+
+    d = hw.force_sensor.daq
+    cal = str(cal_file) if cal_file else d.calibration
+    if emulate and not cal:
+        cal = str(synthetic_ft_calibration())
+    if not cal:
+        raise I2SnakeError(
+            "force_sensor.daq.calibration: the DAQ path needs the transducer's ATI .cal file "
+            "(or give it with --cal)"
+        )
+    info = load_calibration(cal)  # ConfigError (one line) on a bad file, before any I/O
+    rig.extra["ft_calibration"] = info
+    src = None
+    if emulate:
+        # gauge noise whose largest force component's σ is the Net F/T emulator's
+        per_volt = np.linalg.norm(info.matrix[:3], axis=1).max()
+        src = DaqVoltageEmulator(
+            info,
+            rate=d.rate,
+            voltage_range=d.voltage_range,
+            noise=EMULATED_FT_NOISE / per_volt,
+            seed=seed,
+        )
+        bias = np.array(EMULATED_FT_BIAS)
+        src.set_wrench(bias[:3], bias[3:])
+        emulators.append(src)
+        rig.extra["emulators"]["force_sensor"] = src
+        rig.ground_truth_ft_bias = lambda: bias.copy()
+    sensor = _open(
+        "F/T sensor (NI DAQ)",
+        "the emulated NI DAQ" if emulate else d.channels,
+        lambda: DaqForceSensor("ft_sensor", info, src, d),
+    )
+    closers.append(sensor.close)
+    rig.force_sensor = sensor
+    rig.cal_file = cal
+    rig.advance = _ticker(FT_TICK)
+
+
 def _ft(rig, hw, emulate, cal_file, seed, rng, closers, emulators) -> None:
+    if hw.force_sensor.kind == "daq":
+        _ft_daq(rig, hw, emulate, cal_file, seed, closers, emulators)
+        return
     from i2snake.drivers.ati import NetFtEmulator, NetFtSensor, load_calibration
 
     nf = hw.force_sensor.netft

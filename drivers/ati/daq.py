@@ -160,6 +160,9 @@ class DaqForceSensor(ForceSensor):
         self.voltage_range = cfg.voltage_range
         self.source = source if source is not None else NiDaqVoltageSource(cfg)
         self.gauge_bias = np.zeros(calibration.gauges)
+        if calibration.serial:  # the transducer's: the device id in calibration files, as
+            self.device_id = f"ATI {calibration.serial}"  # the Net F/T driver's
+
 
     def now(self) -> float:
         """Monotonic host time [s]."""

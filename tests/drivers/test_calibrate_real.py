@@ -112,10 +112,31 @@ def test_tendons_recover_the_hidden_play_and_gain(tmp_path, rigs, monkeypatch):
         load_for_devices(out, {"snake": swapped})
 
 
-def test_ft_bias_within_the_sensor_noise_with_the_cal_serial(tmp_path):
+def _hardware_of(kind: str, tmp_path) -> tuple[str, ...]:
+    """``--hardware FILE`` of the shipped file with ``force_sensor.kind: kind`` (none for
+    the shipped netft)."""
+    if kind == "netft":
+        return ()
+    from i2snake.resources import assets_dir
+
+    text = (assets_dir() / "config" / "hardware.yaml").read_text()
+    assert "  kind: netft" in text
+    hw = tmp_path / f"hw_{kind}.yaml"
+    hw.write_text(text.replace("  kind: netft", f"  kind: {kind}", 1))
+    return ("--hardware", str(hw))
+
+
+# daq: the paper's Mini40 on an NI USB-6009 (refused: "supports the Net F/T path only")
+@pytest.mark.parametrize("kind", ["netft", "daq"])
+def test_ft_bias_within_the_sensor_noise_with_the_cal_serial(tmp_path, rigs, kind):
     out = tmp_path / "calib.yaml"
-    res = _run("calibrate", "ft", "--backend", "real", "--emulate", "--json", "--out", str(out))
+    hw = _hardware_of(kind, tmp_path)
+    res = _run(
+        "calibrate", "ft", "--backend", "real", "--emulate", *hw, "--json", "--out", str(out)
+    )
     assert res.exit_code == 0, res.output
+    sensor = rigs[0].force_sensor
+    assert type(sensor).__name__ == {"netft": "NetFtSensor", "daq": "DaqForceSensor"}[kind]
     doc = json.loads(res.stdout)
     err = np.abs(np.subtract(doc["bias"], doc["bias_true"]))
     noise = np.array(doc["noise_std"])
@@ -129,17 +150,24 @@ def test_ft_bias_within_the_sensor_noise_with_the_cal_serial(tmp_path):
     assert calib.ft.bias == pytest.approx(doc["bias"])
 
 
-def test_payload_through_fri_finds_the_hidden_mass_and_returns_the_arm(tmp_path, rigs):
+@pytest.mark.parametrize("kind", ["netft", "daq"])
+def test_payload_through_fri_finds_the_hidden_mass_and_returns_the_arm(tmp_path, rigs, kind):
     """The wrist turned through FRI (a KUKA controller emulator) while the Net F/T emulator
-    reads a hidden payload's weight at the emulated arm's pose: mass, centre of mass and bias
-    within a few standard uncertainties, and the arm back where it started."""
+    (or the NI DAQ's) reads a hidden payload's weight at the emulated arm's pose: mass,
+    centre of mass and bias within a few standard uncertainties, and the arm back where it
+    started."""
     from i2snake.config.placement import load_placement
 
     out = tmp_path / "calib.yaml"
+    hw = _hardware_of(kind, tmp_path)
     res = _run(
-        "calibrate", "payload", "--backend", "real", "--emulate", "--json", "--out", str(out)
+        "calibrate", "payload", "--backend", "real", "--emulate", *hw, "--json", "--out", str(out)
     )  # fmt: skip
     assert res.exit_code == 0, res.output
+    assert (
+        type(rigs[0].force_sensor).__name__
+        == {"netft": "NetFtSensor", "daq": "DaqForceSensor"}[kind]
+    )
     doc = json.loads(res.stdout)
     assert abs(doc["mass_kg"] - doc["mass_true_kg"]) < 5 * doc["mass_std_kg"], doc
     err = np.abs(np.subtract(doc["com_m"], doc["com_true_m"]))
