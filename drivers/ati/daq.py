@@ -163,7 +163,6 @@ class DaqForceSensor(ForceSensor):
         if calibration.serial:  # the transducer's: the device id in calibration files, as
             self.device_id = f"ATI {calibration.serial}"  # the Net F/T driver's
 
-
     def now(self) -> float:
         """Monotonic host time [s]."""
         return time.monotonic()
