@@ -313,14 +313,16 @@ def test_replay_reports_the_recorded_backend(
 ):
     import i2snake.runtime.session as session
 
-    tips = [(k * 0.1, _tip(k * 0.1, actual=(0.1, 0.2, 0.3 + 0.001 * k))) for k in range(5)]
+    # a whole run: its tips up to the scenario's 1.0 s (one that ends early was stopped, and
+    # is re-run only as far as it went)
+    tips = [(k * 0.25, _tip(k * 0.25, actual=(0.1, 0.2, 0.3 + 0.001 * k))) for k in range(5)]
     path = _write(tmp_path / "r.mcap", tips=tips, metadata={**scripted_meta, **backend})
     runs = []
 
     def run_scenario(scenario, *, record, master, wrench, duration, **copies):
         """The re-run, 1 mm off in z at the last sample, without a simulation."""
         runs.append(duration)
-        _write(record, tips=[*tips[:-1], (0.4, _tip(0.4, actual=(0.1, 0.2, 0.305)))])
+        _write(record, tips=[*tips[:-1], (1.0, _tip(1.0, actual=(0.1, 0.2, 0.305)))])
         return type("Summary", (), {"contract": lambda self: {"ticks": 5}, "fault": ""})(), None
 
     monkeypatch.setattr(session, "run_scenario", run_scenario)
