@@ -66,6 +66,33 @@ def busload_report(
     }
 
 
+def hardware_busload_report(path: Path) -> dict:
+    """The ``i2snake hw busload --hardware FILE --json`` document: the file's own buses."""
+    from i2snake.drivers.busload import (
+        HEARTBEAT_BYTES,
+        RPDO_BYTES,
+        SYNC_BYTES,
+        TPDO_BYTES,
+        frame_bits,
+        hardware_bus_loads,
+    )
+
+    from i2snake.config.hardware import load_hardware
+
+    buses = hardware_bus_loads(load_hardware(path))
+    return {
+        "hardware_file": str(path),
+        "frame_bits_worst_case": {
+            f"sync_{SYNC_BYTES}B": frame_bits(SYNC_BYTES),
+            f"heartbeat_{HEARTBEAT_BYTES}B": frame_bits(HEARTBEAT_BYTES),
+            f"rpdo_{RPDO_BYTES}B": frame_bits(RPDO_BYTES),
+            f"tpdo_{TPDO_BYTES}B": frame_bits(TPDO_BYTES),
+        },
+        "buses": [b.__dict__ for b in buses],
+        "total_bits_per_s": sum(b.load * b.bitrate for b in buses),
+    }
+
+
 @hw.command()
 @click.option("--snake-axes", type=click.IntRange(0, 127), default=7, show_default=True)
 @click.option(
@@ -96,15 +123,48 @@ def busload_report(
     show_default=True,
     help="Heartbeat period of drives and driver [s] (0: none).",
 )
+@click.option(
+    "--hardware",
+    "hardware_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Take the buses, their bit rates and every group's axes, rate and heartbeat period "
+    "from this hardware YAML instead of the options above (which are then refused).",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print JSON only.")
+@click.pass_context
 @run_guarded
-def busload(snake_axes, instrument_axes, rate, bitrate, heartbeat_period, as_json) -> None:
+def busload(
+    ctx, snake_axes, instrument_axes, rate, bitrate, heartbeat_period, hardware_path, as_json
+) -> None:
     """Worst-case CAN bus load of the EPOS2 streaming scheme, per bus.
 
     Per cycle: one SYNC, and per axis one RxPDO (controlword + set-point, 6 B) and one TxPDO
     (statusword + position + current, 8 B), with worst-case bit stuffing; plus heartbeats.
+    Without --hardware: the shipped layout (the snake on one bus, both instruments on
+    another) at the options' numbers, and a what-if row of every axis on one bus.
+
+    \b
+    Examples:
+      i2snake hw busload --rate 200
+      i2snake hw busload --hardware lab/hardware.yaml --json
     """
-    r = busload_report(snake_axes, instrument_axes, rate, bitrate, heartbeat_period)
+    if hardware_path is not None:
+        from click.core import ParameterSource
+
+        given = [
+            f"--{name.replace('_', '-')}"
+            for name in ("snake_axes", "instrument_axes", "rate", "bitrate", "heartbeat_period")
+            if ctx.get_parameter_source(name) is not ParameterSource.DEFAULT
+        ]
+        if given:
+            raise click.UsageError(
+                f"{', '.join(given)}: the hardware file gives these (its groups' axes, rate "
+                "and heartbeat_period, its can_buses' bitrate); leave them out with --hardware"
+            )
+        r = hardware_busload_report(hardware_path)
+    else:
+        r = busload_report(snake_axes, instrument_axes, rate, bitrate, heartbeat_period)
     # the layout's own buses (the single-bus row is a what-if)
     over = [b["name"] for b in r["buses"] if b["load"] > 1.0]
     if as_json:
@@ -116,22 +176,25 @@ def busload(snake_axes, instrument_axes, rate, bitrate, heartbeat_period, as_jso
     from rich.table import Table
 
     fb = r["frame_bits_worst_case"]
-    t = Table(title=f"CAN bus load at {rate:g} Hz, {bitrate / 1e6:g} Mbit/s (worst-case stuffing)")
-    for col in (
-        "bus",
-        "axes",
-        "frames/cycle",
-        "bits/cycle",
-        "heartbeat bit/s",
-        "load",
-        "busy/cycle",
-        "max rate",
-    ):
+    from_file = hardware_path is not None
+    t = Table(
+        title=f"CAN bus load of {hardware_path} (worst-case stuffing)"
+        if from_file
+        else f"CAN bus load at {rate:g} Hz, {bitrate / 1e6:g} Mbit/s (worst-case stuffing)"
+    )
+    cols = ["bus", "axes", "frames/cycle", "bits/cycle", "heartbeat bit/s", "load"]
+    cols += ["busy/cycle", "max rate"]
+    if from_file:
+        cols[2:2] = ["SYNC rate", "bit rate"]
+    for col in cols:
         t.add_column(col, justify="right" if col != "bus" else "left")
-    for b in [*r["buses"], r["single_bus"]]:
+    rows = r["buses"] if from_file else [*r["buses"], r["single_bus"]]
+    for b in rows:
+        extra = [f"{b['rate']:g} Hz", f"{b['bitrate'] / 1e3:g} kbit/s"] if from_file else []
         t.add_row(
             b["name"],
             str(b["axes"]),
+            *extra,
             str(b["frames_per_cycle"]),
             str(b["bits_per_cycle"]),
             f"{b['heartbeat_bits_per_s']:.0f}",
@@ -144,12 +207,16 @@ def busload(snake_axes, instrument_axes, rate, bitrate, heartbeat_period, as_jso
     )  # piped: never cut the columns
     c.print(t)
     c.print("frame bits: " + ", ".join(f"{k} = {v}" for k, v in fb.items()))
-    c.print(f"total over the per-subsystem buses: {r['total_bits_per_s'] / 1e3:.1f} kbit/s")
+    where = "the file's buses" if from_file else "the per-subsystem buses"
+    c.print(f"total over {where}: {r['total_bits_per_s'] / 1e3:.1f} kbit/s")
     if over:
-        raise click.ClickException(
-            f"overloaded (load > 100 %): {', '.join(over)}; lower --rate or the heartbeat "
-            "rate, or raise --bitrate"
+        fix = (
+            "lower a group's rate or lengthen its heartbeat_period, raise the bus's bitrate, "
+            "or move a group to a bus of its own"
+            if from_file
+            else "lower --rate or the heartbeat rate, or raise --bitrate"
         )
+        raise click.ClickException(f"overloaded (load > 100 %): {', '.join(over)}; {fix}")
 
 
 @hw.command()

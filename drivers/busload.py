@@ -101,3 +101,46 @@ def bus_load(
         cycle_time=per_cycle / bitrate,
         max_rate=max(0.0, (bitrate - hb) / per_cycle),  # 0: the heartbeats alone fill it
     )
+
+
+def hardware_bus_loads(hw) -> list[BusLoad]:
+    """The load of each bus of a hardware file (:class:`~i2snake.config.hardware.Hardware`),
+    as its groups use it.
+
+    On a bus, the first group (``snake``, then the instruments in the file's order) sends the
+    SYNC at its ``rate``, and every drive on the bus answers each SYNC with its TxPDO; each
+    group sends its drives' RxPDOs at its own ``rate``, and each drive and each group's driver
+    its heartbeat at the group's ``heartbeat_period``.  A bus no group uses carries nothing.
+    ``rate`` and ``bits_per_cycle`` are per SYNC cycle (a group at another rate adds its share
+    of RxPDOs); ``max_rate`` is the SYNC rate at 100 % load with every group's rate scaled
+    with it, the heartbeats unchanged.
+    """
+    rpdo, tpdo, sync = frame_bits(RPDO_BYTES), frame_bits(TPDO_BYTES), frame_bits(SYNC_BYTES)
+    out = []
+    for bus_name, bus in hw.can_buses.items():
+        groups = [g for g in hw.groups().values() if g.bus == bus_name]
+        axes = sum(len(g.axes) for g in groups)
+        if not groups:
+            out.append(BusLoad(bus_name, 0, 0.0, float(bus.bitrate), 0, 0, 0.0, 0.0, 0.0, 0.0))
+            continue
+        rate = groups[0].rate  # the SYNC producer's
+        cyclic = sync * rate + sum(len(g.axes) * (tpdo * rate + rpdo * g.rate) for g in groups)
+        hb = sum(
+            (len(g.axes) + 1) * frame_bits(HEARTBEAT_BYTES) / g.heartbeat_period for g in groups
+        )
+        per_cycle = cyclic / rate
+        out.append(
+            BusLoad(
+                name=bus_name,
+                axes=axes,
+                rate=rate,
+                bitrate=float(bus.bitrate),
+                frames_per_cycle=1 + axes + round(sum(len(g.axes) * g.rate for g in groups) / rate),
+                bits_per_cycle=round(per_cycle),
+                heartbeat_bits_per_s=hb,
+                load=(cyclic + hb) / bus.bitrate,
+                cycle_time=per_cycle / bus.bitrate,
+                max_rate=max(0.0, (bus.bitrate - hb) / per_cycle),
+            )
+        )
+    return out

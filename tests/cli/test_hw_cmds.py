@@ -125,3 +125,73 @@ def test_hw_emulate_runs_the_daq_path_of_a_daq_hardware_file(tmp_path):
     # the samples come from the DAQ's own clock: its rate, whoever reads them when
     assert 7800 < d["rates_hz"]["daq_samples"] < 8200, d["rates_hz"]
     assert "NI DAQ (emulated gauges, 8000 Hz)" in r.stderr
+
+
+def test_busload_of_the_shipped_hardware_file_is_the_shipped_layouts():
+    """--hardware FILE takes the buses from the file; the shipped one is the options' layout
+    at their defaults, computed by the other path (bus_load per assumed bus)."""
+    from i2snake.resources import assets_dir
+
+    hw = str(assets_dir() / "config" / "hardware.yaml")
+    r = CliRunner().invoke(main, ["hw", "busload", "--hardware", hw, "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout)
+    flags = json.loads(CliRunner().invoke(main, ["hw", "busload", "--json"]).stdout)
+    assert d["buses"] == flags["buses"] and d["total_bits_per_s"] == flags["total_bits_per_s"]
+    assert "single_bus" not in d and d["hardware_file"] == hw
+
+
+def test_busload_of_a_file_with_one_bus_and_mixed_rates(tmp_path):
+    """Every group on one 500 kbit/s bus, the snake at 200 Hz (the SYNC), the instruments at
+    50 Hz: each group's RxPDOs at its own rate, every TxPDO on the SYNC."""
+    import dataclasses as dc
+
+    import yaml
+    from i2snake.drivers.busload import hardware_bus_loads
+
+    from i2snake.config.hardware import load_hardware
+    from i2snake.config.schema import to_dict
+
+    hw = load_hardware()
+    ids = iter(range(21, 40))  # the instruments' node ids, clear of the snake's on its bus
+    instruments = {
+        n: dc.replace(
+            g,
+            bus="snake",
+            rate=50.0,
+            master_id=100 + k,
+            axes=tuple(dc.replace(a, node_id=next(ids)) for a in g.axes),
+        )
+        for k, (n, g) in enumerate(hw.instruments.items())
+    }
+    buses = {n: dc.replace(b, bitrate=500_000) for n, b in hw.can_buses.items()}
+    hw = dc.replace(
+        hw, can_buses=buses, snake=dc.replace(hw.snake, rate=200.0), instruments=instruments
+    )
+    p = tmp_path / "hw.yaml"
+    p.write_text(yaml.safe_dump(to_dict(hw)))
+    assert {g.bus for g in load_hardware(p).groups().values()} == {"snake"}
+    loads = {b.name: b for b in hardware_bus_loads(load_hardware(p))}
+    snake, unused = loads["snake"], loads["instruments"]
+    # by hand: SYNC 55 b × 200/s; 7 × (TPDO 135 × 200 + RPDO 115 × 200); 12 × (135 × 200 +
+    # 115 × 50); heartbeats of 65 b from 7 + 1 and 12 + 2 nodes every 10 ms
+    hb = 22 * 65 / 0.01
+    bits = 55 * 200 + 7 * (135 + 115) * 200 + 12 * (135 * 200 + 115 * 50) + hb
+    assert snake.load == pytest.approx(bits / 500_000, rel=1e-12) and snake.axes == 19
+    assert snake.rate == 200.0 and unused.axes == 0 and unused.load == 0.0
+    # 100 % at the max rate, every group's rate scaled with the SYNC's, the heartbeats not
+    assert (snake.max_rate / 200.0) * (bits - hb) + hb == pytest.approx(500_000, rel=1e-9)
+    r = CliRunner().invoke(main, ["hw", "busload", "--hardware", str(p)])
+    assert r.exit_code == 1, r.output
+    assert "overloaded (load > 100 %): snake; lower a group's rate" in r.output
+
+
+def test_busload_options_the_hardware_file_gives_are_refused_with_it():
+    from i2snake.resources import assets_dir
+
+    hw = str(assets_dir() / "config" / "hardware.yaml")
+    r = CliRunner().invoke(main, ["hw", "busload", "--hardware", hw, "--rate", "200"])
+    assert r.exit_code == 2 and "--rate: the hardware file gives these" in r.output
+    r = CliRunner().invoke(main, ["hw", "busload", "--hardware", "nope.yaml"])
+    lines = [ln for ln in r.output.splitlines() if ln.strip()]
+    assert r.exit_code == 1 and len(lines) == 1 and "nope.yaml" in lines[0], r.output
