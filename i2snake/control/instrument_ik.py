@@ -61,7 +61,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from i2snake.config.schema import check_bounds, param
-from i2snake.control.dls import DlsParams, damped_step, limited_increment
+from i2snake.control import _kernels as K
+from i2snake.control.dls import DlsParams
 from i2snake.control.nullspace import IkResult
 from i2snake.errors import InvalidInput
 from i2snake.model.instrument import InstrumentModel
@@ -168,6 +169,12 @@ class InstrumentIK:
             cfg.hinges * cfg.hinge_spacing + cfg.jaw_length
         )
         self._scale = np.array([1.0 / self.length_scale] * 3 + [1.0, 1.0])
+        # the DLS kernels' parameter vector, λ_max set per step (a DlsParams per step, checked,
+        # cost more than the step's solves); the null-space term and the weights: none
+        p = self.params
+        self._dls = DlsParams(mu0=p.mu0, lambda_max=p.lambda_max, sigma_tol=p.sigma_tol).vector()
+        n = model.dof
+        self._zeros, self._ones = np.zeros(n), np.ones(n)
 
     @property
     def lower(self) -> np.ndarray:
@@ -200,12 +207,12 @@ class InstrumentIK:
     def _error_and_jacobian(
         self, q: np.ndarray, p_des: np.ndarray, z_des: np.ndarray, deployed: float | None
     ) -> tuple[np.ndarray, np.ndarray]:
-        T = self.model.tip_pose(q, deployed)
+        T, J_base, J_local = self.model.tip_pose_and_jacobians(q, deployed)
         f, Dfx = _pointing(T[:3, :3].T @ z_des)
         e = np.concatenate([p_des - T[:3, 3], f])
         J = np.empty((5, self.model.dof))
-        J[:3] = self.model.jacobian(q, deployed, "base")[:3]
-        J[3:] = -Dfx @ self.model.jacobian(q, deployed, "local")[3:]
+        J[:3] = J_base[:3]
+        J[3:] = -Dfx @ J_local[3:]
         return e, J
 
     def task_error(
@@ -260,31 +267,29 @@ class InstrumentIK:
                 if self.dt is None
                 else self.model.velocity_limit * self.dt
             )
-        dq_max = np.asarray(dq_max, dtype=float)
+        dq_max = np.ascontiguousarray(dq_max, dtype=float)
         if dq_max.shape != (self.model.dof,) or np.any(np.isnan(dq_max)) or np.any(dq_max < 0):
             raise InvalidInput(f"dq_max: expected {self.model.dof} values >= 0, got {dq_max!r}")
         s = self._scale
         e_s = s * e
         lam = min(self.params.lambda_max, self.params.error_damping * float(np.linalg.norm(e_s)))
-        dls = DlsParams(mu0=self.params.mu0, lambda_max=lam, sigma_tol=self.params.sigma_tol)
+        q = np.ascontiguousarray(q)
+        dls = self._dls.copy()
+        dls[K.P_LAMBDA_MAX] = lam
         J_s = s[:, None] * J
         e_s = e_s * self.params.gain
         # shorten the task increment first so that the free DLS step fits dq_max: the limits
         # are then applied to the step actually taken (scaling a large step that was clipped
-        # on a far limit afterwards is not a descent direction)
-        dq_free, _ = damped_step(J_s, e_s, params=dls)
+        # on a far limit afterwards is not a descent direction).  The kernels of damped_step
+        # and limited_increment, called directly: every input is checked or made here
+        ones, zeros = self._ones, self._zeros
+        dq_free = np.empty(self.model.dof)
+        K.damped_solve(J_s, e_s, zeros, ones, ones, dls, dq_free)
         ratio = float(np.max(np.abs(dq_free) / np.maximum(dq_max, 1e-300)))
         if ratio > 1.0:
             e_s = e_s / ratio
-        q_new, _ = limited_increment(
-            J_s,
-            e_s,
-            q,
-            self.lower,
-            self.upper,
-            dq_max,
-            params=dls,
-        )
+        q_new = np.empty(self.model.dof)
+        K.limited_step(J_s, e_s, q, zeros, ones, self.lower, self.upper, dq_max, dls, q_new)
         return q_new
 
     def solve(

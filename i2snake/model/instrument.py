@@ -179,6 +179,11 @@ class InstrumentModel:
             self.model.names[j]: self.model.joints[j].idx_v for j in range(1, self.model.njoints)
         }
         self._tip = self.model.getFrameId(f"{prefix}tip")
+        # configuration() and the Jacobians' columns by index arrays (the IK calls them per tick)
+        self._hinge_q = np.array([self._iq[n] for n in self.hinge_names])
+        self._hinge_v = np.array([self._iv[n] for n in self.hinge_names])
+        self._deploy_q = self._iq[f"{prefix}deploy"]
+        self._jaw_q = np.array([self._iq[f"{prefix}jaw_1_joint"], self._iq[f"{prefix}jaw_2_joint"]])
         self.lower = np.full(cfg.hinges, cfg.hinge_limits[0])
         self.upper = np.full(cfg.hinges, cfg.hinge_limits[1])
         self.velocity_limit = np.full(cfg.hinges, cfg.velocity_limit)
@@ -211,11 +216,9 @@ class InstrumentModel:
             if not glo <= grasp <= ghi:
                 raise NotWithinLimits(f"{self.prefix}grasper", grasp, glo, ghi)
         qf = np.zeros(self.model.nq)
-        qf[self._iq[f"{self.prefix}deploy"]] = d
-        for n, v in zip(self.hinge_names, q, strict=True):
-            qf[self._iq[n]] = v
-        qf[self._iq[f"{self.prefix}jaw_1_joint"]] = grasp / 2
-        qf[self._iq[f"{self.prefix}jaw_2_joint"]] = grasp / 2
+        qf[self._deploy_q] = d
+        qf[self._hinge_q] = q
+        qf[self._jaw_q] = grasp / 2
         return qf
 
     def urdf_joint_positions(
@@ -250,4 +253,17 @@ class InstrumentModel:
         J = pin.computeFrameJacobian(
             self.model, self.data, self.configuration(q, deployed), self._tip, ref
         )
-        return J[:, [self._iv[n] for n in self.hinge_names]]
+        return J[:, self._hinge_v]
+
+    def tip_pose_and_jacobians(
+        self, q: np.ndarray, deployed: float | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`tip_pose` and :meth:`jacobian` in the ``"base"`` and ``"local"`` references
+        from one kinematics pass (what the IK takes per step; the three calls ran it three
+        times): ``(T_exit_tip, J_base (6×5), J_local (6×5))``."""
+        pin.computeJointJacobians(self.model, self.data, self.configuration(q, deployed))
+        pin.updateFramePlacements(self.model, self.data)
+        T = self.data.oMf[self._tip].homogeneous.copy()
+        J_base = pin.getFrameJacobian(self.model, self.data, self._tip, pin.LOCAL_WORLD_ALIGNED)
+        J_local = pin.getFrameJacobian(self.model, self.data, self._tip, pin.LOCAL)
+        return T, J_base[:, self._hinge_v], J_local[:, self._hinge_v]
