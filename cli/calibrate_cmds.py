@@ -166,11 +166,12 @@ def _rig(
     # the last closed (SIGTERM had killed the process with the drives enabled and turning),
     # and a second signal does not cut the return and the close short
     try:
-        with safe_stop_signals():
+        with safe_stop_signals() as guard:
             rig = _make_backends(backend, scene, command, **opts)
             try:
                 yield rig
             finally:
+                guard.stopping = True  # the close (the drives' safe stop) runs to its end
                 rig.close()
     except StoppedBySignal as exc:
         raise click.ClickException(

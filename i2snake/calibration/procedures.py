@@ -29,6 +29,7 @@ from i2snake.backends.base import (
     StaleData,
     Wrench,
 )
+from i2snake.backends.returning import returning_safely
 from i2snake.calibration import deadband, ft, homing, payload, registration
 from i2snake.calibration.deadband import DeadbandFit
 from i2snake.calibration.errors import CalibrationDidNotConverge, CalibrationError, NotAtRest
@@ -310,7 +311,8 @@ def calibrate_tendons(
     except BaseException:
         try:  # leave the snake at the centre of the sweep (from the last command taken)
             here = actuators.last_command
-            _ramp(actuators, advance, last if here is None else here, c, cfg.speed_fraction)
+            with returning_safely():  # (a stop signal meanwhile: raised once it is there)
+                _ramp(actuators, advance, last if here is None else here, c, cfg.speed_fraction)
         except Exception as exc:  # the caller reports the first error (one line, no traceback)
             log.warning("could not return the snake to the sweep centre: %s", exc)
         raise
@@ -800,10 +802,11 @@ def calibrate_payload(
             # (Ctrl-C, a refused command), a return from the pose before was a jump the
             # arm refused (322 rad/s asked), and the arm stayed where it was
             here = arm.last_command
-            _ramp(arm, advance, last if here is None else here, q0, cfg.speed_fraction)
-            for _ in range(cfg.settle):
-                arm.command(q0)
-                advance()
+            with returning_safely():  # (a stop signal meanwhile: raised once it is back)
+                _ramp(arm, advance, last if here is None else here, q0, cfg.speed_fraction)
+                for _ in range(cfg.settle):
+                    arm.command(q0)
+                    advance()
         except Exception as exc:  # the caller reports the first error (one line)
             log.warning("could not return the arm to its start: %s", exc)
     fit = payload.fit_payload(Rs, np.array(means), g)

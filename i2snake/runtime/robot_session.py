@@ -72,7 +72,9 @@ class SafeStopSignals:
     """SIGINT and SIGTERM while the robot's devices are open (see :func:`safe_stop_signals`).
 
     The first signal: while ``loop`` is set, a stop request in ``requests`` (checked by the run
-    loop every tick: it holds and ends); otherwise :class:`StoppedBySignal`.  From then on, and
+    loop every tick: it holds and ends); otherwise :class:`StoppedBySignal`, raised at once or,
+    during a device's return to its start (:func:`i2snake.backends.returning.returning_safely`),
+    once the return is over.  From then on, and
     once ``stopping`` is set (the cleanup has started), every signal is ignored with a line
     saying so: the drives' safe stop, the FRI session's end and the recording's close run to
     their end, then the process exits.
@@ -102,6 +104,11 @@ class SafeStopSignals:
         self.stopping = True
         self.requests.append(signum)
         if not self.loop:
+            from i2snake.backends import returning
+
+            if returning.shielded():  # a device's return to its start: raised once it is back
+                returning.defer(StoppedBySignal(signum))
+                return
             raise StoppedBySignal(signum)
 
 

@@ -290,6 +290,70 @@ def test_sigterm_mid_homing_stops_the_drives_as_ctrl_c_does(tmp_path, rigs):
     assert signal.getsignal(signal.SIGTERM) is before  # the runner's handler again
 
 
+def test_sigterm_during_the_arms_return_lets_it_get_back_then_stops(tmp_path, rigs, monkeypatch):
+    """A first SIGTERM while `calibrate payload` brings the wrist back from its last pose (the
+    procedure had finished): it raised in the middle of the return and left the arm turned,
+    and the stop line said the devices were brought back.  The return now runs to its end."""
+    import os
+    import signal
+
+    from i2snake.backends import returning
+    from i2snake.calibration import procedures
+    from i2snake.config.placement import load_placement
+
+    real_ramp = procedures._ramp
+    sent = []
+
+    def ramp(*a, **k):
+        if returning.shielded() and not sent:  # the return has begun
+            sent.append(True)
+            os.kill(os.getpid(), signal.SIGTERM)
+        return real_ramp(*a, **k)
+
+    monkeypatch.setattr(procedures, "_ramp", ramp)
+    out = tmp_path / "c.yaml"
+    res = CliRunner().invoke(
+        main, ["calibrate", "payload", "--backend", "real", "--emulate", "--out", str(out)]
+    )
+    assert sent and res.exit_code == 1, res.output
+    assert "stopped by SIGTERM: the devices were brought back and closed" in res.output
+    assert "Traceback" not in res.output and not out.exists()
+    arm = rigs[0].extra["emulators"]["arm"]
+    home = np.array(load_placement("ent").arm_home)
+    assert np.abs(arm.q - home).max() < 1e-3, arm.q - home
+
+
+def test_sigterm_during_the_close_is_ignored_and_the_close_runs(tmp_path, monkeypatch, capfd):
+    """The procedure done and saved, a first SIGTERM as the devices close: it raised in the
+    close, which never ran, and the line said they were closed."""
+    import os
+    import signal
+
+    original = calibrate_cmds._make_backends
+    rigs = []
+
+    def make(*a, **k):
+        rig = original(*a, **k)
+        close = rig.close
+
+        def signalled_close():
+            os.kill(os.getpid(), signal.SIGTERM)
+            close()
+
+        rig.close = signalled_close
+        rigs.append(rig)
+        return rig
+
+    monkeypatch.setattr(calibrate_cmds, "_make_backends", make)
+    out = tmp_path / "c.yaml"
+    res = CliRunner().invoke(
+        main, ["calibrate", "ft", "--backend", "real", "--emulate", "--json", "--out", str(out)]
+    )
+    assert res.exit_code == 0, res.output
+    assert "SIGTERM ignored: stopping safely" in capfd.readouterr().err  # (to the descriptor)
+    assert rigs[0].force_sensor.closed and load_calibration(out).ft is not None
+
+
 # --- the ATI .cal file ----------------------------------------------------------------------
 
 ATI_NOTE = """<!-- NOTE: To parse this file for your own software, use the "UserAxis" elements     -->

@@ -54,3 +54,31 @@ def test_the_first_signal_before_the_loop_raises_stopped_by_signal():
     with pytest.raises(StoppedBySignal):
         guard.handle(signal.SIGINT, None)
     assert guard.stopping
+
+
+def test_a_first_signal_during_a_devices_return_is_raised_once_it_is_back():
+    """A procedure's return of the arm or the snake to its start (a calibration's end, or its
+    failure): a first SIGTERM in it raised there and left the device where it was."""
+    from i2snake.backends.returning import returning_safely
+
+    guard = SafeStopSignals()
+    steps = []
+    with pytest.raises(StoppedBySignal) as err:
+        with returning_safely():
+            for k in range(5):
+                if k == 1:
+                    guard.handle(signal.SIGTERM, None)  # as the interpreter would, mid-return
+                steps.append(k)
+    assert steps == [0, 1, 2, 3, 4] and err.value.name == "SIGTERM"
+    assert guard.stopping  # and any later one is ignored
+    with returning_safely():  # the deferred stop was raised once, not again
+        steps.append(5)
+    # a return that fails raises its own error, and the deferred stop is dropped with it
+    guard = SafeStopSignals()
+    with pytest.raises(ValueError):
+        with returning_safely():
+            guard.handle(signal.SIGINT, None)
+            raise ValueError("the arm refused the command")
+    with returning_safely():
+        steps.append(6)
+    assert steps[-2:] == [5, 6]
