@@ -113,13 +113,7 @@ def connect_platform(
             except Exception as exc:  # one device failing to close must not keep others on
                 log.error("%s: close failed: %s", b.name, one_line(exc))
 
-    if not hw.pedals.device and pedal_source is None:  # before any device opens
-        raise ConfigError(
-            "hardware file",
-            "pedals.device",
-            "empty, but the robot's three modes are chosen with the foot pedals: give their "
-            "/dev/input/eventN or the device's name (`python -m evdev.evtest` lists them)",
-        )
+    ft_cal = check_before_connecting(hw, pedal_source=pedal_source)  # before any device opens
     try:
         m = hw.master
         master = open_device(
@@ -134,7 +128,7 @@ def connect_platform(
             lambda: EvdevPedals("pedals", hw.pedals, pedal_source),
         )
         opened.append(pedals)
-        ft = _force_sensor(hw)
+        ft = _force_sensor(hw, ft_cal)
         opened.append(ft)
 
         lo, hi, vel = arm_limits(platform)
@@ -171,7 +165,41 @@ def connect_platform(
     return bs, stop
 
 
-def _force_sensor(hw: Hardware) -> Any:
+def check_before_connecting(
+    hw: Hardware, *, pedal_source: object | None = None, source: str = "hardware file"
+) -> Any:
+    """What :func:`connect_platform` would refuse ``hw`` for once devices had opened, as a
+    one-line :class:`~i2snake.errors.ConfigError` naming ``source`` (the file) and the key:
+    no ``pedals.device`` (without a ``pedal_source``); with ``force_sensor.kind: daq``, no
+    ``daq.calibration`` or a ``.cal`` file that cannot be read.  Returns that calibration
+    (``None`` on the Net F/T path, whose driver reads its own)."""
+    if not hw.pedals.device and pedal_source is None:
+        raise ConfigError(
+            source,
+            "pedals.device",
+            "empty, but the robot's three modes are chosen with the foot pedals: give their "
+            "/dev/input/eventN or the device's name (`python -m evdev.evtest` lists them)",
+        )
+    return _daq_calibration(hw, source)
+
+
+def _daq_calibration(hw: Hardware, source: str = "hardware file") -> Any:
+    """The DAQ path's ``.cal`` (``None`` on the Net F/T path); a ConfigError if it has none."""
+    if hw.force_sensor.kind != "daq":
+        return None
+    from i2snake.drivers.ati import load_calibration
+
+    d = hw.force_sensor.daq
+    if not d.calibration:
+        raise ConfigError(
+            source,
+            "force_sensor.daq.calibration",
+            "empty, but the DAQ path converts the gauges with the transducer's ATI .cal file",
+        )
+    return load_calibration(d.calibration)  # a ConfigError (one line) on a bad file
+
+
+def _force_sensor(hw: Hardware, daq_calibration: Any = None) -> Any:
     """The handle's F/T sensor of ``force_sensor.kind``: the Net F/T box or the NI DAQ."""
     fs = hw.force_sensor
     if fs.kind == "netft":
@@ -183,14 +211,10 @@ def _force_sensor(hw: Hardware) -> Any:
             f"{nf.host}:{nf.port}",
             lambda: NetFtSensor("ft_sensor", nf),
         )
-    from i2snake.drivers.ati import DaqForceSensor, load_calibration
+    from i2snake.drivers.ati import DaqForceSensor
 
     d = fs.daq
-    if not d.calibration:
-        raise I2SnakeError(
-            "force_sensor.daq.calibration: the DAQ path needs the transducer's .cal file"
-        )
-    cal = load_calibration(d.calibration)  # a ConfigError (one line) on a bad file
+    cal = daq_calibration or _daq_calibration(hw)
     return open_device(
         "F/T sensor (NI DAQ)", d.channels, lambda: DaqForceSensor("ft_sensor", cal, cfg=d)
     )

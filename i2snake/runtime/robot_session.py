@@ -226,7 +226,7 @@ def run_on_robot(
     from i2snake.calibration.payload import weigher
     from i2snake.config.hardware import load_hardware
     from i2snake.config.scene import Scene, load_scene
-    from i2snake.drivers.connect import connect_platform
+    from i2snake.drivers.connect import check_before_connecting, connect_platform
     from i2snake.runtime.clock import CLEAN_STOPS
     from i2snake.runtime.session import _with_registration
 
@@ -275,6 +275,8 @@ def run_on_robot(
             calibration,
             calib.homing.date,
         )
+    # what the drivers would refuse the file for once some had opened: before any does
+    check_before_connecting(hw, pedal_source=pedal_source, source=str(hardware))
     n_instruments = len(instrument_prefixes(platform)) if instruments else 0
     TeleopRuntime.preload(
         platform, placement, settings, JointSpaceMap(), hw.arm.send_period, n_instruments

@@ -436,8 +436,37 @@ def test_a_hardware_file_without_pedals_is_refused_naming_the_key(robot_factory,
     bad.write_text(yaml.safe_dump(d))
     res = _teleop("--hardware", str(bad), "--duration", "1")
     assert res.exit_code == 1, res.output
-    (err,) = [ln for ln in res.output.splitlines() if ln.startswith("Error:")]
-    assert "pedals.device: empty, but the robot's three modes are chosen with the foot" in err
+    # one line, naming the file: it came after "connecting; then the F/T sensor is tared…"
+    (err,) = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert err.startswith(f"Error: {bad}: pedals.device: empty, but the robot's three modes")
+
+
+@pytest.mark.parametrize(
+    ("cal", "words"), [("", "force_sensor.daq.calibration: empty"), ("nope.cal", "nope.cal")]
+)
+def test_a_daq_file_without_its_cal_is_refused_before_any_device_opens(
+    robot_factory, tmp_path, monkeypatch, cal, words
+):
+    """force_sensor.kind: daq with no (or no readable) .cal: refused only once the master and
+    the pedals had opened, after "connecting"."""
+    from i2snake.drivers import connect
+
+    opened = []
+    real_open = connect.open_device
+    monkeypatch.setattr(
+        connect, "open_device", lambda *a, **k: opened.append(a[0]) or real_open(*a, **k)
+    )
+    robot = robot_factory()
+    d = yaml.safe_load(robot.hardware.read_text())
+    d["force_sensor"]["kind"] = "daq"
+    d["force_sensor"]["daq"]["calibration"] = cal
+    bad = tmp_path / "daq.yaml"
+    bad.write_text(yaml.safe_dump(d))
+    res = _teleop("--hardware", str(bad), "--duration", "1")
+    assert res.exit_code == 1, res.output
+    (err,) = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert err.startswith("Error: ") and words in err, res.output
+    assert opened == []  # nothing opened
 
 
 def test_a_bus_that_dies_mid_run_is_closed_at_once(robot_factory, caplog):
