@@ -133,17 +133,17 @@ def build_epos2_groups(
     return out
 
 
-def _emulated_daq(cfg: NiDaq, seed: int) -> tuple[Any, ForceSensor]:
+def _emulated_daq(cfg: NiDaq) -> tuple[Any, ForceSensor]:
     """The DAQ path on an emulated NI DAQ: the transducer of ``daq.calibration`` (the shipped
     synthetic Mini40 where the file names none), sampled at ``daq.rate``, read by the real
-    :class:`~i2snake.drivers.ati.DaqForceSensor`."""
+    :class:`~i2snake.drivers.ati.DaqForceSensor` (without noise, as the Net F/T emulator here)."""
     from i2snake.drivers.ati import DaqForceSensor, load_calibration
     from i2snake.drivers.ati.daq_emulator import DaqVoltageEmulator
 
     from i2snake.resources import synthetic_ft_calibration
 
     cal = load_calibration(cfg.calibration or synthetic_ft_calibration())
-    src = DaqVoltageEmulator(cal, rate=cfg.rate, voltage_range=cfg.voltage_range, seed=seed)
+    src = DaqVoltageEmulator(cal, rate=cfg.rate, voltage_range=cfg.voltage_range)
     return src, DaqForceSensor("ft_sensor", cal, src, cfg)
 
 
@@ -304,7 +304,7 @@ def start_emulated_platform(
         )
 
         if hw.force_sensor.kind == "daq":  # the paper's Mini40 on a USB-6009
-            emus.force_sensor, ft = _emulated_daq(hw.force_sensor.daq, seed)
+            emus.force_sensor, ft = _emulated_daq(hw.force_sensor.daq)
         else:
             nf = hw.force_sensor.netft
             # in its own process: its records carry no time, so a late one is an old one, and

@@ -42,7 +42,8 @@ class DaqVoltageEmulator:
         seed: Seed of the noise.
 
     Attributes:
-        samples: Samples taken since the start (read or not; a stall takes none).
+        samples: Samples taken since the start (read, or lost to a full queue; a stall
+            takes none).
     """
 
     def __init__(
@@ -70,8 +71,8 @@ class DaqVoltageEmulator:
         self._load = self.bias.copy()
         self._lock = threading.Lock()
         self._t0 = time.monotonic()
-        self._taken = 0  # samples due and taken (the stall's included: they are never taken)
-        self._stalled_until = 0.0
+        self._taken = 0  # samples due so far (taken, or lost to a stall)
+        self._stall = (0, 0)  # the samples a stall loses: a … b − 1
         self._last: tuple[float, np.ndarray] | None = None
         self._pending: list[tuple[np.ndarray, np.ndarray]] = []  # blocks not yet read
         self._pending_n = 0
@@ -87,30 +88,35 @@ class DaqVoltageEmulator:
             self._load = self.bias + self._volts_per @ w
 
     def stall(self, seconds: float) -> None:
-        """Take no sample for ``seconds`` [s] (a USB link that stopped); the samples due
-        meanwhile are lost, not delivered late."""
+        """Take no sample for ``seconds`` [s] from now (a USB link that stopped): the samples
+        due in that time are never taken, whenever the next read comes."""
         with self._lock:
-            self._stalled_until = time.monotonic() + float(seconds)
+            self._pull()  # what came due before the stall is taken
+            now = time.monotonic()
+            self._stall = (self._taken, int((now + float(seconds) - self._t0) * self.rate))
 
     def _pull(self) -> None:
-        now = time.monotonic()
-        due = int((now - self._t0) * self.rate)
-        n = due - self._taken
-        if n <= 0:
+        due = int((time.monotonic() - self._t0) * self.rate)
+        lo = self._taken
+        if due <= lo:
             return
-        if now < self._stalled_until:  # taken by nobody: the clock goes on
-            self._taken = due
-            return
-        first = max(self._taken, due - QUEUE_SAMPLES)  # more than a queue behind: the rest lost
-        self._dropped += first - self._taken
-        k = due - first
-        t = self._t0 + (np.arange(first, due) + 1) / self.rate
+        self._taken = due
+        a, b = self._stall  # samples a … b − 1 are not taken
+        for r0, r1 in ((lo, min(due, a)), (max(lo, b), due)):
+            if r1 > r0:
+                self._take(r0, r1)
+
+    def _take(self, i0: int, i1: int) -> None:
+        """Samples ``i0 … i1 − 1`` (sample i at t₀ + (i + 1)/rate) into the queue."""
+        self.samples += i1 - i0
+        first = max(i0, i1 - QUEUE_SAMPLES)  # more than a queue behind: the rest lost
+        self._dropped += first - i0
+        k = i1 - first
+        t = self._t0 + (np.arange(first, i1) + 1) / self.rate
         v = np.broadcast_to(self._load, (k, self._load.size))
         if self.noise > 0:
             v = v + self._rng.normal(0.0, self.noise, v.shape)
         v = np.clip(v, -self.voltage_range, self.voltage_range)
-        self._taken = due
-        self.samples += n
         self._last = (float(t[-1]), v[-1].copy())
         self._pending.append((t, v))
         self._pending_n += k
@@ -142,6 +148,8 @@ class DaqVoltageEmulator:
         """The samples since the last call, oldest first: (times [s] (n,), volts (n, gauges),
         how many were lost: beyond ``max_samples`` or the queue)."""
         with self._lock:
+            if self.closed:
+                raise DeviceFault("NI-DAQ (emulated): read after close")
             self._first()
             if not self._pending:
                 dropped, self._dropped = self._dropped, 0

@@ -10,7 +10,7 @@ from i2snake.drivers.ati import DaqForceSensor, load_calibration
 from i2snake.drivers.ati.daq import QUEUE_SAMPLES
 from i2snake.drivers.ati.daq_emulator import DaqVoltageEmulator
 
-from i2snake.backends.base import StaleData
+from i2snake.backends.base import DeviceFault, StaleData
 from i2snake.config.hardware import NiDaq
 from i2snake.errors import InvalidInput
 from i2snake.resources import synthetic_ft_calibration
@@ -24,6 +24,13 @@ def cal():
     return load_calibration(synthetic_ft_calibration())
 
 
+def _put(src, force, torque=(0.0, 0.0, 0.0)):
+    """Load the transducer and wait for a sample taken under the load (a sample comes every
+    1/rate: the one read right after set_wrench may be older than it)."""
+    src.set_wrench(np.asarray(force, float), np.asarray(torque, float))
+    time.sleep(2.0 / RATE)
+
+
 def _sensor(cal, **kw):
     src = DaqVoltageEmulator(cal, rate=RATE, **kw)
     return src, DaqForceSensor("daq", cal, src, NiDaq(rate=RATE, max_age=0.01))
@@ -34,19 +41,19 @@ def test_the_driver_reads_back_the_load_through_the_calibration_matrix(cal, rng)
     src, s = _sensor(cal, bias=bias)
     np.testing.assert_allclose(s.bias_gauges(5), bias, atol=1e-12)
     w = np.array([1.5, -2.0, 7.0, 0.05, -0.1, 0.02])
-    src.set_wrench(w[:3], w[3:])
+    _put(src, w[:3], w[3:])
     np.testing.assert_allclose(s.read().vector, w, atol=1e-9)
     # independently of the driver: the gauges carry V_bias + M⁻¹ w (ATI's V = M⁻¹ F)
     _, v = src.read()
     np.testing.assert_allclose(v, bias + np.linalg.solve(cal.matrix, w), atol=1e-12)
-    src.set_wrench(np.zeros(3), np.zeros(3))
+    _put(src, np.zeros(3))
     check_backend(s, advance=lambda: time.sleep(0.002))
     assert src.closed
 
 
 def test_a_block_holds_every_sample_on_the_sample_clock(cal):
     src, s = _sensor(cal)
-    src.set_wrench([0.0, 0.0, 3.0], [0.0, 0.0, 0.0])
+    _put(src, [0.0, 0.0, 3.0])
     s.read_block(QUEUE_SAMPLES)
     t0 = time.monotonic()
     time.sleep(0.05)
@@ -80,13 +87,30 @@ def test_a_stalled_daq_is_stale_then_reads_again(cal):
     assert np.all(np.isfinite(s.read().vector))
 
 
+def test_the_samples_of_a_stall_are_lost_however_late_the_next_read(cal):
+    """Nobody read during the stall: the next read delivered samples timed inside it."""
+    src, s = _sensor(cal)
+    s.read_block(QUEUE_SAMPLES)
+    t_stall = time.monotonic()
+    src.stall(0.05)
+    time.sleep(0.08)
+    b = s.read_block(4 * QUEUE_SAMPLES)
+    assert len(b.t) > 0 and b.dropped == 0
+    inside = (b.t > t_stall + 2 / RATE) & (b.t < t_stall + 0.05 - 2 / RATE)
+    assert not inside.any(), b.t[inside][:3]
+    assert b.t[-1] > t_stall + 0.05  # and it samples again after it
+    s.close()
+    with pytest.raises(DeviceFault, match="read after close"):
+        src.read_block(10)
+
+
 def test_beyond_the_rating_or_the_input_range_reads_saturated(cal):
     src, s = _sensor(cal)
-    src.set_wrench([0.0, 0.0, 10.0], [0.0, 0.0, 0.0])
+    _put(src, [0.0, 0.0, 10.0])
     assert not s.read().saturated
-    src.set_wrench([0.0, 0.0, 1.05 * cal.max[2]], [0.0, 0.0, 0.0])
+    _put(src, [0.0, 0.0, 1.05 * cal.max[2]])
     assert s.read().saturated
-    src.set_wrench([0.0, 0.0, 1e6], [0.0, 0.0, 0.0])  # the gauges at the rail, as an ADC clips
+    _put(src, [0.0, 0.0, 1e6])  # the gauges at the rail, as an ADC clips
     _, v = src.read()
     assert np.abs(v).max() == pytest.approx(10.0)
     assert s.read().saturated

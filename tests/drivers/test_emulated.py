@@ -89,6 +89,7 @@ def test_a_daq_hardware_file_gets_the_daq_driver_on_an_emulated_daq():
         assert emus.force_sensor.rate == hw.force_sensor.daq.rate
         assert bs.force_sensor.max_age == pytest.approx(4 * hw.force_sensor.daq.max_age)
         emus.force_sensor.set_wrench([0.5, 0.0, 2.0], [0.0, 0.01, 0.0])
+        time.sleep(2.0 / emus.force_sensor.rate)  # a sample taken under the load
         np.testing.assert_allclose(
             bs.force_sensor.read().vector, [0.5, 0.0, 2.0, 0.0, 0.01, 0.0], atol=1e-9
         )
