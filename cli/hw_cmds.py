@@ -263,6 +263,10 @@ def emulate(hardware_path, duration, fri_loss, as_json) -> None:
         _emulate(hwcfg, duration, fri_loss, as_json)
 
 
+DAQ_BLOCK = 4096  #: hw emulate reads at most this many DAQ samples a block
+DAQ_POLL = 0.02  #: [s] between its block reads: 160 samples at 8 kHz, well inside the queue
+
+
 def _emulate(hwcfg, duration: float, fri_loss: float, as_json: bool) -> None:
     from i2snake.drivers.emulated import start_emulated_platform
 
@@ -278,15 +282,33 @@ def _emulate(hwcfg, duration: float, fri_loss: float, as_json: bool) -> None:
             ) from None
         raise
     emus = bs.extra["emulators"]
-    daq = hwcfg.force_sensor.kind == "daq"  # the NI DAQ's gauges, sampled when read
+    daq = hwcfg.force_sensor.kind == "daq"  # the NI DAQ's gauges, read in blocks
+    daq_read = [0, 0]  # samples the DAQ driver's block reads returned, and dropped
 
-    def ft_count() -> int:  # Net F/T records received, or DAQ samples taken
-        if daq:
-            bs.force_sensor.read()
-            return emus.force_sensor.samples
-        return bs.force_sensor.stats.records
+    def wait(seconds: float) -> None:  # the DAQ's blocks read as the loop reads them
+        if not daq:
+            time.sleep(seconds)
+            return
+        end = time.monotonic() + seconds
+        while True:
+            b = bs.force_sensor.read_block(DAQ_BLOCK)
+            daq_read[0] += len(b.t)
+            daq_read[1] += b.dropped
+            left = end - time.monotonic()
+            if left <= 0:
+                return
+            time.sleep(min(DAQ_POLL, left))
+
+    def ft_count() -> int:  # Net F/T records received, or DAQ samples read
+        return daq_read[0] if daq else bs.force_sensor.stats.records
 
     ft_name = "NI DAQ" if daq else "Net F/T"
+    if daq:  # what the DAQ took while the links started is not a rate
+        try:
+            bs.force_sensor.read_block(DAQ_BLOCK)
+        except BaseException:  # (before the loop's own finally: the safe stop here)
+            stop()
+            raise
     start = time.monotonic()
     last = (
         start,
@@ -313,7 +335,7 @@ def _emulate(hwcfg, duration: float, fri_loss: float, as_json: bool) -> None:
             err=True,
         )
         while duration <= 0 or time.monotonic() - start < duration:
-            time.sleep(
+            wait(
                 min(1.0, max(0.05, duration - (time.monotonic() - start))) if duration > 0 else 1.0
             )
             now = time.monotonic()
@@ -344,7 +366,7 @@ def _emulate(hwcfg, duration: float, fri_loss: float, as_json: bool) -> None:
             "fri": {**bs.arm.stats.__dict__, "controller_rate_hz": emus.arm.rate()},
             "epos2": {g.name: dict(g.stats.__dict__) for g in [bs.snake, *bs.instruments]},
             **(
-                {"daq": {"samples": emus.force_sensor.samples}}
+                {"daq": {"samples_read": daq_read[0], "dropped": daq_read[1]}}
                 if daq
                 else {"netft": dict(bs.force_sensor.stats.__dict__)}
             ),
@@ -363,10 +385,7 @@ def _emulate(hwcfg, duration: float, fri_loss: float, as_json: bool) -> None:
         elapsed = max(time.monotonic() - start, 1e-9)
         stats["rates_hz"] = {
             "fri_client_received": (bs.arm.stats.received - base[0]) / elapsed,
-            ("daq_samples" if daq else "netft_records"): (
-                (emus.force_sensor.samples if daq else bs.force_sensor.stats.records) - base[1]
-            )
-            / elapsed,
+            ("daq_samples" if daq else "netft_records"): (ft_count() - base[1]) / elapsed,
             **{
                 f"epos2_{g.name}_feedback_per_axis": (g.stats.feedback - base[2][g.name])
                 / elapsed

@@ -50,7 +50,25 @@ def test_an_overloaded_bus_is_an_error_and_its_rate_never_negative():
     assert r.exit_code == 0, r.output
 
 
-def test_emulate_runs_and_stops_safely():
+@pytest.fixture
+def patient_fri(monkeypatch):
+    """hw emulate's links with the emulated scenario tests' margin (8, not 4): its FRI runs
+    at the file's 1 ms in Python threads, and on a noisy 2-core host a burst of late answers
+    drops the session's quality below GOOD (3 of 4 runs of the same code at one moment of
+    this host, none at another).  The links' wiring and statistics are under test here; the
+    quality drop and its hold have tests of their own."""
+    import functools
+
+    from i2snake.drivers import emulated
+
+    monkeypatch.setattr(
+        emulated,
+        "start_emulated_platform",
+        functools.partial(emulated.start_emulated_platform, timing_margin=8.0),
+    )
+
+
+def test_emulate_runs_and_stops_safely(patient_fri):
     r = CliRunner().invoke(main, ["hw", "emulate", "--duration", "1.2", "--json"])
     assert r.exit_code == 0, r.output
     d = json.loads(r.stdout)
@@ -108,7 +126,7 @@ def test_an_fri_session_that_dropped_is_a_fault_not_a_success(monkeypatch):
     assert fault.startswith("FRI session MONITORING_WAIT (quality FAIR) at the end"), fault
 
 
-def test_hw_emulate_runs_the_daq_path_of_a_daq_hardware_file(tmp_path):
+def test_hw_emulate_runs_the_daq_path_of_a_daq_hardware_file(tmp_path, patient_fri):
     """force_sensor.kind: daq: the emulated NI DAQ's samples, at its 8 kHz (the Net F/T box
     ran in its place, and 'netft' stats were reported for a sensor the file does not have)."""
     from i2snake.resources import assets_dir
@@ -121,9 +139,12 @@ def test_hw_emulate_runs_the_daq_path_of_a_daq_hardware_file(tmp_path):
     )
     assert r.exit_code == 0, r.output
     d = json.loads(r.stdout)
-    assert d["faults"] == [] and "netft" not in d and d["daq"]["samples"] > 0
-    # the samples come from the DAQ's own clock: its rate, whoever reads them when
-    assert 7800 < d["rates_hz"]["daq_samples"] < 8200, d["rates_hz"]
+    assert d["faults"] == [] and "netft" not in d
+    # the samples the driver's block reads returned: the DAQ's rate (its own clock), none
+    # lost between reads 20 ms apart (the queue holds 128 ms); a loaded host may drop a few
+    read, dropped = d["daq"]["samples_read"], d["daq"]["dropped"]
+    assert dropped < 0.05 * read, d["daq"]
+    assert 7700 < d["rates_hz"]["daq_samples"] * (read + dropped) / read < 8300, d
     assert "NI DAQ (emulated gauges, 8000 Hz)" in r.stderr
 
 
