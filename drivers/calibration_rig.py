@@ -2,7 +2,8 @@
 
 :func:`make_real_rig` builds a :class:`~i2snake.calibration.procedures.CalibrationRig` of the
 *real* drivers — the snake's EPOS2 group (CANopen), the tip EM sensor and the master from PLUS
-Server (OpenIGTLink), the ATI Net F/T (RDT over UDP) — so the calibration procedures run on
+Server (OpenIGTLink), the ATI Net F/T (RDT over UDP) or, with ``force_sensor.kind: daq``, the
+paper's ATI transducer on an NI DAQ (NI-DAQmx) — so the calibration procedures run on
 hardware exactly as they run in the simulator.  Only the devices the command needs are opened.
 
 Without ``emulate`` the drivers reach the addresses of ``hardware.yaml``; a device that does not
@@ -21,7 +22,9 @@ With ``emulate`` every device is an emulator on this machine (python-can ``virtu
 * ``home`` — hidden encoder offsets (the drives' zero at power-on is not the straight snake)
   and a mechanical stop per motor at ``homing_direction · snake.homing_offset``; the emulated
   drive's current rises when it is pressed into the stop.
-* ``ft`` — a hidden bias loaded on the Net F/T emulator, with sensor noise.
+* ``ft`` — a hidden bias loaded on the Net F/T emulator (or the NI DAQ's,
+  :class:`~i2snake.drivers.ati.daq_emulator.DaqVoltageEmulator`, its noise as gauge volts),
+  with sensor noise.
 * ``payload`` — the ``ft`` emulator with a hidden payload (:data:`EMULATED_PAYLOAD`) whose
   weight it reads at the pose of a KUKA controller emulator, through which the wrist turns.
 * ``master`` — a hidden tracker → monitor transform; the emulator performs the guided motions
@@ -239,7 +242,9 @@ def _relaxed(hw: Hardware, margin: float) -> Hardware:
             master_timeout=g.master_timeout * margin,
         ),
         force_sensor=dataclasses.replace(
-            fs, netft=dataclasses.replace(fs.netft, max_age=fs.netft.max_age * margin)
+            fs,
+            netft=dataclasses.replace(fs.netft, max_age=fs.netft.max_age * margin),
+            daq=dataclasses.replace(fs.daq, max_age=fs.daq.max_age * margin),
         ),
         master=dataclasses.replace(hw.master, max_age=hw.master.max_age * margin),
         arm=dataclasses.replace(hw.arm, max_age=hw.arm.max_age * margin),
@@ -282,7 +287,8 @@ def make_real_rig(
         emulate: Emulators on this machine instead of the configured addresses.
         sweep: ``full`` (:data:`REAL_FULL_SWEEP`) or ``short`` (:data:`REAL_SHORT_SWEEP`).
         cal_file: ATI ``.cal`` of the F/T transducer (overrides
-            ``force_sensor.netft.calibration``; in emulation default: the shipped synthetic one).
+            ``force_sensor.netft.calibration``, or ``daq.calibration``; in emulation default:
+            the shipped synthetic one).
         seed: Seed of every hidden value and emulator noise (emulation).
         timing_margin: Emulation: heartbeat and staleness times × this.
 

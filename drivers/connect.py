@@ -20,6 +20,8 @@ import logging
 from collections.abc import Callable
 from typing import Any
 
+from i2snake.drivers._optional import MissingDependency
+
 from i2snake.backends.base import Backend, BackendSet
 from i2snake.config.hardware import CanBus, Fri, Hardware
 from i2snake.config.platform import Platform
@@ -47,6 +49,8 @@ def open_device(what: str, where: str, build: Callable[[], Any], quiet: str = ""
         lg.setLevel(logging.CRITICAL)
     try:
         return build()
+    except MissingDependency as exc:  # a package to install, not a device that did not answer
+        raise MissingDependency(f"{what}: {exc}") from None
     except I2SnakeError as exc:
         raise I2SnakeError(f"{what} at {where} did not answer: {one_line(exc)}") from None
     except Exception as exc:  # python-can, sockets: not our error types

@@ -321,7 +321,8 @@ def check_bounds(obj: Any) -> None:
     for name, kind, what in _typed_fields(cls):
         v = getattr(obj, name)
         if kind == "literal":
-            ok = isinstance(v, str | int | bool) and v in what
+            # (by type too: False == 0 and True == 1, but neither is the choice 0 or 1)
+            ok = any(type(v) is type(a) and v == a for a in what)
             expected = "one of " + ", ".join(repr(a) for a in what)
         elif kind == "bool":
             ok, expected = isinstance(v, bool | np.bool_), "true or false"

@@ -248,7 +248,9 @@ def run_on_robot(
     settings = TeleopSettings(record_ft_samples=record_ft_samples)
     # a malformed file: one line, before any device opens
     calib = load_calibration(calibration) if calibration else None
-    simulated = made_in_the_simulator(calib) if calib is not None else []
+    # (the sections the robot takes: its F/T sensor is tared at each start, whatever made
+    # the file's `ft`)
+    simulated = [s for s in made_in_the_simulator(calib) if s[0] != "ft"] if calib else []
     if simulated:  # (a sim-made homing was refused as an axis "of no snake", after opening)
         sec, device = simulated[0]
         raise DeviceMismatch(

@@ -677,10 +677,15 @@ def test_the_homing_of_a_calibration_file_is_the_snake_drives_zero(robot_factory
     from i2snake.calibration.files import FTSection
 
     ft = FTSection(date=home.date, bias=(0.0,) * 6)
-    other = {"snake": snake, "force_sensor": "ATI FT-OTHER-0001"}
-    save_calibration(cal, Calibration(devices=other, homing=home, ft=ft))
-    res = _teleop("--hardware", str(robot.hardware), "--calibration", str(cal), "--duration", "0.5")
-    assert res.exit_code == 0, res.output
+    # made on another sensor, or in the simulator (`calibrate ft --backend sim`: that too
+    # refused the whole file, as "'ft' was made in the simulator")
+    for sensor in ("ATI FT-OTHER-0001", "sim F/T sensor"):
+        other = {"snake": snake, "force_sensor": sensor}
+        save_calibration(cal, Calibration(devices=other, homing=home, ft=ft))
+        res = _teleop(
+            "--hardware", str(robot.hardware), "--calibration", str(cal), "--duration", "0.5"
+        )  # fmt: skip
+        assert res.exit_code == 0, res.output
     save_calibration(cal, Calibration(devices={"snake": "EPOS2 1:00000001"}, homing=home))
     res = _teleop("--hardware", str(robot.hardware), "--calibration", str(cal), "--duration", "0.5")
     assert res.exit_code == 1 and "'homing' was calibrated on snake" in res.output, res.output
