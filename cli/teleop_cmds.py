@@ -296,7 +296,7 @@ def simulate(
     the platform starts, and the criteria: tip tracking error, RCM error, contact force, no
     limit violation, reaching a target. The shipped ones (by name): demo, global_positioning,
     insertion_oesophagus, insertion_calibrated, insertion_uncalibrated, lookback_free,
-    nullspace_elbow.
+    nullspace_elbow, instrument_grasp (the master drives an instrument).
 
     An argument with a / or a .yaml/.yml suffix is a file, relative to the working folder. A
     bare NAME is the shipped scenario of that name; if none is shipped, NAME.yaml in the
