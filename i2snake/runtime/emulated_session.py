@@ -242,9 +242,10 @@ def run_scenario_emulated(
             driver both use it; the IK keeps its rate (``rates.ik``: iterations per tick).
         script_clock: ``"ticks"`` (default): the scripts are played on the loop's tick time,
             as in the simulator; ``"wall"``: on wall time (a late loop then loses input).
-        instruments: Emulate and drive the two instruments' EPOS2 groups too.  The shipped
-            scenarios do not use them, so by default they (and a bus used only by them) are
-            left out (the master then drives the snake only): a fifth of a core less for this one Python process, which more than
+        instruments: Emulate and drive the two instruments' EPOS2 groups too (always when
+            the scenario's ``target`` is an instrument).  A scenario whose master drives the
+            snake does not use them, so by default they (and a bus used only by them) are
+            left out: a fifth of a core less for this one Python process, which more than
             halves the deadline misses (measured on ``lookback_free``: 600–700 against
             1500–1600 of 4500 ticks).
 
@@ -279,6 +280,8 @@ def run_scenario_emulated(
     if script_clock not in ("ticks", "wall"):
         raise InvalidInput(f"script_clock must be 'ticks' or 'wall', got {script_clock!r}")
     hw = hardware or load_hardware()
+    if scenario.target != "snake":  # the master drives an instrument: its drives are needed
+        instruments = True
     if not instruments:
         hw = hw.snake_only()
     if arm_period is not None:
@@ -366,6 +369,8 @@ def run_scenario_emulated(
             recorder=recorder,
             targets={"mouth": np.array(placement.rcm.point, dtype=float)},
         )
+        if scenario.target != "snake":  # (it drove the snake, and measured the snake's tip)
+            rt.set_target(scenario.target)
         clock.restart()  # time 0 = the first tick (building the runtime took a while)
         from i2snake.sim.gui import stop_requests
 

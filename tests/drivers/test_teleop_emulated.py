@@ -23,7 +23,13 @@ from i2snake.runtime.emulated_session import (
 )
 from i2snake.teleop.config import load_scenario
 
-SCENARIOS = ["global_positioning", "insertion_oesophagus", "nullspace_elbow", "lookback_free"]
+SCENARIOS = [
+    "global_positioning",
+    "insertion_oesophagus",
+    "nullspace_elbow",
+    "lookback_free",
+    "instrument_grasp",
+]
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -69,6 +75,9 @@ def test_shipped_scenario_passes_on_the_emulated_platform(name):
     assert np.isnan(summary.contact_force_max_n)  # (not measured)
     # the scripted hand really drove the platform through the drivers
     assert max(summary.mode_seconds[m] for m in ("global", "teleop", "nullspace")) > 0.5
+    if sc.target != "snake":  # and drove what the scenario says (it drove the snake)
+        targets = [e["text"] for e in summary.events if e["kind"] == "target"]
+        assert targets == [f"master drives {sc.target}"], summary.events[:4]
     # the Net F/T stream reached the loop, record by record (7000 per second of wall time,
     # which is at least the run's tick time; half of it allows for a loaded host's losses)
     assert summary.ft_samples > 0.5 * 7000 * summary.duration_s, summary.ft_samples
