@@ -175,8 +175,9 @@ def check_before_connecting(
     """What :func:`connect_platform` would refuse ``hw`` for once devices had opened, as a
     one-line :class:`~i2snake.errors.ConfigError` naming ``source`` (the file) and the key:
     no ``pedals.device`` (without a ``pedal_source``); with ``force_sensor.kind: daq``, no
-    ``daq.calibration`` or a ``.cal`` file that cannot be read.  Returns that calibration
-    (``None`` on the Net F/T path, whose driver reads its own)."""
+    ``daq.calibration``; the F/T sensor's ``.cal`` file (``daq.`` or ``netft.calibration``)
+    not there, or not an ATI calibration.  Returns the DAQ path's calibration (``None`` on
+    the Net F/T path, whose driver reads its own)."""
     if not hw.pedals.device and pedal_source is None:
         raise ConfigError(
             source,
@@ -184,15 +185,32 @@ def check_before_connecting(
             "empty, but the robot's three modes are chosen with the foot pedals: give their "
             "/dev/input/eventN or the device's name (`python -m evdev.evtest` lists them)",
         )
+    if hw.force_sensor.kind == "netft" and hw.force_sensor.netft.calibration:
+        # (the driver reads it as it opens: "F/T sensor … did not answer: X.cal: file not
+        # found", the box blamed for a missing file)
+        _cal_file(hw.force_sensor.netft.calibration, "force_sensor.netft.calibration", source)
     return _daq_calibration(hw, source)
+
+
+def _cal_file(path: str, key: str, source: str) -> Any:
+    """The ATI calibration at ``path`` (the ``key`` of ``source``), or a one-line error."""
+    from pathlib import Path
+
+    from i2snake.drivers.ati import load_calibration
+
+    if not Path(path).is_file():
+        raise ConfigError(
+            source,
+            key,
+            f"{path}: no such file (a relative path is taken from the hardware file's folder)",
+        )
+    return load_calibration(path)  # a ConfigError naming the file and element if it is bad
 
 
 def _daq_calibration(hw: Hardware, source: str = "hardware file") -> Any:
     """The DAQ path's ``.cal`` (``None`` on the Net F/T path); a ConfigError if it has none."""
     if hw.force_sensor.kind != "daq":
         return None
-    from i2snake.drivers.ati import load_calibration
-
     d = hw.force_sensor.daq
     if not d.calibration:
         raise ConfigError(
@@ -200,7 +218,7 @@ def _daq_calibration(hw: Hardware, source: str = "hardware file") -> Any:
             "force_sensor.daq.calibration",
             "empty, but the DAQ path converts the gauges with the transducer's ATI .cal file",
         )
-    return load_calibration(d.calibration)  # a ConfigError (one line) on a bad file
+    return _cal_file(d.calibration, "force_sensor.daq.calibration", source)
 
 
 def _force_sensor(hw: Hardware, daq_calibration: Any = None) -> Any:

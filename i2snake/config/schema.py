@@ -199,6 +199,8 @@ def _describe(value: Any) -> str:
     if isinstance(value, list):
         return "a list"
     if isinstance(value, str):
+        if len(value) > 60:  # (a whole text file read as one string: its start says enough)
+            return f"a string of {len(value)} characters, {value[:40]!r}…"
         return f"the string {value!r}"
     return repr(value)
 

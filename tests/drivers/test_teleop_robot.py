@@ -442,10 +442,17 @@ def test_a_hardware_file_without_pedals_is_refused_naming_the_key(robot_factory,
 
 
 @pytest.mark.parametrize(
-    ("cal", "words"), [("", "force_sensor.daq.calibration: empty"), ("nope.cal", "nope.cal")]
+    ("kind", "cal", "words"),
+    [
+        ("daq", "", "force_sensor.daq.calibration: empty"),
+        ("daq", "nope.cal", "force_sensor.daq.calibration: "),
+        # the Net F/T's driver read it as it opened: "F/T sensor (ATI Net F/T) at … did not
+        # answer: FT9.cal: file not found", the box blamed for a file
+        ("netft", "FT9.cal", "force_sensor.netft.calibration: "),
+    ],
 )
-def test_a_daq_file_without_its_cal_is_refused_before_any_device_opens(
-    robot_factory, tmp_path, monkeypatch, cal, words
+def test_a_file_without_its_cal_is_refused_before_any_device_opens(
+    robot_factory, tmp_path, monkeypatch, kind, cal, words
 ):
     """force_sensor.kind: daq with no (or no readable) .cal: refused only once the master and
     the pedals had opened, after "connecting"."""
@@ -458,14 +465,15 @@ def test_a_daq_file_without_its_cal_is_refused_before_any_device_opens(
     )
     robot = robot_factory()
     d = yaml.safe_load(robot.hardware.read_text())
-    d["force_sensor"]["kind"] = "daq"
-    d["force_sensor"]["daq"]["calibration"] = cal
+    d["force_sensor"]["kind"] = kind
+    d["force_sensor"][kind]["calibration"] = cal
     bad = tmp_path / "daq.yaml"
     bad.write_text(yaml.safe_dump(d))
     res = _teleop("--hardware", str(bad), "--duration", "1")
     assert res.exit_code == 1, res.output
     (err,) = [ln for ln in res.output.splitlines() if ln.strip()]
-    assert err.startswith("Error: ") and words in err, res.output
+    assert err.startswith(f"Error: {bad}: ") and words in err, res.output
+    assert cal == "" or "no such file" in err
     assert opened == []  # nothing opened
 
 

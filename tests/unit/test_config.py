@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import pytest
@@ -235,3 +236,21 @@ def test_a_scenario_shorter_than_one_master_period_is_refused(tmp_path, duration
     msg = str(e.value)
     assert msg.startswith(f"{p}: scenario.duration: expected at least one master period (")
     assert words in msg
+
+
+def test_a_text_file_given_as_a_configuration_is_named_by_its_start(tmp_path):
+    """A file of plain text (a wrong path: /etc/passwd, a CSV) is one YAML string: the error
+    quoted every byte of it, a 1220-character line."""
+    from i2snake.config.hardware import load_hardware
+
+    p = tmp_path / "notes.yaml"
+    p.write_text("this is not a hardware file but a long note about one " * 20)
+    with pytest.raises(ConfigError) as err:
+        load_hardware(p)
+    msg = str(err.value)
+    assert re.search(r"expected a mapping, got a string of 10\d\d characters, 'this is not a", msg)
+    assert len(msg) < 200 + len(str(p)), msg
+    # a short one is still quoted whole
+    p.write_text("hello\n")
+    with pytest.raises(ConfigError, match="got the string 'hello'"):
+        load_hardware(p)
