@@ -412,6 +412,15 @@ def simulate(
     "master, replayed tracker poses), its tendon section compensates the snake motors, its "
     "payload section is the weight taken out of the F/T readings.",
 )
+@click.option(
+    "--target",
+    type=click.Choice(["snake", "instrument_left", "instrument_right"]),
+    default="snake",
+    show_default=True,
+    help="What the master drives in teleoperation: the snake's tip, or an instrument's (its "
+    "tip position and pointing axis; the grip opens its grasper). On the robot an "
+    "instrument's EPOS2 drives are opened too. In the GUI the T key switches it instead.",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print the run's summary as JSON at the end.")
 @run_guarded
 def teleop(
@@ -427,6 +436,7 @@ def teleop(
     ft_samples: bool,
     duration: float | None,
     calibration: Path | None,
+    target: str,
     as_json: bool,
 ) -> None:
     """Teleoperate the platform in the three pedal modes of the paper.
@@ -475,6 +485,7 @@ def teleop(
             duration,
             calibration,
             ft_samples,
+            target,
         )
         if as_json:
             echo_json(summary.contract())
@@ -502,7 +513,9 @@ def teleop(
                 "its own master (a script, streamed over OpenIGTLink); a live PLUS master "
                 "drives the simulator (no --backend) or the robot (--backend real --hardware)"
             )
-        summary = _igtl(scene, master_spec, record, overwrite, duration, calibration, ft_samples)
+        summary = _igtl(
+            scene, master_spec, record, overwrite, duration, calibration, ft_samples, target
+        )
         if as_json:
             echo_json(summary.contract())
         else:
@@ -511,6 +524,11 @@ def teleop(
             sys.exit(1)
         return
     if gui:
+        if target != "snake":
+            raise I2SnakeError(
+                "--target is not used with --gui: there the T key switches what the master "
+                "drives (snake, left instrument, right instrument)"
+            )
         if calibration is not None:
             raise I2SnakeError(
                 "--calibration is not used with --gui: the keyboard master moves in the "
@@ -539,6 +557,7 @@ def teleop(
             runner,
             calibration,
             ft_samples,
+            target,
         )
     if as_json:
         echo_json(summary.contract())
@@ -559,6 +578,7 @@ def _robot(
     duration: float | None,
     calibration: Path | None,
     ft_samples: bool = False,
+    target: str = "snake",
 ):
     """``--backend real`` without ``--emulate``: the robot at the addresses of ``hardware``."""
     from i2snake.errors import I2SnakeError
@@ -592,6 +612,7 @@ def _robot(
         calibration=calibration,
         record_ft_samples=ft_samples,
         before_connect=announce,
+        target=target,
     )
     try:
         if prog is not None:
@@ -613,6 +634,7 @@ def _igtl(
     duration: float | None,
     calibration: Path | None = None,
     ft_samples: bool = False,
+    target: str = "snake",
 ):
     """The EM master through OpenIGTLink (PLUS Server): teleop pedal held, paced to real time."""
     import dataclasses
@@ -641,6 +663,7 @@ def _igtl(
         overwrite_record=overwrite,
         record_ft_samples=ft_samples,
         calibration=calibration,
+        target=target,
     )
 
 
@@ -654,6 +677,7 @@ def _headless(
     runner=None,
     calibration: Path | None = None,
     ft_samples: bool = False,
+    target: str = "snake",
 ):
     import dataclasses
 
@@ -669,7 +693,7 @@ def _headless(
     sc = load_scenario(scenarios_dir() / f"{DEMO_SCENARIO}.yaml")  # the shipped one, never ./
     if Path(scene).suffix in (".yaml", ".yml") and not Path(scene).exists():
         raise click.ClickException(f"--scene {scene}: file not found")  # (not the demo's)
-    sc = dataclasses.replace(sc, scene=scene)
+    sc = dataclasses.replace(sc, scene=scene, target=target)
     if master_spec == "keyboard":
         raise I2SnakeError("the keyboard master needs the GUI (--gui); headless, use replay:FILE")
     if master_spec != "demo":

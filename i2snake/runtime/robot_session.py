@@ -175,6 +175,7 @@ def run_on_robot(
     tare_seconds: float = TARE_SECONDS,
     instruments: bool = False,
     before_connect: Callable[[], None] | None = None,
+    target: str = "snake",
 ) -> Summary:
     """Teleoperate the robot described by ``hardware`` in the three pedal modes.
 
@@ -195,7 +196,10 @@ def run_on_robot(
         progress: Called with the run's time every 100 ticks.
         pedal_source: The pedals' event source (default: the evdev device of the file).
         tare_seconds: How long the F/T bias is measured, hands off, before the run [s].
-        instruments: Open and drive the instruments' EPOS2 groups too.
+        instruments: Open and drive the instruments' EPOS2 groups too (always when ``target``
+            is an instrument).
+        target: What the master drives in teleoperation: ``snake`` or an instrument's name
+            (``instrument_left``, ``instrument_right``).
         before_connect: Called once the scene, hardware and calibration files have been read
             and checked, right before the first device opens (the command line says there
             what is about to happen: a file refused is never preceded by "connecting").
@@ -233,6 +237,11 @@ def run_on_robot(
     if duration is not None and not (math.isfinite(duration) and duration > 0):
         raise InvalidInput(f"duration must be a positive number of seconds, got {duration!r}")
     sc = scene if isinstance(scene, Scene) else load_scene(scene)
+    if target != "snake":  # the master drives an instrument: its drives are opened too
+        valid = ["snake", *(name for name, _ in instrument_prefixes(sc.load_platform()))]
+        if target not in valid:
+            raise InvalidInput(f"target must be one of {', '.join(valid)}, got {target!r}")
+        instruments = True
     if sc.transmission.routing != "decoupled":
         raise ConfigError(
             str(sc.source),
@@ -347,6 +356,8 @@ def run_on_robot(
                 payload=payload,
                 targets={"mouth": np.array(placement.rcm.point, dtype=float)},
             )
+            if target != "snake":
+                rt.set_target(target)
             clock.restart()  # time 0 = the first tick
             # under the command line a signal now ends the run with its summary (the loop checks)
             signals.loop = CLEAN_STOPS[0]

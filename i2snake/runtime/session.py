@@ -481,9 +481,11 @@ def run_live_master(
     record_ft_samples: bool = False,
     calibration: str | Path | None = None,
     progress: Callable[[float], None] | None = None,
+    target: str = "snake",
 ) -> Summary:
     """Teleoperate the simulated platform from a live master backend (e.g. OpenIGTLink), the
-    simulation paced to the wall clock, with one pedal held.
+    simulation paced to the wall clock, with one pedal held; ``target``: what the master
+    drives (``snake`` or an instrument's name).
 
     ``calibration``: a calibration YAML whose ``master`` section (``i2snake calibrate
     master``) gives the tracker-to-monitor rotation of the mapping (identity without one); a
@@ -545,6 +547,8 @@ def run_live_master(
             recorder=recorder,
             gravity=world.scene.physics.gravity,
         )
+        if target != "snake":
+            rt.set_target(target)
         with stop_requests(headless=True) as stop:
             return rt.run(duration, progress, stop)
     finally:

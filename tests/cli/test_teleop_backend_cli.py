@@ -132,3 +132,18 @@ def test_a_robot_run_refused_for_its_files_never_said_it_was_connecting(
     lines = [ln for ln in r.output.splitlines() if ln.strip()]
     assert r.exit_code == 1 and len(lines) == 1, r.output
     assert lines[0].startswith("Error: ") and words in lines[0], r.output
+
+
+def test_teleop_target_drives_an_instrument_headless_and_is_refused_with_the_gui():
+    import json
+
+    r = CliRunner().invoke(
+        main, ["teleop", "--headless", "--target", "instrument_right", "--duration", "3", "--json"]
+    )
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.stdout)
+    assert out["events"][0]["text"] == "master drives instrument_right", out["events"][:3]
+    assert out["tip_tracking_samples"] > 50 and out["fault"] == ""
+    r = CliRunner().invoke(main, ["teleop", "--gui", "--target", "instrument_left"])
+    lines = [ln for ln in r.output.splitlines() if ln.strip()]
+    assert r.exit_code == 1 and len(lines) == 1 and "the T key switches" in lines[0]

@@ -57,7 +57,7 @@ def _free_udp_port() -> int:
 class Robot:
     """Emulators of every device, listening where ``hardware.yaml`` says the robot is."""
 
-    def __init__(self, tmp_path, hand=None, payload=None) -> None:
+    def __init__(self, tmp_path, hand=None, payload=None, instruments=False) -> None:
         from i2snake.drivers.ati.emulator_process import NetFtEmulatorProcess
         from i2snake.drivers.emulated import (
             MOTOR_SPEED_MARGIN,
@@ -99,6 +99,26 @@ class Robot:
             serials={n: emulated_serial("snake", n) for n in motors},
         )
         self.closers.append(self.can.close)
+        self.instrument_can = None
+        if instruments:  # the instruments' drives on a bus of their own, as in the file
+            ichannel = f"robot-instruments-{uuid.uuid4().hex}"
+            d["can_buses"]["instruments"] = {"interface": "virtual", "channel": ichannel}
+            imotors = {}
+            for name, gi in hw0.instruments.items():
+                for k in ("heartbeat_timeout", "master_timeout"):
+                    d["instruments"][name][k] = getattr(gi, k) * MARGIN
+                _, _, vi = joint_limits(platform, name, gi)
+                for a, vm in zip(gi.axes, vi, strict=True):
+                    imotors[a.node_id] = MotorModel(
+                        max_speed=MOTOR_SPEED_MARGIN * vm * a.counts_per_rad
+                    )
+            self.instrument_can = Epos2Emulator(
+                ichannel,
+                sorted(imotors),
+                motors=imotors,
+                serials={n: emulated_serial("instruments", n) for n in imotors},
+            )
+            self.closers.append(self.instrument_can.close)
         placement = load_placement("ent")
         self.q_arm0 = start_configuration(platform, placement, -0.33, np.zeros(7))
         self.arm = FriControllerEmulator(
@@ -188,8 +208,8 @@ class Robot:
 def robot_factory(tmp_path, monkeypatch):
     made = []
 
-    def make(hand=None, payload=None):
-        r = Robot(tmp_path, hand, payload)
+    def make(hand=None, payload=None, instruments=False):
+        r = Robot(tmp_path, hand, payload, instruments)
         made.append(r)
         # the evdev device would be opened here: the robot's foot switch is this queue
         from i2snake.drivers.pedals import device
@@ -424,6 +444,37 @@ def test_a_device_that_does_not_answer_is_one_line_naming_it(robot_factory, tmp_
     # the error is the one line: the drives' close had added a warning (and 1 s) per drive
     assert not [w for w in _warnings(caplog) if "SDO" in w], _warnings(caplog)
     assert np.max(np.abs(robot.arm.q - robot.q_arm0)) < 1e-9
+
+
+def test_the_master_drives_an_instrument_on_the_robot(robot_factory, tmp_path):
+    """teleop --backend real --target instrument_left: the instrument's EPOS2 drives open and
+    follow the hand, the snake's hold (the robot path drove the snake only: no option chose
+    an instrument, and its drives were never opened)."""
+    from i2snake.recording.mcap_log import read_recording
+
+    robot = robot_factory(_hand(dx=0.02, period=2.0), instruments=True)
+    robot.press("teleop")
+    rec = tmp_path / "robot.mcap"
+    res = _teleop(
+        "--hardware", str(robot.hardware), "--target", "instrument_left", "--duration", "2",
+        "--record", str(rec),
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    r = read_recording(rec)
+    events = [m.data for m in r.topic("/events")]
+    assert {"kind": "target", "text": "master drives instrument_left"}.items() <= events[0].items()
+    cmds = r.topic("/command")
+    left = np.array([m.data["instruments_rad"]["instrument_left"][:5] for m in cmds])
+    right = np.array([m.data["instruments_rad"]["instrument_right"][:5] for m in cmds])
+    snake = np.array([m.data["snake_rad"] for m in cmds])
+    assert np.abs(left - left[0]).max() > 0.05  # the hinges followed the hand
+    assert np.abs(right - right[0]).max() < 1e-9 and np.abs(snake - snake[0]).max() < 1e-9
+    # through the drives: the emulated left hinges turned, and were disabled at the end
+    emu = robot.instrument_can
+    assert max(abs(emu.position(n)) for n in range(1, 6)) > 0
+    from i2snake.drivers.epos2.codec import State402
+
+    assert all(emu.state(n) is State402.SWITCH_ON_DISABLED for n in range(1, 13))
 
 
 def test_a_hardware_file_without_pedals_is_refused_naming_the_key(robot_factory, tmp_path):
