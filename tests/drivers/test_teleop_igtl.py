@@ -93,6 +93,29 @@ def test_igtl_master_moves_the_tip(monkeypatch):
     )  # scale 0.3: 6 mm of insertion
 
 
+def test_a_live_master_drives_the_target_it_is_given():
+    """--target with a live PLUS master: the instrument, from the first tick."""
+    import json
+
+    from i2snake.drivers.igtl.emulator import IgtlMasterEmulator
+
+    emu = IgtlMasterEmulator(rate=100.0)
+    try:
+        res = CliRunner().invoke(
+            main,
+            [
+                "teleop", "--headless", "--master", f"igtl://127.0.0.1:{emu.port}",
+                "--target", "instrument_left", "--duration", "0.5", "--json",
+            ],
+        )  # fmt: skip
+    finally:
+        emu.close()
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout[res.stdout.index("{") :])
+    assert doc["events"][0]["text"] == "master drives instrument_left", doc["events"][:3]
+    assert doc["arm_travel_m"] < 1e-6  # the arm and snake hold
+
+
 # -- the master registration from calibration ------------------------------------------------
 R_MONITOR_TRACKER = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # 90° about z
 
