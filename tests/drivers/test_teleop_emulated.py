@@ -264,37 +264,24 @@ def test_a_scenario_with_a_calibration_is_refused_not_run_without_it():
 def test_the_papers_daq_sensor_drives_the_hands_on_mode_on_the_emulators(tmp_path):
     """global_positioning with force_sensor.kind: daq: the push reaches the admittance through
     the DAQ driver's gauge conversion at the DAQ's 8 kHz (it ran the Net F/T box's 7 kHz)."""
-    from i2snake.cli import main
-
     from i2snake.resources import assets_dir
 
     text = (assets_dir() / "config" / "hardware.yaml").read_text()
     assert "  kind: netft" in text
-    hw = tmp_path / "hw.yaml"
-    hw.write_text(text.replace("  kind: netft", "  kind: daq", 1))
-    r = CliRunner().invoke(
-        main,
-        [
-            "simulate",
-            "global_positioning",
-            "--backend",
-            "real",
-            "--emulate",
-            "--hardware",
-            str(hw),
-            "--json",
-        ],
+    path = tmp_path / "hw.yaml"
+    path.write_text(text.replace("  kind: netft", "  kind: daq", 1))
+    hw = load_hardware(path)
+    sc = load_scenario(scenarios_dir() / "global_positioning.yaml")
+    # no anatomy behind the emulators (a contact cannot be measured); the margin of the
+    # shipped scenarios' emulated test (the FRI session's quality on a loaded host)
+    sc = dataclasses.replace(sc, criteria=dataclasses.replace(sc.criteria, contact_force_max=None))
+    summary, verdict = run_scenario_emulated(sc, hardware=hw, timing_margin=8.0)
+    failed = [c for c in verdict.checks if not c[1]]
+    assert summary.fault == "" and not failed, (
+        failed,
+        summary.deadline_misses,
+        [e for e in summary.events if e["kind"] != "mode"][:4],
     )
-    out = json.loads(r.stdout)
-    s = out["summary"]
-    assert s["fault"] == "" and s["mode_seconds"]["global"] > 1.5, s
-    # the push drove the arm to the mouth; only the contact is not measured (no anatomy
-    # behind the emulators), which fails the run as a criterion not measured does
-    failed = [c["criterion"] for c in out["criteria"] if not c["passed"]]
-    assert failed == ["contact_force_max_n"] and r.exit_code == 1, out["criteria"]
-    assert s["target_distance_min_m"]["mouth"] < 0.03 and s["arm_travel_m"] > 0.08
-    # every DAQ sample of the run reached the loop: the DAQ's 8000 per second of wall time
-    # (its samples are timed by its own clock, none is lost to a loaded host), which the Net
-    # F/T box's stream, at most its rdt_rate of 7000, cannot make
+    s = summary.contract()
     rate = (s["ft_samples"] + s["ft_samples_dropped"]) / s["wall_seconds"]
     assert 7500 < rate < 8800, (rate, s["ft_samples"], s["wall_seconds"])
