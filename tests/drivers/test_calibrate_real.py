@@ -311,6 +311,12 @@ def test_sigterm_during_the_arms_return_lets_it_get_back_then_stops(tmp_path, ri
         return real_ramp(*a, **k)
 
     monkeypatch.setattr(procedures, "_ramp", ramp)
+    # two poses, the last with the wrist turned 1.2 rad: the return is what is under test
+    monkeypatch.setattr(
+        calibration_rig,
+        "PayloadConfig",
+        lambda **kw: procedures.PayloadConfig(poses=((0.0, 0.0, 0.0), (0.0, 0.4, 1.2)), **kw),
+    )
     out = tmp_path / "c.yaml"
     res = CliRunner().invoke(
         main, ["calibrate", "payload", "--backend", "real", "--emulate", "--out", str(out)]
