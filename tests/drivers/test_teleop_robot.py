@@ -9,6 +9,7 @@ file says, as they would reach the robot.  The only stand-in is the pedal device
 from __future__ import annotations
 
 import logging
+import os
 import socket
 import threading
 import time
@@ -247,9 +248,33 @@ def _hand(dx: float, period: float):
 def _no_traceback_of_ours(output: str) -> None:
     """No traceback through this project's code.  (The stand-in PLUS Server, pyigtl's, prints
     one of its own when the client hangs up; a real PLUS Server is another process.)"""
-    frames = [ln for ln in output.splitlines() if ln.strip().startswith('File "')]
-    ours = [f for f in frames if "i2snake" in f or "/cli/" in f or "/drivers/" in f]
+    import i2snake.cli
+    import i2snake.drivers
+
+    import i2snake
+
+    # where this project's modules are (an editable install keeps cli/ and drivers/ apart);
+    # "i2snake" in a path said nothing: a checkout named i2snake holds the venv and pyigtl too
+    roots = {
+        str(Path(m.__file__).resolve().parent) + os.sep
+        for m in (i2snake, i2snake.cli, i2snake.drivers)
+    }
+    frames = [ln.strip() for ln in output.splitlines() if ln.strip().startswith('File "')]
+    files = [str(Path(f.split('"')[1]).resolve()) for f in frames]
+    ours = [f for f in files if any(f.startswith(r) for r in roots)]
     assert not ours, output
+
+
+def test_the_traceback_check_tells_our_frames_from_a_librarys(tmp_path):
+    """A checkout named i2snake (git clone's default) holds the venv: pyigtl's own traceback
+    from the stand-in PLUS Server was taken for ours, and six robot tests failed there."""
+    import i2snake.runtime.teleop as ours
+
+    lib = tmp_path / "i2snake" / ".venv" / "lib" / "site-packages" / "pyigtl" / "comm.py"
+    theirs = f'Traceback (most recent call last):\n  File "{lib}", line 279, in handle\n'
+    _no_traceback_of_ours(theirs)
+    with pytest.raises(AssertionError):
+        _no_traceback_of_ours(theirs + f'  File "{ours.__file__}", line 1, in run\n')
 
 
 def _teleop(*args):
