@@ -32,6 +32,16 @@ SCENARIOS = [
 ]
 
 
+def _patient_arm(sc):
+    """``safety.arm_tracking_max`` 0.1 rad, not 0.03: the emulated arm (a 10 ms lag per joint)
+    follows late set-points late, and at a slow moment of this host (1728 late ticks of 3600,
+    the README's pytest taking 13 min where CI took 11) nullspace_elbow's joint 3 fell 0.032 rad
+    behind and the run held, as it should on a robot that does not follow.  The hold has tests
+    of its own (tests/drivers/test_teleop_robot_arm.py); here the wiring is under test."""
+    safety = dataclasses.replace(sc.teleop.safety, arm_tracking_max=0.1)
+    return dataclasses.replace(sc, teleop=dataclasses.replace(sc.teleop, safety=safety))
+
+
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_shipped_scenario_passes_on_the_emulated_platform(name):
     sc = load_scenario(scenarios_dir() / f"{name}.yaml")
@@ -60,6 +70,7 @@ def test_shipped_scenario_passes_on_the_emulated_platform(name):
         )
     # no anatomy behind the emulators: a contact criterion cannot be measured (and fails so)
     sc = dataclasses.replace(sc, criteria=dataclasses.replace(sc.criteria, contact_force_max=None))
+    sc = _patient_arm(sc)
     # the drivers' wiring is under test, not this host's scheduling: with the default margin
     # (4) two CI runs of lookback_free, at slow moments of the host (1574 and 1792 late ticks),
     # lost the FRI session to bursts of late answers and fell short of the retroflexion; the
@@ -275,7 +286,7 @@ def test_the_papers_daq_sensor_drives_the_hands_on_mode_on_the_emulators(tmp_pat
     # no anatomy behind the emulators (a contact cannot be measured); the margin of the
     # shipped scenarios' emulated test (the FRI session's quality on a loaded host)
     sc = dataclasses.replace(sc, criteria=dataclasses.replace(sc.criteria, contact_force_max=None))
-    summary, verdict = run_scenario_emulated(sc, hardware=hw, timing_margin=8.0)
+    summary, verdict = run_scenario_emulated(_patient_arm(sc), hardware=hw, timing_margin=8.0)
     failed = [c for c in verdict.checks if not c[1]]
     assert summary.fault == "" and not failed, (
         failed,
