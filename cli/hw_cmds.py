@@ -23,11 +23,29 @@ def hw() -> None:
     """Real hardware: EPOS2 over CANopen, iiwa over FRI, ATI F/T, EM master, pedals."""
 
 
+def _frame_bits() -> dict[str, int]:
+    """Worst-case bits of each frame of the streaming scheme (both busload documents)."""
+    from i2snake.drivers.busload import (
+        HEARTBEAT_BYTES,
+        RPDO_BYTES,
+        SYNC_BYTES,
+        TPDO_BYTES,
+        frame_bits,
+    )
+
+    return {
+        f"sync_{SYNC_BYTES}B": frame_bits(SYNC_BYTES),
+        f"heartbeat_{HEARTBEAT_BYTES}B": frame_bits(HEARTBEAT_BYTES),
+        f"rpdo_{RPDO_BYTES}B": frame_bits(RPDO_BYTES),
+        f"tpdo_{TPDO_BYTES}B": frame_bits(TPDO_BYTES),
+    }
+
+
 def busload_report(
     snake_axes: int, instrument_axes: int, rate: float, bitrate: float, heartbeat_period: float
 ) -> dict:
     """The ``i2snake hw busload --json`` document."""
-    from i2snake.drivers.busload import RPDO_BYTES, TPDO_BYTES, bus_load, frame_bits
+    from i2snake.drivers.busload import bus_load
 
     buses = [
         bus_load(
@@ -54,12 +72,7 @@ def busload_report(
     return {
         "rate_hz": rate,
         "bitrate_bps": bitrate,
-        "frame_bits_worst_case": {
-            "sync_0B": frame_bits(0),
-            "heartbeat_1B": frame_bits(1),
-            f"rpdo_{RPDO_BYTES}B": frame_bits(RPDO_BYTES),
-            f"tpdo_{TPDO_BYTES}B": frame_bits(TPDO_BYTES),
-        },
+        "frame_bits_worst_case": _frame_bits(),
         "buses": [b.__dict__ for b in buses],
         "single_bus": single.__dict__,
         "total_bits_per_s": total_bits,
@@ -68,26 +81,14 @@ def busload_report(
 
 def hardware_busload_report(path: Path) -> dict:
     """The ``i2snake hw busload --hardware FILE --json`` document: the file's own buses."""
-    from i2snake.drivers.busload import (
-        HEARTBEAT_BYTES,
-        RPDO_BYTES,
-        SYNC_BYTES,
-        TPDO_BYTES,
-        frame_bits,
-        hardware_bus_loads,
-    )
+    from i2snake.drivers.busload import hardware_bus_loads
 
     from i2snake.config.hardware import load_hardware
 
     buses = hardware_bus_loads(load_hardware(path))
     return {
         "hardware_file": str(path),
-        "frame_bits_worst_case": {
-            f"sync_{SYNC_BYTES}B": frame_bits(SYNC_BYTES),
-            f"heartbeat_{HEARTBEAT_BYTES}B": frame_bits(HEARTBEAT_BYTES),
-            f"rpdo_{RPDO_BYTES}B": frame_bits(RPDO_BYTES),
-            f"tpdo_{TPDO_BYTES}B": frame_bits(TPDO_BYTES),
-        },
+        "frame_bits_worst_case": _frame_bits(),
         "buses": [b.__dict__ for b in buses],
         "total_bits_per_s": sum(b.load * b.bitrate for b in buses),
     }

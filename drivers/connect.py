@@ -188,11 +188,11 @@ def check_before_connecting(
     if hw.force_sensor.kind == "netft" and hw.force_sensor.netft.calibration:
         # (the driver reads it as it opens: "F/T sensor … did not answer: X.cal: file not
         # found", the box blamed for a missing file)
-        _cal_file(hw.force_sensor.netft.calibration, "force_sensor.netft.calibration", source)
+        load_cal_file(hw.force_sensor.netft.calibration, "force_sensor.netft.calibration", source)
     return _daq_calibration(hw, source)
 
 
-def _cal_file(path: str, key: str, source: str) -> Any:
+def load_cal_file(path: str, key: str, source: str) -> Any:
     """The ATI calibration at ``path`` (the ``key`` of ``source``), or a one-line error."""
     from pathlib import Path
 
@@ -218,7 +218,7 @@ def _daq_calibration(hw: Hardware, source: str = "hardware file") -> Any:
             "force_sensor.daq.calibration",
             "empty, but the DAQ path converts the gauges with the transducer's ATI .cal file",
         )
-    return _cal_file(d.calibration, "force_sensor.daq.calibration", source)
+    return load_cal_file(d.calibration, "force_sensor.daq.calibration", source)
 
 
 def _force_sensor(hw: Hardware, daq_calibration: Any = None) -> Any:

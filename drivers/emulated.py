@@ -139,12 +139,12 @@ def _emulated_daq(cfg: NiDaq) -> tuple[Any, ForceSensor]:
     :class:`~i2snake.drivers.ati.DaqForceSensor` (without noise, as the Net F/T emulator here)."""
     from i2snake.drivers.ati import DaqForceSensor, load_calibration
     from i2snake.drivers.ati.daq_emulator import DaqVoltageEmulator
-    from i2snake.drivers.connect import _cal_file
+    from i2snake.drivers.connect import load_cal_file
 
     from i2snake.resources import synthetic_ft_calibration
 
     if cfg.calibration:
-        cal = _cal_file(cfg.calibration, "force_sensor.daq.calibration", "hardware file")
+        cal = load_cal_file(cfg.calibration, "force_sensor.daq.calibration", "hardware file")
     else:
         cal = load_calibration(synthetic_ft_calibration())
     src = DaqVoltageEmulator(cal, rate=cfg.rate, voltage_range=cfg.voltage_range)
