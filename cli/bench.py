@@ -168,7 +168,9 @@ def ik(
     error is the distance from the RCM to the line through the snake base along its z axis,
     for every method. rcm_2d_orth_cart_fixed_approach (not in the paper) is Locke & Patel's
     solve with the snake base's orientation held, the constraint the paper puts on its dual
-    step: the two compare on equal terms. The near-limit screw (near_limit in the YAML)
+    step: the two compare on equal terms. ik.dual_step.insertion_length in the --config
+    YAML sets the metric of the dual step's least-norm solve (L metres of insertion cost as
+    much as 1 rad of bending; 1 m, the default, is the paper's plain J†). The near-limit screw (near_limit in the YAML)
     compares the dual step's joint-limit Jacobian modification with plain DLS (dual_step vs
     dual_step_plain_dls): limit margin and clamped samples.
 
@@ -252,6 +254,10 @@ def ik(
             "point": setup.T_world_rcm[:3, 3].tolist(),
             "normal": setup.T_world_rcm[:3, 2].tolist(),
         },
+        "dual_step": {
+            "virtual_joints": list(cfg.ik.dual_step.virtual_joints),
+            "insertion_length_m": cfg.ik.dual_step.insertion_length,
+        },
     }
     jlm = B.jlm_comparison(cases)
     if jlm:
@@ -315,6 +321,12 @@ def ik(
     for name, turn in doc["tip_axis_turn_rad"].items():
         click.echo(
             f"{name}: tip axis turns up to {math.degrees(turn):.1f}° from the insertion axis"
+        )
+    ds = cfg.ik.dual_step
+    if ds.virtual_joints != ("insertion",) or ds.insertion_length != 1.0:
+        click.echo(  # a table not made with the paper's dual step says so beside it
+            f"dual step: virtual joints {', '.join(ds.virtual_joints)}, insertion_length "
+            f"{ds.insertion_length:g} m (the paper: insertion only, 1 m: the plain J†)"
         )
     for c in doc.get("jlm_comparison", []):
         j, d = c["dual_step"], c["dual_step_plain_dls"]

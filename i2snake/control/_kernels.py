@@ -667,10 +667,11 @@ def arm_pose_step(J, T_cur, T_des, q, dq0, cfg, params, q_out):  # pragma: no co
 def jlm_pose_step(J, T_cur, T_des, q, cfg, mask, jlm, params, q_out):  # pragma: no cover
     """Pose step with the joint-limit Jacobian modification (see :mod:`..jlm`).
 
-    Pass 1: the plain limited DLS increment ``dq*`` (its direction decides which joints move
-    towards a limit).  Pass 2: the same with column weights ``h(q, dq*)`` on the joints where
-    ``mask`` is 1.  ``jlm`` = [power, h_min, enabled (0/1)].  Returns the manipulability of
-    the modified Jacobian, or NaN (and ``q_out = q``) on non-finite input.
+    Pass 1: the limited DLS increment ``dq*`` with the column weights ``w = cfg[CFG_WEIGHT]``
+    (its direction decides which joints move towards a limit).  Pass 2: the same with the
+    weights ``w ∘ h(q, dq*)``, ``h`` on the joints where ``mask`` is 1.  ``jlm`` = [power,
+    h_min, enabled (0/1)].  Returns the manipulability of the modified Jacobian, or NaN (and
+    ``q_out = q``) on non-finite input.
     """
     n = q.shape[0]
     bad = False
@@ -688,9 +689,8 @@ def jlm_pose_step(J, T_cur, T_des, q, cfg, mask, jlm, params, q_out):  # pragma:
     e = np.empty(6)
     task_error(T_cur, T_des, params, e)
     dq0 = np.zeros(n)
-    lower, upper, dq_max = cfg[CFG_LOWER], cfg[CFG_UPPER], cfg[CFG_DQ_MAX]
-    ones = np.ones(n)
-    mu = limited_step(J, e, q, dq0, ones, lower, upper, dq_max, params, q_out)
+    lower, upper, dq_max, w = cfg[CFG_LOWER], cfg[CFG_UPPER], cfg[CFG_DQ_MAX], cfg[CFG_WEIGHT]
+    mu = limited_step(J, e, q, dq0, w, lower, upper, dq_max, params, q_out)
     if jlm[2] == 0.0:
         return mu
     dq_star = np.empty(n)
@@ -698,6 +698,8 @@ def jlm_pose_step(J, T_cur, T_des, q, cfg, mask, jlm, params, q_out):  # pragma:
         dq_star[j] = q_out[j] - q[j]
     h = np.empty(n)
     jlm_weights(q, dq_star, lower, upper, jlm[0], jlm[1], mask, h)
+    for j in range(n):
+        h[j] *= w[j]
     return limited_step(J, e, q, dq0, h, lower, upper, dq_max, params, q_out)
 
 

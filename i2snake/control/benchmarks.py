@@ -23,6 +23,13 @@ it never turns the shaft, and its max tip error on the screw is within 0.2 % of 
 step's (93.87 against 94.08 µm at 100 samples; its RCM error 0.53 µm against 3e-10), while the
 dual step with all four virtual base joints enabled (so it may pivot too) gets within 0.4 %
 of the baselines.
+``ik.dual_step.insertion_length`` (1 m: the paper's unweighted ``J†``) is the metric of the
+dual step's least-norm solve.  It trades one case against another rather than improving
+the method: 0.03 m takes the screw's max tip error below the baselines' (89.20 µm at 100
+samples, 0.02500 µm at 6000), but on the near-limit screw, where the insertion must take up
+what the sections cannot, the JLM's max tip error goes from 0.14 to 4.07 mm at 100 samples
+and its limit margin from 2.0° to 0.5° (the weighted Jacobian's manipulability falls below
+the damping threshold there).
 ``rcm_2d_orth_pri_cart_sec_projected`` is the task-priority baseline in its simpler projected
 form (:mod:`.baselines`): with one iteration per sample it lags the trajectory by millimetres
 (4.6 mm on the line, 42 mm on the screw at 100 samples), the paper's "slow convergence" of RCM
@@ -137,6 +144,9 @@ class DualStepSpec:
     virtual: DlsParams = field(default_factory=lambda: DlsParams(mu0=1e-4))
     arm: DlsParams = field(default_factory=DlsParams)
     jlm: JlmParams = field(default_factory=JlmParams)
+    insertion_length: float = param(
+        1.0, gt=0.0, le=10.0, unit="m", doc="DualStepParams.insertion_length (1: the paper's J†)"
+    )
 
     def _problems(self) -> list[tuple[str, str]]:
         # the IK's own check, named by the file's key (it was raised when the bench ran)
@@ -500,6 +510,7 @@ def _dual_step(
         jlm=JlmParams(enabled=jlm, power=spec.jlm.power, h_min=spec.jlm.h_min),
         arm_iterations=spec.arm_iterations if arm_iterations is None else arm_iterations,
         dt=dt,
+        insertion_length=spec.insertion_length,
     )
     return DualStepIK(
         setup.platform, setup.T_world_arm_base, setup.T_world_rcm, p, setup.arm, setup.snake

@@ -15,6 +15,13 @@ One :meth:`DualStepIK.step` is one iteration of both steps:
    iteration may carry a null-space increment (collision prevention during teleoperation).
 3. ``q = [q_pre; q_pos]`` (Eqs. 8–9): the arm's 7 joints and the snake's 7 coordinates.
 
+``insertion_length`` (default 1 m) sets the metric of step (i)'s least-norm solve: the
+insertion joint's column is weighted by it (``dq = W (J W)^† ẋ``, ``W = diag(L, 1, …)``), so
+that ``L`` metres of insertion cost as much as 1 rad of a snake coordinate.  The paper's ``J†``
+is unweighted, which makes 1 m ≡ 1 rad; metres and radians have no common unit, so this is a
+choice, and it decides how the redundancy of the 8 DOF is shared between the insertion (the
+arm) and the bending (the snake).
+
 Because ``T_vir,p`` lies on a chain rooted at the RCM whose last base joint slides along its
 own z axis, the snake base's z line passes through the RCM by construction; the only RCM error
 left is the arm's one-iteration residual in reaching ``T_vir,p``.  ``Δt·gain = 1`` (a full
@@ -57,6 +64,15 @@ class DualStepParams:
     )
     dt: float | None = param(
         None, gt=0.0, unit="s", doc="control period for velocity limits (None: none)"
+    )
+    insertion_length: float = param(
+        1.0,
+        gt=0.0,
+        le=10.0,
+        unit="m",
+        doc="metric of step (i)'s least-norm solve: an insertion of L metres costs as much as "
+        "1 rad of a snake coordinate (a column weight L on the insertion joint); 1 m: the "
+        "paper's plain J†. Smaller: the snake bends more and the arm inserts less",
     )
 
     def __post_init__(self) -> None:
@@ -122,7 +138,10 @@ class DualStepIK:
         self._cfg[K.CFG_UPPER] = self.vchain.upper[self.cols]
         vmax = np.concatenate([np.full(4, np.inf), self.snake.velocity_limit])[self.cols]
         self._cfg[K.CFG_DQ_MAX] = np.inf if p.dt is None else vmax * p.dt
-        self._cfg[K.CFG_WEIGHT] = 1.0
+        # the weighted least norm: min Σ (dq_j / w_j)², metres of insertion over L
+        self._cfg[K.CFG_WEIGHT] = np.where(
+            self.cols == BASE_JOINTS.index("insertion"), p.insertion_length, 1.0
+        )
         self._mask = (self.cols >= 4).astype(float)  # JLM on the snake's coordinates only
         self._jlm = p.jlm.vector()
         self._pv = p.virtual.vector()

@@ -71,6 +71,31 @@ def test_ik_json(small) -> None:
             assert c["rcm_error_max_m"] < 1e-12
 
 
+def test_ik_with_an_insertion_length_changes_the_dual_step_alone_and_says_so(tmp_path) -> None:
+    """ik.dual_step.insertion_length reaches the dual step (its cases change, the baselines'
+    do not), the JSON carries it, and a table not made with the paper's J† says so."""
+    runs = {}
+    for L in (1.0, 0.03):
+        path = tmp_path / f"b{L}.yaml"
+        path.write_text(
+            SMALL.replace("  screw:", f"  dual_step: {{insertion_length: {L}}}\n  screw:")
+        )
+        args = ["bench", "ik", "--config", str(path), "--samples", "4"]
+        methods = ["--method", "dual_step", "--method", "rcm_2d_orth_cart"]
+        doc = _json(CliRunner().invoke(main, [*args, *methods, "--json"]))
+        assert doc["dual_step"] == {"virtual_joints": ["insertion"], "insertion_length_m": L}
+        runs[L] = {(c["trajectory"], c["method"]): c["tip_error_max_m"] for c in doc["cases"]}
+        table = CliRunner().invoke(main, [*args, *methods])
+        assert table.exit_code == 0, table.output
+        said = "insertion_length 0.03 m (the paper: insertion only, 1 m: the plain J†)"
+        assert (said in table.stdout) == (L != 1.0), table.stdout
+    for key, err in runs[1.0].items():
+        if key[1] == "dual_step":
+            assert runs[0.03][key] != err, key
+        else:
+            assert runs[0.03][key] == err, key
+
+
 def test_ik_export_then_run_own_trajectory(small, tmp_path) -> None:
     out = tmp_path / "traj"
     doc = _json(

@@ -150,6 +150,11 @@ def test_unknown_key_in_the_bench_yaml_is_rejected(tmp_path) -> None:
             r"ik\.dual_step\.virtual_joints: unknown joint 'insertoin'",
         ),
         (
+            "    insertion_length: 1.0",
+            "    insertion_length: 0",
+            r"ik\.dual_step\.insertion_length: expected a number > 0 m",
+        ),
+        (
             "  profile: [[0.0, 0.0], [0.1, 0.09]",
             "  profile: [[0.0, 0.0], [0.0, 0.09]",
             None,  # still non-decreasing, so valid as long as it ends after 0
