@@ -46,7 +46,10 @@ def test_limit_margin() -> None:
     ) == pytest.approx(0.1)
 
 
-def test_compiled_two_pass_step_equals_the_composition() -> None:
+@pytest.mark.parametrize("w0", [1.0, 0.05])
+def test_compiled_two_pass_step_equals_the_composition(w0) -> None:
+    """Pass 1 with cfg's column weights w (the dual step's insertion_length: w0 on column
+    0), pass 2 with w times the JLM gains; the kernel ignored w before."""
     rng = np.random.default_rng(1)
     J = rng.normal(size=(6, 8))
     T_cur, T_des = np.eye(4), np.eye(4)
@@ -55,30 +58,7 @@ def test_compiled_two_pass_step_equals_the_composition() -> None:
     q = rng.uniform(-0.9, 0.9, size=8)
     mask = np.array([0.0] + [1.0] * 7)
     p = DlsParams(mu0=1e-9)
-    cfg = np.vstack([lower, upper, np.full(8, np.inf), np.ones(8)])
-    out = np.empty(8)
-    K.jlm_pose_step(J, T_cur, T_des, q, cfg, mask, JlmParams().vector(), p.vector(), out)
-    e = np.empty(6)
-    K.task_error(T_cur, T_des, p.vector(), e)
-    plain, _ = damped_step(J, e, params=p)
-    h = jlm_gains(q, plain, lower, upper, mask=mask)
-    dq, _ = damped_step(J, e, params=p, weights=h)
-    assert np.allclose(out - q, dq, atol=1e-13)
-    assert h[0] == 1.0 and np.any(h[1:] < 1.0)
-
-
-def test_compiled_two_pass_step_takes_the_column_weights_in_both_passes() -> None:
-    """cfg's weight row (the dual step's insertion_length) scales pass 1 and, times the JLM
-    gains, pass 2; the kernel ignored it before."""
-    rng = np.random.default_rng(2)
-    J = rng.normal(size=(6, 8))
-    T_cur, T_des = np.eye(4), np.eye(4)
-    T_des[:3, 3] = [0.01, -0.02, 0.005]
-    lower, upper = np.full(8, -1.0), np.full(8, 1.0)
-    q = rng.uniform(-0.9, 0.9, size=8)
-    mask = np.array([0.0] + [1.0] * 7)
-    p = DlsParams(mu0=1e-9)
-    w = np.array([0.05] + [1.0] * 7)
+    w = np.array([w0] + [1.0] * 7)
     cfg = np.vstack([lower, upper, np.full(8, np.inf), w])
     e = np.empty(6)
     K.task_error(T_cur, T_des, p.vector(), e)
@@ -86,13 +66,15 @@ def test_compiled_two_pass_step_takes_the_column_weights_in_both_passes() -> Non
         out = np.empty(8)
         jlm = JlmParams(enabled=enabled).vector()
         K.jlm_pose_step(J, T_cur, T_des, q, cfg, mask, jlm, p.vector(), out)
-        first, _ = damped_step(J, e, params=p, weights=w)
+        dq, _ = damped_step(J, e, params=p, weights=w)
         if enabled:
-            h = jlm_gains(q, first, lower, upper, mask=mask)
-            first, _ = damped_step(J, e, params=p, weights=h * w)
-        assert np.allclose(out - q, first, atol=1e-13)
-        unweighted, _ = damped_step(J, e, params=p)
-        assert abs(first[0]) < 0.5 * abs(unweighted[0])  # the weighted column moves less
+            h = jlm_gains(q, dq, lower, upper, mask=mask)
+            assert h[0] == 1.0 and np.any(h[1:] < 1.0)
+            dq, _ = damped_step(J, e, params=p, weights=h * w)
+        assert np.allclose(out - q, dq, atol=1e-13)
+        if w0 < 1.0:  # the weighted column moves less than unweighted
+            unweighted, _ = damped_step(J, e, params=p)
+            assert abs(dq[0]) < 0.5 * abs(unweighted[0])
 
 
 def test_a_joint_without_range_is_left_unmodified() -> None:
