@@ -170,9 +170,10 @@ def ik(
     solve with the snake base's orientation held, the constraint the paper puts on its dual
     step: the two compare on equal terms. ik.dual_step.insertion_length in the --config
     YAML sets the metric of the dual step's least-norm solve (L metres of insertion cost as
-    much as 1 rad of bending; 1 m, the default, is the paper's plain J†). The near-limit screw (near_limit in the YAML)
-    compares the dual step's joint-limit Jacobian modification with plain DLS (dual_step vs
-    dual_step_plain_dls): limit margin and clamped samples.
+    much as 1 rad of a snake coordinate; 1 m, the default, is the paper's plain J†; the
+    damping's virtual.mu0 is judged in that metric). The near-limit screw (near_limit in
+    the YAML) compares the dual step's joint-limit Jacobian modification with plain DLS
+    (dual_step vs dual_step_plain_dls): limit margin and clamped samples.
 
     \b
     Examples:

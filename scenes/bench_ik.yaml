@@ -39,7 +39,8 @@ ik:
     jlm: {power: 4.0, h_min: 0.001}
     # [m] the metric of step (i)'s least-norm solve: L metres of insertion cost as much as 1 rad
     # of a snake coordinate. 1.0 is the paper's plain J† (1 m ≡ 1 rad); a smaller L bends the
-    # snake more and inserts less (`i2snake bench ik --help`)
+    # snake more and inserts less. virtual.mu0 is judged in this metric: scale it with L to
+    # keep the damping where it was (`i2snake bench ik --help`)
     insertion_length: 1.0
   baselines:
     dls: {mu0: 1.0e-5, lambda_max: 0.05, error: twist}   # the same Δx for the tip task

@@ -238,16 +238,18 @@ _BOUNDS = (
 @functools.cache
 def _bounded_fields(
     cls: type,
-) -> tuple[tuple[str, tuple[tuple[str, Any, str, float], ...], str], ...]:
-    """``(field, ((bound, test, word, limit), …), unit)`` of each field of ``cls`` that has a
-    range (computed once per class: params are made on the control path)."""
+) -> tuple[tuple[str, tuple[tuple[str, Any, str, float], ...], str, bool], ...]:
+    """``(field, ((bound, test, word, limit), …), unit, allows None)`` of each field of ``cls``
+    that has a range (computed once per class: params are made on the control path)."""
     out = []
     for f in dataclasses.fields(cls):
         tests = tuple(
             (b, ok, word, f.metadata[b]) for b, ok, word in _BOUNDS if f.metadata.get(b) is not None
         )
         if tests:
-            out.append((f.name, tests, f.metadata.get("unit", "")))
+            # a `float` field (not `float | None`) holding None ran as NaN, or as a TypeError
+            optional = f.default is None or "None" in str(f.type) or "Optional" in str(f.type)
+            out.append((f.name, tests, f.metadata.get("unit", ""), optional))
     return tuple(out)
 
 
@@ -308,9 +310,9 @@ def check_bounds(obj: Any) -> None:
     else; or a failed cross-field check (``_problems``).  The last four raise
     :class:`FieldProblem`, which the loader turns back into its own error naming the key."""
     cls = type(obj)
-    for name, tests, unit in _bounded_fields(cls):
+    for name, tests, unit, optional in _bounded_fields(cls):
         v = getattr(obj, name)
-        if v is None:
+        if v is None and optional:
             continue
         if isinstance(v, (tuple, list)):
             for x in v:

@@ -24,12 +24,14 @@ step's (93.87 against 94.08 µm at 100 samples; its RCM error 0.53 µm against 3
 dual step with all four virtual base joints enabled (so it may pivot too) gets within 0.4 %
 of the baselines.
 ``ik.dual_step.insertion_length`` (1 m: the paper's unweighted ``J†``) is the metric of the
-dual step's least-norm solve.  It trades one case against another rather than improving
-the method: 0.03 m takes the screw's max tip error below the baselines' (89.20 µm at 100
-samples, 0.02500 µm at 6000), but on the near-limit screw, where the insertion must take up
-what the sections cannot, the JLM's max tip error goes from 0.14 to 4.07 mm at 100 samples
-and its limit margin from 2.0° to 0.5° (the weighted Jacobian's manipulability falls below
-the damping threshold there).
+dual step's least-norm solve.  The characteristic length that makes the virtual chain's
+Jacobian best conditioned (Angeles' dimensionally homogeneous Jacobian) is 0.16–0.22 m along
+these trajectories; 0.2 m gives 93.66 µm on the screw at 100 samples.  Only about
+0.025–0.09 m takes the screw's max tip error below the baselines' (0.05 m with ``virtual.mu0``
+scaled to 5e-6 to keep the damping where it was: 90.01 µm at 100 samples, 0.02521 µm at
+6000), and it costs the near-limit screw, where the insertion must take up what the sections
+cannot: the JLM's max tip error 0.136 → 0.168 mm at 100 samples, its limit margin 2.0° →
+1.1° (with ``mu0`` left at 1e-4 the damping starts early there: 1.79 mm).
 ``rcm_2d_orth_pri_cart_sec_projected`` is the task-priority baseline in its simpler projected
 form (:mod:`.baselines`): with one iteration per sample it lags the trajectory by millimetres
 (4.6 mm on the line, 42 mm on the screw at 100 samples), the paper's "slow convergence" of RCM
@@ -145,12 +147,12 @@ class DualStepSpec:
     arm: DlsParams = field(default_factory=DlsParams)
     jlm: JlmParams = field(default_factory=JlmParams)
     insertion_length: float = param(
-        1.0, gt=0.0, le=10.0, unit="m", doc="DualStepParams.insertion_length (1: the paper's J†)"
+        1.0, ge=1e-3, le=10.0, unit="m", doc="DualStepParams.insertion_length (1: the paper's J†)"
     )
 
     def _problems(self) -> list[tuple[str, str]]:
         # the IK's own check, named by the file's key (it was raised when the bench ran)
-        return virtual_joint_problems(self.virtual_joints)
+        return virtual_joint_problems(self.virtual_joints, self.insertion_length)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -16,11 +16,13 @@ One :meth:`DualStepIK.step` is one iteration of both steps:
 3. ``q = [q_pre; q_pos]`` (Eqs. 8–9): the arm's 7 joints and the snake's 7 coordinates.
 
 ``insertion_length`` (default 1 m) sets the metric of step (i)'s least-norm solve: the
-insertion joint's column is weighted by it (``dq = W (J W)^† ẋ``, ``W = diag(L, 1, …)``), so
-that ``L`` metres of insertion cost as much as 1 rad of a snake coordinate.  The paper's ``J†``
-is unweighted, which makes 1 m ≡ 1 rad; metres and radians have no common unit, so this is a
-choice, and it decides how the redundancy of the 8 DOF is shared between the insertion (the
-arm) and the bending (the snake).
+insertion joint's column is weighted by it (``dq = W (J W)^† ẋ``, ``W`` diagonal, ``L`` on the
+insertion's column and 1 on the others), so that ``L`` metres of insertion cost as much as
+1 rad of a snake coordinate.  The paper's ``J†`` is unweighted, which makes 1 m ≡ 1 rad;
+metres and radians have no common unit, so this is a choice, and it decides how the
+redundancy of the 8 DOF is shared between the insertion (the arm) and the bending (the
+snake).  The damping's threshold ``virtual.mu0`` applies to ``J W``, whose manipulability
+falls about as ``L``.
 
 Because ``T_vir,p`` lies on a chain rooted at the RCM whose last base joint slides along its
 own z axis, the snake base's z line passes through the RCM by construction; the only RCM error
@@ -67,26 +69,40 @@ class DualStepParams:
     )
     insertion_length: float = param(
         1.0,
-        gt=0.0,
+        ge=1e-3,
         le=10.0,
         unit="m",
         doc="metric of step (i)'s least-norm solve: an insertion of L metres costs as much as "
         "1 rad of a snake coordinate (a column weight L on the insertion joint); 1 m: the "
-        "paper's plain J†. Smaller: the snake bends more and the arm inserts less",
+        "paper's plain J†. Smaller: the snake bends more and the arm inserts less. "
+        "virtual.mu0 is judged on the weighted Jacobian, whose manipulability falls about "
+        "as L: scale mu0 with L to keep the damping where it was",
     )
 
     def __post_init__(self) -> None:
         check_bounds(self)
 
     def _problems(self) -> list[tuple[str, str]]:
-        return virtual_joint_problems(self.virtual_joints)
+        return virtual_joint_problems(self.virtual_joints, self.insertion_length)
 
 
-def virtual_joint_problems(joints: tuple[str, ...]) -> list[tuple[str, str]]:
-    """``[("virtual_joints", expected)]`` if ``joints`` names a joint the virtual base lacks."""
+def virtual_joint_problems(
+    joints: tuple[str, ...], insertion_length: float = 1.0
+) -> list[tuple[str, str]]:
+    """``[(key, expected)]`` if ``joints`` names a joint the virtual base lacks, or if an
+    ``insertion_length`` is set for a virtual base without the insertion (it would do
+    nothing)."""
     bad = [j for j in joints if j not in BASE_JOINTS]
     if bad:
         return [("virtual_joints", f"unknown joint {bad[0]!r}; valid: {', '.join(BASE_JOINTS)}")]
+    if insertion_length != 1.0 and "insertion" not in joints:
+        return [
+            (
+                "insertion_length",
+                "weights the insertion joint, which virtual_joints leaves out: add "
+                "'insertion' or leave insertion_length at 1",
+            )
+        ]
     return []
 
 

@@ -152,7 +152,7 @@ def test_unknown_key_in_the_bench_yaml_is_rejected(tmp_path) -> None:
         (
             "    insertion_length: 1.0",
             "    insertion_length: 0",
-            r"ik\.dual_step\.insertion_length: expected a number > 0 m",
+            r"ik\.dual_step\.insertion_length: expected a number >= 0\.001 m",
         ),
         (
             "  profile: [[0.0, 0.0], [0.1, 0.09]",

@@ -77,6 +77,39 @@ def test_compiled_two_pass_step_equals_the_composition(w0) -> None:
             assert abs(dq[0]) < 0.5 * abs(unweighted[0])
 
 
+def test_a_weighted_joint_stopped_on_its_limit_leaves_the_task_to_the_others() -> None:
+    """With a column weight (3 on joint 0), a step that would take the weighted joint past its
+    limit stops it on the limit and solves the rest of the task with the other joints (the
+    plain least norm over them, computed here by numpy's pseudo-inverse); a velocity limit
+    scales the weighted step as a whole."""
+    rng = np.random.default_rng(3)
+    J = rng.normal(size=(6, 8))
+    q = np.zeros(8)
+    q[0] = 0.99
+    lower, upper = np.full(8, -1.0), np.full(8, 1.0)
+    w = np.array([3.0] + [1.0] * 7)
+    p = DlsParams(mu0=1e-9, error="pose")
+    T_cur, T_des = np.eye(4), np.eye(4)
+    T_des[:3, 3] = J[:3, 0] * 0.05  # mostly joint 0's own motion, 5× its room
+    e = np.empty(6)
+    K.task_error(T_cur, T_des, p.vector(), e)
+    free, _ = damped_step(J, e, params=p, weights=w)
+    assert free[0] > 0.01  # unlimited, it would leave its range
+    mask, jlm = np.zeros(8), JlmParams(enabled=False).vector()
+    out = np.empty(8)
+    cfg = np.vstack([lower, upper, np.full(8, np.inf), w])
+    K.jlm_pose_step(J, T_cur, T_des, q, cfg, mask, jlm, p.vector(), out)
+    assert out[0] == 1.0
+    rest = np.linalg.pinv(J[:, 1:]) @ (e - J[:, 0] * (1.0 - q[0]))
+    np.testing.assert_allclose(out[1:] - q[1:], rest, atol=1e-12)
+    # a velocity limit: the weighted direction, scaled as a whole to the tightest joint
+    q = np.zeros(8)
+    dq_max = np.full(8, 0.5 * np.abs(free).max())
+    cfg = np.vstack([lower, upper, dq_max, w])
+    K.jlm_pose_step(J, T_cur, T_des, q, cfg, mask, jlm, p.vector(), out)
+    np.testing.assert_allclose(out, 0.5 * free, atol=1e-13)
+
+
 def test_a_joint_without_range_is_left_unmodified() -> None:
     """lower == upper divided by zero inside the compiled kernel; now the gain is 1."""
     h = jlm_gains(

@@ -301,11 +301,13 @@ def test_dual_step_kernels_are_the_numpy_steps(world, joints) -> None:
         st = st1
 
 
-def test_insertion_length_is_the_weighted_least_norm_step(world) -> None:
+@pytest.mark.parametrize("joints", [("insertion",), BASE_JOINTS])
+def test_insertion_length_is_the_weighted_least_norm_step(world, joints) -> None:
     """Step (i) with insertion_length L is, computed independently from the virtual chain's
     tip poses (a finite-difference Jacobian and a KKT solve), the step of least
-    Σ (dq_j / w_j)², w = (L, 1, …, 1), that meets the task to first order; L = 1 is the
-    plain step, and the smaller L, the less the step inserts."""
+    Σ (dq_j / w_j)², w = L on the insertion and 1 elsewhere, that meets the task to first
+    order — with the insertion alone (column 0) and with the whole ball joint (column 3);
+    L = 1 is the plain step, and the smaller L, the less the step inserts."""
     from i2snake.control.dls import DlsParams
     from i2snake.control.jlm import JlmParams
 
@@ -314,6 +316,7 @@ def test_insertion_length_is_the_weighted_least_norm_step(world) -> None:
 
     def make(L):  # undamped, no JLM, the decoupled Δx: the step is exactly the weighted solve
         p = DualStepParams(
+            virtual_joints=joints,
             insertion_length=L,
             virtual=DlsParams(mu0=1e-14, error="pose"),
             jlm=JlmParams(enabled=False),
@@ -323,20 +326,26 @@ def test_insertion_length_is_the_weighted_least_norm_step(world) -> None:
         )
 
     ik1 = make(1.0)
+    cols = ik1.cols
     st = ik1.initial_state(home, q_snake)
     T_goal = ik1.tip_pose(st)
     T_goal[:3, 3] += ik1.T_world_rcm[:3, :3] @ np.array([0.002, -0.001, 0.003])
     T_goal[:3, :3] = pin.exp3(np.array([0.01, -0.02, 0.015])) @ T_goal[:3, :3]
     T_goal_base = ik1.T_base_world @ T_goal
-    x0 = np.concatenate([[st.q_base[3]], st.q_snake])  # insertion + the snake's 7
+    qv0 = np.concatenate([st.q_base, st.q_snake])
+    x0 = qv0[cols]
+    n = len(cols)
+    ins = list(cols).index(BASE_JOINTS.index("insertion"))
 
-    def tip(x):  # the virtual chain's tip (arm base frame) at insertion x[0], snake x[1:]
-        return ik1.vchain.tip_pose(np.concatenate([st.q_base[:3], x]))
+    def tip(x):  # the virtual chain's tip (arm base frame) with the enabled coordinates x
+        qv = qv0.copy()
+        qv[cols] = x
+        return ik1.vchain.tip_pose(qv)
 
     h = 1e-6
-    J = np.empty((6, 8))
-    for j in range(8):
-        dx = np.zeros(8)
+    J = np.empty((6, n))
+    for j in range(n):
+        dx = np.zeros(n)
         dx[j] = h
         Tp, Tm = tip(x0 + dx), tip(x0 - dx)
         J[:3, j] = (Tp[:3, 3] - Tm[:3, 3]) / (2 * h)
@@ -345,15 +354,25 @@ def test_insertion_length_is_the_weighted_least_norm_step(world) -> None:
     shares = []
     for L in (1.0, 0.2, 0.03):
         st1 = make(L).step(st, T_goal)
-        dx = np.concatenate([[st1.q_base[3]], st1.q_snake]) - x0
-        Winv2 = np.diag(np.r_[L, np.ones(7)] ** -2.0)  # min dxᵀ W⁻² dx  s.t.  J dx = e
-        kkt = np.block([[Winv2, J.T], [J, np.zeros((6, 6))]])
-        ref = np.linalg.solve(kkt, np.r_[np.zeros(8), e])[:8]
+        dx = np.concatenate([st1.q_base, st1.q_snake])[cols] - x0
+        w = np.ones(n)
+        w[ins] = L
+        kkt = np.block([[np.diag(w**-2.0), J.T], [J, np.zeros((6, 6))]])  # min dxᵀW⁻²dx, J dx = e
+        ref = np.linalg.solve(kkt, np.r_[np.zeros(n), e])[:n]
         np.testing.assert_allclose(dx, ref, atol=1e-6 * np.abs(ref).max())
-        shares.append(abs(dx[0]))
+        shares.append(abs(dx[ins]))
     assert shares[0] > shares[1] > shares[2]
-    with pytest.raises(InvalidInput, match="insertion_length"):
-        DualStepParams(insertion_length=0.0)
+
+
+def test_insertion_length_out_of_its_range_or_without_the_insertion_is_refused() -> None:
+    from i2snake.config.schema import FieldProblem
+
+    for bad in (0.0, -0.1, 1e-300, 11.0, float("nan"), None, "0.05", True):
+        with pytest.raises(InvalidInput, match=r"insertion_length: expected a (finite )?number"):
+            DualStepParams(insertion_length=bad)
+    with pytest.raises(FieldProblem, match="insertion_length: weights the insertion joint"):
+        DualStepParams(virtual_joints=(), insertion_length=0.05)
+    DualStepParams(virtual_joints=(), insertion_length=1.0)  # the paper's metric: nothing to say
 
 
 def test_snake_step_is_the_full_steps_snake(world) -> None:
