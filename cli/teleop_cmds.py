@@ -152,9 +152,9 @@ def _print_summary(summary, verdict=None, *, robot: bool = False, emulated: bool
         Console(markup=False).print(v)
 
 
-def _junit(path: Path, name: str, verdict, summary) -> None:
-    """The verdict as a JUnit report: a test case per criterion, named by the criterion alone
-    (a measure not taken fails with the reason in its message, under the same name)."""
+def _junit_suite(name: str, verdict, summary) -> str:
+    """The verdict as a JUnit test suite: a test case per criterion, named by the criterion
+    alone (a measure not taken fails with the reason in its message, under the same name)."""
     from i2snake.runtime.session import BOUND_SIGNS
 
     cases = []
@@ -167,28 +167,38 @@ def _junit(path: Path, name: str, verdict, summary) -> None:
             f'  <testcase classname={quoteattr(name)} name={quoteattr(key)} time="0">{body}</testcase>'
         )
     failures = sum(1 for _, ok, _, _ in verdict.checks if not ok)
-    _write_junit(
-        path,
+    return (
         f'<testsuite name={quoteattr(name)} tests="{len(cases)}" failures="{failures}" '
         f'errors="0" time="{summary.wall_seconds:.3f}">\n' + "\n".join(cases) + "\n"
-        f"  <system-out>{escape(json_text(summary.contract()))}</system-out>\n</testsuite>\n",
+        f"  <system-out>{escape(json_text(summary.contract()))}</system-out>\n</testsuite>\n"
     )
 
 
-def _junit_error(path: Path, name: str, message: str) -> None:
-    """A JUnit report of a scenario that could not run (a bad file or value): one test case
+def _junit_error_suite(name: str, message: str) -> str:
+    """The JUnit suite of a scenario that could not run (a bad file or value): one test case
     in error, not a failure — CI tells a broken scenario from a failing one."""
-    _write_junit(
-        path,
+    return (
         f'<testsuite name={quoteattr(name)} tests="1" failures="0" errors="1" time="0">\n'
         f'  <testcase classname={quoteattr(name)} name="scenario" time="0">'
-        f"<error message={quoteattr(message)}/></testcase>\n</testsuite>\n",
+        f"<error message={quoteattr(message)}/></testcase>\n</testsuite>\n"
     )
 
 
-def _write_junit(path: Path, suite: str) -> None:
+def _write_junit(path: Path, suites: list[str], several: bool = False) -> None:
+    """One scenario's suite is the report's root (as it always was); the suites of a run of
+    ``several`` go in a ``<testsuites>`` root, however many have ended."""
     path.parent.mkdir(parents=True, exist_ok=True)  # reports/junit.xml: as pytest makes it
-    path.write_text('<?xml version="1.0" encoding="UTF-8"?>\n' + suite, encoding="utf-8")
+    body = "<testsuites>\n" + "".join(suites) + "</testsuites>\n" if several else suites[0]
+    path.write_text('<?xml version="1.0" encoding="UTF-8"?>\n' + body, encoding="utf-8")
+
+
+def _error_text(exc: BaseException) -> str:
+    """An error as the command's one line says it (:func:`run_guarded`'s words)."""
+    if isinstance(exc, click.ClickException):
+        return exc.format_message()
+    if isinstance(exc, OSError):
+        return f"{exc.filename}: {exc.strerror or exc}" if exc.filename else str(exc)
+    return str(exc)
 
 
 def _record_options(f):
@@ -256,13 +266,56 @@ def _real_runner(emulate: bool, hardware: Path | None):
     return lambda sc, **kw: run_scenario_emulated(sc, hardware=hw, **kw)
 
 
+def _run_one(sc_file: Path, runner, junit, record, overwrite, ft_samples):
+    """Load and run one scenario file: ``(scenario, summary, verdict)``; a file or value that
+    cannot run raises its one-line error."""
+    from i2snake.teleop.config import load_scenario
+
+    sc = load_scenario(sc_file)
+    inputs = _scenario_inputs(sc)
+    if junit is not None and any(_same_file(junit, p) for p in inputs):
+        raise click.ClickException(f"--junit {junit}: that is one of this run's inputs")
+    check_recording(record, overwrite, *inputs, ft_samples=ft_samples)
+    sc = _with_ft_samples(sc, ft_samples)
+    prog, cb = _progress(sc.duration, sc.name)
+    rec = {"record": record, "overwrite_record": overwrite}
+    if prog is not None:
+        with prog:
+            summary, verdict = runner(sc, progress=cb, **rec)
+    else:
+        summary, verdict = runner(sc, **rec)
+    return sc, summary, verdict
+
+
+def _inputs_of(sc_file: Path) -> list[Path]:
+    """The files a scenario file's run reads (:func:`_scenario_inputs`), or the file alone if
+    it does not load."""
+    from i2snake.errors import I2SnakeError
+    from i2snake.teleop.config import load_scenario
+
+    try:
+        return _scenario_inputs(load_scenario(sc_file))
+    except (I2SnakeError, OSError):
+        return [sc_file]
+
+
+def _scenario_doc(sc, summary, verdict) -> dict:
+    return {
+        "scenario": sc.name,
+        "passed": verdict.passed,
+        "summary": summary.contract(),
+        "criteria": verdict.rows(),
+    }
+
+
 @click.command()
-@click.argument("scenario_path", metavar="NAME|FILE.yaml")
+@click.argument("scenario_paths", metavar="NAME|FILE.yaml...", nargs=-1, required=True)
 @click.option("--json", "as_json", is_flag=True, help="Print the summary and the verdict as JSON.")
 @click.option(
     "--junit",
     type=click.Path(dir_okay=False, path_type=Path),
-    help="Write JUnit XML (one test case per criterion).",
+    help="Write JUnit XML (one test case per criterion; with several scenarios a test suite "
+    "each, written as each one ends).",
 )
 @_record_options
 @click.option(
@@ -275,7 +328,7 @@ def _real_runner(emulate: bool, hardware: Path | None):
 @_backend_options
 @run_guarded
 def simulate(
-    scenario_path: str,
+    scenario_paths: tuple[str, ...],
     as_json: bool,
     junit: Path | None,
     record: Path | None,
@@ -285,12 +338,17 @@ def simulate(
     emulate: bool,
     hardware: Path | None,
 ) -> None:
-    """Run a scenario headless and check its pass criteria; exit 1 if one fails.
+    """Run scenarios headless and check their pass criteria; exit 1 if one fails.
 
     A scenario that cannot run (a bad file, key or value) exits 1 too, with its one-line
     error; with --junit its report then holds one test case in error (not a failure), so a
     CI tells a broken scenario from a failing one.  Each criterion's test case is named by
     the criterion alone, in every run (JSON: "criterion").
+
+    Several scenarios run one after the other, each to its end even when one before it
+    failed or could not run; a table of their verdicts ends the run (JSON: {"passed",
+    "scenarios": [...]}, a scenario that could not run with its "error"), and the exit code
+    is 1 if any did not pass. --record takes one scenario.
 
     A scenario (scenarios/*.yaml) is a scene, a master script, a handle-wrench script, where
     the platform starts, and the criteria: tip tracking error, RCM error, contact force, no
@@ -308,65 +366,98 @@ def simulate(
       i2snake simulate scenarios/insertion_oesophagus.yaml
       i2snake simulate nullspace_elbow --junit report.xml
       i2snake simulate my_test            # ./my_test.yaml (no shipped my_test)
+      i2snake simulate demo nullspace_elbow lookback_free --junit reports/sim.xml
       i2snake simulate lookback_free --backend real --emulate
     """
     from i2snake.errors import I2SnakeError
     from i2snake.runtime.session import run_scenario
-    from i2snake.teleop.config import load_scenario
 
     _check_backend_options(backend, emulate, hardware)
-    if backend == "real":
-        run_scenario = _real_runner(emulate, hardware)
-    try:
-        sc_file = _resolve_scenario(scenario_path)
-    except I2SnakeError:
-        sc_file = Path(scenario_path)  # (load_scenario says why, below)
-    name, inputs = _suite_name(sc_file), [sc_file]
+    runner = _real_runner(emulate, hardware) if backend == "real" else run_scenario
+    if record is not None and len(scenario_paths) > 1:
+        raise click.UsageError(
+            f"--record takes one scenario, and {len(scenario_paths)} are given: record each "
+            "on its own"
+        )
+    files = []
+    for arg in scenario_paths:
+        try:
+            files.append(_resolve_scenario(arg))
+        except I2SnakeError:
+            files.append(Path(arg))  # (load_scenario says why, when it runs)
     if junit is not None:
-        if _same_file(junit, sc_file):
+        if any(_same_file(junit, f) for f in files):
             raise click.ClickException(f"--junit {junit}: that is one of this run's inputs")
         if record is not None and Path(junit).resolve() == Path(record).resolve():
             raise click.ClickException(f"--junit {junit}: that is the --record file")
-        check_writable(junit, "--junit")  # now, not after the run
-    try:
-        sc = load_scenario(sc_file)
-        name, inputs = sc.name, _scenario_inputs(sc)
-        if junit is not None and any(_same_file(junit, p) for p in inputs):
+        if len(files) > 1 and any(_same_file(junit, p) for f in files for p in _inputs_of(f)):
+            # (refused at once: a report written after the first scenario would overwrite it)
             raise click.ClickException(f"--junit {junit}: that is one of this run's inputs")
-        check_recording(record, overwrite, *inputs, ft_samples=ft_samples)
-        sc = _with_ft_samples(sc, ft_samples)
-        prog, cb = _progress(sc.duration, sc.name)
-        rec = {"record": record, "overwrite_record": overwrite}
-        if prog is not None:
-            with prog:
-                summary, verdict = run_scenario(sc, progress=cb, **rec)
+        check_writable(junit, "--junit")  # now, not after the run
+    errors = (I2SnakeError, click.ClickException, OSError)
+    if len(files) == 1:
+        sc_file = files[0]
+        try:
+            sc, summary, verdict = _run_one(sc_file, runner, junit, record, overwrite, ft_samples)
+        except errors as exc:
+            if junit is not None and not any(_same_file(junit, p) for p in _inputs_of(sc_file)):
+                _write_junit(junit, [_junit_error_suite(_suite_name(sc_file), _error_text(exc))])
+            raise
+        if as_json:
+            echo_json(_scenario_doc(sc, summary, verdict))
         else:
-            summary, verdict = run_scenario(sc, **rec)
-    except (I2SnakeError, click.ClickException, OSError) as exc:
-        if junit is not None and not any(_same_file(junit, p) for p in inputs):
-            if isinstance(exc, click.ClickException):
-                text = exc.format_message()
-            elif isinstance(exc, OSError):  # (as run_guarded words it)
-                text = f"{exc.filename}: {exc.strerror or exc}" if exc.filename else str(exc)
-            else:
-                text = str(exc)
-            _junit_error(junit, name, text)
-        raise
+            _print_summary(summary, verdict, emulated=backend == "real")
+        if junit is not None:  # after the summary: a report that cannot be written loses nothing
+            _write_junit(junit, [_junit_suite(sc.name, verdict, summary)])
+        if not verdict.passed:
+            sys.exit(1)
+        return
+
+    suites: list[str] = []
+    docs: list[dict] = []
+    for k, sc_file in enumerate(files, start=1):
+        name = _suite_name(sc_file)
+        if not as_json:
+            click.echo(f"[{k}/{len(files)}] {name} ({sc_file})")
+        try:
+            sc, summary, verdict = _run_one(sc_file, runner, junit, None, False, ft_samples)
+        except errors as exc:
+            text = _error_text(exc)
+            click.echo(f"Error: {name}: {text}", err=True)
+            suites.append(_junit_error_suite(name, text))
+            docs.append({"scenario": name, "file": str(sc_file), "passed": False, "error": text})
+        else:
+            if not as_json:
+                _print_summary(summary, verdict, emulated=backend == "real")
+            suites.append(_junit_suite(sc.name, verdict, summary))
+            docs.append({**_scenario_doc(sc, summary, verdict), "file": str(sc_file)})
+        if junit is not None:  # each scenario's report as it ends: a Ctrl-C keeps the others
+            _write_junit(junit, suites, several=True)
+    passed = all(d["passed"] for d in docs)
     if as_json:
-        echo_json(
-            {
-                "scenario": sc.name,
-                "passed": verdict.passed,
-                "summary": summary.contract(),
-                "criteria": verdict.rows(),
-            }
-        )
+        echo_json({"passed": passed, "scenarios": docs})
     else:
-        _print_summary(summary, verdict, emulated=backend == "real")
-    if junit is not None:  # after the summary: a report that cannot be written loses nothing
-        _junit(junit, sc.name, verdict, summary)
-    if not verdict.passed:
+        _print_verdicts(docs)
+    if not passed:
         sys.exit(1)
+
+
+def _print_verdicts(docs: list[dict]) -> None:
+    """The table that ends a run of several scenarios: each one's verdict, and what failed."""
+    from rich.console import Console
+    from rich.table import Table
+
+    n_pass = sum(1 for d in docs if d["passed"])
+    t = Table(title=f"{n_pass} of {len(docs)} scenarios passed")
+    for col in ("scenario", "result", "failed criteria / error"):
+        t.add_column(col)
+    for d in docs:
+        if "error" in d:
+            t.add_row(d["scenario"], "ERROR", d["error"])
+            continue
+        failed = ", ".join(r["criterion"] for r in d["criteria"] if not r["passed"])
+        t.add_row(d["scenario"], "pass" if d["passed"] else "FAIL", failed)
+    Console(markup=False).print(t)
 
 
 @click.command()

@@ -423,3 +423,103 @@ def test_a_junit_report_spares_a_scenario_named_without_yaml_its_scene_and_the_r
     (tmp_path / "named.yaml").write_text(broken.replace("name: t", "name: my_run"))
     CliRunner().invoke(main, ["simulate", "named.yaml", "--junit", "j.xml"])
     assert '<testsuite name="my_run"' in (tmp_path / "j.xml").read_text()
+
+
+def _scenarios_for_ci(tmp_path):
+    """Three scenario files of a CI's kind: one that passes, one that fails a criterion, one
+    that cannot run."""
+    (tmp_path / "m.csv").write_text("t,x,y,z,qx,qy,qz,qw,grip,pedal\n0,0,0,0,0,0,0,1,0,none\n")
+    files = {}
+    for name, extra in (
+        ("ok", "  criteria: {no_limit_violations: true}\n"),
+        ("fails", "  criteria: {tip_tracking_error_max: 0.005}\n"),  # never measured: fails
+        ("broken", "  duraton: 1.0\n"),
+    ):
+        duration = "" if name == "broken" else "  duration: 0.05\n"
+        files[name] = tmp_path / f"{name}.yaml"
+        files[name].write_text(f"scenario:\n  name: {name}\n  master: m.csv\n" + duration + extra)
+    return files
+
+
+def test_several_scenarios_run_to_the_end_with_a_suite_each_and_exit_1(tmp_path):
+    """A CI runs its scenarios in one call: each runs even after one before it failed or
+    could not run; the report has a test suite each, the JSON a document each, the exit
+    code is 1, and a table ends the run."""
+    import xml.etree.ElementTree as ET
+
+    f = _scenarios_for_ci(tmp_path)
+    report = tmp_path / "reports" / "sim.xml"
+    args = ["simulate", str(f["fails"]), str(f["broken"]), str(f["ok"]), "--junit", str(report)]
+    r = CliRunner().invoke(main, args)
+    assert r.exit_code == 1, r.output
+    assert "[3/3] ok" in r.stdout and "1 of 3 scenarios passed" in r.stdout, r.stdout
+    assert "Error: broken:" in r.stderr and "duraton: unknown key" in r.stderr, r.stderr
+    root = ET.parse(report).getroot()
+    assert root.tag == "testsuites"
+    suites = {s.get("name"): s for s in root.findall("testsuite")}
+    assert list(suites) == ["fails", "broken", "ok"]
+    assert (suites["fails"].get("failures"), suites["fails"].get("errors")) == ("1", "0")
+    assert (suites["broken"].get("failures"), suites["broken"].get("errors")) == ("0", "1")
+    assert (suites["ok"].get("failures"), suites["ok"].get("errors")) == ("0", "0")
+    r = CliRunner().invoke(main, [*args[:4], "--json"])
+    assert r.exit_code == 1
+    doc = json.loads(r.stdout)
+    assert doc["passed"] is False
+    assert [(d["scenario"], d["passed"]) for d in doc["scenarios"]] == [
+        ("fails", False),
+        ("broken", False),
+        ("ok", True),
+    ]
+    assert "duraton: unknown key" in doc["scenarios"][1]["error"]
+    assert doc["scenarios"][2]["criteria"][0]["criterion"] == "limit_violations"
+    # all passing: exit 0
+    r = CliRunner().invoke(main, ["simulate", str(f["ok"]), str(f["ok"]), "--junit", str(report)])
+    assert r.exit_code == 0, r.output
+    assert len(ET.parse(report).getroot().findall("testsuite")) == 2
+
+
+def test_several_scenarios_refuse_a_record_and_a_report_over_any_ones_input(tmp_path, monkeypatch):
+    from i2snake.runtime import session
+
+    def must_not_run(*a, **k):
+        raise AssertionError("ran a scenario of a run that is refused")
+
+    monkeypatch.setattr(session, "run_scenario", must_not_run)
+    f = _scenarios_for_ci(tmp_path)
+    two = [str(f["ok"]), str(f["fails"])]
+    r = CliRunner().invoke(main, ["simulate", *two, "--record", str(tmp_path / "r.mcap")])
+    assert r.exit_code == 2 and "--record takes one scenario, and 2 are given" in r.output
+    master = tmp_path / "m.csv"
+    before = master.read_text()
+    # the second scenario's master script: refused before the first runs and writes a report
+    r = CliRunner().invoke(main, ["simulate", *two, "--junit", str(master)])
+    assert r.exit_code == 1 and "one of this run's inputs" in r.output, r.output
+    assert master.read_text() == before
+
+
+def test_a_stop_during_the_second_scenario_keeps_the_first_ones_report(tmp_path, monkeypatch):
+    import xml.etree.ElementTree as ET
+
+    from i2snake.runtime import session
+
+    real = session.run_scenario
+    calls = []
+
+    def stopped_on_the_second(sc, **kw):
+        calls.append(sc.name)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(sc, **kw)
+
+    monkeypatch.setattr(session, "run_scenario", stopped_on_the_second)
+    f = _scenarios_for_ci(tmp_path)
+    report = tmp_path / "sim.xml"
+    r = CliRunner().invoke(
+        main, ["simulate", str(f["ok"]), str(f["fails"]), str(f["ok"]), "--junit", str(report)]
+    )
+    assert calls == ["ok", "fails"]
+    assert r.exit_code != 0
+    root = ET.parse(report).getroot()
+    assert root.tag == "testsuites"  # the report of a run of several, however many ended
+    (suite,) = root.findall("testsuite")
+    assert suite.get("name") == "ok" and suite.get("errors") == "0"
