@@ -152,6 +152,15 @@ def _print_summary(summary, verdict=None, *, robot: bool = False, emulated: bool
         Console(markup=False).print(v)
 
 
+_XML_INVALID = "".join(chr(c) for c in range(32) if chr(c) not in "\t\n\r")
+
+
+def _x(text: str) -> str:
+    """``text`` without the control characters XML 1.0 cannot hold (one in a scenario's
+    name or an error made the whole report unreadable)."""
+    return str(text).translate({ord(c): None for c in _XML_INVALID})
+
+
 def _junit_suite(name: str, verdict, summary) -> str:
     """The verdict as a JUnit test suite: a test case per criterion, named by the criterion
     alone (a measure not taken fails with the reason in its message, under the same name)."""
@@ -162,13 +171,14 @@ def _junit_suite(name: str, verdict, summary) -> str:
         verdict.checks, verdict.bounds, verdict.criteria, strict=True
     ):
         why = f"{crit} = {measured:.6g}, wanted {BOUND_SIGNS[bound]} {limit:.6g}"
-        body = "" if ok else f"<failure message={quoteattr(why)}/>"
+        body = "" if ok else f"<failure message={quoteattr(_x(why))}/>"
         cases.append(
-            f'  <testcase classname={quoteattr(name)} name={quoteattr(key)} time="0">{body}</testcase>'
+            f"  <testcase classname={quoteattr(_x(name))} name={quoteattr(_x(key))} "
+            f'time="0">{body}</testcase>'
         )
     failures = sum(1 for _, ok, _, _ in verdict.checks if not ok)
     return (
-        f'<testsuite name={quoteattr(name)} tests="{len(cases)}" failures="{failures}" '
+        f'<testsuite name={quoteattr(_x(name))} tests="{len(cases)}" failures="{failures}" '
         f'errors="0" time="{summary.wall_seconds:.3f}">\n' + "\n".join(cases) + "\n"
         f"  <system-out>{escape(json_text(summary.contract()))}</system-out>\n</testsuite>\n"
     )
@@ -178,9 +188,9 @@ def _junit_error_suite(name: str, message: str) -> str:
     """The JUnit suite of a scenario that could not run (a bad file or value): one test case
     in error, not a failure — CI tells a broken scenario from a failing one."""
     return (
-        f'<testsuite name={quoteattr(name)} tests="1" failures="0" errors="1" time="0">\n'
-        f'  <testcase classname={quoteattr(name)} name="scenario" time="0">'
-        f"<error message={quoteattr(message)}/></testcase>\n</testsuite>\n"
+        f'<testsuite name={quoteattr(_x(name))} tests="1" failures="0" errors="1" time="0">\n'
+        f'  <testcase classname={quoteattr(_x(name))} name="scenario" time="0">'
+        f"<error message={quoteattr(_x(message))}/></testcase>\n</testsuite>\n"
     )
 
 
@@ -189,7 +199,37 @@ def _write_junit(path: Path, suites: list[str], several: bool = False) -> None:
     ``several`` go in a ``<testsuites>`` root, however many have ended."""
     path.parent.mkdir(parents=True, exist_ok=True)  # reports/junit.xml: as pytest makes it
     body = "<testsuites>\n" + "".join(suites) + "</testsuites>\n" if several else suites[0]
-    path.write_text('<?xml version="1.0" encoding="UTF-8"?>\n' + body, encoding="utf-8")
+    # a new file moved into place: a stop while it is written leaves the last report whole
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text('<?xml version="1.0" encoding="UTF-8"?>\n' + body, encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def _is_report(path: Path) -> bool:
+    """Whether ``path`` holds a JUnit report this command could have written (or nothing)."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(64).lstrip()
+    except OSError:
+        return True  # (check_writable says what is wrong with it)
+    return not head or head.startswith((b"<?xml", b"<testsuite"))
+
+
+def _try_write_junit(junit: Path, suites: list[str], said: str | None) -> str | None:
+    """Rewrite a run of several's report; a report that cannot be written is said once on
+    stderr and the run goes on (tried again after the next scenario). Returns the error, or
+    None once written."""
+    try:
+        _write_junit(junit, suites, several=True)
+    except OSError as exc:
+        text = _error_text(exc)
+        if said is None:
+            click.echo(
+                f"Error: --junit {junit}: cannot write the report ({text}); the scenarios go on",
+                err=True,
+            )
+        return text
+    return None
 
 
 def _error_text(exc: BaseException) -> str:
@@ -296,7 +336,22 @@ def _inputs_of(sc_file: Path) -> list[Path]:
     try:
         return _scenario_inputs(load_scenario(sc_file))
     except (I2SnakeError, OSError):
-        return [sc_file]
+        pass
+    # it does not load (a typo in a key): the files its text names are still inputs
+    from i2snake.config.schema import load_yaml
+
+    out = [sc_file]
+    try:
+        raw = load_yaml(sc_file)
+    except (I2SnakeError, OSError):
+        return out
+    body = raw.get("scenario") if isinstance(raw, dict) else None
+    if isinstance(body, dict):
+        for key in ("master", "wrench", "calibration", "scene"):
+            v = body.get(key)
+            if isinstance(v, str) and v and (key != "scene" or Path(v).suffix in (".yaml", ".yml")):
+                out.append(Path(v) if Path(v).is_absolute() else Path(sc_file).parent / v)
+    return out
 
 
 def _scenario_doc(sc, summary, verdict) -> dict:
@@ -345,10 +400,12 @@ def simulate(
     CI tells a broken scenario from a failing one.  Each criterion's test case is named by
     the criterion alone, in every run (JSON: "criterion").
 
-    Several scenarios run one after the other, each to its end even when one before it
-    failed or could not run; a table of their verdicts ends the run (JSON: {"passed",
-    "scenarios": [...]}, a scenario that could not run with its "error"), and the exit code
-    is 1 if any did not pass. --record takes one scenario.
+    Given more than one, the scenarios run one after the other, each to its end even when
+    one before it failed or could not run; a table of their verdicts ends the run (JSON:
+    {"passed", "scenarios": [...]}, a scenario that could not run with its "error"; JUnit: a
+    <testsuites> root, a suite each), and the exit code is 1 if any did not pass. With one
+    (a glob that matched one file too) the output is one scenario's. --record takes one
+    scenario. A --junit file that is not a JUnit report is never replaced.
 
     A scenario (scenarios/*.yaml) is a scene, a master script, a handle-wrench script, where
     the platform starts, and the criteria: tip tracking error, RCM error, contact force, no
@@ -374,10 +431,15 @@ def simulate(
 
     _check_backend_options(backend, emulate, hardware)
     runner = _real_runner(emulate, hardware) if backend == "real" else run_scenario
-    if record is not None and len(scenario_paths) > 1:
+    n = len(scenario_paths)
+    if n > 1 and record is not None:
         raise click.UsageError(
-            f"--record takes one scenario, and {len(scenario_paths)} are given: record each "
-            "on its own"
+            f"--record takes one scenario, and {n} are given: record each on its own"
+        )
+    if n > 1 and (ft_samples or overwrite):
+        given = "--ft-samples" if ft_samples else "--overwrite"
+        raise click.UsageError(
+            f"{given} goes with --record, which takes one scenario, and {n} are given"
         )
     files = []
     for arg in scenario_paths:
@@ -390,9 +452,14 @@ def simulate(
             raise click.ClickException(f"--junit {junit}: that is one of this run's inputs")
         if record is not None and Path(junit).resolve() == Path(record).resolve():
             raise click.ClickException(f"--junit {junit}: that is the --record file")
-        if len(files) > 1 and any(_same_file(junit, p) for f in files for p in _inputs_of(f)):
+        if any(_same_file(junit, p) for f in files for p in _inputs_of(f)):
             # (refused at once: a report written after the first scenario would overwrite it)
             raise click.ClickException(f"--junit {junit}: that is one of this run's inputs")
+        if Path(junit).is_file() and not _is_report(Path(junit)):
+            raise click.ClickException(
+                f"--junit {junit}: a file that is not a JUnit report is there, and is not "
+                "replaced (remove it, or name another)"
+            )
         check_writable(junit, "--junit")  # now, not after the run
     errors = (I2SnakeError, click.ClickException, OSError)
     if len(files) == 1:
@@ -415,14 +482,21 @@ def simulate(
 
     suites: list[str] = []
     docs: list[dict] = []
+    report_error: str | None = None
     for k, sc_file in enumerate(files, start=1):
         name = _suite_name(sc_file)
         if not as_json:
             click.echo(f"[{k}/{len(files)}] {name} ({sc_file})")
         try:
-            sc, summary, verdict = _run_one(sc_file, runner, junit, None, False, ft_samples)
-        except errors as exc:
-            text = _error_text(exc)
+            sc, summary, verdict = _run_one(sc_file, runner, junit, None, False, False)
+        except Exception as exc:  # one scenario's end is not the run's
+            if isinstance(exc, errors):
+                text = _error_text(exc)
+            else:  # a bug of ours: its traceback for the report, and the others still run
+                import traceback
+
+                traceback.print_exc(file=sys.stderr)
+                text = f"internal error: {type(exc).__name__}: {exc}"
             click.echo(f"Error: {name}: {text}", err=True)
             suites.append(_junit_error_suite(name, text))
             docs.append({"scenario": name, "file": str(sc_file), "passed": False, "error": text})
@@ -432,12 +506,16 @@ def simulate(
             suites.append(_junit_suite(sc.name, verdict, summary))
             docs.append({**_scenario_doc(sc, summary, verdict), "file": str(sc_file)})
         if junit is not None:  # each scenario's report as it ends: a Ctrl-C keeps the others
-            _write_junit(junit, suites, several=True)
-    passed = all(d["passed"] for d in docs)
+            report_error = _try_write_junit(junit, suites, report_error)
+    passed = all(d["passed"] for d in docs) and report_error is None
     if as_json:
         echo_json({"passed": passed, "scenarios": docs})
     else:
         _print_verdicts(docs)
+    if report_error is not None:
+        raise click.ClickException(
+            f"--junit {junit}: the report could not be written: {report_error}"
+        )
     if not passed:
         sys.exit(1)
 

@@ -523,3 +523,82 @@ def test_a_stop_during_the_second_scenario_keeps_the_first_ones_report(tmp_path,
     assert root.tag == "testsuites"  # the report of a run of several, however many ended
     (suite,) = root.findall("testsuite")
     assert suite.get("name") == "ok" and suite.get("errors") == "0"
+
+
+def test_a_report_is_never_written_over_a_file_a_broken_scenario_names(tmp_path):
+    """A scenario that does not load (a typo in a key) still names its master and scene:
+    --junit onto either was replaced by the report, with one scenario or several; and a file
+    that is not a report is not replaced either."""
+    f = _scenarios_for_ci(tmp_path)
+    master = tmp_path / "m.csv"
+    before = master.read_text()
+    for args in ([str(f["broken"])], [str(f["ok"]), str(f["broken"])]):
+        r = CliRunner().invoke(main, ["simulate", *args, "--junit", str(master)])
+        assert r.exit_code == 1 and "one of this run's inputs" in r.output, r.output
+        assert master.read_text() == before
+    notes = tmp_path / "notes.txt"
+    notes.write_text("my notes\n")
+    r = CliRunner().invoke(main, ["simulate", str(f["ok"]), "--junit", str(notes)])
+    assert r.exit_code == 1 and "not a JUnit report" in r.output, r.output
+    assert notes.read_text() == "my notes\n"
+    r = CliRunner().invoke(main, ["simulate", str(f["ok"]), str(f["ok"]), "--ft-samples"])
+    assert r.exit_code == 2 and "--ft-samples goes with --record" in r.output, r.output
+
+
+def test_several_scenarios_go_on_past_a_bug_and_a_report_that_cannot_be_written(
+    tmp_path, monkeypatch
+):
+    """An error of ours in one scenario is its error suite (with its traceback on stderr),
+    and the others run; a report that cannot be written mid-run is said once, the
+    scenarios go on, their JSON is printed, and the run ends in error."""
+    import xml.etree.ElementTree as ET
+
+    from i2snake.runtime import session
+
+    real = session.run_scenario
+    report = tmp_path / "sim.xml"
+    calls = []
+
+    def flaky(sc, **kw):
+        calls.append(sc.name)
+        if len(calls) == 2:
+            raise RuntimeError("a bug")
+        return real(sc, **kw)
+
+    monkeypatch.setattr(session, "run_scenario", flaky)
+    f = _scenarios_for_ci(tmp_path)
+    three = [str(f["ok"]), str(f["ok"]), str(f["ok"])]
+    r = CliRunner().invoke(main, ["simulate", *three, "--junit", str(report)])
+    assert r.exit_code == 1 and len(calls) == 3, r.output
+    assert "Traceback" in r.stderr and "Error: ok: internal error: RuntimeError: a bug" in r.stderr
+    errors = [s.get("errors") for s in ET.parse(report).getroot().findall("testsuite")]
+    assert errors == ["0", "1", "0"]
+
+    def report_becomes_a_folder(sc, **kw):
+        calls.append(sc.name)
+        if report.exists() and not report.is_dir():
+            report.unlink()
+            report.mkdir()
+        return real(sc, **kw)
+
+    monkeypatch.setattr(session, "run_scenario", report_becomes_a_folder)
+    calls.clear()
+    r = CliRunner().invoke(main, ["simulate", *three, "--junit", str(report), "--json"])
+    assert len(calls) == 3 and r.exit_code == 1, r.output
+    assert r.stderr.count("cannot write the report") == 1, r.stderr
+    assert "the report could not be written" in r.stderr
+    doc = json.loads(r.stdout)
+    assert [d["passed"] for d in doc["scenarios"]] == [True, True, True]
+
+
+def test_a_control_character_in_a_name_leaves_the_report_readable(tmp_path):
+    import xml.etree.ElementTree as ET
+
+    f = _scenarios_for_ci(tmp_path)
+    text = f["ok"].read_text().replace("name: ok", 'name: "o\\x01k"')
+    f["ok"].write_text(text)
+    report = tmp_path / "r.xml"
+    for args in ([str(f["ok"])], [str(f["ok"]), str(f["broken"])]):
+        CliRunner().invoke(main, ["simulate", *args, "--junit", str(report)])
+        names = [s.get("name") for s in ET.parse(report).getroot().iter("testsuite")]
+        assert names[0] == "ok", names
