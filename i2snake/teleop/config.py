@@ -254,6 +254,8 @@ class Scenario:
         return None
 
     def _problems(self) -> list[tuple[str, str]]:
+        if not self.name.strip():  # a report's suite, a recording's label: named by it
+            return [("name", "expected a name, got an empty one")]
         why = self.duration_problem(self.duration)
         return [("duration", why)] if why else []
 

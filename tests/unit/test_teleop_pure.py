@@ -383,3 +383,16 @@ def test_a_bad_master_noise_names_its_key(tmp_path, noise, key):
     )
     with pytest.raises(ConfigError, match=rf"master_noise\.{key}"):
         load_scenario(yml)
+
+
+@pytest.mark.parametrize("name", ['""', '"  "'])
+def test_a_scenario_without_a_name_is_refused_by_its_key(tmp_path, name):
+    """An empty name made a JUnit suite named "" (and a recording labelled by nothing)."""
+    from i2snake.errors import ConfigError
+    from i2snake.teleop.config import load_scenario
+
+    (tmp_path / "m.csv").write_text(STILL)
+    yml = tmp_path / "s.yaml"
+    yml.write_text(f"scenario:\n  name: {name}\n  master: m.csv\n  duration: 1.0\n")
+    with pytest.raises(ConfigError, match=r"scenario\.name: expected a name, got an empty one"):
+        load_scenario(yml)
