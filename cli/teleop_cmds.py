@@ -161,7 +161,15 @@ def _x(text: str) -> str:
     return str(text).translate({ord(c): None for c in _XML_INVALID})
 
 
-def _junit_suite(name: str, verdict, summary) -> str:
+def _properties(file: Path | None) -> str:
+    """A suite's ``<properties>`` in a run of several: the scenario file, which tells apart
+    two scenarios of the same name (JUnit's own place for it; none with one scenario)."""
+    if file is None:
+        return ""
+    return f'  <properties><property name="file" value={quoteattr(_x(str(file)))}/></properties>\n'
+
+
+def _junit_suite(name: str, verdict, summary, file: Path | None = None) -> str:
     """The verdict as a JUnit test suite: a test case per criterion, named by the criterion
     alone (a measure not taken fails with the reason in its message, under the same name)."""
     from i2snake.runtime.session import BOUND_SIGNS
@@ -179,17 +187,21 @@ def _junit_suite(name: str, verdict, summary) -> str:
     failures = sum(1 for _, ok, _, _ in verdict.checks if not ok)
     return (
         f'<testsuite name={quoteattr(_x(name))} tests="{len(cases)}" failures="{failures}" '
-        f'errors="0" time="{summary.wall_seconds:.3f}">\n' + "\n".join(cases) + "\n"
+        f'errors="0" time="{summary.wall_seconds:.3f}">\n'
+        + _properties(file)
+        + "\n".join(cases)
+        + "\n"
         f"  <system-out>{escape(json_text(summary.contract()))}</system-out>\n</testsuite>\n"
     )
 
 
-def _junit_error_suite(name: str, message: str) -> str:
+def _junit_error_suite(name: str, message: str, file: Path | None = None) -> str:
     """The JUnit suite of a scenario that could not run (a bad file or value): one test case
     in error, not a failure — CI tells a broken scenario from a failing one."""
     return (
         f'<testsuite name={quoteattr(_x(name))} tests="1" failures="0" errors="1" time="0">\n'
-        f'  <testcase classname={quoteattr(_x(name))} name="scenario" time="0">'
+        + _properties(file)
+        + f'  <testcase classname={quoteattr(_x(name))} name="scenario" time="0">'
         f"<error message={quoteattr(_x(message))}/></testcase>\n</testsuite>\n"
     )
 
@@ -498,12 +510,12 @@ def simulate(
                 traceback.print_exc(file=sys.stderr)
                 text = f"internal error: {type(exc).__name__}: {exc}"
             click.echo(f"Error: {name}: {text}", err=True)
-            suites.append(_junit_error_suite(name, text))
+            suites.append(_junit_error_suite(name, text, sc_file))
             docs.append({"scenario": name, "file": str(sc_file), "passed": False, "error": text})
         else:
             if not as_json:
                 _print_summary(summary, verdict, emulated=backend == "real")
-            suites.append(_junit_suite(sc.name, verdict, summary))
+            suites.append(_junit_suite(sc.name, verdict, summary, sc_file))
             docs.append({**_scenario_doc(sc, summary, verdict), "file": str(sc_file)})
         if junit is not None:  # each scenario's report as it ends: a Ctrl-C keeps the others
             report_error = _try_write_junit(junit, suites, report_error)

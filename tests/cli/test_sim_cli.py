@@ -461,6 +461,9 @@ def test_several_scenarios_run_to_the_end_with_a_suite_each_and_exit_1(tmp_path)
     assert (suites["fails"].get("failures"), suites["fails"].get("errors")) == ("1", "0")
     assert (suites["broken"].get("failures"), suites["broken"].get("errors")) == ("0", "1")
     assert (suites["ok"].get("failures"), suites["ok"].get("errors")) == ("0", "0")
+    for name, suite in suites.items():  # the file: two scenarios of one name told apart
+        (prop,) = suite.findall("properties/property")
+        assert (prop.get("name"), prop.get("value")) == ("file", str(f[name]))
     r = CliRunner().invoke(main, [*args[:4], "--json"])
     assert r.exit_code == 1
     doc = json.loads(r.stdout)
