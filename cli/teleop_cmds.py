@@ -213,8 +213,12 @@ def _write_junit(path: Path, suites: list[str], several: bool = False) -> None:
     body = "<testsuites>\n" + "".join(suites) + "</testsuites>\n" if several else suites[0]
     # a new file moved into place: a stop while it is written leaves the last report whole
     tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text('<?xml version="1.0" encoding="UTF-8"?>\n' + body, encoding="utf-8")
-    os.replace(tmp, path)
+    try:
+        tmp.write_text('<?xml version="1.0" encoding="UTF-8"?>\n' + body, encoding="utf-8")
+        os.replace(tmp, path)
+    except OSError:
+        tmp.unlink(missing_ok=True)  # (no stray half-report beside the one that failed)
+        raise
 
 
 def _is_report(path: Path) -> bool:

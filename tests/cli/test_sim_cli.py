@@ -592,6 +592,7 @@ def test_several_scenarios_go_on_past_a_bug_and_a_report_that_cannot_be_written(
     assert "the report could not be written" in r.stderr
     doc = json.loads(r.stdout)
     assert [d["passed"] for d in doc["scenarios"]] == [True, True, True]
+    assert not list(tmp_path.glob(".sim.xml*"))  # no half-written report left beside it
 
 
 def test_a_control_character_in_a_name_leaves_the_report_readable(tmp_path):
