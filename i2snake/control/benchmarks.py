@@ -26,10 +26,10 @@ of the baselines.
 ``ik.dual_step.insertion_length`` (1 m: the paper's unweighted ``J†``) is the metric of the
 dual step's least-norm solve.  The characteristic length that makes the virtual chain's
 Jacobian best conditioned (Angeles' dimensionally homogeneous Jacobian) is 0.16–0.22 m along
-these trajectories; 0.2 m gives 93.66 µm on the screw at 100 samples.  Only about
-0.025–0.09 m takes the screw's max tip error below the baselines' (0.05 m with ``virtual.mu0``
-scaled to 5e-6 to keep the damping where it was: 90.01 µm at 100 samples, 0.02521 µm at
-6000), and it costs the near-limit screw, where the insertion must take up what the sections
+these trajectories; 0.2 m gives 93.66 µm on the screw at 100 samples.  Only 0.02 m to
+somewhat under 0.1 m takes the screw's max tip error below the baselines' (0.05 m with
+``virtual.mu0`` scaled to 5e-6 to keep the damping where it was: 90.01 µm at 100 samples,
+0.02521 µm at 6000), and it costs the near-limit screw, where the insertion must take up what the sections
 cannot: the JLM's max tip error 0.136 → 0.168 mm at 100 samples, its limit margin 2.0° →
 1.1° (with ``mu0`` left at 1e-4 the damping starts early there: 1.79 mm).
 ``rcm_2d_orth_pri_cart_sec_projected`` is the task-priority baseline in its simpler projected
